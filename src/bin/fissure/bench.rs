@@ -1,0 +1,354 @@
+//! `fissure bench`: the paper's cube benchmark.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+
+use fissure::material::Material;
+use fissure::scenes::CubeProblem;
+use fissure::solve::{CgSettings, PreconditionerKind};
+use fissure::step::{BoundaryPath, StepReport, StepSettings};
+
+use crate::stats::{median, triad_bandwidth};
+
+/// The benchmark problem and how to run it. Defaults are the paper's cube problem.
+#[derive(Args, Clone, Debug)]
+pub struct BenchArgs {
+    /// Nodes per side of each cube, comma-separated (e.g. 5,10,15,20,25,40,50).
+    #[arg(long, value_delimiter = ',', default_value = "25")]
+    pub n: Vec<usize>,
+    /// A box grid instead of cubes: nodes along x, y, z (e.g. 15,15,21), in the same cube.
+    #[arg(long, value_delimiter = ',', num_args = 3)]
+    pub nodes: Option<Vec<usize>>,
+    /// Cube side, mm.
+    #[arg(long, default_value_t = 48.0)]
+    pub side_mm: f64,
+    /// Young's modulus, Pa.
+    #[arg(long, default_value_t = 1000.0)]
+    pub young_pa: f64,
+    /// Poisson ratio.
+    #[arg(long, default_value_t = 0.4)]
+    pub poisson: f64,
+    /// Density, kg/m^3.
+    #[arg(long, default_value_t = 1000.0)]
+    pub density: f64,
+    /// Rayleigh mass coefficient, 1/s.
+    #[arg(long, default_value_t = 0.1)]
+    pub alpha: f64,
+    /// Rayleigh stiffness coefficient, s.
+    #[arg(long, default_value_t = 0.01)]
+    pub beta: f64,
+    /// Time step, ms.
+    #[arg(long, default_value_t = 20.0)]
+    pub dt_ms: f64,
+    /// Steps per run (medians are over these; at least 20).
+    #[arg(long, default_value_t = 100)]
+    pub steps: usize,
+    /// Speed of the top face, mm/s (downwards).
+    #[arg(long, default_value_t = 5.0)]
+    pub push_mm_per_s: f64,
+    /// CG relative tolerance.
+    #[arg(long, default_value_t = 1e-6)]
+    pub tol: f64,
+    /// CG iteration cap.
+    #[arg(long, default_value_t = 500)]
+    pub max_iter: usize,
+    /// Preconditioner.
+    #[arg(long, value_enum, default_value_t = PreconditionerKind::BlockJacobi)]
+    pub preconditioner: PreconditionerKind,
+    /// Start each CG from zero instead of the last velocity.
+    #[arg(long)]
+    pub cold: bool,
+    /// Thread counts to run with, comma-separated (0 = all).
+    #[arg(long, value_delimiter = ',', default_value = "1,0")]
+    pub threads: Vec<usize>,
+    /// Boundary paths to run.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "projected,rearranged"
+    )]
+    pub paths: Vec<BoundaryPath>,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Medians {
+    element_ms: f64,
+    assembly_ms: f64,
+    element_plus_assembly_ms: f64,
+    boundary_ms: f64,
+    solve_ms: f64,
+    rest_ms: f64,
+    total_ms: f64,
+    iterations: f64,
+    ms_per_iteration: f64,
+}
+
+#[derive(Serialize)]
+struct Bounds {
+    element: f64,
+    assembly: f64,
+    cg_iteration: f64,
+}
+
+#[derive(Serialize)]
+struct RunResult {
+    nodes: [usize; 3],
+    num_nodes: usize,
+    num_tets: usize,
+    matrix_blocks: usize,
+    threads: usize,
+    path: BoundaryPath,
+    steps: usize,
+    medians: Medians,
+    /// Phase time / (bytes the phase must move / measured bandwidth).
+    bandwidth_multiple: Bounds,
+    unconverged_steps: usize,
+    max_inverted: usize,
+    top_force_n: [f64; 3],
+    centre_displacement_mm: [f64; 3],
+    lateral_displacement_mm: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct BenchOutput {
+    bandwidth_gb_per_s: Vec<(usize, f64)>,
+    settings: String,
+    runs: Vec<RunResult>,
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    if args.steps < 20 {
+        bail!("--steps {}: medians need at least 20 steps", args.steps);
+    }
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads: Vec<usize> = args
+        .threads
+        .iter()
+        .map(|&t| if t == 0 { all } else { t })
+        .collect();
+    let mut bandwidth = Vec::new();
+    for &t in &threads {
+        if !bandwidth.iter().any(|(u, _)| *u == t) {
+            bandwidth.push((t, triad_bandwidth(t, 10)));
+        }
+    }
+    let sizes: Vec<[usize; 3]> = match &args.nodes {
+        Some(v) => vec![[v[0], v[1], v[2]]],
+        None => args.n.iter().map(|&n| [n; 3]).collect(),
+    };
+    let settings_line = format!(
+        "cube {} mm, E {} Pa, nu {}, rho {} kg/m^3, Rayleigh {} / {}, dt {} ms, {} steps, top pushed at {} mm/s, CG tol {:e} cap {}, {:?}, {} start",
+        args.side_mm,
+        args.young_pa,
+        args.poisson,
+        args.density,
+        args.alpha,
+        args.beta,
+        args.dt_ms,
+        args.steps,
+        args.push_mm_per_s,
+        args.tol,
+        args.max_iter,
+        args.preconditioner,
+        if args.cold { "cold" } else { "warm" }
+    );
+    if !args.json {
+        println!("fissure bench: {settings_line}");
+        for (t, bw) in &bandwidth {
+            println!(
+                "memory bandwidth (triad, {t} threads): {:.1} GB/s",
+                bw / 1e9
+            );
+        }
+        println!(
+            "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>5} | {:>5} {:>5} {:>5} | {:>6}",
+            "nodes",
+            "tets",
+            "blocks",
+            "thr",
+            "path",
+            "elem",
+            "assem",
+            "el+as",
+            "bc",
+            "solve",
+            "rest",
+            "total",
+            "iters",
+            "xEl",
+            "xAs",
+            "xIt",
+            "unconv"
+        );
+    }
+    let mut runs = Vec::new();
+    for &nodes in &sizes {
+        for &t in &threads {
+            let bw = bandwidth
+                .iter()
+                .find(|(u, _)| *u == t)
+                .map_or(1e10, |x| x.1);
+            for &path in &args.paths {
+                let r = run_one(&args, nodes, t, path, bw)
+                    .with_context(|| format!("cube {nodes:?}, {t} threads, {path:?}"))?;
+                if !args.json {
+                    let m = &r.medians;
+                    let b = &r.bandwidth_multiple;
+                    println!(
+                        "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>8.2} {:>5.0} | {:>5.1} {:>5.1} {:>5.1} | {:>6}",
+                        format!("{}x{}x{}", nodes[0], nodes[1], nodes[2]),
+                        r.num_tets,
+                        r.matrix_blocks,
+                        t,
+                        format!("{path:?}").to_lowercase(),
+                        m.element_ms,
+                        m.assembly_ms,
+                        m.element_plus_assembly_ms,
+                        m.boundary_ms,
+                        m.solve_ms,
+                        m.rest_ms,
+                        m.total_ms,
+                        m.iterations,
+                        b.element,
+                        b.assembly,
+                        b.cg_iteration,
+                        r.unconverged_steps
+                    );
+                }
+                runs.push(r);
+            }
+        }
+    }
+    if args.json {
+        let out = BenchOutput {
+            bandwidth_gb_per_s: bandwidth.iter().map(|(t, b)| (*t, b / 1e9)).collect(),
+            settings: settings_line,
+            runs,
+        };
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "phase times are medians over the steps, ms; xEl/xAs/xIt: element, assembly and one CG iteration as multiples of their bandwidth bound"
+        );
+        println!("at the last step (for comparison with other FEM codes):");
+        for r in &runs {
+            println!(
+                "  {}x{}x{} {} thr {:?}: top-face force {:+.6e} N (z), centre node u = ({:+.5}, {:+.5}, {:+.5}) mm, lateral-face node u = ({:+.5}, {:+.5}, {:+.5}) mm",
+                r.nodes[0],
+                r.nodes[1],
+                r.nodes[2],
+                r.threads,
+                r.path,
+                r.top_force_n[2],
+                r.centre_displacement_mm[0],
+                r.centre_displacement_mm[1],
+                r.centre_displacement_mm[2],
+                r.lateral_displacement_mm[0],
+                r.lateral_displacement_mm[1],
+                r.lateral_displacement_mm[2]
+            );
+        }
+    }
+    Ok(())
+}
+
+fn run_one(
+    args: &BenchArgs,
+    nodes: [usize; 3],
+    threads: usize,
+    path: BoundaryPath,
+    bw: f64,
+) -> Result<RunResult> {
+    let problem = CubeProblem {
+        nodes,
+        side_m: args.side_mm * 1e-3,
+        material: Material {
+            young_modulus_pa: args.young_pa,
+            poisson_ratio: args.poisson,
+            density_kg_per_m3: args.density,
+            fracture_threshold_pa: None,
+        },
+        push_speed_m_per_s: args.push_mm_per_s * 1e-3,
+    };
+    let settings = StepSettings {
+        dt_s: args.dt_ms * 1e-3,
+        rayleigh_mass: args.alpha,
+        rayleigh_stiffness: args.beta,
+        gravity_m_per_s2: None,
+        cg: CgSettings {
+            rel_tol: args.tol,
+            max_iter: args.max_iter,
+        },
+        preconditioner: args.preconditioner,
+        warm_start: !args.cold,
+        boundary: path,
+        rearrange_every_step: true,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| {
+        let mut sim = problem.build(settings)?;
+        let probes = problem.probes(&sim.model);
+        let mut state = sim.rest_state();
+        let mut reports: Vec<StepReport> = Vec::with_capacity(args.steps);
+        for _ in 0..args.steps {
+            reports.push(sim.step(&mut state)?);
+        }
+        let col = |f: fn(&StepReport) -> f64| median(&reports.iter().map(f).collect::<Vec<_>>());
+        let iterations = col(|r| r.cg.iterations as f64);
+        let solve_ms = col(|r| r.phases.solve_ms);
+        let medians = Medians {
+            element_ms: col(|r| r.phases.element_ms),
+            assembly_ms: col(|r| r.phases.assembly_ms),
+            element_plus_assembly_ms: col(|r| r.phases.element_ms + r.phases.assembly_ms),
+            boundary_ms: col(|r| r.phases.boundary_ms),
+            solve_ms,
+            rest_ms: col(|r| r.phases.rest_ms),
+            total_ms: col(|r| r.phases.total_ms),
+            iterations,
+            ms_per_iteration: col(|r| r.phases.solve_ms / (r.cg.iterations.max(1) as f64)),
+        };
+        let (eb, ab, cb) = sim.traffic_bytes();
+        let bound_ms = |bytes: usize| bytes as f64 / bw * 1e3;
+        let bandwidth_multiple = Bounds {
+            element: medians.element_ms / bound_ms(eb),
+            assembly: medians.assembly_ms / bound_ms(ab),
+            cg_iteration: medians.ms_per_iteration / bound_ms(cb),
+        };
+        let last = reports.last().context("no steps")?;
+        let disp = |n: u32| {
+            let p = sim.model.mesh.rest[n as usize];
+            [0, 1, 2].map(|k| (state.x[3 * n as usize + k] - p[k]) * 1e3)
+        };
+        Ok(RunResult {
+            nodes,
+            num_nodes: sim.model.num_nodes(),
+            num_tets: sim.model.num_tets(),
+            matrix_blocks: sim.matrix().nnz(),
+            threads,
+            path,
+            steps: args.steps,
+            medians,
+            bandwidth_multiple,
+            unconverged_steps: reports.iter().filter(|r| !r.cg.converged).count(),
+            max_inverted: reports
+                .iter()
+                .map(|r| r.inverted_elements)
+                .max()
+                .unwrap_or(0),
+            top_force_n: last
+                .reactions
+                .iter()
+                .find(|g| g.name == "top")
+                .map_or([0.0; 3], |g| g.force_n),
+            centre_displacement_mm: disp(probes.centre),
+            lateral_displacement_mm: disp(probes.lateral),
+        })
+    })
+}

@@ -1,0 +1,249 @@
+//! Inversion-safe rotation of a deformation gradient (METHOD section 1).
+//!
+//! `R = U C V^T` from the SVD `F = U S V^T`, with `C = diag(1, 1, det(U V^T))`: the rotation
+//! nearest to `F` in SO(3) (it maximises `tr(R^T F)`). It is a proper rotation (det +1) for
+//! inverted, flat and exactly singular `F` too.
+//!
+//! `V` and `S^2` come from a cyclic Jacobi eigen-decomposition of `F^T F`, warm-started from the
+//! previous step's `V`, so that a step usually needs one sweep. `U` is not taken from
+//! `F V S^-1` (which breaks when a singular value vanishes): its first two columns come from
+//! `F v1` and `F v2` by Gram-Schmidt, with a fallback when they vanish, and the third is their
+//! cross product, so `R = u1 v1^T + u2 v2^T + (u1 x u2)(v1 x v2)^T` is exactly a rotation.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Largest number of Jacobi sweeps (cold starts converge in 4-6 in f64).
+const MAX_SWEEPS: usize = 16;
+
+/// Rotation of `f`; `frame` is the warm-start eigenbasis of `F^T F` (any rotation, e.g. the
+/// identity, for a cold start) and is updated in place. Returns the rotation and the sweeps used.
+pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u32) {
+    // Re-orthonormalise the warm start so rounding cannot accumulate over many steps.
+    let mut v = orthonormalize(frame);
+    // B = V^T (F^T F) V, symmetric; stored as its 6 unique entries.
+    let fv = f * v;
+    let mut b = [[0.0f64; 3]; 3];
+    for i in 0..3 {
+        for j in i..3 {
+            let d = fv.column(i).dot(&fv.column(j));
+            b[i][j] = d;
+            b[j][i] = d;
+        }
+    }
+    let mut sweeps = 0;
+    for _ in 0..MAX_SWEEPS {
+        let off = b[0][1] * b[0][1] + b[0][2] * b[0][2] + b[1][2] * b[1][2];
+        let diag = b[0][0] * b[0][0] + b[1][1] * b[1][1] + b[2][2] * b[2][2];
+        if off <= 1e-30 * diag || off == 0.0 {
+            break;
+        }
+        sweeps += 1;
+        for (p, q) in [(0usize, 1usize), (0, 2), (1, 2)] {
+            jacobi_rotate(&mut b, &mut v, p, q);
+        }
+    }
+    *frame = v;
+    // Eigenvalues of F^T F are the squared singular values: order them.
+    let lam = [b[0][0], b[1][1], b[2][2]];
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| lam[j].total_cmp(&lam[i]));
+    let v1: Vector3<f64> = v.column(order[0]).into();
+    let v2: Vector3<f64> = v.column(order[1]).into();
+    let f1 = f * v1;
+    let n1 = f1.norm();
+    let scale = f.norm();
+    if !(n1 > 1e-150 * (1.0 + scale)) || !n1.is_finite() {
+        // F is zero (or not finite): no direction is preferred; R = I keeps the element finite.
+        return (Matrix3::identity(), sweeps);
+    }
+    let u1 = f1 / n1;
+    let f2 = f * v2;
+    let mut w = f2 - u1 * u1.dot(&f2);
+    if w.norm() <= 1e-12 * n1 {
+        // Rank one: take the direction of v2 orthogonal to u1, or any orthogonal direction.
+        w = v2 - u1 * u1.dot(&v2);
+        if w.norm() <= 1e-6 {
+            w = any_orthogonal(&u1);
+        }
+    }
+    let u2 = w.normalize();
+    let u3 = u1.cross(&u2);
+    let v3 = v1.cross(&v2);
+    (
+        u1 * v1.transpose() + u2 * v2.transpose() + u3 * v3.transpose(),
+        sweeps,
+    )
+}
+
+/// One Jacobi rotation zeroing `b[p][q]` (Numerical Recipes' formulation), accumulated into `v`.
+#[inline]
+fn jacobi_rotate(b: &mut [[f64; 3]; 3], v: &mut Matrix3<f64>, p: usize, q: usize) {
+    let bpq = b[p][q];
+    if bpq == 0.0 || bpq.abs() <= 1e-18 * (b[p][p].abs() + b[q][q].abs()) {
+        b[p][q] = 0.0;
+        b[q][p] = 0.0;
+        return;
+    }
+    let theta = (b[q][q] - b[p][p]) / (2.0 * bpq);
+    let t = if theta.abs() > 1e150 {
+        0.5 / theta
+    } else {
+        theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
+    };
+    let c = 1.0 / (t * t + 1.0).sqrt();
+    let s = t * c;
+    let r = 3 - p - q;
+    let (brp, brq) = (b[r][p], b[r][q]);
+    b[p][p] -= t * bpq;
+    b[q][q] += t * bpq;
+    b[p][q] = 0.0;
+    b[q][p] = 0.0;
+    b[r][p] = c * brp - s * brq;
+    b[p][r] = b[r][p];
+    b[r][q] = s * brp + c * brq;
+    b[q][r] = b[r][q];
+    for k in 0..3 {
+        let (vp, vq) = (v[(k, p)], v[(k, q)]);
+        v[(k, p)] = c * vp - s * vq;
+        v[(k, q)] = s * vp + c * vq;
+    }
+}
+
+/// Gram-Schmidt on the first two columns, the third their cross product (a rotation).
+fn orthonormalize(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let a: Vector3<f64> = m.column(0).into();
+    let b: Vector3<f64> = m.column(1).into();
+    let na = a.norm();
+    if !(na > 1e-6) || !na.is_finite() {
+        return Matrix3::identity();
+    }
+    let a = a / na;
+    let mut b = b - a * a.dot(&b);
+    if !(b.norm() > 1e-6) {
+        b = any_orthogonal(&a);
+    }
+    let b = b.normalize();
+    Matrix3::from_columns(&[a, b, a.cross(&b)])
+}
+
+/// A unit vector orthogonal to the unit vector `a`.
+fn any_orthogonal(a: &Vector3<f64>) -> Vector3<f64> {
+    let axis = if a.x.abs() <= a.y.abs() && a.x.abs() <= a.z.abs() {
+        Vector3::x()
+    } else if a.y.abs() <= a.z.abs() {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    a.cross(&axis).normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::SplitMix64;
+    use nalgebra::{Rotation3, Unit};
+
+    fn random_rotation(rng: &mut SplitMix64) -> Matrix3<f64> {
+        let axis = Vector3::new(
+            rng.next_f64() - 0.5,
+            rng.next_f64() - 0.5,
+            rng.next_f64() - 0.5,
+        );
+        let angle = 6.0 * rng.next_f64() - 3.0;
+        *Rotation3::from_axis_angle(&Unit::new_normalize(axis), angle).matrix()
+    }
+
+    /// The reference: nalgebra's SVD with the sign of the smallest singular value flipped.
+    fn reference(f: &Matrix3<f64>) -> Matrix3<f64> {
+        let svd = f.svd(true, true);
+        let (mut u, v_t, s) = (svd.u.expect("u"), svd.v_t.expect("v"), svd.singular_values);
+        let v = v_t.transpose();
+        let k = s.imin();
+        if (u * v.transpose()).determinant() < 0.0 {
+            u.column_mut(k).neg_mut();
+        }
+        u * v.transpose()
+    }
+
+    fn check_rotation(r: &Matrix3<f64>) {
+        assert!(r.iter().all(|x| x.is_finite()), "{r}");
+        assert!(
+            (r.determinant() - 1.0).abs() < 1e-12,
+            "det {}",
+            r.determinant()
+        );
+        assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn matches_svd_reference_on_random_stretched_and_inverted() {
+        let mut rng = SplitMix64(7);
+        for case in 0..2000 {
+            let q = random_rotation(&mut rng);
+            let w = random_rotation(&mut rng);
+            let mut s = Vector3::new(
+                0.2 + 2.0 * rng.next_f64(),
+                0.2 + 2.0 * rng.next_f64(),
+                0.2 + 2.0 * rng.next_f64(),
+            );
+            if case % 3 == 0 {
+                s.z = -s.z; // inverted
+            }
+            let f = q * Matrix3::from_diagonal(&s) * w.transpose();
+            let mut frame = if case % 2 == 0 {
+                Matrix3::identity()
+            } else {
+                w
+            };
+            let (r, _) = rotation(&f, &mut frame);
+            check_rotation(&r);
+            let r_ref = reference(&f);
+            assert!(
+                (r - r_ref).norm() < 1e-9,
+                "case {case}: {r} vs {r_ref}, s {s}"
+            );
+        }
+    }
+
+    #[test]
+    fn flat_collinear_zero_and_pure_rotation() {
+        let mut rng = SplitMix64(11);
+        for _ in 0..200 {
+            let q = random_rotation(&mut rng);
+            let w = random_rotation(&mut rng);
+            for s in [
+                Vector3::new(1.3, 0.7, 0.0),
+                Vector3::new(1.0, 0.0, 0.0),
+                Vector3::zeros(),
+                Vector3::new(1.0, 1.0, 1.0),
+            ] {
+                let f = q * Matrix3::from_diagonal(&s) * w.transpose();
+                let mut frame = Matrix3::identity();
+                let (r, _) = rotation(&f, &mut frame);
+                check_rotation(&r);
+                if s.z == 0.0 && s.y != 0.0 {
+                    // Flat: R must still map the two stretched directions correctly.
+                    assert!((r - reference(&f)).norm() < 1e-8);
+                }
+                if s == Vector3::new(1.0, 1.0, 1.0) {
+                    assert!((r - q * w.transpose()).norm() < 1e-12);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn warm_start_converges_in_one_or_two_sweeps() {
+        let mut rng = SplitMix64(3);
+        let q = random_rotation(&mut rng);
+        let w = random_rotation(&mut rng);
+        let f0 = q * Matrix3::from_diagonal(&Vector3::new(1.2, 0.9, 0.8)) * w.transpose();
+        let mut frame = Matrix3::identity();
+        let _ = rotation(&f0, &mut frame);
+        let f1 = f0 + Matrix3::from_fn(|i, j| 1e-3 * ((i + 2 * j) as f64).sin());
+        let (r, sweeps) = rotation(&f1, &mut frame);
+        assert!(sweeps <= 2, "{sweeps} sweeps");
+        assert!((r - reference(&f1)).norm() < 1e-10);
+    }
+}

@@ -1,0 +1,137 @@
+//! A scene's immutable simulation data: the mesh with its per-element precompute (gradients,
+//! volumes, Lame-scaled coefficients), lumped masses, the matrix pattern and reduction lists.
+//! Built once per scene; the step reads it and never changes it.
+
+use thiserror::Error;
+
+use crate::element::{self, PAIRS};
+use crate::material::{Material, MaterialError};
+use crate::mesh::{MeshError, TetMesh};
+use crate::sparse::{BlockCsr, ReductionLists};
+
+/// Why a model could not be built.
+#[derive(Debug, Error)]
+pub enum ModelError {
+    /// The mesh failed validation.
+    #[error("mesh: {0}")]
+    Mesh(#[from] MeshError),
+    /// A material is out of range.
+    #[error("{0}")]
+    Material(#[from] MaterialError),
+    /// A tetrahedron names a region with no material.
+    #[error("tetrahedron {tet}: region {region} has no material (the scene defines {materials})")]
+    MissingMaterial {
+        /// The tetrahedron.
+        tet: usize,
+        /// Its region.
+        region: u16,
+        /// How many materials there are.
+        materials: usize,
+    },
+}
+
+/// Per-element constants of the corotational kernels (METHOD 10): 4 gradients, `V lambda`,
+/// `V mu` and the 10 values `V mu (g_a . g_b)`, instead of the 78 values of `K0_e`.
+#[derive(Clone, Debug, Default)]
+pub struct ElementConstants {
+    /// Shape-function gradients `g_0..g_3`.
+    pub grads: Vec<[[f64; 3]; 4]>,
+    /// Rest volume.
+    pub volume: Vec<f64>,
+    /// `V lambda`.
+    pub vl: Vec<f64>,
+    /// `V mu`.
+    pub vm: Vec<f64>,
+    /// `V mu (g_a . g_b)` for the pairs of [`element::PAIRS`].
+    pub gg: Vec<[f64; 10]>,
+}
+
+/// Everything precomputed for a scene.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// The mesh (rest configuration).
+    pub mesh: TetMesh,
+    /// Materials, indexed by region id.
+    pub materials: Vec<Material>,
+    /// Per-element constants.
+    pub elements: ElementConstants,
+    /// Lumped mass per node, kg.
+    pub mass: Vec<f64>,
+    /// Pattern of the global matrix (values unused).
+    pub pattern: BlockCsr,
+    /// Reduction lists for the matrix and for nodal vectors.
+    pub lists: ReductionLists,
+}
+
+impl Model {
+    /// Validates the mesh and materials and precomputes everything the step needs.
+    pub fn new(mesh: TetMesh, materials: Vec<Material>) -> Result<Model, ModelError> {
+        mesh.validate()?;
+        for (i, m) in materials.iter().enumerate() {
+            m.validate(i)?;
+        }
+        let ne = mesh.num_tets();
+        let mut el = ElementConstants {
+            grads: Vec::with_capacity(ne),
+            volume: Vec::with_capacity(ne),
+            vl: Vec::with_capacity(ne),
+            vm: Vec::with_capacity(ne),
+            gg: Vec::with_capacity(ne),
+        };
+        let mut mass = vec![0.0; mesh.num_nodes()];
+        for (t, nodes) in mesh.tets.iter().enumerate() {
+            let region = mesh.region[t];
+            let mat = materials
+                .get(region as usize)
+                .ok_or(ModelError::MissingMaterial {
+                    tet: t,
+                    region,
+                    materials: materials.len(),
+                })?;
+            let rest = element::rest_element(nodes.map(|n| mesh.rest[n as usize])).ok_or(
+                ModelError::Mesh(MeshError::Degenerate {
+                    tet: t,
+                    volume: mesh.tet_volume(t),
+                    min: 0.0,
+                }),
+            )?;
+            let (lambda, mu) = mat.lame();
+            let g = rest.grads;
+            el.gg.push(PAIRS.map(|(a, b)| {
+                rest.volume * mu * (g[a][0] * g[b][0] + g[a][1] * g[b][1] + g[a][2] * g[b][2])
+            }));
+            el.grads.push(g);
+            el.volume.push(rest.volume);
+            el.vl.push(rest.volume * lambda);
+            el.vm.push(rest.volume * mu);
+            let m = element::lumped_mass(&rest, mat.density_kg_per_m3);
+            for &n in nodes {
+                mass[n as usize] += m;
+            }
+        }
+        let (pattern, lists) = ReductionLists::build(mesh.num_nodes(), &mesh.tets);
+        Ok(Model {
+            mesh,
+            materials,
+            elements: el,
+            mass,
+            pattern,
+            lists,
+        })
+    }
+
+    /// Number of nodes.
+    pub fn num_nodes(&self) -> usize {
+        self.mesh.num_nodes()
+    }
+
+    /// Number of tetrahedra.
+    pub fn num_tets(&self) -> usize {
+        self.mesh.num_tets()
+    }
+
+    /// Rest positions as a flat vector.
+    pub fn rest_flat(&self) -> Vec<f64> {
+        self.mesh.rest.iter().flatten().copied().collect()
+    }
+}

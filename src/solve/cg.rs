@@ -1,0 +1,236 @@
+//! Preconditioned conjugate gradients.
+
+use serde::Serialize;
+
+use super::vec::{block_diag_apply_with, cg_update, dot_with, xpby};
+use super::{BlockDiagonal, LinearOperator};
+
+/// Stopping rule: `|b - A x| <= rel_tol |b|`, or `max_iter` iterations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CgSettings {
+    /// Relative residual tolerance.
+    pub rel_tol: f64,
+    /// Iteration cap.
+    pub max_iter: usize,
+}
+
+/// What a solve did. Unconverged solves are not errors: the caller reports them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CgStats {
+    /// Iterations run.
+    pub iterations: usize,
+    /// Final `|b - A x| / |b|` (0 when `b = 0`).
+    pub rel_residual: f64,
+    /// Residual at the start, relative to `|b|` (shows what a warm start saved).
+    pub initial_rel_residual: f64,
+    /// Whether the tolerance was met.
+    pub converged: bool,
+    /// The operator was found not positive definite (`p . A p <= 0`) or a value was not finite;
+    /// the iterate before it is returned.
+    pub breakdown: bool,
+}
+
+/// Vectors PCG reuses from solve to solve.
+#[derive(Clone, Debug, Default)]
+pub struct CgWorkspace {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    q: Vec<f64>,
+    partials: Vec<f64>,
+}
+
+impl CgWorkspace {
+    fn resize(&mut self, n: usize) {
+        for v in [&mut self.r, &mut self.z, &mut self.p, &mut self.q] {
+            v.resize(n, 0.0);
+        }
+    }
+}
+
+/// Solves `A x = b` by PCG from the initial guess in `x` (a warm start, or zeros).
+///
+/// Each iteration: `q = A p`, `alpha = (r.z)/(p.q)`, `x += alpha p`, `r -= alpha q`,
+/// `z = M^-1 r`, `beta = (r.z)_new/(r.z)`, `p = z + beta p`. The residual is the recursively
+/// updated one; the tolerance is checked on it every iteration (its norm comes fused with the
+/// update, at no extra pass).
+pub fn pcg(
+    a: &impl LinearOperator,
+    pre: &BlockDiagonal,
+    b: &[f64],
+    x: &mut [f64],
+    settings: CgSettings,
+    ws: &mut CgWorkspace,
+) -> CgStats {
+    let n = a.dim();
+    assert_eq!(b.len(), n);
+    assert_eq!(x.len(), n);
+    ws.resize(n);
+    let CgWorkspace {
+        r,
+        z,
+        p,
+        q,
+        partials,
+    } = ws;
+    let bnorm = dot_with(b, b, partials).sqrt();
+    if bnorm == 0.0 {
+        x.fill(0.0);
+        return CgStats {
+            converged: true,
+            ..Default::default()
+        };
+    }
+    if !bnorm.is_finite() {
+        return CgStats {
+            rel_residual: f64::NAN,
+            breakdown: true,
+            ..Default::default()
+        };
+    }
+    a.apply(x, r);
+    for (ri, bi) in r.iter_mut().zip(b) {
+        *ri = bi - *ri;
+    }
+    let mut rr = dot_with(r, r, partials);
+    let initial = rr.sqrt() / bnorm;
+    let target = settings.rel_tol * bnorm;
+    let mut stats = CgStats {
+        initial_rel_residual: initial,
+        ..Default::default()
+    };
+    if !initial.is_finite() {
+        stats.rel_residual = initial;
+        stats.breakdown = true;
+        return stats;
+    }
+    let mut rz = block_diag_apply_with(&pre.inv, r, z, partials);
+    p.copy_from_slice(z);
+    while rr.sqrt() > target && stats.iterations < settings.max_iter {
+        a.apply(p, q);
+        let pq = dot_with(p, q, partials);
+        if !(pq > 0.0) || !pq.is_finite() {
+            stats.breakdown = true;
+            break;
+        }
+        let alpha = rz / pq;
+        rr = cg_update(alpha, p, q, x, r, partials);
+        stats.iterations += 1;
+        let rz_new = block_diag_apply_with(&pre.inv, r, z, partials);
+        if !rz_new.is_finite() || !rr.is_finite() {
+            stats.breakdown = true;
+            break;
+        }
+        xpby(z, rz_new / rz, p);
+        rz = rz_new;
+    }
+    stats.rel_residual = rr.sqrt() / bnorm;
+    stats.converged = rr.sqrt() <= target;
+    stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::cube;
+    use crate::solve::PreconditionerKind;
+    use crate::sparse::ReductionLists;
+
+    /// A Laplacian-like SPD block matrix on a mesh pattern.
+    fn spd_on_cube() -> crate::sparse::BlockCsr {
+        let m = cube(6, 1.0);
+        let (mut a, _) = ReductionLists::build(m.num_nodes(), &m.tets);
+        for i in 0..a.nrows {
+            let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
+            let deg = (e - s) as f64;
+            for k in s..e {
+                let j = a.cols[k] as usize;
+                a.values[k] = if i == j {
+                    [
+                        deg + 1.0 + i as f64 * 0.01,
+                        0.3,
+                        0.0,
+                        0.3,
+                        deg + 1.0,
+                        0.1,
+                        0.0,
+                        0.1,
+                        deg + 2.0,
+                    ]
+                } else {
+                    [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
+                };
+            }
+        }
+        a
+    }
+
+    #[test]
+    fn converges_with_each_preconditioner_and_reports_residual() {
+        let a = spd_on_cube();
+        let n = 3 * a.nrows;
+        let x_true: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
+        let mut b = vec![0.0; n];
+        a.spmv(&x_true, &mut b);
+        for kind in [
+            PreconditionerKind::None,
+            PreconditionerKind::Jacobi,
+            PreconditionerKind::BlockJacobi,
+        ] {
+            let mut pre = BlockDiagonal::default();
+            pre.update(kind, a.diagonal_blocks().into_iter(), None);
+            let mut x = vec![0.0; n];
+            let mut ws = CgWorkspace::default();
+            let st = pcg(
+                &a,
+                &pre,
+                &b,
+                &mut x,
+                CgSettings {
+                    rel_tol: 1e-10,
+                    max_iter: 500,
+                },
+                &mut ws,
+            );
+            assert!(st.converged, "{kind:?} {st:?}");
+            let mut r = vec![0.0; n];
+            a.spmv(&x, &mut r);
+            let res: f64 = r
+                .iter()
+                .zip(&b)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            assert!(
+                res <= 2e-10 * crate::solve::norm(&b),
+                "{kind:?} true residual {res}"
+            );
+            let err = x
+                .iter()
+                .zip(&x_true)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(err < 1e-7, "{kind:?} error {err}");
+        }
+        // A cap below what is needed is reported, not hidden.
+        let mut pre = BlockDiagonal::default();
+        pre.update(
+            PreconditionerKind::None,
+            a.diagonal_blocks().into_iter(),
+            None,
+        );
+        let mut x = vec![0.0; n];
+        let st = pcg(
+            &a,
+            &pre,
+            &b,
+            &mut x,
+            CgSettings {
+                rel_tol: 1e-12,
+                max_iter: 3,
+            },
+            &mut CgWorkspace::default(),
+        );
+        assert!(!st.converged && st.iterations == 3 && st.rel_residual > 1e-12);
+    }
+}

@@ -1,0 +1,146 @@
+//! Linear solvers on a linear-operator trait: preconditioned conjugate gradients with a reusable
+//! workspace (no allocation per solve) and Jacobi / 3x3 block-Jacobi preconditioners.
+
+mod cg;
+mod vec;
+
+pub use cg::{CgSettings, CgStats, CgWorkspace, pcg};
+pub use vec::{axpy, dot, norm};
+
+use serde::{Deserialize, Serialize};
+
+use crate::sparse::{Block, BlockCsr};
+
+/// A symmetric positive (semi-)definite linear operator on flat vectors.
+pub trait LinearOperator: Sync {
+    /// Vector length.
+    fn dim(&self) -> usize;
+    /// `y = A x`.
+    fn apply(&self, x: &[f64], y: &mut [f64]);
+}
+
+impl LinearOperator for BlockCsr {
+    fn dim(&self) -> usize {
+        3 * self.nrows
+    }
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        self.spmv(x, y);
+    }
+}
+
+/// `P A P` for a per-DOF mask `P` (true: the DOF is constrained and held at zero): the operator
+/// of projected (filtered) CG.
+pub struct Projected<'a> {
+    /// The full operator.
+    pub a: &'a BlockCsr,
+    /// One flag per DOF.
+    pub constrained: &'a [bool],
+}
+
+impl LinearOperator for Projected<'_> {
+    fn dim(&self) -> usize {
+        3 * self.a.nrows
+    }
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        use rayon::prelude::*;
+        let a = self.a;
+        y.par_chunks_mut(3)
+            .with_min_len(crate::sparse::PAR_MIN_LEN)
+            .enumerate()
+            .for_each(|(i, yi)| {
+                let out = a.row_times(i, x);
+                for k in 0..3 {
+                    yi[k] = if self.constrained[3 * i + k] {
+                        0.0
+                    } else {
+                        out[k]
+                    };
+                }
+            });
+    }
+}
+
+/// Which preconditioner PCG uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum PreconditionerKind {
+    /// None (plain CG).
+    None,
+    /// Inverse of the diagonal.
+    Jacobi,
+    /// Inverse of each node's 3x3 diagonal block.
+    BlockJacobi,
+}
+
+/// A block-diagonal preconditioner: one 3x3 inverse per node (Jacobi uses diagonal ones).
+/// Constrained DOFs get an identity row and column, so the preconditioned residual stays zero
+/// there.
+#[derive(Clone, Debug, Default)]
+pub struct BlockDiagonal {
+    /// Inverse blocks, row-major.
+    pub inv: Vec<Block>,
+}
+
+impl BlockDiagonal {
+    /// Rebuilds the inverse blocks from the diagonal blocks `diag` (one per node), for the given
+    /// kind and optional per-DOF constraint mask. Reuses its storage.
+    pub fn update(
+        &mut self,
+        kind: PreconditionerKind,
+        diag: impl Iterator<Item = Block>,
+        constrained: Option<&[bool]>,
+    ) {
+        self.inv.clear();
+        const I3: Block = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        for (i, mut b) in diag.enumerate() {
+            let fixed = [0, 1, 2].map(|k| constrained.is_some_and(|c| c[3 * i + k]));
+            // Constrained rows and columns become identity; Jacobi keeps only the diagonal.
+            for r in 0..3 {
+                for c in 0..3 {
+                    let keep = !(fixed[r] || fixed[c])
+                        && (kind == PreconditionerKind::BlockJacobi || r == c);
+                    if !keep {
+                        b[3 * r + c] = if r == c && fixed[r] { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+            let mut inv = match kind {
+                PreconditionerKind::None => I3,
+                PreconditionerKind::Jacobi => {
+                    let d = |x: f64| {
+                        if x > 0.0 && x.is_finite() {
+                            1.0 / x
+                        } else {
+                            1.0
+                        }
+                    };
+                    [d(b[0]), 0.0, 0.0, 0.0, d(b[4]), 0.0, 0.0, 0.0, d(b[8])]
+                }
+                PreconditionerKind::BlockJacobi => {
+                    match nalgebra::Matrix3::from_row_slice(&b).try_inverse() {
+                        Some(m) if m.iter().all(|x| x.is_finite()) => {
+                            let mut o = [0.0; 9];
+                            o.copy_from_slice(m.transpose().as_slice()); // column-major storage of M^T = row-major M
+                            o
+                        }
+                        _ => I3,
+                    }
+                }
+            };
+            // P M^-1 P: the constrained components of z stay zero.
+            for r in 0..3 {
+                for c in 0..3 {
+                    if fixed[r] || fixed[c] {
+                        inv[3 * r + c] = 0.0;
+                    }
+                }
+            }
+            self.inv.push(inv);
+        }
+    }
+
+    /// `z = M^-1 r`; returns `r . z`.
+    pub fn apply(&self, r: &[f64], z: &mut [f64]) -> f64 {
+        vec::block_diag_apply(&self.inv, r, z)
+    }
+}
