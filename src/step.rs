@@ -173,8 +173,8 @@ pub struct Energy {
 /// Per-step buffers, allocated once.
 #[derive(Clone, Debug, Default)]
 struct Workspace {
-    /// Warm-start eigenbasis of `F^T F` per element.
-    frames: Vec<Matrix3<f64>>,
+    /// Warm-start rotation per element (unit quaternion).
+    frames: Vec<element::Quaternion>,
     /// Rotated gradients `h_a = R g_a`.
     h: Vec<[[f64; 3]; 4]>,
     /// `V R sigma R^T` (xx, yy, zz, xy, xz, yz).
@@ -243,7 +243,7 @@ impl Simulator {
         }
         let ne = model.num_tets();
         let ws = Workspace {
-            frames: vec![Matrix3::identity(); ne],
+            frames: vec![[1.0, 0.0, 0.0, 0.0]; ne],
             h: vec![[[0.0; 3]; 4]; ne],
             stress: vec![[0.0; 6]; ne],
             a: model.pattern.clone(),
@@ -303,16 +303,15 @@ impl Simulator {
                 let g = &el.grads[e];
                 let f = element::deformation_gradient(&xe, g);
                 let det = f.determinant();
-                let (r, _) = element::rotation(&f, frame);
+                let (r, _) = element::rotation_warm(&f, frame);
                 for a in 0..4 {
                     let v = r * nalgebra::Vector3::from(g[a]);
                     h[a] = [v.x, v.y, v.z];
                 }
                 // sigma from eps = sym(R^T F) - I; rotated back and scaled by V:
                 // S = V R sigma R^T = 2 vm (sym(F R^T) - I) + vl tr(eps) I.
-                let fr = r.transpose() * f;
-                let tr = fr.trace() - 3.0;
                 let frt = f * r.transpose();
+                let tr = frt.trace() - 3.0; // tr(R^T F) = tr(F R^T)
                 let (vl, vm) = (el.vl[e], el.vm[e]);
                 let sym = |i: usize, j: usize| 0.5 * (frt[(i, j)] + frt[(j, i)]);
                 *s = [

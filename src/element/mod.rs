@@ -8,7 +8,7 @@ pub mod rotation;
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
-pub use rotation::rotation;
+pub use rotation::{Quaternion, rotation, rotation_warm};
 
 /// The node pairs `(a, b)`, `a <= b`, of one element's upper-triangular 3x3 blocks, in the order
 /// used by [`pair_index`] and by the precomputed `g_a . g_b` table.

@@ -15,6 +15,11 @@ use nalgebra::{Matrix3, Vector3};
 /// Largest number of Jacobi sweeps (cold starts converge in 4-6 in f64).
 const MAX_SWEEPS: usize = 16;
 
+/// Sweeps stop when `sum of off-diagonal^2 <= OFF_TOL2 * sum of diagonal^2` of `V^T F^T F V`:
+/// off-diagonal entries below 1e-13 of the diagonal, which leaves `R` accurate to about 1e-13
+/// (Jacobi converges quadratically, so the last sweep usually lands far below).
+const OFF_TOL2: f64 = 1e-26;
+
 /// Rotation of `f`; `frame` is the warm-start eigenbasis of `F^T F` (any rotation, e.g. the
 /// identity, for a cold start) and is updated in place. Returns the rotation and the sweeps used.
 pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u32) {
@@ -34,21 +39,29 @@ pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u3
     for _ in 0..MAX_SWEEPS {
         let off = b[0][1] * b[0][1] + b[0][2] * b[0][2] + b[1][2] * b[1][2];
         let diag = b[0][0] * b[0][0] + b[1][1] * b[1][1] + b[2][2] * b[2][2];
-        if off <= 1e-30 * diag || off == 0.0 {
+        if off <= OFF_TOL2 * diag || off == 0.0 {
             break;
         }
         sweeps += 1;
-        for (p, q) in [(0usize, 1usize), (0, 2), (1, 2)] {
-            jacobi_rotate(&mut b, &mut v, p, q);
-        }
+        jacobi_rotate::<0, 1, 2>(&mut b, &mut v);
+        jacobi_rotate::<0, 2, 1>(&mut b, &mut v);
+        jacobi_rotate::<1, 2, 0>(&mut b, &mut v);
     }
     *frame = v;
     // Eigenvalues of F^T F are the squared singular values: order them.
     let lam = [b[0][0], b[1][1], b[2][2]];
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| lam[j].total_cmp(&lam[i]));
-    let v1: Vector3<f64> = v.column(order[0]).into();
-    let v2: Vector3<f64> = v.column(order[1]).into();
+    // Indices of the largest and the middle eigenvalue.
+    let i1 = if lam[0] >= lam[1] && lam[0] >= lam[2] {
+        0
+    } else if lam[1] >= lam[2] {
+        1
+    } else {
+        2
+    };
+    let (j, k) = ((i1 + 1) % 3, (i1 + 2) % 3);
+    let i2 = if lam[j] >= lam[k] { j } else { k };
+    let v1: Vector3<f64> = v.column(i1).into();
+    let v2: Vector3<f64> = v.column(i2).into();
     let f1 = f * v1;
     let n1 = f1.norm();
     let scale = f.norm();
@@ -75,9 +88,119 @@ pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u3
     )
 }
 
-/// One Jacobi rotation zeroing `b[p][q]` (Numerical Recipes' formulation), accumulated into `v`.
+/// Unit quaternion `(w, x, y, z)` of a rotation warm start; `[1, 0, 0, 0]` is the identity.
+pub type Quaternion = [f64; 4];
+
+/// The same rotation as [`rotation`], warm-started from the previous step's rotation (stored as
+/// a unit quaternion, updated in place) by Newton's method on `max tr(R^T F)` over SO(3).
+///
+/// With `M = R_k^T F`, the gradient of `tr((R_k exp[w]x)^T F)` at `w = 0` is the axial vector
+/// `a` of `M - M^T` and the Hessian is `-(tr(M) I - sym(M))`, so the step is
+/// `w = (tr(M) I - sym(M))^-1 a`, applied as a Cayley rotation (quaternion `(1, w/2)`). The
+/// Hessian is positive definite at the SVD rotation whenever the two smallest singular values
+/// (the smallest signed, for inverted elements) do not sum to zero, so near the answer Newton
+/// converges quadratically: one to three iterations per step. When the Hessian is not safely
+/// positive definite (a collinear or zero `F`, or a warm start far from the answer) or Newton
+/// has not converged after a few iterations, this falls back to the Jacobi SVD, cold-started.
+/// Returns the rotation and the iterations used (`u32::MAX` marks a fallback).
+pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32) {
+    const MAX_NEWTON: u32 = 6;
+    let mut r = quat_to_matrix(q);
+    let scale = f.abs().max();
+    for it in 1..=MAX_NEWTON {
+        let m = r.transpose() * f;
+        let a = Vector3::new(
+            m[(2, 1)] - m[(1, 2)],
+            m[(0, 2)] - m[(2, 0)],
+            m[(1, 0)] - m[(0, 1)],
+        );
+        let tr = m.trace();
+        // H = tr(M) I - sym(M), symmetric.
+        let h00 = tr - m[(0, 0)];
+        let h11 = tr - m[(1, 1)];
+        let h22 = tr - m[(2, 2)];
+        let h01 = -0.5 * (m[(0, 1)] + m[(1, 0)]);
+        let h02 = -0.5 * (m[(0, 2)] + m[(2, 0)]);
+        let h12 = -0.5 * (m[(1, 2)] + m[(2, 1)]);
+        // Adjugate and determinant; positive leading minors mean H is positive definite.
+        let c00 = h11 * h22 - h12 * h12;
+        let c01 = h02 * h12 - h01 * h22;
+        let c02 = h01 * h12 - h02 * h11;
+        let c11 = h00 * h22 - h02 * h02;
+        let c12 = h01 * h02 - h00 * h12;
+        let c22 = h00 * h11 - h01 * h01;
+        let det = h00 * c00 + h01 * c01 + h02 * c02;
+        let floor = 1e-6 * scale;
+        if !(h00 > floor && c22 > floor * floor && det > floor * floor * floor) {
+            break;
+        }
+        let inv = 1.0 / det;
+        let w = Vector3::new(
+            (c00 * a.x + c01 * a.y + c02 * a.z) * inv,
+            (c01 * a.x + c11 * a.y + c12 * a.z) * inv,
+            (c02 * a.x + c12 * a.y + c22 * a.z) * inv,
+        );
+        let w2 = w.norm_squared();
+        if !w2.is_finite() || w2 > 1.0 {
+            break; // far from the answer: leave it to the SVD
+        }
+        // q <- q (1, w/2), normalised.
+        let (hx, hy, hz) = (0.5 * w.x, 0.5 * w.y, 0.5 * w.z);
+        let [qw, qx, qy, qz] = *q;
+        let mut n = [
+            qw - qx * hx - qy * hy - qz * hz,
+            qx + qw * hx + qy * hz - qz * hy,
+            qy + qw * hy + qz * hx - qx * hz,
+            qz + qw * hz + qx * hy - qy * hx,
+        ];
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2] + n[3] * n[3]).sqrt();
+        for c in &mut n {
+            *c /= len;
+        }
+        *q = n;
+        r = quat_to_matrix(q);
+        // The error left after this step is of order |w|^2: stop below 1e-13.
+        if w2 <= 1e-13 {
+            return (r, it);
+        }
+    }
+    let mut frame = Matrix3::identity();
+    let (r, _) = rotation(f, &mut frame);
+    *q = matrix_to_quat(&r);
+    (r, u32::MAX)
+}
+
+/// Rotation matrix of a unit quaternion.
 #[inline]
-fn jacobi_rotate(b: &mut [[f64; 3]; 3], v: &mut Matrix3<f64>, p: usize, q: usize) {
+pub fn quat_to_matrix(q: &Quaternion) -> Matrix3<f64> {
+    let [w, x, y, z] = *q;
+    Matrix3::new(
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+}
+
+/// Unit quaternion of a rotation matrix (Shepperd's method).
+pub fn matrix_to_quat(r: &Matrix3<f64>) -> Quaternion {
+    let q = nalgebra::UnitQuaternion::from_matrix(r);
+    [q.w, q.i, q.j, q.k]
+}
+
+/// One Jacobi rotation zeroing `b[p][q]` (Numerical Recipes' formulation), accumulated into `v`;
+/// `R` is the third index.
+#[inline(always)]
+fn jacobi_rotate<const P: usize, const Q: usize, const R: usize>(
+    b: &mut [[f64; 3]; 3],
+    v: &mut Matrix3<f64>,
+) {
+    let (p, q, r) = (P, Q, R);
     let bpq = b[p][q];
     if bpq == 0.0 || bpq.abs() <= 1e-18 * (b[p][p].abs() + b[q][q].abs()) {
         b[p][q] = 0.0;
@@ -92,7 +215,6 @@ fn jacobi_rotate(b: &mut [[f64; 3]; 3], v: &mut Matrix3<f64>, p: usize, q: usize
     };
     let c = 1.0 / (t * t + 1.0).sqrt();
     let s = t * c;
-    let r = 3 - p - q;
     let (brp, brq) = (b[r][p], b[r][q]);
     b[p][p] -= t * bpq;
     b[q][q] += t * bpq;
@@ -230,6 +352,58 @@ mod tests {
                     assert!((r - q * w.transpose()).norm() < 1e-12);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn newton_warm_start_matches_svd_including_inverted_and_flat() {
+        let mut rng = SplitMix64(21);
+        let mut fallbacks = 0;
+        for case in 0..2000 {
+            let qr = random_rotation(&mut rng);
+            let w = random_rotation(&mut rng);
+            let mut s = Vector3::new(
+                0.2 + 2.0 * rng.next_f64(),
+                0.2 + 2.0 * rng.next_f64(),
+                0.2 + 2.0 * rng.next_f64(),
+            );
+            match case % 4 {
+                0 => s.z = -0.3 * s.z, // inverted
+                1 => s.z = 0.0,        // flat
+                _ => {}
+            }
+            let f = qr * Matrix3::from_diagonal(&s) * w.transpose();
+            let r_ref = reference(&f);
+            // Warm start near the answer (as after a step) or the identity (cold).
+            let start = if case % 2 == 0 {
+                r_ref * *Rotation3::from_euler_angles(0.01, -0.02, 0.005).matrix()
+            } else {
+                Matrix3::identity()
+            };
+            let mut q = matrix_to_quat(&start);
+            let (r, it) = rotation_warm(&f, &mut q);
+            fallbacks += usize::from(it == u32::MAX);
+            check_rotation(&r);
+            let s_sorted = {
+                let mut v = [s.x.abs(), s.y.abs(), s.z.abs()];
+                v.sort_by(f64::total_cmp);
+                v
+            };
+            if s_sorted[1] - s_sorted[0] > 1e-3 {
+                assert!(
+                    (r - r_ref).norm() < 1e-9,
+                    "case {case}: it {it}, {r} vs {r_ref}, s {s}"
+                );
+            }
+            assert!((quat_to_matrix(&q) - r).norm() < 1e-12);
+        }
+        println!("{fallbacks} of 2000 fell back to the SVD");
+        // Collinear and zero F fall back and stay finite.
+        for s in [Vector3::new(1.0, 0.0, 0.0), Vector3::zeros()] {
+            let mut q = [1.0, 0.0, 0.0, 0.0];
+            let (r, it) = rotation_warm(&Matrix3::from_diagonal(&s), &mut q);
+            check_rotation(&r);
+            assert_eq!(it, u32::MAX);
         }
     }
 

@@ -20,7 +20,7 @@ use crate::stats::median;
 #[derive(Args, Clone, Debug)]
 pub struct AccuracyArgs {
     /// Box grid nodes along x, y, z (in a 48 mm cube).
-    #[arg(long, value_delimiter = ',', num_args = 3, default_value = "15,15,21")]
+    #[arg(long, value_delimiter = ',', default_value = "15,15,21")]
     pub nodes: Vec<usize>,
     /// Steps per run.
     #[arg(long, default_value_t = 50)]
@@ -105,6 +105,9 @@ fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize) -> Resu
 }
 
 pub fn run(args: AccuracyArgs) -> Result<()> {
+    if args.nodes.len() != 3 {
+        anyhow::bail!("--nodes {:?}: expected three counts NX,NY,NZ", args.nodes);
+    }
     let problem = CubeProblem {
         nodes: [args.nodes[0], args.nodes[1], args.nodes[2]],
         ..CubeProblem::default()

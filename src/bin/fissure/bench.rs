@@ -18,7 +18,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "25")]
     pub n: Vec<usize>,
     /// A box grid instead of cubes: nodes along x, y, z (e.g. 15,15,21), in the same cube.
-    #[arg(long, value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_delimiter = ',')]
     pub nodes: Option<Vec<usize>>,
     /// Cube side, mm.
     #[arg(long, default_value_t = 48.0)]
@@ -138,7 +138,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
     }
     let sizes: Vec<[usize; 3]> = match &args.nodes {
-        Some(v) => vec![[v[0], v[1], v[2]]],
+        Some(v) if v.len() == 3 => vec![[v[0], v[1], v[2]]],
+        Some(v) => bail!("--nodes {v:?}: expected three counts NX,NY,NZ"),
         None => args.n.iter().map(|&n| [n; 3]).collect(),
     };
     let settings_line = format!(
