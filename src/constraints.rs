@@ -31,20 +31,11 @@ impl Motion {
     pub fn position(&self, p: [f64; 3], t_s: f64) -> [f64; 3] {
         match *self {
             Motion::Fixed => p,
-            Motion::Translate {
-                velocity_m_per_s: v,
-            } => [p[0] + v[0] * t_s, p[1] + v[1] * t_s, p[2] + v[2] * t_s],
-            Motion::Rotate {
-                centre_m: c,
-                axis,
-                rate_rad_per_s,
-            } => {
+            Motion::Translate { velocity_m_per_s: v } => [p[0] + v[0] * t_s, p[1] + v[1] * t_s, p[2] + v[2] * t_s],
+            Motion::Rotate { centre_m: c, axis, rate_rad_per_s } => {
                 let n = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
                 let k = nalgebra::Vector3::new(axis[0] / n, axis[1] / n, axis[2] / n);
-                let rot = nalgebra::Rotation3::from_axis_angle(
-                    &nalgebra::Unit::new_unchecked(k),
-                    rate_rad_per_s * t_s,
-                );
+                let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_unchecked(k), rate_rad_per_s * t_s);
                 let d = rot * nalgebra::Vector3::new(p[0] - c[0], p[1] - c[1], p[2] - c[2]);
                 [c[0] + d.x, c[1] + d.y, c[2] + d.z]
             }
@@ -71,13 +62,7 @@ pub struct ConstraintGroup {
 impl ConstraintGroup {
     /// A group with all three axes prescribed and torque reported about the origin.
     pub fn new(name: impl Into<String>, nodes: Vec<u32>, motion: Motion) -> Self {
-        Self {
-            name: name.into(),
-            nodes,
-            axes: [true; 3],
-            motion,
-            torque_point_m: [0.0; 3],
-        }
+        Self { name: name.into(), nodes, axes: [true; 3], motion, torque_point_m: [0.0; 3] }
     }
 
     /// The same group with only the given axes prescribed.

@@ -9,6 +9,7 @@
 //! at the ground; [`element`] and [`sparse`] kernels; [`model`] (per-scene precompute); the
 //! [`step`]; [`scenes`] (built-in scenes) and the `fissure` command line on top.
 
+pub mod backend;
 pub mod constraints;
 pub mod element;
 pub mod material;

@@ -44,22 +44,12 @@ impl Material {
     /// `lambda = E nu / ((1 + nu)(1 - 2 nu))`, `mu = E / (2 (1 + nu))`.
     pub fn lame(&self) -> (f64, f64) {
         let (e, nu) = (self.young_modulus_pa, self.poisson_ratio);
-        (
-            e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)),
-            e / (2.0 * (1.0 + nu)),
-        )
+        (e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), e / (2.0 * (1.0 + nu)))
     }
 
     /// Checks ranges: E > 0, -1 < nu < 0.5, rho > 0, threshold > 0; all finite.
     pub fn validate(&self, index: usize) -> Result<(), MaterialError> {
-        let err = |field, value, expected| {
-            Err(MaterialError {
-                index,
-                field,
-                value,
-                expected,
-            })
-        };
+        let err = |field, value, expected| Err(MaterialError { index, field, value, expected });
         if !(self.young_modulus_pa.is_finite() && self.young_modulus_pa > 0.0) {
             return err("young_modulus_pa", self.young_modulus_pa, "finite and > 0");
         }
@@ -67,11 +57,7 @@ impl Material {
             return err("poisson_ratio", self.poisson_ratio, "in (-1, 0.5)");
         }
         if !(self.density_kg_per_m3.is_finite() && self.density_kg_per_m3 > 0.0) {
-            return err(
-                "density_kg_per_m3",
-                self.density_kg_per_m3,
-                "finite and > 0",
-            );
+            return err("density_kg_per_m3", self.density_kg_per_m3, "finite and > 0");
         }
         if let Some(s) = self.fracture_threshold_pa {
             if !(s.is_finite() && s > 0.0) {

@@ -31,19 +31,28 @@ pub enum ModelError {
 }
 
 /// Per-element constants of the corotational kernels (METHOD 10): 4 gradients, `V lambda`,
-/// `V mu` and the 10 values `V mu (g_a . g_b)`, instead of the 78 values of `K0_e`.
+/// `V mu` and the 10 values `V mu (g_a . g_b)` (25 numbers) instead of the 78 values of `K0_e`:
+/// each rotated block `R K0_ab R^T` is rebuilt from them in about 20 multiply-adds.
 #[derive(Clone, Debug, Default)]
 pub struct ElementConstants {
     /// Shape-function gradients `g_0..g_3`.
     pub grads: Vec<[[f64; 3]; 4]>,
     /// Rest volume.
     pub volume: Vec<f64>,
+    /// Stiffness coefficients, packed so that assembly reads one record per element.
+    pub coef: Vec<StiffnessCoef>,
+}
+
+/// The numbers an element's stiffness blocks need besides its rotated gradients.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct StiffnessCoef {
     /// `V lambda`.
-    pub vl: Vec<f64>,
+    pub vl: f64,
     /// `V mu`.
-    pub vm: Vec<f64>,
+    pub vm: f64,
     /// `V mu (g_a . g_b)` for the pairs of [`element::PAIRS`].
-    pub gg: Vec<[f64; 10]>,
+    pub gg: [f64; 10],
 }
 
 /// Everything precomputed for a scene.
@@ -74,50 +83,34 @@ impl Model {
         let mut el = ElementConstants {
             grads: Vec::with_capacity(ne),
             volume: Vec::with_capacity(ne),
-            vl: Vec::with_capacity(ne),
-            vm: Vec::with_capacity(ne),
-            gg: Vec::with_capacity(ne),
+            coef: Vec::with_capacity(ne),
         };
         let mut mass = vec![0.0; mesh.num_nodes()];
         for (t, nodes) in mesh.tets.iter().enumerate() {
             let region = mesh.region[t];
-            let mat = materials
-                .get(region as usize)
-                .ok_or(ModelError::MissingMaterial {
-                    tet: t,
-                    region,
-                    materials: materials.len(),
-                })?;
-            let rest = element::rest_element(nodes.map(|n| mesh.rest[n as usize])).ok_or(
-                ModelError::Mesh(MeshError::Degenerate {
-                    tet: t,
-                    volume: mesh.tet_volume(t),
-                    min: 0.0,
-                }),
-            )?;
+            let mat = materials.get(region as usize).ok_or(ModelError::MissingMaterial {
+                tet: t,
+                region,
+                materials: materials.len(),
+            })?;
+            let rest = element::rest_element(nodes.map(|n| mesh.rest[n as usize]))
+                .ok_or(ModelError::Mesh(MeshError::Degenerate { tet: t, volume: mesh.tet_volume(t), min: 0.0 }))?;
             let (lambda, mu) = mat.lame();
             let g = rest.grads;
-            el.gg.push(PAIRS.map(|(a, b)| {
-                rest.volume * mu * (g[a][0] * g[b][0] + g[a][1] * g[b][1] + g[a][2] * g[b][2])
-            }));
+            el.coef.push(StiffnessCoef {
+                vl: rest.volume * lambda,
+                vm: rest.volume * mu,
+                gg: PAIRS.map(|(a, b)| rest.volume * mu * (g[a][0] * g[b][0] + g[a][1] * g[b][1] + g[a][2] * g[b][2])),
+            });
             el.grads.push(g);
             el.volume.push(rest.volume);
-            el.vl.push(rest.volume * lambda);
-            el.vm.push(rest.volume * mu);
             let m = element::lumped_mass(&rest, mat.density_kg_per_m3);
             for &n in nodes {
                 mass[n as usize] += m;
             }
         }
         let (pattern, lists) = ReductionLists::build(mesh.num_nodes(), &mesh.tets);
-        Ok(Model {
-            mesh,
-            materials,
-            elements: el,
-            mass,
-            pattern,
-            lists,
-        })
+        Ok(Model { mesh, materials, elements: el, mass, pattern, lists })
     }
 
     /// Number of nodes.

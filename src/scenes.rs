@@ -36,12 +36,7 @@ pub struct CubeProblem {
 impl Default for CubeProblem {
     /// 25^3 nodes, 48 mm, E 1000 Pa, nu 0.4, rho 1000 kg/m^3, pushed at 5 mm/s.
     fn default() -> Self {
-        Self {
-            nodes: [25; 3],
-            side_m: 0.048,
-            material: Material::SOFT_TISSUE,
-            push_speed_m_per_s: 0.005,
-        }
+        Self { nodes: [25; 3], side_m: 0.048, material: Material::SOFT_TISSUE, push_speed_m_per_s: 0.005 }
     }
 }
 
@@ -65,9 +60,7 @@ impl CubeProblem {
         let mut top_group = ConstraintGroup::new(
             "top",
             top,
-            Motion::Translate {
-                velocity_m_per_s: [0.0, 0.0, -self.push_speed_m_per_s],
-            },
+            Motion::Translate { velocity_m_per_s: [0.0, 0.0, -self.push_speed_m_per_s] },
         );
         top_group.torque_point_m = [self.side_m / 2.0, self.side_m / 2.0, self.side_m];
         let groups = vec![ConstraintGroup::new("base", base, Motion::Fixed), top_group];
@@ -77,10 +70,7 @@ impl CubeProblem {
     /// The probe nodes of this problem's mesh.
     pub fn probes(&self, model: &Model) -> Probes {
         let h = self.side_m / 2.0;
-        Probes {
-            centre: model.mesh.nearest_node([h, h, h]),
-            lateral: model.mesh.nearest_node([self.side_m, h, h]),
-        }
+        Probes { centre: model.mesh.nearest_node([h, h, h]), lateral: model.mesh.nearest_node([self.side_m, h, h]) }
     }
 }
 
@@ -102,18 +92,10 @@ pub fn demo_block() -> Result<Simulator, SceneError> {
             (p[0] - w / 2.0).abs() <= w / 4.0 + tol && (p[1] - w / 2.0).abs() <= w / 4.0 + tol
         })
         .collect();
-    let mut plate_group = ConstraintGroup::new(
-        "plate",
-        plate,
-        Motion::Translate {
-            velocity_m_per_s: [0.0, 0.0, -0.005],
-        },
-    );
+    let mut plate_group =
+        ConstraintGroup::new("plate", plate, Motion::Translate { velocity_m_per_s: [0.0, 0.0, -0.005] });
     plate_group.torque_point_m = [w / 2.0, w / 2.0, h];
-    let groups = vec![
-        ConstraintGroup::new("base", base, Motion::Fixed),
-        plate_group,
-    ];
+    let groups = vec![ConstraintGroup::new("base", base, Motion::Fixed), plate_group];
     let settings = StepSettings::default();
     Ok(Simulator::new(model, groups, settings)?)
 }

@@ -22,9 +22,7 @@ use thiserror::Error;
 use crate::constraints::{ConstraintGroup, GroupReaction};
 use crate::element;
 use crate::model::Model;
-use crate::solve::{
-    BlockDiagonal, CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg,
-};
+use crate::solve::{BlockDiagonal, CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg};
 use crate::sparse::{BlockCsr, Rearrangement};
 
 /// How constrained DOFs are taken out of the solve (METHOD 5-6). Both give the same answer.
@@ -69,10 +67,7 @@ impl Default for StepSettings {
             rayleigh_mass: 0.1,
             rayleigh_stiffness: 0.01,
             gravity_m_per_s2: None,
-            cg: CgSettings {
-                rel_tol: 1e-6,
-                max_iter: 500,
-            },
+            cg: CgSettings { rel_tol: 1e-6, max_iter: 500 },
             preconditioner: PreconditionerKind::BlockJacobi,
             warm_start: true,
             boundary: BoundaryPath::Projected,
@@ -142,9 +137,7 @@ pub enum StepError {
     #[error("step {}: {} non-finite values (CG: {} iterations, residual {:e}); state left unchanged", .0.step, .0.non_finite, .0.cg.iterations, .0.cg.rel_residual)]
     NonFinite(Box<StepReport>),
     /// The rearranged path needs whole-node constraints.
-    #[error(
-        "node {node}: only some axes are prescribed; the rearranged path needs all three (use the projected path)"
-    )]
+    #[error("node {node}: only some axes are prescribed; the rearranged path needs all three (use the projected path)")]
     PartialConstraint {
         /// The node.
         node: usize,
@@ -170,15 +163,27 @@ pub struct Energy {
     pub elastic_j: f64,
 }
 
+/// What the element phase leaves for assembly, one record per element (read together).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct ElementState {
+    /// Rotated gradients `h_a = R g_a`.
+    pub h: [[f64; 3]; 4],
+    /// `V R sigma R^T` (xx, yy, zz, xy, xz, yz).
+    pub s: [f64; 6],
+    /// The element's mask value (1 active, 0 removed).
+    pub w: f64,
+    /// Padding to 160 bytes.
+    pub pad: f64,
+}
+
 /// Per-step buffers, allocated once.
 #[derive(Clone, Debug, Default)]
 struct Workspace {
     /// Warm-start rotation per element (unit quaternion).
     frames: Vec<element::Quaternion>,
-    /// Rotated gradients `h_a = R g_a`.
-    h: Vec<[[f64; 3]; 4]>,
-    /// `V R sigma R^T` (xx, yy, zz, xy, xz, yz).
-    stress: Vec<[f64; 6]>,
+    /// Per-element results of the element phase.
+    elems: Vec<ElementState>,
     /// The system matrix (pattern of the model).
     a: BlockCsr,
     /// Right-hand side.
@@ -226,26 +231,17 @@ pub struct Simulator {
 
 impl Simulator {
     /// A simulator for `model` with the given groups and settings.
-    pub fn new(
-        model: Model,
-        groups: Vec<ConstraintGroup>,
-        settings: StepSettings,
-    ) -> Result<Self, StepError> {
+    pub fn new(model: Model, groups: Vec<ConstraintGroup>, settings: StepSettings) -> Result<Self, StepError> {
         let n = model.num_nodes();
         for g in &groups {
             if let Some(&node) = g.nodes.iter().find(|&&k| k as usize >= n) {
-                return Err(StepError::BadGroupNode {
-                    group: g.name.clone(),
-                    node,
-                    nodes: n,
-                });
+                return Err(StepError::BadGroupNode { group: g.name.clone(), node, nodes: n });
             }
         }
         let ne = model.num_tets();
         let ws = Workspace {
             frames: vec![[1.0, 0.0, 0.0, 0.0]; ne],
-            h: vec![[[0.0; 3]; 4]; ne],
-            stress: vec![[0.0; 6]; ne],
+            elems: vec![ElementState::default(); ne],
             a: model.pattern.clone(),
             b: vec![0.0; 3 * n],
             b_red: vec![0.0; 3 * n],
@@ -257,25 +253,13 @@ impl Simulator {
             node_fixed: vec![false; n],
             ..Default::default()
         };
-        Ok(Self {
-            active: vec![1.0; ne],
-            model,
-            groups,
-            settings,
-            external_force_n: Vec::new(),
-            ws,
-        })
+        Ok(Self { active: vec![1.0; ne], model, groups, settings, external_force_n: Vec::new(), ws })
     }
 
     /// The state at rest at time zero.
     pub fn rest_state(&self) -> State {
         let x = self.model.rest_flat();
-        State {
-            v: vec![0.0; x.len()],
-            x,
-            time_s: 0.0,
-            step: 0,
-        }
+        State { v: vec![0.0; x.len()], x, time_s: 0.0, step: 0 }
     }
 
     /// The assembled system matrix of the last step (or static iteration).
@@ -289,12 +273,15 @@ impl Simulator {
         let el = &m.elements;
         let tets = &m.mesh.tets;
         let ws = &mut self.ws;
+        let active = &self.active;
         ws.frames
             .par_iter_mut()
-            .zip(ws.h.par_iter_mut().zip(ws.stress.par_iter_mut()))
+            .zip(ws.elems.par_iter_mut())
             .enumerate()
             .with_min_len(256)
-            .map(|(e, (frame, (h, s)))| {
+            .map(|(e, (frame, out))| {
+                let ElementState { h, s, w, .. } = out;
+                *w = active[e];
                 let nodes = tets[e];
                 let xe = nodes.map(|n| {
                     let k = 3 * n as usize;
@@ -312,7 +299,7 @@ impl Simulator {
                 // S = V R sigma R^T = 2 vm (sym(F R^T) - I) + vl tr(eps) I.
                 let frt = f * r.transpose();
                 let tr = frt.trace() - 3.0; // tr(R^T F) = tr(F R^T)
-                let (vl, vm) = (el.vl[e], el.vm[e]);
+                let (vl, vm) = (el.coef[e].vl, el.coef[e].vm);
                 let sym = |i: usize, j: usize| 0.5 * (frt[(i, j)] + frt[(j, i)]);
                 *s = [
                     2.0 * vm * (sym(0, 0) - 1.0) + vl * tr,
@@ -332,38 +319,29 @@ impl Simulator {
     fn assemble_matrix(&mut self, c_k: f64, c_m: f64) {
         let m = &self.model;
         let el = &m.elements;
-        let (h, active) = (&self.ws.h, &self.active);
+        let elems = &self.ws.elems;
         for (d, mass) in self.ws.diag.iter_mut().zip(&m.mass) {
             *d = c_m * mass;
         }
         let diag = (c_m != 0.0).then_some(&self.ws.diag[..]);
-        m.lists
-            .assemble_blocks(&mut self.ws.a.values, diag, |slot| {
-                let e = (slot >> 4) as usize;
-                let (a, b) = (((slot >> 2) & 3) as usize, (slot & 3) as usize);
-                let s = c_k * active[e];
-                element::stiffness_block(
-                    &h[e][a],
-                    &h[e][b],
-                    s * el.vl[e],
-                    s * el.vm[e],
-                    s * el.gg[e][element::pair_index(a, b)],
-                )
-            });
+        m.lists.assemble_blocks(&mut self.ws.a.values, diag, |slot| {
+            let e = (slot >> 4) as usize;
+            let (a, b) = (((slot >> 2) & 3) as usize, (slot & 3) as usize);
+            let (st, k) = (&elems[e], &el.coef[e]);
+            let s = c_k * st.w;
+            element::stiffness_block(&st.h[a], &st.h[b], s * k.vl, s * k.vm, s * k.gg[element::pair_index(a, b)])
+        });
     }
 
     /// Assembly of `out_i = finish(i, f_el_i)` with `f_el_i = -sum (V R sigma R^T) h_a`.
-    fn assemble_force<G: Fn(usize, [f64; 3]) -> [f64; 3] + Sync>(
-        &self,
-        out: &mut [f64],
-        finish: G,
-    ) {
-        let (h, s, active) = (&self.ws.h, &self.ws.stress, &self.active);
+    fn assemble_force<G: Fn(usize, [f64; 3]) -> [f64; 3] + Sync>(&self, out: &mut [f64], finish: G) {
+        let elems = &self.ws.elems;
         self.model.lists.assemble_nodes(
             out,
             |slot| {
                 let (e, a) = ((slot >> 2) as usize, (slot & 3) as usize);
-                let (st, ha, w) = (&s[e], &h[e][a], -active[e]);
+                let el = &elems[e];
+                let (st, ha, w) = (&el.s, &el.h[a], -el.w);
                 [
                     w * (st[0] * ha[0] + st[3] * ha[1] + st[4] * ha[2]),
                     w * (st[3] * ha[0] + st[1] * ha[1] + st[5] * ha[2]),
@@ -452,32 +430,18 @@ impl Simulator {
                     ws.b_red[d as usize] = 0.0;
                     ws.sol[d as usize] = 0.0;
                 }
-                ws.pre
-                    .update(settings.preconditioner, diag_iter(a), Some(&ws.dof_fixed));
+                ws.pre.update(settings.preconditioner, diag_iter(a), Some(&ws.dof_fixed));
                 let t_bc = t0.elapsed().as_secs_f64() * 1e3;
                 let t1 = Instant::now();
-                let op = Projected {
-                    a,
-                    constrained: &ws.dof_fixed,
-                };
-                let st = pcg(
-                    &op,
-                    &ws.pre,
-                    &ws.b_red,
-                    &mut ws.sol,
-                    settings.cg,
-                    &mut ws.cg,
-                );
+                let op = Projected { a, constrained: &ws.dof_fixed };
+                let st = pcg(&op, &ws.pre, &ws.b_red, &mut ws.sol, settings.cg, &mut ws.cg);
                 for &d in &ws.fixed_list {
                     ws.sol[d as usize] = ws.dof_value[d as usize];
                 }
                 (st, t_bc, t1.elapsed().as_secs_f64() * 1e3)
             }
             BoundaryPath::Rearranged => {
-                if ws.rearr.is_none()
-                    || settings.rearrange_every_step
-                    || ws.rearranged_for != ws.node_fixed
-                {
+                if ws.rearr.is_none() || settings.rearrange_every_step || ws.rearranged_for != ws.node_fixed {
                     ws.rearr = Some(Rearrangement::build(&ws.a, &ws.node_fixed));
                     ws.rearranged_for.clone_from(&ws.node_fixed);
                 }
@@ -506,8 +470,7 @@ impl Simulator {
                 for (bi, ti) in ws.bf.iter_mut().zip(tmp.iter()) {
                     *bi -= ti;
                 }
-                ws.pre
-                    .update(settings.preconditioner, diag_iter(&r.ff), None);
+                ws.pre.update(settings.preconditioner, diag_iter(&r.ff), None);
                 let t_bc = t0.elapsed().as_secs_f64() * 1e3;
                 let t1 = Instant::now();
                 let st = pcg(&r.ff, &ws.pre, &ws.bf, &mut ws.xf, settings.cg, &mut ws.cg);
@@ -515,11 +478,7 @@ impl Simulator {
                 for (new, &old) in r.old_index.iter().enumerate() {
                     let old = old as usize;
                     for k in 0..3 {
-                        ws.sol[3 * old + k] = if new < nf {
-                            ws.xf[3 * new + k]
-                        } else {
-                            ws.vd[3 * (new - nf) + k]
-                        };
+                        ws.sol[3 * old + k] = if new < nf { ws.xf[3 * new + k] } else { ws.vd[3 * (new - nf) + k] };
                     }
                 }
                 // Constraint rows (METHOD 3): y_d = A_df x_f + A_dd x_d, kept for the reactions.
@@ -533,22 +492,13 @@ impl Simulator {
     /// Force the tissue exerts on each group: `(b - A sol)_d / scale`, and its torque.
     fn reactions(&self, x: &[f64], scale: f64) -> Vec<GroupReaction> {
         let ws = &self.ws;
-        let mut out: Vec<GroupReaction> = self
-            .groups
-            .iter()
-            .map(|g| GroupReaction {
-                name: g.name.clone(),
-                ..Default::default()
-            })
-            .collect();
+        let mut out: Vec<GroupReaction> =
+            self.groups.iter().map(|g| GroupReaction { name: g.name.clone(), ..Default::default() }).collect();
         let rearranged = self.settings.boundary == BoundaryPath::Rearranged;
         for &d in &ws.fixed_list {
             let (node, k) = (d as usize / 3, d as usize % 3);
             let av = if rearranged {
-                let r = ws
-                    .rearr
-                    .as_ref()
-                    .expect("rearranged path has a rearrangement");
+                let r = ws.rearr.as_ref().expect("rearranged path has a rearrangement");
                 ws.yd[3 * (r.new_index[node] as usize - r.num_free) + k]
             } else {
                 ws.a.row_times(node, &ws.sol)[k]
@@ -557,11 +507,7 @@ impl Simulator {
             let g = &mut out[ws.dof_owner[d as usize] as usize];
             g.force_n[k] += f;
             let p = self.groups[ws.dof_owner[d as usize] as usize].torque_point_m;
-            let arm = [
-                x[3 * node] - p[0],
-                x[3 * node + 1] - p[1],
-                x[3 * node + 2] - p[2],
-            ];
+            let arm = [x[3 * node] - p[0], x[3 * node + 1] - p[1], x[3 * node + 2] - p[2]];
             let mut fv = [0.0; 3];
             fv[k] = f;
             let t = crate::mesh::cross(arm, fv);
@@ -577,11 +523,7 @@ impl Simulator {
         let t_start = Instant::now();
         let s = self.settings;
         let dt = s.dt_s;
-        let mut report = StepReport {
-            step: state.step + 1,
-            time_s: state.time_s + dt,
-            ..Default::default()
-        };
+        let mut report = StepReport { step: state.step + 1, time_s: state.time_s + dt, ..Default::default() };
 
         let t = Instant::now();
         let (inverted, bad) = self.element_pass(&state.x);
@@ -590,10 +532,7 @@ impl Simulator {
         report.phases.element_ms = ms(t);
 
         let t = Instant::now();
-        self.assemble_matrix(
-            s.rayleigh_stiffness * dt + dt * dt,
-            1.0 + s.rayleigh_mass * dt,
-        );
+        self.assemble_matrix(s.rayleigh_stiffness * dt + dt * dt, 1.0 + s.rayleigh_mass * dt);
         let mut b = std::mem::take(&mut self.ws.b);
         let (mass, v, fext) = (&self.model.mass, &state.v, &self.external_force_n);
         let g = s.gravity_m_per_s2;
@@ -640,12 +579,7 @@ impl Simulator {
         state.v.copy_from_slice(&self.ws.sol);
         let rest = &self.model.mesh.rest;
         let mut max_u: f64 = 0.0;
-        for (i, (x, v)) in state
-            .x
-            .chunks_exact_mut(3)
-            .zip(state.v.chunks_exact(3))
-            .enumerate()
-        {
+        for (i, (x, v)) in state.x.chunks_exact_mut(3).zip(state.v.chunks_exact(3)).enumerate() {
             let mut u2 = 0.0;
             for k in 0..3 {
                 x[k] += dt * v[k];
@@ -665,12 +599,7 @@ impl Simulator {
     /// repeated linearisation: `K(x_k) dx = f_ext + f_el(x_k)`, `x_{k+1} = x_k + dx`, until
     /// `|dx| <= tol |x - X|` or `max_iter`. Returns the last linearisation's report; velocities
     /// are left at zero.
-    pub fn solve_static(
-        &mut self,
-        state: &mut State,
-        max_iter: usize,
-        tol: f64,
-    ) -> Result<StepReport, StepError> {
+    pub fn solve_static(&mut self, state: &mut State, max_iter: usize, tol: f64) -> Result<StepReport, StepError> {
         let mut report = StepReport::default();
         let rest = self.model.rest_flat();
         for it in 0..max_iter {
@@ -678,11 +607,7 @@ impl Simulator {
             let (inverted, bad) = self.element_pass(&state.x);
             self.assemble_matrix(1.0, 0.0);
             let mut b = std::mem::take(&mut self.ws.b);
-            let (fext, mass, g) = (
-                &self.external_force_n,
-                &self.model.mass,
-                self.settings.gravity_m_per_s2,
-            );
+            let (fext, mass, g) = (&self.external_force_n, &self.model.mass, self.settings.gravity_m_per_s2);
             self.assemble_force(&mut b, |i, fel| {
                 let mut out = fel;
                 for k in 0..3 {
@@ -746,7 +671,7 @@ impl Simulator {
                 });
                 let f = element::deformation_gradient(&xe, &el.grads[e]);
                 let (r, _) = element::rotation(&f, &mut Matrix3::identity());
-                let (lambda, mu) = (el.vl[e] / el.volume[e], el.vm[e] / el.volume[e]);
+                let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
                 self.active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu)
             })
             .sum();
@@ -756,10 +681,7 @@ impl Simulator {
             .zip(&self.model.mass)
             .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
             .sum();
-        Energy {
-            kinetic_j: kinetic,
-            elastic_j: elastic,
-        }
+        Energy { kinetic_j: kinetic, elastic_j: elastic }
     }
 
     /// Bytes each phase must move at least (for bandwidth-bound multiples): element, assembly,
@@ -767,13 +689,14 @@ impl Simulator {
     pub fn traffic_bytes(&self) -> (usize, usize, usize) {
         let ne = self.model.num_tets();
         let n = self.model.num_nodes();
-        // Element: tets (16), gradients (96), vl/vm (16), frame in+out (144), h (96), stress (48),
-        // positions (24 per node).
-        let element = ne * (16 + 96 + 16 + 144 + 96 + 48) + 24 * n;
-        // Assembly: lists, h and stress reads, gg/vl/vm/mask, matrix writes, rhs.
+        // Element: tets (16), gradients (96), vl/vm (16), mask (8), quaternion in+out (64),
+        // element state out (160), positions (24 per node).
+        let element = ne * (16 + 96 + 16 + 8 + 64 + 160) + 24 * n;
+        // Assembly: lists, element state read twice (matrix and force), coefficients (96),
+        // matrix writes, right-hand side (v, f_ext, mass in; b out).
         let assembly = self.model.lists.matrix_list_bytes()
             + self.model.lists.node_list_bytes()
-            + ne * (96 + 48 + 80 + 24)
+            + ne * (2 * 160 + 96)
             + self.ws.a.nnz() * 72
             + n * 3 * 8 * 4;
         // CG iteration: one SpMV (values, columns, x, y) and about 10 vector passes.

@@ -12,18 +12,8 @@ pub use rotation::{Quaternion, rotation, rotation_warm};
 
 /// The node pairs `(a, b)`, `a <= b`, of one element's upper-triangular 3x3 blocks, in the order
 /// used by [`pair_index`] and by the precomputed `g_a . g_b` table.
-pub const PAIRS: [(usize, usize); 10] = [
-    (0, 0),
-    (0, 1),
-    (0, 2),
-    (0, 3),
-    (1, 1),
-    (1, 2),
-    (1, 3),
-    (2, 2),
-    (2, 3),
-    (3, 3),
-];
+pub const PAIRS: [(usize, usize); 10] =
+    [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)];
 
 /// Index of the pair `(a, b)` (either order) in [`PAIRS`].
 pub const fn pair_index(a: usize, b: usize) -> usize {
@@ -52,15 +42,8 @@ pub fn rest_element(x: [[f64; 3]; 4]) -> Option<RestElement> {
     }
     let row = |k: usize| [inv[(k, 0)], inv[(k, 1)], inv[(k, 2)]];
     let (g1, g2, g3) = (row(0), row(1), row(2));
-    let g0 = [
-        -(g1[0] + g2[0] + g3[0]),
-        -(g1[1] + g2[1] + g3[1]),
-        -(g1[2] + g2[2] + g3[2]),
-    ];
-    Some(RestElement {
-        grads: [g0, g1, g2, g3],
-        volume: det.abs() / 6.0,
-    })
+    let g0 = [-(g1[0] + g2[0] + g3[0]), -(g1[1] + g2[1] + g3[1]), -(g1[2] + g2[2] + g3[2])];
+    Some(RestElement { grads: [g0, g1, g2, g3], volume: det.abs() / 6.0 })
 }
 
 /// Deformation gradient `F = sum_a x_a g_a^T`.
@@ -88,13 +71,7 @@ pub fn corotated_stress(f: &Matrix3<f64>, r: &Matrix3<f64>, lambda: f64, mu: f64
 
 /// Elastic force on the element's nodes: `f_a = -V R sigma g_a`, equal to
 /// `-Re K0_e (Re^T x_e - x0_e)` and to minus the gradient of [`corotated_energy`].
-pub fn elastic_forces(
-    x: &[[f64; 3]; 4],
-    rest: &RestElement,
-    r: &Matrix3<f64>,
-    lambda: f64,
-    mu: f64,
-) -> [[f64; 3]; 4] {
+pub fn elastic_forces(x: &[[f64; 3]; 4], rest: &RestElement, r: &Matrix3<f64>, lambda: f64, mu: f64) -> [[f64; 3]; 4] {
     let f = deformation_gradient(x, &rest.grads);
     let p = r * corotated_stress(&f, r, lambda, mu) * rest.volume;
     rest.grads.map(|g| {
@@ -104,13 +81,7 @@ pub fn elastic_forces(
 }
 
 /// Corotational energy `V (mu eps:eps + lambda/2 tr(eps)^2)` with `eps = sym(R^T F) - I`.
-pub fn corotated_energy(
-    f: &Matrix3<f64>,
-    r: &Matrix3<f64>,
-    volume: f64,
-    lambda: f64,
-    mu: f64,
-) -> f64 {
+pub fn corotated_energy(f: &Matrix3<f64>, r: &Matrix3<f64>, volume: f64, lambda: f64, mu: f64) -> f64 {
     let fr = r.transpose() * f;
     let eps = (fr + fr.transpose()) * 0.5 - Matrix3::identity();
     volume * (mu * eps.norm_squared() + 0.5 * lambda * eps.trace() * eps.trace())
@@ -210,23 +181,13 @@ mod tests {
             let k = k0_btdb(&rest, lambda, mu);
             for a in 0..4 {
                 for b in 0..4 {
-                    let gab = rest.volume
-                        * mu
-                        * Vector3::from(rest.grads[a]).dot(&Vector3::from(rest.grads[b]));
-                    let blk = stiffness_block(
-                        &rest.grads[a],
-                        &rest.grads[b],
-                        rest.volume * lambda,
-                        rest.volume * mu,
-                        gab,
-                    );
+                    let gab = rest.volume * mu * Vector3::from(rest.grads[a]).dot(&Vector3::from(rest.grads[b]));
+                    let blk =
+                        stiffness_block(&rest.grads[a], &rest.grads[b], rest.volume * lambda, rest.volume * mu, gab);
                     for i in 0..3 {
                         for j in 0..3 {
                             let e = k[(3 * a + i, 3 * b + j)];
-                            assert!(
-                                (blk[3 * i + j] - e).abs() < 1e-12 * k.norm(),
-                                "{a}{b} {i}{j}"
-                            );
+                            assert!((blk[3 * i + j] - e).abs() < 1e-12 * k.norm(), "{a}{b} {i}{j}");
                         }
                     }
                 }
@@ -248,8 +209,7 @@ mod tests {
             let mut x = x0;
             for p in x.iter_mut() {
                 for q in p.iter_mut() {
-                    *q += 0.15 * (rng.next_f64() - 0.5)
-                        + if case % 2 == 0 { 0.0 } else { 0.4 * q.sin() };
+                    *q += 0.15 * (rng.next_f64() - 0.5) + if case % 2 == 0 { 0.0 } else { 0.4 * q.sin() };
                 }
             }
             let energy = |x: &[[f64; 3]; 4]| {

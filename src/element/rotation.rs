@@ -82,10 +82,7 @@ pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u3
     let u2 = w.normalize();
     let u3 = u1.cross(&u2);
     let v3 = v1.cross(&v2);
-    (
-        u1 * v1.transpose() + u2 * v2.transpose() + u3 * v3.transpose(),
-        sweeps,
-    )
+    (u1 * v1.transpose() + u2 * v2.transpose() + u3 * v3.transpose(), sweeps)
 }
 
 /// Unit quaternion `(w, x, y, z)` of a rotation warm start; `[1, 0, 0, 0]` is the identity.
@@ -109,11 +106,7 @@ pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32
     let scale = f.abs().max();
     for it in 1..=MAX_NEWTON {
         let m = r.transpose() * f;
-        let a = Vector3::new(
-            m[(2, 1)] - m[(1, 2)],
-            m[(0, 2)] - m[(2, 0)],
-            m[(1, 0)] - m[(0, 1)],
-        );
+        let a = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);
         let tr = m.trace();
         // H = tr(M) I - sym(M), symmetric.
         let h00 = tr - m[(0, 0)];
@@ -196,10 +189,7 @@ pub fn matrix_to_quat(r: &Matrix3<f64>) -> Quaternion {
 /// One Jacobi rotation zeroing `b[p][q]` (Numerical Recipes' formulation), accumulated into `v`;
 /// `R` is the third index.
 #[inline(always)]
-fn jacobi_rotate<const P: usize, const Q: usize, const R: usize>(
-    b: &mut [[f64; 3]; 3],
-    v: &mut Matrix3<f64>,
-) {
+fn jacobi_rotate<const P: usize, const Q: usize, const R: usize>(b: &mut [[f64; 3]; 3], v: &mut Matrix3<f64>) {
     let (p, q, r) = (P, Q, R);
     let bpq = b[p][q];
     if bpq == 0.0 || bpq.abs() <= 1e-18 * (b[p][p].abs() + b[q][q].abs()) {
@@ -208,11 +198,8 @@ fn jacobi_rotate<const P: usize, const Q: usize, const R: usize>(
         return;
     }
     let theta = (b[q][q] - b[p][p]) / (2.0 * bpq);
-    let t = if theta.abs() > 1e150 {
-        0.5 / theta
-    } else {
-        theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
-    };
+    let t =
+        if theta.abs() > 1e150 { 0.5 / theta } else { theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt()) };
     let c = 1.0 / (t * t + 1.0).sqrt();
     let s = t * c;
     let (brp, brq) = (b[r][p], b[r][q]);
@@ -267,11 +254,7 @@ mod tests {
     use nalgebra::{Rotation3, Unit};
 
     fn random_rotation(rng: &mut SplitMix64) -> Matrix3<f64> {
-        let axis = Vector3::new(
-            rng.next_f64() - 0.5,
-            rng.next_f64() - 0.5,
-            rng.next_f64() - 0.5,
-        );
+        let axis = Vector3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5);
         let angle = 6.0 * rng.next_f64() - 3.0;
         *Rotation3::from_axis_angle(&Unit::new_normalize(axis), angle).matrix()
     }
@@ -290,11 +273,7 @@ mod tests {
 
     fn check_rotation(r: &Matrix3<f64>) {
         assert!(r.iter().all(|x| x.is_finite()), "{r}");
-        assert!(
-            (r.determinant() - 1.0).abs() < 1e-12,
-            "det {}",
-            r.determinant()
-        );
+        assert!((r.determinant() - 1.0).abs() < 1e-12, "det {}", r.determinant());
         assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-12);
     }
 
@@ -304,27 +283,17 @@ mod tests {
         for case in 0..2000 {
             let q = random_rotation(&mut rng);
             let w = random_rotation(&mut rng);
-            let mut s = Vector3::new(
-                0.2 + 2.0 * rng.next_f64(),
-                0.2 + 2.0 * rng.next_f64(),
-                0.2 + 2.0 * rng.next_f64(),
-            );
+            let mut s =
+                Vector3::new(0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64());
             if case % 3 == 0 {
                 s.z = -s.z; // inverted
             }
             let f = q * Matrix3::from_diagonal(&s) * w.transpose();
-            let mut frame = if case % 2 == 0 {
-                Matrix3::identity()
-            } else {
-                w
-            };
+            let mut frame = if case % 2 == 0 { Matrix3::identity() } else { w };
             let (r, _) = rotation(&f, &mut frame);
             check_rotation(&r);
             let r_ref = reference(&f);
-            assert!(
-                (r - r_ref).norm() < 1e-9,
-                "case {case}: {r} vs {r_ref}, s {s}"
-            );
+            assert!((r - r_ref).norm() < 1e-9, "case {case}: {r} vs {r_ref}, s {s}");
         }
     }
 
@@ -362,11 +331,8 @@ mod tests {
         for case in 0..2000 {
             let qr = random_rotation(&mut rng);
             let w = random_rotation(&mut rng);
-            let mut s = Vector3::new(
-                0.2 + 2.0 * rng.next_f64(),
-                0.2 + 2.0 * rng.next_f64(),
-                0.2 + 2.0 * rng.next_f64(),
-            );
+            let mut s =
+                Vector3::new(0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64());
             match case % 4 {
                 0 => s.z = -0.3 * s.z, // inverted
                 1 => s.z = 0.0,        // flat
@@ -390,10 +356,7 @@ mod tests {
                 v
             };
             if s_sorted[1] - s_sorted[0] > 1e-3 {
-                assert!(
-                    (r - r_ref).norm() < 1e-9,
-                    "case {case}: it {it}, {r} vs {r_ref}, s {s}"
-                );
+                assert!((r - r_ref).norm() < 1e-9, "case {case}: it {it}, {r} vs {r_ref}, s {s}");
             }
             assert!((quat_to_matrix(&q) - r).norm() < 1e-12);
         }

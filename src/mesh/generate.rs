@@ -11,10 +11,7 @@ use super::{NodeId, TetMesh};
 /// paper's assembly benchmark), 15x15x21 = 4,725 nodes and 19,600 tetrahedra.
 pub fn box_grid(nodes: [usize; 3], size_m: [f64; 3]) -> TetMesh {
     let [nx, ny, nz] = nodes;
-    assert!(
-        nx >= 2 && ny >= 2 && nz >= 2,
-        "a box grid needs at least 2 nodes per side"
-    );
+    assert!(nx >= 2 && ny >= 2 && nz >= 2, "a box grid needs at least 2 nodes per side");
     let mut rest = Vec::with_capacity(nx * ny * nz);
     for k in 0..nz {
         for j in 0..ny {
@@ -38,15 +35,9 @@ pub fn box_grid(nodes: [usize; 3], size_m: [f64; 3]) -> TetMesh {
                 // Corners of one parity form the central tetrahedron; each corner of the other
                 // parity cuts off a corner tetrahedron with its three neighbours.
                 let (centre, corners) = if even {
-                    (
-                        [(0, 0, 0), (1, 1, 0), (1, 0, 1), (0, 1, 1)],
-                        [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)],
-                    )
+                    ([(0, 0, 0), (1, 1, 0), (1, 0, 1), (0, 1, 1)], [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)])
                 } else {
-                    (
-                        [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)],
-                        [(0, 0, 0), (1, 1, 0), (1, 0, 1), (0, 1, 1)],
-                    )
+                    ([(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)], [(0, 0, 0), (1, 1, 0), (1, 0, 1), (0, 1, 1)])
                 };
                 tets.push(centre.map(|(a, b, d)| c(a, b, d)));
                 for (a, b, d) in corners {

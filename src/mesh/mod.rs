@@ -26,9 +26,7 @@ pub struct TetMesh {
 #[derive(Debug, Error, PartialEq)]
 pub enum MeshError {
     /// The mesh has no nodes or no tetrahedra.
-    #[error(
-        "mesh is empty: {nodes} nodes, {tets} tetrahedra (expected at least 4 nodes and 1 tetrahedron)"
-    )]
+    #[error("mesh is empty: {nodes} nodes, {tets} tetrahedra (expected at least 4 nodes and 1 tetrahedron)")]
     Empty {
         /// Node count.
         nodes: usize,
@@ -62,9 +60,7 @@ pub enum MeshError {
         nodes: usize,
     },
     /// A tetrahedron uses the same node twice.
-    #[error(
-        "tetrahedron {tet}: node {node} appears twice in {nodes:?} (expected four distinct nodes)"
-    )]
+    #[error("tetrahedron {tet}: node {node} appears twice in {nodes:?} (expected four distinct nodes)")]
     RepeatedNode {
         /// The tetrahedron.
         tet: usize,
@@ -110,11 +106,7 @@ pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 impl TetMesh {
@@ -145,16 +137,10 @@ impl TetMesh {
     /// edge, counts as degenerate). Returns the first problem found.
     pub fn validate(&self) -> Result<(), MeshError> {
         if self.rest.len() < 4 || self.tets.is_empty() {
-            return Err(MeshError::Empty {
-                nodes: self.rest.len(),
-                tets: self.tets.len(),
-            });
+            return Err(MeshError::Empty { nodes: self.rest.len(), tets: self.tets.len() });
         }
         if self.region.len() != self.tets.len() {
-            return Err(MeshError::RegionCount {
-                got: self.region.len(),
-                tets: self.tets.len(),
-            });
+            return Err(MeshError::RegionCount { got: self.region.len(), tets: self.tets.len() });
         }
         for (node, p) in self.rest.iter().enumerate() {
             if let Some(&value) = p.iter().find(|v| !v.is_finite()) {
@@ -165,21 +151,13 @@ impl TetMesh {
         for (tet, nodes) in self.tets.iter().enumerate() {
             for &index in nodes {
                 if index as usize >= n {
-                    return Err(MeshError::IndexOutOfRange {
-                        tet,
-                        index,
-                        nodes: n,
-                    });
+                    return Err(MeshError::IndexOutOfRange { tet, index, nodes: n });
                 }
             }
             for i in 0..4 {
                 for j in i + 1..4 {
                     if nodes[i] == nodes[j] {
-                        return Err(MeshError::RepeatedNode {
-                            tet,
-                            node: nodes[i],
-                            nodes: *nodes,
-                        });
+                        return Err(MeshError::RepeatedNode { tet, node: nodes[i], nodes: *nodes });
                     }
                 }
             }
@@ -230,9 +208,7 @@ impl TetMesh {
 
     /// Nodes whose rest coordinate on `axis` is within `tol` of `value` (a face of a box).
     pub fn nodes_on_plane(&self, axis: usize, value: f64, tol: f64) -> Vec<NodeId> {
-        (0..self.rest.len() as NodeId)
-            .filter(|&n| (self.rest[n as usize][axis] - value).abs() <= tol)
-            .collect()
+        (0..self.rest.len() as NodeId).filter(|&n| (self.rest[n as usize][axis] - value).abs() <= tol).collect()
     }
 
     /// The node nearest to `p` in the rest configuration.
@@ -254,15 +230,7 @@ mod tests {
     use super::*;
 
     fn unit_tet() -> TetMesh {
-        TetMesh::new(
-            vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            vec![[0, 1, 2, 3]],
-        )
+        TetMesh::new(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], vec![[0, 1, 2, 3]])
     }
 
     #[test]
@@ -270,30 +238,13 @@ mod tests {
         assert_eq!(unit_tet().validate(), Ok(()));
         let mut m = unit_tet();
         m.tets[0] = [0, 1, 2, 7];
-        assert!(matches!(
-            m.validate(),
-            Err(MeshError::IndexOutOfRange {
-                tet: 0,
-                index: 7,
-                ..
-            })
-        ));
+        assert!(matches!(m.validate(), Err(MeshError::IndexOutOfRange { tet: 0, index: 7, .. })));
         let mut m = unit_tet();
         m.tets[0] = [0, 1, 1, 3];
-        assert!(matches!(
-            m.validate(),
-            Err(MeshError::RepeatedNode {
-                tet: 0,
-                node: 1,
-                ..
-            })
-        ));
+        assert!(matches!(m.validate(), Err(MeshError::RepeatedNode { tet: 0, node: 1, .. })));
         let mut m = unit_tet();
         m.rest[3] = [0.5, 0.5, 0.0];
-        assert!(matches!(
-            m.validate(),
-            Err(MeshError::Degenerate { tet: 0, .. })
-        ));
+        assert!(matches!(m.validate(), Err(MeshError::Degenerate { tet: 0, .. })));
         let mut m = unit_tet();
         m.tets[0] = [0, 2, 1, 3];
         let err = m.validate().unwrap_err();
@@ -302,9 +253,6 @@ mod tests {
         assert_eq!(m.validate(), Ok(()));
         let mut m = unit_tet();
         m.rest[2][1] = f64::NAN;
-        assert!(matches!(
-            m.validate(),
-            Err(MeshError::NonFiniteNode { node: 2, .. })
-        ));
+        assert!(matches!(m.validate(), Err(MeshError::NonFiniteNode { node: 2, .. })));
     }
 }

@@ -66,27 +66,14 @@ pub fn pcg(
     assert_eq!(b.len(), n);
     assert_eq!(x.len(), n);
     ws.resize(n);
-    let CgWorkspace {
-        r,
-        z,
-        p,
-        q,
-        partials,
-    } = ws;
+    let CgWorkspace { r, z, p, q, partials } = ws;
     let bnorm = dot_with(b, b, partials).sqrt();
     if bnorm == 0.0 {
         x.fill(0.0);
-        return CgStats {
-            converged: true,
-            ..Default::default()
-        };
+        return CgStats { converged: true, ..Default::default() };
     }
     if !bnorm.is_finite() {
-        return CgStats {
-            rel_residual: f64::NAN,
-            breakdown: true,
-            ..Default::default()
-        };
+        return CgStats { rel_residual: f64::NAN, breakdown: true, ..Default::default() };
     }
     a.apply(x, r);
     for (ri, bi) in r.iter_mut().zip(b) {
@@ -95,10 +82,7 @@ pub fn pcg(
     let mut rr = dot_with(r, r, partials);
     let initial = rr.sqrt() / bnorm;
     let target = settings.rel_tol * bnorm;
-    let mut stats = CgStats {
-        initial_rel_residual: initial,
-        ..Default::default()
-    };
+    let mut stats = CgStats { initial_rel_residual: initial, ..Default::default() };
     if !initial.is_finite() {
         stats.rel_residual = initial;
         stats.breakdown = true;
@@ -146,17 +130,7 @@ mod tests {
             for k in s..e {
                 let j = a.cols[k] as usize;
                 a.values[k] = if i == j {
-                    [
-                        deg + 1.0 + i as f64 * 0.01,
-                        0.3,
-                        0.0,
-                        0.3,
-                        deg + 1.0,
-                        0.1,
-                        0.0,
-                        0.1,
-                        deg + 2.0,
-                    ]
+                    [deg + 1.0 + i as f64 * 0.01, 0.3, 0.0, 0.3, deg + 1.0, 0.1, 0.0, 0.1, deg + 2.0]
                 } else {
                     [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
                 };
@@ -172,65 +146,25 @@ mod tests {
         let x_true: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
         let mut b = vec![0.0; n];
         a.spmv(&x_true, &mut b);
-        for kind in [
-            PreconditionerKind::None,
-            PreconditionerKind::Jacobi,
-            PreconditionerKind::BlockJacobi,
-        ] {
+        for kind in [PreconditionerKind::None, PreconditionerKind::Jacobi, PreconditionerKind::BlockJacobi] {
             let mut pre = BlockDiagonal::default();
             pre.update(kind, a.diagonal_blocks().into_iter(), None);
             let mut x = vec![0.0; n];
             let mut ws = CgWorkspace::default();
-            let st = pcg(
-                &a,
-                &pre,
-                &b,
-                &mut x,
-                CgSettings {
-                    rel_tol: 1e-10,
-                    max_iter: 500,
-                },
-                &mut ws,
-            );
+            let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-10, max_iter: 500 }, &mut ws);
             assert!(st.converged, "{kind:?} {st:?}");
             let mut r = vec![0.0; n];
             a.spmv(&x, &mut r);
-            let res: f64 = r
-                .iter()
-                .zip(&b)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-            assert!(
-                res <= 2e-10 * crate::solve::norm(&b),
-                "{kind:?} true residual {res}"
-            );
-            let err = x
-                .iter()
-                .zip(&x_true)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let res: f64 = r.iter().zip(&b).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+            assert!(res <= 2e-10 * crate::solve::norm(&b), "{kind:?} true residual {res}");
+            let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-7, "{kind:?} error {err}");
         }
         // A cap below what is needed is reported, not hidden.
         let mut pre = BlockDiagonal::default();
-        pre.update(
-            PreconditionerKind::None,
-            a.diagonal_blocks().into_iter(),
-            None,
-        );
+        pre.update(PreconditionerKind::None, a.diagonal_blocks().into_iter(), None);
         let mut x = vec![0.0; n];
-        let st = pcg(
-            &a,
-            &pre,
-            &b,
-            &mut x,
-            CgSettings {
-                rel_tol: 1e-12,
-                max_iter: 3,
-            },
-            &mut CgWorkspace::default(),
-        );
+        let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, &mut CgWorkspace::default());
         assert!(!st.converged && st.iterations == 3 && st.rel_residual > 1e-12);
     }
 }

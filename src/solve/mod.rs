@@ -44,19 +44,12 @@ impl LinearOperator for Projected<'_> {
     fn apply(&self, x: &[f64], y: &mut [f64]) {
         use rayon::prelude::*;
         let a = self.a;
-        y.par_chunks_mut(3)
-            .with_min_len(crate::sparse::PAR_MIN_LEN)
-            .enumerate()
-            .for_each(|(i, yi)| {
-                let out = a.row_times(i, x);
-                for k in 0..3 {
-                    yi[k] = if self.constrained[3 * i + k] {
-                        0.0
-                    } else {
-                        out[k]
-                    };
-                }
-            });
+        y.par_chunks_mut(3).with_min_len(crate::sparse::PAR_MIN_LEN).enumerate().for_each(|(i, yi)| {
+            let out = a.row_times(i, x);
+            for k in 0..3 {
+                yi[k] = if self.constrained[3 * i + k] { 0.0 } else { out[k] };
+            }
+        });
     }
 }
 
@@ -97,8 +90,7 @@ impl BlockDiagonal {
             // Constrained rows and columns become identity; Jacobi keeps only the diagonal.
             for r in 0..3 {
                 for c in 0..3 {
-                    let keep = !(fixed[r] || fixed[c])
-                        && (kind == PreconditionerKind::BlockJacobi || r == c);
+                    let keep = !(fixed[r] || fixed[c]) && (kind == PreconditionerKind::BlockJacobi || r == c);
                     if !keep {
                         b[3 * r + c] = if r == c && fixed[r] { 1.0 } else { 0.0 };
                     }
@@ -108,11 +100,7 @@ impl BlockDiagonal {
                 PreconditionerKind::None => I3,
                 PreconditionerKind::Jacobi => {
                     let d = |x: f64| {
-                        if x > 0.0 && x.is_finite() {
-                            1.0 / x
-                        } else {
-                            1.0
-                        }
+                        if x > 0.0 && x.is_finite() { 1.0 / x } else { 1.0 }
                     };
                     [d(b[0]), 0.0, 0.0, 0.0, d(b[4]), 0.0, 0.0, 0.0, d(b[8])]
                 }

@@ -31,10 +31,7 @@ impl BlockCsr {
     /// Position of block `(i, j)` in `values`, if stored.
     pub fn find(&self, i: usize, j: usize) -> Option<usize> {
         let (s, e) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
-        self.cols[s..e]
-            .binary_search(&(j as u32))
-            .ok()
-            .map(|k| s + k)
+        self.cols[s..e].binary_search(&(j as u32)).ok().map(|k| s + k)
     }
 
     /// Bytes the stored values and column indices occupy.
@@ -46,26 +43,20 @@ impl BlockCsr {
     pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
         debug_assert_eq!(x.len(), 3 * self.ncols);
         debug_assert_eq!(y.len(), 3 * self.nrows);
-        y.par_chunks_mut(3)
-            .with_min_len(PAR_MIN_LEN)
-            .enumerate()
-            .for_each(|(i, yi)| {
-                let out = self.row_times(i, x);
-                yi.copy_from_slice(&out);
-            });
+        y.par_chunks_mut(3).with_min_len(PAR_MIN_LEN).enumerate().for_each(|(i, yi)| {
+            let out = self.row_times(i, x);
+            yi.copy_from_slice(&out);
+        });
     }
 
     /// `y += A x`, rows in parallel.
     pub fn spmv_add(&self, x: &[f64], y: &mut [f64]) {
-        y.par_chunks_mut(3)
-            .with_min_len(PAR_MIN_LEN)
-            .enumerate()
-            .for_each(|(i, yi)| {
-                let out = self.row_times(i, x);
-                yi[0] += out[0];
-                yi[1] += out[1];
-                yi[2] += out[2];
-            });
+        y.par_chunks_mut(3).with_min_len(PAR_MIN_LEN).enumerate().for_each(|(i, yi)| {
+            let out = self.row_times(i, x);
+            yi[0] += out[0];
+            yi[1] += out[1];
+            yi[2] += out[2];
+        });
     }
 
     /// Block row `i` times `x`.
@@ -86,9 +77,7 @@ impl BlockCsr {
 
     /// The diagonal blocks (zero where a row stores none).
     pub fn diagonal_blocks(&self) -> Vec<Block> {
-        (0..self.nrows)
-            .map(|i| self.find(i, i).map_or([0.0; 9], |k| self.values[k]))
-            .collect()
+        (0..self.nrows).map(|i| self.find(i, i).map_or([0.0; 9], |k| self.values[k])).collect()
     }
 
     /// Dense copy (tests and small debugging only).

@@ -48,14 +48,7 @@ fn counting_sort(input: &[Entry], n: usize, key: impl Fn(&Entry) -> u32) -> Vec<
     for i in 0..n {
         start[i + 1] += start[i];
     }
-    let mut out = vec![
-        Entry {
-            row: 0,
-            col: 0,
-            src: 0
-        };
-        input.len()
-    ];
+    let mut out = vec![Entry { row: 0, col: 0, src: 0 }; input.len()];
     for e in input {
         let k = key(e) as usize;
         out[start[k] as usize] = *e;
@@ -75,16 +68,7 @@ fn to_csr(entries: &[Entry], nrows: usize, ncols: usize) -> (BlockCsr, Vec<u32>)
     }
     let cols = entries.iter().map(|e| e.col).collect();
     let src = entries.iter().map(|e| e.src).collect();
-    (
-        BlockCsr {
-            nrows,
-            ncols,
-            row_ptr,
-            cols,
-            values: vec![[0.0; 9]; entries.len()],
-        },
-        src,
-    )
+    (BlockCsr { nrows, ncols, row_ptr, cols, values: vec![[0.0; 9]; entries.len()] }, src)
 }
 
 impl Rearrangement {
@@ -113,58 +97,30 @@ impl Rearrangement {
         let mut coo = Vec::with_capacity(full.nnz());
         for i in 0..n {
             for k in full.row_ptr[i] as usize..full.row_ptr[i + 1] as usize {
-                coo.push(Entry {
-                    row: new_index[i],
-                    col: new_index[full.cols[k] as usize],
-                    src: k as u32,
-                });
+                coo.push(Entry { row: new_index[i], col: new_index[full.cols[k] as usize], src: k as u32 });
             }
         }
         // Stable sort by column, split at nf into A_f | A_d (d columns shifted by nf).
         let by_col = counting_sort(&coo, n, |e| e.col);
         let split = by_col.partition_point(|e| (e.col as usize) < nf);
         let (a_f, a_d) = by_col.split_at(split);
-        let a_d: Vec<Entry> = a_d
-            .iter()
-            .map(|e| Entry {
-                col: e.col - nf as u32,
-                ..*e
-            })
-            .collect();
+        let a_d: Vec<Entry> = a_d.iter().map(|e| Entry { col: e.col - nf as u32, ..*e }).collect();
         // Stable sort of each part by row, split at nf again.
         let parts = |part: &[Entry], ncols: usize| {
             let by_row = counting_sort(part, n, |e| e.row);
             let split = by_row.partition_point(|e| (e.row as usize) < nf);
             let (top, bottom) = by_row.split_at(split);
-            let bottom: Vec<Entry> = bottom
-                .iter()
-                .map(|e| Entry {
-                    row: e.row - nf as u32,
-                    ..*e
-                })
-                .collect();
+            let bottom: Vec<Entry> = bottom.iter().map(|e| Entry { row: e.row - nf as u32, ..*e }).collect();
             (to_csr(top, nf, ncols), to_csr(&bottom, n - nf, ncols))
         };
         let ((ff, s_ff), (df, s_df)) = parts(a_f, nf);
         let ((fd, s_fd), (dd, s_dd)) = parts(&a_d, n - nf);
-        Self {
-            num_free: nf,
-            new_index,
-            old_index,
-            ff,
-            fd,
-            df,
-            dd,
-            src: [s_ff, s_fd, s_df, s_dd],
-        }
+        Self { num_free: nf, new_index, old_index, ff, fd, df, dd, src: [s_ff, s_fd, s_df, s_dd] }
     }
 
     /// Copies the values of `full` into the four blocks.
     pub fn gather(&mut self, full: &BlockCsr) {
-        for (m, src) in [&mut self.ff, &mut self.fd, &mut self.df, &mut self.dd]
-            .into_iter()
-            .zip(&self.src)
-        {
+        for (m, src) in [&mut self.ff, &mut self.fd, &mut self.df, &mut self.dd].into_iter().zip(&self.src) {
             for (v, &s) in m.values.iter_mut().zip(src) {
                 *v = full.values[s as usize];
             }
@@ -196,16 +152,8 @@ mod tests {
         r.gather(&full);
         let nf = r.num_free;
         assert_eq!(nf, constrained.iter().filter(|c| !**c).count());
-        assert_eq!(
-            r.ff.nnz() + r.fd.nnz() + r.df.nnz() + r.dd.nnz(),
-            full.nnz()
-        );
-        for (blk, row_off, col_off) in [
-            (&r.ff, 0, 0),
-            (&r.fd, 0, nf),
-            (&r.df, nf, 0),
-            (&r.dd, nf, nf),
-        ] {
+        assert_eq!(r.ff.nnz() + r.fd.nnz() + r.df.nnz() + r.dd.nnz(), full.nnz());
+        for (blk, row_off, col_off) in [(&r.ff, 0, 0), (&r.fd, 0, nf), (&r.df, nf, 0), (&r.dd, nf, nf)] {
             for i in 0..blk.nrows {
                 let cols = &blk.cols[blk.row_ptr[i] as usize..blk.row_ptr[i + 1] as usize];
                 assert!(cols.windows(2).all(|w| w[0] < w[1]), "columns sorted");

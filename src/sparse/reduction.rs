@@ -46,10 +46,7 @@ impl ReductionLists {
                 counts[a as usize] += 4;
             }
         }
-        let mut rows: Vec<Vec<u32>> = counts
-            .iter()
-            .map(|&c| Vec::with_capacity(c as usize))
-            .collect();
+        let mut rows: Vec<Vec<u32>> = counts.iter().map(|&c| Vec::with_capacity(c as usize)).collect();
         for t in tets {
             for &a in t {
                 rows[a as usize].extend_from_slice(t);
@@ -67,13 +64,7 @@ impl ReductionLists {
         }
         drop(rows);
         let nnz = cols.len();
-        let pattern = BlockCsr {
-            nrows: num_nodes,
-            ncols: num_nodes,
-            row_ptr,
-            cols,
-            values: vec![[0.0; 9]; nnz],
-        };
+        let pattern = BlockCsr { nrows: num_nodes, ncols: num_nodes, row_ptr, cols, values: vec![[0.0; 9]; nnz] };
 
         // Upper blocks, their destinations and a map from full position to upper index.
         let mut pos_to_upper = vec![u32::MAX; nnz];
@@ -98,9 +89,7 @@ impl ReductionLists {
         for (e, t) in tets.iter().enumerate() {
             for &(a, b) in &crate::element::PAIRS {
                 let (a, b) = if t[a] <= t[b] { (a, b) } else { (b, a) };
-                let k = pattern
-                    .find(t[a] as usize, t[b] as usize)
-                    .expect("pair is in the pattern");
+                let k = pattern.find(t[a] as usize, t[b] as usize).expect("pair is in the pattern");
                 let u = pos_to_upper[k];
                 upper_count[u as usize + 1] += 1;
                 target.push((u, (16 * e + 4 * a + b) as u32));
@@ -135,18 +124,7 @@ impl ReductionLists {
                 fill[n as usize] += 1;
             }
         }
-        (
-            pattern,
-            ReductionLists {
-                upper_ptr,
-                upper_src,
-                upper_dst,
-                upper_row,
-                nnz,
-                node_ptr,
-                node_src,
-            },
-        )
+        (pattern, ReductionLists { upper_ptr, upper_src, upper_dst, upper_row, nnz, node_ptr, node_src })
     }
 
     /// Number of upper blocks (matrix reduction lists).
@@ -156,8 +134,7 @@ impl ReductionLists {
 
     /// Bytes of the matrix lists (what one assembly pass reads besides the element data).
     pub fn matrix_list_bytes(&self) -> usize {
-        4 * (self.upper_ptr.len() + self.upper_src.len() + self.upper_row.len())
-            + 8 * self.upper_dst.len()
+        4 * (self.upper_ptr.len() + self.upper_src.len() + self.upper_row.len()) + 8 * self.upper_dst.len()
     }
 
     /// Bytes of the node lists.
@@ -172,47 +149,36 @@ impl ReductionLists {
     where
         F: Fn(u32) -> Block + Sync,
     {
-        assert_eq!(
-            values.len(),
-            self.nnz,
-            "value array does not match the pattern"
-        );
+        assert_eq!(values.len(), self.nnz, "value array does not match the pattern");
         let out = DisjointWrites(values.as_mut_ptr());
-        (0..self.num_upper())
-            .into_par_iter()
-            .with_min_len(PAR_MIN_LEN)
-            .for_each(|u| {
-                let mut sum = [0.0; 9];
-                for &slot in
-                    &self.upper_src[self.upper_ptr[u] as usize..self.upper_ptr[u + 1] as usize]
-                {
-                    let b = eval(slot);
-                    for k in 0..9 {
-                        sum[k] += b[k];
-                    }
+        (0..self.num_upper()).into_par_iter().with_min_len(PAR_MIN_LEN).for_each(|u| {
+            let mut sum = [0.0; 9];
+            for &slot in &self.upper_src[self.upper_ptr[u] as usize..self.upper_ptr[u + 1] as usize] {
+                let b = eval(slot);
+                for k in 0..9 {
+                    sum[k] += b[k];
                 }
-                let [up, mirror] = self.upper_dst[u];
-                if up == mirror {
-                    if let Some(d) = diag {
-                        let m = d[self.upper_row[u] as usize];
-                        sum[0] += m;
-                        sum[4] += m;
-                        sum[8] += m;
-                    }
-                    // SAFETY: every full position appears once among all upper blocks' destinations
-                    // (the upper position of its own block or the mirror of exactly one other).
-                    unsafe { out.write(up as usize, sum) };
-                } else {
-                    let t = [
-                        sum[0], sum[3], sum[6], sum[1], sum[4], sum[7], sum[2], sum[5], sum[8],
-                    ];
-                    // SAFETY: as above.
-                    unsafe {
-                        out.write(up as usize, sum);
-                        out.write(mirror as usize, t);
-                    }
+            }
+            let [up, mirror] = self.upper_dst[u];
+            if up == mirror {
+                if let Some(d) = diag {
+                    let m = d[self.upper_row[u] as usize];
+                    sum[0] += m;
+                    sum[4] += m;
+                    sum[8] += m;
                 }
-            });
+                // SAFETY: every full position appears once among all upper blocks' destinations
+                // (the upper position of its own block or the mirror of exactly one other).
+                unsafe { out.write(up as usize, sum) };
+            } else {
+                let t = [sum[0], sum[3], sum[6], sum[1], sum[4], sum[7], sum[2], sum[5], sum[8]];
+                // SAFETY: as above.
+                unsafe {
+                    out.write(up as usize, sum);
+                    out.write(mirror as usize, t);
+                }
+            }
+        });
     }
 
     /// Fills a nodal vector (3 entries per node): `out_i = finish(i, sum_s eval(s))` over the
@@ -222,21 +188,16 @@ impl ReductionLists {
         F: Fn(u32) -> [f64; 3] + Sync,
         G: Fn(usize, [f64; 3]) -> [f64; 3] + Sync,
     {
-        out.par_chunks_mut(3)
-            .with_min_len(PAR_MIN_LEN)
-            .enumerate()
-            .for_each(|(i, oi)| {
-                let mut sum = [0.0; 3];
-                for &slot in
-                    &self.node_src[self.node_ptr[i] as usize..self.node_ptr[i + 1] as usize]
-                {
-                    let f = eval(slot);
-                    sum[0] += f[0];
-                    sum[1] += f[1];
-                    sum[2] += f[2];
-                }
-                oi.copy_from_slice(&finish(i, sum));
-            });
+        out.par_chunks_mut(3).with_min_len(PAR_MIN_LEN).enumerate().for_each(|(i, oi)| {
+            let mut sum = [0.0; 3];
+            for &slot in &self.node_src[self.node_ptr[i] as usize..self.node_ptr[i + 1] as usize] {
+                let f = eval(slot);
+                sum[0] += f[0];
+                sum[1] += f[1];
+                sum[2] += f[2];
+            }
+            oi.copy_from_slice(&finish(i, sum));
+        });
     }
 }
 

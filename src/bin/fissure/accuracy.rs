@@ -26,27 +26,13 @@ pub struct AccuracyArgs {
     #[arg(long, default_value_t = 50)]
     pub steps: usize,
     /// CG tolerances to try.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "1e-2,1e-3,1e-4,1e-5,1e-6,1e-7,1e-8,1e-9,1e-10"
-    )]
+    #[arg(long, value_delimiter = ',', default_value = "1e-2,1e-3,1e-4,1e-5,1e-6,1e-7,1e-8,1e-9,1e-10")]
     pub tols: Vec<f64>,
     /// Preconditioners to try.
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "none,jacobi,block-jacobi"
-    )]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,jacobi,block-jacobi")]
     pub preconditioners: Vec<PreconditionerKind>,
     /// Boundary paths to try.
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "projected,rearranged"
-    )]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
     pub paths: Vec<BoundaryPath>,
     /// CG iteration cap.
     #[arg(long, default_value_t = 2000)]
@@ -81,22 +67,12 @@ struct Trajectory {
 fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize) -> Result<Trajectory> {
     let mut sim = problem.build(settings)?;
     let mut state = sim.rest_state();
-    let mut t = Trajectory {
-        x: Vec::new(),
-        force: Vec::new(),
-        step_ms: Vec::new(),
-        iterations: Vec::new(),
-        unconverged: 0,
-    };
+    let mut t =
+        Trajectory { x: Vec::new(), force: Vec::new(), step_ms: Vec::new(), iterations: Vec::new(), unconverged: 0 };
     for _ in 0..steps {
         let r = sim.step(&mut state)?;
         t.x.push(state.x.clone());
-        t.force.push(
-            r.reactions
-                .iter()
-                .find(|g| g.name == "top")
-                .map_or(0.0, |g| g.force_n[2]),
-        );
+        t.force.push(r.reactions.iter().find(|g| g.name == "top").map_or(0.0, |g| g.force_n[2]));
         t.step_ms.push(r.phases.total_ms);
         t.iterations.push(r.cg.iterations);
         t.unconverged += usize::from(!r.cg.converged);
@@ -108,27 +84,17 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
     if args.nodes.len() != 3 {
         anyhow::bail!("--nodes {:?}: expected three counts NX,NY,NZ", args.nodes);
     }
-    let problem = CubeProblem {
-        nodes: [args.nodes[0], args.nodes[1], args.nodes[2]],
-        ..CubeProblem::default()
-    };
+    let problem = CubeProblem { nodes: [args.nodes[0], args.nodes[1], args.nodes[2]], ..CubeProblem::default() };
     let base = StepSettings::default();
     let reference_settings = StepSettings {
-        cg: CgSettings {
-            rel_tol: 1e-12,
-            max_iter: 20_000,
-        },
+        cg: CgSettings { rel_tol: 1e-12, max_iter: 20_000 },
         preconditioner: PreconditionerKind::BlockJacobi,
         boundary: BoundaryPath::Projected,
         ..base
     };
     let reference = simulate(&problem, reference_settings, args.steps).context("reference run")?;
-    let rest: Vec<f64> = fissure::mesh::generate::box_grid(problem.nodes, [problem.side_m; 3])
-        .rest
-        .iter()
-        .flatten()
-        .copied()
-        .collect();
+    let rest: Vec<f64> =
+        fissure::mesh::generate::box_grid(problem.nodes, [problem.side_m; 3]).rest.iter().flatten().copied().collect();
     if !args.json {
         println!(
             "fissure accuracy: {}x{}x{} nodes ({} nodes), 48 mm cube, top pushed 5 mm/s, dt 20 ms, {} steps; reference: CG tol 1e-12, {} unconverged steps",
@@ -141,16 +107,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         );
         println!(
             "{:>7} {:>5} {:>12} {:>10} | {:>8} {:>7} | {:>10} {:>10} {:>10} | {:>6}",
-            "tol",
-            "warm",
-            "precond",
-            "path",
-            "ms/step",
-            "iters",
-            "max du",
-            "final du",
-            "max dF",
-            "unconv"
+            "tol", "warm", "precond", "path", "ms/step", "iters", "max du", "final du", "max dF", "unconv"
         );
     }
     let mut rows = Vec::new();
@@ -159,10 +116,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             for warm in [true, false] {
                 for &tol in &args.tols {
                     let settings = StepSettings {
-                        cg: CgSettings {
-                            rel_tol: tol,
-                            max_iter: args.max_iter,
-                        },
+                        cg: CgSettings { rel_tol: tol, max_iter: args.max_iter },
                         preconditioner: pre,
                         warm_start: warm,
                         boundary: path,
@@ -177,12 +131,8 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                         let mut err: f64 = 0.0;
                         let mut scale: f64 = 0.0;
                         for i in 0..rest.len() / 3 {
-                            let d2 = (0..3)
-                                .map(|k| (x[3 * i + k] - xr[3 * i + k]).powi(2))
-                                .sum::<f64>();
-                            let u2 = (0..3)
-                                .map(|k| (xr[3 * i + k] - rest[3 * i + k]).powi(2))
-                                .sum::<f64>();
+                            let d2 = (0..3).map(|k| (x[3 * i + k] - xr[3 * i + k]).powi(2)).sum::<f64>();
+                            let u2 = (0..3).map(|k| (xr[3 * i + k] - rest[3 * i + k]).powi(2)).sum::<f64>();
                             err = err.max(d2);
                             scale = scale.max(u2);
                         }
@@ -190,8 +140,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                         max_du = max_du.max(du);
                         final_du = du;
                         let fr = reference.force[s];
-                        max_df =
-                            max_df.max((t.force[s] - fr).abs() / fr.abs().max(f64::MIN_POSITIVE));
+                        max_df = max_df.max((t.force[s] - fr).abs() / fr.abs().max(f64::MIN_POSITIVE));
                     }
                     let row = Row {
                         tol,
@@ -199,8 +148,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                         preconditioner: pre,
                         path,
                         median_step_ms: median(&t.step_ms),
-                        mean_iterations: t.iterations.iter().sum::<usize>() as f64
-                            / t.iterations.len() as f64,
+                        mean_iterations: t.iterations.iter().sum::<usize>() as f64 / t.iterations.len() as f64,
                         max_displacement_error: max_du,
                         final_displacement_error: final_du,
                         max_force_error: max_df,

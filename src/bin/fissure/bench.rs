@@ -63,12 +63,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,0")]
     pub threads: Vec<usize>,
     /// Boundary paths to run.
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "projected,rearranged"
-    )]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
     pub paths: Vec<BoundaryPath>,
     /// Print JSON instead of tables.
     #[arg(long)]
@@ -126,11 +121,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         bail!("--steps {}: medians need at least 20 steps", args.steps);
     }
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let threads: Vec<usize> = args
-        .threads
-        .iter()
-        .map(|&t| if t == 0 { all } else { t })
-        .collect();
+    let threads: Vec<usize> = args.threads.iter().map(|&t| if t == 0 { all } else { t }).collect();
     let mut bandwidth = Vec::new();
     for &t in &threads {
         if !bandwidth.iter().any(|(u, _)| *u == t) {
@@ -161,10 +152,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if !args.json {
         println!("fissure bench: {settings_line}");
         for (t, bw) in &bandwidth {
-            println!(
-                "memory bandwidth (triad, {t} threads): {:.1} GB/s",
-                bw / 1e9
-            );
+            println!("memory bandwidth (triad, {t} threads): {:.1} GB/s", bw / 1e9);
         }
         println!(
             "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>5} | {:>5} {:>5} {:>5} | {:>6}",
@@ -190,10 +178,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut runs = Vec::new();
     for &nodes in &sizes {
         for &t in &threads {
-            let bw = bandwidth
-                .iter()
-                .find(|(u, _)| *u == t)
-                .map_or(1e10, |x| x.1);
+            let bw = bandwidth.iter().find(|(u, _)| *u == t).map_or(1e10, |x| x.1);
             for &path in &args.paths {
                 let r = run_one(&args, nodes, t, path, bw)
                     .with_context(|| format!("cube {nodes:?}, {t} threads, {path:?}"))?;
@@ -258,13 +243,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn run_one(
-    args: &BenchArgs,
-    nodes: [usize; 3],
-    threads: usize,
-    path: BoundaryPath,
-    bw: f64,
-) -> Result<RunResult> {
+fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPath, bw: f64) -> Result<RunResult> {
     let problem = CubeProblem {
         nodes,
         side_m: args.side_mm * 1e-3,
@@ -281,18 +260,13 @@ fn run_one(
         rayleigh_mass: args.alpha,
         rayleigh_stiffness: args.beta,
         gravity_m_per_s2: None,
-        cg: CgSettings {
-            rel_tol: args.tol,
-            max_iter: args.max_iter,
-        },
+        cg: CgSettings { rel_tol: args.tol, max_iter: args.max_iter },
         preconditioner: args.preconditioner,
         warm_start: !args.cold,
         boundary: path,
         rearrange_every_step: true,
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
         let mut sim = problem.build(settings)?;
         let probes = problem.probes(&sim.model);
@@ -338,16 +312,8 @@ fn run_one(
             medians,
             bandwidth_multiple,
             unconverged_steps: reports.iter().filter(|r| !r.cg.converged).count(),
-            max_inverted: reports
-                .iter()
-                .map(|r| r.inverted_elements)
-                .max()
-                .unwrap_or(0),
-            top_force_n: last
-                .reactions
-                .iter()
-                .find(|g| g.name == "top")
-                .map_or([0.0; 3], |g| g.force_n),
+            max_inverted: reports.iter().map(|r| r.inverted_elements).max().unwrap_or(0),
+            top_force_n: last.reactions.iter().find(|g| g.name == "top").map_or([0.0; 3], |g| g.force_n),
             centre_displacement_mm: disp(probes.centre),
             lateral_displacement_mm: disp(probes.lateral),
         })

@@ -11,11 +11,7 @@ use clap::{Parser, Subcommand};
 use fissure::scenes;
 
 #[derive(Parser)]
-#[command(
-    name = "fissure",
-    version,
-    about = "Corotational FEM for neurosurgery training cases"
-)]
+#[command(name = "fissure", version, about = "Corotational FEM for neurosurgery training cases")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -66,11 +62,7 @@ fn demo(steps: usize) -> Result<()> {
         let r = sim.step(&mut state).context("demo step")?;
         times.push(r.phases.total_ms);
         unconverged += usize::from(!r.cg.converged);
-        let fz = r
-            .reactions
-            .iter()
-            .find(|g| g.name == "plate")
-            .map_or(0.0, |g| g.force_n[2]);
+        let fz = r.reactions.iter().find(|g| g.name == "plate").map_or(0.0, |g| g.force_n[2]);
         println!(
             "{:>5} {:>8.3} {:>8.2} {:>5} {:>10.2e} {:>9} {:>11.4e} {:>9.3} {:>5}",
             r.step,
@@ -92,14 +84,8 @@ fn demo(steps: usize) -> Result<()> {
         stats::median(&times),
         times.iter().copied().fold(0.0, f64::max),
         unconverged,
-        last.reactions
-            .iter()
-            .find(|g| g.name == "plate")
-            .map(|g| g.force_n),
-        last.reactions
-            .iter()
-            .find(|g| g.name == "base")
-            .map(|g| g.force_n),
+        last.reactions.iter().find(|g| g.name == "plate").map(|g| g.force_n),
+        last.reactions.iter().find(|g| g.name == "base").map(|g| g.force_n),
     );
     Ok(())
 }

@@ -8,11 +8,7 @@ pub fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     let n = s.len();
-    if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    }
+    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
 }
 
 /// Memory bandwidth by a STREAM-like triad `a = b + s c` over arrays much larger than the
@@ -20,10 +16,7 @@ pub fn median(v: &[f64]) -> f64 {
 pub fn triad_bandwidth(threads: usize, reps: usize) -> f64 {
     use rayon::prelude::*;
     let n = 4 << 20;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("thread pool");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
     pool.install(|| {
         let mut a = vec![0.0f64; n];
         let b = vec![1.0f64; n];
@@ -34,10 +27,7 @@ pub fn triad_bandwidth(threads: usize, reps: usize) -> f64 {
             let s = 0.5 + r as f64;
             let t = std::time::Instant::now();
             a.par_chunks_mut(chunk.max(4096))
-                .zip(
-                    b.par_chunks(chunk.max(4096))
-                        .zip(c.par_chunks(chunk.max(4096))),
-                )
+                .zip(b.par_chunks(chunk.max(4096)).zip(c.par_chunks(chunk.max(4096))))
                 .for_each(|(a, (b, c))| {
                     for i in 0..a.len() {
                         a[i] = b[i] + s * c[i];

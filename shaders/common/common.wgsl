@@ -1,0 +1,51 @@
+// Shared declarations for every Fissure compute kernel. Prepended to each kernel's source.
+
+// Scene and step constants; mirrored by `GpuParams` in src/backend/gpu/mod.rs (size and
+// offsets checked by a test).
+struct Params {
+    n_nodes: u32,
+    n_elems: u32,
+    n_upper: u32,
+    n_fixed: u32,
+    // A = c_k K + c_m M
+    c_k: f32,
+    c_m: f32,
+    dt: f32,
+    use_gravity: u32,
+    gravity_x: f32,
+    gravity_y: f32,
+    gravity_z: f32,
+    n_partials: u32,
+    max_iter: u32,
+    // (rel_tol |b|)^2 is computed on the GPU from this relative tolerance.
+    rel_tol: f32,
+    n_dofs: u32,
+    // 0 none, 1 Jacobi, 2 block-Jacobi
+    precond_kind: u32,
+    // 1: start CG from the last velocity
+    warm_start: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Scalars of the PCG loop, kept on the GPU between iterations.
+struct CgScalars {
+    rz: f32,
+    pq: f32,
+    alpha: f32,
+    beta: f32,
+    rr: f32,
+    bnorm2: f32,
+    rr0: f32,
+    done: u32,
+    iterations: u32,
+    breakdown: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Global invocation index for 1-D work dispatched as a 2-D grid of 64-wide workgroups.
+fn flat_index(id: vec3<u32>, nwg: vec3<u32>, wg_size: u32) -> u32 {
+    return id.x + id.y * nwg.x * wg_size;
+}

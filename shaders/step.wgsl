@@ -1,0 +1,70 @@
+// Boundary conditions and the update of the implicit step (METHOD 3-4).
+//   init_solve: vd = 0 on free DOFs; sol = warm ? v : 0 on free DOFs, 0 on constrained ones.
+//   prescribe:  vd_d = (target_d - (X_d + u_d)) / dt for each constrained DOF.
+//   finish:     v = sol (free) or vd (constrained); u += dt v.
+//   reactions:  force the tissue exerts on each constrained DOF, (b - A v)_d / dt.
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> dof_mask: array<u32>;
+@group(0) @binding(2) var<storage, read_write> vel: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sol: array<f32>;
+@group(0) @binding(4) var<storage, read_write> vd: array<f32>;
+@group(0) @binding(5) var<storage, read> fixed_dofs: array<u32>;
+@group(0) @binding(6) var<storage, read> targets: array<f32>;
+@group(0) @binding(7) var<storage, read> rest: array<f32>;
+@group(0) @binding(8) var<storage, read_write> disp: array<f32>;
+@group(0) @binding(9) var<storage, read> row_ptr: array<u32>;
+@group(0) @binding(10) var<storage, read> cols: array<u32>;
+@group(0) @binding(11) var<storage, read> values: array<f32>;
+@group(0) @binding(12) var<storage, read> rhs: array<f32>;
+@group(0) @binding(13) var<storage, read_write> react: array<f32>;
+
+@compute @workgroup_size(64)
+fn init_solve(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let d = flat_index(id, nwg, 64u);
+    if (d >= params.n_dofs) {
+        return;
+    }
+    vd[d] = 0.0;
+    let free = dof_mask[d] == 0u;
+    sol[d] = select(0.0, vel[d], free && params.warm_start != 0u);
+}
+
+@compute @workgroup_size(64)
+fn prescribe(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let k = flat_index(id, nwg, 64u);
+    if (k >= params.n_fixed) {
+        return;
+    }
+    let d = fixed_dofs[k];
+    vd[d] = (targets[k] - (rest[d] + disp[d])) / params.dt;
+}
+
+@compute @workgroup_size(64)
+fn finish(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let d = flat_index(id, nwg, 64u);
+    if (d >= params.n_dofs) {
+        return;
+    }
+    let v = select(sol[d], vd[d], dof_mask[d] != 0u);
+    vel[d] = v;
+    disp[d] += params.dt * v;
+}
+
+@compute @workgroup_size(64)
+fn reactions(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let k = flat_index(id, nwg, 64u);
+    if (k >= params.n_fixed) {
+        return;
+    }
+    let d = fixed_dofs[k];
+    let i = d / 3u;
+    let c = d % 3u;
+    var acc = 0.0;
+    for (var p = row_ptr[i]; p < row_ptr[i + 1u]; p++) {
+        let j = cols[p];
+        let o = 9u * p + 3u * c;
+        acc += values[o] * vel[3u * j] + values[o + 1u] * vel[3u * j + 1u] + values[o + 2u] * vel[3u * j + 2u];
+    }
+    react[k] = (rhs[d] - acc) / params.dt;
+}

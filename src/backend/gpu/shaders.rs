@@ -1,0 +1,21 @@
+//! The WGSL sources, embedded at build time. Each kernel file is compiled with
+//! `shaders/common/common.wgsl` prepended (WGSL has no include).
+
+/// Shared declarations (`Params`, `CgScalars`, helpers).
+pub const COMMON: &str = include_str!("../../../shaders/common/common.wgsl");
+
+/// Kernel files: (name, source without the common prefix).
+pub const KERNELS: [(&str, &str); 5] = [
+    ("element", include_str!("../../../shaders/element.wgsl")),
+    ("assemble", include_str!("../../../shaders/assemble.wgsl")),
+    ("rhs", include_str!("../../../shaders/rhs.wgsl")),
+    ("cg", include_str!("../../../shaders/cg.wgsl")),
+    ("step", include_str!("../../../shaders/step.wgsl")),
+];
+
+/// The full source of kernel file `name` (common prefix included).
+pub fn source(name: &str) -> String {
+    let body =
+        KERNELS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s).unwrap_or_else(|| panic!("no shader named {name}"));
+    format!("{COMMON}\n{body}")
+}

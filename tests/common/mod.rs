@@ -1,0 +1,78 @@
+//! Helpers shared by the integration tests: materials, box scenes, small vector utilities.
+
+#![allow(dead_code)]
+
+use fissure::mesh::TetMesh;
+use fissure::solve::{CgSettings, PreconditionerKind};
+use fissure::{BoundaryPath, ConstraintGroup, Material, Model, Motion, Simulator, StepSettings};
+
+/// An isotropic material with density 1000 kg/m^3 and no fracture.
+pub fn material(young_modulus_pa: f64, poisson_ratio: f64) -> Material {
+    Material { young_modulus_pa, poisson_ratio, density_kg_per_m3: 1000.0, fracture_threshold_pa: None }
+}
+
+/// Step settings with the given time step, CG tolerance and cap; defaults otherwise.
+pub fn settings(dt_s: f64, rel_tol: f64, max_iter: usize) -> StepSettings {
+    StepSettings { dt_s, cg: CgSettings { rel_tol, max_iter }, ..StepSettings::default() }
+}
+
+/// Same as [`settings`] with an explicit preconditioner and boundary path.
+pub fn settings_with(
+    dt_s: f64,
+    rel_tol: f64,
+    max_iter: usize,
+    preconditioner: PreconditionerKind,
+    boundary: BoundaryPath,
+) -> StepSettings {
+    StepSettings { preconditioner, boundary, ..settings(dt_s, rel_tol, max_iter) }
+}
+
+/// Nodes of `mesh` on the plane `X[axis] = value` (tolerance relative to the mesh size).
+pub fn plane(mesh: &TetMesh, axis: usize, value: f64) -> Vec<u32> {
+    let (lo, hi) = mesh.bounds();
+    let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    mesh.nodes_on_plane(axis, value, 1e-9 * size)
+}
+
+/// A box `[0, size]` meshed with `nodes` grid nodes, base `z = 0` fixed and the top face
+/// `z = size[2]` (group "top") moved by `top_motion` (all axes prescribed).
+pub fn pushed_box(
+    nodes: [usize; 3],
+    size_m: [f64; 3],
+    mat: Material,
+    top_motion: Motion,
+    settings: StepSettings,
+) -> Simulator {
+    let mesh = fissure::mesh::generate::box_grid(nodes, size_m);
+    let model = Model::new(mesh, vec![mat]).expect("valid model");
+    let base = plane(&model.mesh, 2, 0.0);
+    let top = plane(&model.mesh, 2, size_m[2]);
+    let groups = vec![ConstraintGroup::new("base", base, Motion::Fixed), ConstraintGroup::new("top", top, top_motion)];
+    Simulator::new(model, groups, settings).expect("valid groups")
+}
+
+/// The reaction force of the named group in a report.
+pub fn reaction(report: &fissure::StepReport, name: &str) -> [f64; 3] {
+    report.reactions.iter().find(|g| g.name == name).unwrap_or_else(|| panic!("no reaction for group {name}")).force_n
+}
+
+/// Largest absolute entry.
+pub fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// Largest absolute difference.
+pub fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+/// Euclidean norm of a 3-vector.
+pub fn norm3(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Node `i`'s 3-vector of a flat array.
+pub fn node3(v: &[f64], i: usize) -> [f64; 3] {
+    [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
+}
