@@ -352,6 +352,11 @@ impl Simulator {
         );
     }
 
+    /// The per-element records of the last element phase (rotated gradients, rotated stress).
+    pub fn element_states(&self) -> &[ElementState] {
+        &self.ws.elems
+    }
+
     /// The corotated elastic force at positions `x` (flat), newtons.
     pub fn elastic_forces(&mut self, x: &[f64]) -> Vec<f64> {
         self.element_pass(x);
@@ -575,7 +580,6 @@ impl Simulator {
             report.phases.total_ms = ms(t_start);
             return Err(StepError::NonFinite(Box::new(report)));
         }
-        report.reactions = self.reactions(&state.x, dt);
         state.v.copy_from_slice(&self.ws.sol);
         let rest = &self.model.mesh.rest;
         let mut max_u: f64 = 0.0;
@@ -588,6 +592,8 @@ impl Simulator {
             max_u = max_u.max(u2);
         }
         report.max_displacement_m = max_u.sqrt();
+        // Torque arms: the constrained nodes where the step put them.
+        report.reactions = self.reactions(&state.x, dt);
         state.time_s += dt;
         state.step += 1;
         report.phases.rest_ms = ms(t);

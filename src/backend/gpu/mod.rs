@@ -651,20 +651,35 @@ impl GpuSimulator {
     /// Copies `len` bytes of each (buffer, offset) source into the read-back buffer, maps it and
     /// returns the bytes.
     fn read(&self, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<u8>, GpuError> {
+        let total: u64 = sources.iter().map(|(_, len)| len.next_multiple_of(4)).sum();
+        // The step's read-backs fit the buffer made for them; the diagnostic downloads
+        // (positions, element data, matrix) get a staging buffer of their own.
+        let staging;
+        let target = if total <= self.bufs.readback.size() {
+            &self.bufs.readback
+        } else {
+            staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("staging"),
+                size: total.next_multiple_of(16),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            &staging
+        };
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         let mut offset = 0;
         for (buf, len) in sources {
             if *len > 0 {
-                enc.copy_buffer_to_buffer(buf, 0, &self.bufs.readback, offset, *len);
+                enc.copy_buffer_to_buffer(buf, 0, target, offset, *len);
             }
             offset += len.next_multiple_of(4);
         }
         self.ctx.queue.submit([enc.finish()]);
-        let slice = self.bufs.readback.slice(..offset.max(4));
+        let slice = target.slice(..offset.max(4));
         slice.map_async(wgpu::MapMode::Read, |_| {});
         self.wait()?;
         let data = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?.to_vec();
-        self.bufs.readback.unmap();
+        target.unmap();
         Ok(data)
     }
 
@@ -832,8 +847,9 @@ impl GpuSimulator {
         Ok(report)
     }
 
-    /// Position used as the torque arm of constrained DOF `d` of `node`: the targets of the
-    /// node's constrained axes, the rest position on the others.
+    /// Position used as the torque arm of constrained DOF `d` of `node`: where the step put it
+    /// (its targets on the constrained axes; the rest position on unconstrained axes of a
+    /// partially constrained node, an approximation the CPU path does not make).
     fn targets_position(&self, node: usize, _d: u32) -> [f64; 3] {
         let mut x = self.model.mesh.rest[node];
         for (k, xk) in x.iter_mut().enumerate() {

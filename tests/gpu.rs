@@ -1,0 +1,182 @@
+//! The GPU backend against the CPU f64 reference, on whatever adapter wgpu finds (lavapipe in
+//! CI, where `.ci/run` installs `mesa-vulkan-drivers`). Without an adapter these tests print
+//! why they skip, except under CI (`CI` set), where a missing adapter is a failure.
+#![cfg(feature = "gpu")]
+
+use fissure::backend::gpu::{GpuContext, GpuSimulator};
+use fissure::mesh::generate::{SplitMix64, box_grid};
+use fissure::scenes::CubeProblem;
+use fissure::solve::{CgSettings, PreconditionerKind};
+use fissure::step::{BoundaryPath, Simulator, StepSettings};
+use fissure::{ConstraintGroup, Material, Model, Motion};
+
+fn context() -> Option<GpuContext> {
+    match GpuContext::new() {
+        Ok(c) => {
+            println!("GPU adapter: {}", c.describe());
+            Some(c)
+        }
+        Err(e) if std::env::var_os("CI").is_none() => {
+            println!("skipping GPU test: {e}");
+            None
+        }
+        Err(e) => panic!("CI must have a GPU adapter (lavapipe): {e}"),
+    }
+}
+
+fn small_cube(settings: StepSettings) -> Simulator {
+    CubeProblem { nodes: [6, 6, 7], ..CubeProblem::default() }.build(settings).expect("scene")
+}
+
+fn gpu_twin(ctx: GpuContext, cpu: &Simulator) -> GpuSimulator {
+    GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings).expect("gpu scene")
+}
+
+/// A deformed state with large rotations, stretches and a few inverted elements.
+fn deformed(model: &Model, seed: u64, invert: bool) -> Vec<f64> {
+    let mut rng = SplitMix64(seed);
+    let mut x = model.rest_flat();
+    for (i, v) in x.iter_mut().enumerate() {
+        let p = model.mesh.rest[i / 3];
+        // A smooth bend plus noise.
+        *v += 0.004 * (40.0 * p[(i + 1) % 3]).sin() + 0.0005 * (rng.next_f64() - 0.5);
+    }
+    if invert {
+        // Push two interior nodes through their neighbours.
+        for n in [model.mesh.nearest_node([0.024, 0.024, 0.024]), model.mesh.nearest_node([0.016, 0.032, 0.016])] {
+            x[3 * n as usize + 2] += 0.02;
+        }
+    }
+    x
+}
+
+#[test]
+fn element_kernel_matches_cpu_including_inverted_elements() {
+    let Some(ctx) = context() else { return };
+    let mut cpu = small_cube(StepSettings::default());
+    let mut gpu = gpu_twin(ctx, &cpu);
+    for (seed, invert) in [(1, false), (2, true)] {
+        let x = deformed(&cpu.model, seed, invert);
+        cpu.elastic_forces(&x);
+        let inverted = (0..cpu.model.num_tets())
+            .filter(|&e| {
+                let nodes =
+                    cpu.model.mesh.tets[e].map(|n| [x[3 * n as usize], x[3 * n as usize + 1], x[3 * n as usize + 2]]);
+                fissure::mesh::signed_volume(nodes[0], nodes[1], nodes[2], nodes[3]) <= 0.0
+            })
+            .count();
+        gpu.set_state(&x, &vec![0.0; x.len()], 0.0);
+        let g = gpu.element_data().expect("element data");
+        let (mut h_scale, mut s_scale, mut h_err, mut s_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for (e, c) in cpu.element_states().iter().enumerate() {
+            let ge = &g[20 * e..20 * e + 20];
+            for a in 0..4 {
+                for k in 0..3 {
+                    h_scale = h_scale.max(c.h[a][k].abs());
+                    h_err = h_err.max((c.h[a][k] - ge[3 * a + k] as f64).abs());
+                }
+            }
+            for k in 0..6 {
+                s_scale = s_scale.max(c.s[k].abs());
+                s_err = s_err.max((c.s[k] - ge[12 + k] as f64).abs());
+            }
+        }
+        println!(
+            "seed {seed}: {inverted} inverted elements; rotated gradients max error {:.2e} (relative), rotated stress {:.2e} (relative)",
+            h_err / h_scale,
+            s_err / s_scale
+        );
+        assert!(!invert || inverted > 0, "the inverted case must contain inverted elements");
+        assert!(h_err <= 1e-5 * h_scale, "h: {h_err} vs scale {h_scale}");
+        assert!(s_err <= 1e-4 * s_scale, "stress: {s_err} vs scale {s_scale}");
+    }
+}
+
+#[test]
+fn assembled_matrix_and_dynamic_steps_match_cpu() {
+    let Some(ctx) = context() else { return };
+    let settings = StepSettings { cg: CgSettings { rel_tol: 1e-6, max_iter: 500 }, ..StepSettings::default() };
+    let mut cpu = small_cube(settings);
+    let mut gpu = gpu_twin(ctx, &cpu);
+    let mut state = cpu.rest_state();
+    let mut worst_x = 0.0f64;
+    let mut worst_f = 0.0f64;
+    for step in 0..20 {
+        let rc = cpu.step(&mut state).expect("cpu step");
+        let rg = gpu.step().expect("gpu step");
+        if step == 0 {
+            let a = cpu.matrix();
+            let ga = gpu.matrix_values().expect("matrix");
+            let scale = a.values.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+            let err = a.values.iter().flatten().zip(&ga).fold(0.0f64, |m, (c, g)| m.max((c - *g as f64).abs()));
+            println!("assembled A: max error {:.2e} relative to max |A|", err / scale);
+            assert!(err <= 1e-5 * scale);
+        }
+        let xg = gpu.positions().expect("positions");
+        let umax = rc.max_displacement_m;
+        let dx = state.x.iter().zip(&xg).fold(0.0f64, |m, (c, g)| m.max((c - g).abs()));
+        let fc = rc.reactions[1].force_n[2];
+        let fg = rg.reactions[1].force_n[2];
+        worst_x = worst_x.max(dx / umax);
+        worst_f = worst_f.max((fc - fg).abs() / fc.abs());
+        println!(
+            "step {:>2}: CPU {:>3} it (res {:.1e}), GPU {:>3} it (res {:.1e}); positions {:.2e} of max displacement; top force CPU {:+.6e} GPU {:+.6e} N",
+            step + 1,
+            rc.cg.iterations,
+            rc.cg.rel_residual,
+            rg.cg.iterations,
+            rg.cg.rel_residual,
+            dx / umax,
+            fc,
+            fg
+        );
+        assert!(rg.cg.converged, "GPU step {} did not converge: {:?}", step + 1, rg.cg);
+        assert_eq!(rg.constrained_dofs, rc.constrained_dofs);
+        assert!((rg.max_displacement_m - umax).abs() <= 1e-3 * umax);
+    }
+    println!(
+        "worst over 20 steps: positions {worst_x:.2e} of the displacement scale, top force {worst_f:.2e} relative"
+    );
+    assert!(worst_x <= 1e-4, "positions differ by {worst_x} of the displacement scale");
+    assert!(worst_f <= 2e-3, "top force differs by {worst_f}");
+}
+
+#[test]
+fn gpu_scene_with_gravity_jacobi_and_a_rotating_group_matches_cpu() {
+    let Some(ctx) = context() else { return };
+    let mesh = box_grid([5, 5, 8], [0.02, 0.02, 0.04]);
+    let model = Model::new(mesh, vec![Material::SOFT_TISSUE]).expect("model");
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let top = model.mesh.nodes_on_plane(2, 0.04, 1e-9);
+    let groups = vec![
+        ConstraintGroup::new("base", base, Motion::Fixed),
+        ConstraintGroup::new(
+            "top",
+            top,
+            Motion::Rotate { centre_m: [0.01, 0.01, 0.04], axis: [0.0, 0.0, 1.0], rate_rad_per_s: 2.0 },
+        ),
+    ];
+    let settings = StepSettings {
+        gravity_m_per_s2: Some([0.0, -9.81, 0.0]),
+        preconditioner: PreconditionerKind::Jacobi,
+        boundary: BoundaryPath::Projected,
+        cg: CgSettings { rel_tol: 1e-6, max_iter: 1000 },
+        ..StepSettings::default()
+    };
+    let mut cpu = Simulator::new(model, groups, settings).expect("sim");
+    let mut gpu = gpu_twin(ctx, &cpu);
+    let mut state = cpu.rest_state();
+    let mut worst = 0.0f64;
+    for _ in 0..15 {
+        let rc = cpu.step(&mut state).expect("cpu");
+        let rg = gpu.step().expect("gpu");
+        let xg = gpu.positions().expect("positions");
+        let dx = state.x.iter().zip(&xg).fold(0.0f64, |m, (c, g)| m.max((c - g).abs()));
+        worst = worst.max(dx / rc.max_displacement_m);
+        let tc = rc.reactions[1].torque_n_m[2];
+        let tg = rg.reactions[1].torque_n_m[2];
+        assert!((tc - tg).abs() <= 5e-3 * tc.abs(), "torque CPU {tc} GPU {tg}");
+    }
+    println!("twist with gravity, Jacobi: worst position difference {worst:.2e} of the displacement scale");
+    assert!(worst <= 1e-4);
+}
