@@ -1,5 +1,117 @@
-//! Compute backends. The CPU path in f64 ([`crate::step::Simulator`]) is the reference; the GPU
-//! path ([`gpu`], feature `gpu`) runs the same step in f32 compute kernels through wgpu.
+//! Compute backends behind one step API. The CPU path in f64 ([`crate::step::Simulator`]) is
+//! the reference; the GPU path ([`gpu`], feature `gpu`) runs the same step in f32 compute
+//! kernels through wgpu. [`Runner`] picks one at run time and falls back to the CPU, with a
+//! message, when no GPU adapter can be opened.
 
 #[cfg(feature = "gpu")]
 pub mod gpu;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::model::Model;
+use crate::step::{Simulator, State, StepError, StepReport};
+
+/// Which backend runs the step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendKind {
+    /// CPU, f64, rayon (the reference).
+    Cpu,
+    /// GPU through wgpu, f32.
+    Gpu,
+}
+
+/// A step that failed on either backend.
+#[derive(Debug, Error)]
+pub enum BackendError {
+    /// CPU step error.
+    #[error(transparent)]
+    Step(#[from] StepError),
+    /// GPU error.
+    #[cfg(feature = "gpu")]
+    #[error(transparent)]
+    Gpu(#[from] gpu::GpuError),
+}
+
+/// A scene running on one backend.
+pub enum Runner {
+    /// On the CPU, with its state.
+    Cpu {
+        /// The simulator.
+        sim: Box<Simulator>,
+        /// Its state.
+        state: State,
+    },
+    /// On the GPU (state on the device).
+    #[cfg(feature = "gpu")]
+    Gpu(Box<gpu::GpuSimulator>),
+}
+
+impl Runner {
+    /// Runs `sim` on `kind`. When the GPU is asked for but cannot be used, runs on the CPU and
+    /// returns the reason as the second value.
+    pub fn new(sim: Simulator, kind: BackendKind) -> (Runner, Option<String>) {
+        let cpu = |sim: Simulator| {
+            let state = sim.rest_state();
+            Runner::Cpu { sim: Box::new(sim), state }
+        };
+        match kind {
+            BackendKind::Cpu => (cpu(sim), None),
+            #[cfg(feature = "gpu")]
+            BackendKind::Gpu => match gpu::GpuContext::new()
+                .and_then(|ctx| gpu::GpuSimulator::new(ctx, sim.model.clone(), sim.groups.clone(), sim.settings))
+            {
+                Ok(g) => (Runner::Gpu(Box::new(g)), None),
+                Err(e) => (cpu(sim), Some(format!("GPU backend unavailable, running on the CPU: {e}"))),
+            },
+            #[cfg(not(feature = "gpu"))]
+            BackendKind::Gpu => (cpu(sim), Some("built without the `gpu` feature, running on the CPU".into())),
+        }
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) -> Result<StepReport, BackendError> {
+        match self {
+            Runner::Cpu { sim, state } => Ok(sim.step(state)?),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => Ok(g.step()?),
+        }
+    }
+
+    /// Current positions, metres, flat (downloaded from the GPU there).
+    pub fn positions(&self) -> Result<Vec<f64>, BackendError> {
+        match self {
+            Runner::Cpu { state, .. } => Ok(state.x.clone()),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => Ok(g.positions()?),
+        }
+    }
+
+    /// The scene's model.
+    pub fn model(&self) -> &Model {
+        match self {
+            Runner::Cpu { sim, .. } => &sim.model,
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => &g.model,
+        }
+    }
+
+    /// Which backend runs, in words ("cpu (2 threads)", "gpu: llvmpipe (Vulkan, Cpu)").
+    pub fn describe(&self) -> String {
+        match self {
+            Runner::Cpu { .. } => format!("cpu ({} threads)", rayon::current_num_threads()),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => format!("gpu: {}", g.adapter()),
+        }
+    }
+
+    /// The kind that actually runs.
+    pub fn kind(&self) -> BackendKind {
+        match self {
+            Runner::Cpu { .. } => BackendKind::Cpu,
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(_) => BackendKind::Gpu,
+        }
+    }
+}

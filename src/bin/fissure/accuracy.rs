@@ -10,6 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
 
+use fissure::backend::{BackendKind, Runner};
 use fissure::scenes::CubeProblem;
 use fissure::solve::{CgSettings, PreconditionerKind};
 use fissure::step::{BoundaryPath, StepSettings};
@@ -37,6 +38,13 @@ pub struct AccuracyArgs {
     /// CG iteration cap.
     #[arg(long, default_value_t = 2000)]
     pub max_iter: usize,
+    /// Also run the GPU backend (f32, projected path) against the same f64 reference, for
+    /// these tolerances (what f32 can reach).
+    #[arg(long)]
+    pub gpu: bool,
+    /// Tolerances of the GPU rows.
+    #[arg(long, value_delimiter = ',', default_value = "1e-2,1e-3,1e-4,1e-5,1e-6,1e-7")]
+    pub gpu_tols: Vec<f64>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -44,6 +52,7 @@ pub struct AccuracyArgs {
 
 #[derive(Serialize)]
 struct Row {
+    backend: BackendKind,
     tol: f64,
     warm_start: bool,
     preconditioner: PreconditionerKind,
@@ -64,14 +73,16 @@ struct Trajectory {
     unconverged: usize,
 }
 
-fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize) -> Result<Trajectory> {
-    let mut sim = problem.build(settings)?;
-    let mut state = sim.rest_state();
+fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize, backend: BackendKind) -> Result<Trajectory> {
+    let (mut runner, fallback) = Runner::new(problem.build(settings)?, backend);
+    if let Some(msg) = fallback {
+        anyhow::bail!("{msg}");
+    }
     let mut t =
         Trajectory { x: Vec::new(), force: Vec::new(), step_ms: Vec::new(), iterations: Vec::new(), unconverged: 0 };
     for _ in 0..steps {
-        let r = sim.step(&mut state)?;
-        t.x.push(state.x.clone());
+        let r = runner.step()?;
+        t.x.push(runner.positions()?);
         t.force.push(r.reactions.iter().find(|g| g.name == "top").map_or(0.0, |g| g.force_n[2]));
         t.step_ms.push(r.phases.total_ms);
         t.iterations.push(r.cg.iterations);
@@ -92,7 +103,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         boundary: BoundaryPath::Projected,
         ..base
     };
-    let reference = simulate(&problem, reference_settings, args.steps).context("reference run")?;
+    let reference = simulate(&problem, reference_settings, args.steps, BackendKind::Cpu).context("reference run")?;
     let rest: Vec<f64> =
         fissure::mesh::generate::box_grid(problem.nodes, [problem.side_m; 3]).rest.iter().flatten().copied().collect();
     if !args.json {
@@ -110,11 +121,30 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             "tol", "warm", "precond", "path", "ms/step", "iters", "max du", "final du", "max dF", "unconv"
         );
     }
-    let mut rows = Vec::new();
+    let mut configs = Vec::new();
     for &path in &args.paths {
         for &pre in &args.preconditioners {
             for warm in [true, false] {
                 for &tol in &args.tols {
+                    configs.push((BackendKind::Cpu, path, pre, warm, tol));
+                }
+            }
+        }
+    }
+    if args.gpu {
+        for &pre in &args.preconditioners {
+            for warm in [true, false] {
+                for &tol in &args.gpu_tols {
+                    configs.push((BackendKind::Gpu, BoundaryPath::Projected, pre, warm, tol));
+                }
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    {
+        {
+            {
+                for (backend, path, pre, warm, tol) in configs {
                     let settings = StepSettings {
                         cg: CgSettings { rel_tol: tol, max_iter: args.max_iter },
                         preconditioner: pre,
@@ -122,7 +152,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                         boundary: path,
                         ..base
                     };
-                    let t = simulate(&problem, settings, args.steps)?;
+                    let t = simulate(&problem, settings, args.steps, backend)?;
                     let mut max_du: f64 = 0.0;
                     let mut final_du = 0.0;
                     let mut max_df: f64 = 0.0;
@@ -143,6 +173,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                         max_df = max_df.max((t.force[s] - fr).abs() / fr.abs().max(f64::MIN_POSITIVE));
                     }
                     let row = Row {
+                        backend,
                         tol,
                         warm_start: warm,
                         preconditioner: pre,
@@ -156,7 +187,8 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
                     };
                     if !args.json {
                         println!(
-                            "{:>7.0e} {:>5} {:>12} {:>10} | {:>8.2} {:>7.1} | {:>10.2e} {:>10.2e} {:>10.2e} | {:>6}",
+                            "{:>4} {:>7.0e} {:>5} {:>12} {:>10} | {:>8.2} {:>7.1} | {:>10.2e} {:>10.2e} {:>10.2e} | {:>6}",
+                            format!("{backend:?}").to_lowercase(),
                             row.tol,
                             row.warm_start,
                             format!("{pre:?}").to_lowercase(),

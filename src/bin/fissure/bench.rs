@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+use fissure::backend::{BackendKind, Runner};
 use fissure::material::Material;
 use fissure::scenes::CubeProblem;
 use fissure::solve::{CgSettings, PreconditionerKind};
@@ -65,6 +66,10 @@ pub struct BenchArgs {
     /// Boundary paths to run.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
     pub paths: Vec<BoundaryPath>,
+    /// Backend: cpu runs every thread count and path; gpu runs the projected path once per
+    /// size (threads and the rearranged path do not apply).
+    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
+    pub backend: BackendKind,
     /// Print JSON instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -97,6 +102,7 @@ struct RunResult {
     num_tets: usize,
     matrix_blocks: usize,
     threads: usize,
+    backend: String,
     path: BoundaryPath,
     steps: usize,
     medians: Medians,
@@ -125,7 +131,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut bandwidth = Vec::new();
     for &t in &threads {
         if !bandwidth.iter().any(|(u, _)| *u == t) {
-            bandwidth.push((t, triad_bandwidth(t, 10)));
+            bandwidth.push((t, triad_bandwidth(t, 5)));
         }
     }
     let sizes: Vec<[usize; 3]> = match &args.nodes {
@@ -176,10 +182,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
     }
     let mut runs = Vec::new();
+    let (threads, paths) = match args.backend {
+        BackendKind::Cpu => (threads.clone(), args.paths.clone()),
+        BackendKind::Gpu => (vec![all], vec![BoundaryPath::Projected]),
+    };
     for &nodes in &sizes {
         for &t in &threads {
             let bw = bandwidth.iter().find(|(u, _)| *u == t).map_or(1e10, |x| x.1);
-            for &path in &args.paths {
+            for &path in &paths {
                 let r = run_one(&args, nodes, t, path, bw)
                     .with_context(|| format!("cube {nodes:?}, {t} threads, {path:?}"))?;
                 if !args.json {
@@ -224,7 +234,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("at the last step (for comparison with other FEM codes):");
         for r in &runs {
             println!(
-                "  {}x{}x{} {} thr {:?}: top-face force {:+.6e} N (z), centre node u = ({:+.5}, {:+.5}, {:+.5}) mm, lateral-face node u = ({:+.5}, {:+.5}, {:+.5}) mm",
+                "  {}x{}x{} {} {:?}: top-face force {:+.6e} N (z), centre node u = ({:+.5}, {:+.5}, {:+.5}) mm, lateral-face node u = ({:+.5}, {:+.5}, {:+.5}) mm",
                 r.nodes[0],
                 r.nodes[1],
                 r.nodes[2],
@@ -268,13 +278,24 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
-        let mut sim = problem.build(settings)?;
+        let sim = problem.build(settings)?;
         let probes = problem.probes(&sim.model);
-        let mut state = sim.rest_state();
+        let (eb, ab, cb) = sim.traffic_bytes();
+        let blocks = sim.matrix().nnz();
+        let (mut runner, fallback) = Runner::new(sim, args.backend);
+        if let Some(msg) = fallback {
+            bail!("{msg}");
+        }
+        let backend = runner.describe();
+        if !args.json && args.backend == BackendKind::Gpu {
+            println!("  ({backend}; phase times include a wait for the GPU after each phase)");
+        }
         let mut reports: Vec<StepReport> = Vec::with_capacity(args.steps);
         for _ in 0..args.steps {
-            reports.push(sim.step(&mut state)?);
+            reports.push(runner.step()?);
         }
+        let x = runner.positions()?;
+        let model = runner.model();
         let col = |f: fn(&StepReport) -> f64| median(&reports.iter().map(f).collect::<Vec<_>>());
         let iterations = col(|r| r.cg.iterations as f64);
         let solve_ms = col(|r| r.phases.solve_ms);
@@ -289,7 +310,6 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
             iterations,
             ms_per_iteration: col(|r| r.phases.solve_ms / (r.cg.iterations.max(1) as f64)),
         };
-        let (eb, ab, cb) = sim.traffic_bytes();
         let bound_ms = |bytes: usize| bytes as f64 / bw * 1e3;
         let bandwidth_multiple = Bounds {
             element: medians.element_ms / bound_ms(eb),
@@ -298,15 +318,16 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         };
         let last = reports.last().context("no steps")?;
         let disp = |n: u32| {
-            let p = sim.model.mesh.rest[n as usize];
-            [0, 1, 2].map(|k| (state.x[3 * n as usize + k] - p[k]) * 1e3)
+            let p = model.mesh.rest[n as usize];
+            [0, 1, 2].map(|k| (x[3 * n as usize + k] - p[k]) * 1e3)
         };
         Ok(RunResult {
             nodes,
-            num_nodes: sim.model.num_nodes(),
-            num_tets: sim.model.num_tets(),
-            matrix_blocks: sim.matrix().nnz(),
+            num_nodes: model.num_nodes(),
+            num_tets: model.num_tets(),
+            matrix_blocks: blocks,
             threads,
+            backend,
             path,
             steps: args.steps,
             medians,

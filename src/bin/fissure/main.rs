@@ -8,6 +8,7 @@ mod stats;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+use fissure::backend::{BackendKind, Runner};
 use fissure::scenes;
 
 #[derive(Parser)]
@@ -24,6 +25,9 @@ enum Command {
         /// Steps to run.
         #[arg(long, default_value_t = 50)]
         steps: usize,
+        /// Backend (the GPU falls back to the CPU, with a message, when no adapter exists).
+        #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
+        backend: BackendKind,
     },
     /// The paper's cube benchmark: per-phase medians, 1 thread and all threads, both boundary
     /// paths, with each phase's time as a multiple of its memory-bandwidth bound.
@@ -35,21 +39,24 @@ enum Command {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Demo { steps } => demo(steps),
+        Command::Demo { steps, backend } => demo(steps, backend),
         Command::Bench(args) => bench::run(args),
         Command::Accuracy(args) => accuracy::run(args),
     }
 }
 
-fn demo(steps: usize) -> Result<()> {
-    let mut sim = scenes::demo_block().context("building the demo scene")?;
-    let mut state = sim.rest_state();
+fn demo(steps: usize, backend: BackendKind) -> Result<()> {
+    let sim = scenes::demo_block().context("building the demo scene")?;
+    let dt_ms = sim.settings.dt_s * 1e3;
+    let (mut runner, fallback) = Runner::new(sim, backend);
+    if let Some(msg) = fallback {
+        eprintln!("{msg}");
+    }
     println!(
-        "demo: tissue block {} nodes, {} tets, base fixed, plate pressing at 5 mm/s, dt {} ms, {} threads",
-        sim.model.num_nodes(),
-        sim.model.num_tets(),
-        sim.settings.dt_s * 1e3,
-        rayon::current_num_threads()
+        "demo: tissue block {} nodes, {} tets, base fixed, plate pressing at 5 mm/s, dt {dt_ms} ms, {}",
+        runner.model().num_nodes(),
+        runner.model().num_tets(),
+        runner.describe()
     );
     println!(
         "{:>5} {:>8} {:>8} {:>5} {:>10} {:>9} {:>11} {:>9} {:>5}",
@@ -59,7 +66,7 @@ fn demo(steps: usize) -> Result<()> {
     let mut unconverged = 0;
     let mut last = None;
     for _ in 0..steps {
-        let r = sim.step(&mut state).context("demo step")?;
+        let r = runner.step().context("demo step")?;
         times.push(r.phases.total_ms);
         unconverged += usize::from(!r.cg.converged);
         let fz = r.reactions.iter().find(|g| g.name == "plate").map_or(0.0, |g| g.force_n[2]);

@@ -11,11 +11,12 @@ pub fn median(v: &[f64]) -> f64 {
     if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
 }
 
-/// Memory bandwidth by a STREAM-like triad `a = b + s c` over arrays much larger than the
-/// caches (3 x 32 MiB), best of `reps`, in bytes per second (24 bytes per element counted).
+/// Memory bandwidth by a STREAM-like triad `a = b + s c` over arrays larger than the caches
+/// (3 x 256 MiB; this machine reports a 300 MiB L3), best of `reps`, in bytes per second
+/// (24 bytes per element counted, as STREAM does).
 pub fn triad_bandwidth(threads: usize, reps: usize) -> f64 {
     use rayon::prelude::*;
-    let n = 4 << 20;
+    let n = 32 << 20;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
     pool.install(|| {
         let mut a = vec![0.0f64; n];
