@@ -180,3 +180,58 @@ fn gpu_scene_with_gravity_jacobi_and_a_rotating_group_matches_cpu() {
     println!("twist with gravity, Jacobi: worst position difference {worst:.2e} of the displacement scale");
     assert!(worst <= 1e-4);
 }
+
+#[test]
+fn fracture_criterion_matches_cpu_and_is_absent_without_thresholds() {
+    let Some(ctx) = context() else { return };
+    let mut mat = Material::SOFT_TISSUE;
+    mat.fracture_threshold_pa = Some(40.0);
+    let mut mesh = box_grid([6, 6, 7], [0.048; 3]);
+    // Half the elements in a second region that never fractures.
+    for (t, r) in mesh.region.iter_mut().enumerate() {
+        *r = (t % 2) as u16;
+    }
+    let model = Model::new(mesh, vec![mat, Material::SOFT_TISSUE]).expect("model");
+    let mut cpu = Simulator::new(model, vec![], StepSettings::default()).expect("sim");
+    let mut gpu = gpu_twin(ctx, &cpu);
+    let x = deformed(&cpu.model, 3, true);
+    cpu.elastic_forces(&x);
+    gpu.set_state(&x, &vec![0.0; x.len()], 0.0);
+    gpu.element_data().expect("element pass");
+    let candidates = gpu.fracture_candidates().expect("check").expect("scene has a fracture stage");
+    let ratios = gpu.fracture_ratios().expect("ratios").expect("stage");
+    let mut expected = Vec::new();
+    let mut worst = 0.0f64;
+    let mut scale = 0.0f64;
+    for (e, st) in cpu.element_states().iter().enumerate() {
+        let v = cpu.model.elements.volume[e];
+        let s = st.s.map(|x| x / v);
+        let r = match cpu.model.materials[cpu.model.mesh.region[e] as usize].fracture_threshold_pa {
+            Some(t) => fissure::element::fracture_ratio(&s, t),
+            None => 0.0,
+        };
+        scale = scale.max(r);
+        worst = worst.max((r - ratios[e] as f64).abs());
+        if r > 1.0 + 1e-4 {
+            expected.push(e as u32);
+        } else if r > 1.0 - 1e-4 {
+            // Borderline in f32: accept either answer.
+            if candidates.contains(&(e as u32)) {
+                expected.push(e as u32);
+            }
+        }
+    }
+    println!(
+        "fracture ratio: max {scale:.3}, worst GPU-CPU difference {:.2e} (relative), {} candidates",
+        worst / scale,
+        candidates.len()
+    );
+    assert!(!expected.is_empty(), "the deformed state must break some elements");
+    assert!(worst <= 1e-4 * scale);
+    assert_eq!(candidates, expected);
+    // A scene without thresholds has no fracture stage at all.
+    let Some(ctx) = context() else { return };
+    let plain = small_cube(StepSettings::default());
+    let g = gpu_twin(ctx, &plain);
+    assert!(g.fracture_candidates().expect("no error").is_none());
+}

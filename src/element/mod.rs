@@ -144,6 +144,21 @@ pub fn k0_upper(rest: &RestElement, lambda: f64, mu: f64) -> [f64; 78] {
     out
 }
 
+/// Principal stresses (eigenvalues, ascending) of a symmetric stress given as
+/// (xx, yy, zz, xy, xz, yz), by nalgebra's symmetric eigen-solver (METHOD 7).
+pub fn principal_stresses(s: &[f64; 6]) -> [f64; 3] {
+    let m = Matrix3::new(s[0], s[3], s[4], s[3], s[1], s[5], s[4], s[5], s[2]);
+    let mut e: [f64; 3] = m.symmetric_eigenvalues().into();
+    e.sort_by(f64::total_cmp);
+    e
+}
+
+/// Fracture criterion: `max |s_i| / s_max` (an element breaks when this exceeds 1).
+pub fn fracture_ratio(s: &[f64; 6], threshold_pa: f64) -> f64 {
+    let p = principal_stresses(s);
+    p[0].abs().max(p[2].abs()) / threshold_pa
+}
+
 /// Lumped mass of each of the element's nodes: a quarter of `rho V`.
 pub fn lumped_mass(rest: &RestElement, density: f64) -> f64 {
     0.25 * density * rest.volume
@@ -162,6 +177,19 @@ mod tests {
                 return x;
             }
         }
+    }
+
+    #[test]
+    fn principal_stresses_of_a_rotated_diagonal_stress() {
+        let r = *nalgebra::Rotation3::from_euler_angles(0.3, -1.1, 0.7).matrix();
+        let d = Matrix3::from_diagonal(&Vector3::new(-250.0, 40.0, 900.0));
+        let m = r * d * r.transpose();
+        let s = [m[(0, 0)], m[(1, 1)], m[(2, 2)], m[(0, 1)], m[(0, 2)], m[(1, 2)]];
+        let p = principal_stresses(&s);
+        for (a, b) in p.iter().zip([-250.0, 40.0, 900.0]) {
+            assert!((a - b).abs() < 1e-9, "{p:?}");
+        }
+        assert!((fracture_ratio(&s, 1000.0) - 0.9).abs() < 1e-12);
     }
 
     #[test]

@@ -103,7 +103,7 @@ pub type Quaternion = [f64; 4];
 pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32) {
     const MAX_NEWTON: u32 = 6;
     let mut r = quat_to_matrix(q);
-    let scale = f.abs().max();
+    let scale = f.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     for it in 1..=MAX_NEWTON {
         let m = r.transpose() * f;
         let a = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);

@@ -208,9 +208,10 @@ enum K {
     Finish,
     Reactions,
     DispMax,
+    Fracture,
 }
 
-const KERNEL_TABLE: [(&str, &str, u32); 20] = [
+const KERNEL_TABLE: [(&str, &str, u32); 21] = [
     ("element", "element_main", 64),
     ("assemble", "assemble_matrix", 64),
     ("rhs", "assemble_rhs", 64),
@@ -231,7 +232,18 @@ const KERNEL_TABLE: [(&str, &str, u32); 20] = [
     ("step", "finish", 64),
     ("step", "reactions", 64),
     ("cg", "disp_max_partial", 256),
+    ("fracture", "fracture_check", 64),
 ];
+
+/// The fracture criterion stage: present only when some region has a fracture threshold.
+struct FractureStage {
+    ratio: wgpu::Buffer,
+    candidates: wgpu::Buffer,
+    pass: Pass,
+    // Kept alive for the bind group.
+    _volume: wgpu::Buffer,
+    _threshold: wgpu::Buffer,
+}
 
 /// GPU buffers of one scene.
 struct Buffers {
@@ -296,9 +308,19 @@ pub struct GpuSimulator {
     fixed: Vec<u32>,
     owner: Vec<u32>,
     targets: Vec<f32>,
+    scratch: ConstraintScratch,
+    fracture: Option<FractureStage>,
     time_s: f64,
     step: u64,
     n_partials: u32,
+}
+
+/// Host-side per-DOF buffers for marking constraints, allocated once.
+struct ConstraintScratch {
+    owner: Vec<u32>,
+    target: Vec<f64>,
+    mask: Vec<u32>,
+    list: Vec<u32>,
 }
 
 struct PassSet {
@@ -572,6 +594,24 @@ impl GpuSimulator {
             ),
             disp_max: pass(K::DispMax, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.disp)]),
         };
+        let thresholds: Vec<f32> = model
+            .mesh
+            .region
+            .iter()
+            .map(|&r| model.materials[r as usize].fracture_threshold_pa.unwrap_or(0.0) as f32)
+            .collect();
+        let fracture = thresholds.iter().any(|&t| t > 0.0).then(|| {
+            let volume = init("volume", bytemuck::cast_slice(&f32s(el.volume.iter().copied())));
+            let threshold = init("threshold", bytemuck::cast_slice(&thresholds));
+            let ratio = zeros("ratio", 4 * ne);
+            let candidates = zeros("candidates", 4 * (ne + 1));
+            let pass = pass(
+                K::Fracture,
+                Threads::Elems,
+                &[(0, &b.params), (1, &b.elem_out), (2, &volume), (3, &threshold), (4, &ratio), (5, &candidates)],
+            );
+            FractureStage { ratio, candidates, pass, _volume: volume, _threshold: threshold }
+        });
         let params = GpuParams {
             n_nodes: n as u32,
             n_elems: ne as u32,
@@ -593,6 +633,13 @@ impl GpuSimulator {
             fixed: Vec::new(),
             owner: Vec::new(),
             targets: Vec::new(),
+            fracture,
+            scratch: ConstraintScratch {
+                owner: vec![u32::MAX; 3 * n],
+                target: vec![0.0; 3 * n],
+                mask: vec![0; 3 * n],
+                list: Vec::new(),
+            },
             time_s: 0.0,
             step: 0,
             n_partials,
@@ -686,33 +733,45 @@ impl GpuSimulator {
     /// Marks the DOFs prescribed at `t_s` and their target positions; uploads the mask and
     /// list when the set changed.
     fn upload_constraints(&mut self, t_s: f64) {
-        let n = self.model.num_nodes();
-        let mut owner = vec![u32::MAX; 3 * n];
-        let mut target = vec![0.0f64; 3 * n];
+        let c = &mut self.scratch;
+        for &d in &c.list {
+            c.owner[d as usize] = u32::MAX;
+        }
+        c.list.clear();
         for (gi, g) in self.groups.iter().enumerate() {
             for &node in &g.nodes {
                 let p = g.motion.position(self.model.mesh.rest[node as usize], t_s);
                 for k in 0..3 {
                     if g.axes[k] {
-                        owner[3 * node as usize + k] = gi as u32;
-                        target[3 * node as usize + k] = p[k];
+                        let d = 3 * node as usize + k;
+                        if c.owner[d] == u32::MAX {
+                            c.list.push(d as u32);
+                        }
+                        c.owner[d] = gi as u32;
+                        c.target[d] = p[k];
                     }
                 }
             }
         }
-        let fixed: Vec<u32> = (0..3 * n as u32).filter(|&d| owner[d as usize] != u32::MAX).collect();
+        c.list.sort_unstable();
         let q = &self.ctx.queue;
-        if fixed != self.fixed {
-            let mask: Vec<u32> = owner.iter().map(|&o| u32::from(o != u32::MAX)).collect();
-            q.write_buffer(&self.bufs.dof_mask, 0, bytemuck::cast_slice(&mask));
-            if !fixed.is_empty() {
-                q.write_buffer(&self.bufs.fixed_dofs, 0, bytemuck::cast_slice(&fixed));
+        if c.list != self.fixed {
+            for &d in &self.fixed {
+                c.mask[d as usize] = 0;
             }
-            self.fixed = fixed;
+            for &d in &c.list {
+                c.mask[d as usize] = 1;
+            }
+            q.write_buffer(&self.bufs.dof_mask, 0, bytemuck::cast_slice(&c.mask));
+            if !c.list.is_empty() {
+                q.write_buffer(&self.bufs.fixed_dofs, 0, bytemuck::cast_slice(&c.list));
+            }
+            self.fixed.clone_from(&c.list);
         }
-        self.owner = self.fixed.iter().map(|&d| owner[d as usize]).collect();
+        self.owner.clear();
+        self.owner.extend(self.fixed.iter().map(|&d| c.owner[d as usize]));
         self.targets.clear();
-        self.targets.extend(self.fixed.iter().map(|&d| target[d as usize] as f32));
+        self.targets.extend(self.fixed.iter().map(|&d| c.target[d as usize] as f32));
         if !self.targets.is_empty() {
             q.write_buffer(&self.bufs.targets, 0, bytemuck::cast_slice(&self.targets));
         }
@@ -784,9 +843,16 @@ impl GpuSimulator {
             *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
         let mut batches = 0;
         while sc.done == 0 && (sc.iterations as usize) < s.cg.max_iter {
-            let k = self.check_every.max(1) as usize;
-            let batch: Vec<&Pass> = iteration.iter().cycle().take(k * iteration.len()).copied().collect();
-            self.submit(&batch);
+            let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+            {
+                let mut cp = enc.begin_compute_pass(&Default::default());
+                for _ in 0..self.check_every.max(1) {
+                    for pass in iteration {
+                        self.record(&mut cp, pass);
+                    }
+                }
+            }
+            self.ctx.queue.submit([enc.finish()]);
             sc = *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
             batches += 1;
             if batches > s.cg.max_iter + 1 {
@@ -896,6 +962,31 @@ impl GpuSimulator {
         let ne = self.model.num_tets() as u64;
         let bytes = self.read(&[(&self.bufs.elem_out, 80 * ne)])?;
         Ok(bytemuck::cast_slice(&bytes[..80 * ne as usize]).to_vec())
+    }
+
+    /// Fracture criterion on the stresses of the last element phase: returns the active
+    /// elements with `max |s_i| / s_max > 1` (ascending), or `None` when the scene has no
+    /// fracture stage (then nothing is computed).
+    pub fn fracture_candidates(&self) -> Result<Option<Vec<u32>>, GpuError> {
+        let Some(f) = &self.fracture else { return Ok(None) };
+        self.ctx.queue.write_buffer(&f.candidates, 0, &[0u8; 4]);
+        self.submit(&[&f.pass]);
+        let ne = self.model.num_tets() as u64;
+        let bytes = self.read(&[(&f.candidates, 4 * (ne + 1))])?;
+        let words: &[u32] = bytemuck::cast_slice(&bytes[..4 * (ne as usize + 1)]);
+        let count = words[0] as usize;
+        let mut list = words[1..1 + count].to_vec();
+        list.sort_unstable();
+        Ok(Some(list))
+    }
+
+    /// `max |s_i| / s_max` per element from the last [`Self::fracture_candidates`] call (the
+    /// stress colouring of the paper's Fig. 14); `None` without a fracture stage.
+    pub fn fracture_ratios(&self) -> Result<Option<Vec<f32>>, GpuError> {
+        let Some(f) = &self.fracture else { return Ok(None) };
+        let ne = self.model.num_tets() as u64;
+        let bytes = self.read(&[(&f.ratio, 4 * ne)])?;
+        Ok(Some(bytemuck::cast_slice(&bytes[..4 * ne as usize]).to_vec()))
     }
 
     /// The system matrix values of the last step (9 per stored block, the model's pattern).

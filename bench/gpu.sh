@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The GPU benchmark of issue 3, for a machine with a real GPU (the device tool's H100/H200).
+# Build first (here, x86-64): cargo build --release; then carry target/release/fissure.
+# Prints `fissure bench --backend gpu --json` for cubes of 10^3 .. 50^3 nodes and a 100k+ node
+# mesh (47^3 = 103,823 nodes), and the 4,725-node dynamic step at tolerance 1e-4, with the CPU
+# baseline of the same machine in the same run.
+set -u
+bin=${FISSURE_BIN:-target/release/fissure}
+out=${OUT:-.}
+"$bin" bench --backend gpu --n 10,15,20,25,30,40,47,50 --steps 20 --json >"$out/gpu_cubes.json" 2>"$out/gpu_cubes.err"
+"$bin" bench --backend gpu --nodes 15,15,21 --tol 1e-4 --steps 100 --json >"$out/gpu_4725.json" 2>"$out/gpu_4725.err"
+"$bin" bench --backend cpu --threads 0 --paths projected --n 25 --steps 20 --json >"$out/cpu_25.json" 2>"$out/cpu_25.err"
+"$bin" bench --backend cpu --threads 0 --paths projected --nodes 15,15,21 --tol 1e-4 --steps 100 --json >"$out/cpu_4725.json" 2>"$out/cpu_4725.err"
+"$bin" accuracy --steps 20 --paths projected --preconditioners block-jacobi --tols 1e-4,1e-6 --gpu --gpu-tols 1e-4,1e-6,1e-7 >"$out/accuracy.txt" 2>&1
+for f in "$out"/*.json; do echo "== $f"; grep -E '"(num_nodes|total_ms|element_plus_assembly_ms|solve_ms|iterations|backend)"' "$f"; done
+tail -12 "$out/accuracy.txt"
