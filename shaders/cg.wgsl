@@ -240,7 +240,7 @@ fn reduce_init(@builtin(local_invocation_index) lid: u32) {
     let rz = reduce_partials(lid, 0u);
     let rr = reduce_partials(lid, 1u);
     if (lid == 0u) {
-        let target2 = params.rel_tol * params.rel_tol * scalars.bnorm2;
+        let target2 = max(params.rel_tol * params.rel_tol * scalars.bnorm2, params.abs_tol * params.abs_tol);
         scalars.rz = rz;
         scalars.rr = rr;
         scalars.rr0 = rr;
@@ -277,7 +277,7 @@ fn reduce_beta(@builtin(local_invocation_index) lid: u32) {
         if (scalars.done != 0u) {
             scalars.beta = 0.0;
         } else {
-            let target2 = params.rel_tol * params.rel_tol * scalars.bnorm2;
+            let target2 = max(params.rel_tol * params.rel_tol * scalars.bnorm2, params.abs_tol * params.abs_tol);
             scalars.iterations += 1u;
             scalars.beta = rz / scalars.rz;
             scalars.rz = rz;

@@ -57,12 +57,24 @@ pub struct ConstraintGroup {
     pub motion: Motion,
     /// Point about which the reaction torque is reported, metres.
     pub torque_point_m: [f64; 3],
+    /// Explicit target position of each node (same order as `nodes`), metres; when not empty
+    /// it replaces `motion` (contact nodes moved with an instrument).
+    #[serde(default)]
+    pub targets_m: Vec<[f64; 3]>,
 }
 
 impl ConstraintGroup {
+    /// Target position at time `t_s` of the group's `k`-th node, whose rest position is `rest`.
+    pub fn target(&self, k: usize, rest: [f64; 3], t_s: f64) -> [f64; 3] {
+        match self.targets_m.get(k) {
+            Some(t) => *t,
+            None => self.motion.position(rest, t_s),
+        }
+    }
+
     /// A group with all three axes prescribed and torque reported about the origin.
     pub fn new(name: impl Into<String>, nodes: Vec<u32>, motion: Motion) -> Self {
-        Self { name: name.into(), nodes, axes: [true; 3], motion, torque_point_m: [0.0; 3] }
+        Self { name: name.into(), nodes, axes: [true; 3], motion, torque_point_m: [0.0; 3], targets_m: Vec::new() }
     }
 
     /// The same group with only the given axes prescribed.

@@ -6,15 +6,21 @@
 //! ([`step`], [`constraints`]), and PCG ([`solve`]). The CPU path in f64 is the reference.
 //!
 //! Layers, each importing only from below: [`mesh`], [`material`], [`solve`], [`constraints`]
-//! at the ground; [`element`] and [`sparse`] kernels; [`model`] (per-scene precompute); the
-//! [`step`]; [`scenes`] (built-in scenes) and the `fissure` command line on top.
+//! at the ground; [`element`], [`sparse`] and [`contact`] kernels; [`model`] (per-scene
+//! precompute); the [`step`] and its [`backend`]s (CPU reference, GPU); [`fracture`]; the
+//! [`pipeline`] that composes a scene's stages; [`scenes`], [`output`] and the `fissure`
+//! command line on top.
 
 pub mod backend;
 pub mod constraints;
+pub mod contact;
 pub mod element;
+pub mod fracture;
 pub mod material;
 pub mod mesh;
 pub mod model;
+pub mod output;
+pub mod pipeline;
 pub mod scenes;
 pub mod solve;
 pub mod sparse;

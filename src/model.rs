@@ -70,6 +70,11 @@ pub struct Model {
     pub pattern: BlockCsr,
     /// Reduction lists for the matrix and for nodal vectors.
     pub lists: ReductionLists,
+    /// The largest mean diagonal entry of the rest stiffness over the nodes, N/m: the scale of
+    /// the CG residual floor.
+    pub stiffness_scale: f64,
+    /// Diagonal of the rest bounding box, metres.
+    pub size_m: f64,
 }
 
 impl Model {
@@ -110,7 +115,20 @@ impl Model {
             }
         }
         let (pattern, lists) = ReductionLists::build(mesh.num_nodes(), &mesh.tets);
-        Ok(Model { mesh, materials, elements: el, mass, pattern, lists })
+        // Mean diagonal of K_aa = V (lambda + 2 mu) |g_a|^2 / 3 + ... : tr(K_aa)/3 summed per node.
+        let mut kdiag = vec![0.0; mesh.num_nodes()];
+        for (t, nodes) in mesh.tets.iter().enumerate() {
+            let c = &el.coef[t];
+            for (a, &n) in nodes.iter().enumerate() {
+                let g = el.grads[t][a];
+                let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                kdiag[n as usize] += ((c.vl + c.vm) * g2 + 3.0 * c.gg[element::pair_index(a, a)]) / 3.0;
+            }
+        }
+        let stiffness_scale = kdiag.iter().fold(0.0f64, |m, &k| m.max(k));
+        let (lo, hi) = mesh.bounds();
+        let size_m = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+        Ok(Model { mesh, materials, elements: el, mass, pattern, lists, stiffness_scale, size_m })
     }
 
     /// Number of nodes.
@@ -121,6 +139,15 @@ impl Model {
     /// Number of tetrahedra.
     pub fn num_tets(&self) -> usize {
         self.mesh.num_tets()
+    }
+
+    /// The CG residual floor for a system `c_k K + c_m M` whose unknown is a displacement
+    /// (`per_time_s = 1`) or a velocity (`per_time_s = dt`): the residual of an error of
+    /// `relative * size_m` in every DOF. The CPU uses `relative = 1e-14`, the GPU (f32) `1e-10`.
+    pub fn residual_floor(&self, c_k: f64, c_m: f64, per_time_s: f64, relative: f64) -> f64 {
+        let max_mass = self.mass.iter().fold(0.0f64, |m, &v| m.max(v));
+        let n = (3 * self.num_nodes()) as f64;
+        relative * n.sqrt() * (c_k * self.stiffness_scale + c_m * max_mass) * self.size_m / per_time_s
     }
 
     /// Rest positions as a flat vector.

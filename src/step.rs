@@ -128,6 +128,9 @@ pub struct StepReport {
     pub non_finite: usize,
     /// Constrained DOFs.
     pub constrained_dofs: usize,
+    /// The phase times (not the total) are GPU timestamp-query spans (GPU backend on an adapter
+    /// that has them); otherwise they are host wall-clock times.
+    pub gpu_timestamps: bool,
 }
 
 /// A step that could not be taken. The state is left as it was before the step.
@@ -200,6 +203,8 @@ struct Workspace {
     dof_value: Vec<f64>,
     /// The constrained DOFs, sorted.
     fixed_list: Vec<u32>,
+    /// Force the tissue exerted on each constrained DOF in the last step (stale elsewhere).
+    dof_force: Vec<f64>,
     /// Per-node constraint flag (rearranged path) and the one the rearrangement was built for.
     node_fixed: Vec<bool>,
     rearranged_for: Vec<bool>,
@@ -250,6 +255,7 @@ impl Simulator {
             dof_fixed: vec![false; 3 * n],
             dof_owner: vec![0; 3 * n],
             dof_value: vec![0.0; 3 * n],
+            dof_force: vec![0.0; 3 * n],
             node_fixed: vec![false; n],
             ..Default::default()
         };
@@ -352,6 +358,13 @@ impl Simulator {
         );
     }
 
+    /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
+    /// axes that were not prescribed).
+    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
+        let n = node as usize;
+        [0, 1, 2].map(|k| if self.ws.dof_fixed[3 * n + k] { self.ws.dof_force[3 * n + k] } else { 0.0 })
+    }
+
     /// The per-element records of the last element phase (rotated gradients, rotated stress).
     pub fn element_states(&self) -> &[ElementState] {
         &self.ws.elems
@@ -376,8 +389,8 @@ impl Simulator {
         ws.fixed_list.clear();
         let rest = &self.model.mesh.rest;
         for (gi, g) in self.groups.iter().enumerate() {
-            for &n in &g.nodes {
-                let target = g.motion.position(rest[n as usize], t_s);
+            for (j, &n) in g.nodes.iter().enumerate() {
+                let target = g.target(j, rest[n as usize], t_s);
                 for k in 0..3 {
                     if !g.axes[k] {
                         continue;
@@ -408,7 +421,7 @@ impl Simulator {
 
     /// Solves `A sol = b` with the prescribed DOFs at `dof_value`, by the selected path; the
     /// initial guess is in `sol` on entry. Returns CG statistics and the boundary time (ms).
-    fn solve_constrained(&mut self) -> (CgStats, f64, f64) {
+    fn solve_constrained(&mut self, floor: f64) -> (CgStats, f64, f64) {
         let t0 = Instant::now();
         let settings = self.settings;
         let ws = &mut self.ws;
@@ -439,7 +452,7 @@ impl Simulator {
                 let t_bc = t0.elapsed().as_secs_f64() * 1e3;
                 let t1 = Instant::now();
                 let op = Projected { a, constrained: &ws.dof_fixed };
-                let st = pcg(&op, &ws.pre, &ws.b_red, &mut ws.sol, settings.cg, &mut ws.cg);
+                let st = pcg(&op, &ws.pre, &ws.b_red, &mut ws.sol, settings.cg, floor, &mut ws.cg);
                 for &d in &ws.fixed_list {
                     ws.sol[d as usize] = ws.dof_value[d as usize];
                 }
@@ -478,7 +491,7 @@ impl Simulator {
                 ws.pre.update(settings.preconditioner, diag_iter(&r.ff), None);
                 let t_bc = t0.elapsed().as_secs_f64() * 1e3;
                 let t1 = Instant::now();
-                let st = pcg(&r.ff, &ws.pre, &ws.bf, &mut ws.xf, settings.cg, &mut ws.cg);
+                let st = pcg(&r.ff, &ws.pre, &ws.bf, &mut ws.xf, settings.cg, floor, &mut ws.cg);
                 let t_solve = t1.elapsed().as_secs_f64() * 1e3;
                 for (new, &old) in r.old_index.iter().enumerate() {
                     let old = old as usize;
@@ -495,8 +508,8 @@ impl Simulator {
     }
 
     /// Force the tissue exerts on each group: `(b - A sol)_d / scale`, and its torque.
-    fn reactions(&self, x: &[f64], scale: f64) -> Vec<GroupReaction> {
-        let ws = &self.ws;
+    fn reactions(&mut self, x: &[f64], scale: f64) -> Vec<GroupReaction> {
+        let ws = &mut self.ws;
         let mut out: Vec<GroupReaction> =
             self.groups.iter().map(|g| GroupReaction { name: g.name.clone(), ..Default::default() }).collect();
         let rearranged = self.settings.boundary == BoundaryPath::Rearranged;
@@ -509,6 +522,7 @@ impl Simulator {
                 ws.a.row_times(node, &ws.sol)[k]
             };
             let f = (ws.b[d as usize] - av) / scale;
+            ws.dof_force[d as usize] = f;
             let g = &mut out[ws.dof_owner[d as usize] as usize];
             g.force_n[k] += f;
             let p = self.groups[ws.dof_owner[d as usize] as usize].torque_point_m;
@@ -567,7 +581,9 @@ impl Simulator {
             self.ws.sol.fill(0.0);
         }
         let marking = ms(t);
-        let (cg, t_bc, t_solve) = self.solve_constrained();
+        let (c_k, c_m) = (s.rayleigh_stiffness * dt + dt * dt, 1.0 + s.rayleigh_mass * dt);
+        let floor = self.model.residual_floor(c_k, c_m, dt, 1e-14);
+        let (cg, t_bc, t_solve) = self.solve_constrained(floor);
         report.cg = cg;
         report.phases.boundary_ms = marking + t_bc;
         report.phases.solve_ms = t_solve;
@@ -629,7 +645,8 @@ impl Simulator {
             self.ws.b = b;
             self.mark_constraints(&state.x, state.time_s, None)?;
             self.ws.sol.fill(0.0);
-            let (cg, _, _) = self.solve_constrained();
+            let floor = self.model.residual_floor(1.0, 0.0, 1.0, 1e-14);
+            let (cg, _, _) = self.solve_constrained(floor);
             report = StepReport {
                 step: it as u64 + 1,
                 time_s: state.time_s,

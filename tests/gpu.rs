@@ -235,3 +235,44 @@ fn fracture_criterion_matches_cpu_and_is_absent_without_thresholds() {
     let g = gpu_twin(ctx, &plain);
     assert!(g.fracture_candidates().expect("no error").is_none());
 }
+
+#[test]
+fn contact_and_fracture_scene_matches_cpu() {
+    let Some(ctx) = context() else { return };
+    drop(ctx);
+    use fissure::backend::BackendKind;
+    use fissure::pipeline::ScenePipeline;
+    let make = |kind| {
+        let spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
+        let (p, fallback) = ScenePipeline::new(spec, kind).expect("pipeline");
+        assert!(fallback.is_none(), "{fallback:?}");
+        p
+    };
+    let (mut cpu, mut gpu) = (make(BackendKind::Cpu), make(BackendKind::Gpu));
+    let (mut worst_abs, mut peak) = (0.0f64, 0.0f64);
+    let mut first = None;
+    for _ in 0..120 {
+        let rc = cpu.step().expect("cpu");
+        let rg = gpu.step().expect("gpu");
+        assert_eq!(rc.contact.contact_nodes, rg.contact.contact_nodes, "step {}: contact nodes", rc.step.step);
+        assert_eq!(rc.removed_total, rg.removed_total, "step {}: removed elements", rc.step.step);
+        if rc.removed_elements > 0 && first.is_none() {
+            first = Some(rc.step.step);
+        }
+        for (a, b) in rc.step.reactions.iter().zip(&rg.step.reactions).filter(|(a, _)| a.name.starts_with("spatula")) {
+            peak = peak.max(a.force_n.iter().map(|f| f.abs()).fold(0.0, f64::max));
+            for k in 0..3 {
+                worst_abs = worst_abs.max((a.force_n[k] - b.force_n[k]).abs());
+            }
+        }
+    }
+    assert_eq!(cpu.active(), gpu.active(), "same removed set");
+    let removed = cpu.active().iter().filter(|&&a| a == 0.0).count();
+    let worst_f = worst_abs / peak;
+    println!(
+        "dissection at scale 0.5, 120 steps: {removed} elements removed on both (first at step {first:?}), worst spatula force difference {worst_f:.2e} of the peak force {peak:.3e} N"
+    );
+    assert!(removed > 0, "the scene must fracture within 120 steps");
+    // f32 and a 1e-6 CG tolerance: contact forces agree to a few 1e-3 of their peak (measured 2.3e-3).
+    assert!(worst_f < 5e-3);
+}

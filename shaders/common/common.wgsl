@@ -24,7 +24,8 @@ struct Params {
     precond_kind: u32,
     // 1: start CG from the last velocity
     warm_start: u32,
-    _pad0: u32,
+    // Absolute residual floor (see Model::residual_floor).
+    abs_tol: f32,
     _pad1: u32,
     _pad2: u32,
 }

@@ -106,6 +106,45 @@ impl Runner {
         }
     }
 
+    /// Replaces the boundary-condition groups (takes effect at the next step).
+    pub fn set_groups(&mut self, groups: Vec<crate::constraints::ConstraintGroup>) {
+        match self {
+            Runner::Cpu { sim, .. } => sim.groups = groups,
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => g.groups = groups,
+        }
+    }
+
+    /// Force the tissue exerted on the support at `node` in the last step.
+    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
+        match self {
+            Runner::Cpu { sim, .. } => sim.constraint_force(node),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => g.constraint_force(node),
+        }
+    }
+
+    /// Sets the element mask (only it goes to the GPU).
+    pub fn set_active(&mut self, active: &[f64]) -> Result<(), BackendError> {
+        match self {
+            Runner::Cpu { sim, .. } => sim.active.copy_from_slice(active),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => g.set_active(active),
+        }
+        Ok(())
+    }
+
+    /// Elements whose fracture criterion `max |s_i| / s_max > 1` holds at the stresses of the
+    /// last step (active elements only), ascending: on the CPU from its element records, on the
+    /// GPU by its fracture kernel.
+    pub fn fracture_candidates(&self, active: &[f64]) -> Result<Vec<u32>, BackendError> {
+        match self {
+            Runner::Cpu { sim, .. } => Ok(crate::fracture::detect(&sim.model, sim.element_states(), active)),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => Ok(g.fracture_candidates()?.unwrap_or_default()),
+        }
+    }
+
     /// The kind that actually runs.
     pub fn kind(&self) -> BackendKind {
         match self {

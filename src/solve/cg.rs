@@ -5,7 +5,8 @@ use serde::Serialize;
 use super::vec::{block_diag_apply_with, cg_update, dot_with, xpby};
 use super::{BlockDiagonal, LinearOperator};
 
-/// Stopping rule: `|b - A x| <= rel_tol |b|`, or `max_iter` iterations.
+/// Stopping rule: `|b - A x| <= max(rel_tol |b|, abs_floor)` (the floor is an argument of
+/// [`pcg`]), or `max_iter` iterations.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CgSettings {
     /// Relative residual tolerance.
@@ -23,7 +24,8 @@ pub struct CgStats {
     pub rel_residual: f64,
     /// Residual at the start, relative to `|b|` (shows what a warm start saved).
     pub initial_rel_residual: f64,
-    /// Whether the tolerance was met.
+    /// Whether the tolerance was met (or the residual fell below the absolute floor, when the
+    /// right-hand side itself is at rounding level, as for a scene at rest).
     pub converged: bool,
     /// The operator was found not positive definite (`p . A p <= 0`) or a value was not finite;
     /// the iterate before it is returned.
@@ -48,7 +50,9 @@ impl CgWorkspace {
     }
 }
 
-/// Solves `A x = b` by PCG from the initial guess in `x` (a warm start, or zeros).
+/// Solves `A x = b` by PCG from the initial guess in `x` (a warm start, or zeros), until
+/// `|r| <= max(rel_tol |b|, abs_floor)`. The floor keeps CG from polishing rounding noise
+/// when `b` is itself at rounding level; callers set it far below any error that matters.
 ///
 /// Each iteration: `q = A p`, `alpha = (r.z)/(p.q)`, `x += alpha p`, `r -= alpha q`,
 /// `z = M^-1 r`, `beta = (r.z)_new/(r.z)`, `p = z + beta p`. The residual is the recursively
@@ -60,6 +64,7 @@ pub fn pcg(
     b: &[f64],
     x: &mut [f64],
     settings: CgSettings,
+    abs_floor: f64,
     ws: &mut CgWorkspace,
 ) -> CgStats {
     let n = a.dim();
@@ -81,7 +86,7 @@ pub fn pcg(
     }
     let mut rr = dot_with(r, r, partials);
     let initial = rr.sqrt() / bnorm;
-    let target = settings.rel_tol * bnorm;
+    let target = (settings.rel_tol * bnorm).max(abs_floor);
     let mut stats = CgStats { initial_rel_residual: initial, ..Default::default() };
     if !initial.is_finite() {
         stats.rel_residual = initial;
@@ -151,7 +156,7 @@ mod tests {
             pre.update(kind, a.diagonal_blocks().into_iter(), None);
             let mut x = vec![0.0; n];
             let mut ws = CgWorkspace::default();
-            let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-10, max_iter: 500 }, &mut ws);
+            let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-10, max_iter: 500 }, 0.0, &mut ws);
             assert!(st.converged, "{kind:?} {st:?}");
             let mut r = vec![0.0; n];
             a.spmv(&x, &mut r);
@@ -164,7 +169,8 @@ mod tests {
         let mut pre = BlockDiagonal::default();
         pre.update(PreconditionerKind::None, a.diagonal_blocks().into_iter(), None);
         let mut x = vec![0.0; n];
-        let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, &mut CgWorkspace::default());
+        let st =
+            pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, 0.0, &mut CgWorkspace::default());
         assert!(!st.converged && st.iterations == 3 && st.rel_residual > 1e-12);
     }
 }

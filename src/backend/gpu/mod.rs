@@ -96,8 +96,10 @@ pub struct GpuParams {
     pub precond_kind: u32,
     /// 1: warm start.
     pub warm_start: u32,
+    /// Absolute residual floor.
+    pub abs_tol: f32,
     /// Padding.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
 /// CG scalars kept on the GPU; mirrors `CgScalars` in `shaders/common/common.wgsl`.
@@ -150,7 +152,8 @@ impl GpuContext {
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("fissure"),
-            required_features: wgpu::Features::empty(),
+            // Timestamp queries give per-phase GPU times where the adapter has them.
+            required_features: adapter.features() & wgpu::Features::TIMESTAMP_QUERY,
             required_limits: adapter.limits(),
             ..Default::default()
         }))
@@ -310,13 +313,26 @@ pub struct GpuSimulator {
     targets: Vec<f32>,
     scratch: ConstraintScratch,
     fracture: Option<FractureStage>,
+    timer: Option<Timer>,
+    abs_floor: f64,
     time_s: f64,
     step: u64,
     n_partials: u32,
 }
 
+/// Timestamp queries: begin and end of the element, assembly, boundary, solve and finish
+/// phases (indices 0..10).
+struct Timer {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    period_ns: f64,
+}
+
+const TIMESTAMPS: u32 = 10;
+
 /// Host-side per-DOF buffers for marking constraints, allocated once.
 struct ConstraintScratch {
+    force: Vec<f64>,
     owner: Vec<u32>,
     target: Vec<f64>,
     mask: Vec<u32>,
@@ -612,6 +628,20 @@ impl GpuSimulator {
             );
             FractureStage { ratio, candidates, pass, _volume: volume, _threshold: threshold }
         });
+        let timer = dev.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| Timer {
+            set: dev.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("phases"),
+                ty: wgpu::QueryType::Timestamp,
+                count: TIMESTAMPS,
+            }),
+            resolve: dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size: 8 * TIMESTAMPS as u64,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            period_ns: ctx.queue.get_timestamp_period() as f64,
+        });
         let params = GpuParams {
             n_nodes: n as u32,
             n_elems: ne as u32,
@@ -634,7 +664,10 @@ impl GpuSimulator {
             owner: Vec::new(),
             targets: Vec::new(),
             fracture,
+            timer,
+            abs_floor: 0.0,
             scratch: ConstraintScratch {
+                force: vec![0.0; 3 * n],
                 owner: vec![u32::MAX; 3 * n],
                 target: vec![0.0; 3 * n],
                 mask: vec![0; 3 * n],
@@ -674,6 +707,19 @@ impl GpuSimulator {
         cpass.set_pipeline(&k.pipeline);
         cpass.set_bind_group(0, &pass.bind, &[]);
         cpass.dispatch_workgroups(x, y, 1);
+    }
+
+    /// Records `passes` as one compute pass, writing timestamps `begin`/`end` when timed.
+    fn encode(&self, enc: &mut wgpu::CommandEncoder, passes: &[&Pass], begin: Option<u32>, end: Option<u32>) {
+        let timestamp_writes = self.timer.as_ref().map(|t| wgpu::ComputePassTimestampWrites {
+            query_set: &t.set,
+            beginning_of_pass_write_index: begin,
+            end_of_pass_write_index: end,
+        });
+        let mut cp = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes });
+        for p in passes {
+            self.record(&mut cp, p);
+        }
     }
 
     fn submit(&self, passes: &[&Pass]) {
@@ -739,8 +785,8 @@ impl GpuSimulator {
         }
         c.list.clear();
         for (gi, g) in self.groups.iter().enumerate() {
-            for &node in &g.nodes {
-                let p = g.motion.position(self.model.mesh.rest[node as usize], t_s);
+            for (j, &node) in g.nodes.iter().enumerate() {
+                let p = g.target(j, self.model.mesh.rest[node as usize], t_s);
                 for k in 0..3 {
                     if g.axes[k] {
                         let d = 3 * node as usize + k;
@@ -785,10 +831,14 @@ impl GpuSimulator {
         let mut report = StepReport { step: self.step + 1, time_s: self.time_s + dt, ..Default::default() };
         self.upload_constraints(self.time_s + dt);
         let g = s.gravity_m_per_s2.unwrap_or([0.0; 3]);
+        let (c_k, c_m) = (s.rayleigh_stiffness * dt + dt * dt, 1.0 + s.rayleigh_mass * dt);
+        // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
+        // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
+        self.abs_floor = self.model.residual_floor(c_k, c_m, dt, 1e-10);
         self.params = GpuParams {
             n_fixed: self.fixed.len() as u32,
-            c_k: (s.rayleigh_stiffness * dt + dt * dt) as f32,
-            c_m: (1.0 + s.rayleigh_mass * dt) as f32,
+            c_k: c_k as f32,
+            c_m: c_m as f32,
             dt: dt as f32,
             use_gravity: u32::from(s.gravity_m_per_s2.is_some()),
             gravity_x: g[0] as f32,
@@ -802,6 +852,7 @@ impl GpuSimulator {
                 PreconditionerKind::BlockJacobi => 2,
             },
             warm_start: u32::from(s.warm_start),
+            abs_tol: self.abs_floor as f32,
             ..self.params
         };
         let q = &self.ctx.queue;
@@ -809,49 +860,62 @@ impl GpuSimulator {
         q.write_buffer(&self.bufs.counters, 0, &[0u8; 16]);
         let p = &self.passes;
 
+        // With timestamp queries the phases go in one submission and the GPU times them;
+        // without, each phase is submitted and waited for, and timed on the host.
+        let timed = self.timer.is_some();
+        let dev = &self.ctx.device;
         let t = Instant::now();
-        self.submit(&[&p.element]);
-        self.wait()?;
-        report.phases.element_ms = ms(t);
-
+        let mut enc = dev.create_command_encoder(&Default::default());
+        self.encode(&mut enc, &[&p.element], Some(0), Some(1));
+        if !timed {
+            self.ctx.queue.submit([enc.finish()]);
+            self.wait()?;
+            report.phases.element_ms = ms(t);
+            enc = dev.create_command_encoder(&Default::default());
+        }
         let t = Instant::now();
-        self.submit(&[&p.matrix, &p.rhs]);
-        self.wait()?;
-        report.phases.assembly_ms = ms(t);
-
+        self.encode(&mut enc, &[&p.matrix, &p.rhs], Some(2), Some(3));
+        if !timed {
+            self.ctx.queue.submit([enc.finish()]);
+            self.wait()?;
+            report.phases.assembly_ms = ms(t);
+            enc = dev.create_command_encoder(&Default::default());
+        }
         let t = Instant::now();
-        self.submit(&[
-            &p.init_solve,
-            &p.prescribe,
-            &p.b_red,
-            &p.bnorm,
-            &p.reduce_bnorm,
-            &p.precond_setup,
-            &p.r0,
-            &p.precond_apply,
-            &p.reduce_init,
-            &p.update_p,
-        ]);
-        self.wait()?;
-        report.phases.boundary_ms = ms(t);
+        self.encode(
+            &mut enc,
+            &[
+                &p.init_solve,
+                &p.prescribe,
+                &p.b_red,
+                &p.bnorm,
+                &p.reduce_bnorm,
+                &p.precond_setup,
+                &p.r0,
+                &p.precond_apply,
+                &p.reduce_init,
+                &p.update_p,
+            ],
+            Some(4),
+            Some(5),
+        );
+        self.ctx.queue.submit([enc.finish()]);
+        let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
+        let mut sc: GpuCgScalars =
+            *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+        if !timed {
+            report.phases.boundary_ms = ms(t);
+        }
 
         let t = Instant::now();
         let iteration =
             [&p.spmv, &p.dot_pq, &p.reduce_alpha, &p.update_xr, &p.precond_apply, &p.reduce_beta, &p.update_p];
-        let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
-        let mut sc: GpuCgScalars =
-            *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+        let batch: Vec<&Pass> =
+            iteration.iter().cycle().take(iteration.len() * self.check_every.max(1) as usize).copied().collect();
         let mut batches = 0;
         while sc.done == 0 && (sc.iterations as usize) < s.cg.max_iter {
-            let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-            {
-                let mut cp = enc.begin_compute_pass(&Default::default());
-                for _ in 0..self.check_every.max(1) {
-                    for pass in iteration {
-                        self.record(&mut cp, pass);
-                    }
-                }
-            }
+            let mut enc = dev.create_command_encoder(&Default::default());
+            self.encode(&mut enc, &batch, (batches == 0).then_some(6), Some(7));
             self.ctx.queue.submit([enc.finish()]);
             sc = *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
             batches += 1;
@@ -866,18 +930,38 @@ impl GpuSimulator {
             iterations: sc.iterations as usize,
             rel_residual: rel(sc.rr),
             initial_rel_residual: rel(sc.rr0),
-            converged: sc.breakdown == 0 && rel(sc.rr) <= s.cg.rel_tol,
+            converged: sc.breakdown == 0 && (rel(sc.rr) <= s.cg.rel_tol || (sc.rr as f64).sqrt() <= self.abs_floor),
             breakdown: sc.breakdown != 0,
         };
 
         let t = Instant::now();
-        self.submit(&[&p.finish, &p.reactions, &p.disp_max]);
+        let mut enc = dev.create_command_encoder(&Default::default());
+        self.encode(&mut enc, &[&p.finish, &p.reactions, &p.disp_max], Some(8), Some(9));
+        if let Some(timer) = &self.timer {
+            enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
+        }
+        self.ctx.queue.submit([enc.finish()]);
         let nf = self.fixed.len() as u64;
-        let bytes = self.read(&[
+        let mut sources = vec![
             (&self.bufs.counters, 16),
             (&self.bufs.react, 4 * nf),
             (&self.bufs.partials, 8 * self.n_partials as u64),
-        ])?;
+        ];
+        if let Some(timer) = &self.timer {
+            sources.push((&timer.resolve, 8 * TIMESTAMPS as u64));
+        }
+        let bytes = self.read(&sources)?;
+        if let Some(timer) = &self.timer {
+            let off = bytes.len() - 8 * TIMESTAMPS as usize;
+            let ts: &[u64] = bytemuck::cast_slice(&bytes[off..off + 8 * TIMESTAMPS as usize]);
+            let span = |a: usize| ts[a + 1].saturating_sub(ts[a]) as f64 * timer.period_ns * 1e-6;
+            report.phases.element_ms = span(0);
+            report.phases.assembly_ms = span(2);
+            report.phases.boundary_ms = span(4);
+            report.phases.solve_ms = if batches > 0 { span(6) } else { 0.0 };
+            report.phases.rest_ms = span(8);
+            report.gpu_timestamps = true;
+        }
         let counters: &[u32] = bytemuck::cast_slice(&bytes[..16]);
         let react: &[f32] = bytemuck::cast_slice(&bytes[16..16 + 4 * nf as usize]);
         let partials: &[f32] =
@@ -890,6 +974,7 @@ impl GpuSimulator {
         report.reactions =
             self.groups.iter().map(|g| GroupReaction { name: g.name.clone(), ..Default::default() }).collect();
         for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(react) {
+            self.scratch.force[d as usize] = f as f64;
             let (node, k) = (d as usize / 3, d as usize % 3);
             let gr = &mut report.reactions[o as usize];
             gr.force_n[k] += f as f64;
@@ -903,7 +988,9 @@ impl GpuSimulator {
                 gr.torque_n_m[j] += tq[j];
             }
         }
-        report.phases.rest_ms = ms(t);
+        if self.timer.is_none() {
+            report.phases.rest_ms = ms(t);
+        }
         report.phases.total_ms = ms(t_start);
         if report.non_finite > 0 {
             return Err(GpuError::NonFinite { step: report.step, count: report.non_finite as u32 });
@@ -924,6 +1011,13 @@ impl GpuSimulator {
             }
         }
         x
+    }
+
+    /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
+    /// axes that were not prescribed).
+    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
+        let n = node as usize;
+        [0, 1, 2].map(|k| if self.scratch.mask[3 * n + k] != 0 { self.scratch.force[3 * n + k] } else { 0.0 })
     }
 
     /// Downloads the current positions (metres, flat).

@@ -3,12 +3,14 @@
 
 mod accuracy;
 mod bench;
+mod run;
 mod stats;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use fissure::backend::{BackendKind, Runner};
+use fissure::backend::BackendKind;
+use fissure::pipeline::ScenePipeline;
 use fissure::scenes;
 
 #[derive(Parser)]
@@ -20,10 +22,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the built-in default scene headless and print a per-step table and a summary.
+    /// Run the built-in default scene (blunt dissection) headless and print a per-step table and
+    /// a summary.
     Demo {
         /// Steps to run.
-        #[arg(long, default_value_t = 50)]
+        #[arg(long, default_value_t = 100)]
         steps: usize,
         /// Backend (the GPU falls back to the CPU, with a message, when no adapter exists).
         #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
@@ -34,6 +37,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Error against run time on the 15x15x21-node cube under dynamic compression.
     Accuracy(accuracy::AccuracyArgs),
+    /// Run a scene and write its per-step CSV/JSON (and VTU frames with --vtu).
+    Run(run::RunArgs),
 }
 
 fn main() -> Result<()> {
@@ -42,57 +47,66 @@ fn main() -> Result<()> {
         Command::Demo { steps, backend } => demo(steps, backend),
         Command::Bench(args) => bench::run(args),
         Command::Accuracy(args) => accuracy::run(args),
+        Command::Run(args) => run::run(args),
     }
 }
 
 fn demo(steps: usize, backend: BackendKind) -> Result<()> {
-    let sim = scenes::demo_block().context("building the demo scene")?;
-    let dt_ms = sim.settings.dt_s * 1e3;
-    let (mut runner, fallback) = Runner::new(sim, backend);
+    let spec = scenes::blunt_dissection(1.0).context("building the blunt-dissection scene")?;
+    let dt_ms = spec.settings.dt_s * 1e3;
+    let tol = spec.settings.cg.rel_tol;
+    let (mut scene, fallback) = ScenePipeline::new(spec, backend)?;
     if let Some(msg) = fallback {
         eprintln!("{msg}");
     }
     println!(
-        "demo: tissue block {} nodes, {} tets, base fixed, plate pressing at 5 mm/s, dt {dt_ms} ms, {}",
-        runner.model().num_nodes(),
-        runner.model().num_tets(),
-        runner.describe()
+        "demo: blunt dissection, {} nodes, {} tets, base fixed, two spatula tips opening at 5 mm/s in a fissure of connective tissue, dt {dt_ms} ms, CG tol {tol:e}, {}",
+        scene.runner.model().num_nodes(),
+        scene.runner.model().num_tets(),
+        scene.runner.describe()
     );
     println!(
-        "{:>5} {:>8} {:>8} {:>5} {:>10} {:>9} {:>11} {:>9} {:>5}",
-        "step", "t [s]", "ms", "iters", "residual", "conv", "plate Fz[N]", "max u[mm]", "inv"
+        "{:>5} {:>7} {:>8} {:>5} {:>9} {:>5} {:>7} {:>7} {:>12} {:>12} {:>5}",
+        "step", "t [s]", "ms", "iters", "residual", "conv", "contact", "removed", "left Fx[N]", "right Fx[N]", "inv"
     );
     let mut times = Vec::new();
     let mut unconverged = 0;
+    let mut first_removal = None;
     let mut last = None;
     for _ in 0..steps {
-        let r = runner.step().context("demo step")?;
-        times.push(r.phases.total_ms);
-        unconverged += usize::from(!r.cg.converged);
-        let fz = r.reactions.iter().find(|g| g.name == "plate").map_or(0.0, |g| g.force_n[2]);
+        let r = scene.step().context("demo step")?;
+        times.push(r.step.phases.total_ms);
+        unconverged += usize::from(!r.step.cg.converged);
+        if r.removed_elements > 0 && first_removal.is_none() {
+            first_removal = Some(r.step.step);
+        }
+        let fx = |name: &str| r.step.reactions.iter().find(|g| g.name == name).map_or(0.0, |g| g.force_n[0]);
         println!(
-            "{:>5} {:>8.3} {:>8.2} {:>5} {:>10.2e} {:>9} {:>11.4e} {:>9.3} {:>5}",
-            r.step,
-            r.time_s,
-            r.phases.total_ms,
-            r.cg.iterations,
-            r.cg.rel_residual,
-            if r.cg.converged { "yes" } else { "NO" },
-            fz,
-            r.max_displacement_m * 1e3,
-            r.inverted_elements
+            "{:>5} {:>7.3} {:>8.2} {:>5} {:>9.2e} {:>5} {:>7} {:>7} {:>12.4e} {:>12.4e} {:>5}",
+            r.step.step,
+            r.step.time_s,
+            r.step.phases.total_ms,
+            r.step.cg.iterations,
+            r.step.cg.rel_residual,
+            if r.step.cg.converged { "yes" } else { "NO" },
+            r.contact.contact_nodes,
+            r.removed_elements,
+            fx("spatula-left"),
+            fx("spatula-right"),
+            r.step.inverted_elements
         );
         last = Some(r);
     }
     let last = last.context("no steps run")?;
     println!(
-        "summary: {} steps, median {:.2} ms/step, max {:.2} ms, {} unconverged, final plate force {:?} N, base force {:?} N",
+        "summary: {} steps, median {:.2} ms/step, max {:.2} ms, {} unconverged, {} elements removed (first at step {}), final spatula forces {:?} N",
         steps,
         stats::median(&times),
         times.iter().copied().fold(0.0, f64::max),
         unconverged,
-        last.reactions.iter().find(|g| g.name == "plate").map(|g| g.force_n),
-        last.reactions.iter().find(|g| g.name == "base").map(|g| g.force_n),
+        last.removed_total,
+        first_removal.map_or("none".into(), |s| s.to_string()),
+        last.step.reactions.iter().filter(|g| g.name.starts_with("spatula")).map(|g| g.force_n).collect::<Vec<_>>(),
     );
     Ok(())
 }

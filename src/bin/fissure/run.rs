@@ -1,0 +1,159 @@
+//! `fissure run SCENE`: runs a scene and writes its per-step table (CSV, JSON) and, with
+//! `--vtu`, one VTU file per frame and a `.pvd` collection for ParaView.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use fissure::backend::BackendKind;
+use fissure::output;
+use fissure::pipeline::{ScenePipeline, SceneReport};
+use fissure::scenes;
+
+/// Which scene and what to write.
+#[derive(Args, Clone, Debug)]
+pub struct RunArgs {
+    /// A built-in scene: blunt-dissection, brain-retraction or demo-block.
+    pub scene: String,
+    /// Steps to run.
+    #[arg(long, default_value_t = 300)]
+    pub steps: usize,
+    /// Backend (the GPU falls back to the CPU, with a message, when no adapter exists).
+    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
+    pub backend: BackendKind,
+    /// Size scale of the built-in scene (1 = the paper's size).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// Output folder for steps.csv / steps.json (and frames with --vtu).
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// Write a VTU file every this many steps (0: none) and a .pvd collection.
+    #[arg(long, default_value_t = 0)]
+    pub vtu: usize,
+    /// CG relative tolerance (default: the scene's).
+    #[arg(long)]
+    pub tol: Option<f64>,
+    /// Print one line per step.
+    #[arg(long)]
+    pub verbose: bool,
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let Some(spec) = scenes::built_in(&args.scene, args.scale) else {
+        bail!("unknown scene '{}': expected one of {}", args.scene, scenes::BUILT_IN.join(", "));
+    };
+    let mut spec = spec.with_context(|| format!("building scene '{}'", args.scene))?;
+    if let Some(tol) = args.tol {
+        spec.settings.cg.rel_tol = tol;
+    }
+    let dt = spec.settings.dt_s;
+    let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
+    let (mut scene, fallback) = ScenePipeline::new(spec, args.backend)?;
+    if let Some(msg) = fallback {
+        eprintln!("{msg}");
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
+    println!(
+        "{}: {nodes} nodes, {tets} tets, {} instruments, fracture stage {}, dt {} ms, {} steps, {}",
+        scene.name,
+        scene.contact.as_ref().map_or(0, |c| c.instruments.len()),
+        if scene.has_fracture() { "on" } else { "absent" },
+        dt * 1e3,
+        args.steps,
+        scene.runner.describe()
+    );
+    let mut reports: Vec<SceneReport> = Vec::with_capacity(args.steps);
+    let mut frames: Vec<(f64, String)> = Vec::new();
+    let mut first_removal = None;
+    for k in 0..args.steps {
+        let r = scene.step().with_context(|| format!("{} step {}", scene.name, k + 1))?;
+        if r.removed_elements > 0 && first_removal.is_none() {
+            first_removal = Some(r.step.step);
+        }
+        if args.verbose {
+            let forces: Vec<String> = r
+                .step
+                .reactions
+                .iter()
+                .filter(|g| g.name.starts_with("spatula"))
+                .map(|g| format!("{} {:+.3e} {:+.3e} {:+.3e}", g.name, g.force_n[0], g.force_n[1], g.force_n[2]))
+                .collect();
+            println!(
+                "step {:>4} {:>7.2} ms {:>4} it res {:.1e}{} contact {:>4} removed {:>3} (total {:>4}) {}",
+                r.step.step,
+                r.step.phases.total_ms,
+                r.step.cg.iterations,
+                r.step.cg.rel_residual,
+                if r.step.cg.converged { "" } else { " UNCONVERGED" },
+                r.contact.contact_nodes,
+                r.removed_elements,
+                r.removed_total,
+                forces.join("  ")
+            );
+        }
+        if args.vtu > 0 && (k + 1) % args.vtu == 0 {
+            let name = format!("frame_{:05}.vtu", k + 1);
+            let x = scene.runner.positions()?;
+            let model = scene.runner.model();
+            let region: Vec<f64> = model.mesh.region.iter().map(|&r| f64::from(r)).collect();
+            let ratios = scene.stress_ratios()?;
+            let active = scene.active();
+            let rest = model.rest_flat();
+            let disp: Vec<f64> = x.iter().zip(&rest).map(|(a, b)| a - b).collect();
+            let element: Vec<f64> = (0..model.num_tets()).map(|e| e as f64).collect();
+            let mut cells: Vec<(&str, &[f64])> = vec![("region", &region), ("element", &element)];
+            if let Some(r) = &ratios {
+                cells.push(("max_principal_stress_over_threshold", r));
+            }
+            output::write_vtu(
+                &args.out.join(&name),
+                &x,
+                &model.mesh.tets,
+                Some(&active),
+                &cells,
+                &[("displacement_m", &disp, 3)],
+            )?;
+            frames.push((r.step.time_s, name));
+        }
+        reports.push(r);
+    }
+    let steps: Vec<_> = reports.iter().map(|r| r.step.clone()).collect();
+    let extra = [
+        ("contact_nodes", reports.iter().map(|r| r.contact.contact_nodes as f64).collect::<Vec<_>>()),
+        ("captured", reports.iter().map(|r| r.contact.captured as f64).collect()),
+        ("released", reports.iter().map(|r| r.contact.released as f64).collect()),
+        ("removed_elements", reports.iter().map(|r| r.removed_elements as f64).collect()),
+        ("avoidance_removed", reports.iter().map(|r| r.avoidance_removed as f64).collect()),
+        ("removed_total", reports.iter().map(|r| r.removed_total as f64).collect()),
+        ("orphan_nodes", reports.iter().map(|r| r.orphan_nodes as f64).collect()),
+    ];
+    output::write_steps_csv(&args.out.join("steps.csv"), &steps, &extra)?;
+    output::write_steps_json(&args.out.join("steps.json"), &steps, &extra)?;
+    if !frames.is_empty() {
+        let entries: Vec<(f64, &str)> = frames.iter().map(|(t, n)| (*t, n.as_str())).collect();
+        output::write_pvd(&args.out.join(format!("{}.pvd", scene.name)), &entries)?;
+    }
+    let mut ms: Vec<f64> = steps.iter().map(|s| s.phases.total_ms).collect();
+    ms.sort_by(f64::total_cmp);
+    let unconverged = steps.iter().filter(|s| !s.cg.converged).count();
+    let peak = reports.iter().max_by_key(|r| r.removed_elements);
+    println!(
+        "summary: median {:.2} ms/step, max {:.2} ms, {} unconverged, {} removed in all, first removal at step {}, peak {} removed at step {}",
+        ms[ms.len() / 2],
+        ms[ms.len() - 1],
+        unconverged,
+        reports.last().map_or(0, |r| r.removed_total),
+        first_removal.map_or("none".to_string(), |s| s.to_string()),
+        peak.map_or(0, |r| r.removed_elements),
+        peak.map_or(0, |r| r.step.step)
+    );
+    for g in reports.last().map(|r| r.step.reactions.clone()).unwrap_or_default() {
+        println!(
+            "  final force on {}: ({:+.4e}, {:+.4e}, {:+.4e}) N",
+            g.name, g.force_n[0], g.force_n[1], g.force_n[2]
+        );
+    }
+    println!("wrote {}", args.out.join("steps.csv").display());
+    Ok(())
+}

@@ -1,0 +1,705 @@
+//! Simulation output: meshes for ParaView (VTK XML `.vtu` pieces gathered by a `.pvd` time
+//! collection) and per-step tables (CSV for spreadsheets and plots, JSON for scripts).
+//!
+//! The formatters build the text in memory and know nothing of files; the `write_*` helpers
+//! store it with [`write_atomic`], so a viewer or a script polling the output directory never
+//! reads a half-written file (the `.pvd` can be rewritten after every frame while ParaView has
+//! it open).
+//!
+//! Numbers are written in the shortest form that reads back to the same `f64`; non-finite values
+//! are written `nan`, `inf`, `-inf` in VTU and CSV (older VTK readers reject them) and `null` in
+//! JSON.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::io::{self, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use thiserror::Error;
+
+use crate::step::StepReport;
+
+/// Why an output file could not be written. Each variant names the target, the temporary file
+/// where one was involved, the operation that failed and the operating system's reason. The
+/// target is left as it was and the temporary file is removed.
+#[derive(Debug, Error)]
+pub enum OutputError {
+    /// The target path does not end in a file name (`/`, `..`, empty).
+    #[error("{}: not a file path (expected a path ending in a file name)", .path.display())]
+    NoFileName {
+        /// The target.
+        path: PathBuf,
+    },
+    /// The temporary file could not be created (for example, the directory does not exist).
+    #[error("{}: cannot create temporary file {}: {io}", .path.display(), .tmp.display())]
+    CreateTemp {
+        /// The target.
+        path: PathBuf,
+        /// The temporary file.
+        tmp: PathBuf,
+        /// The operating system's reason.
+        io: io::Error,
+    },
+    /// Writing the temporary file failed (for example, the disk is full).
+    #[error("{}: cannot write temporary file {}: {io}", .path.display(), .tmp.display())]
+    Write {
+        /// The target.
+        path: PathBuf,
+        /// The temporary file.
+        tmp: PathBuf,
+        /// The operating system's reason.
+        io: io::Error,
+    },
+    /// Flushing the temporary file to disk failed.
+    #[error("{}: cannot sync temporary file {} to disk: {io}", .path.display(), .tmp.display())]
+    Sync {
+        /// The target.
+        path: PathBuf,
+        /// The temporary file.
+        tmp: PathBuf,
+        /// The operating system's reason.
+        io: io::Error,
+    },
+    /// Renaming the temporary file over the target failed (for example, the target is a
+    /// directory).
+    #[error("{}: cannot replace it with temporary file {}: {io}", .path.display(), .tmp.display())]
+    Rename {
+        /// The target.
+        path: PathBuf,
+        /// The temporary file.
+        tmp: PathBuf,
+        /// The operating system's reason.
+        io: io::Error,
+    },
+}
+
+impl OutputError {
+    /// The target file.
+    pub fn path(&self) -> &Path {
+        match self {
+            Self::NoFileName { path }
+            | Self::CreateTemp { path, .. }
+            | Self::Write { path, .. }
+            | Self::Sync { path, .. }
+            | Self::Rename { path, .. } => path,
+        }
+    }
+
+    /// The operating system's error, where there is one.
+    pub fn io_error(&self) -> Option<&io::Error> {
+        match self {
+            Self::NoFileName { .. } => None,
+            Self::CreateTemp { io, .. } | Self::Write { io, .. } | Self::Sync { io, .. } | Self::Rename { io, .. } => {
+                Some(io)
+            }
+        }
+    }
+}
+
+/// Distinguishes the temporary files of concurrent writes from one process.
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Writes `bytes` to `path` so that readers see either the old file or the whole new one.
+///
+/// The bytes go to a temporary file in the same directory (`.<name>.tmp-<pid>-<n>`, hidden on
+/// Unix), which is flushed and synced to disk and then renamed over the target (a rename within
+/// one file system is atomic). On any error the temporary file is removed and the target is left
+/// untouched. On Unix the directory is synced after the rename as well, so the new name survives
+/// a power cut; a failure of that last sync is ignored (the file is in place).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+    let name = path.file_name().ok_or_else(|| OutputError::NoFileName { path: path.to_path_buf() })?;
+    let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
+    let dir = path.parent().unwrap_or(Path::new(""));
+    let tmp = dir.join(tmp_name);
+    let mut file = match fs::File::create(&tmp) {
+        Ok(f) => f,
+        Err(io) => return Err(OutputError::CreateTemp { path: path.to_path_buf(), tmp, io }),
+    };
+    let err = |make: fn(PathBuf, PathBuf, io::Error) -> OutputError, io: io::Error| {
+        let _ = fs::remove_file(&tmp);
+        make(path.to_path_buf(), tmp.clone(), io)
+    };
+    if let Err(io) = file.write_all(bytes).and_then(|()| file.flush()) {
+        drop(file);
+        return Err(err(|path, tmp, io| OutputError::Write { path, tmp, io }, io));
+    }
+    if let Err(io) = file.sync_all() {
+        drop(file);
+        return Err(err(|path, tmp, io| OutputError::Sync { path, tmp, io }, io));
+    }
+    drop(file);
+    if let Err(io) = fs::rename(&tmp, path) {
+        return Err(err(|path, tmp, io| OutputError::Rename { path, tmp, io }, io));
+    }
+    #[cfg(unix)]
+    {
+        let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+        if let Ok(d) = fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+/// Appends `v` in the shortest form that reads back to the same `f64`: plain decimals for
+/// magnitudes in `[1e-4, 1e16)`, exponent form (`1.5e-7`) outside, `nan`, `inf`, `-inf`.
+fn push_f64(out: &mut String, v: f64) {
+    if v.is_nan() {
+        out.push_str("nan");
+    } else if v.is_infinite() {
+        out.push_str(if v > 0.0 { "inf" } else { "-inf" });
+    } else if v == 0.0 {
+        out.push('0');
+    } else if (1e-4..1e16).contains(&v.abs()) {
+        let _ = write!(out, "{v}");
+    } else {
+        let _ = write!(out, "{v:e}");
+    }
+}
+
+/// `s` with the five XML special characters escaped, for attribute values.
+fn xml_attr(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// Appends one ASCII `DataArray` of `f64` tuples, one tuple per line.
+fn push_f64_array(out: &mut String, indent: &str, name: Option<&str>, components: usize, values: &[f64]) {
+    let _ = write!(out, "{indent}<DataArray type=\"Float64\"");
+    if let Some(name) = name {
+        let _ = write!(out, " Name=\"{}\"", xml_attr(name));
+    }
+    let _ = writeln!(out, " NumberOfComponents=\"{components}\" format=\"ascii\">");
+    for tuple in values.chunks(components.max(1)) {
+        out.push_str(indent);
+        out.push_str("  ");
+        for (i, &v) in tuple.iter().enumerate() {
+            if i > 0 {
+                out.push(' ');
+            }
+            push_f64(out, v);
+        }
+        out.push('\n');
+    }
+    let _ = writeln!(out, "{indent}</DataArray>");
+}
+
+/// A VTK XML UnstructuredGrid (`.vtu`, ASCII) of linear tetrahedra (VTK cell type 10).
+///
+/// - `positions`: node positions, flat, 3 per node (metres; the current or the rest
+///   configuration).
+/// - `tets`: four node indices per element.
+/// - `active`: the element mask, one value per element; elements whose value is 0 are left out
+///   of the cells (`None`: all are written). Nodes are always all written.
+/// - `cell_data`: named scalar arrays with one value per element of the mesh; only the values of
+///   the written elements are kept, in element order.
+/// - `point_data`: named arrays with `components` values per node (1 scalar, 3 vector). A
+///   6-component array is shown by ParaView as a symmetric tensor in VTK's order
+///   `xx, yy, zz, xy, yz, xz` (not the `xx, yy, zz, xy, xz, yz` of
+///   [`ElementState::s`](crate::step::ElementState::s)).
+///
+/// # Panics
+/// If an array has the wrong length, `positions` is not a multiple of 3, or a tetrahedron names
+/// a node that does not exist: these are bugs in the caller.
+pub fn vtu(
+    positions: &[f64],
+    tets: &[[u32; 4]],
+    active: Option<&[f64]>,
+    cell_data: &[(&str, &[f64])],
+    point_data: &[(&str, &[f64], usize)],
+) -> String {
+    assert!(positions.len().is_multiple_of(3), "vtu: {} position values is not 3 per node", positions.len());
+    let nodes = positions.len() / 3;
+    if let Some(mask) = active {
+        assert_eq!(mask.len(), tets.len(), "vtu: element mask length (expected one value per element)");
+    }
+    for (name, values) in cell_data {
+        assert_eq!(values.len(), tets.len(), "vtu: cell data '{name}' length (expected one value per element)");
+    }
+    for (name, values, components) in point_data {
+        assert!(*components > 0, "vtu: point data '{name}' has zero components");
+        assert_eq!(values.len(), nodes * components, "vtu: point data '{name}' length ({components} per node)");
+    }
+    if let Some((e, t)) = tets.iter().enumerate().find(|(_, t)| t.iter().any(|&n| n as usize >= nodes)) {
+        panic!("vtu: tetrahedron {e} {t:?} names a node out of range (mesh has {nodes} nodes)");
+    }
+    let kept: Vec<usize> = match active {
+        Some(mask) => (0..tets.len()).filter(|&e| mask[e] != 0.0).collect(),
+        None => (0..tets.len()).collect(),
+    };
+
+    // About 25 bytes a number.
+    let numbers = positions.len() * 2
+        + kept.len() * (6 + cell_data.len())
+        + point_data.iter().map(|(_, v, _)| v.len()).sum::<usize>();
+    let mut out = String::with_capacity(1024 + 25 * numbers);
+    out.push_str("<?xml version=\"1.0\"?>\n");
+    out.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
+    out.push_str("  <UnstructuredGrid>\n");
+    let _ = writeln!(out, "    <Piece NumberOfPoints=\"{nodes}\" NumberOfCells=\"{}\">", kept.len());
+
+    out.push_str("      <PointData>\n");
+    for (name, values, components) in point_data {
+        push_f64_array(&mut out, "        ", Some(name), *components, values);
+    }
+    out.push_str("      </PointData>\n");
+
+    out.push_str("      <CellData>\n");
+    let mut buf = Vec::with_capacity(kept.len());
+    for (name, values) in cell_data {
+        buf.clear();
+        buf.extend(kept.iter().map(|&e| values[e]));
+        push_f64_array(&mut out, "        ", Some(name), 1, &buf);
+    }
+    out.push_str("      </CellData>\n");
+
+    out.push_str("      <Points>\n");
+    push_f64_array(&mut out, "        ", None, 3, positions);
+    out.push_str("      </Points>\n");
+
+    out.push_str("      <Cells>\n");
+    out.push_str("        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">\n");
+    for &e in &kept {
+        let [a, b, c, d] = tets[e];
+        let _ = writeln!(out, "          {a} {b} {c} {d}");
+    }
+    out.push_str("        </DataArray>\n");
+    out.push_str("        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
+    for i in 1..=kept.len() {
+        let _ = writeln!(out, "          {}", 4 * i);
+    }
+    out.push_str("        </DataArray>\n");
+    out.push_str("        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">\n");
+    for _ in &kept {
+        out.push_str("          10\n");
+    }
+    out.push_str("        </DataArray>\n");
+    out.push_str("      </Cells>\n");
+
+    out.push_str("    </Piece>\n");
+    out.push_str("  </UnstructuredGrid>\n");
+    out.push_str("</VTKFile>\n");
+    out
+}
+
+/// Writes [`vtu`] of the arguments to `path` with [`write_atomic`].
+pub fn write_vtu(
+    path: &Path,
+    positions: &[f64],
+    tets: &[[u32; 4]],
+    active: Option<&[f64]>,
+    cell_data: &[(&str, &[f64])],
+    point_data: &[(&str, &[f64], usize)],
+) -> Result<(), OutputError> {
+    write_atomic(path, vtu(positions, tets, active, cell_data, point_data).as_bytes())
+}
+
+/// A ParaView time collection (`.pvd`): one `DataSet` per `(time in seconds, file name)` entry,
+/// in the order given. File names are relative to the `.pvd`'s directory.
+pub fn pvd(entries: &[(f64, &str)]) -> String {
+    let mut out = String::with_capacity(128 + 64 * entries.len());
+    out.push_str("<?xml version=\"1.0\"?>\n");
+    out.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
+    out.push_str("  <Collection>\n");
+    for &(time_s, file) in entries {
+        out.push_str("    <DataSet timestep=\"");
+        push_f64(&mut out, time_s);
+        let _ = writeln!(out, "\" group=\"\" part=\"0\" file=\"{}\"/>", xml_attr(file));
+    }
+    out.push_str("  </Collection>\n");
+    out.push_str("</VTKFile>\n");
+    out
+}
+
+/// Writes [`pvd`] of `entries` to `path` with [`write_atomic`].
+pub fn write_pvd(path: &Path, entries: &[(f64, &str)]) -> Result<(), OutputError> {
+    write_atomic(path, pvd(entries).as_bytes())
+}
+
+/// `s` as one CSV field: quoted (with `"` doubled) when it holds a comma, quote or line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+/// Checks that every extra column has one value per report.
+fn check_extra(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) {
+    for (name, values) in extra {
+        assert_eq!(values.len(), reports.len(), "extra column '{name}': expected one value per report");
+    }
+}
+
+/// A table of steps, one row per report after a header row. Columns: `step`, `time_s`, the
+/// phase times (`element_ms`, `assembly_ms`, `boundary_ms`, `solve_ms`, `rest_ms`, `total_ms`),
+/// `cg_iterations`, `rel_residual`, `converged` (0/1), `max_displacement_m`,
+/// `inverted_elements`, `non_finite`, `constrained_dofs`; then, for each reaction group of the
+/// first report, `<group>_fx_n`, `_fy_n`, `_fz_n` (force, newtons) and `<group>_tx_n_m`,
+/// `_ty_n_m`, `_tz_n_m` (torque, N m), looked up by name in each report (an empty field where a
+/// report lacks the group); then the `extra` columns (one value per report, such as
+/// `contact_nodes`).
+///
+/// # Panics
+/// If an extra column does not have one value per report.
+pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
+    check_extra(reports, extra);
+    let groups: Vec<&str> = reports.first().map_or(Vec::new(), |r| r.reactions.iter().map(|g| &*g.name).collect());
+    let mut header: Vec<String> = [
+        "step",
+        "time_s",
+        "element_ms",
+        "assembly_ms",
+        "boundary_ms",
+        "solve_ms",
+        "rest_ms",
+        "total_ms",
+        "cg_iterations",
+        "rel_residual",
+        "converged",
+        "max_displacement_m",
+        "inverted_elements",
+        "non_finite",
+        "constrained_dofs",
+    ]
+    .map(String::from)
+    .into();
+    for g in &groups {
+        for suffix in ["fx_n", "fy_n", "fz_n", "tx_n_m", "ty_n_m", "tz_n_m"] {
+            header.push(csv_field(&format!("{g}_{suffix}")));
+        }
+    }
+    header.extend(extra.iter().map(|(name, _)| csv_field(name)));
+
+    let mut out = String::with_capacity(header.len() * 20 * (reports.len() + 1));
+    out.push_str(&header.join(","));
+    out.push('\n');
+    for (i, r) in reports.iter().enumerate() {
+        let p = &r.phases;
+        let _ = write!(out, "{},", r.step);
+        for v in [r.time_s, p.element_ms, p.assembly_ms, p.boundary_ms, p.solve_ms, p.rest_ms, p.total_ms] {
+            push_f64(&mut out, v);
+            out.push(',');
+        }
+        let _ = write!(out, "{},", r.cg.iterations);
+        push_f64(&mut out, r.cg.rel_residual);
+        let _ = write!(out, ",{},", u8::from(r.cg.converged));
+        push_f64(&mut out, r.max_displacement_m);
+        let _ = write!(out, ",{},{},{}", r.inverted_elements, r.non_finite, r.constrained_dofs);
+        for (gi, g) in groups.iter().enumerate() {
+            // Same order as the first report in the usual case; by name otherwise.
+            let found = match r.reactions.get(gi) {
+                Some(x) if x.name == *g => Some(x),
+                _ => r.reactions.iter().find(|x| x.name == *g),
+            };
+            match found {
+                Some(x) => {
+                    for v in x.force_n.iter().chain(&x.torque_n_m) {
+                        out.push(',');
+                        push_f64(&mut out, *v);
+                    }
+                }
+                None => out.push_str(",,,,,,"),
+            }
+        }
+        for (_, values) in extra {
+            out.push(',');
+            push_f64(&mut out, values[i]);
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes [`steps_csv`] to `path` with [`write_atomic`].
+pub fn write_steps_csv(path: &Path, reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> Result<(), OutputError> {
+    write_atomic(path, steps_csv(reports, extra).as_bytes())
+}
+
+/// The reports as a JSON array (pretty-printed), one object per report: the [`StepReport`]
+/// fields as serde writes them (`phases`, `cg` and `reactions` nested) plus one field per
+/// `extra` column. Non-finite numbers become `null`.
+///
+/// # Panics
+/// If an extra column does not have one value per report, or is named like a report field.
+pub fn steps_json(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
+    check_extra(reports, extra);
+    let rows: Vec<serde_json::Value> = reports
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let mut v = serde_json::to_value(r).expect("a StepReport serialises to JSON");
+            if let serde_json::Value::Object(map) = &mut v {
+                for (name, values) in extra {
+                    let old = map.insert((*name).to_string(), serde_json::Value::from(values[i]));
+                    assert!(old.is_none(), "extra column '{name}' has the name of a StepReport field");
+                }
+            }
+            v
+        })
+        .collect();
+    let mut out = serde_json::to_string_pretty(&rows).expect("a JSON value serialises");
+    out.push('\n');
+    out
+}
+
+/// Writes [`steps_json`] to `path` with [`write_atomic`].
+pub fn write_steps_json(path: &Path, reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> Result<(), OutputError> {
+    write_atomic(path, steps_json(reports, extra).as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::constraints::GroupReaction;
+    use crate::mesh::generate::box_grid;
+    use crate::solve::CgStats;
+    use crate::step::PhaseTimes;
+
+    /// Checks that the tags nest (a stand-in for an XML parser: our writers never put `<` or
+    /// `>` in text or attribute values).
+    fn assert_tags_nest(xml: &str) {
+        let mut open: Vec<&str> = Vec::new();
+        let mut rest = xml;
+        while let Some(i) = rest.find('<') {
+            let j = i + rest[i..].find('>').expect("unterminated tag");
+            let tag = &rest[i + 1..j];
+            rest = &rest[j + 1..];
+            if tag.starts_with('?') || tag.ends_with('/') {
+                continue;
+            }
+            if let Some(name) = tag.strip_prefix('/') {
+                assert_eq!(open.pop(), Some(name), "closing tag </{name}> does not match");
+            } else {
+                open.push(tag.split_whitespace().next().expect("tag name"));
+            }
+        }
+        assert!(open.is_empty(), "unclosed tags {open:?}");
+        assert!(!rest.contains('>'), "stray '>'");
+    }
+
+    /// The value of the first attribute `name="..."` in `xml`.
+    fn attr<'a>(xml: &'a str, name: &str) -> &'a str {
+        let key = format!(" {name}=\"");
+        let start = xml.find(&key).unwrap_or_else(|| panic!("no attribute {name}")) + key.len();
+        let len = xml[start..].find('"').expect("closing quote");
+        &xml[start..start + len]
+    }
+
+    /// The numbers in the `DataArray` whose opening tag contains `marker`.
+    fn array(xml: &str, marker: &str) -> Vec<f64> {
+        let at = xml.find(marker).unwrap_or_else(|| panic!("no array {marker}"));
+        let start = at + xml[at..].find('>').expect("end of tag") + 1;
+        let len = xml[start..].find("</DataArray>").expect("end of array");
+        xml[start..start + len].split_whitespace().map(|s| s.parse().expect("a number")).collect()
+    }
+
+    #[test]
+    fn vtu_counts_and_mask() {
+        let mesh = box_grid([2, 2, 2], [1.0, 2.0, 3.0]);
+        let positions: Vec<f64> = mesh.rest.iter().flatten().copied().collect();
+        let (nodes, tets) = (mesh.num_nodes(), mesh.num_tets());
+        assert_eq!((nodes, tets), (8, 5));
+        let mut active = vec![1.0; tets];
+        active[1] = 0.0;
+        let ids: Vec<f64> = (0..tets).map(|e| e as f64 * 1.5).collect();
+        let disp: Vec<f64> = (0..3 * nodes).map(|i| i as f64 * 1e-7).collect();
+        let xml = vtu(
+            &positions,
+            &mesh.tets,
+            Some(&active),
+            &[("element_id", &ids)],
+            &[("displacement_m", &disp, 3), ("a<&\"b", &vec![0.5; nodes], 1)],
+        );
+        assert_tags_nest(&xml);
+        assert_eq!(attr(&xml, "type"), "UnstructuredGrid");
+        assert_eq!(attr(&xml, "NumberOfPoints"), "8");
+        assert_eq!(attr(&xml, "NumberOfCells"), "4");
+        assert!(xml.contains("Name=\"a&lt;&amp;&quot;b\""));
+
+        let points = array(&xml[xml.find("<Points>").expect("points")..], "<DataArray");
+        assert_eq!(points, positions);
+        let conn = array(&xml, "Name=\"connectivity\"");
+        assert_eq!(conn.len(), 16);
+        let expected: Vec<f64> = [0, 2, 3, 4].iter().flat_map(|&e| mesh.tets[e]).map(f64::from).collect::<Vec<_>>();
+        assert_eq!(conn, expected, "the masked element is left out, the rest kept in order");
+        assert_eq!(array(&xml, "Name=\"offsets\""), [4.0, 8.0, 12.0, 16.0]);
+        assert_eq!(array(&xml, "Name=\"types\""), [10.0; 4]);
+        assert_eq!(array(&xml, "Name=\"element_id\""), [0.0, 3.0, 4.5, 6.0]);
+        assert_eq!(array(&xml, "Name=\"displacement_m\""), disp, "values read back exactly");
+
+        // No mask: every element.
+        let all = vtu(&positions, &mesh.tets, None, &[], &[]);
+        assert_tags_nest(&all);
+        assert_eq!(attr(&all, "NumberOfCells"), "5");
+        assert_eq!(array(&all, "Name=\"connectivity\"").len(), 20);
+    }
+
+    #[test]
+    fn pvd_lists_the_entries() {
+        let xml = pvd(&[(0.0, "frame_0000.vtu"), (0.02, "frame_0001.vtu"), (1e-5, "a&b.vtu")]);
+        assert_tags_nest(&xml);
+        assert_eq!(attr(&xml, "type"), "Collection");
+        assert_eq!(xml.matches("<DataSet ").count(), 3);
+        let lines: Vec<&str> = xml.lines().filter(|l| l.contains("<DataSet ")).collect();
+        assert_eq!(attr(lines[0], "file"), "frame_0000.vtu");
+        assert_eq!(attr(lines[1], "file"), "frame_0001.vtu");
+        assert_eq!(attr(lines[1], "timestep").parse::<f64>().ok(), Some(0.02));
+        assert_eq!(attr(lines[2], "file"), "a&amp;b.vtu");
+        assert_eq!(attr(lines[2], "timestep").parse::<f64>().ok(), Some(1e-5));
+    }
+
+    fn reports(n: usize) -> Vec<StepReport> {
+        (1..=n)
+            .map(|i| {
+                let f = i as f64;
+                let group = |name: &str, s: f64| GroupReaction {
+                    name: name.to_string(),
+                    force_n: [s * f, -s * f, 0.5],
+                    torque_n_m: [0.0, s * 1e-9, f64::NAN],
+                };
+                StepReport {
+                    step: i as u64,
+                    time_s: 0.02 * f,
+                    phases: PhaseTimes { total_ms: 3.0 * f, solve_ms: 2.0, ..Default::default() },
+                    cg: CgStats { iterations: 10 + i, rel_residual: 1e-7, converged: i != 2, ..Default::default() },
+                    max_displacement_m: 1e-3 * f,
+                    reactions: vec![group("plate", 1.0), group("probe", 2.0)],
+                    constrained_dofs: 12,
+                    ..Default::default()
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn csv_has_a_header_and_one_row_per_step() {
+        let mut rs = reports(3);
+        rs[2].reactions.reverse(); // found by name, not position
+        let extra = [("contact_nodes", vec![0.0, 4.0, 7.0]), ("removed_elements", vec![0.0, 0.0, 2.0])];
+        let csv = steps_csv(&rs, &extra);
+        let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), 4);
+        let header = &rows[0];
+        assert_eq!(header.len(), 15 + 2 * 6 + 2);
+        assert!(rows.iter().all(|r| r.len() == header.len()), "{csv}");
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+        for name in ["plate_fx_n", "plate_fy_n", "plate_fz_n", "plate_tx_n_m", "plate_ty_n_m", "plate_tz_n_m"] {
+            col(name);
+        }
+        assert_eq!(rows[2][col("step")], "2");
+        assert_eq!(rows[2][col("converged")], "0");
+        assert_eq!(rows[3][col("converged")], "1");
+        assert_eq!(rows[2][col("cg_iterations")], "12");
+        assert_eq!(rows[3][col("plate_fx_n")], "3");
+        assert_eq!(rows[3][col("probe_fx_n")], "6");
+        assert_eq!(rows[3][col("probe_ty_n_m")], "2e-9");
+        assert_eq!(rows[1][col("plate_tz_n_m")], "nan");
+        assert_eq!(rows[3][col("contact_nodes")], "7");
+        assert_eq!(rows[3][col("removed_elements")], "2");
+        assert_eq!(rows[1][col("rel_residual")].parse::<f64>().ok(), Some(1e-7));
+
+        // A group missing from a later report leaves its fields empty.
+        rs[1].reactions.truncate(1);
+        let csv = steps_csv(&rs, &[]);
+        let row: Vec<&str> = csv.lines().nth(2).expect("row 2").split(',').collect();
+        assert_eq!(row.len(), 15 + 12);
+        assert!(row[21..].iter().all(|f| f.is_empty()));
+
+        assert_eq!(steps_csv(&[], &[]).lines().count(), 1);
+    }
+
+    #[test]
+    fn json_round_trips_with_the_extra_fields() {
+        let rs = reports(3);
+        let json = steps_json(&rs, &[("contact_nodes", vec![1.0, 2.0, 3.0])]);
+        let v: serde_json::Value = serde_json::from_str(&json).expect("valid JSON");
+        let rows = v.as_array().expect("an array");
+        assert_eq!(rows.len(), 3);
+        for (i, row) in rows.iter().enumerate() {
+            assert_eq!(row["step"], i as u64 + 1);
+            assert_eq!(row["contact_nodes"], (i + 1) as f64);
+            assert_eq!(row["cg"]["iterations"], 11 + i as u64);
+            assert_eq!(row["reactions"][0]["name"], "plate");
+            assert_eq!(row["reactions"][1]["force_n"][0], 2.0 * (i + 1) as f64);
+            assert!(row["reactions"][0]["torque_n_m"][2].is_null(), "NaN is written as null");
+        }
+        assert_eq!(rows[1]["phases"]["total_ms"], 6.0);
+    }
+
+    /// A fresh directory under the system temporary directory, removed on drop.
+    struct TempDir(PathBuf);
+
+    impl TempDir {
+        fn new(tag: &str) -> Self {
+            let dir = std::env::temp_dir().join(format!("fissure-output-{tag}-{}", std::process::id()));
+            let _ = fs::remove_dir_all(&dir);
+            fs::create_dir_all(&dir).expect("create test directory");
+            Self(dir)
+        }
+
+        fn names(&self) -> Vec<String> {
+            let mut names: Vec<String> = fs::read_dir(&self.0)
+                .expect("list test directory")
+                .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+                .collect();
+            names.sort();
+            names
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
+
+    #[test]
+    fn write_atomic_replaces_and_leaves_no_temporary() {
+        let dir = TempDir::new("ok");
+        let path = dir.0.join("frame.vtu");
+        write_atomic(&path, b"first").expect("write");
+        write_atomic(&path, b"second").expect("overwrite");
+        assert_eq!(fs::read(&path).expect("read back"), b"second");
+        assert_eq!(dir.names(), ["frame.vtu"]);
+
+        write_pvd(&dir.0.join("run.pvd"), &[(0.0, "frame.vtu")]).expect("write pvd");
+        assert_eq!(dir.names(), ["frame.vtu", "run.pvd"]);
+    }
+
+    #[test]
+    fn write_atomic_failure_names_the_path_and_leaves_nothing() {
+        let dir = TempDir::new("fail");
+        // The directory does not exist: the temporary file cannot be created.
+        let path = dir.0.join("missing").join("steps.csv");
+        let err = write_atomic(&path, b"x").expect_err("no such directory");
+        assert!(matches!(err, OutputError::CreateTemp { .. }), "{err:?}");
+        assert!(err.to_string().contains(&path.display().to_string()), "{err}");
+        assert_eq!(err.path(), path);
+        assert_eq!(err.io_error().map(io::Error::kind), Some(io::ErrorKind::NotFound));
+        assert!(dir.names().is_empty());
+
+        // The target is a directory: the temporary file is written, the rename fails, and the
+        // temporary file is removed.
+        let path = dir.0.join("taken");
+        fs::create_dir(&path).expect("create directory");
+        let err = write_atomic(&path, b"x").expect_err("target is a directory");
+        assert!(matches!(err, OutputError::Rename { .. }), "{err:?}");
+        assert!(err.to_string().contains(&path.display().to_string()), "{err}");
+        assert_eq!(dir.names(), ["taken"]);
+
+        let err = write_atomic(Path::new("/"), b"x").expect_err("no file name");
+        assert!(matches!(err, OutputError::NoFileName { .. }), "{err:?}");
+    }
+}

@@ -1,0 +1,185 @@
+//! Instruments, contact and fracture: contact reactions against plain boundary conditions,
+//! release without chatter, and the two built-in scenes run for 300 steps.
+
+use fissure::backend::BackendKind;
+use fissure::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+use fissure::mesh::generate::box_grid;
+use fissure::pipeline::ScenePipeline;
+use fissure::scenes::{self, SceneSpec};
+use fissure::solve::CgSettings;
+use fissure::step::{Simulator, StepSettings};
+use fissure::{ConstraintGroup, Material, Model, Motion};
+
+const SIDE: f64 = 0.03;
+const HEIGHT: f64 = 0.012;
+
+/// A block on a fixed base with a wide blade lying flat above its top face, pressed down by
+/// `depth`, held, then pulled back up.
+fn press_scene(depth: f64) -> SceneSpec {
+    let mesh = box_grid([7, 7, 5], [SIDE, SIDE, HEIGHT]);
+    let model = Model::new(mesh, vec![Material::SOFT_TISSUE]).expect("model");
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let thickness = 0.002;
+    // The blade's bottom face starts 0.1 mm above the top face.
+    let pose = |dz: f64| {
+        InstrumentPose::aligned(
+            [SIDE / 2.0, SIDE / 2.0, HEIGHT + 0.0001 + thickness / 2.0 + dz],
+            [1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+        )
+    };
+    let blade = Instrument {
+        name: "spatula".into(),
+        length_m: 2.0 * SIDE,
+        width_m: 2.0 * SIDE,
+        thickness_m: thickness,
+        motion: InstrumentMotion::Keyframes(vec![
+            Keyframe { time_s: 0.0, pose: pose(0.0) },
+            Keyframe { time_s: 2.0, pose: pose(-0.0001 - depth) },
+            Keyframe { time_s: 10.0, pose: pose(-0.0001 - depth) },
+            Keyframe { time_s: 14.0, pose: pose(0.003) },
+        ]),
+    };
+    SceneSpec {
+        name: "press".into(),
+        model,
+        groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
+        instruments: vec![blade],
+        // Long steps: implicit Euler then sits close to static equilibrium.
+        settings: StepSettings {
+            dt_s: 0.5,
+            cg: CgSettings { rel_tol: 1e-10, max_iter: 2000 },
+            ..StepSettings::default()
+        },
+    }
+}
+
+#[test]
+fn flat_spatula_reaction_matches_plain_boundary_condition_and_releases() {
+    let depth = 0.0006; // 5% of the height
+    let spec = press_scene(depth);
+    let model = spec.model.clone();
+    let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+    let top = model.mesh.nodes_on_plane(2, HEIGHT, 1e-9);
+    // Press and hold until t = 10 s.
+    let mut last = None;
+    for _ in 0..20 {
+        last = Some(scene.step().expect("step"));
+    }
+    let held = last.expect("steps ran");
+    let contact = scene.contact.as_ref().expect("contact stage");
+    let nodes = contact.contact_nodes(0);
+    assert_eq!(nodes.len(), top.len(), "every top node is in contact");
+    let f_contact = held.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n;
+    // The same displacement as a plain boundary condition, solved statically.
+    let x = scene.runner.positions().expect("positions");
+    let mut plain = ConstraintGroup::new("top", nodes.clone(), Motion::Fixed);
+    plain.targets_m =
+        nodes.iter().map(|&n| [x[3 * n as usize], x[3 * n as usize + 1], x[3 * n as usize + 2]]).collect();
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let mut sim = Simulator::new(
+        model.clone(),
+        vec![ConstraintGroup::new("base", base, Motion::Fixed), plain],
+        StepSettings { cg: CgSettings { rel_tol: 1e-12, max_iter: 5000 }, ..StepSettings::default() },
+    )
+    .expect("sim");
+    let mut state = sim.rest_state();
+    let r = sim.solve_static(&mut state, 20, 1e-12).expect("static");
+    let f_plain = r.reactions[1].force_n;
+    let rel = (f_contact[2] - f_plain[2]).abs() / f_plain[2].abs();
+    println!(
+        "pressed by {:.2} mm: spatula force {:+.6e} N, plain BC static reaction {:+.6e} N, difference {:.2e}",
+        depth * 1e3,
+        f_contact[2],
+        f_plain[2],
+        rel
+    );
+    assert!(f_plain[2] > 0.0, "the compressed block pushes the plate up");
+    assert!(rel < 0.01, "contact reaction differs from the plain boundary condition by {rel}");
+    // Pull back: the blade's bottom face passes the undeformed top face at
+    // t = 10 + 4 depth / (3.1 mm + depth) s.
+    let mut released_at = None;
+    let mut recaptured = 0;
+    let mut history = Vec::new();
+    for _ in 0..8 {
+        let r = scene.step().expect("step");
+        history.push((r.step.time_s, r.contact.contact_nodes, r.contact.captured, r.contact.released));
+        if released_at.is_some() {
+            recaptured += r.contact.captured;
+        }
+        if r.contact.contact_nodes == 0 && released_at.is_none() {
+            released_at = Some(r.step.time_s);
+        }
+    }
+    println!("pull back (time, contact nodes, captured, released): {history:?}");
+    let t_clear = 10.0 + 4.0 * depth / (0.0031 + depth);
+    let t = released_at.expect("every contact node is released");
+    assert!(t <= t_clear + 2.0 * 0.5 + 1e-9, "released at {t} s, blade clear of the rest surface at {t_clear:.2} s");
+    assert_eq!(recaptured, 0, "no node is captured again while the blade moves away (no chatter)");
+}
+
+#[test]
+fn blunt_dissection_breaks_connective_tissue_not_body_for_300_steps() {
+    let spec = scenes::blunt_dissection(1.0).expect("scene");
+    let regions = spec.model.mesh.region.clone();
+    let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
+    let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    let mut unconverged = 0;
+    let mut first = None;
+    let mut peak = (0, 0);
+    let mut ms = Vec::new();
+    for _ in 0..300 {
+        let r = scene.step().expect("every step finite");
+        assert_eq!(r.step.non_finite, 0);
+        unconverged += usize::from(!r.step.cg.converged);
+        if r.removed_elements > 0 && first.is_none() {
+            first = Some(r.step.step);
+        }
+        if r.removed_elements > peak.0 {
+            peak = (r.removed_elements, r.step.step);
+        }
+        ms.push(r.step.phases.total_ms);
+    }
+    let active = scene.active();
+    let removed_ct = (0..tets).filter(|&e| active[e] == 0.0 && regions[e] == 1).count();
+    let removed_body = (0..tets).filter(|&e| active[e] == 0.0 && regions[e] == 0).count();
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "blunt dissection {nodes} nodes {tets} tets: first removal at step {first:?}, peak {} at step {}, removed connective {removed_ct}, body {removed_body}, {unconverged} unconverged, median {:.1} ms max {:.1} ms",
+        peak.0, peak.1, ms[150], ms[299]
+    );
+    assert!(removed_ct > 0, "the connective tissue breaks");
+    assert!(removed_body <= removed_ct / 10, "the body does not break ({removed_body} body elements removed)");
+}
+
+#[test]
+fn brain_retraction_runs_300_steps_with_forces_on_both_spatulas() {
+    let spec = scenes::brain_retraction(1.0).expect("scene");
+    assert!(!spec.has_fracture());
+    let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
+    let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    assert!(!scene.has_fracture(), "no fracture stage in this scene");
+    let mut unconverged = 0;
+    let mut peak = [0.0f64; 2];
+    for k in 0..300 {
+        let r = scene.step().expect("every step finite");
+        unconverged += usize::from(!r.step.cg.converged);
+        for (i, name) in ["spatula-left", "spatula-right"].iter().enumerate() {
+            let f = r.step.reactions.iter().find(|g| g.name == *name).expect("group").force_n;
+            peak[i] = peak[i].max(f[0].abs());
+        }
+        if k % 50 == 49 {
+            println!(
+                "step {}: contact nodes {}, forces {:?}",
+                k + 1,
+                r.contact.contact_nodes,
+                r.step.reactions.iter().skip(1).map(|g| g.force_n[0]).collect::<Vec<_>>()
+            );
+        }
+    }
+    println!(
+        "brain retraction {nodes} nodes {tets} tets: peak |Fx| left {:.3e} N, right {:.3e} N, {unconverged} unconverged",
+        peak[0], peak[1]
+    );
+    assert!(peak[0] > 0.0 && peak[1] > 0.0, "both spatulas feel the tissue");
+}
