@@ -1,7 +1,7 @@
 // Boundary conditions and the update of the implicit step (METHOD 3-4).
-//   init_solve: vd = 0 on free DOFs; sol = warm ? v : 0 on free DOFs, 0 on constrained ones.
+//   init_solve: vd = 0; sol = the warm start (v, or 2 v - v_prev) on free DOFs, 0 on constrained.
 //   prescribe:  vd_d = (target_d - (X_d + u_d)) / dt for each constrained DOF.
-//   finish:     v = sol (free) or vd (constrained); u += dt v.
+//   finish:     v_prev = v; v = sol (free) or vd (constrained); u += dt v.
 //   reactions:  force the tissue exerts on each constrained DOF, (b - A v)_d / dt.
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -18,6 +18,7 @@
 @group(0) @binding(11) var<storage, read> values: array<f32>;
 @group(0) @binding(12) var<storage, read> rhs: array<f32>;
 @group(0) @binding(13) var<storage, read_write> react: array<f32>;
+@group(0) @binding(14) var<storage, read_write> vel_prev: array<f32>;
 
 @compute @workgroup_size(64)
 fn init_solve(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -27,7 +28,12 @@ fn init_solve(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgro
     }
     vd[d] = 0.0;
     let free = dof_mask[d] == 0u;
-    sol[d] = select(0.0, vel[d], free && params.warm_start != 0u);
+    // warm_start: 0 from zero, 1 from the last velocity, 2 extrapolated 2 v_i - v_(i-1).
+    var guess = vel[d];
+    if (params.warm_start == 2u) {
+        guess = 2.0 * vel[d] - vel_prev[d];
+    }
+    sol[d] = select(0.0, guess, free && params.warm_start != 0u);
 }
 
 @compute @workgroup_size(64)
@@ -47,6 +53,7 @@ fn finish(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
         return;
     }
     let v = select(sol[d], vd[d], dof_mask[d] != 0u);
+    vel_prev[d] = vel[d];
     vel[d] = v;
     disp[d] += params.dt * v;
 }

@@ -22,7 +22,7 @@ struct Params {
     n_dofs: u32,
     // 0 none, 1 Jacobi, 2 block-Jacobi
     precond_kind: u32,
-    // 1: start CG from the last velocity
+    // 0: CG from zero, 1: from the last velocity, 2: extrapolated from the last two
     warm_start: u32,
     // Absolute residual floor (see Model::residual_floor).
     abs_tol: f32,

@@ -94,7 +94,7 @@ pub struct GpuParams {
     pub n_dofs: u32,
     /// 0 none, 1 Jacobi, 2 block-Jacobi.
     pub precond_kind: u32,
-    /// 1: warm start.
+    /// 0: CG from zero, 1: from the last velocity, 2: extrapolated from the last two.
     pub warm_start: u32,
     /// Absolute residual floor.
     pub abs_tol: f32,
@@ -258,6 +258,7 @@ struct Buffers {
     rest: wgpu::Buffer,
     disp: wgpu::Buffer,
     vel: wgpu::Buffer,
+    vel_prev: wgpu::Buffer,
     fext: wgpu::Buffer,
     frames: wgpu::Buffer,
     mask: wgpu::Buffer,
@@ -435,6 +436,7 @@ impl GpuSimulator {
             rest: init("rest", bytemuck::cast_slice(&f32s(model.rest_flat()))),
             disp: zeros("disp", 12 * n),
             vel: zeros("vel", 12 * n),
+            vel_prev: zeros("vel_prev", 12 * n),
             fext: zeros("fext", 12 * n),
             frames: init("frames", bytemuck::cast_slice(&frames)),
             mask: init("mask", bytemuck::cast_slice(&vec![1.0f32; ne])),
@@ -557,7 +559,7 @@ impl GpuSimulator {
             init_solve: pass(
                 K::InitSolve,
                 Threads::Dofs,
-                &[(0, &b.params), (1, &b.dof_mask), (2, &b.vel), (3, &b.sol), (4, &b.vd)],
+                &[(0, &b.params), (1, &b.dof_mask), (2, &b.vel), (3, &b.sol), (4, &b.vd), (14, &b.vel_prev)],
             ),
             prescribe: pass(
                 K::Prescribe,
@@ -592,7 +594,15 @@ impl GpuSimulator {
             finish: pass(
                 K::Finish,
                 Threads::Dofs,
-                &[(0, &b.params), (1, &b.dof_mask), (2, &b.vel), (3, &b.sol), (4, &b.vd), (8, &b.disp)],
+                &[
+                    (0, &b.params),
+                    (1, &b.dof_mask),
+                    (2, &b.vel),
+                    (3, &b.sol),
+                    (4, &b.vd),
+                    (8, &b.disp),
+                    (14, &b.vel_prev),
+                ],
             ),
             reactions: pass(
                 K::Reactions,
@@ -851,7 +861,11 @@ impl GpuSimulator {
                 PreconditionerKind::Jacobi => 1,
                 PreconditionerKind::BlockJacobi => 2,
             },
-            warm_start: u32::from(s.warm_start),
+            warm_start: match (s.warm_start, s.extrapolate && self.step > 0) {
+                (false, _) => 0,
+                (true, false) => 1,
+                (true, true) => 2,
+            },
             abs_tol: self.abs_floor as f32,
             ..self.params
         };
@@ -1044,6 +1058,7 @@ impl GpuSimulator {
         let u: Vec<f32> = x.iter().zip(&rest).map(|(x, r)| (x - r) as f32).collect();
         self.ctx.queue.write_buffer(&self.bufs.disp, 0, bytemuck::cast_slice(&u));
         self.ctx.queue.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
+        self.ctx.queue.write_buffer(&self.bufs.vel_prev, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
         self.time_s = time_s;
     }
 

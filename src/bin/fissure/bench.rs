@@ -60,6 +60,9 @@ pub struct BenchArgs {
     /// Start each CG from zero instead of the last velocity.
     #[arg(long)]
     pub cold: bool,
+    /// Warm-start from the last velocity only, not extrapolated from the last two.
+    #[arg(long)]
+    pub no_extrapolate: bool,
     /// Thread counts to run with, comma-separated (0 = all).
     #[arg(long, value_delimiter = ',', default_value = "1,0")]
     pub threads: Vec<usize>,
@@ -153,7 +156,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
         args.tol,
         args.max_iter,
         args.preconditioner,
-        if args.cold { "cold" } else { "warm" }
+        if args.cold {
+            "cold"
+        } else if args.no_extrapolate {
+            "warm"
+        } else {
+            "warm (extrapolated)"
+        }
     );
     if !args.json {
         println!("fissure bench: {settings_line}");
@@ -273,6 +282,7 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         cg: CgSettings { rel_tol: args.tol, max_iter: args.max_iter },
         preconditioner: args.preconditioner,
         warm_start: !args.cold,
+        extrapolate: !args.no_extrapolate,
         boundary: path,
         rearrange_every_step: true,
     };
