@@ -34,6 +34,9 @@ pub struct RunArgs {
     /// CG relative tolerance (default: the scene's).
     #[arg(long)]
     pub tol: Option<f64>,
+    /// Warm-start CG from the last velocity only (not extrapolated from the last two).
+    #[arg(long)]
+    pub no_extrapolate: bool,
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
@@ -46,6 +49,9 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut spec = spec.with_context(|| format!("building scene '{}'", args.scene))?;
     if let Some(tol) = args.tol {
         spec.settings.cg.rel_tol = tol;
+    }
+    if args.no_extrapolate {
+        spec.settings.extrapolate = false;
     }
     let dt = spec.settings.dt_s;
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
