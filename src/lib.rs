@@ -8,8 +8,8 @@
 //! Layers, each importing only from below: [`mesh`], [`material`], [`solve`], [`constraints`]
 //! at the ground; [`element`], [`sparse`] and [`contact`] kernels; [`model`] (per-scene
 //! precompute); the [`step`] and its [`backend`]s (CPU reference, GPU); [`fracture`]; the
-//! [`pipeline`] that composes a scene's stages; [`scenes`], [`output`] and the `fissure`
-//! command line on top.
+//! [`pipeline`] that composes a scene's stages; [`scenes`], [`scenario`] (TOML sources),
+//! [`package`] (the file a training app loads), [`output`] and the `fissure` command line on top.
 
 pub mod backend;
 pub mod constraints;
@@ -20,7 +20,9 @@ pub mod material;
 pub mod mesh;
 pub mod model;
 pub mod output;
+pub mod package;
 pub mod pipeline;
+pub mod scenario;
 pub mod scenes;
 pub mod solve;
 pub mod sparse;

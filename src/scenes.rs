@@ -275,7 +275,7 @@ fn centroid(mesh: &crate::mesh::TetMesh, t: usize) -> [f64; 3] {
 }
 
 /// The tetrahedra marked `keep`, with unused nodes dropped and the rest renumbered in order.
-fn compact(mesh: &crate::mesh::TetMesh, keep: &[bool]) -> crate::mesh::TetMesh {
+pub(crate) fn compact(mesh: &crate::mesh::TetMesh, keep: &[bool]) -> crate::mesh::TetMesh {
     let mut new_index = vec![u32::MAX; mesh.num_nodes()];
     let mut rest = Vec::new();
     let mut tets = Vec::new();

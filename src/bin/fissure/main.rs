@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod bench;
+mod package_cmd;
 mod run;
 mod stats;
 
@@ -37,8 +38,21 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Error against run time on the 15x15x21-node cube under dynamic compression.
     Accuracy(accuracy::AccuracyArgs),
-    /// Run a scene and write its per-step CSV/JSON (and VTU frames with --vtu).
+    /// Run a scene (built-in name, scenario .toml or package .fsp) and write its per-step
+    /// CSV/JSON (and VTU frames with --vtu).
     Run(run::RunArgs),
+    /// Compile a scenario source (or built-in scene) into a package.
+    Compile(package_cmd::CompileArgs),
+    /// Print what a package holds.
+    Inspect {
+        /// The package.
+        package: std::path::PathBuf,
+    },
+    /// Check a package: header, schema, checksums, index ranges.
+    Validate {
+        /// The package.
+        package: std::path::PathBuf,
+    },
 }
 
 fn main() -> Result<()> {
@@ -48,6 +62,9 @@ fn main() -> Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Accuracy(args) => accuracy::run(args),
         Command::Run(args) => run::run(args),
+        Command::Compile(args) => package_cmd::compile(args),
+        Command::Inspect { package } => package_cmd::inspect(&package),
+        Command::Validate { package } => package_cmd::validate(&package),
     }
 }
 

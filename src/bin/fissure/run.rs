@@ -3,18 +3,18 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 
 use fissure::backend::BackendKind;
 use fissure::output;
 use fissure::pipeline::{ScenePipeline, SceneReport};
-use fissure::scenes;
 
 /// Which scene and what to write.
 #[derive(Args, Clone, Debug)]
 pub struct RunArgs {
-    /// A built-in scene: blunt-dissection, brain-retraction or demo-block.
+    /// A built-in scene (blunt-dissection, brain-retraction, demo-block), a scenario source
+    /// (.toml) or a package (.fsp).
     pub scene: String,
     /// Steps to run.
     #[arg(long, default_value_t = 300)]
@@ -43,10 +43,7 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let Some(spec) = scenes::built_in(&args.scene, args.scale) else {
-        bail!("unknown scene '{}': expected one of {}", args.scene, scenes::BUILT_IN.join(", "));
-    };
-    let mut spec = spec.with_context(|| format!("building scene '{}'", args.scene))?;
+    let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
     if let Some(tol) = args.tol {
         spec.settings.cg.rel_tol = tol;
     }

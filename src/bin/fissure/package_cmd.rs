@@ -1,0 +1,120 @@
+//! `fissure compile`, `fissure inspect`, `fissure validate`: scenario sources to packages.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use fissure::{package, scenario, scenes};
+
+/// `fissure compile SOURCE -o OUT`.
+#[derive(Args, Clone, Debug)]
+pub struct CompileArgs {
+    /// Scenario source (.toml) or a built-in scene name.
+    pub source: String,
+    /// Package to write (.fsp).
+    #[arg(short, long)]
+    pub out: PathBuf,
+}
+
+/// Loads a scene from a package (.fsp), a scenario source (.toml) or a built-in name.
+pub fn load_scene(source: &str, scale: f64) -> Result<scenes::SceneSpec> {
+    let path = Path::new(source);
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("fsp") => Ok(package::read(path)?),
+        Some("toml") => Ok(scenario::load(path)?),
+        _ => match scenes::built_in(source, scale) {
+            Some(s) => Ok(s.with_context(|| format!("building scene '{source}'"))?),
+            None => anyhow::bail!(
+                "'{source}' is neither a package (.fsp), a scenario source (.toml) nor a built-in scene ({})",
+                scenes::BUILT_IN.join(", ")
+            ),
+        },
+    }
+}
+
+pub fn compile(args: CompileArgs) -> Result<()> {
+    let t = std::time::Instant::now();
+    let spec = load_scene(&args.source, 1.0)?;
+    let compiled_ms = t.elapsed().as_secs_f64() * 1e3;
+    package::write(&spec, &args.out)?;
+    let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "{}: {} nodes, {} tets, {} groups, {} instruments, fracture {} -> {} ({:.2} MB, compiled in {compiled_ms:.0} ms)",
+        spec.name,
+        spec.model.num_nodes(),
+        spec.model.num_tets(),
+        spec.groups.len(),
+        spec.instruments.len(),
+        if spec.has_fracture() { "on" } else { "absent" },
+        args.out.display(),
+        bytes as f64 / 1e6
+    );
+    Ok(())
+}
+
+pub fn inspect(path: &Path) -> Result<()> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let m = package::manifest(&bytes, &path.display().to_string())?;
+    println!(
+        "{}: schema {}, scene '{}', written by {}, units {}",
+        path.display(),
+        m.schema,
+        m.name,
+        m.created_by,
+        m.units
+    );
+    println!(
+        "  {} nodes, {} tets; stages: dynamics {}, contact {}, fracture {}",
+        m.num_nodes, m.num_tets, m.stages.dynamics, m.stages.contact, m.stages.fracture
+    );
+    for (i, mat) in m.materials.iter().enumerate() {
+        println!(
+            "  material {i}: E {} Pa, nu {}, rho {} kg/m^3, threshold {}",
+            mat.young_modulus_pa,
+            mat.poisson_ratio,
+            mat.density_kg_per_m3,
+            mat.fracture_threshold_pa.map_or("none".into(), |t| format!("{t} Pa"))
+        );
+    }
+    for g in &m.groups {
+        println!(
+            "  group '{}': axes {:?}, motion {:?}, nodes in '{}'",
+            g.group.name, g.group.axes, g.group.motion, g.nodes_array
+        );
+    }
+    for i in &m.instruments {
+        println!("  instrument '{}': {} x {} x {} m", i.name, i.length_m, i.width_m, i.thickness_m);
+    }
+    println!(
+        "  solver: dt {} s, CG tol {:e}, cap {}, {:?}",
+        m.solver.dt_s, m.solver.rel_tol, m.solver.max_iter, m.solver.preconditioner
+    );
+    println!("  {:<20} {:>4} {:>14} {:>10} {:>10}", "array", "type", "shape", "bytes", "crc32");
+    for a in &m.arrays {
+        println!(
+            "  {:<20} {:>4} {:>14} {:>10} {:>10}",
+            a.name,
+            format!("{:?}", a.dtype).to_lowercase(),
+            format!("{:?}", a.shape),
+            a.bytes,
+            format!("{:08x}", a.crc32)
+        );
+    }
+    Ok(())
+}
+
+pub fn validate(path: &Path) -> Result<()> {
+    let t = std::time::Instant::now();
+    let spec = package::read(path)?;
+    println!(
+        "{}: valid (schema {}, every checksum and index range checked), '{}' {} nodes {} tets, loaded in {:.1} ms",
+        path.display(),
+        package::SCHEMA_VERSION,
+        spec.name,
+        spec.model.num_nodes(),
+        spec.model.num_tets(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(())
+}

@@ -1,0 +1,177 @@
+//! Scenario sources and packages: the sources in `scenarios/` compile to the built-in scenes,
+//! packages round-trip bit for bit and run to the same result, and bad files give clear errors.
+
+use std::path::Path;
+
+use fissure::backend::BackendKind;
+use fissure::package;
+use fissure::pipeline::ScenePipeline;
+use fissure::scenario;
+use fissure::scenes::{self, SceneSpec};
+
+fn source(name: &str) -> SceneSpec {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios").join(format!("{name}.toml"));
+    scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn run(spec: SceneSpec, steps: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut p, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    let mut forces = Vec::new();
+    for _ in 0..steps {
+        let r = p.step().expect("step");
+        forces.extend(r.step.reactions.iter().flat_map(|g| g.force_n));
+    }
+    (p.runner.positions().expect("positions"), forces, p.active())
+}
+
+fn max_rel(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let scale = a.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+    a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+#[test]
+fn scenario_sources_compile_to_the_built_in_scenes() {
+    for name in ["blunt-dissection", "brain-retraction"] {
+        let from_source = source(name);
+        let built_in = scenes::built_in(name, 1.0).expect("known").expect("builds");
+        let (a, b) = (&from_source.model, &built_in.model);
+        assert_eq!(a.mesh.tets, b.mesh.tets, "{name}: same tetrahedra");
+        assert_eq!(a.mesh.region, b.mesh.region, "{name}: same regions");
+        let dx = a
+            .mesh
+            .rest
+            .iter()
+            .flatten()
+            .zip(b.mesh.rest.iter().flatten())
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        assert!(dx < 1e-12, "{name}: nodes differ by {dx} m");
+        assert_eq!(
+            from_source.groups.iter().map(|g| &g.nodes).collect::<Vec<_>>(),
+            built_in.groups.iter().map(|g| &g.nodes).collect::<Vec<_>>()
+        );
+        for (i, j) in from_source.instruments.iter().zip(&built_in.instruments) {
+            for t in [0.0, 1.0, 3.0, 5.0] {
+                let (p, q) = (i.motion.pose(t), j.motion.pose(t));
+                let d = (0..3).map(|k| (p.position_m[k] - q.position_m[k]).abs()).fold(0.0, f64::max);
+                let dq = (0..4).map(|k| (p.orientation[k] - q.orientation[k]).abs()).fold(0.0, f64::max);
+                assert!(d < 1e-12 && dq < 1e-12, "{name} {}: pose at {t} s differs by {d} m, {dq}", i.name);
+            }
+        }
+        println!(
+            "{name}: {} nodes, {} tets from scenarios/{name}.toml match the built-in scene (nodes within {dx:.1e} m)",
+            a.num_nodes(),
+            a.num_tets()
+        );
+    }
+}
+
+#[test]
+fn package_round_trips_and_runs_to_the_same_result_as_the_built_in_scene() {
+    let built_in = scenes::built_in("blunt-dissection", 1.0).expect("known").expect("builds");
+    let bytes = package::to_bytes(&source("blunt-dissection"));
+    let t = std::time::Instant::now();
+    let loaded = package::from_bytes(&bytes, "memory").unwrap_or_else(|e| panic!("{e}"));
+    println!("package: {:.2} MB, loaded in {:.1} ms", bytes.len() as f64 / 1e6, t.elapsed().as_secs_f64() * 1e3);
+    // Bit for bit: the loaded scene serialises to the same bytes.
+    let again = package::to_bytes(&loaded);
+    let first_diff = again.iter().zip(&bytes).position(|(a, b)| a != b);
+    assert!(
+        again.len() == bytes.len() && first_diff.is_none(),
+        "round trip changes the package: lengths {} / {}, first difference at byte {first_diff:?} (context: {:?})",
+        again.len(),
+        bytes.len(),
+        first_diff
+            .map(|i| String::from_utf8_lossy(&bytes[i.saturating_sub(60)..(i + 40).min(bytes.len())]).to_string())
+    );
+    let m = &loaded.model;
+    let src = source("blunt-dissection");
+    assert_eq!(m.elements.coef, src.model.elements.coef);
+    assert_eq!(m.lists.upper_src, src.model.lists.upper_src);
+    assert_eq!(m.pattern.cols, src.model.pattern.cols);
+    assert_eq!(m.mass, src.model.mass);
+    // It runs to the same result as the built-in scene it was made from (60 steps: contact on).
+    let (xa, fa, aa) = run(loaded, 60);
+    let (xb, fb, ab) = run(built_in, 60);
+    let (dx, df) = (max_rel(&xb, &xa), max_rel(&fb, &fa));
+    println!(
+        "package vs built-in after 60 steps: positions {dx:.1e}, forces {df:.1e} (relative to their largest value)"
+    );
+    assert!(dx < 1e-9 && df < 1e-6, "positions {dx}, forces {df}");
+    assert_eq!(aa, ab);
+}
+
+#[test]
+fn bad_packages_give_clear_errors_and_never_panic() {
+    let good = package::to_bytes(&scenes::built_in("demo-block", 1.0).expect("known").expect("builds"));
+    let mut cases: Vec<(String, Vec<u8>)> = vec![
+        ("empty".into(), vec![]),
+        ("not a package".into(), b"solid cube\nfacet normal 0 0 1\n".to_vec()),
+        ("header only".into(), good[..24].to_vec()),
+    ];
+    for frac in [0.1, 0.5, 0.9, 0.999] {
+        cases.push((format!("truncated at {frac}"), good[..(good.len() as f64 * frac) as usize].to_vec()));
+    }
+    let mut newer = good.clone();
+    newer[8..12].copy_from_slice(&(package::SCHEMA_VERSION + 1).to_le_bytes());
+    cases.push(("newer schema".into(), newer));
+    let mut json = good.clone();
+    json[30] ^= 0x40;
+    cases.push(("manifest byte flipped".into(), json));
+    // A bit flip inside every array.
+    let manifest = package::manifest(&good, "good").expect("manifest");
+    for a in &manifest.arrays {
+        if a.bytes == 0 {
+            continue;
+        }
+        let mut b = good.clone();
+        b[(a.offset + a.bytes / 2) as usize] ^= 0x10;
+        cases.push((format!("bit flip in {}", a.name), b));
+    }
+    for (what, bytes) in &cases {
+        let r = std::panic::catch_unwind(|| package::from_bytes(bytes, "case.fsp"));
+        let r = r.unwrap_or_else(|_| panic!("{what}: panicked"));
+        let err = r.err().unwrap_or_else(|| panic!("{what}: accepted"));
+        let msg = err.to_string();
+        assert!(msg.starts_with("case.fsp"), "{what}: message does not name the file: {msg}");
+        println!("{what}: {msg}");
+    }
+    assert!(cases.iter().any(|(w, _)| w.starts_with("bit flip")), "bit flips were tried");
+}
+
+#[test]
+fn bad_scenario_sources_name_the_field() {
+    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/blunt-dissection.toml"))
+        .expect("read");
+    let cases = [
+        ("unknown field", base.replace("units = \"mm\"", "units = \"mm\"\ncolour = \"red\""), "colour"),
+        ("wrong unit", base.replace("units = \"mm\"", "units = \"furlong\""), "units"),
+        ("newer schema", base.replace("schema = 1", "schema = 2"), "schema"),
+        ("unknown material", base.replace("material = \"connective\"", "material = \"dura\""), "dura"),
+        ("empty group", base.replace("value = 0.0 } }", "value = -5.0 } }"), "selects no node"),
+        ("bad Poisson ratio", base.replace("poisson_ratio = 0.4", "poisson_ratio = 0.5"), "poisson_ratio"),
+        ("one node per side", base.replace("nodes = [15, 15, 21]", "nodes = [1, 15, 21]"), "mesh"),
+    ];
+    for (what, text, expect) in cases {
+        let err = scenario::compile(&text, "bad.toml").err().unwrap_or_else(|| panic!("{what}: accepted"));
+        let msg = err.to_string();
+        println!("{what}: {msg}");
+        assert!(msg.starts_with("bad.toml") && msg.contains(expect), "{what}: {msg}");
+    }
+}
+
+#[test]
+fn package_write_is_atomic() {
+    let dir = std::env::temp_dir().join(format!("fissure-pkg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let spec = scenes::built_in("demo-block", 1.0).expect("known").expect("builds");
+    let path = dir.join("demo.fsp");
+    package::write(&spec, &path).expect("write");
+    let back = package::read(&path).expect("read back");
+    assert_eq!(back.model.mesh, spec.model.mesh);
+    assert_eq!(std::fs::read_dir(&dir).expect("list").count(), 1, "no temporary file left");
+    let err = package::write(&spec, &dir.join("missing/demo.fsp")).expect_err("missing folder");
+    assert!(err.to_string().contains("missing"), "{err}");
+    assert_eq!(std::fs::read_dir(&dir).expect("list").count(), 1);
+    std::fs::remove_dir_all(&dir).ok();
+}
