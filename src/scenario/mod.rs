@@ -170,7 +170,34 @@ struct Source {
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 enum MeshSource {
     Box { nodes: [usize; 3], size: [f64; 3] },
+    Surface { path: String, target_nodes: Option<usize>, spacing: Option<f64> },
 }
+
+/// What a scenario asks the surface mesher for (`[mesh] kind = "surface"`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceRequest {
+    /// The surface file, resolved against the scenario file's folder.
+    pub path: std::path::PathBuf,
+    /// About this many nodes.
+    pub target_nodes: Option<usize>,
+    /// Or this lattice spacing, in the file's unit.
+    pub spacing: Option<f64>,
+}
+
+/// A tetrahedral mesh from a surface mesher, in the scenario file's unit, with a report to show.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MeshedSurface {
+    /// Node positions (file unit).
+    pub nodes: Vec<[f64; 3]>,
+    /// Tetrahedra.
+    pub tets: Vec<[u32; 4]>,
+    /// A human-readable quality report.
+    pub report: String,
+}
+
+/// Turns a surface request into tetrahedra (the `preprocess` crate provides one; the core
+/// does not mesh surfaces itself).
+pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, String>;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -264,15 +291,36 @@ impl Default for SolverSource {
     }
 }
 
-/// Reads and compiles a scenario source file.
+/// Reads and compiles a scenario source file (generated meshes only).
 pub fn load(path: &std::path::Path) -> Result<SceneSpec, ScenarioError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
-    compile(&text, &path.display().to_string())
+    load_with(path, None).map(|(s, _)| s)
 }
 
-/// Compiles scenario source text (`path` names it in errors).
+/// Reads and compiles a scenario source file, meshing surfaces with `mesher`; returns the
+/// mesher's report too.
+pub fn load_with(
+    path: &std::path::Path,
+    mesher: Option<SurfaceMesher>,
+) -> Result<(SceneSpec, Option<String>), ScenarioError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
+    let base = path.parent().map(std::path::Path::to_path_buf).unwrap_or_default();
+    compile_in(&text, &path.display().to_string(), &base, mesher)
+}
+
+/// Compiles scenario source text (`path` names it in errors; generated meshes only).
 pub fn compile(text: &str, path: &str) -> Result<SceneSpec, ScenarioError> {
+    compile_in(text, path, std::path::Path::new("."), None).map(|(s, _)| s)
+}
+
+/// Compiles scenario source text, resolving surface paths against `base` and meshing them with
+/// `mesher`.
+pub fn compile_in(
+    text: &str,
+    path: &str,
+    base: &std::path::Path,
+    mesher: Option<SurfaceMesher>,
+) -> Result<(SceneSpec, Option<String>), ScenarioError> {
     let src: Source =
         toml::from_str(text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?;
     let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
@@ -280,11 +328,32 @@ pub fn compile(text: &str, path: &str) -> Result<SceneSpec, ScenarioError> {
         return Err(invalid("schema", format!("{} is not supported (this build reads schema 1)", src.schema)));
     }
     let u = src.units.scale();
-    let MeshSource::Box { nodes, size } = src.mesh;
-    if nodes.iter().any(|&n| n < 2) || size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
-        return Err(invalid("mesh", format!("nodes {nodes:?} (each >= 2) and size {size:?} (each > 0)")));
-    }
-    let grid = box_grid(nodes, size.map(|s| s * u));
+    let mut mesh_report = None;
+    let grid = match &src.mesh {
+        MeshSource::Box { nodes, size } => {
+            if nodes.iter().any(|&n| n < 2) || size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+                return Err(invalid("mesh", format!("nodes {nodes:?} (each >= 2) and size {size:?} (each > 0)")));
+            }
+            box_grid(*nodes, size.map(|s| s * u))
+        }
+        MeshSource::Surface { path: file, target_nodes, spacing } => {
+            let Some(mesher) = mesher else {
+                return Err(invalid(
+                    "mesh",
+                    "a surface mesh needs the preprocess mesher (use the fissure command line)".into(),
+                ));
+            };
+            if target_nodes.is_none() == spacing.is_none() {
+                return Err(invalid("mesh", "give exactly one of target_nodes and spacing".into()));
+            }
+            let req = SurfaceRequest { path: base.join(file), target_nodes: *target_nodes, spacing: *spacing };
+            let m = mesher(&req).map_err(|e| invalid("mesh.path", e))?;
+            mesh_report = Some(m.report);
+            let mut t = crate::mesh::TetMesh::new(m.nodes.iter().map(|p| p.map(|x| x * u)).collect(), m.tets);
+            t.fix_orientation();
+            t
+        }
+    };
     let in_file = |p: [f64; 3]| p.map(|x| x / u);
     let centroid = |nodes: &[u32; 4]| {
         let mut c = [0.0; 3];
@@ -380,5 +449,5 @@ pub fn compile(text: &str, path: &str) -> Result<SceneSpec, ScenarioError> {
         boundary: BoundaryPath::Projected,
         ..StepSettings::default()
     };
-    Ok(SceneSpec { name: src.name, model, groups, instruments, settings })
+    Ok((SceneSpec { name: src.name, model, groups, instruments, settings }, mesh_report))
 }

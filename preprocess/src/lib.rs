@@ -1,0 +1,47 @@
+//! Fissure's preprocessing: from a scanned surface to tetrahedra.
+//!
+//! Pure geometry, independent of the simulation core (the `fissure` command line joins them):
+//! [`import`] reads surface and volume mesh files, [`check`] reports and repairs what is wrong
+//! with a surface, [`stuffing`] fills the inside of a surface with tetrahedra. Units: the
+//! importers return the file's numbers as they are, with the unit the caller declares; meshing
+//! works in whatever unit it is given.
+
+pub mod stuffing;
+
+/// A triangle surface: vertices and triangles (indices into `vertices`, counter-clockwise seen
+/// from outside for a consistently oriented closed surface).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Surface {
+    /// Vertex positions.
+    pub vertices: Vec<[f64; 3]>,
+    /// Triangles.
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl Surface {
+    /// Signed volume enclosed (positive for an outward-oriented closed surface).
+    pub fn signed_volume(&self) -> f64 {
+        self.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| self.vertices[i as usize]);
+                (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                    + a[2] * (b[0] * c[1] - b[1] * c[0]))
+                    / 6.0
+            })
+            .sum()
+    }
+
+    /// Axis-aligned bounds `(min, max)`.
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in &self.vertices {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        (lo, hi)
+    }
+}
