@@ -6,6 +6,8 @@
 //! importers return the file's numbers as they are, with the unit the caller declares; meshing
 //! works in whatever unit it is given.
 
+pub mod check;
+pub mod import;
 pub mod stuffing;
 
 /// A triangle surface: vertices and triangles (indices into `vertices`, counter-clockwise seen

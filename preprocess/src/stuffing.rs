@@ -93,6 +93,14 @@ pub enum StuffingError {
         /// Limit.
         limit: u64,
     },
+    /// A triangle names a vertex that does not exist.
+    #[error("triangle {triangle} names a vertex out of range ({vertices} vertices)")]
+    BadIndex {
+        /// Triangle.
+        triangle: usize,
+        /// Vertex count.
+        vertices: usize,
+    },
     /// A vertex coordinate is not finite.
     #[error("vertex {vertex} is not finite")]
     NonFinite {
@@ -107,6 +115,10 @@ const MAX_CELLS: u64 = 64_000_000;
 pub fn mesh(surface: &Surface, resolution: Resolution) -> Result<(TetMeshOut, MeshReport), StuffingError> {
     if let Some(v) = surface.vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
         return Err(StuffingError::NonFinite { vertex: v });
+    }
+    let nv = surface.vertices.len();
+    if let Some(t) = surface.triangles.iter().position(|t| t.iter().any(|&i| i as usize >= nv)) {
+        return Err(StuffingError::BadIndex { triangle: t, vertices: nv });
     }
     let volume = surface.signed_volume().abs();
     if surface.triangles.is_empty() || !(volume > 0.0) {

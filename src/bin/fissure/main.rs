@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod bench;
+mod mesher;
 mod package_cmd;
 mod run;
 mod stats;
@@ -43,6 +44,8 @@ enum Command {
     Run(run::RunArgs),
     /// Compile a scenario source (or built-in scene) into a package.
     Compile(package_cmd::CompileArgs),
+    /// Check and mesh a surface file (OBJ, STL, PLY, GIfTI) and report the mesh's quality.
+    Mesh(mesher::MeshArgs),
     /// Print what a package holds.
     Inspect {
         /// The package.
@@ -73,6 +76,7 @@ fn run_command(cli: Cli) -> Result<()> {
         Command::Accuracy(args) => accuracy::run(args),
         Command::Run(args) => run::run(args),
         Command::Compile(args) => package_cmd::compile(args),
+        Command::Mesh(args) => mesher::run(args),
         Command::Inspect { package } => package_cmd::inspect(&package),
         Command::Validate { package } => package_cmd::validate(&package),
     }

@@ -22,7 +22,13 @@ pub fn load_scene(source: &str, scale: f64) -> Result<scenes::SceneSpec> {
     let path = Path::new(source);
     match path.extension().and_then(|e| e.to_str()) {
         Some("fsp") => Ok(package::read(path)?),
-        Some("toml") => Ok(scenario::load(path)?),
+        Some("toml") => {
+            let (spec, report) = scenario::load_with(path, Some(&crate::mesher::mesh_surface))?;
+            if let Some(r) = report {
+                println!("{r}");
+            }
+            Ok(spec)
+        }
         _ => match scenes::built_in(source, scale) {
             Some(s) => Ok(s.with_context(|| format!("building scene '{source}'"))?),
             None => anyhow::bail!(

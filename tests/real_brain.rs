@@ -1,0 +1,91 @@
+//! A scenario made from a real brain surface in `../shared/meshes` (the MNI152 2009a template
+//! brain; its licence asks for its notice to be kept, so the scenario is generated here rather
+//! than shipped): import, check, mesh, tag, compile to a package, load it, and press a spatula
+//! into it. Skips, saying why, where `../shared` is absent (a user's fresh clone).
+
+use std::path::{Path, PathBuf};
+
+use fissure::backend::BackendKind;
+use fissure::package;
+use fissure::pipeline::ScenePipeline;
+use fissure::scenario::{self, MeshedSurface, SurfaceRequest};
+use fissure_preprocess::stuffing::{self, Resolution};
+
+fn shared_mesh(name: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes").join(name);
+    if p.exists() {
+        Some(p)
+    } else {
+        println!("skipping: {} not found (../shared exists in the team's sessions and CI only)", p.display());
+        None
+    }
+}
+
+fn mesher(req: &SurfaceRequest) -> Result<MeshedSurface, String> {
+    let surface = fissure_preprocess::import::read_surface(&req.path).map_err(|e| e.to_string())?;
+    let n = req.target_nodes.unwrap_or(10_000);
+    let (m, r) = stuffing::mesh(&surface, Resolution::TargetNodes(n)).map_err(|e| e.to_string())?;
+    Ok(MeshedSurface { nodes: m.nodes, tets: m.tets, report: r.to_string() })
+}
+
+#[test]
+fn template_brain_scenario_compiles_loads_and_runs() {
+    let Some(surface) = shared_mesh("mni152_2009a_brain_60k.obj") else { return };
+    let source = format!(
+        r#"
+schema = 1
+name = "mni152-press"
+units = "mm"
+
+[mesh]
+kind = "surface"
+path = "{}"
+target_nodes = 10000
+
+[[materials]]
+name = "brain"
+young_modulus_pa = 1000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+
+[[groups]]
+name = "base"
+select = {{ half-space = {{ point = [0.0, 0.0, -50.0], normal = [0.0, 0.0, 1.0] }} }}
+
+[[instruments]]
+name = "spatula"
+length = 30.0
+width = 20.0
+thickness = 2.0
+motion = {{ keyframes = [
+  {{ time_s = 0.0, pose = {{ position = [0.0, -20.0, 84.0], length_axis = [1.0, 0.0, 0.0], thickness_axis = [0.0, 0.0, 1.0] }} }},
+  {{ time_s = 0.6, pose = {{ position = [0.0, -20.0, 76.0], length_axis = [1.0, 0.0, 0.0], thickness_axis = [0.0, 0.0, 1.0] }} }},
+] }}
+"#,
+        surface.display()
+    );
+    let t = std::time::Instant::now();
+    let (spec, report) = scenario::compile_in(&source, "mni152-press.toml", Path::new("."), Some(&mesher))
+        .unwrap_or_else(|e| panic!("{e}"));
+    println!("{}\ncompiled in {:.0} ms", report.unwrap_or_default(), t.elapsed().as_secs_f64() * 1e3);
+    assert!((9_000..11_000).contains(&spec.model.num_nodes()), "{} nodes", spec.model.num_nodes());
+    let bytes = package::to_bytes(&spec);
+    let t = std::time::Instant::now();
+    let loaded = package::from_bytes(&bytes, "mni152-press.fsp").unwrap_or_else(|e| panic!("{e}"));
+    println!("package {:.2} MB, loaded in {:.1} ms", bytes.len() as f64 / 1e6, t.elapsed().as_secs_f64() * 1e3);
+    let (mut scene, _) = ScenePipeline::new(loaded, BackendKind::Cpu).expect("pipeline");
+    let mut last = None;
+    for _ in 0..30 {
+        let r = scene.step().expect("every step finite");
+        assert_eq!(r.step.non_finite, 0);
+        last = Some(r);
+    }
+    let r = last.expect("steps");
+    let f = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n;
+    println!(
+        "after 30 steps: {} contact nodes, spatula force {:?} N, {} CG iterations",
+        r.contact.contact_nodes, f, r.step.cg.iterations
+    );
+    assert!(r.contact.contact_nodes > 0, "the spatula reaches the brain");
+    assert!(f[2] > 0.0, "the brain pushes the spatula up");
+}
