@@ -175,3 +175,49 @@ fn package_write_is_atomic() {
     assert_eq!(std::fs::read_dir(&dir).expect("list").count(), 1);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn band_and_list_selectors_tag_what_they_name() {
+    let text = r#"
+schema = 1
+name = "selectors"
+units = "mm"
+[mesh]
+kind = "box"
+nodes = [9, 9, 9]
+size = [40.0, 40.0, 40.0]
+[[materials]]
+name = "body"
+young_modulus_pa = 1000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+[[materials]]
+name = "connective"
+young_modulus_pa = 100.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+fracture_threshold_pa = 100.0
+[[regions]]
+material = "connective"
+select = { band = { polyline = [[20.0, 0.0, 40.0], [20.0, 40.0, 40.0]], radius = 6.0 } }
+[[regions]]
+material = "connective"
+select = { list = [0, 1, 2] }
+[[groups]]
+name = "brushed"
+select = { list = [3, 7, 11] }
+"#;
+    let spec = scenario::compile(text, "selectors.toml").unwrap_or_else(|e| panic!("{e}"));
+    let m = &spec.model;
+    for t in 0..m.num_tets() {
+        let c = (0..3)
+            .map(|k| m.mesh.tets[t].iter().map(|&n| m.mesh.rest[n as usize][k]).sum::<f64>() / 4.0 * 1e3)
+            .collect::<Vec<_>>();
+        let in_band = ((c[0] - 20.0).powi(2) + (c[2] - 40.0).powi(2)).sqrt() <= 6.0;
+        assert_eq!(m.mesh.region[t] == 1, in_band || t < 3, "tet {t} at {c:?}");
+    }
+    assert_eq!(spec.groups[0].nodes, vec![3, 7, 11]);
+    let tagged = m.mesh.region.iter().filter(|&&r| r == 1).count();
+    println!("band + list: {tagged} of {} tetrahedra tagged connective", m.num_tets());
+    assert!(tagged > 3);
+}

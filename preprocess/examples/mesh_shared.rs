@@ -1,28 +1,6 @@
 //! Meshes every OBJ surface in ../shared/meshes at 10,000 and 100,000 nodes and prints the
 //! figures (time, quality, volume). Usage: cargo run --release -p fissure-preprocess --example mesh_shared
-use fissure_preprocess::Surface;
 use fissure_preprocess::stuffing::{Resolution, mesh};
-
-fn read_obj(text: &str) -> Surface {
-    let mut s = Surface::default();
-    for line in text.lines() {
-        let mut it = line.split_whitespace();
-        match it.next() {
-            Some("v") => {
-                let v: Vec<f64> = it.take(3).filter_map(|x| x.parse().ok()).collect();
-                s.vertices.push([v[0], v[1], v[2]]);
-            }
-            Some("f") => {
-                let f: Vec<u32> = it.filter_map(|x| x.split('/').next()?.parse::<u32>().ok()).collect();
-                for k in 1..f.len() - 1 {
-                    s.triangles.push([f[0] - 1, f[k] - 1, f[k + 1] - 1]);
-                }
-            }
-            _ => {}
-        }
-    }
-    s
-}
 
 fn main() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/meshes");
@@ -33,11 +11,17 @@ fn main() {
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok())
         .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "obj"))
+        .filter(|p| p.extension().is_some_and(|x| x == "obj" || x == "gz"))
         .collect();
     files.sort();
     for f in files {
-        let s = read_obj(&std::fs::read_to_string(&f).expect("read"));
+        let s = match fissure_preprocess::import::read_surface(&f) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("{e}");
+                continue;
+            }
+        };
         for target in [10_000, 100_000] {
             let t = std::time::Instant::now();
             let (m, r) = mesh(&s, Resolution::TargetNodes(target)).expect("mesh");

@@ -119,8 +119,27 @@ pub enum Selector {
         #[serde(default = "default_plane_tol")]
         tolerance: f64,
     },
+    /// Points within `radius` of a polyline (a band along a fissure).
+    Band {
+        /// Polyline vertices.
+        polyline: Vec<[f64; 3]>,
+        /// Half-thickness of the band.
+        radius: f64,
+    },
+    /// Explicit indices (what the editor's brush writes): tetrahedra for regions and carving,
+    /// nodes for groups, in the order of the compiled mesh.
+    List(Vec<u32>),
     /// Everything the inner selector does not select.
     Not(Box<Selector>),
+}
+
+/// Squared distance from `p` to the segment `a b`.
+fn segment_distance2(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+    let ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let ap = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+    let l2 = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2];
+    let t = if l2 > 0.0 { ((ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    (0..3).map(|k| (ap[k] - t * ab[k]).powi(2)).sum()
 }
 
 fn default_plane_tol() -> f64 {
@@ -141,7 +160,22 @@ impl Selector {
             }
             Selector::HalfSpace { point, normal } => (0..3).map(|k| (p[k] - point[k]) * normal[k]).sum::<f64>() <= 0.0,
             Selector::Plane { axis, value, tolerance } => (p[*axis] - value).abs() <= *tolerance,
+            Selector::Band { polyline, radius } => {
+                polyline.windows(2).any(|w| segment_distance2(p, w[0], w[1]) <= radius * radius)
+                    || (polyline.len() == 1 && segment_distance2(p, polyline[0], polyline[0]) <= radius * radius)
+            }
+            // Index lists are resolved by `selects`; a list never matches a bare point.
+            Selector::List(_) => false,
             Selector::Not(s) => !s.contains(p),
+        }
+    }
+
+    /// Whether the item with `index` at position `p` (file unit) is selected.
+    pub fn selects(&self, index: usize, p: [f64; 3]) -> bool {
+        match self {
+            Selector::List(ids) => ids.contains(&(index as u32)),
+            Selector::Not(s) => !s.selects(index, p),
+            other => other.contains(p),
         }
     }
 }
@@ -371,12 +405,13 @@ pub fn compile_in(
             invalid(&format!("regions[{i}].material"), format!("'{}' is not among the materials", rule.material))
         })?;
         for (t, nodes) in grid.tets.iter().enumerate() {
-            if rule.select.contains(centroid(nodes)) {
+            if rule.select.selects(t, centroid(nodes)) {
                 region[t] = m as u16;
             }
         }
     }
-    let keep: Vec<bool> = grid.tets.iter().map(|t| !src.carve.iter().any(|s| s.contains(centroid(t)))).collect();
+    let keep: Vec<bool> =
+        grid.tets.iter().enumerate().map(|(i, t)| !src.carve.iter().any(|s| s.selects(i, centroid(t)))).collect();
     let mut tagged = grid.clone();
     tagged.region = region;
     let mesh = crate::scenes::compact(&tagged, &keep);
@@ -397,7 +432,7 @@ pub fn compile_in(
     let mut groups = Vec::new();
     for (i, g) in src.groups.iter().enumerate() {
         let nodes: Vec<u32> = (0..model.num_nodes() as u32)
-            .filter(|&n| g.select.contains(in_file(model.mesh.rest[n as usize])))
+            .filter(|&n| g.select.selects(n as usize, in_file(model.mesh.rest[n as usize])))
             .collect();
         if nodes.is_empty() {
             return Err(invalid(&format!("groups[{i}] '{}'", g.name), "selects no node".into()));
