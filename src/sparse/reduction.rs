@@ -24,12 +24,14 @@ pub struct ReductionLists {
     /// Source slots `16 e + 4 a + b`.
     pub upper_src: Vec<u32>,
     /// Destination of each upper block in the full matrix, and of its mirror (equal on the
-    /// diagonal).
-    pub upper_dst: Vec<[u32; 2]>,
+    /// diagonal). Crate-private: the parallel assembly writes through these positions without
+    /// locks, which is sound only because every position appears exactly once (true by
+    /// construction in [`ReductionLists::build`] and checked by the package reader).
+    pub(crate) upper_dst: Vec<[u32; 2]>,
     /// Block row of each upper block.
     pub upper_row: Vec<u32>,
-    /// Stored blocks of the full matrix these lists fill.
-    pub nnz: usize,
+    /// Stored blocks of the full matrix these lists fill (crate-private for the same reason).
+    pub(crate) nnz: usize,
     /// Start of each node's list in `node_src`; one entry per node, plus one.
     pub node_ptr: Vec<u32>,
     /// Source slots `4 e + a`.
@@ -125,6 +127,16 @@ impl ReductionLists {
             }
         }
         (pattern, ReductionLists { upper_ptr, upper_src, upper_dst, upper_row, nnz, node_ptr, node_src })
+    }
+
+    /// Destination of each upper block and of its mirror in the full matrix.
+    pub fn upper_dst(&self) -> &[[u32; 2]] {
+        &self.upper_dst
+    }
+
+    /// Stored blocks of the matrix these lists fill.
+    pub fn nnz(&self) -> usize {
+        self.nnz
     }
 
     /// Number of upper blocks (matrix reduction lists).
