@@ -111,6 +111,11 @@ pub enum StuffingError {
 
 const MAX_CELLS: u64 = 64_000_000;
 
+/// A lattice tetrahedron is kept when at least this many of its vertices are inside. Three keeps
+/// sulci and fissures open (two bridges them: +6 to +12% volume on the pial and white surfaces at
+/// 10k-100k nodes, against -4 to -17% with three; the smooth surfaces are within +-5% either way).
+const KEEP_INSIDE: usize = 3;
+
 /// Meshes the inside of `surface`.
 pub fn mesh(surface: &Surface, resolution: Resolution) -> Result<(TetMeshOut, MeshReport), StuffingError> {
     if let Some(v) = surface.vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
@@ -304,7 +309,7 @@ fn lattice_mesh(surface: &Surface, h: f64) -> Result<TetMeshOut, StuffingError> 
                     };
                     for e in 0..4 {
                         let t = [c1, c2, square[e], square[(e + 1) % 4]];
-                        if t.iter().filter(|&&v| inside[v]).count() >= 3 {
+                        if t.iter().filter(|&&v| inside[v]).count() >= KEEP_INSIDE {
                             tets.push(t);
                         }
                     }
