@@ -26,7 +26,22 @@
 @group(0) @binding(16) var<storage, read_write> qvec: array<f32>;
 
 var<workgroup> red0: array<f32, 256>;
-var<workgroup> red1: array<f32, 256>;
+
+// Sum of `value` over the 256 invocations of the workgroup (every invocation gets it). Must be
+// called in uniform control flow; `red0` is free again when it returns.
+fn tree_sum(lid: u32, value: f32) -> f32 {
+    red0[lid] = value;
+    workgroupBarrier();
+    for (var s = 128u; s > 0u; s = s >> 1u) {
+        if (lid < s) {
+            red0[lid] += red0[lid + s];
+        }
+        workgroupBarrier();
+    }
+    let total = red0[0];
+    workgroupBarrier();
+    return total;
+}
 
 // out = P (vec_b - A vec_a), one invocation per block row.
 @compute @workgroup_size(64)
@@ -143,20 +158,12 @@ fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
         rz = dot(r, z);
         rr = dot(r, r);
     }
-    red0[lid] = rz;
-    red1[lid] = rr;
-    workgroupBarrier();
-    for (var s = 128u; s > 0u; s = s >> 1u) {
-        if (lid < s) {
-            red0[lid] += red0[lid + s];
-            red1[lid] += red1[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let rz_sum = tree_sum(lid, rz);
+    let rr_sum = tree_sum(lid, rr);
     if (lid == 0u) {
         let w = wid.x + wid.y * nwg.x;
-        partials[2u * w] = red0[0];
-        partials[2u * w + 1u] = red1[0];
+        partials[2u * w] = rz_sum;
+        partials[2u * w + 1u] = rr_sum;
     }
 }
 
@@ -171,16 +178,9 @@ fn dot_pq(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
             acc += pvec[3u * i + c] * qvec[3u * i + c];
         }
     }
-    red0[lid] = acc;
-    workgroupBarrier();
-    for (var s = 128u; s > 0u; s = s >> 1u) {
-        if (lid < s) {
-            red0[lid] += red0[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let total = tree_sum(lid, acc);
     if (lid == 0u) {
-        partials[2u * (wid.x + wid.y * nwg.x)] = red0[0];
+        partials[2u * (wid.x + wid.y * nwg.x)] = total;
     }
 }
 
@@ -195,16 +195,9 @@ fn dot_self(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
             acc += vec_a[3u * i + c] * vec_a[3u * i + c];
         }
     }
-    red0[lid] = acc;
-    workgroupBarrier();
-    for (var s = 128u; s > 0u; s = s >> 1u) {
-        if (lid < s) {
-            red0[lid] += red0[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let total = tree_sum(lid, acc);
     if (lid == 0u) {
-        partials[2u * (wid.x + wid.y * nwg.x)] = red0[0];
+        partials[2u * (wid.x + wid.y * nwg.x)] = total;
     }
 }
 
@@ -214,17 +207,7 @@ fn reduce_partials(lid: u32, which: u32) -> f32 {
     for (var k = lid; k < params.n_partials; k += 256u) {
         acc += partials[2u * k + which];
     }
-    red0[lid] = acc;
-    workgroupBarrier();
-    for (var s = 128u; s > 0u; s = s >> 1u) {
-        if (lid < s) {
-            red0[lid] += red0[lid + s];
-        }
-        workgroupBarrier();
-    }
-    let total = red0[0];
-    workgroupBarrier();
-    return total;
+    return tree_sum(lid, acc);
 }
 
 @compute @workgroup_size(256)

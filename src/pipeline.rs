@@ -128,7 +128,8 @@ impl ScenePipeline {
         let mut report = SceneReport::default();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
-            let x = self.runner.positions()?;
+            // Borrowed on the CPU: no copy of the positions per step.
+            let x = self.runner.positions_view()?;
             let mut all = self.base_groups.clone();
             if let Some(f) = self.fracture.as_ref().filter(|f| !f.orphans.is_empty()) {
                 let mut g = ConstraintGroup::new("detached", f.orphans.clone(), Motion::Fixed);

@@ -79,6 +79,15 @@ impl Runner {
         }
     }
 
+    /// Current positions, metres, flat: borrowed on the CPU, downloaded from the GPU.
+    pub fn positions_view(&self) -> Result<std::borrow::Cow<'_, [f64]>, BackendError> {
+        match self {
+            Runner::Cpu { state, .. } => Ok(std::borrow::Cow::Borrowed(&state.x)),
+            #[cfg(feature = "gpu")]
+            Runner::Gpu(g) => Ok(std::borrow::Cow::Owned(g.positions()?)),
+        }
+    }
+
     /// Current positions, metres, flat (downloaded from the GPU there).
     pub fn positions(&self) -> Result<Vec<f64>, BackendError> {
         match self {
