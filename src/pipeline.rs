@@ -59,6 +59,15 @@ impl ScenePipeline {
     /// Builds the scene on `kind`; returns the fallback message when the GPU was asked for and
     /// could not be used.
     pub fn new(spec: SceneSpec, kind: BackendKind) -> Result<(Self, Option<String>), crate::scenes::SceneError> {
+        Self::new_on(spec, kind, None)
+    }
+
+    /// As [`ScenePipeline::new`], on a GPU context the caller opened.
+    pub fn new_on(
+        spec: SceneSpec,
+        kind: BackendKind,
+        ctx: Option<crate::backend::GpuDevice>,
+    ) -> Result<(Self, Option<String>), crate::scenes::SceneError> {
         let has_fracture = spec.has_fracture();
         let n = spec.model.num_nodes();
         let ne = spec.model.num_tets();
@@ -80,8 +89,13 @@ impl ScenePipeline {
         });
         let dt_s = spec.settings.dt_s;
         let sim = Simulator::new(spec.model, spec.groups.clone(), spec.settings)?;
-        let (runner, fallback) = Runner::new(sim, kind);
+        let (runner, fallback) = Runner::new_on(sim, kind, ctx);
         Ok((Self { runner, name: spec.name, base_groups: spec.groups, contact, fracture, time_s: 0.0, dt_s }, fallback))
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
     }
 
     /// Whether the scene has a fracture stage.

@@ -34,6 +34,14 @@ pub enum BackendError {
     Gpu(#[from] gpu::GpuError),
 }
 
+/// A GPU context to run on (the type exists without the `gpu` feature, so callers need no
+/// feature gates; it then cannot be constructed).
+#[cfg(feature = "gpu")]
+pub type GpuDevice = gpu::GpuContext;
+/// A GPU context to run on (none can exist without the `gpu` feature).
+#[cfg(not(feature = "gpu"))]
+pub enum GpuDevice {}
+
 /// A scene running on one backend.
 pub enum Runner {
     /// On the CPU, with its state.
@@ -52,6 +60,12 @@ impl Runner {
     /// Runs `sim` on `kind`. When the GPU is asked for but cannot be used, runs on the CPU and
     /// returns the reason as the second value.
     pub fn new(sim: Simulator, kind: BackendKind) -> (Runner, Option<String>) {
+        Self::new_on(sim, kind, None)
+    }
+
+    /// As [`Runner::new`], on a GPU context the caller opened (the editor shares its renderer's
+    /// device); `None` opens the default adapter.
+    pub fn new_on(sim: Simulator, kind: BackendKind, ctx: Option<GpuDevice>) -> (Runner, Option<String>) {
         let cpu = |sim: Simulator| {
             let state = sim.rest_state();
             Runner::Cpu { sim: Box::new(sim), state }
@@ -59,14 +73,18 @@ impl Runner {
         match kind {
             BackendKind::Cpu => (cpu(sim), None),
             #[cfg(feature = "gpu")]
-            BackendKind::Gpu => match gpu::GpuContext::new()
+            BackendKind::Gpu => match ctx
+                .map_or_else(gpu::GpuContext::new, Ok)
                 .and_then(|ctx| gpu::GpuSimulator::new(ctx, sim.model.clone(), sim.groups.clone(), sim.settings))
             {
                 Ok(g) => (Runner::Gpu(Box::new(g)), None),
                 Err(e) => (cpu(sim), Some(format!("GPU backend unavailable, running on the CPU: {e}"))),
             },
             #[cfg(not(feature = "gpu"))]
-            BackendKind::Gpu => (cpu(sim), Some("built without the `gpu` feature, running on the CPU".into())),
+            BackendKind::Gpu => (cpu(sim), {
+                let _ = ctx;
+                Some("built without the `gpu` feature, running on the CPU".into())
+            }),
         }
     }
 

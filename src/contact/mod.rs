@@ -163,6 +163,26 @@ impl Instrument {
         RoundShape { inner_shape: Cuboid::new(half), border_radius: r }
     }
 
+    /// Whether the point `p_m` is inside the blade at time `t_s` (the editor warns when an
+    /// instrument starts inside the tissue).
+    pub fn contains(&self, t_s: f64, p_m: [f64; 3]) -> bool {
+        self.shape().contains_point(&self.motion.pose(t_s).to_parry(), Vec3::from_array(p_m))
+    }
+
+    /// The blade's 8 box corners at time `t_s` (drawing; the rounding is not drawn).
+    pub fn corners(&self, t_s: f64) -> [[f64; 3]; 8] {
+        let pose = self.motion.pose(t_s).to_parry();
+        let h = Vec3::new(0.5 * self.length_m, 0.5 * self.width_m, 0.5 * self.thickness_m);
+        std::array::from_fn(|i| {
+            let s = Vec3::new(
+                if i & 1 == 0 { -h.x } else { h.x },
+                if i & 2 == 0 { -h.y } else { h.y },
+                if i & 4 == 0 { -h.z } else { h.z },
+            );
+            (pose * s).to_array()
+        })
+    }
+
     /// Sets the pose of a live-driven instrument (ignored for scripted motions).
     pub fn set_live_pose(&mut self, pose: InstrumentPose) {
         if let InstrumentMotion::Live(p) = &mut self.motion {

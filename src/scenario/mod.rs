@@ -5,7 +5,9 @@
 //! This build compiles generated meshes (`[mesh] kind = "box"`) tagged by selectors; surface
 //! import and meshing come with the `preprocess` crate and feed the same compile.
 
-use serde::Deserialize;
+use std::collections::HashMap;
+
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::constraints::{ConstraintGroup, Motion};
@@ -57,7 +59,7 @@ pub enum ScenarioError {
 }
 
 /// Length unit of a source file.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(rename_all = "lowercase")]
 pub enum LengthUnit {
     /// Millimetres.
@@ -67,7 +69,8 @@ pub enum LengthUnit {
 }
 
 impl LengthUnit {
-    fn scale(self) -> f64 {
+    /// Metres per unit.
+    pub fn scale(self) -> f64 {
         match self {
             LengthUnit::Mm => 1e-3,
             LengthUnit::M => 1.0,
@@ -76,7 +79,7 @@ impl LengthUnit {
 }
 
 /// A region of space: selects tetrahedra by centroid, nodes by position.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Selector {
     /// Everything.
@@ -126,6 +129,11 @@ pub enum Selector {
         /// Half-thickness of the band.
         radius: f64,
     },
+    /// Inside a second closed surface (a file, relative to the scenario), by winding number.
+    InsideSurface {
+        /// The surface file.
+        path: String,
+    },
     /// Explicit indices (what the editor's brush writes): tetrahedra for regions and carving,
     /// nodes for groups, in the order of the compiled mesh.
     List(Vec<u32>),
@@ -146,9 +154,45 @@ fn default_plane_tol() -> f64 {
     1e-6
 }
 
+/// Point-in-surface tests for the `inside-surface` selectors of a source, by path.
+#[derive(Default)]
+pub struct SurfaceTests {
+    tests: HashMap<String, InsideTest>,
+}
+
+/// Whether a point (file unit) is inside a surface.
+pub type InsideTest = Box<dyn Fn([f64; 3]) -> bool + Send + Sync>;
+
+/// Loads the inside test of a surface file (the `preprocess` crate provides one).
+pub type InsideLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<InsideTest, String>;
+
+impl SurfaceTests {
+    /// Loads a test for every surface `src` names, resolving paths against `base`.
+    pub fn load(
+        src: &ScenarioSource,
+        path: &str,
+        base: &std::path::Path,
+        loader: Option<InsideLoader>,
+    ) -> Result<Self, ScenarioError> {
+        let mut tests = HashMap::new();
+        for file in src.selector_surfaces() {
+            let invalid = |what: String| ScenarioError::Invalid {
+                path: path.into(),
+                field: format!("inside-surface '{file}'"),
+                what,
+            };
+            let loader = loader
+                .ok_or_else(|| invalid("needs the preprocess surface reader (use the fissure command line)".into()))?;
+            tests.insert(file.clone(), loader(&base.join(&file)).map_err(invalid)?);
+        }
+        Ok(Self { tests })
+    }
+}
+
 impl Selector {
-    /// Whether `p` (in the file's unit) is selected.
-    pub fn contains(&self, p: [f64; 3]) -> bool {
+    /// Whether the item with `index` at position `p` (file unit) is selected. Index lists
+    /// match by index; `inside-surface` uses the loaded test (no test loaded: not selected).
+    pub fn selects(&self, index: usize, p: [f64; 3], surfaces: &SurfaceTests) -> bool {
         match self {
             Selector::All => true,
             Selector::Box { min, max } => (0..3).all(|k| p[k] >= min[k] && p[k] <= max[k]),
@@ -164,47 +208,259 @@ impl Selector {
                 polyline.windows(2).any(|w| segment_distance2(p, w[0], w[1]) <= radius * radius)
                     || (polyline.len() == 1 && segment_distance2(p, polyline[0], polyline[0]) <= radius * radius)
             }
-            // Index lists are resolved by `selects`; a list never matches a bare point.
-            Selector::List(_) => false,
-            Selector::Not(s) => !s.contains(p),
-        }
-    }
-
-    /// Whether the item with `index` at position `p` (file unit) is selected.
-    pub fn selects(&self, index: usize, p: [f64; 3]) -> bool {
-        match self {
+            Selector::InsideSurface { path } => surfaces.tests.get(path).is_some_and(|t| t(p)),
             Selector::List(ids) => ids.contains(&(index as u32)),
-            Selector::Not(s) => !s.selects(index, p),
-            other => other.contains(p),
+            Selector::Not(s) => !s.selects(index, p, surfaces),
         }
     }
 }
 
-#[derive(Debug, Deserialize)]
+/// A scenario source as written in the file: what the editor edits and saves. Lengths are in
+/// [`ScenarioSource::units`].
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
-struct Source {
-    schema: u32,
-    name: String,
-    units: LengthUnit,
-    mesh: MeshSource,
-    materials: Vec<MaterialSource>,
+pub struct ScenarioSource {
+    /// Schema version (this build reads 1).
+    pub schema: u32,
+    /// Scene name.
+    pub name: String,
+    /// Length unit of every length in the file.
+    pub units: LengthUnit,
+    /// Where the tetrahedra come from.
+    pub mesh: MeshSource,
+    /// Materials, by name; the first is the default region's.
+    pub materials: Vec<MaterialSource>,
+    /// Region rules, applied in order (later rules win).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub regions: Vec<RegionRule>,
+    /// Tetrahedra removed before anything else.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub carve: Vec<Selector>,
+    /// Node groups with a prescribed motion (fixed base...).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub groups: Vec<GroupSource>,
+    /// Instruments (none: the scene has no contact stage).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub instruments: Vec<InstrumentSource>,
+    /// Time step and solver.
     #[serde(default)]
-    regions: Vec<RegionRule>,
-    #[serde(default)]
-    carve: Vec<Selector>,
-    #[serde(default)]
-    groups: Vec<GroupSource>,
-    #[serde(default)]
-    instruments: Vec<InstrumentSource>,
-    #[serde(default)]
-    solver: SolverSource,
+    pub solver: SolverSource,
 }
 
-#[derive(Debug, Deserialize)]
+/// Where a scenario's tetrahedra come from.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-enum MeshSource {
-    Box { nodes: [usize; 3], size: [f64; 3] },
-    Surface { path: String, target_nodes: Option<usize>, spacing: Option<f64> },
+pub enum MeshSource {
+    /// A box of `nodes` lattice nodes per axis, 5 tetrahedra per hexahedron, corner at 0.
+    Box {
+        /// Nodes per axis (each >= 2).
+        nodes: [usize; 3],
+        /// Edge lengths.
+        size: [f64; 3],
+    },
+    /// A closed surface meshed by the preprocess mesher.
+    Surface {
+        /// The surface file, relative to the scenario file.
+        path: String,
+        /// About this many nodes...
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target_nodes: Option<usize>,
+        /// ...or this lattice spacing.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        spacing: Option<f64>,
+        /// The tetrahedron count the index lists below were painted on; compiling checks it, so
+        /// a changed mesher or surface cannot silently shift painted tags.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        expect_tets: Option<usize>,
+    },
+}
+
+/// A material as written in the file.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSource {
+    /// Name regions refer to.
+    pub name: String,
+    /// Young's modulus, Pa.
+    pub young_modulus_pa: f64,
+    /// Poisson's ratio.
+    pub poisson_ratio: f64,
+    /// Density, kg/m^3.
+    pub density_kg_per_m3: f64,
+    /// Maximum principal stress before an element breaks, Pa (none: never breaks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fracture_threshold_pa: Option<f64>,
+    /// Display colour in the editor (sRGB); compiling ignores it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<[u8; 3]>,
+}
+
+/// Tetrahedra the selector picks (by centroid) get the material.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RegionRule {
+    /// Material name.
+    pub material: String,
+    /// Which tetrahedra.
+    pub select: Selector,
+}
+
+/// A node group with a prescribed motion.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GroupSource {
+    /// Name (shown in reports).
+    pub name: String,
+    /// Which nodes.
+    pub select: Selector,
+    /// Constrained axes (default all three).
+    #[serde(default = "all_axes")]
+    pub axes: [bool; 3],
+    /// Prescribed velocity (file unit per second); none: fixed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_per_s: Option<[f64; 3]>,
+}
+
+fn all_axes() -> [bool; 3] {
+    [true; 3]
+}
+
+/// An instrument pose in the file: position and two orthogonal axes of the blade.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSource {
+    /// Blade centre.
+    pub position: [f64; 3],
+    /// Along the blade's length.
+    pub length_axis: [f64; 3],
+    /// Along its thickness (the blade's normal).
+    pub thickness_axis: [f64; 3],
+}
+
+/// An instrument's motion.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum MotionSource {
+    /// Constant velocity from a start pose.
+    Velocity {
+        /// Pose at t = 0.
+        start: PoseSource,
+        /// File unit per second.
+        velocity_per_s: [f64; 3],
+    },
+    /// Poses at times, interpolated.
+    Keyframes(Vec<KeyframeSource>),
+    /// Rotation about an axis through a pivot.
+    Pivot {
+        /// Pose at t = 0.
+        start: PoseSource,
+        /// Pivot point.
+        pivot: [f64; 3],
+        /// Rotation axis.
+        axis: [f64; 3],
+        /// Rate, rad/s.
+        rate_rad_per_s: f64,
+    },
+}
+
+/// One keyframe.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct KeyframeSource {
+    /// Time, s.
+    pub time_s: f64,
+    /// Pose then.
+    pub pose: PoseSource,
+}
+
+/// A spatula: a rounded blade.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InstrumentSource {
+    /// Name.
+    pub name: String,
+    /// Blade length.
+    pub length: f64,
+    /// Blade width.
+    pub width: f64,
+    /// Blade thickness.
+    pub thickness: f64,
+    /// Motion.
+    pub motion: MotionSource,
+}
+
+/// Time step and solver settings.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverSource {
+    /// Time step, ms.
+    pub dt_ms: f64,
+    /// CG relative tolerance.
+    pub rel_tol: f64,
+    /// CG iteration cap.
+    pub max_iter: usize,
+    /// Preconditioner.
+    pub preconditioner: PreconditionerKind,
+    /// Rayleigh mass coefficient, 1/s.
+    pub rayleigh_mass: f64,
+    /// Rayleigh stiffness coefficient, s.
+    pub rayleigh_stiffness: f64,
+    /// Gravity, m/s^2 (none: off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_m_per_s2: Option<[f64; 3]>,
+}
+
+impl Default for SolverSource {
+    fn default() -> Self {
+        let s = StepSettings::default();
+        Self {
+            dt_ms: s.dt_s * 1e3,
+            rel_tol: s.cg.rel_tol,
+            max_iter: s.cg.max_iter,
+            preconditioner: s.preconditioner,
+            rayleigh_mass: s.rayleigh_mass,
+            rayleigh_stiffness: s.rayleigh_stiffness,
+            gravity_m_per_s2: None,
+        }
+    }
+}
+
+impl ScenarioSource {
+    /// Parses source text (`path` names it in errors) and checks the schema version.
+    pub fn parse(text: &str, path: &str) -> Result<Self, ScenarioError> {
+        let src: Self =
+            toml::from_str(text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?;
+        if src.schema != 1 {
+            return Err(ScenarioError::Invalid {
+                path: path.into(),
+                field: "schema".into(),
+                what: format!("{} is not supported (this build reads schema 1)", src.schema),
+            });
+        }
+        Ok(src)
+    }
+
+    /// The source as TOML text (what `parse` reads back to an equal value).
+    pub fn to_toml(&self) -> String {
+        // Serialising plain data with string keys cannot fail.
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+
+    /// Paths of the surfaces `inside-surface` selectors name (regions, carve and groups).
+    pub fn selector_surfaces(&self) -> Vec<String> {
+        fn walk(s: &Selector, out: &mut Vec<String>) {
+            match s {
+                Selector::InsideSurface { path } if !out.contains(path) => out.push(path.clone()),
+                Selector::Not(inner) => walk(inner, out),
+                _ => {}
+            }
+        }
+        let mut out = Vec::new();
+        self.regions.iter().for_each(|r| walk(&r.select, &mut out));
+        self.carve.iter().for_each(|s| walk(s, &mut out));
+        self.groups.iter().for_each(|g| walk(&g.select, &mut out));
+        out
+    }
 }
 
 /// What a scenario asks the surface mesher for (`[mesh] kind = "surface"`).
@@ -233,98 +489,6 @@ pub struct MeshedSurface {
 /// does not mesh surfaces itself).
 pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, String>;
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct MaterialSource {
-    name: String,
-    young_modulus_pa: f64,
-    poisson_ratio: f64,
-    density_kg_per_m3: f64,
-    fracture_threshold_pa: Option<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RegionRule {
-    material: String,
-    select: Selector,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct GroupSource {
-    name: String,
-    select: Selector,
-    #[serde(default = "all_axes")]
-    axes: [bool; 3],
-    #[serde(default)]
-    velocity_per_s: Option<[f64; 3]>,
-}
-
-fn all_axes() -> [bool; 3] {
-    [true; 3]
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PoseSource {
-    position: [f64; 3],
-    length_axis: [f64; 3],
-    thickness_axis: [f64; 3],
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(rename_all = "kebab-case", deny_unknown_fields)]
-enum MotionSource {
-    Velocity { start: PoseSource, velocity_per_s: [f64; 3] },
-    Keyframes(Vec<KeyframeSource>),
-    Pivot { start: PoseSource, pivot: [f64; 3], axis: [f64; 3], rate_rad_per_s: f64 },
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct KeyframeSource {
-    time_s: f64,
-    pose: PoseSource,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct InstrumentSource {
-    name: String,
-    length: f64,
-    width: f64,
-    thickness: f64,
-    motion: MotionSource,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct SolverSource {
-    dt_ms: f64,
-    rel_tol: f64,
-    max_iter: usize,
-    preconditioner: PreconditionerKind,
-    rayleigh_mass: f64,
-    rayleigh_stiffness: f64,
-    gravity_m_per_s2: Option<[f64; 3]>,
-}
-
-impl Default for SolverSource {
-    fn default() -> Self {
-        let s = StepSettings::default();
-        Self {
-            dt_ms: s.dt_s * 1e3,
-            rel_tol: s.cg.rel_tol,
-            max_iter: s.cg.max_iter,
-            preconditioner: s.preconditioner,
-            rayleigh_mass: s.rayleigh_mass,
-            rayleigh_stiffness: s.rayleigh_stiffness,
-            gravity_m_per_s2: None,
-        }
-    }
-}
-
 /// Reads and compiles a scenario source file (generated meshes only).
 pub fn load(path: &std::path::Path) -> Result<SceneSpec, ScenarioError> {
     load_with(path, None).map(|(s, _)| s)
@@ -336,10 +500,25 @@ pub fn load_with(
     path: &std::path::Path,
     mesher: Option<SurfaceMesher>,
 ) -> Result<(SceneSpec, Option<String>), ScenarioError> {
+    load_with_tools(path, Tools { mesher, inside: None })
+}
+
+/// What compiling a source may need beyond the core: a surface mesher and point-in-surface
+/// tests (both from the `preprocess` crate; the core does neither).
+#[derive(Clone, Copy, Default)]
+pub struct Tools<'a> {
+    /// Meshes `[mesh] kind = "surface"`.
+    pub mesher: Option<SurfaceMesher<'a>>,
+    /// Loads the surfaces of `inside-surface` selectors.
+    pub inside: Option<InsideLoader<'a>>,
+}
+
+/// Reads and compiles a scenario source file with `tools`.
+pub fn load_with_tools(path: &std::path::Path, tools: Tools) -> Result<(SceneSpec, Option<String>), ScenarioError> {
     let text = std::fs::read_to_string(path)
         .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
     let base = path.parent().map(std::path::Path::to_path_buf).unwrap_or_default();
-    compile_in(&text, &path.display().to_string(), &base, mesher)
+    compile_with(&text, &path.display().to_string(), &base, tools)
 }
 
 /// Compiles scenario source text (`path` names it in errors; generated meshes only).
@@ -355,22 +534,40 @@ pub fn compile_in(
     base: &std::path::Path,
     mesher: Option<SurfaceMesher>,
 ) -> Result<(SceneSpec, Option<String>), ScenarioError> {
-    let src: Source =
-        toml::from_str(text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?;
+    compile_with(text, path, base, Tools { mesher, inside: None })
+}
+
+/// Compiles scenario source text with `tools`, resolving files against `base`.
+pub fn compile_with(
+    text: &str,
+    path: &str,
+    base: &std::path::Path,
+    tools: Tools,
+) -> Result<(SceneSpec, Option<String>), ScenarioError> {
+    let src = ScenarioSource::parse(text, path)?;
+    let (grid, report) = build_grid(&src, path, base, tools.mesher)?;
+    let surfaces = SurfaceTests::load(&src, path, base, tools.inside)?;
+    let tagged = tag(&src, &grid, path, &surfaces)?;
+    Ok((finish(&src, tagged, path)?, report))
+}
+
+/// The untagged tetrahedra of the source's `[mesh]` (SI units), with the mesher's report.
+pub fn build_grid(
+    src: &ScenarioSource,
+    path: &str,
+    base: &std::path::Path,
+    mesher: Option<SurfaceMesher>,
+) -> Result<(crate::mesh::TetMesh, Option<String>), ScenarioError> {
     let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
-    if src.schema != 1 {
-        return Err(invalid("schema", format!("{} is not supported (this build reads schema 1)", src.schema)));
-    }
     let u = src.units.scale();
-    let mut mesh_report = None;
-    let grid = match &src.mesh {
+    match &src.mesh {
         MeshSource::Box { nodes, size } => {
             if nodes.iter().any(|&n| n < 2) || size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
                 return Err(invalid("mesh", format!("nodes {nodes:?} (each >= 2) and size {size:?} (each > 0)")));
             }
-            box_grid(*nodes, size.map(|s| s * u))
+            Ok((box_grid(*nodes, size.map(|s| s * u)), None))
         }
-        MeshSource::Surface { path: file, target_nodes, spacing } => {
+        MeshSource::Surface { path: file, target_nodes, spacing, expect_tets } => {
             let Some(mesher) = mesher else {
                 return Err(invalid(
                     "mesh",
@@ -382,57 +579,94 @@ pub fn compile_in(
             }
             let req = SurfaceRequest { path: base.join(file), target_nodes: *target_nodes, spacing: *spacing };
             let m = mesher(&req).map_err(|e| invalid("mesh.path", e))?;
-            mesh_report = Some(m.report);
+            if let Some(n) = expect_tets.filter(|&n| n != m.tets.len()) {
+                return Err(invalid(
+                    "mesh.expect_tets",
+                    format!(
+                        "the tags were painted on {n} tetrahedra but meshing gave {}: re-mesh and re-paint in the editor",
+                        m.tets.len()
+                    ),
+                ));
+            }
             let mut t = crate::mesh::TetMesh::new(m.nodes.iter().map(|p| p.map(|x| x * u)).collect(), m.tets);
             t.fix_orientation();
-            t
+            Ok((t, Some(m.report)))
         }
-    };
+    }
+}
+
+/// A source's mesh after regions and carving, with its node groups: everything the editor
+/// shows, without the model's precompute.
+#[derive(Clone, Debug)]
+pub struct Tagged {
+    /// Compacted mesh, SI units, region per tetrahedron (index into the source's materials).
+    pub mesh: crate::mesh::TetMesh,
+    /// Node groups on the compacted mesh.
+    pub groups: Vec<ConstraintGroup>,
+    /// For each tetrahedron of the compacted mesh, its index in the grid (what region lists and
+    /// the editor's brush refer to).
+    pub grid_tet: Vec<u32>,
+}
+
+/// Applies the source's regions, carving and groups to `grid` (from [`build_grid`]).
+pub fn tag(
+    src: &ScenarioSource,
+    grid: &crate::mesh::TetMesh,
+    path: &str,
+    surfaces: &SurfaceTests,
+) -> Result<Tagged, ScenarioError> {
+    let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
+    if src.materials.is_empty() {
+        return Err(invalid("materials", "at least one material is needed".into()));
+    }
+    let u = src.units.scale();
     let in_file = |p: [f64; 3]| p.map(|x| x / u);
-    let centroid = |nodes: &[u32; 4]| {
-        let mut c = [0.0; 3];
-        for &n in nodes {
-            for k in 0..3 {
-                c[k] += 0.25 * grid.rest[n as usize][k];
+    let centroids: Vec<[f64; 3]> = grid
+        .tets
+        .iter()
+        .map(|nodes| {
+            let mut c = [0.0; 3];
+            for &n in nodes {
+                for k in 0..3 {
+                    c[k] += 0.25 * grid.rest[n as usize][k];
+                }
             }
-        }
-        in_file(c)
-    };
+            in_file(c)
+        })
+        .collect();
     let material_index = |name: &str| src.materials.iter().position(|m| m.name == name);
     let mut region = vec![0u16; grid.num_tets()];
     for (i, rule) in src.regions.iter().enumerate() {
         let m = material_index(&rule.material).ok_or_else(|| {
             invalid(&format!("regions[{i}].material"), format!("'{}' is not among the materials", rule.material))
         })?;
-        for (t, nodes) in grid.tets.iter().enumerate() {
-            if rule.select.selects(t, centroid(nodes)) {
+        if let Selector::List(ids) = &rule.select
+            && let Some(bad) = ids.iter().find(|&&t| t as usize >= grid.num_tets())
+        {
+            return Err(invalid(
+                &format!("regions[{i}].select"),
+                format!("tetrahedron {bad} is out of range (the mesh has {})", grid.num_tets()),
+            ));
+        }
+        for (t, c) in centroids.iter().enumerate() {
+            if rule.select.selects(t, *c, surfaces) {
                 region[t] = m as u16;
             }
         }
     }
     let keep: Vec<bool> =
-        grid.tets.iter().enumerate().map(|(i, t)| !src.carve.iter().any(|s| s.selects(i, centroid(t)))).collect();
+        centroids.iter().enumerate().map(|(i, c)| !src.carve.iter().any(|s| s.selects(i, *c, surfaces))).collect();
     let mut tagged = grid.clone();
     tagged.region = region;
     let mesh = crate::scenes::compact(&tagged, &keep);
     if mesh.tets.is_empty() {
         return Err(invalid("carve", "removes every tetrahedron".into()));
     }
-    let materials: Vec<Material> = src
-        .materials
-        .iter()
-        .map(|m| Material {
-            young_modulus_pa: m.young_modulus_pa,
-            poisson_ratio: m.poisson_ratio,
-            density_kg_per_m3: m.density_kg_per_m3,
-            fracture_threshold_pa: m.fracture_threshold_pa,
-        })
-        .collect();
-    let model = Model::new(mesh, materials).map_err(|source| ScenarioError::Model { path: path.into(), source })?;
+    let grid_tet = (0..grid.num_tets() as u32).filter(|&t| keep[t as usize]).collect();
     let mut groups = Vec::new();
     for (i, g) in src.groups.iter().enumerate() {
-        let nodes: Vec<u32> = (0..model.num_nodes() as u32)
-            .filter(|&n| g.select.selects(n as usize, in_file(model.mesh.rest[n as usize])))
+        let nodes: Vec<u32> = (0..mesh.num_nodes() as u32)
+            .filter(|&n| g.select.selects(n as usize, in_file(mesh.rest[n as usize]), surfaces))
             .collect();
         if nodes.is_empty() {
             return Err(invalid(&format!("groups[{i}] '{}'", g.name), "selects no node".into()));
@@ -443,33 +677,53 @@ pub fn compile_in(
         };
         groups.push(ConstraintGroup::new(g.name.clone(), nodes, motion).with_axes(g.axes));
     }
+    Ok(Tagged { mesh, groups, grid_tet })
+}
+
+/// An instrument of the source in SI units.
+pub fn instrument(src: &ScenarioSource, s: &InstrumentSource) -> Instrument {
+    let u = src.units.scale();
     let pose = |p: &PoseSource| InstrumentPose::aligned(p.position.map(|x| x * u), p.length_axis, p.thickness_axis);
-    let instruments = src
-        .instruments
-        .iter()
-        .map(|s| Instrument {
-            name: s.name.clone(),
-            length_m: s.length * u,
-            width_m: s.width * u,
-            thickness_m: s.thickness * u,
-            motion: match &s.motion {
-                MotionSource::Velocity { start, velocity_per_s } => InstrumentMotion::Velocity {
-                    start: pose(start),
-                    velocity_m_per_s: velocity_per_s.map(|x| x * u),
-                    angular_velocity_rad_per_s: [0.0; 3],
-                },
-                MotionSource::Keyframes(k) => InstrumentMotion::Keyframes(
-                    k.iter().map(|k| Keyframe { time_s: k.time_s, pose: pose(&k.pose) }).collect(),
-                ),
-                MotionSource::Pivot { start, pivot, axis, rate_rad_per_s } => InstrumentMotion::Pivot {
-                    start: pose(start),
-                    pivot_m: pivot.map(|x| x * u),
-                    axis: *axis,
-                    rate_rad_per_s: *rate_rad_per_s,
-                },
+    Instrument {
+        name: s.name.clone(),
+        length_m: s.length * u,
+        width_m: s.width * u,
+        thickness_m: s.thickness * u,
+        motion: match &s.motion {
+            MotionSource::Velocity { start, velocity_per_s } => InstrumentMotion::Velocity {
+                start: pose(start),
+                velocity_m_per_s: velocity_per_s.map(|x| x * u),
+                angular_velocity_rad_per_s: [0.0; 3],
             },
+            MotionSource::Keyframes(k) => InstrumentMotion::Keyframes(
+                k.iter().map(|k| Keyframe { time_s: k.time_s, pose: pose(&k.pose) }).collect(),
+            ),
+            MotionSource::Pivot { start, pivot, axis, rate_rad_per_s } => InstrumentMotion::Pivot {
+                start: pose(start),
+                pivot_m: pivot.map(|x| x * u),
+                axis: *axis,
+                rate_rad_per_s: *rate_rad_per_s,
+            },
+        },
+    }
+}
+
+/// The scene: the model's precompute, instruments and solver settings on a tagged mesh.
+pub fn finish(src: &ScenarioSource, tagged: Tagged, path: &str) -> Result<SceneSpec, ScenarioError> {
+    let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
+    let materials: Vec<Material> = src
+        .materials
+        .iter()
+        .map(|m| Material {
+            young_modulus_pa: m.young_modulus_pa,
+            poisson_ratio: m.poisson_ratio,
+            density_kg_per_m3: m.density_kg_per_m3,
+            fracture_threshold_pa: m.fracture_threshold_pa,
         })
         .collect();
+    let model =
+        Model::new(tagged.mesh, materials).map_err(|source| ScenarioError::Model { path: path.into(), source })?;
+    let instruments = src.instruments.iter().map(|s| instrument(src, s)).collect();
     let s = &src.solver;
     if !(s.dt_ms > 0.0 && s.rel_tol > 0.0) {
         return Err(invalid("solver", format!("dt_ms {} and rel_tol {} must be > 0", s.dt_ms, s.rel_tol)));
@@ -484,5 +738,5 @@ pub fn compile_in(
         boundary: BoundaryPath::Projected,
         ..StepSettings::default()
     };
-    Ok((SceneSpec { name: src.name, model, groups, instruments, settings }, mesh_report))
+    Ok(SceneSpec { name: src.name.clone(), model, groups: tagged.groups, instruments, settings })
 }

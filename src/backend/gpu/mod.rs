@@ -161,6 +161,13 @@ impl GpuContext {
         Ok(Self { device, queue, info })
     }
 
+    /// Wraps a device someone else opened (the editor's renderer), so the simulator's buffers
+    /// can be drawn directly. The device needs the adapter's limits (the kernels bind more
+    /// storage buffers than wgpu's defaults allow); timestamps are used when it has them.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        Self { device, queue, info }
+    }
+
     /// One line naming the adapter: "llvmpipe (Vulkan, Cpu)".
     pub fn describe(&self) -> String {
         format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
@@ -1032,6 +1039,12 @@ impl GpuSimulator {
     pub fn constraint_force(&self, node: u32) -> [f64; 3] {
         let n = node as usize;
         [0, 1, 2].map(|k| if self.scratch.mask[3 * n + k] != 0 { self.scratch.force[3 * n + k] } else { 0.0 })
+    }
+
+    /// The displacement buffer (f32, 3 per node, metres; storage usage), for drawing the
+    /// simulated positions without a copy to the CPU.
+    pub fn displacement_buffer(&self) -> &wgpu::Buffer {
+        &self.bufs.disp
     }
 
     /// Downloads the current positions (metres, flat).

@@ -1,0 +1,164 @@
+//! The viewport camera: orbit about a target, pan, zoom, frame-all; rays for picking.
+
+/// 4x4 column-major matrix.
+pub type Mat4 = [[f32; 4]; 4];
+
+/// An orbit camera (z up).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OrbitCamera {
+    /// Point orbited about, metres.
+    pub target: [f64; 3],
+    /// Azimuth about z, radians.
+    pub yaw: f64,
+    /// Elevation, radians (clamped short of the poles).
+    pub pitch: f64,
+    /// Distance from the target, metres.
+    pub distance: f64,
+    /// Vertical field of view, radians.
+    pub fov_y: f64,
+}
+
+impl Default for OrbitCamera {
+    fn default() -> Self {
+        Self { target: [0.0; 3], yaw: -0.9, pitch: 0.45, distance: 0.1, fov_y: 0.8 }
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn normalize(a: [f64; 3]) -> [f64; 3] {
+    let l = dot(a, a).sqrt().max(1e-300);
+    a.map(|x| x / l)
+}
+
+impl OrbitCamera {
+    /// Eye position.
+    pub fn eye(&self) -> [f64; 3] {
+        let (cp, sp) = (self.pitch.cos(), self.pitch.sin());
+        let d = [cp * self.yaw.cos(), cp * self.yaw.sin(), sp];
+        [0, 1, 2].map(|k| self.target[k] + self.distance * d[k])
+    }
+
+    /// Right, up and forward unit vectors.
+    pub fn basis(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let f = normalize(sub(self.target, self.eye()));
+        let r = normalize(cross(f, [0.0, 0.0, 1.0]));
+        let u = cross(r, f);
+        (r, u, f)
+    }
+
+    /// Rotates by a mouse drag (pixels).
+    pub fn orbit(&mut self, dx: f32, dy: f32) {
+        self.yaw -= f64::from(dx) * 0.01;
+        self.pitch = (self.pitch + f64::from(dy) * 0.01).clamp(-1.55, 1.55);
+    }
+
+    /// Moves the target in the view plane by a drag of `dx, dy` pixels in a view `height` high.
+    pub fn pan(&mut self, dx: f32, dy: f32, height: f32) {
+        let (r, u, _) = self.basis();
+        let per_px = 2.0 * self.distance * (self.fov_y / 2.0).tan() / f64::from(height.max(1.0));
+        for k in 0..3 {
+            self.target[k] += (-f64::from(dx) * r[k] + f64::from(dy) * u[k]) * per_px;
+        }
+    }
+
+    /// Zooms by `steps` (positive: closer).
+    pub fn zoom(&mut self, steps: f32) {
+        self.distance = (self.distance * (-f64::from(steps) * 0.1).exp()).clamp(1e-5, 1e3);
+    }
+
+    /// Frames the box `lo..hi`.
+    pub fn frame(&mut self, lo: [f64; 3], hi: [f64; 3]) {
+        self.target = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+        let radius = 0.5 * dot(sub(hi, lo), sub(hi, lo)).sqrt();
+        self.distance = (radius / (self.fov_y / 2.0).sin() * 1.1).max(1e-4);
+    }
+
+    fn near_far(&self) -> (f64, f64) {
+        (self.distance * 0.01, self.distance * 10.0)
+    }
+
+    /// View-projection matrix (wgpu clip space, depth 0..1).
+    pub fn view_proj(&self, aspect: f32) -> Mat4 {
+        let (r, u, f) = self.basis();
+        let e = self.eye();
+        let (n, fa) = self.near_far();
+        let t = 1.0 / (self.fov_y / 2.0).tan();
+        let a = f64::from(aspect.max(1e-3));
+        // Rows of view (camera looks down -z) times perspective, written out.
+        let view = [
+            [r[0], r[1], r[2], -dot(r, e)],
+            [u[0], u[1], u[2], -dot(u, e)],
+            [-f[0], -f[1], -f[2], dot(f, e)],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let proj = [
+            [t / a, 0.0, 0.0, 0.0],
+            [0.0, t, 0.0, 0.0],
+            [0.0, 0.0, fa / (n - fa), n * fa / (n - fa)],
+            [0.0, 0.0, -1.0, 0.0],
+        ];
+        let mut m = [[0.0f32; 4]; 4];
+        for (col, m_col) in m.iter_mut().enumerate() {
+            for (row, v) in m_col.iter_mut().enumerate() {
+                *v = (0..4).map(|k| proj[row][k] * view[k][col]).sum::<f64>() as f32;
+            }
+        }
+        m
+    }
+
+    /// The ray through a pixel (`x, y` from the top left of a `w x h` view): origin and unit
+    /// direction.
+    pub fn ray(&self, x: f32, y: f32, w: f32, h: f32) -> ([f64; 3], [f64; 3]) {
+        let (r, u, f) = self.basis();
+        let t = (self.fov_y / 2.0).tan();
+        let sx = (2.0 * f64::from(x) / f64::from(w.max(1.0)) - 1.0) * t * f64::from(w / h.max(1.0));
+        let sy = (1.0 - 2.0 * f64::from(y) / f64::from(h.max(1.0))) * t;
+        (self.eye(), normalize([0, 1, 2].map(|k| f[k] + sx * r[k] + sy * u[k])))
+    }
+
+    /// Projects a world point to pixels (none behind the camera).
+    pub fn project(&self, p: [f64; 3], w: f32, h: f32) -> Option<[f32; 2]> {
+        let (r, u, f) = self.basis();
+        let d = sub(p, self.eye());
+        let z = dot(d, f);
+        if z <= 0.0 {
+            return None;
+        }
+        let t = (self.fov_y / 2.0).tan();
+        let x = dot(d, r) / (z * t * f64::from(w / h.max(1.0)));
+        let y = dot(d, u) / (z * t);
+        Some([((x + 1.0) * 0.5 * f64::from(w)) as f32, ((1.0 - y) * 0.5 * f64::from(h)) as f32])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_through_a_projected_point_passes_through_it() {
+        let cam = OrbitCamera { target: [0.01, 0.02, 0.0], yaw: 0.3, pitch: 0.2, distance: 0.2, fov_y: 0.8 };
+        let p = [0.03, -0.01, 0.02];
+        let [x, y] = cam.project(p, 640.0, 480.0).expect("in front");
+        let (o, d) = cam.ray(x, y, 640.0, 480.0);
+        let v = sub(p, o);
+        let along = dot(v, d);
+        let off = [0, 1, 2].map(|k| v[k] - along * d[k]);
+        assert!(dot(off, off).sqrt() < 1e-6, "{off:?}");
+        // And the matrix agrees with `project`.
+        let m = cam.view_proj(640.0 / 480.0);
+        let c: Vec<f64> =
+            (0..4).map(|row| (0..3).map(|k| f64::from(m[k][row]) * p[k]).sum::<f64>() + f64::from(m[3][row])).collect();
+        let (nx, ny) = (c[0] / c[3], c[1] / c[3]);
+        assert!((((nx + 1.0) * 320.0) as f32 - x).abs() < 0.01 && (((1.0 - ny) * 240.0) as f32 - y).abs() < 0.01);
+        assert!((0.0..=1.0).contains(&(c[2] / c[3])));
+    }
+}

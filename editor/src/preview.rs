@@ -1,0 +1,257 @@
+//! The preview: the scene's pipeline stepping on its own thread, so the UI stays responsive.
+//! The UI sends commands; the thread sends back one frame per step with what the viewport and
+//! the readouts need. On the GPU backend the frame carries no positions: the viewport draws the
+//! simulator's displacement buffer directly.
+
+use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use fissure::backend::{BackendKind, GpuDevice, Runner};
+use fissure::contact::InstrumentPose;
+use fissure::pipeline::ScenePipeline;
+use fissure::scenes::SceneSpec;
+
+/// What the UI asks of the preview thread.
+#[derive(Clone, Debug)]
+pub enum Command {
+    /// Run continuously.
+    Play,
+    /// Stop after the current step.
+    Pause,
+    /// Run this many steps, then pause.
+    Step(usize),
+    /// Simulated seconds per wall second (`f64::INFINITY`: as fast as it goes).
+    Speed(f64),
+    /// Pose of a live-driven instrument (index into the scene's instruments).
+    LivePose(usize, InstrumentPose),
+    /// Whether frames should carry element stress ratios (stress colouring).
+    WantStress(bool),
+}
+
+/// Per-step readout.
+#[derive(Clone, Debug, Default)]
+pub struct StepInfo {
+    /// Steps done.
+    pub step: u64,
+    /// Simulated time, s.
+    pub time_s: f64,
+    /// Wall time of the step, ms.
+    pub ms: f64,
+    /// CG iterations.
+    pub iterations: usize,
+    /// Final relative residual.
+    pub residual: f64,
+    /// Whether CG converged.
+    pub converged: bool,
+    /// Elements removed so far.
+    pub removed_total: usize,
+    /// Contact nodes held.
+    pub contact_nodes: usize,
+    /// Reaction force on each instrument (the haptic force), N, in instrument order.
+    pub instrument_force_n: Vec<[f64; 3]>,
+    /// Instrument poses at the end of the step.
+    pub instrument_poses: Vec<InstrumentPose>,
+    /// Inverted elements.
+    pub inverted: usize,
+}
+
+/// One step's frame.
+#[derive(Clone, Debug, Default)]
+pub struct Frame {
+    /// Readout.
+    pub info: StepInfo,
+    /// Displacements (f32, flat) on the CPU backend; none on the GPU backend.
+    pub displacements: Option<Vec<f32>>,
+    /// The element mask, when elements were removed this step.
+    pub active: Option<Vec<f64>>,
+    /// Stress ratios per element, when asked for and the scene has a fracture stage.
+    pub stress: Option<Vec<f32>>,
+    /// A step failed (the preview pauses).
+    pub error: Option<String>,
+}
+
+/// A running preview.
+pub struct Preview {
+    tx: Sender<Command>,
+    rx: Receiver<Frame>,
+    handle: Option<JoinHandle<()>>,
+    /// The simulator's displacement buffer when it runs on the GPU.
+    pub gpu_displacements: Option<eframe::wgpu::Buffer>,
+    /// Which backend it runs on, and why when not the one asked for.
+    pub backend: String,
+    /// The scene's instrument names.
+    pub instruments: Vec<String>,
+}
+
+impl Preview {
+    /// Starts the scene on `kind`, paused. `gpu` is the renderer's device for the GPU backend.
+    pub fn start(spec: SceneSpec, kind: BackendKind, gpu: Option<GpuDevice>) -> Result<Self, String> {
+        let instruments: Vec<String> = spec.instruments.iter().map(|i| i.name.clone()).collect();
+        let dt = spec.settings.dt_s;
+        let (pipeline, fallback) = ScenePipeline::new_on(spec, kind, gpu).map_err(|e| e.to_string())?;
+        let backend = match (&pipeline.runner, fallback) {
+            (_, Some(why)) => why,
+            (Runner::Cpu { .. }, None) => "CPU (f64)".to_string(),
+            (Runner::Gpu(g), None) => format!("GPU (f32): {}", g.adapter()),
+        };
+        let gpu_displacements = match &pipeline.runner {
+            Runner::Gpu(g) => Some(g.displacement_buffer().clone()),
+            Runner::Cpu { .. } => None,
+        };
+        let (tx, thread_rx) = mpsc::channel();
+        let (thread_tx, rx) = mpsc::channel();
+        let handle = std::thread::Builder::new()
+            .name("fissure-preview".into())
+            .spawn(move || run(pipeline, dt, thread_rx, thread_tx))
+            .map_err(|e| format!("starting the preview thread: {e}"))?;
+        Ok(Self { tx, rx, handle: Some(handle), gpu_displacements, backend, instruments })
+    }
+
+    /// Sends a command (ignored when the thread has ended).
+    pub fn send(&self, c: Command) {
+        let _ = self.tx.send(c);
+    }
+
+    /// Frames that arrived since the last call, oldest first.
+    pub fn frames(&self) -> Vec<Frame> {
+        self.rx.try_iter().collect()
+    }
+
+    /// Waits for the next frame (tests).
+    pub fn wait_frame(&self, timeout: Duration) -> Option<Frame> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+}
+
+impl Drop for Preview {
+    fn drop(&mut self) {
+        // Closing the channel ends the thread after its current step.
+        let (tx, _) = mpsc::channel();
+        drop(std::mem::replace(&mut self.tx, tx));
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) {
+    let mut playing = false;
+    let mut pending = 0usize;
+    let mut speed = 1.0f64;
+    let mut want_stress = false;
+    let mut next_due = Instant::now();
+    loop {
+        // Drain commands; block while idle.
+        let idle = !playing && pending == 0;
+        let first = if idle {
+            match rx.recv() {
+                Ok(c) => Some(c),
+                Err(_) => return,
+            }
+        } else {
+            None
+        };
+        let mut commands: Vec<Command> = first.into_iter().collect();
+        loop {
+            match rx.try_recv() {
+                Ok(c) => commands.push(c),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return,
+            }
+        }
+        for c in commands {
+            match c {
+                Command::Play => {
+                    playing = true;
+                    next_due = Instant::now();
+                }
+                Command::Pause => {
+                    playing = false;
+                    pending = 0;
+                }
+                Command::Step(n) => pending += n,
+                Command::Speed(s) => speed = s,
+                Command::LivePose(i, pose) => {
+                    if let Some(inst) = p.contact.as_mut().and_then(|c| c.instruments.get_mut(i)) {
+                        inst.set_live_pose(pose);
+                    }
+                }
+                Command::WantStress(w) => want_stress = w,
+            }
+        }
+        if !playing && pending == 0 {
+            continue;
+        }
+        if playing && speed.is_finite() {
+            let now = Instant::now();
+            if now < next_due {
+                std::thread::sleep((next_due - now).min(Duration::from_millis(50)));
+                continue;
+            }
+            next_due += Duration::from_secs_f64(dt / speed.max(1e-3));
+            // Do not try to catch up after a slow stretch.
+            next_due = next_due.max(now);
+        }
+        let frame = step(&mut p, want_stress);
+        if frame.error.is_some() {
+            playing = false;
+            pending = 0;
+        } else if pending > 0 {
+            pending -= 1;
+        }
+        if tx.send(frame).is_err() {
+            return;
+        }
+    }
+}
+
+fn step(p: &mut ScenePipeline, want_stress: bool) -> Frame {
+    let t = Instant::now();
+    let report = match p.step() {
+        Ok(r) => r,
+        Err(e) => return Frame { error: Some(format!("step failed: {e}")), ..Frame::default() },
+    };
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let names: Vec<String> =
+        p.contact.as_ref().map(|c| c.instruments.iter().map(|i| i.name.clone()).collect()).unwrap_or_default();
+    let instrument_force_n = names
+        .iter()
+        .map(|n| report.step.reactions.iter().find(|r| &r.name == n).map_or([0.0; 3], |r| r.force_n))
+        .collect();
+    let time_s = p.time_s();
+    let instrument_poses =
+        p.contact.as_ref().map(|c| c.instruments.iter().map(|i| i.motion.pose(time_s)).collect()).unwrap_or_default();
+    let displacements = match &p.runner {
+        Runner::Cpu { sim, state } => {
+            let rest = sim.model.rest_flat();
+            Some(state.x.iter().zip(rest.iter()).map(|(x, r)| (x - r) as f32).collect())
+        }
+        Runner::Gpu(_) => None,
+    };
+    let active = (report.removed_elements > 0).then(|| p.active());
+    let stress = if want_stress {
+        p.stress_ratios().ok().flatten().map(|r| r.into_iter().map(|x| x as f32).collect())
+    } else {
+        None
+    };
+    Frame {
+        info: StepInfo {
+            step: report.step.step,
+            time_s,
+            ms,
+            iterations: report.step.cg.iterations,
+            residual: report.step.cg.rel_residual,
+            converged: report.step.cg.converged,
+            removed_total: report.removed_total,
+            contact_nodes: report.contact.contact_nodes,
+            instrument_force_n,
+            instrument_poses,
+            inverted: report.step.inverted_elements,
+        },
+        displacements,
+        active,
+        stress,
+        error: None,
+    }
+}

@@ -1,0 +1,362 @@
+//! The editor driven through egui_kittest: a whole case from a surface to a package, undo and
+//! redo of a paint stroke, autosave recovery, bad dropped files, and a viewport snapshot on
+//! wgpu (lavapipe here and in CI). Without a wgpu adapter the tests print why and return,
+//! unless `CI` is set, where a missing adapter is a failure.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use eframe::egui::{self, Pos2, Vec2};
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use fissure::backend::BackendKind;
+use fissure::pipeline::ScenePipeline;
+use fissure_editor::EditorApp;
+use fissure_editor::app::Tool;
+use fissure_editor::document::StateDir;
+
+/// Preview steps of the whole-case test (20 ms each).
+const STEPS: usize = 20;
+
+const SIZE: Vec2 = Vec2::new(1280.0, 860.0);
+
+fn adapter_available() -> bool {
+    let instance = eframe::wgpu::Instance::new(eframe::wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let ok = pollster::block_on(instance.request_adapter(&Default::default())).is_ok();
+    if !ok {
+        assert!(std::env::var_os("CI").is_none(), "CI is set but no wgpu adapter (install mesa-vulkan-drivers)");
+        eprintln!("skipped: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+    }
+    ok
+}
+
+fn harness(state: &Path) -> Harness<'static, EditorApp> {
+    let state = StateDir { dir: state.to_path_buf() };
+    Harness::builder()
+        .with_size(SIZE)
+        .wgpu_setup(fissure_editor::wgpu_setup(true))
+        .with_max_steps(50)
+        .build_eframe(move |cc| EditorApp::new(state, cc.wgpu_render_state.clone()))
+}
+
+/// The viewport's rectangle on screen (the central panel), from the accessibility tree is not
+/// available for a painted image, so it is found as what is left of the window.
+fn viewport_centre(h: &Harness<'_, EditorApp>) -> Pos2 {
+    let _ = h;
+    // Left panel ~340 px, bottom panels ~190 px, menu ~25 px (see app::show).
+    Pos2::new(340.0 + (SIZE.x - 340.0) / 2.0, 25.0 + (SIZE.y - 215.0) / 2.0)
+}
+
+fn stroke(h: &mut Harness<'_, EditorApp>, from: Pos2, to: Pos2) {
+    h.hover_at(from);
+    h.step();
+    h.drag_at(from);
+    h.step();
+    for k in 1..=8 {
+        let t = k as f32 / 8.0;
+        h.hover_at(from + (to - from) * t);
+        h.step();
+    }
+    h.drop_at(to);
+    h.step();
+    h.step();
+}
+
+#[derive(Debug)]
+struct Dropped(PathBuf);
+
+impl egui::DroppedFile for Dropped {
+    fn path(&self) -> &Path {
+        &self.0
+    }
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        std::fs::read(&self.0).map_err(|e| e.to_string())
+    }
+}
+
+fn drop_file(h: &mut Harness<'_, EditorApp>, path: &Path) {
+    h.input_mut().dropped_files.push(Arc::new(Dropped(path.to_path_buf())));
+    h.step();
+}
+
+/// A closed ellipsoid surface (mm) written as OBJ: what the test imports when `../shared`
+/// is missing.
+fn write_ellipsoid(path: &Path) {
+    let (nu, nv) = (32, 16);
+    let mut s = String::new();
+    s.push_str("v 0 0 20\n");
+    for j in 1..nv {
+        let v = std::f64::consts::PI * j as f64 / nv as f64;
+        for i in 0..nu {
+            let u = 2.0 * std::f64::consts::PI * i as f64 / nu as f64;
+            s.push_str(&format!("v {} {} {}\n", 30.0 * v.sin() * u.cos(), 22.0 * v.sin() * u.sin(), 20.0 * v.cos()));
+        }
+    }
+    s.push_str("v 0 0 -20\n");
+    let ring = |j: usize, i: usize| 2 + (j - 1) * nu + (i % nu);
+    for i in 0..nu {
+        s.push_str(&format!("f 1 {} {}\n", ring(1, i), ring(1, i + 1)));
+    }
+    for j in 1..nv - 1 {
+        for i in 0..nu {
+            let (a, b, c, d) = (ring(j, i), ring(j, i + 1), ring(j + 1, i + 1), ring(j + 1, i));
+            s.push_str(&format!("f {a} {d} {c}\nf {a} {c} {b}\n"));
+        }
+    }
+    let last = 2 + (nv - 1) * nu;
+    for i in 0..nu {
+        s.push_str(&format!("f {last} {} {}\n", ring(nv - 1, i + 1), ring(nv - 1, i)));
+    }
+    std::fs::write(path, s).expect("write the test surface");
+}
+
+/// A surface to import: a clean one from `../shared/meshes` when present, else a generated one.
+fn test_surface(dir: &Path) -> PathBuf {
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/meshes");
+    // The white-matter surface is clean (the pial ones cross themselves; see its README).
+    for name in ["S1_lh_white_100k.obj", "mni152_2009a_brain_60k.obj"] {
+        let p = shared.join(name);
+        if p.exists() {
+            return p;
+        }
+    }
+    eprintln!("../shared/meshes not found: importing a generated ellipsoid instead");
+    let p = dir.join("ellipsoid.obj");
+    write_ellipsoid(&p);
+    p
+}
+
+#[test]
+fn a_whole_case_from_surface_to_package_matches_the_runtime() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    // Opens on the built-in case.
+    assert_eq!(h.state().doc.source.name, "blunt-dissection");
+
+    let surface = test_surface(tmp.path());
+    h.state_mut().mesh_target_nodes = 3_000;
+    drop_file(&mut h, &surface);
+    assert!(h.state().meshing(), "dropping a surface starts meshing: {:?}", h.state().messages);
+    h.state_mut().wait_meshing();
+    h.run_ok();
+    let tets = h.state().tagged.as_ref().map(|t| t.mesh.num_tets()).expect("meshed");
+    println!("meshed {} into {tets} tetrahedra", surface.display());
+
+    // A connective-tissue region, painted with the brush from the default view.
+    h.get_by_label("Add region").click();
+    h.run_ok();
+    h.state_mut().tool = Tool::PaintRegion;
+    let c = viewport_centre(&h);
+    stroke(&mut h, c - Vec2::new(60.0, 0.0), c + Vec2::new(60.0, 0.0));
+    let new_region = h.state().doc.source.materials.len() - 1;
+    assert_eq!(h.state().paint_material, new_region, "a new region is the brush's");
+    let painted = h.state().region_counts()[new_region];
+    assert!(painted > 0, "the stroke painted nothing: {:?}", h.state().messages);
+
+    // A fixed base, painted from below.
+    h.state_mut().camera.pitch = -1.5;
+    h.state_mut().tool = Tool::PaintFixed;
+    stroke(&mut h, c - Vec2::new(40.0, 0.0), c + Vec2::new(40.0, 0.0));
+    let fixed = h.state().fixed_nodes();
+    assert!(!fixed.is_empty(), "no fixed node painted");
+    let (lo, hi) = h.state().bounds().expect("bounds");
+    let mid_z = 0.5 * (lo[2] + hi[2]);
+    let t = h.state().tagged.clone().expect("tagged");
+    assert!(fixed.iter().all(|&n| t.mesh.rest[n as usize][2] < mid_z), "fixed nodes painted from below lie below");
+
+    // A spatula with a keyframed motion.
+    h.get_by_label("Add spatula").click();
+    h.run_ok();
+    assert_eq!(h.state().doc.source.instruments.len(), 1);
+    // The main body is held; a mesh may have specks (a lone tetrahedron in a thin gyrus) that
+    // the editor warns about.
+    let warnings = h.state().warnings();
+    println!("warnings: {warnings:?}");
+    assert!(!warnings.iter().any(|w| w.contains("starts inside")), "{warnings:?}");
+    let nodes = t.mesh.num_nodes();
+    assert!(
+        !warnings.iter().any(|w| w.contains("has no fixed node")
+            && w.split(['(', ' ']).filter_map(|x| x.parse::<usize>().ok()).nth(1).is_some_and(|k| k > nodes / 100)),
+        "{warnings:?}"
+    );
+
+    // Preview steps on the CPU, until the spatula has pushed in (it touches after ~0.13 s).
+    h.state_mut().backend = BackendKind::Cpu;
+    h.state_mut().step_preview(STEPS);
+    assert!(h.state_mut().wait_steps(STEPS as u64, Duration::from_secs(120)), "{STEPS} steps did not arrive");
+    h.run_ok();
+    let shown = h.state().displacements.clone().expect("CPU preview displacements");
+
+    // Export, load with the runtime, run the same 10 steps: the same mesh, tags and motion.
+    let pkg = tmp.path().join("case.fsp");
+    assert!(h.state_mut().export(&pkg), "{:?}", h.state().messages);
+    let spec = fissure::package::read(&pkg).expect("the exported package loads");
+    assert_eq!(spec.model.num_tets(), t.mesh.num_tets());
+    assert_eq!(spec.model.mesh.region, t.mesh.region);
+    let mut pkg_fixed: Vec<u32> = spec.groups.iter().flat_map(|g| g.nodes.iter().copied()).collect();
+    pkg_fixed.sort_unstable();
+    assert_eq!(pkg_fixed, fixed);
+    assert_eq!(spec.instruments.len(), 1);
+    let rest = spec.model.rest_flat();
+    let (mut p, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("runtime scene");
+    for _ in 0..STEPS {
+        p.step().expect("runtime step");
+    }
+    let x = p.runner.positions().expect("positions");
+    let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    let worst = x.iter().zip(&rest).zip(&shown).map(|((x, r), d)| ((x - r) - f64::from(*d)).abs()).fold(0.0, f64::max);
+    let moved = shown.iter().map(|d| d.abs()).fold(0.0f32, f32::max);
+    assert!(moved > 0.0, "the spatula never touched the tissue");
+    println!(
+        "after {STEPS} steps: largest displacement {moved:.3e} m, editor vs runtime {worst:.3e} m (size {size:.3e} m)"
+    );
+    // The editor shows f32 displacements of the same f64 run.
+    assert!(worst <= 1e-6 * size + 1e-9, "editor and runtime differ by {worst:e} m");
+}
+
+#[test]
+fn a_paint_stroke_undoes_and_redoes() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    let before = h.state().region_counts();
+    h.state_mut().paint_material = 1;
+    h.key_press(egui::Key::Num2);
+    h.run_ok();
+    assert_eq!(h.state().tool, Tool::PaintRegion);
+    let c = viewport_centre(&h);
+    stroke(&mut h, c - Vec2::new(80.0, 20.0), c + Vec2::new(80.0, 20.0));
+    let after = h.state().region_counts();
+    assert!(after[1] > before[1], "stroke painted nothing: {before:?} -> {after:?}");
+    assert!(h.state().doc.dirty);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.run_ok();
+    assert_eq!(h.state().region_counts(), before, "undo restores the regions");
+    h.key_press_modifiers(egui::Modifiers::COMMAND | egui::Modifiers::SHIFT, egui::Key::Z);
+    h.run_ok();
+    assert_eq!(h.state().region_counts(), after, "redo re-applies the stroke");
+}
+
+#[test]
+fn an_autosaved_scenario_is_recovered_after_a_crash() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let state = StateDir { dir: tmp.path().join("state") };
+    let mut app = EditorApp::new(state.clone(), None);
+    assert!(!app.recovery_offered());
+    app.commit(|s| s.name = "unsaved work".into());
+    app.doc.autosave(&state).expect("autosave");
+    let edited = app.doc.source.clone();
+    // The process dies here: no clean quit, the autosave stays.
+    drop(app);
+    let mut next = EditorApp::new(state.clone(), None);
+    assert!(next.recovery_offered(), "a new session offers the autosave");
+    next.recover();
+    assert_eq!(next.doc.source, edited);
+    assert!(next.doc.dirty, "recovered work is unsaved until saved");
+    // Saving removes the recovery copy.
+    let path = tmp.path().join("saved.toml");
+    assert!(next.save_as(&path));
+    assert!(state.recovery().is_none());
+    let reopened = fissure::scenario::ScenarioSource::parse(&std::fs::read_to_string(&path).expect("read"), "saved")
+        .expect("the saved scenario parses");
+    assert_eq!(reopened, edited);
+}
+
+#[test]
+fn bad_dropped_files_give_a_message_not_a_crash() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    let cases: [(&str, &[u8]); 5] = [
+        ("empty.obj", b""),
+        ("garbage.stl", b"solid x\nfacet normal nan\n"),
+        ("broken.toml", b"schema = 1\nname = [\n"),
+        ("newer.toml", b"schema = 99\nname = \"x\"\nunits = \"mm\"\n[mesh]\nkind = \"box\"\nnodes = [2,2,2]\nsize = [1,1,1]\n[[materials]]\nname = \"a\"\nyoung_modulus_pa = 1.0\npoisson_ratio = 0.3\ndensity_kg_per_m3 = 1.0\n"),
+        ("notes.txt", b"hello"),
+    ];
+    for (name, bytes) in cases {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, bytes).expect("write");
+        let doc_before = h.state().doc.source.clone();
+        let n = h.state().messages.len();
+        drop_file(&mut h, &p);
+        h.run_ok();
+        let msg = h.state().messages.get(n).cloned().unwrap_or_default();
+        println!("{name}: {msg}");
+        assert!(msg.contains(name), "{name}: the message names the file: {msg:?}");
+        assert_eq!(h.state().doc.source, doc_before, "{name}: the document is unchanged");
+        assert!(!h.state().meshing());
+    }
+}
+
+/// Mean and worst channel difference between two RGBA images, and the share of pixels off by
+/// more than 24/255 in some channel.
+fn image_difference(a: &[u8], b: &[u8]) -> (f64, f64) {
+    let mut sum = 0u64;
+    let mut bad = 0usize;
+    for (pa, pb) in a.chunks(4).zip(b.chunks(4)) {
+        let d = pa.iter().zip(pb).take(3).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0);
+        sum += u64::from(d);
+        if d > 24 {
+            bad += 1;
+        }
+    }
+    let n = (a.len() / 4).max(1);
+    (sum as f64 / n as f64, bad as f64 / n as f64)
+}
+
+#[test]
+fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    {
+        let app = h.state_mut();
+        app.camera = fissure_editor::camera::OrbitCamera {
+            target: [0.024, 0.024, 0.024],
+            yaw: -0.9,
+            pitch: 0.45,
+            distance: 0.11,
+            fov_y: 0.8,
+        };
+        app.wireframe = true;
+        app.clip = (true, 1, 0.5);
+    }
+    h.state_mut().commit(|_| {});
+    h.run_ok();
+    // Clipping changes geometry; run a few frames so it is uploaded and drawn.
+    h.state_mut().retag();
+    h.run_steps(3);
+    let (w, hgt, px) = h.state().viewport_pixels().expect("a rendered viewport");
+    let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/snapshots/viewport-blunt-dissection.png");
+    let current = image::RgbaImage::from_raw(w, hgt, px.clone()).expect("image");
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() || !reference.exists() {
+        current.save(&reference).expect("write the snapshot");
+        assert!(std::env::var_os("UPDATE_SNAPSHOTS").is_some(), "no reference snapshot: wrote {}", reference.display());
+        return;
+    }
+    let want = image::open(&reference).expect("read the snapshot").to_rgba8();
+    assert_eq!((want.width(), want.height()), (w, hgt), "viewport size changed");
+    let (mean, bad) = image_difference(want.as_raw(), &px);
+    println!("viewport snapshot: mean channel difference {mean:.3}/255, {:.3}% of pixels off by > 24/255", 100.0 * bad);
+    // Stated tolerance: rasterisation differences between drivers move edges by a pixel.
+    assert!(mean < 2.0 && bad < 0.01, "viewport differs from the snapshot: mean {mean}, bad share {bad}");
+    // The image is not blank: the case is drawn in several colours.
+    let distinct: std::collections::HashSet<[u8; 3]> =
+        px.chunks(4).map(|p| [p[0] / 32, p[1] / 32, p[2] / 32]).collect();
+    assert!(distinct.len() > 8, "only {} colours drawn", distinct.len());
+}
