@@ -221,3 +221,116 @@ select = { list = [3, 7, 11] }
     println!("band + list: {tagged} of {} tetrahedra tagged connective", m.num_tets());
     assert!(tagged > 3);
 }
+
+/// A closed octahedron-subdivided sphere (radius `r`, centre `c`, mm) as OBJ text.
+fn sphere_obj(c: [f64; 3], r: f64) -> String {
+    // Icosphere-like: a UV sphere is enough for a winding-number test.
+    let (nu, nv) = (24, 12);
+    let mut s = format!("v {} {} {}\n", c[0], c[1], c[2] + r);
+    for j in 1..nv {
+        let v = std::f64::consts::PI * j as f64 / nv as f64;
+        for i in 0..nu {
+            let u = 2.0 * std::f64::consts::PI * i as f64 / nu as f64;
+            s += &format!(
+                "v {} {} {}\n",
+                c[0] + r * v.sin() * u.cos(),
+                c[1] + r * v.sin() * u.sin(),
+                c[2] + r * v.cos()
+            );
+        }
+    }
+    s += &format!("v {} {} {}\n", c[0], c[1], c[2] - r);
+    let ring = |j: usize, i: usize| 2 + (j - 1) * nu + (i % nu);
+    for i in 0..nu {
+        s += &format!("f 1 {} {}\n", ring(1, i), ring(1, i + 1));
+    }
+    for j in 1..nv - 1 {
+        for i in 0..nu {
+            let (a, b, c2, d) = (ring(j, i), ring(j, i + 1), ring(j + 1, i + 1), ring(j + 1, i));
+            s += &format!("f {a} {d} {c2}\nf {a} {c2} {b}\n");
+        }
+    }
+    let last = 2 + (nv - 1) * nu;
+    for i in 0..nu {
+        s += &format!("f {last} {} {}\n", ring(nv - 1, i + 1), ring(nv - 1, i));
+    }
+    s
+}
+
+#[test]
+fn inside_surface_selects_the_tetrahedra_inside_a_second_surface() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.path().join("ball.obj"), sphere_obj([20.0, 20.0, 20.0], 10.0)).unwrap_or_else(|e| panic!("{e}"));
+    let text = r#"
+schema = 1
+name = "inside"
+units = "mm"
+[mesh]
+kind = "box"
+nodes = [11, 11, 11]
+size = [40.0, 40.0, 40.0]
+[[materials]]
+name = "body"
+young_modulus_pa = 1000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+[[materials]]
+name = "tumour"
+young_modulus_pa = 5000.0
+poisson_ratio = 0.45
+density_kg_per_m3 = 1000.0
+colour = [200, 60, 60]
+[[regions]]
+material = "tumour"
+select = { inside-surface = { path = "ball.obj" } }
+[[groups]]
+name = "base"
+select = { plane = { axis = 2, value = 0.0 } }
+"#;
+    // Without a loader: a clear error naming the selector.
+    let err = scenario::compile_in(text, "inside.toml", dir.path(), None).err().map(|e| e.to_string());
+    assert!(err.as_deref().is_some_and(|e| e.contains("inside-surface 'ball.obj'")), "{err:?}");
+    let loader = |p: &std::path::Path| -> Result<scenario::InsideTest, String> {
+        let s = fissure_preprocess::import::read_surface(p).map_err(|e| e.to_string())?;
+        let t = fissure_preprocess::inside::InsideTest::new(&s);
+        Ok(Box::new(move |x| t.contains(x)))
+    };
+    let tools = scenario::Tools { mesher: None, inside: Some(&loader) };
+    let (spec, _) = scenario::compile_with(text, "inside.toml", dir.path(), tools).unwrap_or_else(|e| panic!("{e}"));
+    let m = &spec.model;
+    let mut wrong = 0;
+    for t in 0..m.num_tets() {
+        let c: Vec<f64> = (0..3)
+            .map(|k| m.mesh.tets[t].iter().map(|&n| m.mesh.rest[n as usize][k]).sum::<f64>() / 4.0 * 1e3)
+            .collect();
+        let r = ((c[0] - 20.0).powi(2) + (c[1] - 20.0).powi(2) + (c[2] - 20.0).powi(2)).sqrt();
+        // The faceted sphere lies between 0.966 r (its flattest facets) and r.
+        if (r < 9.6 && m.mesh.region[t] != 1) || (r > 10.0 && m.mesh.region[t] == 1) {
+            wrong += 1;
+        }
+    }
+    let inside = m.mesh.region.iter().filter(|&&r| r == 1).count();
+    println!("inside-surface: {inside} of {} tetrahedra inside the ball, {wrong} misclassified", m.num_tets());
+    assert_eq!(wrong, 0);
+    assert!(inside > 100);
+    // The source round-trips through the editor's serialisation.
+    let src = scenario::ScenarioSource::parse(text, "inside.toml").unwrap_or_else(|e| panic!("{e}"));
+    let again = scenario::ScenarioSource::parse(&src.to_toml(), "again.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(src, again);
+}
+
+#[test]
+fn every_scenario_source_round_trips_through_its_toml() {
+    for name in ["blunt-dissection", "brain-retraction"] {
+        let path = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let src = scenario::ScenarioSource::parse(&text, &path).unwrap_or_else(|e| panic!("{e}"));
+        let written = src.to_toml();
+        let again = scenario::ScenarioSource::parse(&written, "written").unwrap_or_else(|e| panic!("{e}\n{written}"));
+        assert_eq!(src, again, "{name}");
+        // And compiles to the same scene.
+        let a = fissure::package::to_bytes(&scenario::compile(&text, &path).unwrap_or_else(|e| panic!("{e}")));
+        let b = fissure::package::to_bytes(&scenario::compile(&written, "written").unwrap_or_else(|e| panic!("{e}")));
+        assert!(a == b, "{name}: the rewritten source compiles to a different package");
+    }
+}

@@ -135,6 +135,12 @@ pub struct EditorApp {
     viewport: Option<Viewport>,
     viewport_size: [u32; 2],
     hover: Option<Pos2>,
+    /// What the last viewport image showed; an unchanged view is not rendered again.
+    drawn: Option<(OrbitCamera, [u32; 2], u64)>,
+    /// Bumped whenever what the viewport shows changes (geometry, positions, colours).
+    scene_version: u64,
+    /// The preview step the instrument lines were last built for.
+    lines_for_step: u64,
 
     preview: Option<Preview>,
     /// Backend the preview runs on.
@@ -163,6 +169,8 @@ pub struct EditorApp {
     export_prompt: Option<(PathBuf, Vec<String>)>,
     frame_ms: Vec<f32>,
     last_frame: Option<Instant>,
+    /// Warnings of the current document (recomputed after an edit, not every frame).
+    warnings_cache: Option<Vec<String>>,
     /// The wgpu device the viewport (and a GPU preview) use.
     gpu: Option<egui_wgpu::RenderState>,
 }
@@ -226,6 +234,9 @@ impl EditorApp {
             viewport: None,
             viewport_size: [0, 0],
             hover: None,
+            drawn: None,
+            scene_version: 0,
+            lines_for_step: 0,
             preview: None,
             backend: BackendKind::Cpu,
             speed: 1.0,
@@ -245,6 +256,7 @@ impl EditorApp {
             export_prompt: None,
             frame_ms: Vec::new(),
             last_frame: None,
+            warnings_cache: None,
             gpu,
         };
         app.paint_material = app.doc.source.materials.len().saturating_sub(1);
@@ -358,6 +370,7 @@ impl EditorApp {
             self.redo.clear();
         }
         self.doc.dirty = true;
+        self.warnings_cache = None;
         self.reset_preview();
         if retag {
             self.retag();
@@ -404,6 +417,7 @@ impl EditorApp {
     /// Re-applies regions and groups (and builds the grid of a box scenario).
     pub fn retag(&mut self) {
         self.geometry_dirty = true;
+        self.warnings_cache = None;
         let key = Self::mesh_key(&self.doc.source);
         if self.grid_key.as_ref() != Some(&key) {
             self.grid = None;
@@ -1099,7 +1113,10 @@ impl EditorApp {
         if self.geometry_dirty {
             self.rebuild_geometry();
             self.upload_geometry();
-        } else if self.preview.is_some() {
+            self.scene_version += 1;
+        } else if self.preview.is_some() && self.steps_seen != self.lines_for_step {
+            self.lines_for_step = self.steps_seen;
+            self.scene_version += 1;
             // Instruments and arrows move every step.
             let (_, lines) = self.build_vertices();
             if let (Some(v), Some(g)) = (&mut self.viewport, &self.gpu) {
@@ -1129,8 +1146,14 @@ impl EditorApp {
             });
             max
         });
-        let vp = self.camera.view_proj(rect.width() / rect.height().max(1.0));
-        let recreated = v.renderer.render(&g.device, &g.queue, size_px, vp, 1.0, colour_disp);
+        let key = (self.camera, size_px, self.scene_version);
+        let recreated = if self.drawn != Some(key) || v.texture.is_none() {
+            self.drawn = Some(key);
+            let vp = self.camera.view_proj(rect.width() / rect.height().max(1.0));
+            v.renderer.render(&g.device, &g.queue, size_px, vp, 1.0, colour_disp)
+        } else {
+            false
+        };
         if let Some(view) = v.renderer.colour_view() {
             let mut r = g.renderer.write();
             match v.texture {
@@ -1423,7 +1446,7 @@ impl EditorApp {
                 ui.add(egui::DragValue::new(&mut s.max_iter).range(1..=10_000).prefix("CG cap "));
             });
             egui::CollapsingHeader::new("Warnings").default_open(true).show(ui, |ui| {
-                let w = self.warnings();
+                let w = self.warnings_cache.get_or_insert_with(Vec::new).clone();
                 if w.is_empty() {
                     ui.label("none");
                 }
@@ -1870,6 +1893,9 @@ impl EditorApp {
         }
         self.poll_meshing();
         self.poll_preview();
+        if self.warnings_cache.is_none() {
+            self.warnings_cache = Some(self.warnings());
+        }
         self.shortcuts(&ctx);
         if self.doc.autosave_due() {
             if let Err(e) = self.doc.autosave(&self.state_dir) {

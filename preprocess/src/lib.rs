@@ -2,12 +2,16 @@
 //!
 //! Pure geometry, independent of the simulation core (the `fissure` command line joins them):
 //! [`import`] reads surface and volume mesh files, [`check`] reports and repairs what is wrong
-//! with a surface, [`stuffing`] fills the inside of a surface with tetrahedra. Units: the
+//! with a surface, [`stuffing`] fills the inside of a surface with tetrahedra, [`inside`] tells
+//! whether points are inside a surface, [`progress`] reports long steps. Units: the
 //! importers return the file's numbers as they are, with the unit the caller declares; meshing
 //! works in whatever unit it is given.
 
 pub mod check;
 pub mod import;
+pub mod inside;
+pub mod progress;
+mod spatial;
 pub mod stuffing;
 
 /// A triangle surface: vertices and triangles (indices into `vertices`, counter-clockwise seen

@@ -1,0 +1,305 @@
+//! Inside/outside of arbitrary points against a closed triangle surface, by winding number.
+//!
+//! The winding number at a point is the signed count of the surface's crossings below it on the
+//! vertical line through it (a ray cast straight down): +1 for a crossing whose triangle faces
+//! down (where the line, going up, enters the volume), -1 for one facing up. Points with a
+//! non-zero winding number are inside: self-touching and self-overlapping surfaces give the
+//! union of what they enclose, and an inward-oriented surface the same as an outward one.
+//!
+//! Triangles are binned in an xy grid, so a query tests only the few triangles over its column.
+//! Two tricks make the count exact in practice: every query is moved by a fixed offset of a few
+//! 1e-9 of the surface's size (so that lattice points and axis-aligned surfaces, which share
+//! coordinates, never meet exactly), and the edge functions are evaluated with each triangle's
+//! corners in increasing vertex order, so that an edge shared by two triangles gives exactly
+//! opposite signs in both: a point is never counted twice, nor lost, on a shared edge.
+//! [`crate::stuffing`] classifies its lattice with this same code, column by column.
+
+use crate::Surface;
+
+/// Winding-number inside test for points against one surface; see the [module](self) docs.
+#[derive(Clone, Debug)]
+pub struct InsideTest {
+    lo: [f64; 2],
+    bin: f64,
+    dims: [usize; 2],
+    /// Bin `b` holds `items[start[b]..start[b + 1]]`, by increasing lowest height.
+    start: Vec<u32>,
+    items: Vec<Item>,
+    tris: Vec<Projected>,
+    jitter: [f64; 3],
+}
+
+/// A triangle in a bin, with its bounds (rounded outward) to reject it without reading it.
+#[derive(Clone, Copy, Debug)]
+struct Item {
+    /// x min, x max, y min, y max.
+    bounds: [f32; 4],
+    /// Lowest corner height.
+    z_min: f32,
+    /// Index into `tris`.
+    tri: u32,
+}
+
+/// A triangle with a non-degenerate xy projection.
+#[derive(Clone, Copy, Debug)]
+struct Projected {
+    /// Corners in increasing vertex index.
+    p: [[f64; 3]; 3],
+    /// Twice the signed xy area of the sorted corners.
+    d: f64,
+    /// Winding number change across it going up: +1 where its normal points down.
+    step: i32,
+}
+
+fn orient(a: [f64; 3], b: [f64; 3], x: f64, y: f64) -> f64 {
+    (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
+}
+
+impl Projected {
+    /// Height of the triangle over `(x, y)`, if `(x, y)` is strictly inside its projection.
+    #[inline]
+    fn height(&self, x: f64, y: f64) -> Option<f64> {
+        let [p0, p1, p2] = self.p;
+        let (e01, e12, e20) = (orient(p0, p1, x, y), orient(p1, p2, x, y), -orient(p0, p2, x, y));
+        let inside =
+            if self.d > 0.0 { e01 > 0.0 && e12 > 0.0 && e20 > 0.0 } else { e01 < 0.0 && e12 < 0.0 && e20 < 0.0 };
+        inside.then(|| (e12 * p0[2] + e20 * p1[2] + e01 * p2[2]) / self.d)
+    }
+}
+
+impl InsideTest {
+    /// Bins the triangles of `surface`. Triangles that name a vertex out of range or have a
+    /// non-finite corner are left out, as are vertical ones (which no vertical line crosses).
+    pub fn new(surface: &Surface) -> Self {
+        let v = &surface.vertices;
+        let mut tris = Vec::with_capacity(surface.triangles.len());
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let mut extent = 0.0;
+        for t in &surface.triangles {
+            if t.iter().any(|&i| i as usize >= v.len()) {
+                continue;
+            }
+            let mut s = *t;
+            // Sort the corners by vertex index, counting swaps for the orientation.
+            let mut flips = 0;
+            for (a, b) in [(0, 1), (1, 2), (0, 1)] {
+                if s[a] > s[b] {
+                    s.swap(a, b);
+                    flips += 1;
+                }
+            }
+            let p = s.map(|i| v[i as usize]);
+            if p.iter().flatten().any(|c| !c.is_finite()) {
+                continue;
+            }
+            let d = orient(p[0], p[1], p[2][0], p[2][1]);
+            if d == 0.0 {
+                continue;
+            }
+            let up = (d > 0.0) == (flips % 2 == 0);
+            for q in &p {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(q[k]);
+                    hi[k] = hi[k].max(q[k]);
+                }
+            }
+            let ex = p.iter().map(|q| q[0]).fold(f64::NEG_INFINITY, f64::max)
+                - p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min);
+            let ey = p.iter().map(|q| q[1]).fold(f64::NEG_INFINITY, f64::max)
+                - p.iter().map(|q| q[1]).fold(f64::INFINITY, f64::min);
+            extent += ex.max(ey);
+            tris.push(Projected { p, d, step: if up { -1 } else { 1 } });
+        }
+        if tris.is_empty() {
+            return Self {
+                lo: [0.0; 2],
+                bin: 1.0,
+                dims: [1, 1],
+                start: vec![0, 0],
+                items: Vec::new(),
+                tris,
+                jitter: [0.0; 3],
+            };
+        }
+        let size = [hi[0] - lo[0], hi[1] - lo[1]];
+        let diag = (size[0].powi(2) + size[1].powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+        // Bins about as wide as a triangle, and at most 4M of them.
+        let mut bin = (extent / tris.len() as f64).max((size[0] * size[1] / 4.0e6).sqrt()).max(diag * 1e-6);
+        if !bin.is_finite() || bin <= 0.0 {
+            bin = 1.0;
+        }
+        let dims = [(size[0] / bin) as usize + 1, (size[1] / bin) as usize + 1];
+        let cell = |x: f64, n: usize, l: f64| (((x - l) / bin).max(0.0) as usize).min(n - 1);
+        let range = |t: &Projected, k: usize| {
+            let (a, b) = t.p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[k]), b.max(q[k])));
+            (cell(a, dims[k], lo[k]), cell(b, dims[k], lo[k]))
+        };
+        let mut count = vec![0u32; dims[0] * dims[1] + 1];
+        for t in &tris {
+            let ((x0, x1), (y0, y1)) = (range(t, 0), range(t, 1));
+            for j in y0..=y1 {
+                for i in x0..=x1 {
+                    count[i + dims[0] * j + 1] += 1;
+                }
+            }
+        }
+        for b in 1..count.len() {
+            count[b] += count[b - 1];
+        }
+        let start = count;
+        let mut fill = start.clone();
+        let mut items = vec![Item { bounds: [0.0; 4], z_min: 0.0, tri: 0 }; start[start.len() - 1] as usize];
+        for (n, t) in tris.iter().enumerate() {
+            let ((x0, x1), (y0, y1)) = (range(t, 0), range(t, 1));
+            let low = |k: usize| (t.p.iter().map(|q| q[k]).fold(f64::INFINITY, f64::min) as f32).next_down();
+            let high = |k: usize| (t.p.iter().map(|q| q[k]).fold(f64::NEG_INFINITY, f64::max) as f32).next_up();
+            let item = Item { bounds: [low(0), high(0), low(1), high(1)], z_min: low(2), tri: n as u32 };
+            for j in y0..=y1 {
+                for i in x0..=x1 {
+                    let b = i + dims[0] * j;
+                    items[fill[b] as usize] = item;
+                    fill[b] += 1;
+                }
+            }
+        }
+        for b in 0..dims[0] * dims[1] {
+            items[start[b] as usize..start[b + 1] as usize].sort_unstable_by(|a, b| a.z_min.total_cmp(&b.z_min));
+        }
+        let jitter = [diag * 3.141_592_653e-9, diag * 2.718_281_828e-9, diag * 1.414_213_562e-9];
+        Self { lo: [lo[0], lo[1]], bin, dims, start, items, tris, jitter }
+    }
+
+    /// Whether `p` is inside (non-zero winding number).
+    pub fn contains(&self, p: [f64; 3]) -> bool {
+        self.winding(p) != 0
+    }
+
+    /// Winding number of the surface at `p` (the signed count of crossings below it).
+    pub fn winding(&self, p: [f64; 3]) -> i32 {
+        let (x, y, z) = (p[0] + self.jitter[0], p[1] + self.jitter[1], p[2] + self.jitter[2]);
+        let mut w = 0;
+        for item in self.bin(x, y) {
+            if item.z_min as f64 > z {
+                // The rest of the bin lies above.
+                break;
+            }
+            if let Some(t) = self.over(item, x, y)
+                && t.height(x, y).is_some_and(|h| h < z)
+            {
+                w += t.step;
+            }
+        }
+        w
+    }
+
+    /// The fixed offset added to every query point.
+    pub(crate) fn jitter(&self) -> [f64; 3] {
+        self.jitter
+    }
+
+    /// Winding numbers at the heights `zs` (ascending) on the vertical line through `(x, y)`,
+    /// into `out` (as long as `zs`): the same numbers [`Self::winding`] gives at those points.
+    pub(crate) fn column(&self, x: f64, y: f64, zs: &[f64], out: &mut [i32], crossings: &mut Vec<(f64, i32)>) {
+        let (x, y) = (x + self.jitter[0], y + self.jitter[1]);
+        crossings.clear();
+        crossings.extend(
+            self.bin(x, y)
+                .iter()
+                .filter_map(|item| self.over(item, x, y))
+                .filter_map(|t| t.height(x, y).map(|h| (h, t.step))),
+        );
+        crossings.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let (mut w, mut k) = (0, 0);
+        for (o, &z) in out.iter_mut().zip(zs) {
+            let z = z + self.jitter[2];
+            while k < crossings.len() && crossings[k].0 < z {
+                w += crossings[k].1;
+                k += 1;
+            }
+            *o = w;
+        }
+    }
+
+    /// The triangle of `item` if its bounds hold `(x, y)`.
+    #[inline]
+    fn over(&self, item: &Item, x: f64, y: f64) -> Option<&Projected> {
+        let [x0, x1, y0, y1] = item.bounds.map(f64::from);
+        (x >= x0 && x <= x1 && y >= y0 && y <= y1).then(|| &self.tris[item.tri as usize])
+    }
+
+    fn bin(&self, x: f64, y: f64) -> &[Item] {
+        let (i, j) = ((x - self.lo[0]) / self.bin, (y - self.lo[1]) / self.bin);
+        let b = if i >= 0.0 && j >= 0.0 && (i as usize) < self.dims[0] && (j as usize) < self.dims[1] {
+            i as usize + self.dims[0] * j as usize
+        } else {
+            // An empty range.
+            self.start.len() - 1
+        };
+        let (s, e) = (self.start[b] as usize, *self.start.get(b + 1).unwrap_or(&self.start[b]) as usize);
+        &self.items[s..e]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube(lo: f64, hi: f64) -> Surface {
+        let vertices = (0..8)
+            .map(|i| {
+                [if i & 1 == 0 { lo } else { hi }, if i & 2 == 0 { lo } else { hi }, if i & 4 == 0 { lo } else { hi }]
+            })
+            .collect();
+        // Outward quads as pairs of triangles.
+        let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        Surface { vertices, triangles }
+    }
+
+    #[test]
+    fn cube_points_on_its_edges_and_grid_lines_classify_consistently() {
+        let s = cube(0.0, 1.0);
+        assert!(s.signed_volume() > 0.0);
+        let t = InsideTest::new(&s);
+        // Points through the diagonal edges of the faces' triangulation, and the cube's own edges.
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let (x, y) = (i as f64 / 20.0, j as f64 / 20.0);
+                let expect = |z: f64| (0.0..1.0).contains(&x) && (0.0..1.0).contains(&y) && z > 0.0 && z < 1.0;
+                for z in [-0.5, 0.25, 0.5, 0.999, 1.5] {
+                    // Points exactly on the boundary are either; strictly inside and outside must match.
+                    let on = x == 0.0 || x == 1.0 || y == 0.0 || y == 1.0;
+                    if !on {
+                        assert_eq!(t.contains([x, y, z]), expect(z), "({x}, {y}, {z})");
+                    }
+                }
+            }
+        }
+        let mut flipped = s.clone();
+        for tri in &mut flipped.triangles {
+            tri.swap(1, 2);
+        }
+        let f = InsideTest::new(&flipped);
+        assert_eq!(t.winding([0.5, 0.5, 0.5]), 1);
+        assert_eq!(f.winding([0.5, 0.5, 0.5]), -1);
+        assert!(f.contains([0.3, 0.6, 0.7]) && !f.contains([1.3, 0.6, 0.7]));
+        // Nested cubes with the same orientation: winding 2 in the inner one, still inside.
+        let mut two = s.clone();
+        let inner = cube(0.25, 0.75);
+        let off = two.vertices.len() as u32;
+        two.vertices.extend(inner.vertices);
+        two.triangles.extend(inner.triangles.iter().map(|t| t.map(|v| v + off)));
+        let n = InsideTest::new(&two);
+        assert_eq!(n.winding([0.5, 0.5, 0.5]), 2);
+        assert_eq!(n.winding([0.1, 0.5, 0.5]), 1);
+        assert!(!n.contains([0.5, 0.5, 1.2]));
+    }
+
+    #[test]
+    fn empty_and_degenerate_surfaces_contain_nothing() {
+        let t = InsideTest::new(&Surface::default());
+        assert!(!t.contains([0.0, 0.0, 0.0]));
+        let bad = Surface { vertices: vec![[0.0; 3], [f64::NAN, 0.0, 0.0]], triangles: vec![[0, 1, 5], [0, 1, 1]] };
+        assert!(!InsideTest::new(&bad).contains([0.0, 0.0, 1.0]));
+    }
+}
