@@ -759,7 +759,9 @@ impl GpuSimulator {
     }
 
     /// Copies `len` bytes of each (buffer, offset) source into the read-back buffer, maps it and
-    /// returns the bytes.
+    /// returns the bytes. Sources sit at 4-byte offsets and a `Vec<u8>` promises no alignment,
+    /// so callers decode with `pod_collect_to_vec` / `pod_read_unaligned`, never `cast_slice`
+    /// (an 8-byte timestamp at a 4-mod-8 offset panicked in the editor's contact scene).
     fn read(&self, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<u8>, GpuError> {
         let total: u64 = sources.iter().map(|(_, len)| len.next_multiple_of(4)).sum();
         // The step's read-backs fit the buffer made for them; the diagnostic downloads
@@ -923,7 +925,7 @@ impl GpuSimulator {
         self.ctx.queue.submit([enc.finish()]);
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
         let mut sc: GpuCgScalars =
-            *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+            bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
         if !timed {
             report.phases.boundary_ms = ms(t);
         }
@@ -938,7 +940,8 @@ impl GpuSimulator {
             let mut enc = dev.create_command_encoder(&Default::default());
             self.encode(&mut enc, &batch, (batches == 0).then_some(6), Some(7));
             self.ctx.queue.submit([enc.finish()]);
-            sc = *bytemuck::from_bytes(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+            sc =
+                bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
             batches += 1;
             if batches > s.cg.max_iter + 1 {
                 break;
@@ -974,7 +977,7 @@ impl GpuSimulator {
         let bytes = self.read(&sources)?;
         if let Some(timer) = &self.timer {
             let off = bytes.len() - 8 * TIMESTAMPS as usize;
-            let ts: &[u64] = bytemuck::cast_slice(&bytes[off..off + 8 * TIMESTAMPS as usize]);
+            let ts: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes[off..off + 8 * TIMESTAMPS as usize]);
             let span = |a: usize| ts[a + 1].saturating_sub(ts[a]) as f64 * timer.period_ns * 1e-6;
             report.phases.element_ms = span(0);
             report.phases.assembly_ms = span(2);
@@ -983,10 +986,11 @@ impl GpuSimulator {
             report.phases.rest_ms = span(8);
             report.gpu_timestamps = true;
         }
-        let counters: &[u32] = bytemuck::cast_slice(&bytes[..16]);
-        let react: &[f32] = bytemuck::cast_slice(&bytes[16..16 + 4 * nf as usize]);
-        let partials: &[f32] =
-            bytemuck::cast_slice(&bytes[16 + 4 * nf as usize..16 + 4 * nf as usize + 8 * self.n_partials as usize]);
+        let counters: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..16]);
+        let react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + 4 * nf as usize]);
+        let partials: Vec<f32> = bytemuck::pod_collect_to_vec(
+            &bytes[16 + 4 * nf as usize..16 + 4 * nf as usize + 8 * self.n_partials as usize],
+        );
         report.inverted_elements = counters[0] as usize;
         let bad_react = react.iter().filter(|f| !f.is_finite()).count();
         report.non_finite = counters[1] as usize + bad_react + usize::from(!report.cg.rel_residual.is_finite());
@@ -994,7 +998,7 @@ impl GpuSimulator {
         report.constrained_dofs = self.fixed.len();
         report.reactions =
             self.groups.iter().map(|g| GroupReaction { name: g.name.clone(), ..Default::default() }).collect();
-        for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(react) {
+        for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(&react) {
             self.scratch.force[d as usize] = f as f64;
             let (node, k) = (d as usize / 3, d as usize % 3);
             let gr = &mut report.reactions[o as usize];
@@ -1051,8 +1055,8 @@ impl GpuSimulator {
     pub fn positions(&self) -> Result<Vec<f64>, GpuError> {
         let n = self.model.num_nodes();
         let bytes = self.read(&[(&self.bufs.disp, 12 * n as u64)])?;
-        let u: &[f32] = bytemuck::cast_slice(&bytes[..12 * n]);
-        Ok(self.model.rest_flat().iter().zip(u).map(|(x, u)| x + *u as f64).collect())
+        let u: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..12 * n]);
+        Ok(self.model.rest_flat().iter().zip(&u).map(|(x, u)| x + f64::from(*u)).collect())
     }
 
     /// Sets external nodal forces (newtons, flat, 3 per node).
@@ -1083,7 +1087,7 @@ impl GpuSimulator {
         self.submit(&[&self.passes.element]);
         let ne = self.model.num_tets() as u64;
         let bytes = self.read(&[(&self.bufs.elem_out, 80 * ne)])?;
-        Ok(bytemuck::cast_slice(&bytes[..80 * ne as usize]).to_vec())
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..80 * ne as usize]))
     }
 
     /// Fracture criterion on the stresses of the last element phase: returns the active
@@ -1095,7 +1099,7 @@ impl GpuSimulator {
         self.submit(&[&f.pass]);
         let ne = self.model.num_tets() as u64;
         let bytes = self.read(&[(&f.candidates, 4 * (ne + 1))])?;
-        let words: &[u32] = bytemuck::cast_slice(&bytes[..4 * (ne as usize + 1)]);
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..4 * (ne as usize + 1)]);
         let count = words[0] as usize;
         let mut list = words[1..1 + count].to_vec();
         list.sort_unstable();
@@ -1108,14 +1112,14 @@ impl GpuSimulator {
         let Some(f) = &self.fracture else { return Ok(None) };
         let ne = self.model.num_tets() as u64;
         let bytes = self.read(&[(&f.ratio, 4 * ne)])?;
-        Ok(Some(bytemuck::cast_slice(&bytes[..4 * ne as usize]).to_vec()))
+        Ok(Some(bytemuck::pod_collect_to_vec(&bytes[..4 * ne as usize])))
     }
 
     /// The system matrix values of the last step (9 per stored block, the model's pattern).
     pub fn matrix_values(&self) -> Result<Vec<f32>, GpuError> {
         let nnz = self.model.pattern.nnz() as u64;
         let bytes = self.read(&[(&self.bufs.values, 36 * nnz)])?;
-        Ok(bytemuck::cast_slice(&bytes[..36 * nnz as usize]).to_vec())
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..36 * nnz as usize]))
     }
 }
 
