@@ -1022,13 +1022,18 @@ impl EditorApp {
         self.doc.source.materials.get(r).map_or([0.7; 4], |m| colour_of(r, m))
     }
 
-    /// Triangles and lines for the current state.
-    pub fn build_vertices(&self) -> (Vec<Vertex>, Vec<Vertex>) {
+    /// Triangles of the shown faces, coloured.
+    pub fn triangles(&self) -> Vec<Vertex> {
         let mut tri = Vec::with_capacity(self.faces.len() * 3);
         for f in &self.faces {
             let c = self.face_colour(f);
             tri.extend(f.nodes.iter().map(|&n| Vertex::at_node(n, c)));
         }
+        tri
+    }
+
+    /// Lines: wireframe, fixed-node crosses, instruments and their force arrows.
+    pub fn lines(&self) -> Vec<Vertex> {
         let mut lines = Vec::new();
         if self.wireframe {
             let c = [0.1, 0.1, 0.1, 1.0];
@@ -1071,7 +1076,7 @@ impl EditorApp {
             }
         }
         lines.extend(self.instrument_lines());
-        (tri, lines)
+        lines
     }
 
     fn instrument_lines(&self) -> Vec<Vertex> {
@@ -1117,8 +1122,8 @@ impl EditorApp {
         } else if self.preview.is_some() && self.steps_seen != self.lines_for_step {
             self.lines_for_step = self.steps_seen;
             self.scene_version += 1;
-            // Instruments and arrows move every step.
-            let (_, lines) = self.build_vertices();
+            // Instruments and arrows move every step; the triangles stay.
+            let lines = self.lines();
             if let (Some(v), Some(g)) = (&mut self.viewport, &self.gpu) {
                 v.renderer.set_lines(&g.device, &g.queue, &lines);
             }
@@ -1135,20 +1140,18 @@ impl EditorApp {
             return;
         };
         let Some(v) = &mut self.viewport else { return };
-        if let Some(d) = &self.displacements {
-            v.renderer.write_displacements(&g.queue, d);
-        }
-        let colour_disp = (self.colour_mode == ColourMode::Displacement).then(|| {
-            let max = self.last_step.as_ref().map_or(1e-3, |_| {
-                self.displacements.as_ref().map_or(1e-3, |d| {
-                    d.chunks(3).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(1e-6, f32::max)
-                })
-            });
-            max
-        });
+        // Only a changed view is uploaded and drawn again (camera, geometry, a new step).
         let key = (self.camera, size_px, self.scene_version);
         let recreated = if self.drawn != Some(key) || v.texture.is_none() {
             self.drawn = Some(key);
+            if let Some(d) = &self.displacements {
+                v.renderer.write_displacements(&g.queue, d);
+            }
+            let colour_disp = (self.colour_mode == ColourMode::Displacement).then(|| {
+                self.displacements.as_ref().filter(|_| self.last_step.is_some()).map_or(1e-3, |d| {
+                    d.chunks(3).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).fold(1e-6, f32::max)
+                })
+            });
             let vp = self.camera.view_proj(rect.width() / rect.height().max(1.0));
             v.renderer.render(&g.device, &g.queue, size_px, vp, 1.0, colour_disp)
         } else {
@@ -1186,7 +1189,7 @@ impl EditorApp {
             self.viewport = Some(Viewport { renderer: ViewRenderer::new(&g.device), texture: None, nodes_for: None });
         }
         let n = self.tagged.as_ref().map(|t| t.mesh.num_nodes());
-        let (tri, lines) = self.build_vertices();
+        let (tri, lines) = (self.triangles(), self.lines());
         let shared = self.preview.as_ref().and_then(|p| p.gpu_displacements.clone());
         let Some(v) = &mut self.viewport else { return };
         if v.nodes_for != n {

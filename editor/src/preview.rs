@@ -136,6 +136,8 @@ impl Drop for Preview {
 }
 
 fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) {
+    // Rest positions once, not per step (the CPU frames carry displacements).
+    let rest = p.runner.model().rest_flat();
     let mut playing = false;
     let mut pending = 0usize;
     let mut speed = 1.0f64;
@@ -193,7 +195,7 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) 
             // Do not try to catch up after a slow stretch.
             next_due = next_due.max(now);
         }
-        let frame = step(&mut p, want_stress);
+        let frame = step(&mut p, &rest, want_stress);
         if frame.error.is_some() {
             playing = false;
             pending = 0;
@@ -206,27 +208,28 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) 
     }
 }
 
-fn step(p: &mut ScenePipeline, want_stress: bool) -> Frame {
+fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool) -> Frame {
     let t = Instant::now();
     let report = match p.step() {
         Ok(r) => r,
         Err(e) => return Frame { error: Some(format!("step failed: {e}")), ..Frame::default() },
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    let names: Vec<String> =
-        p.contact.as_ref().map(|c| c.instruments.iter().map(|i| i.name.clone()).collect()).unwrap_or_default();
-    let instrument_force_n = names
-        .iter()
-        .map(|n| report.step.reactions.iter().find(|r| &r.name == n).map_or([0.0; 3], |r| r.force_n))
-        .collect();
+    let instrument_force_n = p
+        .contact
+        .as_ref()
+        .map(|c| {
+            c.instruments
+                .iter()
+                .map(|i| report.step.reactions.iter().find(|r| r.name == i.name).map_or([0.0; 3], |r| r.force_n))
+                .collect()
+        })
+        .unwrap_or_default();
     let time_s = p.time_s();
     let instrument_poses =
         p.contact.as_ref().map(|c| c.instruments.iter().map(|i| i.motion.pose(time_s)).collect()).unwrap_or_default();
     let displacements = match &p.runner {
-        Runner::Cpu { sim, state } => {
-            let rest = sim.model.rest_flat();
-            Some(state.x.iter().zip(rest.iter()).map(|(x, r)| (x - r) as f32).collect())
-        }
+        Runner::Cpu { state, .. } => Some(state.x.iter().zip(rest).map(|(x, r)| (x - r) as f32).collect()),
         Runner::Gpu(_) => None,
     };
     let active = (report.removed_elements > 0).then(|| p.active());

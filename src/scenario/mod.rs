@@ -213,6 +213,24 @@ impl Selector {
             Selector::Not(s) => !s.selects(index, p, surfaces),
         }
     }
+
+    /// [`Selector::selects`] for every item at once (item `i` at `positions[i]`): index lists
+    /// mark their indices directly, so a painted list costs its length, not items x length.
+    pub fn mask(&self, positions: &[[f64; 3]], surfaces: &SurfaceTests) -> Vec<bool> {
+        match self {
+            Selector::List(ids) => {
+                let mut m = vec![false; positions.len()];
+                for &i in ids {
+                    if let Some(x) = m.get_mut(i as usize) {
+                        *x = true;
+                    }
+                }
+                m
+            }
+            Selector::Not(s) => s.mask(positions, surfaces).into_iter().map(|x| !x).collect(),
+            other => positions.iter().enumerate().map(|(i, &p)| other.selects(i, p, surfaces)).collect(),
+        }
+    }
 }
 
 /// A scenario source as written in the file: what the editor edits and saves. Lengths are in
@@ -648,14 +666,16 @@ pub fn tag(
                 format!("tetrahedron {bad} is out of range (the mesh has {})", grid.num_tets()),
             ));
         }
-        for (t, c) in centroids.iter().enumerate() {
-            if rule.select.selects(t, *c, surfaces) {
+        for (t, hit) in rule.select.mask(&centroids, surfaces).into_iter().enumerate() {
+            if hit {
                 region[t] = m as u16;
             }
         }
     }
-    let keep: Vec<bool> =
-        centroids.iter().enumerate().map(|(i, c)| !src.carve.iter().any(|s| s.selects(i, *c, surfaces))).collect();
+    let mut keep = vec![true; grid.num_tets()];
+    for s in &src.carve {
+        keep.iter_mut().zip(s.mask(&centroids, surfaces)).for_each(|(k, hit)| *k &= !hit);
+    }
     let mut tagged = grid.clone();
     tagged.region = region;
     let mesh = crate::scenes::compact(&tagged, &keep);
@@ -664,9 +684,14 @@ pub fn tag(
     }
     let grid_tet = (0..grid.num_tets() as u32).filter(|&t| keep[t as usize]).collect();
     let mut groups = Vec::new();
+    let node_positions: Vec<[f64; 3]> = mesh.rest.iter().map(|&p| in_file(p)).collect();
     for (i, g) in src.groups.iter().enumerate() {
-        let nodes: Vec<u32> = (0..mesh.num_nodes() as u32)
-            .filter(|&n| g.select.selects(n as usize, in_file(mesh.rest[n as usize]), surfaces))
+        let nodes: Vec<u32> = g
+            .select
+            .mask(&node_positions, surfaces)
+            .into_iter()
+            .enumerate()
+            .filter_map(|(n, hit)| hit.then_some(n as u32))
             .collect();
         if nodes.is_empty() {
             return Err(invalid(&format!("groups[{i}] '{}'", g.name), "selects no node".into()));
