@@ -711,27 +711,28 @@ impl EditorApp {
         let (lo, hi) = self.bounds().unwrap_or(([0.0; 3], [0.05; 3]));
         let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]) / u);
         let size = (0..3).map(|k| (hi[k] - lo[k]) / u).fold(0.0, f64::max);
-        // Above the tissue at the centre: the highest node under the blade's footprint.
-        let (half_w, half_t) = (0.5 * 0.07 * size * u, 0.5 * 0.01 * size * u);
-        let top = self
-            .tagged
-            .as_ref()
-            .map(|t| {
-                t.mesh
-                    .rest
-                    .iter()
-                    .filter(|p| (p[0] - c[0] * u).abs() <= 2.0 * half_t + 1e-9 && (p[1] - c[1] * u).abs() <= half_w)
-                    .map(|p| p[2])
-                    .fold(f64::NEG_INFINITY, f64::max)
-            })
-            .filter(|z| z.is_finite())
-            .unwrap_or(hi[2])
-            / u;
-        // A brain spatula's proportions (30 x 10 x 1.5 mm on a 150 mm hemisphere).
-        let length = (size * 0.2).max(1e-3);
+        // A brain spatula's proportions (30 x 10 x 1.5 mm on a 150 mm hemisphere), but never
+        // thinner or narrower than the mesh spacing: contact captures surface nodes inside the
+        // blade, and a blade thinner than the node spacing slips between them.
+        let spacing = self.tagged.as_ref().map_or(0.0, |t| mean_edge_length(&t.mesh)) / u;
+        let length = (size * 0.2).max(1e-3).max(2.0 * spacing);
+        let width = (length * 0.35).max(2.0 * spacing);
+        let thickness = (length * 0.05).max(spacing).max(1e-4);
+        // Above the highest surface node (contact captures surface nodes; nothing starts
+        // inside the blade, and the first node it meets is on its axis).
+        let apex = self.tagged.as_ref().and_then(|t| {
+            fissure::contact::surface_nodes(t.mesh.num_nodes(), &t.mesh.tets, &vec![1.0; t.mesh.num_tets()])
+                .into_iter()
+                .map(|n| t.mesh.rest[n as usize])
+                .max_by(|a, b| a[2].total_cmp(&b[2]))
+        });
+        let (c, top) = match apex {
+            Some(p) => ([p[0] / u, p[1] / u, p[2] / u], p[2] / u),
+            None => (c, hi[2] / u),
+        };
         let n = self.doc.source.instruments.len() + 1;
         let start = PoseSource {
-            position: [c[0], c[1], top + 0.5 * length + 0.03 * size],
+            position: [c[0], c[1], top + 0.5 * length + 0.02 * size],
             length_axis: [0.0, 0.0, 1.0],
             thickness_axis: [1.0, 0.0, 0.0],
         };
@@ -739,11 +740,11 @@ impl EditorApp {
             s.instruments.push(InstrumentSource {
                 name: format!("spatula-{n}"),
                 length,
-                width: length * 0.35,
-                thickness: (length * 0.05).max(1e-4),
+                width,
+                thickness,
                 motion: MotionSource::Keyframes(vec![
                     KeyframeSource { time_s: 0.0, pose: start },
-                    // Down by 15% of the model's size in a second: touches after about 0.2 s.
+                    // Down by 15% of the model's size in a second: touches after about 0.13 s.
                     KeyframeSource {
                         time_s: 1.0,
                         pose: PoseSource {
@@ -1950,6 +1951,20 @@ fn vec_ui(ui: &mut egui::Ui, label: &str, v: &mut [f64; 3]) {
 
 fn pose_ui(ui: &mut egui::Ui, label: &str, p: &mut PoseSource) {
     vec_ui(ui, label, &mut p.position);
+}
+
+/// Mean edge length of a mesh's tetrahedra (each tetrahedron's six edges), metres.
+fn mean_edge_length(mesh: &TetMesh) -> f64 {
+    let d = |a: u32, b: u32| {
+        let (p, q) = (mesh.rest[a as usize], mesh.rest[b as usize]);
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    let sum: f64 = mesh
+        .tets
+        .iter()
+        .map(|t| d(t[0], t[1]) + d(t[0], t[2]) + d(t[0], t[3]) + d(t[1], t[2]) + d(t[1], t[3]) + d(t[2], t[3]))
+        .sum();
+    sum / (6 * mesh.tets.len()).max(1) as f64
 }
 
 /// Connected components of a mesh (nodes sharing a tetrahedron).
