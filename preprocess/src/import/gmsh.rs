@@ -1,0 +1,231 @@
+//! Gmsh `.msh`, format 2.2 or 4.1, ASCII: nodes, and the tetrahedra among the elements.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use super::VolumeMesh;
+use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line};
+use super::limits::check_count;
+use super::text::Lines;
+
+pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
+    let mut lines = Lines::new(data);
+    let mut r = lines.expect_record(path, None, "$MeshFormat")?;
+    if r.word() != Some("$MeshFormat") {
+        return Err(syntax(path, r.line, "$MeshFormat", "something else"));
+    }
+    let mut r = lines.expect_record(path, None, "version file-type data-size")?;
+    let version = r.expect_word("a version number")?;
+    let file_type = r.u64("a file type (0 for ASCII)")?;
+    let mut end = lines.expect_record(path, None, "$EndMeshFormat")?;
+    if end.word() != Some("$EndMeshFormat") {
+        return Err(syntax(path, end.line, "$EndMeshFormat", "more data"));
+    }
+    let v4 = match version {
+        "2" | "2.0" | "2.1" | "2.2" => false,
+        "4.1" => true,
+        other => {
+            return Err(ImportError::Unsupported {
+                path: path.to_owned(),
+                what: format!("Gmsh format version {other}"),
+                instead: "expected 2.2 or 4.1".into(),
+            });
+        }
+    };
+    if file_type != 0 {
+        return Err(ImportError::Unsupported {
+            path: path.to_owned(),
+            what: "binary Gmsh files".into(),
+            instead: "expected ASCII (file-type 0)".into(),
+        });
+    }
+    let mut tag_index: HashMap<u64, u32> = HashMap::new();
+    let mut nodes: Vec<[f64; 3]> = Vec::new();
+    let mut elements: Vec<(u64, usize, [u64; 4])> = Vec::new(); // element tag, line, node tags
+    let mut saw_nodes = false;
+    while let Some(mut r) = lines.next_record(path, None)? {
+        let Some(word) = r.word() else { continue };
+        match word {
+            "$Nodes" => {
+                saw_nodes = true;
+                if v4 {
+                    gmsh4_nodes(path, &mut lines, &mut tag_index, &mut nodes)?;
+                } else {
+                    gmsh2_nodes(path, &mut lines, &mut tag_index, &mut nodes)?;
+                }
+                let mut end = lines.expect_record(path, None, "$EndNodes")?;
+                if end.word() != Some("$EndNodes") {
+                    return Err(syntax(path, end.line, "$EndNodes", "more data"));
+                }
+            }
+            "$Elements" => {
+                if v4 {
+                    gmsh4_elements(path, &mut lines, &mut elements)?;
+                } else {
+                    gmsh2_elements(path, &mut lines, &mut elements)?;
+                }
+                let mut end = lines.expect_record(path, None, "$EndElements")?;
+                if end.word() != Some("$EndElements") {
+                    return Err(syntax(path, end.line, "$EndElements", "more data"));
+                }
+            }
+            section if section.starts_with('$') && !section.starts_with("$End") => {
+                let end = format!("$End{}", &section[1..]);
+                loop {
+                    let mut r = lines.expect_record(path, None, &end)?;
+                    if r.word() == Some(end.as_str()) {
+                        break;
+                    }
+                }
+            }
+            other => return Err(syntax(path, r.line, "a section such as $Nodes or $Elements", format!("{other:?}"))),
+        }
+    }
+    if !saw_nodes {
+        return Err(invalid(path, "file", "no $Nodes section; expected one"));
+    }
+    let mut tets = Vec::with_capacity(elements.len());
+    for (tag, line, corner_tags) in elements {
+        let mut tet = [0u32; 4];
+        for (slot, node_tag) in tet.iter_mut().zip(corner_tags) {
+            *slot = *tag_index.get(&node_tag).ok_or_else(|| ImportError::IndexOutOfRange {
+                path: path.to_owned(),
+                at: with_line(format!("element {tag}"), Some(line)),
+                index: node_tag as i64,
+                expected: "the tag of a node in $Nodes".into(),
+            })?;
+        }
+        tets.push(tet);
+    }
+    if tets.is_empty() {
+        return Err(ImportError::Empty { path: path.to_owned(), what: "tetrahedra (element type 4 or 11)" });
+    }
+    Ok(VolumeMesh { nodes, tets })
+}
+
+fn gmsh_add_node(
+    path: &Path,
+    line: usize,
+    tag: u64,
+    p: [f64; 3],
+    tags: &mut HashMap<u64, u32>,
+    nodes: &mut Vec<[f64; 3]>,
+) -> Result<()> {
+    check_finite(path, p, || with_line(format!("node {tag}"), Some(line)))?;
+    if tags.insert(tag, nodes.len() as u32).is_some() {
+        return Err(invalid(
+            path,
+            with_line(format!("node {tag}"), Some(line)),
+            "its tag was used before; expected unique tags",
+        ));
+    }
+    nodes.push(p);
+    Ok(())
+}
+
+fn gmsh2_nodes<'a>(
+    path: &'a Path,
+    lines: &mut Lines<'a>,
+    tags: &mut HashMap<u64, u32>,
+    nodes: &mut Vec<[f64; 3]>,
+) -> Result<()> {
+    let mut h = lines.expect_record(path, None, "the number of nodes")?;
+    let n = h.u64("the number of nodes")?;
+    check_count(path, || format!("$Nodes (line {})", h.line), n, 8, lines.remaining())?;
+    nodes.reserve(n as usize);
+    tags.reserve(n as usize);
+    for _ in 0..n {
+        let mut r = lines.expect_record(path, None, "a node line: tag x y z")?;
+        let tag = r.u64("a node tag")?;
+        let p = r.point("three coordinates x y z")?;
+        gmsh_add_node(path, r.line, tag, p, tags, nodes)?;
+    }
+    Ok(())
+}
+
+fn gmsh4_nodes<'a>(
+    path: &'a Path,
+    lines: &mut Lines<'a>,
+    tags: &mut HashMap<u64, u32>,
+    nodes: &mut Vec<[f64; 3]>,
+) -> Result<()> {
+    let mut h = lines.expect_record(path, None, "numEntityBlocks numNodes minNodeTag maxNodeTag")?;
+    let blocks = h.u64("the number of entity blocks")?;
+    let n = h.u64("the number of nodes")?;
+    check_count(path, || format!("$Nodes (line {})", h.line), n, 8, lines.remaining())?;
+    check_count(path, || format!("$Nodes (line {})", h.line), blocks, 8, lines.remaining())?;
+    nodes.reserve(n as usize);
+    tags.reserve(n as usize);
+    let mut block_tags = Vec::new();
+    for _ in 0..blocks {
+        let mut b = lines.expect_record(path, None, "entityDim entityTag parametric numNodesInBlock")?;
+        let _dim = b.u64("an entity dimension")?;
+        let _entity = b.i64("an entity tag")?;
+        // Parametric nodes have u, v, w after x, y, z on their lines; they are not needed.
+        let _parametric = b.u64("0 or 1 (parametric)")?;
+        let k = b.u64("the number of nodes in the block")?;
+        check_count(path, || format!("node block (line {})", b.line), k, 8, lines.remaining())?;
+        block_tags.clear();
+        for _ in 0..k {
+            let mut r = lines.expect_record(path, None, "a node tag")?;
+            block_tags.push((r.u64("a node tag")?, r.line));
+        }
+        for &(tag, _) in &block_tags {
+            let mut r = lines.expect_record(path, None, "node coordinates x y z")?;
+            let p = r.point("three coordinates x y z")?;
+            gmsh_add_node(path, r.line, tag, p, tags, nodes)?;
+        }
+    }
+    Ok(())
+}
+
+fn gmsh_tet_type(ty: u64) -> bool {
+    ty == 4 || ty == 11
+}
+
+fn gmsh2_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<(u64, usize, [u64; 4])>) -> Result<()> {
+    let mut h = lines.expect_record(path, None, "the number of elements")?;
+    let m = h.u64("the number of elements")?;
+    check_count(path, || format!("$Elements (line {})", h.line), m, 8, lines.remaining())?;
+    for _ in 0..m {
+        let mut r = lines.expect_record(path, None, "an element line: tag type ntags tags... nodes...")?;
+        let tag = r.u64("an element tag")?;
+        let ty = r.u64("an element type")?;
+        if !gmsh_tet_type(ty) {
+            continue;
+        }
+        let ntags = r.u64("the number of tags")?;
+        for _ in 0..ntags {
+            r.i64("a tag")?;
+        }
+        let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
+        elements.push((tag, r.line, corners));
+    }
+    Ok(())
+}
+
+fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<(u64, usize, [u64; 4])>) -> Result<()> {
+    let mut h = lines.expect_record(path, None, "numEntityBlocks numElements minElementTag maxElementTag")?;
+    let blocks = h.u64("the number of entity blocks")?;
+    let m = h.u64("the number of elements")?;
+    check_count(path, || format!("$Elements (line {})", h.line), m, 4, lines.remaining())?;
+    check_count(path, || format!("$Elements (line {})", h.line), blocks, 8, lines.remaining())?;
+    for _ in 0..blocks {
+        let mut b = lines.expect_record(path, None, "entityDim entityTag elementType numElementsInBlock")?;
+        let _dim = b.u64("an entity dimension")?;
+        let _entity = b.i64("an entity tag")?;
+        let ty = b.u64("an element type")?;
+        let k = b.u64("the number of elements in the block")?;
+        check_count(path, || format!("element block (line {})", b.line), k, 4, lines.remaining())?;
+        for _ in 0..k {
+            let mut r = lines.expect_record(path, None, "an element line: tag nodes...")?;
+            if !gmsh_tet_type(ty) {
+                continue;
+            }
+            let tag = r.u64("an element tag")?;
+            let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
+            elements.push((tag, r.line, corners));
+        }
+    }
+    Ok(())
+}

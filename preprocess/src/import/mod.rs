@@ -1,0 +1,122 @@
+//! Reading surface and volume meshes from files.
+//!
+//! [`read_surface`] reads a triangle surface from Wavefront OBJ, STL (binary or ASCII), PLY
+//! (ASCII or binary) or GIfTI; [`read_volume`] reads a tetrahedral mesh from TetGen
+//! `.node`/`.ele` or Gmsh `.msh` (versions 2.2 and 4.1, ASCII). The format is chosen by the
+//! extension; a trailing `.gz` (`brain.obj.gz`) is decompressed first.
+//!
+//! Numbers are returned as they are in the file: no unit conversion, no rounding (OBJ is read in
+//! f64; STL stores f32), and GIfTI's `CoordinateSystemTransformMatrix` is not applied.
+//! Polygons are split into triangle fans.
+//!
+//! Nothing here panics on bad input. Every problem is an [`ImportError`] that names the file,
+//! where in it the problem is (a line, counting from 1, and/or a vertex, face or element,
+//! counting from 0 in file order) and what was expected. Counts read from headers are checked
+//! against the size of the file before anything is allocated from them.
+
+mod error;
+mod gifti;
+mod gmsh;
+mod gz;
+mod limits;
+mod obj;
+mod ply;
+mod stl;
+mod tetgen;
+mod text;
+
+use std::path::Path;
+
+use crate::Surface;
+pub use error::ImportError;
+use error::{Result, check_finite, invalid};
+pub use limits::MAX_DECOMPRESSED_BYTES;
+
+/// A tetrahedral mesh read from a file (TetGen or Gmsh).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VolumeMesh {
+    /// Node positions.
+    pub nodes: Vec<[f64; 3]>,
+    /// Tetrahedra: indices into `nodes` (the corner nodes only for 10-node tetrahedra), in the
+    /// file's order and orientation.
+    pub tets: Vec<[u32; 4]>,
+}
+
+const SURFACE_FORMATS: &str = ".obj, .stl, .ply or .gii (optionally followed by .gz)";
+const VOLUME_FORMATS: &str = ".node, .ele or .msh (optionally followed by .gz)";
+
+/// Reads a triangle surface, choosing the format by the extension: `.obj` (Wavefront, through
+/// tobj), `.stl` (binary or ASCII, told apart by size and content; identical positions are
+/// merged so that the mesh is indexed), `.ply` (ASCII, binary little- or big-endian) or `.gii`
+/// (GIfTI: the first `NIFTI_INTENT_POINTSET` and `NIFTI_INTENT_TRIANGLE` arrays). A trailing
+/// `.gz` is decompressed first.
+///
+/// OBJ note: tobj numbers vertices in the order faces first use them and leaves out vertices no
+/// face uses; the other formats keep the file's vertex order and all its vertices.
+pub fn read_surface(path: &Path) -> Result<Surface> {
+    let (ext, gz) = extension(path);
+    let reader: fn(&Path, &[u8]) -> Result<Surface> = match ext.as_str() {
+        "obj" => obj::read_obj,
+        "stl" => stl::read_stl,
+        "ply" => ply::read_ply,
+        "gii" => gifti::read_gifti,
+        _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
+    };
+    let data = gz::read_bytes(path, gz)?;
+    let surface = reader(path, &data)?;
+    validate_surface(path, &surface)?;
+    Ok(surface)
+}
+
+/// Reads a tetrahedral mesh: TetGen (`.node` or `.ele`: the other file of the pair is found
+/// beside it; numbering from 0 or 1 as the `.node` file's first point says) or Gmsh `.msh`
+/// (format 2.2 or 4.1, ASCII; element types 4 and 11, the corners of 10-node tetrahedra; node
+/// tags are mapped to indices in the order of the `$Nodes` section). Other Gmsh elements
+/// (points, lines, triangles, ...) are skipped. A trailing `.gz` is decompressed first.
+pub fn read_volume(path: &Path) -> Result<VolumeMesh> {
+    let (ext, gz) = extension(path);
+    let mesh = match ext.as_str() {
+        "node" | "ele" => tetgen::read_pair(path, &ext, gz)?,
+        "msh" => gmsh::read_gmsh(path, &gz::read_bytes(path, gz)?)?,
+        _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: VOLUME_FORMATS }),
+    };
+    Ok(mesh)
+}
+
+/// The lower-case extension before an optional `.gz`, and whether `.gz` was there.
+fn extension(path: &Path) -> (String, bool) {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let (name, gz) = match name.strip_suffix(".gz") {
+        Some(stem) => (stem.to_owned(), true),
+        None => (name, false),
+    };
+    let ext = name.rsplit_once('.').map(|(_, e)| e.to_owned()).unwrap_or_default();
+    (ext, gz)
+}
+
+/// Final checks shared by every surface reader: something there, finite, indices in range.
+fn validate_surface(path: &Path, s: &Surface) -> Result<()> {
+    if s.triangles.is_empty() {
+        return Err(ImportError::Empty { path: path.to_owned(), what: "triangles" });
+    }
+    if s.vertices.len() > u32::MAX as usize {
+        return Err(invalid(path, "vertices", format!("{} vertices; expected at most {}", s.vertices.len(), u32::MAX)));
+    }
+    for (i, p) in s.vertices.iter().enumerate() {
+        check_finite(path, *p, || format!("vertex {i}"))?;
+    }
+    let n = s.vertices.len();
+    for (t, tri) in s.triangles.iter().enumerate() {
+        for &i in tri {
+            if i as usize >= n {
+                return Err(ImportError::IndexOutOfRange {
+                    path: path.to_owned(),
+                    at: format!("triangle {t}"),
+                    index: i64::from(i),
+                    expected: format!("a vertex index from 0 to {}", n as i64 - 1),
+                });
+            }
+        }
+    }
+    Ok(())
+}

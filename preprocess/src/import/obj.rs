@@ -1,0 +1,113 @@
+//! Wavefront OBJ, through tobj, with a line-by-line pass that names the line when tobj refuses a
+//! file.
+
+use std::path::Path;
+
+use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line};
+use super::text::Lines;
+use crate::Surface;
+
+pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
+    // The update is needed when another crate in the build turns on tobj's `merging` or
+    // `reordering` features, which add fields.
+    #[allow(clippy::needless_update)]
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        ignore_points: true,
+        ignore_lines: true,
+        single_index: false,
+        ..Default::default()
+    };
+    let mut cursor = std::io::Cursor::new(data);
+    let (models, _materials) = tobj::load_obj_buf(&mut cursor, &options, |_| Err(tobj::LoadError::OpenFileFailed))
+        .map_err(|e| diagnose_obj(path, data).unwrap_or(ImportError::Obj { path: path.to_owned(), source: e }))?;
+    let mut surface = Surface::default();
+    for model in &models {
+        let mesh = &model.mesh;
+        let base = surface.vertices.len();
+        if base + mesh.positions.len() / 3 > u32::MAX as usize {
+            return Err(invalid(path, "vertices", format!("more than {} vertices", u32::MAX)));
+        }
+        surface.vertices.extend(mesh.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
+        let base = base as u32;
+        surface.triangles.extend(mesh.indices.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+    }
+    if surface.vertices.iter().any(|p| p.iter().any(|c| !c.is_finite())) {
+        // tobj renumbers vertices: find the offending one in file order for the message.
+        if let Some(e) = diagnose_obj(path, data) {
+            return Err(e);
+        }
+    }
+    Ok(surface)
+}
+
+/// A line-by-line pass over an OBJ file that tobj refused (or that holds a non-finite vertex),
+/// to name the line: vertex lines must hold three numbers, face indices must exist.
+fn diagnose_obj(path: &Path, data: &[u8]) -> Option<ImportError> {
+    let mut vertex_count: i64 = 0;
+    let mut lines = Lines::new(data);
+    while let Some((_, raw)) = lines.next_raw() {
+        let start = raw.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(raw.len());
+        if raw[start..].starts_with(b"v ") || raw[start..].starts_with(b"v\t") {
+            vertex_count += 1;
+        }
+    }
+    let mut lines = Lines::new(data);
+    let mut vertex: i64 = 0;
+    let mut face: usize = 0;
+    loop {
+        let record = match lines.next_record(path, Some(b'#')) {
+            Ok(Some(r)) => r,
+            Ok(None) => return None,
+            Err(e) => return Some(e),
+        };
+        let mut r = record;
+        match r.word() {
+            Some("v") => {
+                let at = format!("vertex {vertex}");
+                vertex += 1;
+                match r.point("three numbers x y z") {
+                    Err(e) => return Some(e),
+                    Ok(p) => {
+                        if let Err(e) = check_finite(path, p, || with_line(at, Some(r.line))) {
+                            return Some(e);
+                        }
+                    }
+                }
+            }
+            Some("f") => {
+                let mut corners = 0;
+                while let Some(w) = r.word() {
+                    corners += 1;
+                    let first = w.split('/').next().unwrap_or_default();
+                    let Ok(i) = first.parse::<i64>() else {
+                        return Some(syntax(
+                            path,
+                            r.line,
+                            "a vertex index (v, v/vt, v//vn or v/vt/vn)",
+                            format!("{w:?}"),
+                        ));
+                    };
+                    let resolved = if i < 0 { vertex + i } else { i - 1 };
+                    if i == 0 || resolved < 0 || resolved >= vertex_count {
+                        return Some(ImportError::IndexOutOfRange {
+                            path: path.to_owned(),
+                            at: with_line(format!("face {face}"), Some(r.line)),
+                            index: i,
+                            expected: format!("a vertex index from 1 to {vertex_count} (or negative, relative)"),
+                        });
+                    }
+                }
+                if corners < 3 {
+                    return Some(invalid(
+                        path,
+                        with_line(format!("face {face}"), Some(r.line)),
+                        format!("{corners} corners; expected at least 3"),
+                    ));
+                }
+                face += 1;
+            }
+            _ => {}
+        }
+    }
+}

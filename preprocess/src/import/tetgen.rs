@@ -1,0 +1,113 @@
+//! TetGen `.node` / `.ele` pairs: finding the other file of the pair, and reading both.
+
+use std::path::{Path, PathBuf};
+
+use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line};
+use super::gz::read_bytes;
+use super::limits::check_count;
+use super::text::Lines;
+use super::{VolumeMesh, extension};
+
+/// Reads the TetGen pair that `path` (with extension `ext`, `node` or `ele`, and `.gz` or not)
+/// belongs to: the other file is found beside it by [`tetgen_sibling`].
+pub(super) fn read_pair(path: &Path, ext: &str, gz: bool) -> Result<VolumeMesh> {
+    let other = if ext == "node" { "ele" } else { "node" };
+    let sibling = tetgen_sibling(path, other, gz);
+    let (node_path, ele_path) = if ext == "node" { (path, sibling.as_path()) } else { (sibling.as_path(), path) };
+    let node_gz = extension(node_path).1;
+    let ele_gz = extension(ele_path).1;
+    let node_data = read_bytes(node_path, node_gz)?;
+    let ele_data = read_bytes(ele_path, ele_gz)?;
+    read_tetgen(node_path, &node_data, ele_path, &ele_data)
+}
+
+/// `mesh.node` -> `mesh.ele` (keeping `.gz` when that file exists, else trying without).
+fn tetgen_sibling(path: &Path, other_ext: &str, gz: bool) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem_gz = if gz { &name[..name.len() - 3] } else { name.as_str() };
+    let stem = stem_gz.rsplit_once('.').map_or(stem_gz, |(s, _)| s);
+    let plain = path.with_file_name(format!("{stem}.{other_ext}"));
+    let zipped = path.with_file_name(format!("{stem}.{other_ext}.gz"));
+    let (first, second) = if gz { (zipped, plain) } else { (plain, zipped) };
+    if !first.exists() && second.exists() { second } else { first }
+}
+
+fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[u8]) -> Result<VolumeMesh> {
+    let mut lines = Lines::new(node_data);
+    let mut h = lines.expect_record(node_path, Some(b'#'), "the header: points, dimension, attributes, markers")?;
+    let n = h.u64("the number of points")?;
+    let dim = h.u64("the dimension")?;
+    let attributes = h
+        .word()
+        .map_or(Ok(0), |w| w.parse::<u64>())
+        .map_err(|_| syntax(node_path, h.line, "the number of attributes", "not a count"))?;
+    let markers = h
+        .word()
+        .map_or(Ok(0), |w| w.parse::<u64>())
+        .map_err(|_| syntax(node_path, h.line, "0 or 1 boundary markers", "not a count"))?;
+    if dim != 3 {
+        return Err(invalid(node_path, format!("line {}", h.line), format!("dimension {dim}; expected 3")));
+    }
+    // Each point line holds at least 4 + attributes + markers words and their separators.
+    check_count(
+        node_path,
+        || "the .node header".into(),
+        n,
+        2 * (4 + attributes.min(1 << 20) + markers.min(1)),
+        lines.remaining(),
+    )?;
+    let mut nodes = Vec::with_capacity(n as usize);
+    let mut base = 0i64;
+    for i in 0..n {
+        let mut r = lines.expect_record(node_path, Some(b'#'), "a point line")?;
+        let id = r.i64("a point number")?;
+        if i == 0 {
+            base = id;
+        } else if id != base + i as i64 {
+            return Err(syntax(node_path, r.line, format!("point number {}", base + i as i64), id.to_string()));
+        }
+        let p = r.point("three coordinates x y z")?;
+        check_finite(node_path, p, || with_line(format!("point {id}"), Some(r.line)))?;
+        nodes.push(p);
+    }
+    let mut lines = Lines::new(ele_data);
+    let mut h =
+        lines.expect_record(ele_path, Some(b'#'), "the header: tetrahedra, nodes per tetrahedron, attributes")?;
+    let m = h.u64("the number of tetrahedra")?;
+    let per = h
+        .word()
+        .map_or(Ok(4), |w| w.parse::<u64>())
+        .map_err(|_| syntax(ele_path, h.line, "4 or 10 nodes per tetrahedron", "not a count"))?;
+    if per != 4 && per != 10 {
+        return Err(invalid(
+            ele_path,
+            format!("line {}", h.line),
+            format!("{per} nodes per tetrahedron; expected 4 or 10"),
+        ));
+    }
+    check_count(ele_path, || "the .ele header".into(), m, 2 * (1 + per), lines.remaining())?;
+    let mut tets = Vec::with_capacity(m as usize);
+    for _ in 0..m {
+        let mut r = lines.expect_record(ele_path, Some(b'#'), "a tetrahedron line")?;
+        let id = r.i64("a tetrahedron number")?;
+        let mut tet = [0u32; 4];
+        for slot in &mut tet {
+            let k = r.i64("a point number")?;
+            let i = k - base;
+            if i < 0 || i >= nodes.len() as i64 {
+                return Err(ImportError::IndexOutOfRange {
+                    path: ele_path.to_owned(),
+                    at: with_line(format!("tetrahedron {id}"), Some(r.line)),
+                    index: k,
+                    expected: format!("a point number from {base} to {}", base + nodes.len() as i64 - 1),
+                });
+            }
+            *slot = i as u32;
+        }
+        tets.push(tet);
+    }
+    if tets.is_empty() {
+        return Err(ImportError::Empty { path: ele_path.to_owned(), what: "tetrahedra" });
+    }
+    Ok(VolumeMesh { nodes, tets })
+}
