@@ -8,6 +8,7 @@
 //! works in whatever unit it is given.
 
 pub mod check;
+mod geometry;
 pub mod import;
 pub mod inside;
 pub mod progress;
@@ -27,15 +28,7 @@ pub struct Surface {
 impl Surface {
     /// Signed volume enclosed (positive for an outward-oriented closed surface).
     pub fn signed_volume(&self) -> f64 {
-        self.triangles
-            .iter()
-            .map(|t| {
-                let [a, b, c] = t.map(|i| self.vertices[i as usize]);
-                (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                    + a[2] * (b[0] * c[1] - b[1] * c[0]))
-                    / 6.0
-            })
-            .sum()
+        geometry::enclosed_signed_volume(&self.vertices, &self.triangles)
     }
 
     /// Axis-aligned bounds `(min, max)`.

@@ -1,21 +1,9 @@
 //! A uniform 3D grid of triangles: segment crossings (for the cut points of isosurface
 //! stuffing) and point-to-surface distances (for the boundary report).
 
-type Tri = [[f64; 3]; 3];
+use crate::geometry::{axpy, dot, orient3d, sub};
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn axpy(a: [f64; 3], s: f64, d: [f64; 3]) -> [f64; 3] {
-    [a[0] + s * d[0], a[1] + s * d[1], a[2] + s * d[2]]
-}
-fn orient3d(a: [f64; 3], b: [f64; 3], c: [f64; 3], d: [f64; 3]) -> f64 {
-    let p = |q: [f64; 3]| robust::Coord3D { x: q[0], y: q[1], z: q[2] };
-    robust::orient3d(p(a), p(b), p(c), p(d))
-}
+type Tri = [[f64; 3]; 3];
 
 /// The point of triangle `t` closest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
 fn closest_on_triangle(p: [f64; 3], t: &Tri) -> [f64; 3] {
