@@ -1,8 +1,12 @@
 //! The small 3-vector helpers, signed volumes and exact orientation predicates shared by the
-//! checks, the spatial grid and [`crate::Surface`].
+//! checks, the spatial grid, meshing and [`crate::Surface`].
 //!
 //! Each function keeps the exact floating-point operation order of the copy it replaced, so
-//! results are bit-for-bit what they were.
+//! results are bit-for-bit what they were. Where two former copies computed the same quantity
+//! in a different order (the volume of a tetrahedron as a dot of a cross product in meshing,
+//! [`tet_signed_volume`], or as an expanded determinant in the checks and
+//! [`crate::Surface::signed_volume`], [`det3`]), both are kept: they can disagree in the sign of
+//! a zero result, and callers sum them.
 
 /// `a - b`.
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -12,6 +16,11 @@ pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// `a + s d`.
 pub(crate) fn axpy(a: [f64; 3], s: f64, d: [f64; 3]) -> [f64; 3] {
     [a[0] + s * d[0], a[1] + s * d[1], a[2] + s * d[2]]
+}
+
+/// The point a fraction `t` of the way from `a` to `b`: `a + t (b - a)`.
+pub(crate) fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
+    [0, 1, 2].map(|k| a[k] + t * (b[k] - a[k]))
 }
 
 /// `a x b`.
@@ -29,10 +38,22 @@ pub(crate) fn norm2(a: [f64; 3]) -> f64 {
     a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
 }
 
+/// `|a|`.
+pub(crate) fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+
 /// The determinant of the rows `a`, `b`, `c`, expanded along `a`:
 /// `a0 (b1 c2 - b2 c1) - a1 (b0 c2 - b2 c0) + a2 (b0 c1 - b1 c0)`.
 pub(crate) fn det3(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
     a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+}
+
+/// Signed volume of the tetrahedron `p`: `(p1 - p0) . ((p2 - p0) x (p3 - p0)) / 6`, positive
+/// when `p3` lies on the side of the plane `p0 p1 p2` from which those three turn
+/// counter-clockwise (meshing's form of the product).
+pub(crate) fn tet_signed_volume(p: [[f64; 3]; 4]) -> f64 {
+    dot(sub(p[1], p[0]), cross(sub(p[2], p[0]), sub(p[3], p[0]))) / 6.0
 }
 
 /// Signed volume of the tetrahedron from `o` to the triangle `p`: `det(a - o, b - o, c - o) / 6`

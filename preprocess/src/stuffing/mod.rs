@@ -1,0 +1,372 @@
+//! Filling the inside of a surface with tetrahedra: isosurface stuffing (Labelle and Shewchuk
+//! 2007, "Isosurface stuffing: fast tetrahedral meshes with good dihedral angles"), uniform
+//! body-centred cubic (BCC) version.
+//!
+//! 1. **Sign.** The lattice points are the corners and the centres of cubic cells of side `h`.
+//!    Each is inside or outside by the winding number of the surface ([`crate::inside`]),
+//!    computed exactly for whole vertical columns at once: along a column the winding number
+//!    changes by the sign of each triangle it crosses, so one sorted list of crossings classifies
+//!    all the points of the column. Points with a non-zero winding number are inside, so
+//!    self-touching and self-overlapping scans (a pial surface) mesh as the union of what they
+//!    enclose, and an inward-oriented surface meshes the same as an outward one.
+//! 2. **Cut points.** The BCC edges are the 6 axis-aligned "long" edges from each lattice point
+//!    to its neighbours of the same kind (length `h`) and the 8 "short" diagonal edges between a
+//!    centre and the corners of its cell (length `h sqrt(3) / 2`). On each edge with an inside
+//!    and an outside end, the cut point is where the surface leaves the inside along the edge:
+//!    the first crossing (exact segment-triangle tests against triangles binned in a grid) at
+//!    which the winding number, followed from the inside end, reaches zero.
+//! 3. **Warping.** A lattice point closer to a cut point on one of its edges than
+//!    [`ALPHA_LONG`] (long edges) or [`ALPHA_SHORT`] (short edges) times the edge length is
+//!    moved onto the nearest such cut point and marked "on the surface"; the cut points of its
+//!    edges are dropped.
+//! 4. **Stencils.** Each BCC tetrahedron (two adjacent cell centres and two adjacent corners of
+//!    their shared face) is filled according to the signs of its vertices (+ inside, - outside,
+//!    0 on the surface): none if it has no + vertex, whole if it has no - vertex (an all-0 one
+//!    only when its centroid is inside and it meets the quality bound below, which the paper's
+//!    proof does not extend to it), otherwise the part on the inside of its cut points,
+//!    split into 1, 2 or 3 tetrahedra. Where that part has a quadrilateral face on a face of the
+//!    lattice tetrahedron (two + vertices and two cut points), the face is shared with the
+//!    neighbouring lattice tetrahedron and both must split it along the same diagonal: a
+//!    quadrilateral whose + vertices span a short edge takes the diagonal to the cut point on
+//!    the face's long edge; one whose + vertices span a long edge takes the diagonal given by a
+//!    parity rule on the lattice coordinates (`diagonal_from_first`), which alternates around
+//!    the long edge so that the two such faces of one lattice tetrahedron with two + and two -
+//!    vertices are split from opposite ends, as the paper's stencil requires. The mesh is
+//!    conforming: every face is shared by two tetrahedra or lies on the boundary.
+//!
+//! **Quality.** With the paper's parameters for the uniform lattice, `ALPHA_LONG = 0.24999` and
+//! `ALPHA_SHORT = 0.41189`, the paper proves every dihedral angle of the output lies between
+//! [`MIN_DIHEDRAL_DEG`] = 10.7 and [`MAX_DIHEDRAL_DEG`] = 164.8 degrees, whatever the surface
+//! (the tests check it on analytic and real surfaces). Tetrahedra inside, away from the
+//! boundary, are the lattice's own: 60 and 90 degrees. The mesh boundary interpolates the
+//! surface: its vertices lie on the surface; features thinner than the lattice spacing (sulci)
+//! are bridged or cut off, which [`MeshReport`] measures. Measured volume errors at 10,000
+//! nodes: 0.1-0.3% on smooth surfaces (sphere, torus, the head, inner skull and MNI152 brain),
+//! +5% on a pial surface (sulci narrower than the 5 mm spacing are filled), -9% on a white
+//! matter surface (thin gyral blades are cut); at 100,000 nodes +3% and -1%.
+//!
+//! Every long step reports to a [`Progress`] and stops when it asks ([`mesh_with`]).
+
+mod cutting;
+mod lattice;
+mod report;
+mod stencils;
+
+use crate::Surface;
+use crate::inside::InsideTest;
+use crate::progress::Suffixed;
+pub use crate::progress::{NoProgress, Progress};
+use cutting::Stuffer;
+pub use report::{MeshReport, boundary_faces, dihedral_angles, radius_ratio};
+
+/// Warping threshold on long (axis-aligned) lattice edges, as a fraction of their length.
+pub const ALPHA_LONG: f64 = 0.24999;
+/// Warping threshold on short (diagonal) lattice edges, as a fraction of their length.
+pub const ALPHA_SHORT: f64 = 0.41189;
+/// The smallest dihedral angle the paper proves for these thresholds, degrees.
+pub const MIN_DIHEDRAL_DEG: f64 = 10.7;
+/// The largest dihedral angle the paper proves for these thresholds, degrees.
+pub const MAX_DIHEDRAL_DEG: f64 = 164.8;
+
+/// How fine to mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Resolution {
+    /// About this many nodes (the spacing is solved for, with one sizing pass).
+    TargetNodes(usize),
+    /// Lattice spacing (edge length of the cubic cells), in the surface's unit.
+    Spacing(f64),
+}
+
+/// What meshing produced.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TetMeshOut {
+    /// Node positions, in the surface's unit.
+    pub nodes: Vec<[f64; 3]>,
+    /// Positively oriented tetrahedra.
+    pub tets: Vec<[u32; 4]>,
+}
+
+/// Why meshing failed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum StuffingError {
+    /// Nothing to mesh.
+    #[error("the surface is empty or encloses no volume ({triangles} triangles, volume {volume:e})")]
+    Empty {
+        /// Triangles.
+        triangles: usize,
+        /// Enclosed volume.
+        volume: f64,
+    },
+    /// The lattice would be too large.
+    #[error("spacing {spacing:e} needs {cells} lattice cells (limit {limit}); ask for fewer nodes")]
+    TooFine {
+        /// Spacing.
+        spacing: f64,
+        /// Cells needed.
+        cells: u64,
+        /// Limit.
+        limit: u64,
+    },
+    /// The requested spacing is not a positive number.
+    #[error("spacing {spacing} is not a positive number")]
+    BadSpacing {
+        /// Spacing.
+        spacing: f64,
+    },
+    /// A triangle names a vertex that does not exist.
+    #[error("triangle {triangle} names a vertex out of range ({vertices} vertices)")]
+    BadIndex {
+        /// Triangle.
+        triangle: usize,
+        /// Vertex count.
+        vertices: usize,
+    },
+    /// A vertex coordinate is not finite.
+    #[error("vertex {vertex} is not finite")]
+    NonFinite {
+        /// Vertex.
+        vertex: usize,
+    },
+    /// The caller asked to stop ([`Progress::cancelled`]).
+    #[error("meshing was cancelled")]
+    Cancelled,
+}
+
+/// Meshes the inside of `surface`; see the [module](self) docs.
+pub fn mesh(surface: &Surface, resolution: Resolution) -> Result<(TetMeshOut, MeshReport), StuffingError> {
+    mesh_with(surface, resolution, &NoProgress)
+}
+
+/// [`mesh`], reporting each long step to `progress` and stopping with
+/// [`StuffingError::Cancelled`] when it asks to.
+pub fn mesh_with(
+    surface: &Surface,
+    resolution: Resolution,
+    progress: &dyn Progress,
+) -> Result<(TetMeshOut, MeshReport), StuffingError> {
+    if let Some(v) = surface.vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
+        return Err(StuffingError::NonFinite { vertex: v });
+    }
+    let nv = surface.vertices.len();
+    if let Some(t) = surface.triangles.iter().position(|t| t.iter().any(|&i| i as usize >= nv)) {
+        return Err(StuffingError::BadIndex { triangle: t, vertices: nv });
+    }
+    let volume = surface.signed_volume().abs();
+    if surface.triangles.is_empty() || volume.is_nan() || volume <= 0.0 {
+        return Err(StuffingError::Empty { triangles: surface.triangles.len(), volume });
+    }
+    if let Resolution::Spacing(h) = resolution
+        && (!h.is_finite() || h <= 0.0)
+    {
+        return Err(StuffingError::BadSpacing { spacing: h });
+    }
+    progress.update("binning the surface", 0.0);
+    let inside = InsideTest::new(surface);
+    if progress.cancelled() {
+        return Err(StuffingError::Cancelled);
+    }
+    let h = match resolution {
+        Resolution::Spacing(h) => h,
+        Resolution::TargetNodes(n) => {
+            // A BCC lattice has 2 points per cell of volume h^3; one pass at that spacing
+            // measures the boundary layer the estimate misses, and the node count scales as
+            // h^-3 from there.
+            let n = n.max(8);
+            let h0 = (2.0 * volume / n as f64).cbrt();
+            let sizing = Suffixed { inner: progress, suffix: " (sizing pass)" };
+            let count = Stuffer::new(surface, &inside, h0, &sizing)?.node_count();
+            h0 * (count.max(1) as f64 / n as f64).cbrt()
+        }
+    };
+    let stuffer = Stuffer::new(surface, &inside, h, progress)?;
+    let out = stuffer.stencils(progress)?;
+    let report = stuffer.report(&out, surface, volume, progress)?;
+    Ok((out, report))
+}
+
+/// The error of a stage the caller stopped (for `ok_or_else`).
+fn cancelled() -> StuffingError {
+    StuffingError::Cancelled
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Mutex;
+
+    use super::*;
+    use crate::geometry::tet_signed_volume;
+
+    /// A UV sphere of radius `r`, outward oriented.
+    pub(crate) fn sphere(r: f64, rings: usize, segments: usize) -> Surface {
+        let mut vertices = vec![[0.0, 0.0, r]];
+        for i in 1..rings {
+            let th = std::f64::consts::PI * i as f64 / rings as f64;
+            for j in 0..segments {
+                let ph = 2.0 * std::f64::consts::PI * j as f64 / segments as f64;
+                vertices.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
+            }
+        }
+        vertices.push([0.0, 0.0, -r]);
+        let south = (vertices.len() - 1) as u32;
+        let ring = |i: usize, j: usize| (1 + (i - 1) * segments + j % segments) as u32;
+        let mut triangles = Vec::new();
+        for j in 0..segments {
+            triangles.push([0, ring(1, j), ring(1, j + 1)]);
+            triangles.push([south, ring(rings - 1, j + 1), ring(rings - 1, j)]);
+        }
+        for i in 1..rings - 1 {
+            for j in 0..segments {
+                triangles.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
+                triangles.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
+            }
+        }
+        Surface { vertices, triangles }
+    }
+
+    #[test]
+    fn sphere_meets_the_bound_and_interior_tetrahedra_are_the_lattice_s() {
+        let s = sphere(1.0, 48, 96);
+        assert!(s.signed_volume() > 0.0);
+        let h = 0.15;
+        let (m, r) = mesh(&s, Resolution::Spacing(h)).expect("mesh");
+        println!("{r}");
+        assert!(r.min_dihedral_deg >= MIN_DIHEDRAL_DEG && r.max_dihedral_deg <= MAX_DIHEDRAL_DEG, "{r}");
+        assert!(m.tets.iter().all(|t| tet_signed_volume(t.map(|v| m.nodes[v as usize])) > 0.0));
+        // Tetrahedra with all four nodes on the lattice are BCC ones: 60 and 90 degrees.
+        let origin = s.bounds().0.map(|x| x - h);
+        let on_lattice = |p: [f64; 3]| {
+            let c = [0, 1, 2].map(|k| (p[k] - origin[k]) / (0.5 * h));
+            c.iter().all(|x| (x - x.round()).abs() < 1e-9)
+        };
+        let mut lattice_tets = 0;
+        for t in &m.tets {
+            let p = t.map(|v| m.nodes[v as usize]);
+            if p.iter().all(|&q| on_lattice(q)) {
+                lattice_tets += 1;
+                for d in dihedral_angles(p) {
+                    assert!((d - 60.0).abs() < 1e-6 || (d - 90.0).abs() < 1e-6, "{d}");
+                }
+            }
+        }
+        assert!(lattice_tets > m.tets.len() / 3, "{lattice_tets} of {}", m.tets.len());
+        assert!((r.volume / r.surface_volume - 1.0).abs() < 0.01, "{r}");
+        assert!(r.boundary_to_surface_max < 1e-9, "{r}");
+        assert!(r.surface_to_boundary_max < 0.1 * h, "{r}");
+        assert!(r.cut_points > 0 && r.warped > 0);
+    }
+
+    #[test]
+    fn target_node_count_is_met_and_volume_converges() {
+        let s = sphere(1.0, 64, 128);
+        let mut last = f64::INFINITY;
+        for target in [2_000, 10_000, 50_000] {
+            let (m, r) = mesh(&s, Resolution::TargetNodes(target)).expect("mesh");
+            let err = (r.volume / r.surface_volume - 1.0).abs();
+            println!(
+                "target {target}: {} nodes, spacing {:.4}, volume error {:.3}%, dihedral {:.1}..{:.1}",
+                m.nodes.len(),
+                r.spacing,
+                100.0 * err,
+                r.min_dihedral_deg,
+                r.max_dihedral_deg
+            );
+            assert!((m.nodes.len() as f64 / target as f64 - 1.0).abs() < 0.1, "{} nodes for {target}", m.nodes.len());
+            assert!(err < last, "volume error must fall with refinement");
+            assert!(err < 0.02);
+            last = err;
+        }
+    }
+
+    #[test]
+    fn inward_orientation_and_overlap_mesh_as_the_union() {
+        let a = sphere(1.0, 32, 64);
+        let mut flipped = a.clone();
+        for t in &mut flipped.triangles {
+            t.swap(1, 2);
+        }
+        let (ma, _) = mesh(&a, Resolution::Spacing(0.25)).expect("mesh");
+        let (mb, _) = mesh(&flipped, Resolution::Spacing(0.25)).expect("mesh");
+        assert_eq!(ma.tets.len(), mb.tets.len());
+        // Two overlapping spheres in one surface: the union, counted once.
+        let mut two = a.clone();
+        let off = two.vertices.len() as u32;
+        two.vertices.extend(a.vertices.iter().map(|p| [p[0] + 0.5, p[1], p[2]]));
+        two.triangles.extend(a.triangles.iter().map(|t| t.map(|v| v + off)));
+        let (mu, ru) = mesh(&two, Resolution::Spacing(0.1)).expect("mesh");
+        // Union of two unit spheres 0.5 apart: 2 (4/3 pi) - lens; lens volume for d = 0.5.
+        let d: f64 = 0.5;
+        let lens = std::f64::consts::PI * (4.0 + d) * (2.0 - d).powi(2) / 12.0;
+        let union = 2.0 * 4.0 / 3.0 * std::f64::consts::PI - lens;
+        println!("union mesh volume {:.4} vs exact {union:.4} ({} tets)\n{ru}", ru.volume, mu.tets.len());
+        assert!((ru.volume / union - 1.0).abs() < 0.01);
+        assert!(ru.min_dihedral_deg >= MIN_DIHEDRAL_DEG && ru.max_dihedral_deg <= MAX_DIHEDRAL_DEG, "{ru}");
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        assert!(matches!(mesh(&Surface::default(), Resolution::TargetNodes(100)), Err(StuffingError::Empty { .. })));
+        let mut s = sphere(1.0, 8, 8);
+        s.vertices[3][1] = f64::NAN;
+        assert_eq!(mesh(&s, Resolution::Spacing(0.1)), Err(StuffingError::NonFinite { vertex: 3 }));
+        let s = sphere(1.0, 8, 8);
+        assert!(matches!(mesh(&s, Resolution::Spacing(1e-4)), Err(StuffingError::TooFine { .. })));
+        for h in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(mesh(&s, Resolution::Spacing(h)), Err(StuffingError::BadSpacing { .. })));
+        }
+        let mut s = sphere(1.0, 8, 8);
+        s.triangles[2][0] = 1000;
+        assert!(matches!(mesh(&s, Resolution::Spacing(0.1)), Err(StuffingError::BadIndex { triangle: 2, .. })));
+    }
+
+    #[test]
+    fn one_thread_and_many_give_the_same_mesh() {
+        let s = sphere(1.0, 32, 64);
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let four = rayon::ThreadPoolBuilder::new().num_threads(4).build().expect("pool");
+        let (m1, r1) = one.install(|| mesh(&s, Resolution::TargetNodes(5_000))).expect("mesh");
+        let (m4, r4) = four.install(|| mesh(&s, Resolution::TargetNodes(5_000))).expect("mesh");
+        assert_eq!(m1, m4);
+        assert_eq!(
+            (r1.min_dihedral_deg, r1.max_dihedral_deg, r1.radius_ratio_histogram),
+            (r4.min_dihedral_deg, r4.max_dihedral_deg, r4.radius_ratio_histogram)
+        );
+        // Sums may add up in another order.
+        assert!((r1.volume - r4.volume).abs() < 1e-12 * r1.volume);
+        assert_eq!(r1.surface_to_boundary_max, r4.surface_to_boundary_max);
+    }
+
+    /// Records every update; cancels after `cancel_after` of them.
+    struct Recorder {
+        log: Mutex<Vec<(String, f64)>>,
+        cancel_after: usize,
+    }
+
+    impl Progress for Recorder {
+        fn update(&self, stage: &str, fraction: f64) {
+            if let Ok(mut l) = self.log.lock() {
+                l.push((stage.to_string(), fraction));
+            }
+        }
+        fn cancelled(&self) -> bool {
+            self.log.lock().map(|l| l.len() > self.cancel_after).unwrap_or(true)
+        }
+    }
+
+    #[test]
+    fn progress_is_reported_and_cancel_stops() {
+        let s = sphere(1.0, 32, 64);
+        let rec = Recorder { log: Mutex::new(Vec::new()), cancel_after: usize::MAX };
+        mesh_with(&s, Resolution::TargetNodes(20_000), &rec).expect("mesh");
+        let log = rec.log.into_inner().expect("log");
+        for stage in ["winding numbers (sizing pass)", "winding numbers", "cut points", "warping", "stencils"] {
+            let f: Vec<f64> = log.iter().filter(|(s, _)| s == stage).map(|(_, f)| *f).collect();
+            assert!(f.len() >= 2, "{stage}: {f:?}");
+            assert!(f.iter().all(|x| (0.0..=1.0).contains(x)) && f[f.len() - 1] == 1.0, "{stage}: {f:?}");
+        }
+        assert!(log.iter().any(|(s, _)| s == "boundary distance"));
+        for after in [0, 3, 30, 200] {
+            let rec = Recorder { log: Mutex::new(Vec::new()), cancel_after: after };
+            assert_eq!(mesh_with(&s, Resolution::TargetNodes(20_000), &rec), Err(StuffingError::Cancelled), "{after}");
+        }
+    }
+}

@@ -1,0 +1,241 @@
+//! What meshing reports: the [`MeshReport`] (quality, volume, distances between the mesh
+//! boundary and the surface), and the tetrahedron measures it uses ([`dihedral_angles`],
+//! [`radius_ratio`], [`boundary_faces`]).
+
+use rayon::prelude::*;
+
+use super::cutting::Stuffer;
+use super::{MAX_DIHEDRAL_DEG, MIN_DIHEDRAL_DEG, StuffingError, TetMeshOut, cancelled};
+use crate::Surface;
+use crate::geometry::{cross, dot, norm, sub, tet_signed_volume};
+use crate::progress::{Progress, Stage};
+use crate::spatial::TriangleGrid;
+
+/// Quality and fidelity figures of a mesh. Distances are in the surface's unit.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MeshReport {
+    /// Lattice spacing used.
+    pub spacing: f64,
+    /// Nodes.
+    pub nodes: usize,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Cut points (where the surface crosses a lattice edge) that became nodes.
+    pub cut_points: usize,
+    /// Lattice points warped onto the surface.
+    pub warped: usize,
+    /// Smallest dihedral angle, degrees.
+    pub min_dihedral_deg: f64,
+    /// Largest dihedral angle, degrees.
+    pub max_dihedral_deg: f64,
+    /// Radius ratio (3 inradius / circumradius, 1 for a regular tetrahedron) histogram over
+    /// [0, 1] in 10 bins.
+    pub radius_ratio_histogram: [usize; 10],
+    /// Mesh volume.
+    pub volume: f64,
+    /// Volume the surface encloses (|signed volume|).
+    pub surface_volume: f64,
+    /// Largest distance from a vertex of the mesh boundary to the surface.
+    pub boundary_to_surface_max: f64,
+    /// Mean distance from the vertices of the mesh boundary to the surface.
+    pub boundary_to_surface_mean: f64,
+    /// Largest distance from the centroid of a boundary face to the surface (how far the flat
+    /// faces stray from a curved surface).
+    pub boundary_centroid_to_surface_max: f64,
+    /// Largest distance from a vertex of the surface to the mesh boundary (what the mesh misses:
+    /// features thinner than the spacing).
+    pub surface_to_boundary_max: f64,
+    /// Mean distance from the vertices of the surface to the mesh boundary.
+    pub surface_to_boundary_mean: f64,
+}
+
+impl std::fmt::Display for MeshReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "isosurface stuffing, BCC spacing {:.4}: {} nodes, {} tetrahedra ({} cut points, {} lattice points warped)",
+            self.spacing, self.nodes, self.tets, self.cut_points, self.warped
+        )?;
+        writeln!(
+            f,
+            "dihedral angles {:.1} .. {:.1} degrees (bound {MIN_DIHEDRAL_DEG} .. {MAX_DIHEDRAL_DEG})",
+            self.min_dihedral_deg, self.max_dihedral_deg
+        )?;
+        writeln!(f, "radius ratio histogram (0..1 in tenths): {:?}", self.radius_ratio_histogram)?;
+        writeln!(
+            f,
+            "volume {:.6e} vs surface {:.6e} ({:+.2}%)",
+            self.volume,
+            self.surface_volume,
+            100.0 * (self.volume / self.surface_volume - 1.0)
+        )?;
+        write!(
+            f,
+            "boundary vertices to surface: max {:.3e}, mean {:.3e} (face centroids: max {:.3e}); \
+             surface vertices to boundary: max {:.3e}, mean {:.3e}",
+            self.boundary_to_surface_max,
+            self.boundary_to_surface_mean,
+            self.boundary_centroid_to_surface_max,
+            self.surface_to_boundary_max,
+            self.surface_to_boundary_mean
+        )
+    }
+}
+
+impl Stuffer<'_> {
+    /// The quality and fidelity figures of `m`, the mesh of `surface` (enclosing `surface_volume`).
+    pub(super) fn report(
+        &self,
+        m: &TetMeshOut,
+        surface: &Surface,
+        surface_volume: f64,
+        progress: &dyn Progress,
+    ) -> Result<MeshReport, StuffingError> {
+        progress.update("quality", 0.0);
+        let quality = m
+            .tets
+            .par_iter()
+            .fold(
+                || (f64::INFINITY, f64::NEG_INFINITY, [0usize; 10], 0.0),
+                |(lo, hi, mut hist, vol), t| {
+                    let p = t.map(|v| m.nodes[v as usize]);
+                    let d = dihedral_angles(p);
+                    let (dl, dh) = d.iter().fold((lo, hi), |(l, h), &x| (l.min(x), h.max(x)));
+                    hist[((radius_ratio(p) * 10.0) as usize).min(9)] += 1;
+                    (dl, dh, hist, vol + tet_signed_volume(p))
+                },
+            )
+            .reduce(
+                || (f64::INFINITY, f64::NEG_INFINITY, [0usize; 10], 0.0),
+                |a, b| (a.0.min(b.0), a.1.max(b.1), std::array::from_fn(|i| a.2[i] + b.2[i]), a.3 + b.3),
+            );
+        if progress.cancelled() {
+            return Err(StuffingError::Cancelled);
+        }
+        let boundary = boundary_faces(m);
+        let mut vertices: Vec<u32> = boundary.iter().flatten().copied().collect();
+        vertices.par_sort_unstable();
+        vertices.dedup();
+        let used = {
+            let mut used = vec![false; surface.vertices.len()];
+            for t in &surface.triangles {
+                for &i in t {
+                    used[i as usize] = true;
+                }
+            }
+            used
+        };
+        let surface_points: Vec<[f64; 3]> =
+            surface.vertices.iter().zip(&used).filter(|(_, u)| **u).map(|(p, _)| *p).collect();
+        let stage = Stage::new(progress, "boundary distance", vertices.len() + boundary.len() + surface_points.len());
+        const CHUNK: usize = 4096;
+        let distances = |points: &[[f64; 3]], grid: &TriangleGrid| -> Result<(f64, f64), StuffingError> {
+            let (max, sum) = points
+                .par_chunks(CHUNK)
+                .map(|chunk| {
+                    let d = chunk.iter().map(|&p| grid.distance(p)).fold((0.0f64, 0.0), |(m, s), d| (m.max(d), s + d));
+                    stage.tick(chunk.len()).then_some(d).ok_or_else(cancelled)
+                })
+                .try_reduce(|| (0.0, 0.0), |a, b| Ok((a.0.max(b.0), a.1 + b.1)))?;
+            Ok((max, sum / points.len().max(1) as f64))
+        };
+        // Cells of a few triangles for the distance to the surface.
+        let edges: f64 = surface
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| surface.vertices[i as usize]);
+                norm(sub(a, b)) + norm(sub(b, c)) + norm(sub(c, a))
+            })
+            .sum();
+        let mean_edge = edges / (3 * surface.triangles.len()).max(1) as f64;
+        let tris = surface.triangles.iter().map(|t| t.map(|i| surface.vertices[i as usize])).collect();
+        let surface_grid = TriangleGrid::new(tris, (2.0 * mean_edge).max(self.lattice.h / 8.0));
+        let vertex_points: Vec<[f64; 3]> = vertices.iter().map(|&v| m.nodes[v as usize]).collect();
+        let (b_max, b_mean) = distances(&vertex_points, &surface_grid)?;
+        let faces: Vec<[[f64; 3]; 3]> = boundary.iter().map(|f| f.map(|v| m.nodes[v as usize])).collect();
+        let centroids: Vec<[f64; 3]> =
+            faces.iter().map(|f| [0, 1, 2].map(|k| (f[0][k] + f[1][k] + f[2][k]) / 3.0)).collect();
+        let (c_max, _) = distances(&centroids, &surface_grid)?;
+        let boundary_grid = TriangleGrid::new(faces, self.lattice.h);
+        let (s_max, s_mean) = distances(&surface_points, &boundary_grid)?;
+        stage.finish().then_some(()).ok_or_else(cancelled)?;
+        Ok(MeshReport {
+            spacing: self.lattice.h,
+            nodes: m.nodes.len(),
+            tets: m.tets.len(),
+            cut_points: self.alive.iter().filter(|&&a| a).count(),
+            warped: self.warped.len(),
+            min_dihedral_deg: quality.0,
+            max_dihedral_deg: quality.1,
+            radius_ratio_histogram: quality.2,
+            volume: quality.3,
+            surface_volume,
+            boundary_to_surface_max: b_max,
+            boundary_to_surface_mean: b_mean,
+            boundary_centroid_to_surface_max: c_max,
+            surface_to_boundary_max: s_max,
+            surface_to_boundary_mean: s_mean,
+        })
+    }
+}
+
+/// The boundary of `m`: the faces that belong to one tetrahedron only, each with its node ids
+/// ascending (so without orientation).
+pub fn boundary_faces(m: &TetMeshOut) -> Vec<[u32; 3]> {
+    let mut faces: Vec<[u32; 3]> = m
+        .tets
+        .par_iter()
+        .flat_map_iter(|t| {
+            [[t[1], t[2], t[3]], [t[0], t[2], t[3]], [t[0], t[1], t[3]], [t[0], t[1], t[2]]].map(|mut f| {
+                f.sort_unstable();
+                f
+            })
+        })
+        .collect();
+    faces.par_sort_unstable();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < faces.len() {
+        let mut j = i + 1;
+        while j < faces.len() && faces[j] == faces[i] {
+            j += 1;
+        }
+        if j - i == 1 {
+            out.push(faces[i]);
+        }
+        i = j;
+    }
+    out
+}
+
+/// Dihedral angles (degrees) of a tetrahedron at its 6 edges, in the order 01, 02, 03, 12, 13, 23.
+pub fn dihedral_angles(p: [[f64; 3]; 4]) -> [f64; 6] {
+    // At edge a-b, the angle between the other two vertices seen along the edge.
+    const EDGES: [[usize; 4]; 6] = [[0, 1, 2, 3], [0, 2, 1, 3], [0, 3, 1, 2], [1, 2, 0, 3], [1, 3, 0, 2], [2, 3, 0, 1]];
+    EDGES.map(|[a, b, c, d]| {
+        let e = sub(p[b], p[a]);
+        let ee = dot(e, e);
+        let across = |q: [f64; 3]| {
+            let w = sub(q, p[a]);
+            let s = dot(w, e) / ee;
+            [w[0] - s * e[0], w[1] - s * e[1], w[2] - s * e[2]]
+        };
+        let (u, v) = (across(p[c]), across(p[d]));
+        norm(cross(u, v)).atan2(dot(u, v)).to_degrees()
+    })
+}
+
+/// Radius ratio `3 r_in / r_circ` (1 for a regular tetrahedron, 0 for a flat one).
+pub fn radius_ratio(p: [[f64; 3]; 4]) -> f64 {
+    let v = tet_signed_volume(p).abs();
+    let area = |a: usize, b: usize, c: usize| 0.5 * norm(cross(sub(p[b], p[a]), sub(p[c], p[a])));
+    let s = area(1, 2, 3) + area(0, 2, 3) + area(0, 1, 3) + area(0, 1, 2);
+    let r_in = 3.0 * v / s;
+    // Circumradius from the edge lengths: R = sqrt((aA+bB+cC)(aA+bB-cC)(aA-bB+cC)(-aA+bB+cC)) / (24 V).
+    let l = |i: usize, j: usize| norm(sub(p[i], p[j]));
+    let (a, b, c) = (l(0, 1) * l(2, 3), l(0, 2) * l(1, 3), l(0, 3) * l(1, 2));
+    let prod = (a + b + c) * (a + b - c) * (a - b + c) * (-a + b + c);
+    let r_circ = prod.max(0.0).sqrt() / (24.0 * v);
+    3.0 * r_in / r_circ
+}
