@@ -94,3 +94,142 @@ pub struct GroupReaction {
     /// Torque of that force about the group's torque point, N m.
     pub torque_n_m: [f64; 3],
 }
+
+impl GroupReaction {
+    /// Adds the force `f_n` the tissue exerts along axis `k` on a node at `position_m`: to the
+    /// force, and `(position - torque_point) x f` to the torque.
+    pub fn add_dof_force(&mut self, k: usize, f_n: f64, position_m: [f64; 3], torque_point_m: [f64; 3]) {
+        self.force_n[k] += f_n;
+        let arm =
+            [position_m[0] - torque_point_m[0], position_m[1] - torque_point_m[1], position_m[2] - torque_point_m[2]];
+        let mut fv = [0.0; 3];
+        fv[k] = f_n;
+        let t = crate::mesh::cross(arm, fv);
+        for j in 0..3 {
+            self.torque_n_m[j] += t[j];
+        }
+    }
+}
+
+/// One zeroed reaction per group, named after it.
+pub fn empty_reactions(groups: &[ConstraintGroup]) -> Vec<GroupReaction> {
+    groups.iter().map(|g| GroupReaction { name: g.name.clone(), ..Default::default() }).collect()
+}
+
+/// A constraint group names a node that does not exist.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("constraint group '{group}': node {node} out of range (mesh has {nodes} nodes)")]
+pub struct GroupNodeError {
+    /// The group.
+    pub group: String,
+    /// The node.
+    pub node: u32,
+    /// Node count.
+    pub nodes: usize,
+}
+
+/// Checks that every group names nodes of a mesh with `num_nodes` nodes.
+pub fn check_group_nodes(groups: &[ConstraintGroup], num_nodes: usize) -> Result<(), GroupNodeError> {
+    for g in groups {
+        if let Some(&node) = g.nodes.iter().find(|&&k| k as usize >= num_nodes) {
+            return Err(GroupNodeError { group: g.name.clone(), node, nodes: num_nodes });
+        }
+    }
+    Ok(())
+}
+
+/// The DOFs a list of groups prescribes at one time, with the group that owns each and its
+/// target position: what both backends mark before a step. A DOF named by several groups
+/// follows the last. Buffers are allocated once and reused; marking costs the prescribed DOFs
+/// of this and the last call, not the mesh.
+#[derive(Clone, Debug, Default)]
+pub struct DofMarks {
+    /// Per DOF: prescribed.
+    pub fixed: Vec<bool>,
+    /// Per DOF: the owning group's index (meaningful where `fixed`).
+    pub owner: Vec<u32>,
+    /// Per DOF: target position, metres (meaningful where `fixed`).
+    pub target_m: Vec<f64>,
+    /// The prescribed DOFs, ascending.
+    pub list: Vec<u32>,
+}
+
+impl DofMarks {
+    /// Empty marks for `num_nodes` nodes.
+    pub fn new(num_nodes: usize) -> Self {
+        Self {
+            fixed: vec![false; 3 * num_nodes],
+            owner: vec![0; 3 * num_nodes],
+            target_m: vec![0.0; 3 * num_nodes],
+            list: Vec::new(),
+        }
+    }
+
+    /// Marks the DOFs `groups` prescribe at time `t_s` (`rest` gives each node's rest position)
+    /// and their targets, replacing the last marking.
+    pub fn mark(&mut self, groups: &[ConstraintGroup], rest: &[[f64; 3]], t_s: f64) {
+        for &d in &self.list {
+            self.fixed[d as usize] = false;
+        }
+        self.list.clear();
+        for (gi, g) in groups.iter().enumerate() {
+            for (j, &n) in g.nodes.iter().enumerate() {
+                let target = g.target(j, rest[n as usize], t_s);
+                for k in 0..3 {
+                    if !g.axes[k] {
+                        continue;
+                    }
+                    let d = 3 * n as usize + k;
+                    if !self.fixed[d] {
+                        self.fixed[d] = true;
+                        self.list.push(d as u32);
+                    }
+                    self.owner[d] = gi as u32;
+                    self.target_m[d] = target[k];
+                }
+            }
+        }
+        self.list.sort_unstable();
+    }
+
+    /// The first node with some but not all of its axes prescribed.
+    pub fn partial_node(&self) -> Option<usize> {
+        self.list.iter().map(|&d| d as usize / 3).find(|&n| !(0..3).all(|k| self.fixed[3 * n + k]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marks_follow_the_last_group_and_are_cleared_between_calls() {
+        let rest = vec![[0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]];
+        let a = ConstraintGroup::new("a", vec![0, 1], Motion::Fixed);
+        let b = ConstraintGroup::new("b", vec![1], Motion::Translate { velocity_m_per_s: [1.0, 0.0, 0.0] })
+            .with_axes([true, false, false]);
+        let mut m = DofMarks::new(3);
+        m.mark(&[a.clone(), b], &rest, 2.0);
+        assert_eq!(m.list, vec![0, 1, 2, 3, 4, 5]);
+        assert_eq!((m.owner[3], m.target_m[3]), (1, 3.0));
+        assert_eq!((m.owner[4], m.target_m[4]), (0, 0.0));
+        assert_eq!(m.partial_node(), None);
+        let roller = ConstraintGroup::new("r", vec![2], Motion::Fixed).with_axes([false, true, false]);
+        m.mark(&[roller], &rest, 0.0);
+        assert_eq!(m.list, vec![7]);
+        assert!(!m.fixed[0] && m.fixed[7]);
+        assert_eq!(m.partial_node(), Some(2));
+    }
+
+    #[test]
+    fn reactions_sum_force_and_torque_and_out_of_range_nodes_are_named() {
+        let mut r = GroupReaction::default();
+        r.add_dof_force(0, 2.0, [0.0, 1.0, 0.0], [0.0; 3]);
+        assert_eq!(r.force_n, [2.0, 0.0, 0.0]);
+        assert_eq!(r.torque_n_m, [0.0, 0.0, -2.0]);
+        let g = ConstraintGroup::new("base", vec![0, 9], Motion::Fixed);
+        let e = check_group_nodes(&[g], 4).expect_err("node 9");
+        assert_eq!(e.node, 9);
+        assert!(e.to_string().contains("'base'"), "{e}");
+    }
+}

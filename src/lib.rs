@@ -5,17 +5,25 @@
 //! assembly ([`sparse`]), implicit Euler with Rayleigh damping and boundary-condition contact
 //! ([`step`], [`constraints`]), and PCG ([`solve`]). The CPU path in f64 is the reference.
 //!
-//! Layers, each importing only from below: [`mesh`], [`material`], [`solve`], [`constraints`]
-//! at the ground; [`element`], [`sparse`] and [`contact`] kernels; [`model`] (per-scene
-//! precompute); the [`step`] and its [`backend`]s (CPU reference, GPU); [`fracture`]; the
-//! [`pipeline`] that composes a scene's stages; [`scenes`], [`scenario`] (TOML sources),
-//! [`package`] (the file a training app loads), [`output`] and the `fissure` command line on top.
+//! Layers, each importing only from below:
+//! - ground: [`mesh`], [`material`], [`constraints`];
+//! - kernels: [`element`] (rotation, stiffness blocks, stress, the per-element record),
+//!   [`sparse`] (block pattern, reduction lists, the paper's COO rearrangement), [`solve`] (PCG
+//!   on a linear-operator trait), [`contact`] (instruments, motions, detection), and [`model`]
+//!   (a scene's precompute);
+//! - the contract: [`step`] (settings, state with its clock, report, errors) and the
+//!   [`backend::Backend`] trait;
+//! - stages: [`backend`] (`cpu`, `gpu`), [`fracture`], [`pipeline`] (composes only the stages a
+//!   scene has), [`scene`] (the spec every stage takes), [`scenes`] (the built-in scenes);
+//! - formats: [`scenario`] (TOML sources), [`package`] (the file a training app loads),
+//!   [`output`] (VTU, CSV, JSON), [`io`] (atomic writes).
 
 pub mod backend;
 pub mod constraints;
 pub mod contact;
 pub mod element;
 pub mod fracture;
+pub mod io;
 pub mod material;
 pub mod mesh;
 pub mod model;
@@ -23,13 +31,15 @@ pub mod output;
 pub mod package;
 pub mod pipeline;
 pub mod scenario;
+pub mod scene;
 pub mod scenes;
 pub mod solve;
 pub mod sparse;
 pub mod step;
 
+pub use backend::{Backend, BackendKind, CpuBackend, Simulator};
 pub use constraints::{ConstraintGroup, GroupReaction, Motion};
 pub use material::Material;
 pub use mesh::TetMesh;
 pub use model::Model;
-pub use step::{BoundaryPath, Simulator, State, StepReport, StepSettings};
+pub use step::{BoundaryPath, State, StepReport, StepSettings};

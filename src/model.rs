@@ -4,6 +4,7 @@
 
 use thiserror::Error;
 
+pub use crate::element::StiffnessCoef;
 use crate::element::{self, PAIRS};
 use crate::material::{Material, MaterialError};
 use crate::mesh::{MeshError, TetMesh};
@@ -18,6 +19,16 @@ pub enum ModelError {
     /// A material is out of range.
     #[error("{0}")]
     Material(#[from] MaterialError),
+    /// Precomputed parts that do not fit the mesh (a stored model).
+    #[error("{what}: {got} values for {expected}")]
+    Inconsistent {
+        /// Which part.
+        what: &'static str,
+        /// How many it has.
+        got: usize,
+        /// What the mesh needs.
+        expected: String,
+    },
     /// A tetrahedron names a region with no material.
     #[error("tetrahedron {tet}: region {region} has no material (the scene defines {materials})")]
     MissingMaterial {
@@ -43,18 +54,6 @@ pub struct ElementConstants {
     pub coef: Vec<StiffnessCoef>,
 }
 
-/// The numbers an element's stiffness blocks need besides its rotated gradients.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[repr(C)]
-pub struct StiffnessCoef {
-    /// `V lambda`.
-    pub vl: f64,
-    /// `V mu`.
-    pub vm: f64,
-    /// `V mu (g_a . g_b)` for the pairs of [`element::PAIRS`].
-    pub gg: [f64; 10],
-}
-
 /// Everything precomputed for a scene.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -77,7 +76,66 @@ pub struct Model {
     pub size_m: f64,
 }
 
+/// Everything [`Model::new`] computes, as stored (a package): [`Model::from_parts`] checks
+/// that the parts fit each other instead of computing them again.
+#[derive(Clone, Debug)]
+pub struct ModelParts {
+    /// The mesh.
+    pub mesh: TetMesh,
+    /// Materials, by region.
+    pub materials: Vec<Material>,
+    /// Per-element constants.
+    pub elements: ElementConstants,
+    /// Lumped mass per node, kg.
+    pub mass: Vec<f64>,
+    /// Pattern of the global matrix.
+    pub pattern: BlockCsr,
+    /// Reduction lists.
+    pub lists: ReductionLists,
+    /// [`Model::stiffness_scale`].
+    pub stiffness_scale: f64,
+    /// [`Model::size_m`].
+    pub size_m: f64,
+}
+
 impl Model {
+    /// A model from stored parts: validates the mesh and materials, that every region has a
+    /// material, and that the per-element and per-node arrays and the pattern have the mesh's
+    /// sizes. Index ranges inside the lists are the reader's to check (it names the array).
+    pub fn from_parts(p: ModelParts) -> Result<Model, ModelError> {
+        p.mesh.validate()?;
+        for (i, m) in p.materials.iter().enumerate() {
+            m.validate(i)?;
+        }
+        if let Some((tet, &region)) = p.mesh.region.iter().enumerate().find(|(_, r)| **r as usize >= p.materials.len())
+        {
+            return Err(ModelError::MissingMaterial { tet, region, materials: p.materials.len() });
+        }
+        let (n, ne) = (p.mesh.num_nodes(), p.mesh.num_tets());
+        let tets = || format!("{ne} tetrahedra");
+        let sizes = [
+            ("element gradients", p.elements.grads.len(), ne, tets()),
+            ("element volumes", p.elements.volume.len(), ne, tets()),
+            ("stiffness coefficients", p.elements.coef.len(), ne, tets()),
+            ("masses", p.mass.len(), n, format!("{n} nodes")),
+            ("pattern rows", p.pattern.nrows, n, format!("{n} nodes")),
+            ("node lists", p.lists.node_ptr.len(), n + 1, format!("{n} nodes (+1)")),
+        ];
+        if let Some((what, got, _, expected)) = sizes.into_iter().find(|(_, got, want, _)| got != want) {
+            return Err(ModelError::Inconsistent { what, got, expected });
+        }
+        Ok(Model {
+            mesh: p.mesh,
+            materials: p.materials,
+            elements: p.elements,
+            mass: p.mass,
+            pattern: p.pattern,
+            lists: p.lists,
+            stiffness_scale: p.stiffness_scale,
+            size_m: p.size_m,
+        })
+    }
+
     /// Validates the mesh and materials and precomputes everything the step needs.
     pub fn new(mesh: TetMesh, materials: Vec<Material>) -> Result<Model, ModelError> {
         mesh.validate()?;

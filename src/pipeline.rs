@@ -4,16 +4,19 @@
 //! has a fracture threshold: a stage a scene lacks is not there, rather than skipped by a flag
 //! in a hot loop. Order per step: contact update (poses at the end of the step, release, capture)
 //! -> implicit step -> fracture (criterion at the step's stresses, singularity avoidance on the
-//! CPU, mask upload, surface refresh, orphan nodes held).
+//! CPU, mask upload, surface refresh, orphan nodes held). The pipeline holds the backend as a
+//! [`Backend`] and never asks which one it is; the time is the backend's clock.
+
+use std::borrow::Cow;
 
 use serde::Serialize;
 
-use crate::backend::{BackendError, BackendKind, Runner};
+use crate::backend::{self, Backend, BackendError, BackendKind, GpuDevice};
 use crate::constraints::{ConstraintGroup, Motion};
 use crate::contact::{ContactCounts, ContactStage};
 use crate::fracture;
-use crate::scenes::SceneSpec;
-use crate::step::{Simulator, StepReport};
+use crate::scene::{SceneError, SceneSpec};
+use crate::step::StepReport;
 
 /// What one scene step did beyond the implicit step.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -42,8 +45,7 @@ struct FractureStage {
 
 /// A scene running on a backend with its stages.
 pub struct ScenePipeline {
-    /// The backend.
-    pub runner: Runner,
+    backend: Box<dyn Backend>,
     /// Scene name.
     pub name: String,
     /// Groups that are not contact (fixed base...).
@@ -51,28 +53,28 @@ pub struct ScenePipeline {
     /// Contact stage, when the scene has instruments.
     pub contact: Option<ContactStage>,
     fracture: Option<FractureStage>,
-    time_s: f64,
-    dt_s: f64,
 }
 
 impl ScenePipeline {
     /// Builds the scene on `kind`; returns the fallback message when the GPU was asked for and
     /// could not be used.
-    pub fn new(spec: SceneSpec, kind: BackendKind) -> Result<(Self, Option<String>), crate::scenes::SceneError> {
+    pub fn new(spec: SceneSpec, kind: BackendKind) -> Result<(Self, Option<String>), SceneError> {
         Self::new_on(spec, kind, None)
     }
 
     /// As [`ScenePipeline::new`], on a GPU context the caller opened.
     pub fn new_on(
-        spec: SceneSpec,
+        mut spec: SceneSpec,
         kind: BackendKind,
-        ctx: Option<crate::backend::GpuDevice>,
-    ) -> Result<(Self, Option<String>), crate::scenes::SceneError> {
+        ctx: Option<GpuDevice>,
+    ) -> Result<(Self, Option<String>), SceneError> {
         let has_fracture = spec.has_fracture();
+        let known_surface = spec.surface_nodes.take();
         let n = spec.model.num_nodes();
         let ne = spec.model.num_tets();
-        let contact = (!spec.instruments.is_empty()).then(|| {
-            let surface = crate::contact::surface_nodes(n, &spec.model.mesh.tets, &vec![1.0; ne]);
+        let contact = spec.has_contact().then(|| {
+            let surface = known_surface
+                .unwrap_or_else(|| crate::contact::surface_nodes(n, &spec.model.mesh.tets, &vec![1.0; ne]));
             let mut c = ContactStage::new(spec.instruments.clone(), surface, n);
             for g in &spec.groups {
                 for &node in &g.nodes {
@@ -87,15 +89,18 @@ impl ScenePipeline {
             removed_total: 0,
             orphans: Vec::new(),
         });
-        let dt_s = spec.settings.dt_s;
-        let sim = Simulator::new(spec.model, spec.groups.clone(), spec.settings)?;
-        let (runner, fallback) = Runner::new_on(sim, kind, ctx);
-        Ok((Self { runner, name: spec.name, base_groups: spec.groups, contact, fracture, time_s: 0.0, dt_s }, fallback))
+        let (backend, fallback) = backend::open(spec.model, spec.groups.clone(), spec.settings, kind, ctx)?;
+        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture }, fallback))
     }
 
-    /// Simulated time, s.
+    /// The backend the scene runs on.
+    pub fn backend(&self) -> &dyn Backend {
+        self.backend.as_ref()
+    }
+
+    /// Simulated time, s (the backend's clock).
     pub fn time_s(&self) -> f64 {
-        self.time_s
+        self.backend.clock().time_s
     }
 
     /// Whether the scene has a fracture stage.
@@ -103,11 +108,16 @@ impl ScenePipeline {
         self.fracture.is_some()
     }
 
+    /// Current positions, metres, flat (borrowed on the CPU, downloaded from the GPU).
+    pub fn positions(&self) -> Result<Cow<'_, [f64]>, BackendError> {
+        self.backend.positions()
+    }
+
     /// The element mask (all ones without a fracture stage).
     pub fn active(&self) -> Vec<f64> {
         match &self.fracture {
             Some(f) => f.active.clone(),
-            None => vec![1.0; self.runner.model().num_tets()],
+            None => vec![1.0; self.backend.model().num_tets()],
         }
     }
 
@@ -117,33 +127,18 @@ impl ScenePipeline {
         if self.fracture.is_none() {
             return Ok(None);
         }
-        match &self.runner {
-            Runner::Cpu { sim, .. } => {
-                let m = &sim.model;
-                Ok(Some(
-                    sim.element_states()
-                        .iter()
-                        .enumerate()
-                        .map(|(e, st)| match m.materials[m.mesh.region[e] as usize].fracture_threshold_pa {
-                            Some(t) => crate::element::fracture_ratio(&st.s.map(|x| x / m.elements.volume[e]), t),
-                            None => 0.0,
-                        })
-                        .collect(),
-                ))
-            }
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => Ok(g.fracture_ratios()?.map(|r| r.into_iter().map(f64::from).collect())),
-        }
+        self.backend.stress_ratios()
     }
 
     /// One step of the scene.
     pub fn step(&mut self) -> Result<SceneReport, BackendError> {
-        let t_end = self.time_s + self.dt_s;
+        let t_end = self.backend.clock().time_s + self.backend.settings().dt_s;
         let mut report = SceneReport::default();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
             // Borrowed on the CPU: no copy of the positions per step.
-            let x = self.runner.positions_view()?;
+            let backend = self.backend.as_ref();
+            let x = backend.positions()?;
             let mut all = self.base_groups.clone();
             if let Some(f) = self.fracture.as_ref().filter(|f| !f.orphans.is_empty()) {
                 let mut g = ConstraintGroup::new("detached", f.orphans.clone(), Motion::Fixed);
@@ -155,18 +150,18 @@ impl ScenePipeline {
                 all.push(g);
             }
             if let Some(contact) = &mut self.contact {
-                let runner = &self.runner;
-                let (groups, counts) = contact.update(t_end, &x, |n| runner.constraint_force(n));
+                let (groups, counts) = contact.update(t_end, &x, |n| backend.constraint_force(n));
                 report.contact = counts;
                 all.extend(groups);
             }
-            self.runner.set_groups(all);
+            drop(x);
+            self.backend.set_groups(all)?;
         }
-        report.step = self.runner.step()?;
+        report.step = self.backend.step()?;
         if let Some(f) = &mut self.fracture {
-            let candidates = self.runner.fracture_candidates(&f.active)?;
+            let candidates = self.backend.fracture_candidates(&f.active)?;
             if !candidates.is_empty() {
-                let model = self.runner.model();
+                let model = self.backend.model();
                 let removal = fracture::close_singularities(&model.mesh.tets, &f.incidence, &f.active, &candidates);
                 fracture::apply(&mut f.active, &removal);
                 report.removed_elements = removal.removed.len();
@@ -177,12 +172,11 @@ impl ScenePipeline {
                     contact.surface_nodes =
                         crate::contact::surface_nodes(model.num_nodes(), &model.mesh.tets, &f.active);
                 }
-                self.runner.set_active(&f.active)?;
+                self.backend.set_active(&f.active)?;
             }
             report.removed_total = f.removed_total;
             report.orphan_nodes = f.orphans.len();
         }
-        self.time_s = t_end;
         Ok(report)
     }
 }

@@ -1,23 +1,16 @@
-//! Built-in scenes, generated in code with their size as a parameter.
+//! The built-in scenes, generated in code with their size as a parameter: the paper's cube
+//! benchmark, blunt dissection, brain retraction and a demo block.
 
 use serde::Serialize;
 
+use crate::backend::Simulator;
 use crate::constraints::{ConstraintGroup, Motion};
 use crate::material::Material;
+use crate::mesh::compact;
 use crate::mesh::generate::box_grid;
-use crate::model::{Model, ModelError};
-use crate::step::{Simulator, StepError, StepSettings};
-
-/// Why a scene could not be built.
-#[derive(Debug, thiserror::Error)]
-pub enum SceneError {
-    /// The model (mesh or materials) is invalid.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// The boundary conditions are invalid.
-    #[error(transparent)]
-    Step(#[from] StepError),
-}
+use crate::model::Model;
+use crate::scene::{SceneError, SceneSpec};
+use crate::step::StepSettings;
 
 /// The paper's benchmark problem: a box grid in a cube, bottom face fixed, top face moved down
 /// at a constant speed (the surface nodes of two opposite faces constrained).
@@ -114,30 +107,9 @@ pub fn built_in(name: &str, scale: f64) -> Option<Result<SceneSpec, SceneError>>
             settings: sim.settings,
             model: sim.model,
             instruments: Vec::new(),
+            surface_nodes: None,
         })),
         _ => None,
-    }
-}
-
-/// Everything a scene needs before it runs: model, fixed groups, instruments, settings.
-#[derive(Clone, Debug)]
-pub struct SceneSpec {
-    /// Scene name.
-    pub name: String,
-    /// The model.
-    pub model: Model,
-    /// Groups that are not contact (a fixed base).
-    pub groups: Vec<ConstraintGroup>,
-    /// Instruments (empty: no contact stage).
-    pub instruments: Vec<crate::contact::Instrument>,
-    /// Settings.
-    pub settings: StepSettings,
-}
-
-impl SceneSpec {
-    /// Whether any region can fracture (the fracture stage exists only then).
-    pub fn has_fracture(&self) -> bool {
-        self.model.materials.iter().any(|m| m.fracture_threshold_pa.is_some())
     }
 }
 
@@ -199,6 +171,7 @@ pub fn blunt_dissection(scale: f64) -> Result<SceneSpec, SceneError> {
         groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
         instruments: vec![blade("spatula-left", -1.0), blade("spatula-right", 1.0)],
         settings: StepSettings::default(),
+        surface_nodes: None,
     })
 }
 
@@ -261,6 +234,7 @@ pub fn brain_retraction(scale: f64) -> Result<SceneSpec, SceneError> {
         groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
         instruments: vec![blade("spatula-left", -1.0), blade("spatula-right", 1.0)],
         settings: StepSettings::default(),
+        surface_nodes: None,
     })
 }
 
@@ -272,36 +246,4 @@ fn centroid(mesh: &crate::mesh::TetMesh, t: usize) -> [f64; 3] {
         }
     }
     c
-}
-
-/// The tetrahedra marked `keep`, with unused nodes dropped and the rest renumbered in order.
-pub(crate) fn compact(mesh: &crate::mesh::TetMesh, keep: &[bool]) -> crate::mesh::TetMesh {
-    let mut new_index = vec![u32::MAX; mesh.num_nodes()];
-    let mut rest = Vec::new();
-    let mut tets = Vec::new();
-    let mut region = Vec::new();
-    for (t, nodes) in mesh.tets.iter().enumerate() {
-        if keep[t] {
-            tets.push(nodes.map(|n| n));
-            region.push(mesh.region[t]);
-        }
-    }
-    let mut used = vec![false; mesh.num_nodes()];
-    for t in &tets {
-        for &n in t {
-            used[n as usize] = true;
-        }
-    }
-    for (i, &u) in used.iter().enumerate() {
-        if u {
-            new_index[i] = rest.len() as u32;
-            rest.push(mesh.rest[i]);
-        }
-    }
-    for t in &mut tets {
-        for n in t.iter_mut() {
-            *n = new_index[*n as usize];
-        }
-    }
-    crate::mesh::TetMesh { rest, tets, region }
 }

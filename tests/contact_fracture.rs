@@ -1,13 +1,14 @@
 //! Instruments, contact and fracture: contact reactions against plain boundary conditions,
 //! release without chatter, and the two built-in scenes run for 300 steps.
 
+use fissure::Simulator;
 use fissure::backend::BackendKind;
 use fissure::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use fissure::mesh::generate::box_grid;
 use fissure::pipeline::ScenePipeline;
-use fissure::scenes::{self, SceneSpec};
-use fissure::solve::CgSettings;
-use fissure::step::{Simulator, StepSettings};
+use fissure::scene::SceneSpec;
+use fissure::scenes;
+use fissure::step::StepSettings;
 use fissure::{ConstraintGroup, Material, Model, Motion};
 
 const SIDE: f64 = 0.03;
@@ -46,11 +47,8 @@ fn press_scene(depth: f64) -> SceneSpec {
         groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
         instruments: vec![blade],
         // Long steps: implicit Euler then sits close to static equilibrium.
-        settings: StepSettings {
-            dt_s: 0.5,
-            cg: CgSettings { rel_tol: 1e-10, max_iter: 2000 },
-            ..StepSettings::default()
-        },
+        settings: StepSettings { dt_s: 0.5, rel_tol: 1e-10, max_iter: 2000, ..StepSettings::default() },
+        surface_nodes: None,
     }
 }
 
@@ -72,7 +70,7 @@ fn flat_spatula_reaction_matches_plain_boundary_condition_and_releases() {
     assert_eq!(nodes.len(), top.len(), "every top node is in contact");
     let f_contact = held.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n;
     // The same displacement as a plain boundary condition, solved statically.
-    let x = scene.runner.positions().expect("positions");
+    let x = scene.positions().expect("positions");
     let mut plain = ConstraintGroup::new("top", nodes.clone(), Motion::Fixed);
     plain.targets_m =
         nodes.iter().map(|&n| [x[3 * n as usize], x[3 * n as usize + 1], x[3 * n as usize + 2]]).collect();
@@ -80,7 +78,7 @@ fn flat_spatula_reaction_matches_plain_boundary_condition_and_releases() {
     let mut sim = Simulator::new(
         model.clone(),
         vec![ConstraintGroup::new("base", base, Motion::Fixed), plain],
-        StepSettings { cg: CgSettings { rel_tol: 1e-12, max_iter: 5000 }, ..StepSettings::default() },
+        StepSettings { rel_tol: 1e-12, max_iter: 5000, ..StepSettings::default() },
     )
     .expect("sim");
     let mut state = sim.rest_state();

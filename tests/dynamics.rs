@@ -12,7 +12,7 @@ use fissure::step::StepError;
 use fissure::{ConstraintGroup, Model, Motion, Simulator, State, StepReport};
 
 fn all_finite(state: &State) -> bool {
-    state.x.iter().chain(&state.v).all(|v| v.is_finite()) && state.time_s.is_finite()
+    state.x.iter().chain(&state.v).all(|v| v.is_finite()) && state.clock.time_s.is_finite()
 }
 
 fn report_finite(r: &StepReport) -> bool {
@@ -49,10 +49,10 @@ fn released_block_oscillates_then_comes_to_rest() {
         s,
     );
     let mut compressed = sim.rest_state();
-    compressed.time_s = 1.0;
+    compressed.clock.time_s = 1.0;
     let r = sim.solve_static(&mut compressed, 30, 1e-12).expect("static compression");
     assert!(r.cg.converged);
-    compressed.time_s = 0.0;
+    compressed.clock.time_s = 0.0;
     let probe = sim.model.mesh.nearest_node([w / 2.0, w / 2.0, h]) as usize;
     let z0 = sim.model.mesh.rest[probe][2];
     let u0 = compressed.x[3 * probe + 2] - z0;
@@ -377,7 +377,7 @@ fn nan_position_is_refused_and_state_kept() {
     state.x[3 * interior + 1] = f64::NAN;
     let before = state.clone();
     let bits = |s: &State| -> Vec<u64> {
-        s.x.iter().chain(&s.v).map(|v| v.to_bits()).chain([s.time_s.to_bits(), s.step]).collect()
+        s.x.iter().chain(&s.v).map(|v| v.to_bits()).chain([s.clock.time_s.to_bits(), s.clock.step]).collect()
     };
     match sim.step(&mut state) {
         Err(StepError::NonFinite(report)) => {

@@ -3,11 +3,12 @@
 //! why they skip, except under CI (`CI` set), where a missing adapter is a failure.
 #![cfg(feature = "gpu")]
 
+use fissure::Simulator;
 use fissure::backend::gpu::{GpuContext, GpuSimulator};
 use fissure::mesh::generate::{SplitMix64, box_grid};
 use fissure::scenes::CubeProblem;
-use fissure::solve::{CgSettings, PreconditionerKind};
-use fissure::step::{BoundaryPath, Simulator, StepSettings};
+use fissure::solve::PreconditionerKind;
+use fissure::step::{BoundaryPath, StepSettings};
 use fissure::{ConstraintGroup, Material, Model, Motion};
 
 fn context() -> Option<GpuContext> {
@@ -95,7 +96,7 @@ fn element_kernel_matches_cpu_including_inverted_elements() {
 #[test]
 fn assembled_matrix_and_dynamic_steps_match_cpu() {
     let Some(ctx) = context() else { return };
-    let settings = StepSettings { cg: CgSettings { rel_tol: 1e-6, max_iter: 500 }, ..StepSettings::default() };
+    let settings = StepSettings { rel_tol: 1e-6, max_iter: 500, ..StepSettings::default() };
     let mut cpu = small_cube(settings);
     let mut gpu = gpu_twin(ctx, &cpu);
     let mut state = cpu.rest_state();
@@ -160,7 +161,8 @@ fn gpu_scene_with_gravity_jacobi_and_a_rotating_group_matches_cpu() {
         gravity_m_per_s2: Some([0.0, -9.81, 0.0]),
         preconditioner: PreconditionerKind::Jacobi,
         boundary: BoundaryPath::Projected,
-        cg: CgSettings { rel_tol: 1e-6, max_iter: 1000 },
+        rel_tol: 1e-6,
+        max_iter: 1000,
         ..StepSettings::default()
     };
     let mut cpu = Simulator::new(model, groups, settings).expect("sim");

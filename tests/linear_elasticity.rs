@@ -125,7 +125,7 @@ fn uniaxial_compression_with_free_lateral_faces() {
     s.boundary = BoundaryPath::Projected;
     let mut sim = Simulator::new(model, groups, s).expect("simulator");
     let mut state = sim.rest_state();
-    state.time_s = 1.0;
+    state.clock.time_s = 1.0;
     let report = sim.solve_static(&mut state, 20, 1e-10).expect("static solve");
     assert!(report.cg.converged, "{:?}", report.cg);
 

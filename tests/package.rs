@@ -7,7 +7,8 @@ use fissure::backend::BackendKind;
 use fissure::package;
 use fissure::pipeline::ScenePipeline;
 use fissure::scenario;
-use fissure::scenes::{self, SceneSpec};
+use fissure::scene::SceneSpec;
+use fissure::scenes;
 
 fn source(name: &str) -> SceneSpec {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios").join(format!("{name}.toml"));
@@ -21,7 +22,7 @@ fn run(spec: SceneSpec, steps: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let r = p.step().expect("step");
         forces.extend(r.step.reactions.iter().flat_map(|g| g.force_n));
     }
-    (p.runner.positions().expect("positions"), forces, p.active())
+    (p.positions().expect("positions").into_owned(), forces, p.active())
 }
 
 fn max_rel(a: &[f64], b: &[f64]) -> f64 {

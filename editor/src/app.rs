@@ -823,7 +823,7 @@ impl EditorApp {
     }
 
     /// Compiles the document into the scene the package and the preview run.
-    pub fn compile(&self) -> Result<fissure::scenes::SceneSpec, String> {
+    pub fn compile(&self) -> Result<fissure::scene::SceneSpec, String> {
         let t = self.tagged.clone().ok_or_else(|| self.tag_error.clone().unwrap_or_else(|| "no mesh yet".into()))?;
         scenario::finish(&self.doc.source, t, &self.doc.source.name).map_err(|e| e.to_string())
     }
@@ -1445,7 +1445,14 @@ impl EditorApp {
             egui::CollapsingHeader::new("Instruments").default_open(true).show(ui, |ui| self.instruments_panel(ui));
             egui::CollapsingHeader::new("Solver").show(ui, |ui| {
                 let s = &mut self.doc.source.solver;
-                ui.add(egui::DragValue::new(&mut s.dt_ms).range(0.1..=100.0).prefix("dt ").suffix(" ms"));
+                // Shown in ms; stored in seconds (the step settings' own field).
+                let dt_ms = egui::DragValue::from_get_set(|v| {
+                    if let Some(ms) = v {
+                        s.dt_s = ms * 1e-3;
+                    }
+                    s.dt_s * 1e3
+                });
+                ui.add(dt_ms.range(0.1..=100.0).prefix("dt ").suffix(" ms"));
                 ui.add(egui::DragValue::new(&mut s.rel_tol).range(1e-12..=1e-1).speed(1e-7).prefix("CG tolerance "));
                 ui.add(egui::DragValue::new(&mut s.max_iter).range(1..=10_000).prefix("CG cap "));
             });

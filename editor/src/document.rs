@@ -55,7 +55,7 @@ impl Document {
 
     /// Saves to `path` (atomically) and makes it the document's path.
     pub fn save_as(&mut self, path: &Path) -> Result<()> {
-        fissure::output::write_atomic(path, self.source.to_toml().as_bytes())
+        fissure::io::write_atomic(path, self.source.to_toml().as_bytes())
             .with_context(|| format!("saving {}", path.display()))?;
         self.path = Some(path.to_path_buf());
         self.dirty = false;
@@ -85,8 +85,8 @@ impl Document {
     pub fn autosave(&mut self, state: &StateDir) -> Result<()> {
         self.last_autosave = Instant::now();
         let meta = self.path.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
-        fissure::output::write_atomic(&state.autosave_meta(), meta.as_bytes())?;
-        fissure::output::write_atomic(&state.autosave_source(), self.source.to_toml().as_bytes())?;
+        fissure::io::write_atomic(&state.autosave_meta(), meta.as_bytes())?;
+        fissure::io::write_atomic(&state.autosave_source(), self.source.to_toml().as_bytes())?;
         Ok(())
     }
 }
@@ -171,7 +171,7 @@ impl StateDir {
         list.insert(0, path);
         list.truncate(RECENT_MAX);
         let text: String = list.iter().map(|p| format!("{}\n", p.display())).collect();
-        fissure::output::write_atomic(&self.dir.join("recent.txt"), text.as_bytes())?;
+        fissure::io::write_atomic(&self.dir.join("recent.txt"), text.as_bytes())?;
         Ok(())
     }
 }

@@ -7,10 +7,10 @@ use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use fissure::backend::{BackendKind, GpuDevice, Runner};
+use fissure::backend::{BackendKind, GpuDevice};
 use fissure::contact::InstrumentPose;
 use fissure::pipeline::ScenePipeline;
-use fissure::scenes::SceneSpec;
+use fissure::scene::SceneSpec;
 
 /// What the UI asks of the preview thread.
 #[derive(Clone, Debug)]
@@ -90,15 +90,12 @@ impl Preview {
         let instruments: Vec<String> = spec.instruments.iter().map(|i| i.name.clone()).collect();
         let dt = spec.settings.dt_s;
         let (pipeline, fallback) = ScenePipeline::new_on(spec, kind, gpu).map_err(|e| e.to_string())?;
-        let backend = match (&pipeline.runner, fallback) {
-            (_, Some(why)) => why,
-            (Runner::Cpu { .. }, None) => "CPU (f64)".to_string(),
-            (Runner::Gpu(g), None) => format!("GPU (f32): {}", g.adapter()),
+        let backend = match fallback {
+            Some(why) => why,
+            None => pipeline.backend().describe(),
         };
-        let gpu_displacements = match &pipeline.runner {
-            Runner::Gpu(g) => Some(g.displacement_buffer().clone()),
-            Runner::Cpu { .. } => None,
-        };
+        // The GPU backend's own displacement buffer is drawn directly (no copy back).
+        let gpu_displacements = pipeline.backend().gpu_displacement().cloned();
         let (tx, thread_rx) = mpsc::channel();
         let (thread_tx, rx) = mpsc::channel();
         let handle = std::thread::Builder::new()
@@ -137,7 +134,7 @@ impl Drop for Preview {
 
 fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) {
     // Rest positions once, not per step (the CPU frames carry displacements).
-    let rest = p.runner.model().rest_flat();
+    let rest = p.backend().model().rest_flat();
     let mut playing = false;
     let mut pending = 0usize;
     let mut speed = 1.0f64;
@@ -228,9 +225,10 @@ fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool) -> Frame {
     let time_s = p.time_s();
     let instrument_poses =
         p.contact.as_ref().map(|c| c.instruments.iter().map(|i| i.motion.pose(time_s)).collect()).unwrap_or_default();
-    let displacements = match &p.runner {
-        Runner::Cpu { state, .. } => Some(state.x.iter().zip(rest).map(|(x, r)| (x - r) as f32).collect()),
-        Runner::Gpu(_) => None,
+    // Drawn from the GPU's buffer when there is one; otherwise the positions (borrowed).
+    let displacements = match p.backend().gpu_displacement() {
+        Some(_) => None,
+        None => p.positions().ok().map(|x| x.iter().zip(rest).map(|(x, r)| (x - r) as f32).collect()),
     };
     let active = (report.removed_elements > 0).then(|| p.active());
     let stress = if want_stress {

@@ -207,7 +207,7 @@ fn a_whole_case_from_surface_to_package_matches_the_runtime() {
     for _ in 0..STEPS {
         p.step().expect("runtime step");
     }
-    let x = p.runner.positions().expect("positions");
+    let x = p.positions().expect("positions");
     let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
     let worst = x.iter().zip(&rest).zip(&shown).map(|((x, r), d)| ((x - r) - f64::from(*d)).abs()).fold(0.0, f64::max);
     let moved = shown.iter().map(|d| d.abs()).fold(0.0f32, f32::max);

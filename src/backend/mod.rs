@@ -1,19 +1,27 @@
-//! Compute backends behind one step API. The CPU path in f64 ([`crate::step::Simulator`]) is
-//! the reference; the GPU path ([`gpu`], feature `gpu`) runs the same step in f32 compute
-//! kernels through wgpu. [`Runner`] picks one at run time and falls back to the CPU, with a
-//! message, when no GPU adapter can be opened.
+//! Compute backends behind one step contract ([`Backend`]): the CPU path in f64
+//! ([`cpu::CpuBackend`], the reference) and the GPU path ([`gpu`], feature `gpu`) running the
+//! same step in f32 compute kernels through wgpu. [`open`] picks one at run time and falls back
+//! to the CPU, with a message, when no GPU adapter can be opened. Callers (the scene pipeline,
+//! the editor, the command line) hold a `Box<dyn Backend>` and never ask which one runs.
 
+pub mod cpu;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+
+use std::borrow::Cow;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::constraints::ConstraintGroup;
 use crate::model::Model;
-use crate::step::{Simulator, State, StepError, StepReport};
+use crate::solve::CgStats;
+use crate::step::{Clock, StepError, StepReport, StepSettings};
+
+pub use cpu::{CpuBackend, Simulator};
 
 /// Which backend runs the step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BackendKind {
     /// CPU, f64, rayon (the reference).
@@ -32,6 +40,23 @@ pub enum BackendError {
     #[cfg(feature = "gpu")]
     #[error(transparent)]
     Gpu(#[from] gpu::GpuError),
+    /// The backend does not offer this operation.
+    #[error("the {backend} backend does not support {what}")]
+    Unsupported {
+        /// The backend.
+        backend: &'static str,
+        /// The operation.
+        what: &'static str,
+    },
+}
+
+/// One solution of [`Backend::solve_many`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SolveResult {
+    /// The solution (flat, 3 per node; zero on the prescribed DOFs).
+    pub x: Vec<f64>,
+    /// The solve.
+    pub cg: CgStats,
 }
 
 /// A GPU context to run on (the type exists without the `gpu` feature, so callers need no
@@ -42,142 +67,104 @@ pub type GpuDevice = gpu::GpuContext;
 #[cfg(not(feature = "gpu"))]
 pub enum GpuDevice {}
 
-/// A scene running on one backend.
-pub enum Runner {
-    /// On the CPU, with its state.
-    Cpu {
-        /// The simulator.
-        sim: Box<Simulator>,
-        /// Its state.
-        state: State,
-    },
-    /// On the GPU (state on the device).
+/// The step contract: a scene's model, boundary conditions and state on one backend.
+///
+/// The backend owns the simulation's one clock ([`Backend::clock`]); the step advances it.
+/// Boundary conditions are groups of prescribed DOFs ([`ConstraintGroup`]), replaced before a
+/// step; fracture is a mask of active elements.
+pub trait Backend: Send {
+    /// Which backend this is.
+    fn kind(&self) -> BackendKind;
+    /// Which backend runs, in words ("cpu (2 threads)", "gpu: llvmpipe (Vulkan, Cpu)").
+    fn describe(&self) -> String;
+    /// The scene's model.
+    fn model(&self) -> &Model;
+    /// The step settings.
+    fn settings(&self) -> &StepSettings;
+    /// Simulated time and steps taken.
+    fn clock(&self) -> Clock;
+    /// Advances one implicit Euler step.
+    fn step(&mut self) -> Result<StepReport, BackendError>;
+    /// Current positions, metres, flat: borrowed on the CPU, downloaded from the GPU.
+    fn positions(&self) -> Result<Cow<'_, [f64]>, BackendError>;
+    /// The boundary-condition groups.
+    fn groups(&self) -> &[ConstraintGroup];
+    /// Replaces the boundary-condition groups (takes effect at the next step); refuses a group
+    /// that names a node the mesh does not have.
+    fn set_groups(&mut self, groups: Vec<ConstraintGroup>) -> Result<(), BackendError>;
+    /// Sets the element mask (1 active, 0 removed).
+    fn set_active(&mut self, active: &[f64]) -> Result<(), BackendError>;
+    /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
+    /// axes that were not prescribed).
+    fn constraint_force(&self, node: u32) -> [f64; 3];
+    /// Elements whose fracture criterion `max |s_i| / s_max > 1` holds at the stresses of the
+    /// last step (active elements only), ascending.
+    fn fracture_candidates(&self, active: &[f64]) -> Result<Vec<u32>, BackendError>;
+    /// `max |s_i| / s_max` per element at the last step's stresses (0 where a region has no
+    /// threshold); `None` when this backend computed no stresses to rate (the GPU without a
+    /// fracture stage).
+    fn stress_ratios(&self) -> Result<Option<Vec<f64>>, BackendError>;
+    /// Solves the last step's system `A x = b` for several right-hand sides, the prescribed
+    /// DOFs held at zero (the hook for condensed stiffnesses at the instruments).
+    fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Result<Vec<SolveResult>, BackendError>;
+    /// The GPU displacement buffer (f32, 3 per node, metres), for drawing without a copy;
+    /// `None` on the CPU.
     #[cfg(feature = "gpu")]
-    Gpu(Box<gpu::GpuSimulator>),
+    fn gpu_displacement(&self) -> Option<&wgpu::Buffer> {
+        None
+    }
 }
 
-impl Runner {
-    /// Runs `sim` on `kind`. When the GPU is asked for but cannot be used, runs on the CPU and
-    /// returns the reason as the second value.
-    pub fn new(sim: Simulator, kind: BackendKind) -> (Runner, Option<String>) {
-        Self::new_on(sim, kind, None)
-    }
-
-    /// As [`Runner::new`], on a GPU context the caller opened (the editor shares its renderer's
-    /// device); `None` opens the default adapter.
-    pub fn new_on(sim: Simulator, kind: BackendKind, ctx: Option<GpuDevice>) -> (Runner, Option<String>) {
-        let cpu = |sim: Simulator| {
-            let state = sim.rest_state();
-            Runner::Cpu { sim: Box::new(sim), state }
-        };
-        match kind {
-            BackendKind::Cpu => (cpu(sim), None),
-            #[cfg(feature = "gpu")]
-            BackendKind::Gpu => match ctx
-                .map_or_else(gpu::GpuContext::new, Ok)
-                .and_then(|ctx| gpu::GpuSimulator::new(ctx, sim.model.clone(), sim.groups.clone(), sim.settings))
-            {
-                Ok(g) => (Runner::Gpu(Box::new(g)), None),
-                Err(e) => (cpu(sim), Some(format!("GPU backend unavailable, running on the CPU: {e}"))),
-            },
-            #[cfg(not(feature = "gpu"))]
-            BackendKind::Gpu => (cpu(sim), {
-                let _ = ctx;
-                Some("built without the `gpu` feature, running on the CPU".into())
-            }),
+/// Runs a CPU simulator someone built (the cube benchmark) on `kind`: as it is on the CPU; on
+/// the GPU from its model, groups and settings, falling back to it with the reason when no GPU
+/// can be used.
+pub fn from_simulator(sim: Simulator, kind: BackendKind, ctx: Option<GpuDevice>) -> (Box<dyn Backend>, Option<String>) {
+    let fallback = match kind {
+        BackendKind::Cpu => None,
+        #[cfg(feature = "gpu")]
+        BackendKind::Gpu => match ctx
+            .map_or_else(gpu::GpuContext::new, Ok)
+            .and_then(|ctx| gpu::GpuSimulator::new(ctx, sim.model.clone(), sim.groups.clone(), sim.settings))
+        {
+            Ok(g) => return (Box::new(g), None),
+            Err(e) => Some(format!("GPU backend unavailable, running on the CPU: {e}")),
+        },
+        #[cfg(not(feature = "gpu"))]
+        BackendKind::Gpu => {
+            let _ = ctx;
+            Some("built without the `gpu` feature, running on the CPU".into())
         }
-    }
+    };
+    (Box::new(CpuBackend::new(sim)), fallback)
+}
 
-    /// Advances one step.
-    pub fn step(&mut self) -> Result<StepReport, BackendError> {
-        match self {
-            Runner::Cpu { sim, state } => Ok(sim.step(state)?),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => Ok(g.step()?),
+/// Opens `kind` for a scene. When the GPU is asked for but cannot be used, runs on the CPU and
+/// returns the reason as the second value. `ctx` is a GPU context the caller opened (the editor
+/// shares its renderer's device); `None` opens the default adapter.
+pub fn open(
+    model: Model,
+    groups: Vec<ConstraintGroup>,
+    settings: StepSettings,
+    kind: BackendKind,
+    ctx: Option<GpuDevice>,
+) -> Result<(Box<dyn Backend>, Option<String>), StepError> {
+    crate::constraints::check_group_nodes(&groups, model.num_nodes())?;
+    let fallback = match kind {
+        BackendKind::Cpu => None,
+        #[cfg(feature = "gpu")]
+        BackendKind::Gpu => match ctx
+            .map_or_else(gpu::GpuContext::new, Ok)
+            .and_then(|ctx| gpu::GpuSimulator::new(ctx, model.clone(), groups.clone(), settings))
+        {
+            Ok(g) => return Ok((Box::new(g), None)),
+            Err(e) => Some(format!("GPU backend unavailable, running on the CPU: {e}")),
+        },
+        #[cfg(not(feature = "gpu"))]
+        BackendKind::Gpu => {
+            let _ = ctx;
+            Some("built without the `gpu` feature, running on the CPU".into())
         }
-    }
-
-    /// Current positions, metres, flat: borrowed on the CPU, downloaded from the GPU.
-    pub fn positions_view(&self) -> Result<std::borrow::Cow<'_, [f64]>, BackendError> {
-        match self {
-            Runner::Cpu { state, .. } => Ok(std::borrow::Cow::Borrowed(&state.x)),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => Ok(std::borrow::Cow::Owned(g.positions()?)),
-        }
-    }
-
-    /// Current positions, metres, flat (downloaded from the GPU there).
-    pub fn positions(&self) -> Result<Vec<f64>, BackendError> {
-        match self {
-            Runner::Cpu { state, .. } => Ok(state.x.clone()),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => Ok(g.positions()?),
-        }
-    }
-
-    /// The scene's model.
-    pub fn model(&self) -> &Model {
-        match self {
-            Runner::Cpu { sim, .. } => &sim.model,
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => &g.model,
-        }
-    }
-
-    /// Which backend runs, in words ("cpu (2 threads)", "gpu: llvmpipe (Vulkan, Cpu)").
-    pub fn describe(&self) -> String {
-        match self {
-            Runner::Cpu { .. } => format!("cpu ({} threads)", rayon::current_num_threads()),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => format!("gpu: {}", g.adapter()),
-        }
-    }
-
-    /// Replaces the boundary-condition groups (takes effect at the next step).
-    pub fn set_groups(&mut self, groups: Vec<crate::constraints::ConstraintGroup>) {
-        match self {
-            Runner::Cpu { sim, .. } => sim.groups = groups,
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => g.groups = groups,
-        }
-    }
-
-    /// Force the tissue exerted on the support at `node` in the last step.
-    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
-        match self {
-            Runner::Cpu { sim, .. } => sim.constraint_force(node),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => g.constraint_force(node),
-        }
-    }
-
-    /// Sets the element mask (only it goes to the GPU).
-    pub fn set_active(&mut self, active: &[f64]) -> Result<(), BackendError> {
-        match self {
-            Runner::Cpu { sim, .. } => sim.active.copy_from_slice(active),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => g.set_active(active),
-        }
-        Ok(())
-    }
-
-    /// Elements whose fracture criterion `max |s_i| / s_max > 1` holds at the stresses of the
-    /// last step (active elements only), ascending: on the CPU from its element records, on the
-    /// GPU by its fracture kernel.
-    pub fn fracture_candidates(&self, active: &[f64]) -> Result<Vec<u32>, BackendError> {
-        match self {
-            Runner::Cpu { sim, .. } => Ok(crate::fracture::detect(&sim.model, sim.element_states(), active)),
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(g) => Ok(g.fracture_candidates()?.unwrap_or_default()),
-        }
-    }
-
-    /// The kind that actually runs.
-    pub fn kind(&self) -> BackendKind {
-        match self {
-            Runner::Cpu { .. } => BackendKind::Cpu,
-            #[cfg(feature = "gpu")]
-            Runner::Gpu(_) => BackendKind::Gpu,
-        }
-    }
+    };
+    let sim = Simulator::new(model, groups, settings)?;
+    Ok((Box::new(CpuBackend::new(sim)), fallback))
 }

@@ -4,10 +4,14 @@
 //! Notation: rest edge matrix `Dm = [X1-X0, X2-X0, X3-X0]`, shape-function gradients `g_1..g_3`
 //! (the rows of `Dm^-1`) and `g_0 = -(g_1 + g_2 + g_3)`, so that `F = sum_a x_a g_a^T`.
 
+pub mod record;
 pub mod rotation;
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
+pub use record::{
+    ElementFlags, ElementState, StiffnessCoef, element_record, node_force, rotated_block, rotated_stress,
+};
 pub use rotation::{Quaternion, rotation, rotation_warm};
 
 /// The node pairs `(a, b)`, `a <= b`, of one element's upper-triangular 3x3 blocks, in the order

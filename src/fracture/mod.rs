@@ -28,8 +28,8 @@ use std::collections::HashSet;
 use rayon::prelude::*;
 
 use crate::element;
+use crate::element::ElementState;
 use crate::model::Model;
-use crate::step::ElementState;
 
 /// Node-to-tetrahedra incidence in CSR form: for node `n`, the tetrahedra that use it, in
 /// ascending order.
@@ -104,10 +104,23 @@ pub struct Removal {
     pub iterations: usize,
 }
 
+/// `max |s_i| / s_max` per element (the paper's Fig. 14 colouring) from the element records of
+/// the last element phase, with `sigma = s_e / V_e`; 0 for regions without a threshold.
+pub fn stress_ratios(model: &Model, states: &[ElementState]) -> Vec<f64> {
+    states
+        .iter()
+        .enumerate()
+        .map(|(e, st)| match model.materials[model.mesh.region[e] as usize].fracture_threshold_pa {
+            Some(t) => element::fracture_ratio(&st.s.map(|x| x / model.elements.volume[e]), t),
+            None => 0.0,
+        })
+        .collect()
+}
+
 /// The fracture criterion (METHOD 7 step 1): the active elements `e` (mask `> 0`) of regions
 /// with a threshold `s_max` whose stress `sigma = s_e / V_e` has `max |s_i| / s_max > 1`
 /// ([`element::fracture_ratio`]), ascending. `states[e].s` is `V R sigma R^T` from the element
-/// phase ([`crate::Simulator::element_states`]); rotation does not change the eigenvalues.
+/// phase ([`crate::backend::Simulator::element_states`]); rotation does not change the eigenvalues.
 ///
 /// Regions without a threshold never fracture; a scene with no threshold anywhere costs
 /// nothing. An element whose stress is not finite is not a candidate (the step reports it as

@@ -1,7 +1,10 @@
 //! Tetrahedral mesh: rest positions (metres, f64), linear tetrahedra (`u32 x 4`), a region id per
 //! tetrahedron, and the checks that make a mesh safe to simulate.
 
+mod compact;
 pub mod generate;
+
+pub use compact::compact;
 
 use thiserror::Error;
 

@@ -24,11 +24,10 @@ use crate::constraints::ConstraintGroup;
 use crate::contact::Instrument;
 use crate::material::Material;
 use crate::mesh::TetMesh;
-use crate::model::{ElementConstants, Model, StiffnessCoef};
-use crate::scenes::SceneSpec;
-use crate::solve::{CgSettings, PreconditionerKind};
+use crate::model::{ElementConstants, Model, ModelParts, StiffnessCoef};
+use crate::scene::SceneSpec;
 use crate::sparse::{BlockCsr, ReductionLists};
-use crate::step::{BoundaryPath, StepSettings};
+use crate::step::StepSettings;
 
 /// The file's first 8 bytes.
 pub const MAGIC: &[u8; 8] = b"FISSPKG\0";
@@ -123,65 +122,6 @@ pub struct ArrayEntry {
     pub crc32: u32,
 }
 
-/// Solver settings as stored.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SolverManifest {
-    /// Time step, s.
-    pub dt_s: f64,
-    /// Rayleigh mass coefficient, 1/s.
-    pub rayleigh_mass: f64,
-    /// Rayleigh stiffness coefficient, s.
-    pub rayleigh_stiffness: f64,
-    /// Gravity, m/s^2.
-    pub gravity_m_per_s2: Option<[f64; 3]>,
-    /// CG relative tolerance.
-    pub rel_tol: f64,
-    /// CG iteration cap.
-    pub max_iter: usize,
-    /// Preconditioner.
-    pub preconditioner: PreconditionerKind,
-    /// Warm start.
-    pub warm_start: bool,
-    /// Extrapolated warm start.
-    pub extrapolate: bool,
-    /// Boundary path.
-    pub boundary: BoundaryPath,
-}
-
-impl From<StepSettings> for SolverManifest {
-    fn from(s: StepSettings) -> Self {
-        Self {
-            dt_s: s.dt_s,
-            rayleigh_mass: s.rayleigh_mass,
-            rayleigh_stiffness: s.rayleigh_stiffness,
-            gravity_m_per_s2: s.gravity_m_per_s2,
-            rel_tol: s.cg.rel_tol,
-            max_iter: s.cg.max_iter,
-            preconditioner: s.preconditioner,
-            warm_start: s.warm_start,
-            extrapolate: s.extrapolate,
-            boundary: s.boundary,
-        }
-    }
-}
-
-impl From<SolverManifest> for StepSettings {
-    fn from(s: SolverManifest) -> Self {
-        StepSettings {
-            dt_s: s.dt_s,
-            rayleigh_mass: s.rayleigh_mass,
-            rayleigh_stiffness: s.rayleigh_stiffness,
-            gravity_m_per_s2: s.gravity_m_per_s2,
-            cg: CgSettings { rel_tol: s.rel_tol, max_iter: s.max_iter },
-            preconditioner: s.preconditioner,
-            warm_start: s.warm_start,
-            extrapolate: s.extrapolate,
-            boundary: s.boundary,
-            rearrange_every_step: false,
-        }
-    }
-}
-
 /// Which stages the scene has (and so which data the package holds).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Stages {
@@ -226,7 +166,8 @@ pub struct Manifest {
     /// Instruments (empty without contact).
     pub instruments: Vec<Instrument>,
     /// Solver settings.
-    pub solver: SolverManifest,
+    /// The step settings ([`StepSettings`], serialised flat with SI names).
+    pub solver: StepSettings,
     /// `Model::stiffness_scale`.
     pub stiffness_scale: f64,
     /// `Model::size_m`.
@@ -323,7 +264,7 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
         materials: m.materials.clone(),
         groups,
         instruments: spec.instruments.clone(),
-        solver: spec.settings.into(),
+        solver: spec.settings,
         stiffness_scale: m.stiffness_scale,
         size_m: m.size_m,
         arrays: entries,
@@ -356,7 +297,7 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
 
 /// Writes a scene's package to `path` atomically (temporary file, then rename).
 pub fn write(spec: &SceneSpec, path: &Path) -> Result<(), PackageError> {
-    crate::output::write_atomic(path, &to_bytes(spec)).map_err(|e| PackageError::Io {
+    crate::io::write_atomic(path, &to_bytes(spec)).map_err(|e| PackageError::Io {
         path: path.display().to_string(),
         what: "writing the package",
         source: std::io::Error::other(e.to_string()),
@@ -552,19 +493,18 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
         }
         groups.push(ConstraintGroup { nodes, ..g.group.clone() });
     }
-    if manifest.stages.contact {
+    let surface_nodes = if manifest.stages.contact {
         let s = r.u32s("surface_nodes", None)?;
         r.range("surface_nodes", &s, n)?;
-    }
+        Some(s)
+    } else {
+        None
+    };
     let mesh = TetMesh {
         rest: rest.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         tets: tets.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect(),
         region: region.iter().map(|&r| r as u16).collect(),
     };
-    mesh.validate().map_err(|e| PackageError::Model { path: path.into(), source: e.into() })?;
-    for (i, m) in manifest.materials.iter().enumerate() {
-        m.validate(i).map_err(|e| PackageError::Model { path: path.into(), source: e.into() })?;
-    }
     let elements = ElementConstants {
         grads: grads
             .chunks_exact(12)
@@ -591,7 +531,7 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
         node_ptr,
         node_src,
     };
-    let model = Model {
+    let model = Model::from_parts(ModelParts {
         mesh,
         materials: manifest.materials.clone(),
         elements,
@@ -600,12 +540,14 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
         lists,
         stiffness_scale: manifest.stiffness_scale,
         size_m: manifest.size_m,
-    };
+    })
+    .map_err(|source| PackageError::Model { path: path.into(), source })?;
     Ok(SceneSpec {
         name: manifest.name.clone(),
         model,
         groups,
         instruments: manifest.instruments.clone(),
-        settings: manifest.solver.into(),
+        settings: manifest.solver,
+        surface_nodes,
     })
 }

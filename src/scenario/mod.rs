@@ -15,9 +15,8 @@ use crate::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use crate::material::Material;
 use crate::mesh::generate::box_grid;
 use crate::model::Model;
-use crate::scenes::SceneSpec;
-use crate::solve::{CgSettings, PreconditionerKind};
-use crate::step::{BoundaryPath, StepSettings};
+use crate::scene::SceneSpec;
+use crate::step::StepSettings;
 
 /// What is wrong with a scenario source, naming the file and the field.
 #[derive(Debug, Error)]
@@ -260,9 +259,10 @@ pub struct ScenarioSource {
     /// Instruments (none: the scene has no contact stage).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub instruments: Vec<InstrumentSource>,
-    /// Time step and solver.
+    /// Time step and solver: the step settings themselves, SI names (`dt_s`, `rel_tol`, ...);
+    /// `dt_ms` (milliseconds) is read too, for sources written before schema 1 had `dt_s`.
     #[serde(default)]
-    pub solver: SolverSource,
+    pub solver: StepSettings,
 }
 
 /// Where a scenario's tetrahedra come from.
@@ -407,47 +407,15 @@ pub struct InstrumentSource {
     pub motion: MotionSource,
 }
 
-/// Time step and solver settings.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
-pub struct SolverSource {
-    /// Time step, ms.
-    pub dt_ms: f64,
-    /// CG relative tolerance.
-    pub rel_tol: f64,
-    /// CG iteration cap.
-    pub max_iter: usize,
-    /// Preconditioner.
-    pub preconditioner: PreconditionerKind,
-    /// Rayleigh mass coefficient, 1/s.
-    pub rayleigh_mass: f64,
-    /// Rayleigh stiffness coefficient, s.
-    pub rayleigh_stiffness: f64,
-    /// Gravity, m/s^2 (none: off).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub gravity_m_per_s2: Option<[f64; 3]>,
-}
-
-impl Default for SolverSource {
-    fn default() -> Self {
-        let s = StepSettings::default();
-        Self {
-            dt_ms: s.dt_s * 1e3,
-            rel_tol: s.cg.rel_tol,
-            max_iter: s.cg.max_iter,
-            preconditioner: s.preconditioner,
-            rayleigh_mass: s.rayleigh_mass,
-            rayleigh_stiffness: s.rayleigh_stiffness,
-            gravity_m_per_s2: None,
-        }
-    }
-}
-
 impl ScenarioSource {
     /// Parses source text (`path` names it in errors) and checks the schema version.
     pub fn parse(text: &str, path: &str) -> Result<Self, ScenarioError> {
-        let src: Self =
-            toml::from_str(text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?;
+        let parse_error = |e: toml::de::Error| ScenarioError::Parse { path: path.into(), message: e.to_string() };
+        let src: Self = match legacy_dt_ms(text, path)? {
+            // Deserialising from the rewritten table loses line numbers, only in this case.
+            Some(table) => toml::Value::Table(table).try_into().map_err(parse_error)?,
+            None => toml::from_str(text).map_err(parse_error)?,
+        };
         if src.schema != 1 {
             return Err(ScenarioError::Invalid {
                 path: path.into(),
@@ -479,6 +447,23 @@ impl ScenarioSource {
         self.groups.iter().for_each(|g| walk(&g.select, &mut out));
         out
     }
+}
+
+/// A source whose `[solver]` gives the time step as `dt_ms`: the table with it rewritten to
+/// `dt_s` (seconds); `None` for any other source (or text that does not parse: the caller
+/// reports that with line numbers).
+fn legacy_dt_ms(text: &str, path: &str) -> Result<Option<toml::Table>, ScenarioError> {
+    let Ok(mut table) = text.parse::<toml::Table>() else { return Ok(None) };
+    let Some(solver) = table.get_mut("solver").and_then(toml::Value::as_table_mut) else { return Ok(None) };
+    let Some(ms) = solver.remove("dt_ms") else { return Ok(None) };
+    let invalid = |what: String| ScenarioError::Invalid { path: path.into(), field: "solver.dt_ms".into(), what };
+    if solver.contains_key("dt_s") {
+        return Err(invalid("give the time step once, as dt_s (seconds) or dt_ms".into()));
+    }
+    let ms = ms.as_float().or_else(|| ms.as_integer().map(|i| i as f64));
+    let ms = ms.ok_or_else(|| invalid("expected a number of milliseconds".into()))?;
+    solver.insert("dt_s".into(), toml::Value::Float(ms * 1e-3));
+    Ok(Some(table))
 }
 
 /// What a scenario asks the surface mesher for (`[mesh] kind = "surface"`).
@@ -678,7 +663,7 @@ pub fn tag(
     }
     let mut tagged = grid.clone();
     tagged.region = region;
-    let mesh = crate::scenes::compact(&tagged, &keep);
+    let mesh = crate::mesh::compact(&tagged, &keep);
     if mesh.tets.is_empty() {
         return Err(invalid("carve", "removes every tetrahedron".into()));
     }
@@ -749,19 +734,7 @@ pub fn finish(src: &ScenarioSource, tagged: Tagged, path: &str) -> Result<SceneS
     let model =
         Model::new(tagged.mesh, materials).map_err(|source| ScenarioError::Model { path: path.into(), source })?;
     let instruments = src.instruments.iter().map(|s| instrument(src, s)).collect();
-    let s = &src.solver;
-    if !(s.dt_ms > 0.0 && s.rel_tol > 0.0) {
-        return Err(invalid("solver", format!("dt_ms {} and rel_tol {} must be > 0", s.dt_ms, s.rel_tol)));
-    }
-    let settings = StepSettings {
-        dt_s: s.dt_ms * 1e-3,
-        rayleigh_mass: s.rayleigh_mass,
-        rayleigh_stiffness: s.rayleigh_stiffness,
-        gravity_m_per_s2: s.gravity_m_per_s2,
-        cg: CgSettings { rel_tol: s.rel_tol, max_iter: s.max_iter },
-        preconditioner: s.preconditioner,
-        boundary: BoundaryPath::Projected,
-        ..StepSettings::default()
-    };
-    Ok(SceneSpec { name: src.name.clone(), model, groups: tagged.groups, instruments, settings })
+    let settings = src.solver;
+    settings.validate().map_err(|e| invalid(&format!("solver.{}", e.field), e.to_string()))?;
+    Ok(SceneSpec { name: src.name.clone(), model, groups: tagged.groups, instruments, settings, surface_nodes: None })
 }

@@ -54,7 +54,7 @@ impl LinearOperator for Projected<'_> {
 }
 
 /// Which preconditioner PCG uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PreconditionerKind {
     /// None (plain CG).

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use fissure::mesh::TetMesh;
-use fissure::solve::{CgSettings, PreconditionerKind};
+use fissure::solve::PreconditionerKind;
 use fissure::{BoundaryPath, ConstraintGroup, Material, Model, Motion, Simulator, StepSettings};
 
 /// An isotropic material with density 1000 kg/m^3 and no fracture.
@@ -13,7 +13,7 @@ pub fn material(young_modulus_pa: f64, poisson_ratio: f64) -> Material {
 
 /// Step settings with the given time step, CG tolerance and cap; defaults otherwise.
 pub fn settings(dt_s: f64, rel_tol: f64, max_iter: usize) -> StepSettings {
-    StepSettings { dt_s, cg: CgSettings { rel_tol, max_iter }, ..StepSettings::default() }
+    StepSettings { dt_s, rel_tol, max_iter, ..StepSettings::default() }
 }
 
 /// Same as [`settings`] with an explicit preconditioner and boundary path.

@@ -4,6 +4,11 @@
 /// Shared declarations (`Params`, `CgScalars`, helpers).
 pub const COMMON: &str = include_str!("../../../shaders/common/common.wgsl");
 
+/// The editor's viewport shader (`shaders/editor/view.wgsl`, standalone: no common prefix), in
+/// tests only, so that the naga validation below covers it.
+#[cfg(test)]
+const EDITOR_VIEW: &str = include_str!("../../../shaders/editor/view.wgsl");
+
 /// Kernel files: (name, source without the common prefix).
 pub const KERNELS: [(&str, &str); 6] = [
     ("element", include_str!("../../../shaders/element.wgsl")),
@@ -19,4 +24,25 @@ pub fn source(name: &str) -> String {
     let body =
         KERNELS.iter().find(|(n, _)| *n == name).map(|(_, s)| *s).unwrap_or_else(|| panic!("no shader named {name}"));
     format!("{COMMON}\n{body}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn validate(name: &str, src: &str) {
+        let module =
+            naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{name}.wgsl: {}", e.emit_to_string(src)));
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{name}.wgsl: {e:?}"));
+    }
+
+    #[test]
+    fn every_shader_validates_through_naga() {
+        for (name, _) in KERNELS {
+            validate(name, &source(name));
+        }
+        validate("editor/view", EDITOR_VIEW);
+    }
 }

@@ -2,6 +2,7 @@
 //! benchmark with bandwidth bounds), `accuracy` (error against run time).
 
 mod accuracy;
+mod args;
 mod bench;
 mod mesher;
 mod package_cmd;
@@ -11,7 +12,6 @@ mod stats;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use fissure::backend::BackendKind;
 use fissure::pipeline::ScenePipeline;
 use fissure::scenes;
 
@@ -31,8 +31,8 @@ enum Command {
         #[arg(long, default_value_t = 100)]
         steps: usize,
         /// Backend (the GPU falls back to the CPU, with a message, when no adapter exists).
-        #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
-        backend: BackendKind,
+        #[arg(long, value_enum, default_value_t = args::Backend::Cpu)]
+        backend: args::Backend,
     },
     /// The paper's cube benchmark: per-phase medians, 1 thread and all threads, both boundary
     /// paths, with each phase's time as a multiple of its memory-bandwidth bound.
@@ -82,19 +82,19 @@ fn run_command(cli: Cli) -> Result<()> {
     }
 }
 
-fn demo(steps: usize, backend: BackendKind) -> Result<()> {
+fn demo(steps: usize, backend: args::Backend) -> Result<()> {
     let spec = scenes::blunt_dissection(1.0).context("building the blunt-dissection scene")?;
     let dt_ms = spec.settings.dt_s * 1e3;
-    let tol = spec.settings.cg.rel_tol;
-    let (mut scene, fallback) = ScenePipeline::new(spec, backend)?;
+    let tol = spec.settings.rel_tol;
+    let (mut scene, fallback) = ScenePipeline::new(spec, backend.into())?;
     if let Some(msg) = fallback {
         eprintln!("{msg}");
     }
     println!(
         "demo: blunt dissection, {} nodes, {} tets, base fixed, two spatula tips opening at 5 mm/s in a fissure of connective tissue, dt {dt_ms} ms, CG tol {tol:e}, {}",
-        scene.runner.model().num_nodes(),
-        scene.runner.model().num_tets(),
-        scene.runner.describe()
+        scene.backend().model().num_nodes(),
+        scene.backend().model().num_tets(),
+        scene.backend().describe()
     );
     println!(
         "{:>5} {:>7} {:>8} {:>5} {:>9} {:>5} {:>7} {:>7} {:>12} {:>12} {:>5}",

@@ -10,9 +10,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
 
-use fissure::backend::{BackendKind, Runner};
+use fissure::backend::{self, BackendKind};
 use fissure::scenes::CubeProblem;
-use fissure::solve::{CgSettings, PreconditionerKind};
+use fissure::solve::PreconditionerKind;
 use fissure::step::{BoundaryPath, StepSettings};
 
 use crate::stats::median;
@@ -31,10 +31,10 @@ pub struct AccuracyArgs {
     pub tols: Vec<f64>,
     /// Preconditioners to try.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "none,jacobi,block-jacobi")]
-    pub preconditioners: Vec<PreconditionerKind>,
+    pub preconditioners: Vec<crate::args::Preconditioner>,
     /// Boundary paths to try.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
-    pub paths: Vec<BoundaryPath>,
+    pub paths: Vec<crate::args::Path>,
     /// CG iteration cap.
     #[arg(long, default_value_t = 2000)]
     pub max_iter: usize,
@@ -74,7 +74,7 @@ struct Trajectory {
 }
 
 fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize, backend: BackendKind) -> Result<Trajectory> {
-    let (mut runner, fallback) = Runner::new(problem.build(settings)?, backend);
+    let (mut runner, fallback) = backend::from_simulator(problem.build(settings)?, backend, None);
     if let Some(msg) = fallback {
         anyhow::bail!("{msg}");
     }
@@ -82,7 +82,7 @@ fn simulate(problem: &CubeProblem, settings: StepSettings, steps: usize, backend
         Trajectory { x: Vec::new(), force: Vec::new(), step_ms: Vec::new(), iterations: Vec::new(), unconverged: 0 };
     for _ in 0..steps {
         let r = runner.step()?;
-        t.x.push(runner.positions()?);
+        t.x.push(runner.positions()?.into_owned());
         t.force.push(r.reactions.iter().find(|g| g.name == "top").map_or(0.0, |g| g.force_n[2]));
         t.step_ms.push(r.phases.total_ms);
         t.iterations.push(r.cg.iterations);
@@ -98,7 +98,8 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
     let problem = CubeProblem { nodes: [args.nodes[0], args.nodes[1], args.nodes[2]], ..CubeProblem::default() };
     let base = StepSettings::default();
     let reference_settings = StepSettings {
-        cg: CgSettings { rel_tol: 1e-12, max_iter: 20_000 },
+        rel_tol: 1e-12,
+        max_iter: 20_000,
         preconditioner: PreconditionerKind::BlockJacobi,
         boundary: BoundaryPath::Projected,
         ..base
@@ -126,7 +127,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         for &pre in &args.preconditioners {
             for warm in [true, false] {
                 for &tol in &args.tols {
-                    configs.push((BackendKind::Cpu, path, pre, warm, tol));
+                    configs.push((BackendKind::Cpu, path.into(), pre.into(), warm, tol));
                 }
             }
         }
@@ -135,7 +136,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
         for &pre in &args.preconditioners {
             for warm in [true, false] {
                 for &tol in &args.gpu_tols {
-                    configs.push((BackendKind::Gpu, BoundaryPath::Projected, pre, warm, tol));
+                    configs.push((BackendKind::Gpu, BoundaryPath::Projected, pre.into(), warm, tol));
                 }
             }
         }
@@ -146,7 +147,8 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
             {
                 for (backend, path, pre, warm, tol) in configs {
                     let settings = StepSettings {
-                        cg: CgSettings { rel_tol: tol, max_iter: args.max_iter },
+                        rel_tol: tol,
+                        max_iter: args.max_iter,
                         preconditioner: pre,
                         warm_start: warm,
                         boundary: path,

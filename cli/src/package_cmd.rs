@@ -25,7 +25,7 @@ pub fn inside_test(path: &Path) -> Result<scenario::InsideTest, String> {
 }
 
 /// Loads a scene from a package (.fsp), a scenario source (.toml) or a built-in name.
-pub fn load_scene(source: &str, scale: f64) -> Result<scenes::SceneSpec> {
+pub fn load_scene(source: &str, scale: f64) -> Result<fissure::scene::SceneSpec> {
     let path = Path::new(source);
     match path.extension().and_then(|e| e.to_str()) {
         Some("fsp") => Ok(package::read(path)?),

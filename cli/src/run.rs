@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use fissure::backend::BackendKind;
 use fissure::output;
 use fissure::pipeline::{ScenePipeline, SceneReport};
 
@@ -20,8 +19,8 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 300)]
     pub steps: usize,
     /// Backend (the GPU falls back to the CPU, with a message, when no adapter exists).
-    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
-    pub backend: BackendKind,
+    #[arg(long, value_enum, default_value_t = crate::args::Backend::Cpu)]
+    pub backend: crate::args::Backend,
     /// Size scale of the built-in scene (1 = the paper's size).
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
@@ -45,14 +44,14 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> Result<()> {
     let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
     if let Some(tol) = args.tol {
-        spec.settings.cg.rel_tol = tol;
+        spec.settings.rel_tol = tol;
     }
     if args.no_extrapolate {
         spec.settings.extrapolate = false;
     }
     let dt = spec.settings.dt_s;
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
-    let (mut scene, fallback) = ScenePipeline::new(spec, args.backend)?;
+    let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;
     if let Some(msg) = fallback {
         eprintln!("{msg}");
     }
@@ -64,7 +63,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         if scene.has_fracture() { "on" } else { "absent" },
         dt * 1e3,
         args.steps,
-        scene.runner.describe()
+        scene.backend().describe()
     );
     let mut reports: Vec<SceneReport> = Vec::with_capacity(args.steps);
     let mut frames: Vec<(f64, String)> = Vec::new();
@@ -97,8 +96,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         if args.vtu > 0 && (k + 1) % args.vtu == 0 {
             let name = format!("frame_{:05}.vtu", k + 1);
-            let x = scene.runner.positions()?;
-            let model = scene.runner.model();
+            let x = scene.positions()?;
+            let model = scene.backend().model();
             let region: Vec<f64> = model.mesh.region.iter().map(|&r| f64::from(r)).collect();
             let ratios = scene.stress_ratios()?;
             let active = scene.active();

@@ -4,10 +4,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use fissure::backend::{BackendKind, Runner};
+use fissure::backend::{self, BackendKind};
 use fissure::material::Material;
 use fissure::scenes::CubeProblem;
-use fissure::solve::{CgSettings, PreconditionerKind};
 use fissure::step::{BoundaryPath, StepReport, StepSettings};
 
 use crate::stats::{median, triad_bandwidth};
@@ -55,8 +54,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 500)]
     pub max_iter: usize,
     /// Preconditioner.
-    #[arg(long, value_enum, default_value_t = PreconditionerKind::BlockJacobi)]
-    pub preconditioner: PreconditionerKind,
+    #[arg(long, value_enum, default_value_t = crate::args::Preconditioner::BlockJacobi)]
+    pub preconditioner: crate::args::Preconditioner,
     /// Start each CG from zero instead of the last velocity.
     #[arg(long)]
     pub cold: bool,
@@ -68,11 +67,11 @@ pub struct BenchArgs {
     pub threads: Vec<usize>,
     /// Boundary paths to run.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
-    pub paths: Vec<BoundaryPath>,
+    pub paths: Vec<crate::args::Path>,
     /// Backend: cpu runs every thread count and path; gpu runs the projected path once per
     /// size (threads and the rearranged path do not apply).
-    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
-    pub backend: BackendKind,
+    #[arg(long, value_enum, default_value_t = crate::args::Backend::Cpu)]
+    pub backend: crate::args::Backend,
     /// Print JSON instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -191,8 +190,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
     }
     let mut runs = Vec::new();
-    let (threads, paths) = match args.backend {
-        BackendKind::Cpu => (threads.clone(), args.paths.clone()),
+    let (threads, paths): (Vec<usize>, Vec<BoundaryPath>) = match BackendKind::from(args.backend) {
+        BackendKind::Cpu => (threads.clone(), args.paths.iter().map(|&p| p.into()).collect()),
         BackendKind::Gpu => (vec![all], vec![BoundaryPath::Projected]),
     };
     for &nodes in &sizes {
@@ -279,8 +278,9 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         rayleigh_mass: args.alpha,
         rayleigh_stiffness: args.beta,
         gravity_m_per_s2: None,
-        cg: CgSettings { rel_tol: args.tol, max_iter: args.max_iter },
-        preconditioner: args.preconditioner,
+        rel_tol: args.tol,
+        max_iter: args.max_iter,
+        preconditioner: args.preconditioner.into(),
         warm_start: !args.cold,
         extrapolate: !args.no_extrapolate,
         boundary: path,
@@ -292,12 +292,12 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         let probes = problem.probes(&sim.model);
         let (eb, ab, cb) = sim.traffic_bytes();
         let blocks = sim.matrix().nnz();
-        let (mut runner, fallback) = Runner::new(sim, args.backend);
+        let (mut runner, fallback) = backend::from_simulator(sim, args.backend.into(), None);
         if let Some(msg) = fallback {
             bail!("{msg}");
         }
         let backend = runner.describe();
-        if !args.json && args.backend == BackendKind::Gpu {
+        if !args.json && BackendKind::from(args.backend) == BackendKind::Gpu {
             println!("  ({backend}; phase times include a wait for the GPU after each phase)");
         }
         let mut reports: Vec<StepReport> = Vec::with_capacity(args.steps);

@@ -1,0 +1,436 @@
+//! The CPU step in f64 (the reference path): element phase, reduction-list assembly, boundary
+//! conditions, PCG, update (METHOD 1-6), with `f_el = f0 - K x` assembled per node from
+//! `-V R sigma g_a` (one SpMV cheaper than forming `f0` and `K x` separately).
+
+use std::time::Instant;
+
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use super::solve::{ConstrainedSolve, SolveOptions, ms};
+use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, check_group_nodes, empty_reactions};
+use crate::element::{self, ElementState};
+use crate::model::Model;
+use crate::solve::CgStats;
+use crate::sparse::BlockCsr;
+use crate::step::{Energy, State, StepError, StepReport, StepSettings};
+
+/// Per-step buffers, allocated once.
+#[derive(Clone, Debug, Default)]
+struct Workspace {
+    /// Warm-start rotation per element (unit quaternion).
+    frames: Vec<element::Quaternion>,
+    /// Per-element results of the element phase.
+    elems: Vec<ElementState>,
+    /// The system matrix (pattern of the model).
+    a: BlockCsr,
+    /// Right-hand side.
+    b: Vec<f64>,
+    /// Solution vector.
+    sol: Vec<f64>,
+    /// Diagonal-mass coefficient per node for assembly.
+    diag: Vec<f64>,
+    /// The prescribed DOFs, their owners and targets.
+    marks: DofMarks,
+    /// Prescribed value per DOF (velocity in a step, increment in a static iteration).
+    dof_value: Vec<f64>,
+    /// Force the tissue exerted on each constrained DOF in the last step (stale elsewhere).
+    dof_force: Vec<f64>,
+    /// The last marking's list (to clear per-node flags).
+    previous: Vec<u32>,
+    solve: ConstrainedSolve,
+    v_prev: Vec<f64>,
+}
+
+/// A scene being simulated on the CPU: the model, its boundary conditions and solver settings,
+/// and the buffers the step reuses. `step` takes the state it advances explicitly.
+pub struct Simulator {
+    /// Precomputed scene data.
+    pub model: Model,
+    /// Boundary-condition groups; a DOF named by several groups follows the last.
+    pub groups: Vec<ConstraintGroup>,
+    /// Settings.
+    pub settings: StepSettings,
+    /// External nodal forces, newtons, flat (empty: none).
+    pub external_force_n: Vec<f64>,
+    /// Element mask: 1 for an active element, 0 for a removed one (same cost either way).
+    pub active: Vec<f64>,
+    ws: Workspace,
+}
+
+impl Simulator {
+    /// A simulator for `model` with the given groups and settings.
+    pub fn new(model: Model, groups: Vec<ConstraintGroup>, settings: StepSettings) -> Result<Self, StepError> {
+        let n = model.num_nodes();
+        check_group_nodes(&groups, n)?;
+        let ne = model.num_tets();
+        let ws = Workspace {
+            frames: vec![[1.0, 0.0, 0.0, 0.0]; ne],
+            elems: vec![ElementState::default(); ne],
+            a: model.pattern.clone(),
+            b: vec![0.0; 3 * n],
+            sol: vec![0.0; 3 * n],
+            diag: vec![0.0; n],
+            marks: DofMarks::new(n),
+            dof_value: vec![0.0; 3 * n],
+            dof_force: vec![0.0; 3 * n],
+            solve: ConstrainedSolve::new(n),
+            ..Default::default()
+        };
+        Ok(Self { active: vec![1.0; ne], model, groups, settings, external_force_n: Vec::new(), ws })
+    }
+
+    /// The state at rest at time zero.
+    pub fn rest_state(&self) -> State {
+        State::at_rest(self.model.rest_flat())
+    }
+
+    /// The assembled system matrix of the last step (or static iteration).
+    pub fn matrix(&self) -> &BlockCsr {
+        &self.ws.a
+    }
+
+    /// Element phase ([`element::element_record`] per element). Returns (inverted, non-finite).
+    fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
+        let m = &self.model;
+        let el = &m.elements;
+        let tets = &m.mesh.tets;
+        let ws = &mut self.ws;
+        let active = &self.active;
+        ws.frames
+            .par_iter_mut()
+            .zip(ws.elems.par_iter_mut())
+            .enumerate()
+            .with_min_len(256)
+            .map(|(e, (frame, out))| {
+                let xe = tets[e].map(|n| {
+                    let k = 3 * n as usize;
+                    [x[k], x[k + 1], x[k + 2]]
+                });
+                let (record, flags) = element::element_record(&xe, &el.grads[e], &el.coef[e], active[e], frame);
+                *out = record;
+                (usize::from(flags.inverted), usize::from(flags.non_finite))
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+    }
+
+    /// Assembly of `A = c_k K + diag(c_m m) I` through the matrix reduction lists.
+    fn assemble_matrix(&mut self, c_k: f64, c_m: f64) {
+        let m = &self.model;
+        let el = &m.elements;
+        let elems = &self.ws.elems;
+        for (d, mass) in self.ws.diag.iter_mut().zip(&m.mass) {
+            *d = c_m * mass;
+        }
+        let diag = (c_m != 0.0).then_some(&self.ws.diag[..]);
+        m.lists.assemble_blocks(&mut self.ws.a.values, diag, |slot| {
+            let e = (slot >> 4) as usize;
+            let (a, b) = (((slot >> 2) & 3) as usize, (slot & 3) as usize);
+            element::rotated_block(&elems[e], &el.coef[e], a, b, c_k)
+        });
+    }
+
+    /// Assembly of `out_i = finish(i, f_el_i)` with `f_el_i = -sum (V R sigma R^T) h_a`.
+    fn assemble_force<G: Fn(usize, [f64; 3]) -> [f64; 3] + Sync>(&self, out: &mut [f64], finish: G) {
+        let elems = &self.ws.elems;
+        self.model.lists.assemble_nodes(
+            out,
+            |slot| {
+                let (e, a) = ((slot >> 2) as usize, (slot & 3) as usize);
+                element::node_force(&elems[e], a)
+            },
+            finish,
+        );
+    }
+
+    /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
+    /// axes that were not prescribed).
+    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
+        let n = node as usize;
+        [0, 1, 2].map(|k| if self.ws.marks.fixed[3 * n + k] { self.ws.dof_force[3 * n + k] } else { 0.0 })
+    }
+
+    /// The per-element records of the last element phase (rotated gradients, rotated stress).
+    pub fn element_states(&self) -> &[ElementState] {
+        &self.ws.elems
+    }
+
+    /// The corotated elastic force at positions `x` (flat), newtons.
+    pub fn elastic_forces(&mut self, x: &[f64]) -> Vec<f64> {
+        self.element_pass(x);
+        let mut out = vec![0.0; x.len()];
+        self.assemble_force(&mut out, |_, f| f);
+        out
+    }
+
+    /// Marks the DOFs prescribed at time `t_s` and their values: velocities
+    /// `(target - x) / dt` when `dt` is given, else displacement increments `target - x`.
+    fn mark_constraints(&mut self, x: &[f64], t_s: f64, dt: Option<f64>) -> Result<(), StepError> {
+        let ws = &mut self.ws;
+        ws.previous.clone_from(&ws.marks.list);
+        ws.marks.mark(&self.groups, &self.model.mesh.rest, t_s);
+        ws.solve.mark_nodes(&ws.previous, &ws.marks);
+        for &d in &ws.marks.list {
+            let d = d as usize;
+            let delta = ws.marks.target_m[d] - x[d];
+            ws.dof_value[d] = dt.map_or(delta, |dt| delta / dt);
+        }
+        if self.settings.boundary == crate::step::BoundaryPath::Rearranged
+            && let Some(node) = ws.marks.partial_node()
+        {
+            return Err(StepError::PartialConstraint { node });
+        }
+        Ok(())
+    }
+
+    fn solve_options(&self, floor: f64) -> SolveOptions {
+        let s = &self.settings;
+        SolveOptions {
+            boundary: s.boundary,
+            preconditioner: s.preconditioner,
+            cg: s.cg(),
+            rearrange_every_step: s.rearrange_every_step,
+            floor,
+        }
+    }
+
+    /// Solves the marked system; the initial guess is in `sol`.
+    fn solve_constrained(&mut self, floor: f64) -> (CgStats, f64, f64) {
+        let opt = self.solve_options(floor);
+        let ws = &mut self.ws;
+        ws.solve.solve(&ws.a, &ws.b, &ws.marks, &ws.dof_value, &mut ws.sol, opt)
+    }
+
+    /// Force the tissue exerts on each group: `(b - A sol)_d / scale`, and its torque about the
+    /// group's torque point with the node at `x`.
+    fn reactions(&mut self, x: &[f64], scale: f64) -> Vec<GroupReaction> {
+        let ws = &mut self.ws;
+        let mut out = empty_reactions(&self.groups);
+        for &d in &ws.marks.list {
+            let d = d as usize;
+            let node = d / 3;
+            let av = ws.solve.constraint_row(&ws.a, &ws.sol, self.settings.boundary, d);
+            let f = (ws.b[d] - av) / scale;
+            ws.dof_force[d] = f;
+            let owner = ws.marks.owner[d] as usize;
+            let p = [x[3 * node], x[3 * node + 1], x[3 * node + 2]];
+            out[owner].add_dof_force(d % 3, f, p, self.groups[owner].torque_point_m);
+        }
+        out
+    }
+
+    /// Advances `state` by one implicit Euler step.
+    pub fn step(&mut self, state: &mut State) -> Result<StepReport, StepError> {
+        let t_start = Instant::now();
+        let s = self.settings;
+        let dt = s.dt_s;
+        let c = s.system_coefficients();
+        let mut report =
+            StepReport { step: state.clock.step + 1, time_s: state.clock.time_s + dt, ..Default::default() };
+
+        let t = Instant::now();
+        let (inverted, bad) = self.element_pass(&state.x);
+        report.inverted_elements = inverted;
+        report.non_finite = bad;
+        report.phases.element_ms = ms(t);
+
+        let t = Instant::now();
+        self.assemble_matrix(c.stiffness, c.mass);
+        let mut b = std::mem::take(&mut self.ws.b);
+        let (mass, v, fext) = (&self.model.mass, &state.v, &self.external_force_n);
+        let g = s.gravity_m_per_s2;
+        self.assemble_force(&mut b, |i, fel| {
+            let mut out = [0.0; 3];
+            for k in 0..3 {
+                let mut f = fel[k];
+                if !fext.is_empty() {
+                    f += fext[3 * i + k];
+                }
+                if let Some(g) = g {
+                    f += mass[i] * g[k];
+                }
+                out[k] = mass[i] * v[3 * i + k] + dt * f;
+            }
+            out
+        });
+        self.ws.b = b;
+        report.phases.assembly_ms = ms(t);
+
+        let t = Instant::now();
+        self.mark_constraints(&state.x, state.clock.time_s + dt, Some(dt))?;
+        report.constrained_dofs = self.ws.marks.list.len();
+        if s.warm_start {
+            self.ws.sol.copy_from_slice(&state.v);
+            if s.extrapolate && self.ws.v_prev.len() == state.v.len() {
+                for (s, p) in self.ws.sol.iter_mut().zip(&self.ws.v_prev) {
+                    *s = 2.0 * *s - p;
+                }
+            }
+            self.ws.v_prev.clone_from(&state.v);
+        } else {
+            self.ws.sol.fill(0.0);
+        }
+        let marking = ms(t);
+        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-14);
+        let (cg, t_bc, t_solve) = self.solve_constrained(floor);
+        report.cg = cg;
+        report.phases.boundary_ms = marking + t_bc;
+        report.phases.solve_ms = t_solve;
+
+        let t = Instant::now();
+        let bad_sol = self.ws.sol.iter().filter(|v| !v.is_finite()).count();
+        report.non_finite += bad_sol;
+        if report.non_finite > 0 || cg.rel_residual.is_nan() {
+            report.non_finite = report.non_finite.max(1);
+            report.phases.total_ms = ms(t_start);
+            return Err(StepError::NonFinite(Box::new(report)));
+        }
+        state.v.copy_from_slice(&self.ws.sol);
+        let rest = &self.model.mesh.rest;
+        let mut max_u: f64 = 0.0;
+        for (i, (x, v)) in state.x.chunks_exact_mut(3).zip(state.v.chunks_exact(3)).enumerate() {
+            let mut u2 = 0.0;
+            for k in 0..3 {
+                x[k] += dt * v[k];
+                u2 += (x[k] - rest[i][k]) * (x[k] - rest[i][k]);
+            }
+            max_u = max_u.max(u2);
+        }
+        report.max_displacement_m = max_u.sqrt();
+        // Torque arms: the constrained nodes where the step put them.
+        report.reactions = self.reactions(&state.x, dt);
+        state.clock.tick(dt);
+        report.phases.rest_ms = ms(t);
+        report.phases.total_ms = ms(t_start);
+        Ok(report)
+    }
+
+    /// Solves the last step's system `A x = b` (the matrix of the last [`Self::step`], its
+    /// prescribed DOFs held at zero) for each right-hand side of `rhs` (flat, `3 n` each), from a
+    /// zero start with the step's preconditioner and stopping rule. What a condensed stiffness at
+    /// the instruments needs (several solves per physics step); the answer is `A_ff^-1 b_f` on
+    /// the free DOFs and zero on the prescribed ones.
+    pub fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Vec<(Vec<f64>, CgStats)> {
+        let c = self.settings.system_coefficients();
+        let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
+        let opt = self.solve_options(floor);
+        let ws = &mut self.ws;
+        rhs.iter()
+            .map(|b| {
+                let mut x = vec![0.0; b.len()];
+                let st = ws.solve.solve_free(&ws.a, b, &ws.marks, &mut x, opt);
+                (x, st)
+            })
+            .collect()
+    }
+
+    /// Static equilibrium `f_el(x) + f_ext = 0` with the groups' targets at the state's time, by
+    /// repeated linearisation: `K(x_k) dx = f_ext + f_el(x_k)`, `x_{k+1} = x_k + dx`, until
+    /// `|dx| <= tol |x - X|` or `max_iter`. Returns the last linearisation's report; velocities
+    /// are left at zero.
+    pub fn solve_static(&mut self, state: &mut State, max_iter: usize, tol: f64) -> Result<StepReport, StepError> {
+        let mut report = StepReport::default();
+        let rest = self.model.rest_flat();
+        for it in 0..max_iter {
+            let t_start = Instant::now();
+            let (inverted, bad) = self.element_pass(&state.x);
+            self.assemble_matrix(1.0, 0.0);
+            let mut b = std::mem::take(&mut self.ws.b);
+            let (fext, mass, g) = (&self.external_force_n, &self.model.mass, self.settings.gravity_m_per_s2);
+            self.assemble_force(&mut b, |i, fel| {
+                let mut out = fel;
+                for k in 0..3 {
+                    if !fext.is_empty() {
+                        out[k] += fext[3 * i + k];
+                    }
+                    if let Some(g) = g {
+                        out[k] += mass[i] * g[k];
+                    }
+                }
+                out
+            });
+            self.ws.b = b;
+            self.mark_constraints(&state.x, state.clock.time_s, None)?;
+            self.ws.sol.fill(0.0);
+            let floor = self.model.residual_floor(1.0, 0.0, 1.0, 1e-14);
+            let (cg, _, _) = self.solve_constrained(floor);
+            report = StepReport {
+                step: it as u64 + 1,
+                time_s: state.clock.time_s,
+                cg,
+                inverted_elements: inverted,
+                non_finite: bad,
+                ..Default::default()
+            };
+            report.non_finite += self.ws.sol.iter().filter(|v| !v.is_finite()).count();
+            if report.non_finite > 0 {
+                return Err(StepError::NonFinite(Box::new(report)));
+            }
+            report.reactions = self.reactions(&state.x, 1.0);
+            report.constrained_dofs = self.ws.marks.list.len();
+            let mut dx2 = 0.0;
+            let mut u2 = 0.0;
+            for ((x, dx), x0) in state.x.iter_mut().zip(&self.ws.sol).zip(&rest) {
+                *x += dx;
+                dx2 += dx * dx;
+                u2 += (*x - x0) * (*x - x0);
+            }
+            report.max_displacement_m = u2.sqrt();
+            report.phases.total_ms = ms(t_start);
+            if dx2.sqrt() <= tol * u2.sqrt().max(f64::MIN_POSITIVE) {
+                break;
+            }
+        }
+        state.v.fill(0.0);
+        Ok(report)
+    }
+
+    /// Kinetic and corotational elastic energy of `state` (rotations computed afresh).
+    pub fn energy(&self, state: &State) -> Energy {
+        let el = &self.model.elements;
+        let elastic = self
+            .model
+            .mesh
+            .tets
+            .par_iter()
+            .enumerate()
+            .map(|(e, nodes)| {
+                let xe = nodes.map(|n| {
+                    let k = 3 * n as usize;
+                    [state.x[k], state.x[k + 1], state.x[k + 2]]
+                });
+                let f = element::deformation_gradient(&xe, &el.grads[e]);
+                let (r, _) = element::rotation(&f, &mut Matrix3::identity());
+                let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
+                self.active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu)
+            })
+            .sum();
+        let kinetic = state
+            .v
+            .chunks_exact(3)
+            .zip(&self.model.mass)
+            .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+            .sum();
+        Energy { kinetic_j: kinetic, elastic_j: elastic }
+    }
+
+    /// Bytes each phase must move at least (for bandwidth-bound multiples): element, assembly,
+    /// and one CG iteration.
+    pub fn traffic_bytes(&self) -> (usize, usize, usize) {
+        let ne = self.model.num_tets();
+        let n = self.model.num_nodes();
+        // Element: tets (16), gradients (96), vl/vm (16), mask (8), quaternion in+out (64),
+        // element state out (160), positions (24 per node).
+        let element = ne * (16 + 96 + 16 + 8 + 64 + 160) + 24 * n;
+        // Assembly: lists, element state read twice (matrix and force), coefficients (96),
+        // matrix writes, right-hand side (v, f_ext, mass in; b out).
+        let assembly = self.model.lists.matrix_list_bytes()
+            + self.model.lists.node_list_bytes()
+            + ne * (2 * 160 + 96)
+            + self.ws.a.nnz() * 72
+            + n * 3 * 8 * 4;
+        // CG iteration: one SpMV (values, columns, x, y) and about 10 vector passes.
+        let cg = self.ws.a.bytes() + 3 * n * 8 * 12;
+        (element, assembly, cg)
+    }
+}

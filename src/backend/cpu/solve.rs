@@ -1,0 +1,191 @@
+//! The constrained linear solve of the CPU step (METHOD 3, 5, 6): `A v = b` with the prescribed
+//! DOFs at known values, by projected PCG on the full matrix or by the paper's COO rearrangement
+//! and CG on `A_ff`; then the constraint force on each prescribed DOF, `(b - A v)_d`.
+
+use std::time::Instant;
+
+use crate::constraints::DofMarks;
+use crate::solve::{BlockDiagonal, CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg};
+use crate::sparse::{BlockCsr, Rearrangement};
+use crate::step::BoundaryPath;
+
+/// Buffers of the constrained solve, allocated once (the rearranged path's sizes follow the
+/// constrained set).
+#[derive(Clone, Debug, Default)]
+pub(super) struct ConstrainedSolve {
+    /// Reduced right-hand side (projected path), scratch on the rearranged path.
+    b_red: Vec<f64>,
+    /// Per-node constraint flag and the one the rearrangement was built for.
+    node_fixed: Vec<bool>,
+    rearranged_for: Vec<bool>,
+    rearr: Option<Rearrangement>,
+    /// Reduced vectors of the rearranged path.
+    bf: Vec<f64>,
+    xf: Vec<f64>,
+    vd: Vec<f64>,
+    yd: Vec<f64>,
+    pre: BlockDiagonal,
+    cg: CgWorkspace,
+}
+
+/// What the solve needs from the step: which path, the preconditioner, the stopping rule.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct SolveOptions {
+    pub boundary: BoundaryPath,
+    pub preconditioner: PreconditionerKind,
+    pub cg: CgSettings,
+    pub rearrange_every_step: bool,
+    /// Absolute residual floor.
+    pub floor: f64,
+}
+
+impl ConstrainedSolve {
+    pub(super) fn new(num_nodes: usize) -> Self {
+        Self { b_red: vec![0.0; 3 * num_nodes], node_fixed: vec![false; num_nodes], ..Default::default() }
+    }
+
+    /// Updates the per-node flags from `marks` (call after each marking; `previous` is the list
+    /// the last marking had).
+    pub(super) fn mark_nodes(&mut self, previous: &[u32], marks: &DofMarks) {
+        for &d in previous {
+            self.node_fixed[d as usize / 3] = false;
+        }
+        for &d in &marks.list {
+            self.node_fixed[d as usize / 3] = true;
+        }
+    }
+
+    /// Solves `A sol = b` with the prescribed DOFs of `marks` at `value`; the initial guess is
+    /// in `sol` on entry. Returns CG statistics and the boundary and solve times (ms).
+    pub(super) fn solve(
+        &mut self,
+        a: &BlockCsr,
+        b: &[f64],
+        marks: &DofMarks,
+        value: &[f64],
+        sol: &mut [f64],
+        opt: SolveOptions,
+    ) -> (CgStats, f64, f64) {
+        let t0 = Instant::now();
+        match opt.boundary {
+            BoundaryPath::Projected => {
+                // b_red = P (b - A_{:,d} v_d): column d of A is row d transposed.
+                self.b_red.copy_from_slice(b);
+                for &d in &marks.list {
+                    let (node, k) = (d as usize / 3, d as usize % 3);
+                    let vd = value[d as usize];
+                    if vd == 0.0 {
+                        continue;
+                    }
+                    for p in a.row_ptr[node] as usize..a.row_ptr[node + 1] as usize {
+                        let i = a.cols[p] as usize;
+                        let blk = &a.values[p];
+                        for r in 0..3 {
+                            self.b_red[3 * i + r] -= blk[3 * k + r] * vd;
+                        }
+                    }
+                }
+                for &d in &marks.list {
+                    self.b_red[d as usize] = 0.0;
+                    sol[d as usize] = 0.0;
+                }
+                self.pre.update(opt.preconditioner, diag_iter(a), Some(&marks.fixed));
+                let t_bc = ms(t0);
+                let t1 = Instant::now();
+                let op = Projected { a, constrained: &marks.fixed };
+                let st = pcg(&op, &self.pre, &self.b_red, sol, opt.cg, opt.floor, &mut self.cg);
+                for &d in &marks.list {
+                    sol[d as usize] = value[d as usize];
+                }
+                (st, t_bc, ms(t1))
+            }
+            BoundaryPath::Rearranged => {
+                if self.rearr.is_none() || opt.rearrange_every_step || self.rearranged_for != self.node_fixed {
+                    self.rearr = Some(Rearrangement::build(a, &self.node_fixed));
+                    self.rearranged_for.clone_from(&self.node_fixed);
+                }
+                let r = self.rearr.as_mut().expect("built above");
+                r.gather(a);
+                let nf = r.num_free;
+                let nd = a.nrows - nf;
+                self.bf.resize(3 * nf, 0.0);
+                self.xf.resize(3 * nf, 0.0);
+                self.vd.resize(3 * nd, 0.0);
+                self.yd.resize(3 * nd, 0.0);
+                for (new, &old) in r.old_index.iter().enumerate() {
+                    let old = old as usize;
+                    for k in 0..3 {
+                        if new < nf {
+                            self.bf[3 * new + k] = b[3 * old + k];
+                            self.xf[3 * new + k] = sol[3 * old + k];
+                        } else {
+                            self.vd[3 * (new - nf) + k] = value[3 * old + k];
+                        }
+                    }
+                }
+                // rhs = b_f - A_fd v_d (A_fd v_d into the b_red scratch).
+                let tmp = &mut self.b_red[..3 * nf];
+                r.fd.spmv(&self.vd, tmp);
+                for (bi, ti) in self.bf.iter_mut().zip(tmp.iter()) {
+                    *bi -= ti;
+                }
+                self.pre.update(opt.preconditioner, diag_iter(&r.ff), None);
+                let t_bc = ms(t0);
+                let t1 = Instant::now();
+                let st = pcg(&r.ff, &self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
+                let t_solve = ms(t1);
+                for (new, &old) in r.old_index.iter().enumerate() {
+                    let old = old as usize;
+                    for k in 0..3 {
+                        sol[3 * old + k] = if new < nf { self.xf[3 * new + k] } else { self.vd[3 * (new - nf) + k] };
+                    }
+                }
+                // Constraint rows (METHOD 3): y_d = A_df x_f + A_dd x_d, kept for the reactions.
+                r.df.spmv(&self.xf, &mut self.yd);
+                r.dd.spmv_add(&self.vd, &mut self.yd);
+                (st, t_bc, t_solve)
+            }
+        }
+    }
+
+    /// `(A sol)_d` for prescribed DOF `d` after [`Self::solve`]: from the rearranged path's
+    /// constraint rows, or a row of `A` on the projected path.
+    pub(super) fn constraint_row(&self, a: &BlockCsr, sol: &[f64], boundary: BoundaryPath, d: usize) -> f64 {
+        let (node, k) = (d / 3, d % 3);
+        match boundary {
+            BoundaryPath::Rearranged => {
+                let r = self.rearr.as_ref().expect("rearranged path has a rearrangement");
+                self.yd[3 * (r.new_index[node] as usize - r.num_free) + k]
+            }
+            BoundaryPath::Projected => a.row_times(node, sol)[k],
+        }
+    }
+
+    /// Projected PCG on `A` with the DOFs of `marks` held at zero, from a zero start:
+    /// `x_f = A_ff^-1 b_f`, `x_d = 0` (the hook for several right-hand sides).
+    pub(super) fn solve_free(
+        &mut self,
+        a: &BlockCsr,
+        b: &[f64],
+        marks: &DofMarks,
+        x: &mut [f64],
+        opt: SolveOptions,
+    ) -> CgStats {
+        self.b_red.copy_from_slice(b);
+        for &d in &marks.list {
+            self.b_red[d as usize] = 0.0;
+        }
+        x.fill(0.0);
+        self.pre.update(opt.preconditioner, diag_iter(a), Some(&marks.fixed));
+        let op = Projected { a, constrained: &marks.fixed };
+        pcg(&op, &self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)
+    }
+}
+
+fn diag_iter(a: &BlockCsr) -> impl Iterator<Item = crate::sparse::Block> + '_ {
+    (0..a.nrows).map(move |i| a.find(i, i).map_or([0.0; 9], |k| a.values[k]))
+}
+
+pub(super) fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

@@ -1,0 +1,189 @@
+//! The step's passes: each kernel bound to the scene's buffers (binding numbers follow each
+//! kernel file's declarations), and the fracture criterion's pass, present only when some region
+//! has a fracture threshold.
+
+use super::buffers::{Buffers, f32s, init, zeros};
+use super::kernels::{Kernel, Pass, Pipelines, Threads, with};
+use crate::model::Model;
+
+/// Every pass of a step, built once per scene.
+pub(crate) struct PassSet {
+    pub(crate) element: Pass,
+    pub(crate) matrix: Pass,
+    pub(crate) rhs: Pass,
+    pub(crate) init_solve: Pass,
+    pub(crate) prescribe: Pass,
+    pub(crate) b_red: Pass,
+    pub(crate) bnorm: Pass,
+    pub(crate) reduce_bnorm: Pass,
+    pub(crate) precond_setup: Pass,
+    pub(crate) r0: Pass,
+    pub(crate) precond_apply: Pass,
+    pub(crate) reduce_init: Pass,
+    pub(crate) update_p: Pass,
+    pub(crate) spmv: Pass,
+    pub(crate) dot_pq: Pass,
+    pub(crate) reduce_alpha: Pass,
+    pub(crate) update_xr: Pass,
+    pub(crate) reduce_beta: Pass,
+    pub(crate) finish: Pass,
+    pub(crate) reactions: Pass,
+    pub(crate) disp_max: Pass,
+}
+
+/// The fracture criterion stage: present only when some region has a fracture threshold.
+pub(crate) struct FractureStage {
+    pub(crate) ratio: wgpu::Buffer,
+    pub(crate) candidates: wgpu::Buffer,
+    pub(crate) pass: Pass,
+    // Kept alive for the bind group.
+    _volume: wgpu::Buffer,
+    _threshold: wgpu::Buffer,
+}
+
+impl PassSet {
+    /// Binds every kernel of the step to `b`.
+    pub(crate) fn new(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Self {
+        let pass =
+            |kernel: Kernel, threads: Threads, entries: &[(u32, &wgpu::Buffer)]| k.pass(dev, kernel, threads, entries);
+        // Binding numbers follow each kernel file's declarations.
+        let mat = [(0, &b.params), (1, &b.row_ptr), (2, &b.cols), (3, &b.values), (4, &b.dof_mask)];
+        PassSet {
+            element: pass(
+                Kernel::Element,
+                Threads::Elems,
+                &[
+                    (0, &b.params),
+                    (1, &b.tets),
+                    (2, &b.grads),
+                    (3, &b.coef),
+                    (4, &b.disp),
+                    (5, &b.frames),
+                    (6, &b.mask),
+                    (7, &b.elem_out),
+                    (8, &b.counters),
+                ],
+            ),
+            matrix: pass(
+                Kernel::Matrix,
+                Threads::Upper,
+                &[
+                    (0, &b.params),
+                    (1, &b.upper_ptr),
+                    (2, &b.upper_src),
+                    (3, &b.elem_out),
+                    (4, &b.mass),
+                    (5, &b.coef),
+                    (6, &b.upper_dst),
+                    (7, &b.upper_row),
+                    (8, &b.values),
+                ],
+            ),
+            rhs: pass(
+                Kernel::Rhs,
+                Threads::Nodes,
+                &[
+                    (0, &b.params),
+                    (1, &b.node_ptr),
+                    (2, &b.node_src),
+                    (3, &b.elem_out),
+                    (4, &b.mass),
+                    (5, &b.vel),
+                    (6, &b.fext),
+                    (7, &b.rhs),
+                ],
+            ),
+            init_solve: pass(
+                Kernel::InitSolve,
+                Threads::Dofs,
+                &[(0, &b.params), (1, &b.dof_mask), (2, &b.vel), (3, &b.sol), (4, &b.vd), (14, &b.vel_prev)],
+            ),
+            prescribe: pass(
+                Kernel::Prescribe,
+                Threads::Fixed,
+                &[(0, &b.params), (4, &b.vd), (5, &b.fixed_dofs), (6, &b.targets), (7, &b.rest), (8, &b.disp)],
+            ),
+            b_red: pass(Kernel::Residual, Threads::Nodes, &with(&mat, &[(9, &b.vd), (10, &b.rhs), (11, &b.b_red)])),
+            bnorm: pass(Kernel::DotSelf, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.b_red)]),
+            reduce_bnorm: pass(Kernel::ReduceBnorm, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
+            precond_setup: pass(
+                Kernel::PrecondSetup,
+                Threads::Nodes,
+                &[(0, &b.params), (3, &b.values), (4, &b.dof_mask), (5, &b.diag_pos), (6, &b.minv)],
+            ),
+            r0: pass(Kernel::Residual, Threads::Nodes, &with(&mat, &[(9, &b.sol), (10, &b.b_red), (11, &b.res)])),
+            precond_apply: pass(
+                Kernel::PrecondApply,
+                Threads::Nodes,
+                &[(0, &b.params), (6, &b.minv), (8, &b.partials), (13, &b.res), (14, &b.z)],
+            ),
+            reduce_init: pass(Kernel::ReduceInit, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
+            update_p: pass(Kernel::UpdateP, Threads::Dofs, &[(0, &b.params), (7, &b.scalars), (14, &b.z), (15, &b.p)]),
+            spmv: pass(Kernel::Spmv, Threads::Nodes, &with(&mat, &[(15, &b.p), (16, &b.q)])),
+            dot_pq: pass(Kernel::DotPq, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (15, &b.p), (16, &b.q)]),
+            reduce_alpha: pass(Kernel::ReduceAlpha, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
+            update_xr: pass(
+                Kernel::UpdateXr,
+                Threads::Dofs,
+                &[(0, &b.params), (7, &b.scalars), (12, &b.sol), (13, &b.res), (15, &b.p), (16, &b.q)],
+            ),
+            reduce_beta: pass(Kernel::ReduceBeta, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
+            finish: pass(
+                Kernel::Finish,
+                Threads::Dofs,
+                &[
+                    (0, &b.params),
+                    (1, &b.dof_mask),
+                    (2, &b.vel),
+                    (3, &b.sol),
+                    (4, &b.vd),
+                    (8, &b.disp),
+                    (14, &b.vel_prev),
+                ],
+            ),
+            reactions: pass(
+                Kernel::Reactions,
+                Threads::Fixed,
+                &[
+                    (0, &b.params),
+                    (2, &b.vel),
+                    (5, &b.fixed_dofs),
+                    (9, &b.row_ptr),
+                    (10, &b.cols),
+                    (11, &b.values),
+                    (12, &b.rhs),
+                    (13, &b.react),
+                ],
+            ),
+            disp_max: pass(Kernel::DispMax, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.disp)]),
+        }
+    }
+}
+
+impl FractureStage {
+    /// The stage for `model`, or `None` when no region has a fracture threshold (then nothing
+    /// of it is computed or stored).
+    pub(crate) fn new(dev: &wgpu::Device, k: &Pipelines, b: &Buffers, model: &Model) -> Option<Self> {
+        let ne = model.num_tets();
+        let el = &model.elements;
+        let thresholds: Vec<f32> = model
+            .mesh
+            .region
+            .iter()
+            .map(|&r| model.materials[r as usize].fracture_threshold_pa.unwrap_or(0.0) as f32)
+            .collect();
+        thresholds.iter().any(|&t| t > 0.0).then(|| {
+            let volume = init(dev, "volume", bytemuck::cast_slice(&f32s(el.volume.iter().copied())));
+            let threshold = init(dev, "threshold", bytemuck::cast_slice(&thresholds));
+            let ratio = zeros(dev, "ratio", 4 * ne);
+            let candidates = zeros(dev, "candidates", 4 * (ne + 1));
+            let pass = k.pass(
+                dev,
+                Kernel::Fracture,
+                Threads::Elems,
+                &[(0, &b.params), (1, &b.elem_out), (2, &volume), (3, &threshold), (4, &ratio), (5, &candidates)],
+            );
+            FractureStage { ratio, candidates, pass, _volume: volume, _threshold: threshold }
+        })
+    }
+}

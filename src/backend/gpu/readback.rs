@@ -1,0 +1,84 @@
+//! Getting results back from the GPU: waiting for the queue, copying buffers into a mappable
+//! one and reading it, and the timestamp queries that time each phase of a step.
+
+use super::GpuError;
+use super::context::GpuContext;
+
+/// Timestamp queries: begin and end of the element, assembly, boundary, solve and finish
+/// phases (indices 0..10).
+pub(crate) struct Timer {
+    pub(crate) set: wgpu::QuerySet,
+    pub(crate) resolve: wgpu::Buffer,
+    pub(crate) period_ns: f64,
+}
+
+/// Timestamps per step: a begin and an end for each of five phases.
+pub(crate) const TIMESTAMPS: u32 = 10;
+
+impl Timer {
+    /// The timer, when the device has timestamp queries.
+    pub(crate) fn new(ctx: &GpuContext) -> Option<Self> {
+        let dev = &ctx.device;
+        dev.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| Timer {
+            set: dev.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("phases"),
+                ty: wgpu::QueryType::Timestamp,
+                count: TIMESTAMPS,
+            }),
+            resolve: dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size: 8 * TIMESTAMPS as u64,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            period_ns: ctx.queue.get_timestamp_period() as f64,
+        })
+    }
+}
+
+/// Waits until the queue has finished its work.
+pub(crate) fn wait(ctx: &GpuContext) -> Result<(), GpuError> {
+    ctx.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
+}
+
+/// Copies `len` bytes of each (buffer, length) source into `readback` (or a staging buffer of
+/// its own when they do not fit), maps it and returns the bytes. Sources sit at 4-byte offsets
+/// and a `Vec<u8>` promises no alignment, so callers decode with `pod_collect_to_vec` /
+/// `pod_read_unaligned`, never `cast_slice` (an 8-byte timestamp at a 4-mod-8 offset panicked in
+/// the editor's contact scene).
+pub(crate) fn read(
+    ctx: &GpuContext,
+    readback: &wgpu::Buffer,
+    sources: &[(&wgpu::Buffer, u64)],
+) -> Result<Vec<u8>, GpuError> {
+    let total: u64 = sources.iter().map(|(_, len)| len.next_multiple_of(4)).sum();
+    // The step's read-backs fit the buffer made for them; the diagnostic downloads
+    // (positions, element data, matrix) get a staging buffer of their own.
+    let staging;
+    let target = if total <= readback.size() {
+        readback
+    } else {
+        staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("staging"),
+            size: total.next_multiple_of(16),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        &staging
+    };
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let mut offset = 0;
+    for (buf, len) in sources {
+        if *len > 0 {
+            enc.copy_buffer_to_buffer(buf, 0, target, offset, *len);
+        }
+        offset += len.next_multiple_of(4);
+    }
+    ctx.queue.submit([enc.finish()]);
+    let slice = target.slice(..offset.max(4));
+    slice.map_async(wgpu::MapMode::Read, |_| {});
+    wait(ctx)?;
+    let data = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?.to_vec();
+    target.unmap();
+    Ok(data)
+}

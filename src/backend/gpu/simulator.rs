@@ -1,0 +1,433 @@
+//! The simulation of one scene on the GPU: the implicit step as a sequence of compute passes,
+//! projected PCG with its scalars kept on the GPU and checked every `check_every` iterations.
+
+use std::time::Instant;
+
+use super::GpuError;
+use super::buffers::{Buffers, f32s};
+use super::context::GpuContext;
+use super::kernels::{Pass, Pipelines, Threads};
+use super::layout::{GpuCgScalars, GpuParams};
+use super::passes::{FractureStage, PassSet};
+use super::readback::{self, TIMESTAMPS, Timer};
+use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
+use crate::model::Model;
+use crate::solve::CgStats;
+use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
+
+/// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
+/// host keeps only what it needs to set boundary conditions and to report.
+pub struct GpuSimulator {
+    pub(crate) ctx: GpuContext,
+    /// Precomputed scene data (the same as the CPU path's).
+    pub model: Model,
+    /// Boundary-condition groups; a DOF named by several groups follows the last.
+    pub groups: Vec<ConstraintGroup>,
+    /// Settings (`boundary` must be projected; the rearrangement is CPU-only).
+    pub settings: StepSettings,
+    /// Check convergence every this many CG iterations (one read-back each).
+    pub check_every: u32,
+    pipelines: Pipelines,
+    bufs: Buffers,
+    passes: PassSet,
+    params: GpuParams,
+    /// Constrained DOFs of the last step (uploaded), their owners and targets.
+    fixed: Vec<u32>,
+    owner: Vec<u32>,
+    targets: Vec<f32>,
+    /// The marking of the prescribed DOFs (host side, allocated once).
+    marks: DofMarks,
+    /// Per DOF: 1 where prescribed (uploaded when the set changes).
+    mask: Vec<u32>,
+    /// Per DOF: the force the tissue exerted in the last step (where prescribed).
+    force: Vec<f64>,
+    pub(crate) fracture: Option<FractureStage>,
+    timer: Option<Timer>,
+    abs_floor: f64,
+    /// The simulation's clock.
+    pub(crate) clock: Clock,
+    n_partials: u32,
+}
+
+impl GpuSimulator {
+    /// Uploads the scene. Fails for settings the GPU path does not support.
+    pub fn new(
+        ctx: GpuContext,
+        model: Model,
+        groups: Vec<ConstraintGroup>,
+        settings: StepSettings,
+    ) -> Result<Self, GpuError> {
+        if settings.boundary != BoundaryPath::Projected {
+            return Err(GpuError::Unsupported(
+                "the rearranged boundary path (it is CPU-only; the GPU uses projection)",
+            ));
+        }
+        let n = model.num_nodes();
+        check_group_nodes(&groups, n)?;
+        let dev = &ctx.device;
+        let params = GpuParams::for_scene(&model);
+        let n_partials = params.n_partials;
+        let bufs = Buffers::new(dev, &model, n_partials);
+        let pipelines = Pipelines::new(dev);
+        let passes = PassSet::new(dev, &pipelines, &bufs);
+        let fracture = FractureStage::new(dev, &pipelines, &bufs, &model);
+        let timer = Timer::new(&ctx);
+        Ok(Self {
+            ctx,
+            model,
+            groups,
+            settings,
+            check_every: 8,
+            pipelines,
+            bufs,
+            passes,
+            params,
+            fixed: Vec::new(),
+            owner: Vec::new(),
+            targets: Vec::new(),
+            marks: DofMarks::new(n),
+            mask: vec![0; 3 * n],
+            force: vec![0.0; 3 * n],
+            fracture,
+            timer,
+            abs_floor: 0.0,
+            clock: Clock::default(),
+            n_partials,
+        })
+    }
+
+    /// The adapter this runs on.
+    pub fn adapter(&self) -> String {
+        self.ctx.describe()
+    }
+
+    fn threads(&self, t: Threads) -> u32 {
+        let p = &self.params;
+        match t {
+            Threads::Nodes => p.n_nodes,
+            Threads::Dofs => p.n_dofs,
+            Threads::Elems => p.n_elems,
+            Threads::Upper => p.n_upper,
+            Threads::Fixed => p.n_fixed,
+            Threads::One => 1,
+        }
+    }
+
+    fn record(&self, cpass: &mut wgpu::ComputePass<'_>, pass: &Pass) {
+        self.pipelines.record(cpass, pass, self.threads(pass.threads));
+    }
+
+    /// Records `passes` as one compute pass, writing timestamps `begin`/`end` when timed.
+    fn encode(&self, enc: &mut wgpu::CommandEncoder, passes: &[&Pass], begin: Option<u32>, end: Option<u32>) {
+        let timestamp_writes = self.timer.as_ref().map(|t| wgpu::ComputePassTimestampWrites {
+            query_set: &t.set,
+            beginning_of_pass_write_index: begin,
+            end_of_pass_write_index: end,
+        });
+        let mut cp = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes });
+        for p in passes {
+            self.record(&mut cp, p);
+        }
+    }
+
+    fn submit(&self, passes: &[&Pass]) {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            for p in passes {
+                self.record(&mut cp, p);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    fn wait(&self) -> Result<(), GpuError> {
+        readback::wait(&self.ctx)
+    }
+
+    fn read(&self, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<u8>, GpuError> {
+        readback::read(&self.ctx, &self.bufs.readback, sources)
+    }
+
+    /// Marks the DOFs prescribed at `t_s` and their target positions; uploads the mask and
+    /// list when the set changed.
+    fn upload_constraints(&mut self, t_s: f64) {
+        let c = &mut self.marks;
+        c.mark(&self.groups, &self.model.mesh.rest, t_s);
+        let q = &self.ctx.queue;
+        if c.list != self.fixed {
+            for &d in &self.fixed {
+                self.mask[d as usize] = 0;
+            }
+            for &d in &c.list {
+                self.mask[d as usize] = 1;
+            }
+            q.write_buffer(&self.bufs.dof_mask, 0, bytemuck::cast_slice(&self.mask));
+            if !c.list.is_empty() {
+                q.write_buffer(&self.bufs.fixed_dofs, 0, bytemuck::cast_slice(&c.list));
+            }
+            self.fixed.clone_from(&c.list);
+        }
+        self.owner.clear();
+        self.owner.extend(self.fixed.iter().map(|&d| c.owner[d as usize]));
+        self.targets.clear();
+        self.targets.extend(self.fixed.iter().map(|&d| c.target_m[d as usize] as f32));
+        if !self.targets.is_empty() {
+            q.write_buffer(&self.bufs.targets, 0, bytemuck::cast_slice(&self.targets));
+        }
+    }
+
+    /// Advances one implicit Euler step on the GPU.
+    pub fn step(&mut self) -> Result<StepReport, GpuError> {
+        let t_start = Instant::now();
+        let s = self.settings;
+        let dt = s.dt_s;
+        let mut report = StepReport { step: self.clock.step + 1, time_s: self.clock.time_s + dt, ..Default::default() };
+        self.upload_constraints(self.clock.time_s + dt);
+        let c = s.system_coefficients();
+        // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
+        // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
+        self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
+        self.params = self.params.with_step(&s, self.fixed.len() as u32, self.clock.step > 0, self.abs_floor);
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        q.write_buffer(&self.bufs.counters, 0, &[0u8; 16]);
+        let p = &self.passes;
+
+        // With timestamp queries the phases go in one submission and the GPU times them;
+        // without, each phase is submitted and waited for, and timed on the host.
+        let timed = self.timer.is_some();
+        let dev = &self.ctx.device;
+        let t = Instant::now();
+        let mut enc = dev.create_command_encoder(&Default::default());
+        self.encode(&mut enc, &[&p.element], Some(0), Some(1));
+        if !timed {
+            self.ctx.queue.submit([enc.finish()]);
+            self.wait()?;
+            report.phases.element_ms = ms(t);
+            enc = dev.create_command_encoder(&Default::default());
+        }
+        let t = Instant::now();
+        self.encode(&mut enc, &[&p.matrix, &p.rhs], Some(2), Some(3));
+        if !timed {
+            self.ctx.queue.submit([enc.finish()]);
+            self.wait()?;
+            report.phases.assembly_ms = ms(t);
+            enc = dev.create_command_encoder(&Default::default());
+        }
+        let t = Instant::now();
+        self.encode(
+            &mut enc,
+            &[
+                &p.init_solve,
+                &p.prescribe,
+                &p.b_red,
+                &p.bnorm,
+                &p.reduce_bnorm,
+                &p.precond_setup,
+                &p.r0,
+                &p.precond_apply,
+                &p.reduce_init,
+                &p.update_p,
+            ],
+            Some(4),
+            Some(5),
+        );
+        self.ctx.queue.submit([enc.finish()]);
+        let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
+        let mut sc: GpuCgScalars =
+            bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+        if !timed {
+            report.phases.boundary_ms = ms(t);
+        }
+
+        let t = Instant::now();
+        let iteration =
+            [&p.spmv, &p.dot_pq, &p.reduce_alpha, &p.update_xr, &p.precond_apply, &p.reduce_beta, &p.update_p];
+        let batch: Vec<&Pass> =
+            iteration.iter().cycle().take(iteration.len() * self.check_every.max(1) as usize).copied().collect();
+        let mut batches = 0;
+        while sc.done == 0 && (sc.iterations as usize) < s.max_iter {
+            let mut enc = dev.create_command_encoder(&Default::default());
+            self.encode(&mut enc, &batch, (batches == 0).then_some(6), Some(7));
+            self.ctx.queue.submit([enc.finish()]);
+            sc =
+                bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+            batches += 1;
+            if batches > s.max_iter + 1 {
+                break;
+            }
+        }
+        report.phases.solve_ms = ms(t);
+        let bnorm = (sc.bnorm2 as f64).sqrt();
+        let rel = |rr: f32| if bnorm > 0.0 { (rr as f64).sqrt() / bnorm } else { 0.0 };
+        report.cg = CgStats {
+            iterations: sc.iterations as usize,
+            rel_residual: rel(sc.rr),
+            initial_rel_residual: rel(sc.rr0),
+            converged: sc.breakdown == 0 && (rel(sc.rr) <= s.rel_tol || (sc.rr as f64).sqrt() <= self.abs_floor),
+            breakdown: sc.breakdown != 0,
+        };
+
+        let t = Instant::now();
+        let mut enc = dev.create_command_encoder(&Default::default());
+        self.encode(&mut enc, &[&p.finish, &p.reactions, &p.disp_max], Some(8), Some(9));
+        if let Some(timer) = &self.timer {
+            enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let nf = self.fixed.len() as u64;
+        let mut sources = vec![
+            (&self.bufs.counters, 16),
+            (&self.bufs.react, 4 * nf),
+            (&self.bufs.partials, 8 * self.n_partials as u64),
+        ];
+        if let Some(timer) = &self.timer {
+            sources.push((&timer.resolve, 8 * TIMESTAMPS as u64));
+        }
+        let bytes = self.read(&sources)?;
+        if let Some(timer) = &self.timer {
+            let off = bytes.len() - 8 * TIMESTAMPS as usize;
+            let ts: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes[off..off + 8 * TIMESTAMPS as usize]);
+            let span = |a: usize| ts[a + 1].saturating_sub(ts[a]) as f64 * timer.period_ns * 1e-6;
+            report.phases.element_ms = span(0);
+            report.phases.assembly_ms = span(2);
+            report.phases.boundary_ms = span(4);
+            report.phases.solve_ms = if batches > 0 { span(6) } else { 0.0 };
+            report.phases.rest_ms = span(8);
+            report.gpu_timestamps = true;
+        }
+        let counters: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..16]);
+        let react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + 4 * nf as usize]);
+        let partials: Vec<f32> = bytemuck::pod_collect_to_vec(
+            &bytes[16 + 4 * nf as usize..16 + 4 * nf as usize + 8 * self.n_partials as usize],
+        );
+        report.inverted_elements = counters[0] as usize;
+        let bad_react = react.iter().filter(|f| !f.is_finite()).count();
+        report.non_finite = counters[1] as usize + bad_react + usize::from(!report.cg.rel_residual.is_finite());
+        report.max_displacement_m = partials.iter().step_by(2).fold(0.0f64, |m, &v| m.max(v as f64)).sqrt();
+        report.constrained_dofs = self.fixed.len();
+        report.reactions = empty_reactions(&self.groups);
+        for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(&react) {
+            self.force[d as usize] = f as f64;
+            let node = d as usize / 3;
+            let x = self.targets_position(node);
+            report.reactions[o as usize].add_dof_force(
+                d as usize % 3,
+                f as f64,
+                x,
+                self.groups[o as usize].torque_point_m,
+            );
+        }
+        if self.timer.is_none() {
+            report.phases.rest_ms = ms(t);
+        }
+        report.phases.total_ms = ms(t_start);
+        if report.non_finite > 0 {
+            return Err(GpuError::NonFinite { step: report.step, count: report.non_finite as u32 });
+        }
+        self.clock.tick(dt);
+        Ok(report)
+    }
+
+    /// Position used as the torque arm of constrained DOF `d` of `node`: where the step put it
+    /// (its targets on the constrained axes; the rest position on unconstrained axes of a
+    /// partially constrained node, an approximation the CPU path does not make).
+    fn targets_position(&self, node: usize) -> [f64; 3] {
+        let mut x = self.model.mesh.rest[node];
+        for (k, xk) in x.iter_mut().enumerate() {
+            if let Ok(pos) = self.fixed.binary_search(&(3 * node as u32 + k as u32)) {
+                *xk = self.targets[pos] as f64;
+            }
+        }
+        x
+    }
+
+    /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
+    /// axes that were not prescribed).
+    pub fn constraint_force(&self, node: u32) -> [f64; 3] {
+        let n = node as usize;
+        [0, 1, 2].map(|k| if self.mask[3 * n + k] != 0 { self.force[3 * n + k] } else { 0.0 })
+    }
+
+    /// The displacement buffer (f32, 3 per node, metres; storage usage), for drawing the
+    /// simulated positions without a copy to the CPU.
+    pub fn displacement_buffer(&self) -> &wgpu::Buffer {
+        &self.bufs.disp
+    }
+
+    /// Downloads the current positions (metres, flat).
+    pub fn positions(&self) -> Result<Vec<f64>, GpuError> {
+        let n = self.model.num_nodes();
+        let bytes = self.read(&[(&self.bufs.disp, 12 * n as u64)])?;
+        let u: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..12 * n]);
+        Ok(self.model.rest_flat().iter().zip(&u).map(|(x, u)| x + f64::from(*u)).collect())
+    }
+
+    /// Sets external nodal forces (newtons, flat, 3 per node).
+    pub fn set_external_force(&mut self, f: &[f64]) {
+        self.ctx.queue.write_buffer(&self.bufs.fext, 0, bytemuck::cast_slice(&f32s(f.iter().copied())));
+    }
+
+    /// Sets the element mask (1 active, 0 removed); only it is uploaded.
+    pub fn set_active(&mut self, active: &[f64]) {
+        self.ctx.queue.write_buffer(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
+    }
+
+    /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
+    pub fn set_state(&mut self, x: &[f64], v: &[f64], time_s: f64) {
+        let rest = self.model.rest_flat();
+        let u: Vec<f32> = x.iter().zip(&rest).map(|(x, r)| (x - r) as f32).collect();
+        self.ctx.queue.write_buffer(&self.bufs.disp, 0, bytemuck::cast_slice(&u));
+        self.ctx.queue.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
+        self.ctx.queue.write_buffer(&self.bufs.vel_prev, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
+        self.clock.time_s = time_s;
+    }
+
+    /// Runs only the element kernel at the current positions and returns, per element, the
+    /// 20 floats it writes (`h_0..h_3`, `V R sigma R^T` as xx yy zz xy xz yz, mask, pad).
+    pub fn element_data(&mut self) -> Result<Vec<f32>, GpuError> {
+        self.params.n_elems = self.model.num_tets() as u32;
+        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.submit(&[&self.passes.element]);
+        let ne = self.model.num_tets() as u64;
+        let bytes = self.read(&[(&self.bufs.elem_out, 80 * ne)])?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..80 * ne as usize]))
+    }
+
+    /// Fracture criterion on the stresses of the last element phase: returns the active
+    /// elements with `max |s_i| / s_max > 1` (ascending), or `None` when the scene has no
+    /// fracture stage (then nothing is computed).
+    pub fn fracture_candidates(&self) -> Result<Option<Vec<u32>>, GpuError> {
+        let Some(f) = &self.fracture else { return Ok(None) };
+        self.ctx.queue.write_buffer(&f.candidates, 0, &[0u8; 4]);
+        self.submit(&[&f.pass]);
+        let ne = self.model.num_tets() as u64;
+        let bytes = self.read(&[(&f.candidates, 4 * (ne + 1))])?;
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..4 * (ne as usize + 1)]);
+        let count = words[0] as usize;
+        let mut list = words[1..1 + count].to_vec();
+        list.sort_unstable();
+        Ok(Some(list))
+    }
+
+    /// `max |s_i| / s_max` per element from the last [`Self::fracture_candidates`] call (the
+    /// stress colouring of the paper's Fig. 14); `None` without a fracture stage.
+    pub fn fracture_ratios(&self) -> Result<Option<Vec<f32>>, GpuError> {
+        let Some(f) = &self.fracture else { return Ok(None) };
+        let ne = self.model.num_tets() as u64;
+        let bytes = self.read(&[(&f.ratio, 4 * ne)])?;
+        Ok(Some(bytemuck::pod_collect_to_vec(&bytes[..4 * ne as usize])))
+    }
+
+    /// The system matrix values of the last step (9 per stored block, the model's pattern).
+    pub fn matrix_values(&self) -> Result<Vec<f32>, GpuError> {
+        let nnz = self.model.pattern.nnz() as u64;
+        let bytes = self.read(&[(&self.bufs.values, 36 * nnz)])?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..36 * nnz as usize]))
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

@@ -1,0 +1,55 @@
+//! The spec every stage of a scene takes ([`SceneSpec`]): the model, the groups that are not
+//! contact, the instruments and the step settings. Built in code ([`crate::scenes`]), from a
+//! scenario source ([`crate::scenario`]) or read from a package ([`crate::package`]).
+
+use crate::constraints::{ConstraintGroup, GroupNodeError};
+use crate::contact::Instrument;
+use crate::model::{Model, ModelError};
+use crate::step::{StepError, StepSettings};
+
+/// Why a scene could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The model (mesh or materials) is invalid.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The boundary conditions are invalid.
+    #[error(transparent)]
+    Step(#[from] StepError),
+}
+
+impl From<GroupNodeError> for SceneError {
+    fn from(e: GroupNodeError) -> Self {
+        SceneError::Step(e.into())
+    }
+}
+
+/// Everything a scene needs before it runs: model, fixed groups, instruments, settings.
+#[derive(Clone, Debug)]
+pub struct SceneSpec {
+    /// Scene name.
+    pub name: String,
+    /// The model.
+    pub model: Model,
+    /// Groups that are not contact (a fixed base).
+    pub groups: Vec<ConstraintGroup>,
+    /// Instruments (empty: no contact stage).
+    pub instruments: Vec<Instrument>,
+    /// Settings.
+    pub settings: StepSettings,
+    /// The tissue's surface nodes, where contact is tested, when already known (a package
+    /// stores them); `None`: the contact stage finds them from the mesh.
+    pub surface_nodes: Option<Vec<u32>>,
+}
+
+impl SceneSpec {
+    /// Whether any region can fracture (the fracture stage exists only then).
+    pub fn has_fracture(&self) -> bool {
+        self.model.materials.iter().any(|m| m.fracture_threshold_pa.is_some())
+    }
+
+    /// Whether the scene has instruments (the contact stage exists only then).
+    pub fn has_contact(&self) -> bool {
+        !self.instruments.is_empty()
+    }
+}

@@ -1,0 +1,78 @@
+//! What a step did ([`StepReport`], [`PhaseTimes`]) and why one could not be taken
+//! ([`StepError`]): the same types on every backend.
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::constraints::{GroupNodeError, GroupReaction};
+use crate::solve::CgStats;
+
+/// Wall time of each phase of a step, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct PhaseTimes {
+    /// Deformation gradients, rotations, rotated gradients and stresses.
+    pub element_ms: f64,
+    /// Reduction-list assembly of the system matrix and right-hand side.
+    pub assembly_ms: f64,
+    /// Boundary conditions: prescribed values, reduced right-hand side, preconditioner, and the
+    /// rearrangement on that path.
+    pub boundary_ms: f64,
+    /// PCG.
+    pub solve_ms: f64,
+    /// Update, reactions, checks.
+    pub rest_ms: f64,
+    /// The whole step.
+    pub total_ms: f64,
+}
+
+/// What one step did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StepReport {
+    /// Step number (1 for the first step).
+    pub step: u64,
+    /// Time at the end of the step, seconds.
+    pub time_s: f64,
+    /// Phase times.
+    pub phases: PhaseTimes,
+    /// The linear solve.
+    pub cg: CgStats,
+    /// Largest node displacement from rest, metres.
+    pub max_displacement_m: f64,
+    /// Reaction per constraint group.
+    pub reactions: Vec<GroupReaction>,
+    /// Elements with `det F <= 0` at the start of the step.
+    pub inverted_elements: usize,
+    /// Non-finite values met (the step is rejected when any is).
+    pub non_finite: usize,
+    /// Constrained DOFs.
+    pub constrained_dofs: usize,
+    /// The phase times (not the total) are GPU timestamp-query spans (GPU backend on an adapter
+    /// that has them); otherwise they are host wall-clock times.
+    pub gpu_timestamps: bool,
+}
+
+/// A step that could not be taken. The state is left as it was before the step.
+#[derive(Debug, Error)]
+pub enum StepError {
+    /// The solve produced NaN or infinite values.
+    #[error("step {}: {} non-finite values (CG: {} iterations, residual {:e}); state left unchanged", .0.step, .0.non_finite, .0.cg.iterations, .0.cg.rel_residual)]
+    NonFinite(Box<StepReport>),
+    /// The rearranged path needs whole-node constraints.
+    #[error("node {node}: only some axes are prescribed; the rearranged path needs all three (use the projected path)")]
+    PartialConstraint {
+        /// The node.
+        node: usize,
+    },
+    /// A constraint group names a node that does not exist.
+    #[error(transparent)]
+    BadGroupNode(#[from] GroupNodeError),
+}
+
+/// Kinetic and elastic energy, joules.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Energy {
+    /// `sum m v^2 / 2`.
+    pub kinetic_j: f64,
+    /// Corotational elastic energy.
+    pub elastic_j: f64,
+}

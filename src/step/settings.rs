@@ -1,0 +1,164 @@
+//! Integrator and solver settings: the one place a setting is declared. The scenario source's
+//! `[solver]` table, the package manifest's `solver` object and the GPU's `Params` uniform are
+//! all derived from [`StepSettings`] (serde for the first two, [`StepSettings::system_coefficients`]
+//! and the GPU backend's `Params::new` for the last), so a new knob is one field here.
+
+use serde::{Deserialize, Serialize};
+
+use crate::solve::{CgSettings, PreconditionerKind};
+
+/// How constrained DOFs are taken out of the solve (METHOD 5-6). Both give the same answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoundaryPath {
+    /// Projected (filtered) PCG on the full matrix, constrained DOFs held fixed.
+    Projected,
+    /// The paper's COO rearrangement into `A_ff, A_fd, A_df, A_dd` and CG on `A_ff`. Needs every
+    /// constrained node to have all three axes prescribed.
+    Rearranged,
+}
+
+/// Solver and integrator settings. Serialised flat with SI names (`dt_s`, `rel_tol`, ...);
+/// missing fields take their defaults, unknown fields are refused.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StepSettings {
+    /// Time step, seconds.
+    pub dt_s: f64,
+    /// Rayleigh mass coefficient alpha, 1/s.
+    pub rayleigh_mass: f64,
+    /// Rayleigh stiffness coefficient beta, s.
+    pub rayleigh_stiffness: f64,
+    /// Gravity, m/s^2 (`None`: no body force computed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_m_per_s2: Option<[f64; 3]>,
+    /// CG relative residual tolerance.
+    pub rel_tol: f64,
+    /// CG iteration cap.
+    pub max_iter: usize,
+    /// Preconditioner.
+    pub preconditioner: PreconditionerKind,
+    /// Start CG from the last step's velocity (else from zero).
+    pub warm_start: bool,
+    /// With `warm_start`, start from the linear extrapolation `2 v_i - v_(i-1)` of the last two
+    /// velocities instead (about 40% fewer iterations in the blunt-dissection scene).
+    pub extrapolate: bool,
+    /// How constrained DOFs are handled.
+    pub boundary: BoundaryPath,
+    /// Rebuild the rearrangement every step even if the constrained set did not change (what a
+    /// contact scene pays each step; a benchmark knob, never stored).
+    #[serde(skip)]
+    pub rearrange_every_step: bool,
+}
+
+impl Default for StepSettings {
+    fn default() -> Self {
+        Self {
+            dt_s: 0.02,
+            rayleigh_mass: 0.1,
+            rayleigh_stiffness: 0.01,
+            gravity_m_per_s2: None,
+            rel_tol: 1e-6,
+            max_iter: 500,
+            preconditioner: PreconditionerKind::BlockJacobi,
+            warm_start: true,
+            extrapolate: true,
+            boundary: BoundaryPath::Projected,
+            rearrange_every_step: false,
+        }
+    }
+}
+
+/// The coefficients of the implicit Euler system `A = c_k K + c_m M` (METHOD 4).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SystemCoefficients {
+    /// `c_k = beta dt + dt^2`, s^2.
+    pub stiffness: f64,
+    /// `c_m = 1 + alpha dt`.
+    pub mass: f64,
+}
+
+impl StepSettings {
+    /// The CG stopping rule.
+    pub fn cg(&self) -> CgSettings {
+        CgSettings { rel_tol: self.rel_tol, max_iter: self.max_iter }
+    }
+
+    /// `(c_k, c_m) = (beta dt + dt^2, 1 + alpha dt)`: implicit Euler with Rayleigh damping
+    /// `C = alpha M + beta K`, linearised at `x_i`, solved for `v_{i+1}`:
+    /// `((1 + alpha dt) M + (beta dt + dt^2) K) v_{i+1} = M v_i + dt (f_ext + f_el(x_i))`.
+    pub fn system_coefficients(&self) -> SystemCoefficients {
+        let dt = self.dt_s;
+        SystemCoefficients { stiffness: self.rayleigh_stiffness * dt + dt * dt, mass: 1.0 + self.rayleigh_mass * dt }
+    }
+
+    /// Checks the values a step cannot run with; names the field.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let bad = |field: &'static str, value: f64, expected: &'static str| SettingsError { field, value, expected };
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0) {
+            return Err(bad("dt_s", self.dt_s, "a finite time step > 0 s"));
+        }
+        if !(self.rel_tol.is_finite() && self.rel_tol > 0.0) {
+            return Err(bad("rel_tol", self.rel_tol, "a finite tolerance > 0"));
+        }
+        for (field, v) in [("rayleigh_mass", self.rayleigh_mass), ("rayleigh_stiffness", self.rayleigh_stiffness)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(field, v, "a finite coefficient >= 0"));
+            }
+        }
+        if let Some(g) = self.gravity_m_per_s2
+            && let Some(&v) = g.iter().find(|v| !v.is_finite())
+        {
+            return Err(bad("gravity_m_per_s2", v, "finite components"));
+        }
+        Ok(())
+    }
+}
+
+/// A setting out of range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("solver setting `{field}` = {value}: expected {expected}")]
+pub struct SettingsError {
+    /// The field.
+    pub field: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What was expected.
+    pub expected: &'static str,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn system_coefficients_are_implicit_euler_with_rayleigh_damping() {
+        let s = StepSettings { dt_s: 0.01, rayleigh_mass: 0.5, rayleigh_stiffness: 0.02, ..StepSettings::default() };
+        let c = s.system_coefficients();
+        assert_eq!(c.stiffness, 0.02 * 0.01 + 0.01 * 0.01);
+        assert_eq!(c.mass, 1.0 + 0.5 * 0.01);
+    }
+
+    #[test]
+    fn settings_round_trip_through_toml_and_json_and_refuse_unknown_fields() {
+        let s = StepSettings { gravity_m_per_s2: Some([0.0, 0.0, -9.81]), warm_start: false, ..Default::default() };
+        let toml_text = toml::to_string(&s).expect("toml");
+        assert_eq!(toml::from_str::<StepSettings>(&toml_text).expect("parse"), s);
+        let json = serde_json::to_string(&s).expect("json");
+        assert_eq!(serde_json::from_str::<StepSettings>(&json).expect("parse"), s);
+        // Missing fields take their defaults; the benchmark-only knob is never stored.
+        assert_eq!(toml::from_str::<StepSettings>("").expect("empty"), StepSettings::default());
+        assert!(!toml_text.contains("rearrange"));
+        let err = toml::from_str::<StepSettings>("rel_tl = 1e-3").expect_err("typo");
+        assert!(err.to_string().contains("rel_tl"), "{err}");
+    }
+
+    #[test]
+    fn validate_names_the_field() {
+        let e = StepSettings { dt_s: 0.0, ..Default::default() }.validate().expect_err("dt 0");
+        assert_eq!(e.field, "dt_s");
+        let e = StepSettings { rel_tol: f64::NAN, ..Default::default() }.validate().expect_err("nan");
+        assert_eq!(e.field, "rel_tol");
+        assert!(StepSettings::default().validate().is_ok());
+    }
+}
