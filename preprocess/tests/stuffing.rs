@@ -321,7 +321,7 @@ fn real_surfaces_mesh_within_the_bound() {
 }
 
 #[test]
-fn the_inside_test_is_fast_on_the_full_pial_surface() {
+fn the_inside_test_on_the_full_pial_surface_finds_its_volume_fraction() {
     let path = Path::new(MESHES).join("S1_lh_pial_full.obj.gz");
     if !path.exists() {
         println!("skipping: {} is missing", path.display());
@@ -349,5 +349,6 @@ fn the_inside_test_is_fast_on_the_full_pial_surface() {
     let fraction = inside as f64 / points.len() as f64;
     let expected = s.signed_volume() / (0..3).map(|k| hi[k] - lo[k]).product::<f64>();
     assert!((fraction / expected - 1.0).abs() < 0.1, "{fraction} vs {expected}");
-    assert!(build + query < 1.0, "build {build:.3} s, query {query:.3} s");
+    // The times are printed, not asserted (a loaded 2-core CI machine took 1.7 s where an idle
+    // one takes 0.4 s): speed is measured by the mesh_shared example, not by tests.
 }
