@@ -28,7 +28,7 @@ fn main() {
         .wgpu_setup(fissure_editor::wgpu_setup(true))
         .build_eframe(move |cc| EditorApp::new(state, cc.wgpu_render_state.clone()));
     h.run_ok();
-    h.state_mut().backend = if gpu { BackendKind::Gpu } else { BackendKind::Cpu };
+    h.state_mut().preview.backend = if gpu { BackendKind::Gpu } else { BackendKind::Cpu };
     let idle = args.iter().any(|a| a == "--idle");
     if !idle {
         h.state_mut().toggle_play();
@@ -51,7 +51,7 @@ fn main() {
     }
     let wall = start.elapsed().as_secs_f64();
     let app = h.state();
-    let steps = app.steps_seen;
+    let steps = app.preview.steps_seen;
     for v in [&mut ms, &mut ui_ms, &mut render_ms] {
         v.sort_by(f64::total_cmp);
     }
@@ -71,7 +71,7 @@ fn main() {
         q(0.9),
         q(1.0)
     );
-    let step_ms = app.last_step.as_ref().map_or(f64::NAN, |s| s.ms);
+    let step_ms = app.preview.last_step.as_ref().map_or(f64::NAN, |s| s.ms);
     println!(
         "simulation: {steps} steps in {wall:.1} s wall ({:.2} s simulated per s; real time = 1.00), last step {step_ms:.1} ms",
         steps as f64 * 0.02 / wall

@@ -5,13 +5,16 @@
 //! [`document`] is the scenario being edited (with autosave and recovery); [`meshing`] runs
 //! the preprocess mesher in the background; [`geometry`] and [`camera`] are the viewport's CPU
 //! side (boundary faces, picking, the brush), [`render`] its wgpu side; [`preview`] runs the
-//! simulation off the UI thread; [`app`] is the eframe application.
+//! simulation off the UI thread; [`app`] is the eframe application: its sub-states (document,
+//! undo history, mesh, view, tools, preview, dialogs) and what acts on them. `panels` draws
+//! them, one file per panel.
 
 pub mod app;
 pub mod camera;
 pub mod document;
 pub mod geometry;
 pub mod meshing;
+mod panels;
 pub mod preview;
 pub mod render;
 

@@ -105,11 +105,11 @@ impl eframe::App for Bench {
         let wall = self.start.elapsed().as_secs_f64();
         if wall >= self.secs {
             if let Some((ms, n)) = self.app.frame_time_median_ms() {
-                let steps = self.app.steps_seen;
+                let steps = self.app.preview.steps_seen;
                 println!(
                     "UI frame time, median of the last {n} frames: {ms:.1} ms ({:.0} fps); preview: {steps} steps in {wall:.1} s, last step {:.1} ms",
                     1e3 / ms,
-                    self.app.last_step.as_ref().map_or(f64::NAN, |s| s.ms)
+                    self.app.preview.last_step.as_ref().map_or(f64::NAN, |s| s.ms)
                 );
             }
             ui.ctx().send_viewport_cmd(eframe::egui::ViewportCommand::Close);

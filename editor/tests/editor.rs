@@ -139,34 +139,34 @@ fn a_whole_case_from_surface_to_package_matches_the_runtime() {
     assert_eq!(h.state().doc.source.name, "blunt-dissection");
 
     let surface = test_surface(tmp.path());
-    h.state_mut().mesh_target_nodes = 3_000;
+    h.state_mut().mesh.target_nodes = 3_000;
     drop_file(&mut h, &surface);
-    assert!(h.state().meshing(), "dropping a surface starts meshing: {:?}", h.state().messages);
+    assert!(h.state().meshing(), "dropping a surface starts meshing: {:?}", h.state().dialogs.messages);
     h.state_mut().wait_meshing();
     h.run_ok();
-    let tets = h.state().tagged.as_ref().map(|t| t.mesh.num_tets()).expect("meshed");
+    let tets = h.state().mesh.tagged.as_ref().map(|t| t.mesh.num_tets()).expect("meshed");
     println!("meshed {} into {tets} tetrahedra", surface.display());
 
     // A connective-tissue region, painted with the brush from the default view.
     h.get_by_label("Add region").click();
     h.run_ok();
-    h.state_mut().tool = Tool::PaintRegion;
+    h.state_mut().tools.tool = Tool::PaintRegion;
     let c = viewport_centre(&h);
     stroke(&mut h, c - Vec2::new(60.0, 0.0), c + Vec2::new(60.0, 0.0));
     let new_region = h.state().doc.source.materials.len() - 1;
-    assert_eq!(h.state().paint_material, new_region, "a new region is the brush's");
+    assert_eq!(h.state().tools.paint_material, new_region, "a new region is the brush's");
     let painted = h.state().region_counts()[new_region];
-    assert!(painted > 0, "the stroke painted nothing: {:?}", h.state().messages);
+    assert!(painted > 0, "the stroke painted nothing: {:?}", h.state().dialogs.messages);
 
     // A fixed base, painted from below.
-    h.state_mut().camera.pitch = -1.5;
-    h.state_mut().tool = Tool::PaintFixed;
+    h.state_mut().view.camera.pitch = -1.5;
+    h.state_mut().tools.tool = Tool::PaintFixed;
     stroke(&mut h, c - Vec2::new(40.0, 0.0), c + Vec2::new(40.0, 0.0));
     let fixed = h.state().fixed_nodes();
     assert!(!fixed.is_empty(), "no fixed node painted");
     let (lo, hi) = h.state().bounds().expect("bounds");
     let mid_z = 0.5 * (lo[2] + hi[2]);
-    let t = h.state().tagged.clone().expect("tagged");
+    let t = h.state().mesh.tagged.clone().expect("tagged");
     assert!(fixed.iter().all(|&n| t.mesh.rest[n as usize][2] < mid_z), "fixed nodes painted from below lie below");
 
     // A spatula with a keyframed motion.
@@ -186,15 +186,15 @@ fn a_whole_case_from_surface_to_package_matches_the_runtime() {
     );
 
     // Preview steps on the CPU, until the spatula has pushed in (it touches after ~0.13 s).
-    h.state_mut().backend = BackendKind::Cpu;
+    h.state_mut().preview.backend = BackendKind::Cpu;
     h.state_mut().step_preview(STEPS);
     assert!(h.state_mut().wait_steps(STEPS as u64, Duration::from_secs(120)), "{STEPS} steps did not arrive");
     h.run_ok();
-    let shown = h.state().displacements.clone().expect("CPU preview displacements");
+    let shown = h.state().preview.displacements.clone().expect("CPU preview displacements");
 
     // Export, load with the runtime, run the same 10 steps: the same mesh, tags and motion.
     let pkg = tmp.path().join("case.fsp");
-    assert!(h.state_mut().export(&pkg), "{:?}", h.state().messages);
+    assert!(h.state_mut().export(&pkg), "{:?}", h.state().dialogs.messages);
     let spec = fissure::package::read(&pkg).expect("the exported package loads");
     assert_eq!(spec.model.num_tets(), t.mesh.num_tets());
     assert_eq!(spec.model.mesh.region, t.mesh.region);
@@ -228,10 +228,10 @@ fn a_paint_stroke_undoes_and_redoes() {
     let mut h = harness(&tmp.path().join("state"));
     h.run_ok();
     let before = h.state().region_counts();
-    h.state_mut().paint_material = 1;
+    h.state_mut().tools.paint_material = 1;
     h.key_press(egui::Key::Num2);
     h.run_ok();
-    assert_eq!(h.state().tool, Tool::PaintRegion);
+    assert_eq!(h.state().tools.tool, Tool::PaintRegion);
     let c = viewport_centre(&h);
     stroke(&mut h, c - Vec2::new(80.0, 20.0), c + Vec2::new(80.0, 20.0));
     let after = h.state().region_counts();
@@ -289,10 +289,10 @@ fn bad_dropped_files_give_a_message_not_a_crash() {
         let p = tmp.path().join(name);
         std::fs::write(&p, bytes).expect("write");
         let doc_before = h.state().doc.source.clone();
-        let n = h.state().messages.len();
+        let n = h.state().dialogs.messages.len();
         drop_file(&mut h, &p);
         h.run_ok();
-        let msg = h.state().messages.get(n).cloned().unwrap_or_default();
+        let msg = h.state().dialogs.messages.get(n).cloned().unwrap_or_default();
         println!("{name}: {msg}");
         assert!(msg.contains(name), "{name}: the message names the file: {msg:?}");
         assert_eq!(h.state().doc.source, doc_before, "{name}: the document is unchanged");
@@ -326,15 +326,15 @@ fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
     h.run_ok();
     {
         let app = h.state_mut();
-        app.camera = fissure_editor::camera::OrbitCamera {
+        app.view.camera = fissure_editor::camera::OrbitCamera {
             target: [0.024, 0.024, 0.024],
             yaw: -0.9,
             pitch: 0.45,
             distance: 0.11,
             fov_y: 0.8,
         };
-        app.wireframe = true;
-        app.clip = (true, 1, 0.5);
+        app.view.wireframe = true;
+        app.view.clip = (true, 1, 0.5);
     }
     h.state_mut().commit(|_| {});
     h.run_ok();

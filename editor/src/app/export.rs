@@ -1,0 +1,386 @@
+//! Export: what is wrong or suspicious before a package is written (a pure function of the
+//! document and its tagged mesh), compiling the document into a scene, and writing the package.
+
+use std::fmt;
+use std::path::Path;
+
+use fissure::TetMesh;
+use fissure::scenario::{self, ScenarioSource, Tagged};
+
+use super::EditorApp;
+use super::tagging::{fixed_nodes, region_counts};
+
+/// Something the export prompt warns about. `Display` gives the sentence the editor shows.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Warning {
+    /// Tagging failed (or the mesh is not there yet); the text says why.
+    DoesNotCompile(String),
+    /// A material's values are out of their physical range.
+    MaterialOutOfRange {
+        /// Index in the source's materials.
+        index: usize,
+        /// Its name.
+        name: String,
+        /// Which value and what was expected.
+        reason: String,
+    },
+    /// A region rule names a material the source does not have.
+    UnknownMaterial(String),
+    /// A material (other than the first, the default region's) has no tetrahedra.
+    EmptyMaterial(String),
+    /// A connected body with no fixed node: it drifts under any load.
+    FreeBody {
+        /// The body, counted from 1.
+        body: usize,
+        /// Its node count.
+        nodes: usize,
+    },
+    /// An instrument starts with surface nodes inside its blade.
+    InstrumentInside {
+        /// The instrument's name.
+        name: String,
+        /// Surface nodes inside it at t = 0.
+        surface_nodes: usize,
+    },
+    /// The source has no instrument: the package has no contact stage.
+    NoInstrument,
+}
+
+impl fmt::Display for Warning {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Warning::DoesNotCompile(e) => write!(f, "the scenario does not compile: {e}"),
+            Warning::MaterialOutOfRange { index, name, reason } => write!(f, "material {index} '{name}': {reason}"),
+            Warning::UnknownMaterial(m) => write!(f, "a region rule names '{m}', which has no material"),
+            Warning::EmptyMaterial(m) => write!(f, "material '{m}' has no tetrahedra"),
+            Warning::FreeBody { body, nodes } => {
+                write!(f, "body {body} ({nodes} nodes) has no fixed node: it will move freely")
+            }
+            Warning::InstrumentInside { name, surface_nodes } => {
+                write!(f, "instrument '{name}' starts inside the tissue ({surface_nodes} surface nodes inside it)")
+            }
+            Warning::NoInstrument => write!(f, "no instrument: the package has no contact stage"),
+        }
+    }
+}
+
+/// What is wrong or suspicious in `src` before export: `tagged` is its tagged mesh (none: not
+/// tagged, `tag_error` says why). The checks that need the mesh (empty materials, free bodies,
+/// instruments inside the tissue) are skipped without one; so is the instrument check.
+pub fn export_warnings(src: &ScenarioSource, tagged: Option<&Tagged>, tag_error: Option<&str>) -> Vec<Warning> {
+    let mut w = Vec::new();
+    if let Some(e) = tag_error {
+        w.push(Warning::DoesNotCompile(e.to_string()));
+    }
+    for (i, m) in src.materials.iter().enumerate() {
+        let t = fissure::Material {
+            young_modulus_pa: m.young_modulus_pa,
+            poisson_ratio: m.poisson_ratio,
+            density_kg_per_m3: m.density_kg_per_m3,
+            fracture_threshold_pa: m.fracture_threshold_pa,
+        };
+        if let Err(e) = t.validate(i) {
+            w.push(Warning::MaterialOutOfRange { index: i, name: m.name.clone(), reason: e.to_string() });
+        }
+    }
+    for r in &src.regions {
+        if !src.materials.iter().any(|m| m.name == r.material) {
+            w.push(Warning::UnknownMaterial(r.material.clone()));
+        }
+    }
+    let Some(t) = tagged else { return w };
+    let counts = region_counts(src.materials.len(), Some(t));
+    for (i, m) in src.materials.iter().enumerate() {
+        if counts[i] == 0 && i > 0 {
+            w.push(Warning::EmptyMaterial(m.name.clone()));
+        }
+    }
+    // Bodies (connected components) with no prescribed node drift under any load.
+    let comps = components(&t.mesh);
+    let mut has_fixed = vec![false; comps.count];
+    for &n in &fixed_nodes(Some(t)) {
+        has_fixed[comps.of_node[n as usize] as usize] = true;
+    }
+    for (c, ok) in has_fixed.iter().enumerate() {
+        if !ok {
+            let nodes = comps.of_node.iter().filter(|&&k| k as usize == c).count();
+            w.push(Warning::FreeBody { body: c + 1, nodes });
+        }
+    }
+    let surface = fissure::contact::surface_nodes(t.mesh.num_nodes(), &t.mesh.tets, &vec![1.0; t.mesh.num_tets()]);
+    for inst in super::instruments::instruments_si(src) {
+        let inside = surface.iter().filter(|&&n| inst.contains(0.0, t.mesh.rest[n as usize])).count();
+        if inside > 0 {
+            w.push(Warning::InstrumentInside { name: inst.name, surface_nodes: inside });
+        }
+    }
+    if src.instruments.is_empty() {
+        w.push(Warning::NoInstrument);
+    }
+    w
+}
+
+/// Connected components of a mesh (nodes sharing a tetrahedron).
+struct Components {
+    /// Component of each node (0 for a node in no tetrahedron).
+    of_node: Vec<u32>,
+    count: usize,
+}
+
+fn components(mesh: &TetMesh) -> Components {
+    let n = mesh.num_nodes();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for t in &mesh.tets {
+        for k in 1..4 {
+            let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
+            if a != b {
+                parent[a as usize] = b;
+            }
+        }
+    }
+    let used: Vec<bool> = {
+        let mut u = vec![false; n];
+        mesh.tets.iter().flatten().for_each(|&i| u[i as usize] = true);
+        u
+    };
+    let mut label = vec![u32::MAX; n];
+    let mut count = 0;
+    let mut of_node = vec![0; n];
+    for i in 0..n {
+        let r = find(&mut parent, i as u32) as usize;
+        if used[i] {
+            if label[r] == u32::MAX {
+                label[r] = count;
+                count += 1;
+            }
+            of_node[i] = label[r];
+        }
+    }
+    Components { of_node, count: count as usize }
+}
+
+impl EditorApp {
+    /// What is wrong or suspicious before export ([`export_warnings`] of the document), as the
+    /// sentences the editor shows.
+    pub fn warnings(&self) -> Vec<String> {
+        export_warnings(&self.doc.source, self.mesh.tagged.as_ref(), self.mesh.tag_error.as_deref())
+            .iter()
+            .map(Warning::to_string)
+            .collect()
+    }
+
+    /// Compiles the document into the scene the package and the preview run.
+    pub fn compile(&self) -> Result<fissure::scenes::SceneSpec, String> {
+        let t = self
+            .mesh
+            .tagged
+            .clone()
+            .ok_or_else(|| self.mesh.tag_error.clone().unwrap_or_else(|| "no mesh yet".into()))?;
+        scenario::finish(&self.doc.source, t, &self.doc.source.name).map_err(|e| e.to_string())
+    }
+
+    /// Writes the package.
+    pub fn export(&mut self, path: &Path) -> bool {
+        let result = self.compile().and_then(|spec| fissure::package::write(&spec, path).map_err(|e| e.to_string()));
+        match result {
+            Ok(()) => {
+                self.message(format!("exported {}", path.display()));
+                true
+            }
+            Err(e) => {
+                self.message(format!("export failed: {e}"));
+                false
+            }
+        }
+    }
+
+    /// Asks where to export; with warnings, asks whether to export anyway.
+    pub(crate) fn ask_export(&mut self) {
+        if let Some(p) = rfd::FileDialog::new().add_filter("Fissure package", &["fsp"]).save_file() {
+            let w = self.warnings();
+            if w.is_empty() {
+                self.export(&p);
+            } else {
+                self.dialogs.export_prompt = Some((p, w));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use fissure::scenario::{RegionRule, Selector, SurfaceTests};
+
+    use super::*;
+
+    /// A 4 mm cube (3 x 3 x 3 nodes), its base fixed, a spatula 1 mm above its top.
+    const CLEAN: &str = r#"
+schema = 1
+name = "cube"
+units = "mm"
+
+[mesh]
+kind = "box"
+nodes = [3, 3, 3]
+size = [4.0, 4.0, 4.0]
+
+[[materials]]
+name = "body"
+young_modulus_pa = 1000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+
+[[materials]]
+name = "core"
+young_modulus_pa = 500.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+
+[[regions]]
+material = "core"
+select = { box = { min = [0.0, 0.0, 0.0], max = [2.0, 2.0, 2.0] } }
+
+[[groups]]
+name = "base"
+select = { plane = { axis = 2, value = 0.0 } }
+
+[[instruments]]
+name = "spatula"
+length = 2.0
+width = 1.0
+thickness = 0.5
+motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0, 0.0, 1.0], thickness_axis = [1.0, 0.0, 0.0] }, velocity_per_s = [0.0, 0.0, -1.0] } }
+"#;
+
+    fn source(text: &str) -> ScenarioSource {
+        ScenarioSource::parse(text, "test.toml").unwrap()
+    }
+
+    fn tagged(src: &ScenarioSource) -> Tagged {
+        let (grid, _) = scenario::build_grid(src, "test.toml", Path::new("."), None).unwrap();
+        scenario::tag(src, &grid, "test.toml", &SurfaceTests::default()).unwrap()
+    }
+
+    fn warnings(src: &ScenarioSource) -> Vec<Warning> {
+        export_warnings(src, Some(&tagged(src)), None)
+    }
+
+    #[test]
+    fn a_clean_case_has_no_warning() {
+        assert_eq!(warnings(&source(CLEAN)), vec![]);
+    }
+
+    #[test]
+    fn a_body_with_no_fixed_node_is_a_free_body() {
+        let mut src = source(CLEAN);
+        src.groups.clear();
+        let nodes = tagged(&src).mesh.num_nodes();
+        assert_eq!(warnings(&src), vec![Warning::FreeBody { body: 1, nodes }]);
+        assert_eq!(
+            Warning::FreeBody { body: 1, nodes: 27 }.to_string(),
+            "body 1 (27 nodes) has no fixed node: it will move freely"
+        );
+    }
+
+    #[test]
+    fn a_second_body_without_a_fixed_node_is_named() {
+        let mut src = source(CLEAN);
+        // A 4 x 4 x 8 mm column with its second layer of hexahedra carved away: two bodies, only
+        // the lower one on the fixed base. The upper one has 3 x 3 x 3 nodes.
+        src.mesh = fissure::scenario::MeshSource::Box { nodes: [3, 3, 5], size: [4.0, 4.0, 8.0] };
+        src.carve.push(Selector::Box { min: [-1.0, -1.0, 2.2], max: [5.0, 5.0, 3.8] });
+        src.instruments.clear();
+        assert_eq!(warnings(&src), vec![Warning::FreeBody { body: 2, nodes: 27 }, Warning::NoInstrument]);
+    }
+
+    #[test]
+    fn material_values_out_of_range_are_named() {
+        let mut src = source(CLEAN);
+        src.materials[1].poisson_ratio = 0.5;
+        let w = warnings(&src);
+        assert!(
+            matches!(&w[..], [Warning::MaterialOutOfRange { index: 1, name, reason }]
+                if name == "core" && reason.contains("poisson_ratio")),
+            "{w:?}"
+        );
+        assert!(w[0].to_string().starts_with("material 1 'core': "), "{}", w[0]);
+    }
+
+    #[test]
+    fn a_material_with_no_tetrahedra_is_named() {
+        let mut src = source(CLEAN);
+        src.regions.clear();
+        let w = warnings(&src);
+        assert_eq!(w, vec![Warning::EmptyMaterial("core".into())]);
+        assert_eq!(w[0].to_string(), "material 'core' has no tetrahedra");
+    }
+
+    #[test]
+    fn the_first_material_may_have_no_tetrahedra() {
+        let mut src = source(CLEAN);
+        src.regions.push(RegionRule { material: "core".into(), select: Selector::All });
+        assert_eq!(warnings(&src), vec![]);
+    }
+
+    #[test]
+    fn a_rule_naming_a_missing_material_is_named() {
+        let mut src = source(CLEAN);
+        src.regions.push(RegionRule { material: "dura".into(), select: Selector::All });
+        // Tagging fails on such a rule: the warning comes without a mesh, with the tag error.
+        let err = scenario::tag(
+            &src,
+            &scenario::build_grid(&src, "test.toml", Path::new("."), None).unwrap().0,
+            "test.toml",
+            &SurfaceTests::default(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        let w = export_warnings(&src, None, Some(&err));
+        assert_eq!(w, vec![Warning::DoesNotCompile(err.clone()), Warning::UnknownMaterial("dura".into())]);
+        assert_eq!(w[1].to_string(), "a region rule names 'dura', which has no material");
+        assert_eq!(w[0].to_string(), format!("the scenario does not compile: {err}"));
+    }
+
+    #[test]
+    fn an_instrument_starting_inside_the_tissue_is_named() {
+        let mut src = source(CLEAN);
+        if let fissure::scenario::MotionSource::Velocity { start, .. } = &mut src.instruments[0].motion {
+            // Centred on the top face: the blade takes in the surface nodes around the centre.
+            start.position = [2.0, 2.0, 4.0];
+        }
+        let w = warnings(&src);
+        assert!(
+            matches!(&w[..], [Warning::InstrumentInside { name, surface_nodes }] if name == "spatula" && *surface_nodes > 0),
+            "{w:?}"
+        );
+        assert!(w[0].to_string().starts_with("instrument 'spatula' starts inside the tissue ("), "{}", w[0]);
+    }
+
+    #[test]
+    fn no_instrument_is_a_warning() {
+        let mut src = source(CLEAN);
+        src.instruments.clear();
+        let w = warnings(&src);
+        assert_eq!(w, vec![Warning::NoInstrument]);
+        assert_eq!(w[0].to_string(), "no instrument: the package has no contact stage");
+    }
+
+    #[test]
+    fn without_a_mesh_only_the_source_checks_run() {
+        let mut src = source(CLEAN);
+        src.instruments.clear();
+        src.groups.clear();
+        let w = export_warnings(&src, None, Some("meshing..."));
+        assert_eq!(w, vec![Warning::DoesNotCompile("meshing...".into())]);
+    }
+}

@@ -1,0 +1,147 @@
+//! The mesh sub-state: the background meshing job and its report, the grid it gave (or the box
+//! scenario's), the tagged mesh shown; importing a surface, re-meshing, collecting a finished job.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use fissure::TetMesh;
+use fissure::scenario::{MeshSource, ScenarioSource, Selector, Tagged};
+
+use crate::meshing::{MeshJob, MeshResult};
+
+use super::EditorApp;
+
+/// The document's mesh.
+pub struct MeshState {
+    /// The running meshing job, if any.
+    pub(crate) job: Option<MeshJob>,
+    /// The mesh result of a surface scenario (report and quality).
+    pub result: Option<MeshResult>,
+    /// Target node count for meshing.
+    pub target_nodes: usize,
+    /// What `grid` was built from (the source's mesh, without `expect_tets`).
+    pub(crate) grid_key: Option<MeshSource>,
+    /// The untagged tetrahedra, SI units.
+    pub(crate) grid: Option<Arc<TetMesh>>,
+    /// The tagged mesh shown (regions and groups applied).
+    pub tagged: Option<Tagged>,
+    /// Why tagging failed.
+    pub tag_error: Option<String>,
+}
+
+impl Default for MeshState {
+    fn default() -> Self {
+        Self {
+            job: None,
+            result: None,
+            target_nodes: 10_000,
+            grid_key: None,
+            grid: None,
+            tagged: None,
+            tag_error: None,
+        }
+    }
+}
+
+/// What decides the grid: the source's mesh, without the tetrahedron count painted lists pin.
+pub(crate) fn mesh_key(src: &ScenarioSource) -> MeshSource {
+    let mut m = src.mesh.clone();
+    if let MeshSource::Surface { expect_tets, .. } = &mut m {
+        *expect_tets = None;
+    }
+    m
+}
+
+impl EditorApp {
+    /// Collects a finished meshing job: the grid, then tags.
+    pub(crate) fn poll_meshing(&mut self) {
+        let Some(job) = &self.mesh.job else { return };
+        let Some(result) = job.poll() else { return };
+        self.mesh.job = None;
+        match result {
+            Ok(r) => {
+                let u = self.doc.source.units.scale();
+                let mut t =
+                    TetMesh::new(r.meshed.nodes.iter().map(|p| p.map(|x| x * u)).collect(), r.meshed.tets.clone());
+                t.fix_orientation();
+                self.message(format!("meshed: {} nodes, {} tetrahedra", t.num_nodes(), t.num_tets()));
+                self.mesh.grid = Some(Arc::new(t));
+                self.mesh.grid_key = Some(mesh_key(&self.doc.source));
+                self.mesh.result = Some(r);
+                self.retag();
+                self.frame_all();
+            }
+            Err(e) => {
+                self.mesh.tag_error = Some(format!("meshing failed: {e}"));
+                self.message(format!("meshing failed: {e}"));
+            }
+        }
+    }
+
+    /// Whether a meshing job runs.
+    pub fn meshing(&self) -> bool {
+        self.mesh.job.is_some()
+    }
+
+    /// Waits for a running meshing job (tests, batch use).
+    pub fn wait_meshing(&mut self) {
+        if let Some(job) = self.mesh.job.take() {
+            let r = job.wait();
+            let (tx, rx) = std::sync::mpsc::channel();
+            let _ = tx.send(r);
+            self.mesh.job = Some(MeshJob::finished(rx));
+            self.poll_meshing();
+        }
+    }
+
+    /// Imports a surface file as the scenario's mesh and starts meshing it.
+    pub fn import_surface(&mut self, path: &Path) {
+        // Check the file reads before changing the document: a bad file leaves it as it was.
+        if let Err(e) = fissure_preprocess::import::read_surface(path) {
+            self.message(format!("could not import {}: {e}", path.display()));
+            return;
+        }
+        let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        let target = self.mesh.target_nodes;
+        self.commit(|s| {
+            s.mesh = MeshSource::Surface {
+                path: path.display().to_string(),
+                target_nodes: Some(target),
+                spacing: None,
+                expect_tets: None,
+            };
+            // Tags painted on another mesh mean nothing on this one.
+            s.regions.clear();
+            s.groups.clear();
+            s.carve.clear();
+            s.instruments.clear();
+            s.name = path.file_stem().map_or("surface".into(), |n| n.to_string_lossy().into_owned());
+        });
+        self.message(format!("importing {}", path.display()));
+    }
+
+    /// Re-meshes the current surface at the target node count.
+    pub fn remesh(&mut self) {
+        let target = self.mesh.target_nodes;
+        if let MeshSource::Surface { .. } = self.doc.source.mesh {
+            self.mesh.job = None;
+            self.commit(|s| {
+                if let MeshSource::Surface { target_nodes, spacing, expect_tets, .. } = &mut s.mesh {
+                    *target_nodes = Some(target);
+                    *spacing = None;
+                    *expect_tets = None;
+                }
+                // Lists refer to the old mesh.
+                s.regions.retain(|r| !matches!(r.select, Selector::List(_)));
+                s.groups.retain(|g| !matches!(g.select, Selector::List(_)));
+            });
+        }
+    }
+
+    /// Cancels a running meshing job (it reports "cancelled" when it stops).
+    pub(crate) fn cancel_meshing(&self) {
+        if let Some(j) = &self.mesh.job {
+            j.cancel();
+        }
+    }
+}

@@ -1,0 +1,98 @@
+//! The instruments section: each instrument's name, blade size and motion (start pose and
+//! velocity, or keyframes), driving one live, removing one, adding a spatula.
+
+use eframe::egui;
+use fissure::scenario::{InstrumentSource, KeyframeSource, MotionSource, PoseSource};
+
+use crate::app::{EditorApp, Tool};
+
+impl EditorApp {
+    /// The instruments section.
+    pub(crate) fn instruments_panel_ui(&mut self, ui: &mut egui::Ui) {
+        let mut remove = None;
+        for (i, inst) in self.doc.source.instruments.iter_mut().enumerate() {
+            ui.push_id(("instrument", i), |ui| {
+                ui.horizontal(|ui| {
+                    ui.text_edit_singleline(&mut inst.name);
+                    if ui.small_button("x").on_hover_text("remove").clicked() {
+                        remove = Some(i);
+                    }
+                });
+                instrument_ui(ui, inst);
+                let mut live = self.preview.live == Some(i);
+                if ui.checkbox(&mut live, "drive live with the mouse (tool 4)").changed() {
+                    self.preview.live = live.then_some(i);
+                    // The next preview starts with this instrument live (or scripted again).
+                    self.preview.run = None;
+                    if live {
+                        self.tools.tool = Tool::Drive;
+                    }
+                }
+            });
+            ui.separator();
+        }
+        if let Some(i) = remove {
+            self.doc.source.instruments.remove(i);
+            self.preview.live = None;
+        }
+        if ui.button("Add spatula").clicked() {
+            self.add_spatula();
+        }
+    }
+}
+
+/// An instrument's blade size and motion.
+fn instrument_ui(ui: &mut egui::Ui, inst: &mut InstrumentSource) {
+    ui.horizontal(|ui| {
+        ui.add(egui::DragValue::new(&mut inst.length).range(0.01..=1e3).speed(0.1).prefix("L "));
+        ui.add(egui::DragValue::new(&mut inst.width).range(0.01..=1e3).speed(0.1).prefix("W "));
+        ui.add(egui::DragValue::new(&mut inst.thickness).range(0.01..=1e3).speed(0.05).prefix("T "));
+    });
+    match &mut inst.motion {
+        MotionSource::Velocity { start, velocity_per_s } => {
+            pose_ui(ui, "start", start);
+            vec_ui(ui, "velocity /s", velocity_per_s);
+        }
+        MotionSource::Pivot { start, .. } => pose_ui(ui, "start", start),
+        MotionSource::Keyframes(keys) => keyframes_ui(ui, keys),
+    }
+}
+
+/// Keyframes: time and position of each, removing one (not the last left), adding one.
+fn keyframes_ui(ui: &mut egui::Ui, keys: &mut Vec<KeyframeSource>) {
+    let mut drop_key = None;
+    for (k, key) in keys.iter_mut().enumerate() {
+        ui.push_id(k, |ui| {
+            ui.horizontal(|ui| {
+                ui.add(egui::DragValue::new(&mut key.time_s).range(0.0..=1e4).speed(0.05).prefix("t ").suffix(" s"));
+                if ui.small_button("x").clicked() {
+                    drop_key = Some(k);
+                }
+            });
+            pose_ui(ui, "at", &mut key.pose);
+        });
+    }
+    if let Some(k) = drop_key.filter(|_| keys.len() > 1) {
+        keys.remove(k);
+    }
+    if ui.button("Add keyframe").clicked()
+        && let Some(last) = keys.last().copied()
+    {
+        keys.push(KeyframeSource { time_s: last.time_s + 1.0, pose: last.pose });
+    }
+}
+
+/// A labelled row of three values.
+fn vec_ui(ui: &mut egui::Ui, label: &str, v: &mut [f64; 3]) {
+    ui.horizontal(|ui| {
+        ui.label(label);
+        for x in v.iter_mut() {
+            ui.add(egui::DragValue::new(x).speed(0.1));
+        }
+    });
+}
+
+/// A pose's position (the axes are not edited here).
+fn pose_ui(ui: &mut egui::Ui, label: &str, p: &mut PoseSource) {
+    vec_ui(ui, label, &mut p.position);
+}

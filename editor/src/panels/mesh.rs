@@ -1,0 +1,71 @@
+//! The mesh section: what the mesh is, importing and re-meshing, meshing progress, the mesh's
+//! quality and report, the tagging error.
+
+use eframe::egui::{self, Color32};
+use egui_plot::{Bar, BarChart, Plot};
+use fissure::scenario::MeshSource;
+
+use crate::app::EditorApp;
+use crate::meshing::MeshResult;
+
+impl EditorApp {
+    /// The mesh section.
+    pub(crate) fn mesh_panel_ui(&mut self, ui: &mut egui::Ui) {
+        match &self.doc.source.mesh {
+            MeshSource::Box { nodes, size } => {
+                ui.label(format!("generated box: {nodes:?} nodes, {size:?}"));
+            }
+            MeshSource::Surface { path, .. } => {
+                ui.label(format!("surface: {path}"));
+            }
+        }
+        if let Some(t) = &self.mesh.tagged {
+            ui.label(format!("{} nodes, {} tetrahedra", t.mesh.num_nodes(), t.mesh.num_tets()));
+        }
+        ui.horizontal(|ui| {
+            if ui.button("Import surface...").clicked() {
+                self.ask_import();
+            }
+            ui.add(egui::DragValue::new(&mut self.mesh.target_nodes).range(100..=500_000).prefix("target nodes "));
+        });
+        if matches!(self.doc.source.mesh, MeshSource::Surface { .. }) && ui.button("Re-mesh").clicked() {
+            self.remesh();
+        }
+        if let Some(job) = &self.mesh.job {
+            let (stage, f) = job.progress();
+            ui.horizontal(|ui| {
+                ui.add(egui::ProgressBar::new(f as f32).text(stage).desired_width(180.0));
+                if ui.button("Cancel").clicked() {
+                    job.cancel();
+                }
+            });
+            ui.ctx().request_repaint();
+        }
+        if let Some(r) = &self.mesh.result {
+            mesh_quality_ui(ui, r);
+        }
+        if let Some(e) = &self.mesh.tag_error {
+            ui.colored_label(Color32::from_rgb(240, 120, 100), e);
+        }
+    }
+}
+
+/// The dihedral angles, the radius-ratio histogram and the mesher's report.
+fn mesh_quality_ui(ui: &mut egui::Ui, r: &MeshResult) {
+    ui.label(format!("dihedral angles {:.1} - {:.1} deg", r.dihedral_deg[0], r.dihedral_deg[1]));
+    let bars: Vec<Bar> = r
+        .radius_ratio_histogram
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| Bar::new(0.05 + 0.1 * i as f64, c as f64).width(0.09))
+        .collect();
+    Plot::new("quality")
+        .height(90.0)
+        .show_axes([true, false])
+        .allow_drag(false)
+        .allow_zoom(false)
+        .show(ui, |p| p.bar_chart(BarChart::new("radius ratio", bars)));
+    egui::CollapsingHeader::new("Surface check and mesh report").show(ui, |ui| {
+        ui.monospace(&r.meshed.report);
+    });
+}
