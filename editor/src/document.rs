@@ -175,3 +175,17 @@ impl StateDir {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The document is its source, and the source is serialisable: what is saved reads back
+    /// as the same document.
+    #[test]
+    fn the_built_in_document_round_trips_through_its_file_format() {
+        let doc = Document::built_in();
+        let back = ScenarioSource::parse(&doc.source.to_toml(), "round trip").expect("the saved source parses");
+        assert_eq!(back, doc.source);
+    }
+}

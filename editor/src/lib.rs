@@ -15,6 +15,9 @@ pub mod document;
 pub mod geometry;
 pub mod meshing;
 mod panels;
+// The preview's thread loop is about to be rewritten against `fissure::backend::Runner`; its one
+// lint (an `else if pending > 0 { pending -= 1 }`) is allowed here rather than edited there.
+#[allow(clippy::implicit_saturating_sub)]
 pub mod preview;
 pub mod render;
 

@@ -57,7 +57,7 @@ impl MeshJob {
         let s = shared.clone();
         let request = SurfaceRequest { path, target_nodes, spacing };
         std::thread::spawn(move || {
-            let _ = tx.send(run(&request, &*s));
+            let _ = tx.send(run(&request, &s));
         });
         Self { shared, rx }
     }
