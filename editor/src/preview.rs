@@ -196,8 +196,8 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) 
         if frame.error.is_some() {
             playing = false;
             pending = 0;
-        } else if pending > 0 {
-            pending -= 1;
+        } else {
+            pending = pending.saturating_sub(1);
         }
         if tx.send(frame).is_err() {
             return;
