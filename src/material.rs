@@ -59,10 +59,10 @@ impl Material {
         if !(self.density_kg_per_m3.is_finite() && self.density_kg_per_m3 > 0.0) {
             return err("density_kg_per_m3", self.density_kg_per_m3, "finite and > 0");
         }
-        if let Some(s) = self.fracture_threshold_pa {
-            if !(s.is_finite() && s > 0.0) {
-                return err("fracture_threshold_pa", s, "finite and > 0");
-            }
+        if let Some(s) = self.fracture_threshold_pa
+            && !(s.is_finite() && s > 0.0)
+        {
+            return err("fracture_threshold_pa", s, "finite and > 0");
         }
         Ok(())
     }

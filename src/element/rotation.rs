@@ -334,7 +334,7 @@ mod tests {
             let mut s =
                 Vector3::new(0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64());
             match case % 4 {
-                0 => s.z = -0.3 * s.z, // inverted
+                0 => s.z *= -0.3, // inverted
                 1 => s.z = 0.0,        // flat
                 _ => {}
             }

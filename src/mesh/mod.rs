@@ -250,7 +250,7 @@ mod tests {
         assert!(matches!(m.validate(), Err(MeshError::Degenerate { tet: 0, .. })));
         let mut m = unit_tet();
         m.tets[0] = [0, 2, 1, 3];
-        let err = m.validate().unwrap_err();
+        let err = m.validate().expect_err("invalid mesh");
         assert!(err.to_string().contains("tetrahedron 0"), "{err}");
         assert_eq!(m.fix_orientation(), 1);
         assert_eq!(m.validate(), Ok(()));

@@ -223,7 +223,7 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
     let mut entries = Vec::new();
     let mut blob: Vec<u8> = Vec::new();
     for (name, shape, data) in &arrays {
-        while blob.len() % 8 != 0 {
+        while !blob.len().is_multiple_of(8) {
             blob.push(0);
         }
         let start = blob.len();
@@ -359,10 +359,10 @@ impl Reader<'_> {
         if count.checked_mul(width) != Some(e.bytes) {
             return Err(err(format!("{} bytes for shape {:?}", e.bytes, e.shape)));
         }
-        if let Some(l) = len {
-            if count != l {
-                return Err(err(format!("{count} values, expected {l}")));
-            }
+        if let Some(l) = len
+            && count != l
+        {
+            return Err(err(format!("{count} values, expected {l}")));
         }
         let end = e
             .offset
