@@ -51,8 +51,6 @@ pub(crate) struct Buffers {
     pub(crate) readback: wgpu::Buffer,
 }
 
-/// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
-
 /// The values as f32.
 pub(crate) fn f32s(v: impl IntoIterator<Item = f64>) -> Vec<f32> {
     v.into_iter().map(|x| x as f32).collect()

@@ -2,6 +2,7 @@
 //! workgroup size, their compiled pipelines, and a [`Pass`] (a kernel bound to its buffers with
 //! the thread count it runs over).
 
+use super::layout::GpuParams;
 use super::shaders;
 
 /// A compute entry point of the WGSL kernels.
@@ -114,6 +115,20 @@ pub(crate) enum Threads {
     Upper,
     Fixed,
     One,
+}
+
+impl Threads {
+    /// How many threads this is for the sizes in `p`.
+    pub(crate) fn count(self, p: &GpuParams) -> u32 {
+        match self {
+            Threads::Nodes => p.n_nodes,
+            Threads::Dofs => p.n_dofs,
+            Threads::Elems => p.n_elems,
+            Threads::Upper => p.n_upper,
+            Threads::Fixed => p.n_fixed,
+            Threads::One => 1,
+        }
+    }
 }
 
 /// A kernel bound to its buffers.

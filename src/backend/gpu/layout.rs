@@ -110,11 +110,7 @@ impl GpuParams {
             gravity_z: g[2] as f32,
             max_iter: s.max_iter as u32,
             rel_tol: s.rel_tol as f32,
-            precond_kind: match s.preconditioner {
-                PreconditionerKind::None => 0,
-                PreconditionerKind::Jacobi => 1,
-                PreconditionerKind::BlockJacobi => 2,
-            },
+            precond_kind: preconditioner_code(s.preconditioner),
             warm_start: match (s.warm_start, s.extrapolate && has_previous) {
                 (false, _) => 0,
                 (true, false) => 1,
@@ -123,6 +119,15 @@ impl GpuParams {
             abs_tol: abs_floor as f32,
             ..self
         }
+    }
+}
+
+/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi.
+pub(crate) fn preconditioner_code(kind: PreconditionerKind) -> u32 {
+    match kind {
+        PreconditionerKind::None => 0,
+        PreconditionerKind::Jacobi => 1,
+        PreconditionerKind::BlockJacobi => 2,
     }
 }
 

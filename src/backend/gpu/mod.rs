@@ -65,8 +65,6 @@ pub enum GpuError {
     },
 }
 
-/// Scene and step constants; mirrors `Params` in `shaders/common/common.wgsl`.
-
 impl Backend for GpuSimulator {
     fn kind(&self) -> BackendKind {
         BackendKind::Gpu

@@ -160,6 +160,50 @@ impl PassSet {
     }
 }
 
+impl PassSet {
+    /// The boundary phase of a step, in order: the warm start, the prescribed velocities, the
+    /// reduced right-hand side and its norm, the preconditioner, the first residual and `r . z`,
+    /// and the first search direction.
+    pub(crate) fn boundary_phase(&self) -> [&Pass; 10] {
+        [
+            &self.init_solve,
+            &self.prescribe,
+            &self.b_red,
+            &self.bnorm,
+            &self.reduce_bnorm,
+            &self.precond_setup,
+            &self.r0,
+            &self.precond_apply,
+            &self.reduce_init,
+            &self.update_p,
+        ]
+    }
+
+    /// One PCG iteration, in order (see `cg.wgsl`).
+    pub(crate) fn cg_iteration(&self) -> [&Pass; 7] {
+        [
+            &self.spmv,
+            &self.dot_pq,
+            &self.reduce_alpha,
+            &self.update_xr,
+            &self.precond_apply,
+            &self.reduce_beta,
+            &self.update_p,
+        ]
+    }
+
+    /// `check_every` (at least one) iterations, submitted between two reads of the scalars.
+    pub(crate) fn cg_batch(&self, check_every: u32) -> Vec<&Pass> {
+        let it = self.cg_iteration();
+        it.iter().cycle().take(it.len() * check_every.max(1) as usize).copied().collect()
+    }
+
+    /// The end of a step: velocities and displacements, reactions, the largest displacement.
+    pub(crate) fn finish_phase(&self) -> [&Pass; 3] {
+        [&self.finish, &self.reactions, &self.disp_max]
+    }
+}
+
 impl FractureStage {
     /// The stage for `model`, or `None` when no region has a fracture threshold (then nothing
     /// of it is computed or stored).

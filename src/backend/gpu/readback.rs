@@ -36,9 +36,9 @@ impl Timer {
     }
 }
 
-/// Waits until the queue has finished its work.
-pub(crate) fn wait(ctx: &GpuContext) -> Result<(), GpuError> {
-    ctx.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
+/// Waits until the device has finished the work submitted to its queue.
+pub(crate) fn wait(device: &wgpu::Device) -> Result<(), GpuError> {
+    device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
 }
 
 /// Copies `len` bytes of each (buffer, length) source into `readback` (or a staging buffer of
@@ -47,7 +47,8 @@ pub(crate) fn wait(ctx: &GpuContext) -> Result<(), GpuError> {
 /// `pod_read_unaligned`, never `cast_slice` (an 8-byte timestamp at a 4-mod-8 offset panicked in
 /// the editor's contact scene).
 pub(crate) fn read(
-    ctx: &GpuContext,
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
     readback: &wgpu::Buffer,
     sources: &[(&wgpu::Buffer, u64)],
 ) -> Result<Vec<u8>, GpuError> {
@@ -58,7 +59,7 @@ pub(crate) fn read(
     let target = if total <= readback.size() {
         readback
     } else {
-        staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        staging = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("staging"),
             size: total.next_multiple_of(16),
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
@@ -66,7 +67,7 @@ pub(crate) fn read(
         });
         &staging
     };
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let mut enc = device.create_command_encoder(&Default::default());
     let mut offset = 0;
     for (buf, len) in sources {
         if *len > 0 {
@@ -74,10 +75,10 @@ pub(crate) fn read(
         }
         offset += len.next_multiple_of(4);
     }
-    ctx.queue.submit([enc.finish()]);
+    queue.submit([enc.finish()]);
     let slice = target.slice(..offset.max(4));
     slice.map_async(wgpu::MapMode::Read, |_| {});
-    wait(ctx)?;
+    wait(device)?;
     let data = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?.to_vec();
     target.unmap();
     Ok(data)

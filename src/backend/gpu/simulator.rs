@@ -6,7 +6,7 @@ use std::time::Instant;
 use super::GpuError;
 use super::buffers::{Buffers, f32s};
 use super::context::GpuContext;
-use super::kernels::{Pass, Pipelines, Threads};
+use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer};
@@ -101,20 +101,8 @@ impl GpuSimulator {
         self.ctx.describe()
     }
 
-    fn threads(&self, t: Threads) -> u32 {
-        let p = &self.params;
-        match t {
-            Threads::Nodes => p.n_nodes,
-            Threads::Dofs => p.n_dofs,
-            Threads::Elems => p.n_elems,
-            Threads::Upper => p.n_upper,
-            Threads::Fixed => p.n_fixed,
-            Threads::One => 1,
-        }
-    }
-
     fn record(&self, cpass: &mut wgpu::ComputePass<'_>, pass: &Pass) {
-        self.pipelines.record(cpass, pass, self.threads(pass.threads));
+        self.pipelines.record(cpass, pass, pass.threads.count(&self.params));
     }
 
     /// Records `passes` as one compute pass, writing timestamps `begin`/`end` when timed.
@@ -142,11 +130,11 @@ impl GpuSimulator {
     }
 
     fn wait(&self) -> Result<(), GpuError> {
-        readback::wait(&self.ctx)
+        readback::wait(&self.ctx.device)
     }
 
     fn read(&self, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<u8>, GpuError> {
-        readback::read(&self.ctx, &self.bufs.readback, sources)
+        readback::read(&self.ctx.device, &self.ctx.queue, &self.bufs.readback, sources)
     }
 
     /// Marks the DOFs prescribed at `t_s` and their target positions; uploads the mask and
@@ -216,23 +204,7 @@ impl GpuSimulator {
             enc = dev.create_command_encoder(&Default::default());
         }
         let t = Instant::now();
-        self.encode(
-            &mut enc,
-            &[
-                &p.init_solve,
-                &p.prescribe,
-                &p.b_red,
-                &p.bnorm,
-                &p.reduce_bnorm,
-                &p.precond_setup,
-                &p.r0,
-                &p.precond_apply,
-                &p.reduce_init,
-                &p.update_p,
-            ],
-            Some(4),
-            Some(5),
-        );
+        self.encode(&mut enc, &p.boundary_phase(), Some(4), Some(5));
         self.ctx.queue.submit([enc.finish()]);
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
         let mut sc: GpuCgScalars =
@@ -242,10 +214,7 @@ impl GpuSimulator {
         }
 
         let t = Instant::now();
-        let iteration =
-            [&p.spmv, &p.dot_pq, &p.reduce_alpha, &p.update_xr, &p.precond_apply, &p.reduce_beta, &p.update_p];
-        let batch: Vec<&Pass> =
-            iteration.iter().cycle().take(iteration.len() * self.check_every.max(1) as usize).copied().collect();
+        let batch = p.cg_batch(self.check_every);
         let mut batches = 0;
         while sc.done == 0 && (sc.iterations as usize) < s.max_iter {
             let mut enc = dev.create_command_encoder(&Default::default());
@@ -271,7 +240,7 @@ impl GpuSimulator {
 
         let t = Instant::now();
         let mut enc = dev.create_command_encoder(&Default::default());
-        self.encode(&mut enc, &[&p.finish, &p.reactions, &p.disp_max], Some(8), Some(9));
+        self.encode(&mut enc, &p.finish_phase(), Some(8), Some(9));
         if let Some(timer) = &self.timer {
             enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
         }
