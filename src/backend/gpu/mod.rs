@@ -10,7 +10,8 @@
 //! Files: [`context`] (device and queue), [`layout`] (the Rust mirrors of the WGSL structs and
 //! how the settings fill them), `kernels` (the kernel table and pipelines), `buffers`, `passes`
 //! (the bind wiring), `readback` (read-back and timestamps), `simulator` (the step),
-//! [`shaders`] (the WGSL sources).
+//! [`shaders`] (the WGSL sources), [`run`] (every kernel on its own, `run_x(device, queue,
+//! input)`, for the parity tests against the CPU reference in `tests/gpu_kernels.rs`).
 
 mod buffers;
 pub mod context;
@@ -18,6 +19,7 @@ mod kernels;
 pub mod layout;
 mod passes;
 mod readback;
+pub mod run;
 pub mod shaders;
 mod simulator;
 
