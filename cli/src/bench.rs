@@ -277,7 +277,6 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         dt_s: args.dt_ms * 1e-3,
         rayleigh_mass: args.alpha,
         rayleigh_stiffness: args.beta,
-        gravity_m_per_s2: None,
         rel_tol: args.tol,
         max_iter: args.max_iter,
         preconditioner: args.preconditioner.into(),
@@ -285,6 +284,7 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         extrapolate: !args.no_extrapolate,
         boundary: path,
         rearrange_every_step: true,
+        ..StepSettings::default()
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
