@@ -45,6 +45,9 @@ pub struct StepSettings {
     pub extrapolate: bool,
     /// How constrained DOFs are handled.
     pub boundary: BoundaryPath,
+    /// GPU backend: check CG convergence every this many iterations (one read-back of the CG
+    /// scalars each; more iterations may run past convergence between two checks).
+    pub gpu_check_every: u32,
     /// Rebuild the rearrangement every step even if the constrained set did not change (what a
     /// contact scene pays each step; a benchmark knob, never stored).
     #[serde(skip)]
@@ -64,6 +67,7 @@ impl Default for StepSettings {
             warm_start: true,
             extrapolate: true,
             boundary: BoundaryPath::Projected,
+            gpu_check_every: 8,
             rearrange_every_step: false,
         }
     }

@@ -4,7 +4,7 @@
 //! Everything the scene needs is uploaded once ([`GpuSimulator::new`]): topology, reduction
 //! lists, element constants, masses, the matrix pattern. Per step only the prescribed targets
 //! (and, when the constrained set changes, its DOF mask and list) go up, and only the CG
-//! scalars (every `check_every` iterations), the reactions, the counters and one partial-max
+//! scalars (every `StepSettings::gpu_check_every` iterations), the reactions, the counters and one partial-max
 //! array come back. No buffer is created inside the step.
 //!
 //! Files: [`context`] (device and queue), [`layout`] (the Rust mirrors of the WGSL structs and

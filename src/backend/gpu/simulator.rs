@@ -1,5 +1,5 @@
 //! The simulation of one scene on the GPU: the implicit step as a sequence of compute passes,
-//! projected PCG with its scalars kept on the GPU and checked every `check_every` iterations.
+//! projected PCG with its scalars kept on the GPU and checked every `gpu_check_every` iterations.
 
 use std::time::Instant;
 
@@ -25,8 +25,6 @@ pub struct GpuSimulator {
     pub groups: Vec<ConstraintGroup>,
     /// Settings (`boundary` must be projected; the rearrangement is CPU-only).
     pub settings: StepSettings,
-    /// Check convergence every this many CG iterations (one read-back each).
-    pub check_every: u32,
     pipelines: Pipelines,
     bufs: Buffers,
     passes: PassSet,
@@ -77,7 +75,6 @@ impl GpuSimulator {
             model,
             groups,
             settings,
-            check_every: 8,
             pipelines,
             bufs,
             passes,
@@ -214,7 +211,7 @@ impl GpuSimulator {
         }
 
         let t = Instant::now();
-        let batch = p.cg_batch(self.check_every);
+        let batch = p.cg_batch(self.settings.gpu_check_every);
         let mut batches = 0;
         while sc.done == 0 && (sc.iterations as usize) < s.max_iter {
             let mut enc = dev.create_command_encoder(&Default::default());
