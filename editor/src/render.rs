@@ -27,6 +27,10 @@ pub struct Vertex {
     pub colour: [f32; 4],
 }
 
+/// The vertex buffer layout of [`Vertex`] (`VertexIn` in `shaders/editor/view.wgsl`).
+const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 3] =
+    wgpu::vertex_attr_array![0 => Uint32, 1 => Float32x3, 2 => Float32x4];
+
 impl Vertex {
     /// A vertex at a node.
     pub fn at_node(node: u32, colour: [f32; 4]) -> Self {
@@ -153,7 +157,7 @@ impl ViewRenderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let attributes = wgpu::vertex_attr_array![0 => Uint32, 1 => Float32x3, 2 => Float32x4];
+        let attributes = VERTEX_ATTRIBUTES;
         let pipeline = |topology, fragment: &str, bias: i32| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some("editor view"),
@@ -405,5 +409,59 @@ impl ViewRenderer {
         drop(data);
         buf.unmap();
         Some((w, h, out))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Rust mirrors of `shaders/editor/view.wgsl` (the `View` uniform and the vertex
+    /// attributes) against naga's layout of the WGSL: a drifted mirror fails here, without a GPU.
+    #[test]
+    fn view_uniform_and_vertex_match_the_wgsl() {
+        let src = include_str!("../../shaders/editor/view.wgsl");
+        let module = naga::front::wgsl::parse_str(src).expect("view.wgsl parses");
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).expect("layout");
+        let members = |name: &str| {
+            module
+                .types
+                .iter()
+                .find_map(|(_, ty)| match &ty.inner {
+                    naga::TypeInner::Struct { members, span } if ty.name.as_deref() == Some(name) => Some((
+                        *span as usize,
+                        members
+                            .iter()
+                            .map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize))
+                            .collect::<Vec<_>>(),
+                    )),
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("no struct {name} in view.wgsl"))
+        };
+        let (size, view) = members("View");
+        assert_eq!(size, std::mem::size_of::<ViewUniform>());
+        let want = [
+            ("view_proj", std::mem::offset_of!(ViewUniform, view_proj)),
+            ("light", std::mem::offset_of!(ViewUniform, light)),
+            ("params", std::mem::offset_of!(ViewUniform, params)),
+        ];
+        for (name, offset) in want {
+            assert!(view.contains(&(name.to_string(), offset)), "View.{name} at {offset}: {view:?}");
+        }
+        // Vertex inputs: the attribute offsets the pipeline declares are the Rust struct's.
+        let offsets: Vec<u64> = VERTEX_ATTRIBUTES.iter().map(|a| a.offset).collect();
+        assert_eq!(
+            offsets,
+            [
+                std::mem::offset_of!(Vertex, node),
+                std::mem::offset_of!(Vertex, offset),
+                std::mem::offset_of!(Vertex, colour)
+            ]
+            .map(|o| o as u64)
+        );
+        let (_, vin) = members("VertexIn");
+        assert_eq!(vin.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["node", "offset", "colour"]);
     }
 }
