@@ -9,6 +9,9 @@
 //! k u of that scale); reductions and products are scaled the same way, by the norms of what
 //! they sum. Every test also checks the output's size, that it is finite and not all zero.
 //!
+//! One file (over 700 lines) on purpose: the tests share one deformed mesh, its f32-rounded
+//! inputs and the comparison helpers, and read as one table of kernel against reference.
+//!
 //! Like `tests/gpu.rs`: without an adapter these tests print why they skip, except under CI
 //! (`CI` set), where a missing adapter is a failure.
 #![cfg(feature = "gpu")]

@@ -1,0 +1,234 @@
+//! Import of every supported surface and volume format, and bad input: errors that name the
+//! file, the line and the element, never panics.
+
+use fissure_preprocess::check::check;
+use fissure_preprocess::import::{ImportError, VolumeMesh, read_surface, read_volume};
+
+mod common;
+use common::*;
+
+// ---------------------------------------------------------------------------------------------
+// Import
+
+#[test]
+fn every_surface_format_imports_to_the_same_box() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let expected = canonical(&unit_box());
+    let files = vec![
+        write(d, "box.obj", obj_text().as_bytes()),
+        write(d, "box.obj.gz", &gzip(obj_text().as_bytes())),
+        write(d, "box_binary.stl", &stl_binary(&box_triangles(), &BOX_VERTICES)),
+        write(d, "box_ascii.STL", stl_ascii().as_bytes()),
+        write(d, "box_ascii.ply", ply_ascii().as_bytes()),
+        write(d, "box_binary.ply", &ply_binary(None)),
+        write(d, "box_binary.ply.gz", &gzip(&ply_binary(None))),
+        write(d, "box_ascii.gii", gifti(Encoding::Ascii, false, "LittleEndian", None).as_bytes()),
+        write(d, "box_ascii_columns.gii", gifti(Encoding::Ascii, true, "LittleEndian", None).as_bytes()),
+        write(d, "box_base64.gii", gifti(Encoding::Base64, false, "LittleEndian", None).as_bytes()),
+        write(d, "box_base64_columns.gii", gifti(Encoding::Base64, true, "LittleEndian", None).as_bytes()),
+        write(d, "box_gzip.gii", gifti(Encoding::GzipBase64, false, "LittleEndian", None).as_bytes()),
+        // In ASCII, the byte order does not matter.
+        write(d, "box_ascii_big.gii", gifti(Encoding::Ascii, false, "BigEndian", None).as_bytes()),
+    ];
+    for path in &files {
+        let s = read_surface(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(s.vertices.len(), 8, "{}: vertices", path.display());
+        assert_eq!(s.triangles.len(), 12, "{}: triangles", path.display());
+        assert_eq!(canonical(&s), expected, "{}: not the same box", path.display());
+        assert!((s.signed_volume() - BOX_VOLUME).abs() < 1e-12, "{}: volume", path.display());
+    }
+    // Formats that keep the file's vertex order give exactly the box.
+    for name in ["box_binary.ply", "box_ascii.gii", "box_base64_columns.gii", "box_gzip.gii"] {
+        assert_eq!(read_surface(&d.join(name)).expect("read"), unit_box(), "{name}");
+    }
+}
+
+#[test]
+fn stl_corners_are_merged_into_an_indexed_mesh() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let s = read_surface(&write(dir.path(), "b.stl", &stl_binary(&box_triangles(), &BOX_VERTICES))).expect("read");
+    let report = check(&s);
+    assert_eq!(report.duplicate_vertices, 0);
+    assert!(report.is_clean(), "{report}");
+}
+
+#[test]
+fn tetgen_and_gmsh_import_to_the_same_tetrahedra() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let expected = VolumeMesh { nodes: BOX_VERTICES.to_vec(), tets: BOX_TETS.to_vec() };
+    let (node1, ele1) = tetgen(1);
+    let (node0, ele0) = tetgen(0);
+    let node_one = write(d, "one.node", node1.as_bytes());
+    write(d, "one.ele", ele1.as_bytes());
+    write(d, "zero.node", node0.as_bytes());
+    let ele_zero = write(d, "zero.ele", ele0.as_bytes());
+    write(d, "zipped.node.gz", &gzip(node1.as_bytes()));
+    let ele_zipped = write(d, "zipped.ele", ele1.as_bytes());
+    let msh22 = write(d, "box22.msh", gmsh22().as_bytes());
+    let msh41 = write(d, "box41.msh", gmsh41().as_bytes());
+    for path in [node_one, ele_zero, ele_zipped, msh22, msh41] {
+        let m = read_volume(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(m, expected, "{}", path.display());
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bad input: errors, never panics
+
+#[test]
+fn bad_input_gives_errors_not_panics() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let obj = obj_text();
+    let stl = stl_binary(&box_triangles(), &BOX_VERTICES);
+    let mut stl_huge = stl[..84 + 50 * 3].to_vec();
+    stl_huge[80..84].copy_from_slice(&1_000_000_000u32.to_le_bytes());
+    let (node, ele) = tetgen(1);
+    let gii_b64 = gifti(Encoding::Base64, false, "LittleEndian", None);
+    type Check = fn(&ImportError) -> bool;
+    let any: Check = |_| true;
+    let non_finite: Check = |e| matches!(e, ImportError::NonFinite { .. }) && e.to_string().contains("vertex");
+    let out_of_range: Check = |e| matches!(e, ImportError::IndexOutOfRange { .. });
+    let too_large: Check = |e| matches!(e, ImportError::CountTooLarge { .. } | ImportError::Truncated { .. });
+    let truncated: Check = |e| matches!(e, ImportError::Truncated { .. });
+    let unsupported: Check = |e| matches!(e, ImportError::Unsupported { .. });
+    let empty: Check =
+        |e| matches!(e, ImportError::Empty { .. } | ImportError::Syntax { .. } | ImportError::Invalid { .. });
+
+    let surfaces: Vec<(&str, Vec<u8>, Check)> = vec![
+        ("empty.obj", vec![], empty),
+        ("empty.stl", vec![], truncated),
+        ("empty.ply", vec![], empty),
+        ("empty.gii", vec![], empty),
+        ("comments_only.obj", b"# nothing\n\n".to_vec(), empty),
+        ("nan.obj", obj.replacen("v -1 0 0.25", "v -1 NaN 0.25", 1).into_bytes(), non_finite),
+        ("inf.obj", obj.replacen("v 1.5 2 3", "v 1.5 inf 3", 1).into_bytes(), non_finite),
+        ("nan_ascii.stl", stl_ascii().replacen("vertex -1e0 0 0.25", "vertex nan 0 0.25", 1).into_bytes(), non_finite),
+        ("nan.ply", ply_ascii().replacen("1.5 2 3 255", "1.5 nan 3 255", 1).into_bytes(), non_finite),
+        (
+            "nan.gii",
+            gifti(Encoding::Ascii, false, "LittleEndian", None).replacen("-1 2 3", "-1 NaN 3", 1).into_bytes(),
+            non_finite,
+        ),
+        ("index.obj", obj.replacen("f 1 4 3 2", "f 1 4 3 9", 1).into_bytes(), out_of_range),
+        ("index_zero.obj", obj.replacen("f 1 4 3 2", "f 0 4 3 2", 1).into_bytes(), out_of_range),
+        ("index.ply", ply_ascii().replacen("4 0 3 2 1", "4 0 3 2 8", 1).into_bytes(), out_of_range),
+        (
+            "index.gii",
+            gifti(Encoding::Ascii, false, "LittleEndian", Some(7)).replacen("-1 2 3\n", "", 1).into_bytes(),
+            out_of_range,
+        ),
+        ("truncated.stl", stl[..84 + 50 * 5 + 17].to_vec(), truncated),
+        ("short_header.stl", b"\x00\x01binary header".to_vec(), truncated),
+        ("huge.stl", stl_huge, too_large),
+        ("huge.ply", ply_binary(Some(1_000_000_000)), too_large),
+        ("truncated_vertices.ply", ply_binary(None)[..400].to_vec(), too_large),
+        ("truncated_faces.ply", ply_binary(None)[..ply_header_len() + 300].to_vec(), truncated),
+        ("huge.gii", gii_b64.replacen("Dim0=\"8\"", "Dim0=\"1000000000\"", 1).into_bytes(), too_large),
+        ("big_endian.gii", gifti(Encoding::Base64, false, "BigEndian", None).into_bytes(), unsupported),
+        ("big_endian_gzip.gii", gifti(Encoding::GzipBase64, false, "BigEndian", None).into_bytes(), unsupported),
+        ("external.gii", gii_b64.replace("Base64Binary", "ExternalFileBinary").into_bytes(), unsupported),
+        ("bad_base64.gii", gii_b64.replacen("<Data>", "<Data>!!", 1).into_bytes(), any),
+        ("not_xml.gii", b"<GIFTI><DataArray>".to_vec(), any),
+        ("not_gzip.obj.gz", obj.clone().into_bytes(), any),
+        ("garbage.ply", b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n2\n".to_vec(), any),
+        ("garbage.stl", b"solid x\nfacet normal 0 0 0\nouter loop\nvertex 1 2\n".to_vec(), any),
+        ("binary.obj", stl.clone(), any),
+        ("unknown.xyz", obj.clone().into_bytes(), |e| matches!(e, ImportError::UnknownFormat { .. })),
+    ];
+    type VolumeCase<'a> = (&'a str, Vec<u8>, Option<(&'a str, Vec<u8>)>, Check);
+    let volumes: Vec<VolumeCase> = vec![
+        ("empty.node", vec![], Some(("empty.ele", vec![])), empty),
+        ("empty.msh", vec![], None, empty),
+        (
+            "nan.node",
+            node.replacen("1 -1 0 0.25", "1 -1 nan 0.25", 1).into_bytes(),
+            Some(("nan.ele", ele.clone().into_bytes())),
+            |e| matches!(e, ImportError::NonFinite { .. }),
+        ),
+        (
+            "index.node",
+            node.clone().into_bytes(),
+            Some(("index.ele", ele.replacen("1 1 2 4 5", "1 1 2 4 9", 1).into_bytes())),
+            out_of_range,
+        ),
+        (
+            "huge.node",
+            node.replacen("8 3 1 1", "1000000000 3 1 1", 1).into_bytes(),
+            Some(("huge.ele", ele.clone().into_bytes())),
+            too_large,
+        ),
+        ("lonely.node", node.clone().into_bytes(), None, |e| matches!(e, ImportError::Io { .. })),
+        (
+            "missing_tag.msh",
+            gmsh22().replacen("3 4 2 1 1 10 20 40 50", "3 4 2 1 1 10 20 40 55", 1).into_bytes(),
+            None,
+            out_of_range,
+        ),
+        ("huge.msh", gmsh22().replacen("$Nodes\n8\n", "$Nodes\n1000000000\n", 1).into_bytes(), None, too_large),
+        ("huge41.msh", gmsh41().replacen("$Nodes\n2 8", "$Nodes\n2 1000000000", 1).into_bytes(), None, too_large),
+        ("inf.msh", gmsh41().replacen("\n-1 0 0.25\n", "\n-1 inf 0.25\n", 1).into_bytes(), None, |e| {
+            matches!(e, ImportError::NonFinite { .. })
+        }),
+        ("binary.msh", gmsh22().replacen("2.2 0 8", "2.2 1 8", 1).into_bytes(), None, unsupported),
+        ("v40.msh", gmsh41().replacen("4.1 0 8", "4 0 8", 1).into_bytes(), None, unsupported),
+        ("cut.msh", gmsh22().as_bytes()[..200].to_vec(), None, any),
+    ];
+
+    let mut failures = Vec::new();
+    for (name, bytes, ok) in &surfaces {
+        let path = write(d, name, bytes);
+        match std::panic::catch_unwind(|| read_surface(&path)) {
+            Err(_) => failures.push(format!("{name}: panicked")),
+            Ok(Ok(_)) => failures.push(format!("{name}: read without an error")),
+            Ok(Err(e)) => {
+                println!("{name}: {e}");
+                if !ok(&e) {
+                    failures.push(format!("{name}: unexpected error {e:?}"));
+                }
+                assert!(e.to_string().contains(name), "{name}: the message does not name the file: {e}");
+            }
+        }
+    }
+    for (name, bytes, sibling, ok) in &volumes {
+        let path = write(d, name, bytes);
+        if let Some((sibling_name, sibling_bytes)) = sibling {
+            write(d, sibling_name, sibling_bytes);
+        }
+        match std::panic::catch_unwind(|| read_volume(&path)) {
+            Err(_) => failures.push(format!("{name}: panicked")),
+            Ok(Ok(_)) => failures.push(format!("{name}: read without an error")),
+            Ok(Err(e)) => {
+                println!("{name}: {e}");
+                if !ok(&e) {
+                    failures.push(format!("{name}: unexpected error {e:?}"));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+fn errors_name_the_line_and_the_element() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let obj = obj_text();
+    let e = read_surface(&write(d, "nan.obj", obj.replacen("v 1.5 2 3", "v 1.5 nan 3", 1).as_bytes()))
+        .expect_err("bad input");
+    let message = e.to_string();
+    assert!(message.contains("vertex 6") && message.contains("line 9"), "{message}");
+    let e = read_surface(&write(d, "index.obj", obj.replacen("f 3 4 8 7", "f 3 4 8 70", 1).as_bytes()))
+        .expect_err("bad input");
+    let message = e.to_string();
+    assert!(message.contains("face 3") && message.contains("line 14") && message.contains("70"), "{message}");
+    let e = read_surface(&write(d, "index.ply", ply_ascii().replacen("4 2 3 7 6", "4 2 3 7 60", 1).as_bytes()))
+        .expect_err("bad input");
+    let message = e.to_string();
+    assert!(message.contains("face 3") && message.contains("line 23"), "{message}");
+    let e = read_surface(&write(d, "words.stl", stl_ascii().replacen("outer loop", "outer space", 1).as_bytes()))
+        .expect_err("bad input");
+    assert!(matches!(e, ImportError::Syntax { line: 3, .. }), "{e}");
+}
