@@ -7,6 +7,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 pub trait Progress: Sync {
     /// `stage` names the step ("winding numbers", "stencils", ...), `fraction` in [0, 1].
     fn update(&self, stage: &str, fraction: f64);
+    /// A step that reports no fraction (reading a file, checking a surface) begins; it ends when
+    /// the next stage is reported. By default, `update(stage, 0.0)`.
+    fn begin(&self, stage: &str) {
+        self.update(stage, 0.0);
+    }
     /// Whether the caller asked to stop; a long step checks it and returns `StuffingError::Cancelled`.
     fn cancelled(&self) -> bool {
         false
@@ -29,6 +34,9 @@ pub(crate) struct Suffixed<'a> {
 impl Progress for Suffixed<'_> {
     fn update(&self, stage: &str, fraction: f64) {
         self.inner.update(&format!("{stage}{}", self.suffix), fraction);
+    }
+    fn begin(&self, stage: &str) {
+        self.inner.begin(&format!("{stage}{}", self.suffix));
     }
     fn cancelled(&self) -> bool {
         self.inner.cancelled()
