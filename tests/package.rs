@@ -291,12 +291,7 @@ select = { plane = { axis = 2, value = 0.0 } }
     // Without a loader: a clear error naming the selector.
     let err = scenario::compile_in(text, "inside.toml", dir.path(), None).err().map(|e| e.to_string());
     assert!(err.as_deref().is_some_and(|e| e.contains("inside-surface 'ball.obj'")), "{err:?}");
-    let loader = |p: &std::path::Path| -> Result<scenario::InsideTest, String> {
-        let s = fissure_preprocess::import::read_surface(p).map_err(|e| e.to_string())?;
-        let t = fissure_preprocess::inside::InsideTest::new(&s);
-        Ok(Box::new(move |x| t.contains(x)))
-    };
-    let tools = scenario::Tools { mesher: None, inside: Some(&loader) };
+    let tools = scenario::Tools { mesher: None, inside: Some(&fissure_preprocess::scenario::inside_loader) };
     let (spec, _) = scenario::compile_with(text, "inside.toml", dir.path(), tools).unwrap_or_else(|e| panic!("{e}"));
     let m = &spec.model;
     let mut wrong = 0;

@@ -8,8 +8,7 @@ use std::path::{Path, PathBuf};
 use fissure::backend::BackendKind;
 use fissure::package;
 use fissure::pipeline::ScenePipeline;
-use fissure::scenario::{self, MeshedSurface, SurfaceRequest};
-use fissure_preprocess::stuffing::{self, Resolution};
+use fissure::scenario;
 
 fn shared_mesh(name: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes").join(name);
@@ -19,13 +18,6 @@ fn shared_mesh(name: &str) -> Option<PathBuf> {
         println!("skipping: {} not found (../shared exists in the team's sessions and CI only)", p.display());
         None
     }
-}
-
-fn mesher(req: &SurfaceRequest) -> Result<MeshedSurface, String> {
-    let surface = fissure_preprocess::import::read_surface(&req.path).map_err(|e| e.to_string())?;
-    let n = req.target_nodes.unwrap_or(10_000);
-    let (m, r) = stuffing::mesh(&surface, Resolution::TargetNodes(n)).map_err(|e| e.to_string())?;
-    Ok(MeshedSurface { nodes: m.nodes, tets: m.tets, report: r.to_string() })
 }
 
 #[test]
@@ -65,8 +57,9 @@ motion = {{ keyframes = [
         surface.display()
     );
     let t = std::time::Instant::now();
-    let (spec, report) = scenario::compile_in(&source, "mni152-press.toml", Path::new("."), Some(&mesher))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let (spec, report) =
+        scenario::compile_in(&source, "mni152-press.toml", Path::new("."), Some(&fissure_preprocess::scenario::mesher))
+            .unwrap_or_else(|e| panic!("{e}"));
     println!("{}\ncompiled in {:.0} ms", report.unwrap_or_default(), t.elapsed().as_secs_f64() * 1e3);
     assert!((9_000..11_000).contains(&spec.model.num_nodes()), "{} nodes", spec.model.num_nodes());
     let bytes = package::to_bytes(&spec);

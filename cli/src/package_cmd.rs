@@ -17,20 +17,18 @@ pub struct CompileArgs {
     pub out: PathBuf,
 }
 
-/// The point-in-surface test of an `inside-surface` selector (winding number of the surface).
-pub fn inside_test(path: &Path) -> Result<scenario::InsideTest, String> {
-    let surface = fissure_preprocess::import::read_surface(path).map_err(|e| e.to_string())?;
-    let test = fissure_preprocess::inside::InsideTest::new(&surface);
-    Ok(Box::new(move |p| test.contains(p)))
-}
-
 /// Loads a scene from a package (.fsp), a scenario source (.toml) or a built-in name.
 pub fn load_scene(source: &str, scale: f64) -> Result<fissure::scene::SceneSpec> {
     let path = Path::new(source);
     match path.extension().and_then(|e| e.to_str()) {
         Some("fsp") => Ok(package::read(path)?),
         Some("toml") => {
-            let tools = scenario::Tools { mesher: Some(&crate::mesher::mesh_surface), inside: Some(&inside_test) };
+            // The preprocess glue, with progress bars while meshing.
+            let mesher = |req: &scenario::SurfaceRequest| -> Result<scenario::MeshedSurface, scenario::ToolError> {
+                Ok(fissure_preprocess::scenario::mesh_request(req, &crate::mesher::Bars::new())?.into())
+            };
+            let tools =
+                scenario::Tools { mesher: Some(&mesher), inside: Some(&fissure_preprocess::scenario::inside_loader) };
             let (spec, report) = scenario::load_with_tools(path, tools)?;
             if let Some(r) = report {
                 println!("{r}");

@@ -25,13 +25,6 @@ use std::sync::Arc;
 use eframe::egui_wgpu;
 use eframe::wgpu;
 
-/// Reads a surface for an `inside-surface` selector.
-pub fn inside_loader(path: &std::path::Path) -> Result<fissure::scenario::InsideTest, String> {
-    let surface = fissure_preprocess::import::read_surface(path).map_err(|e| e.to_string())?;
-    let test = fissure_preprocess::inside::InsideTest::new(&surface);
-    Ok(Box::new(move |p| test.contains(p)))
-}
-
 /// The wgpu setup the editor asks eframe (or a test harness) for: the adapter's own limits and
 /// timestamp queries, which the GPU simulator needs to share the renderer's device.
 /// `prefer_software` picks a CPU adapter (lavapipe) first, for reproducible snapshots.

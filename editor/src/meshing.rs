@@ -1,29 +1,16 @@
 //! Surface import and meshing in the background, with progress and cancel, for the meshing
-//! panel. The steps are the command line's (`fissure compile`): read the surface, check it,
-//! stuff its inside with tetrahedra; so a saved scenario compiles to the mesh the editor showed.
+//! panel. The job runs the preprocess glue ([`fissure_preprocess::scenario::mesh_request`]),
+//! the same read, check and stuffing `fissure compile` runs, so a saved scenario compiles to the
+//! mesh the editor showed.
 
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver};
 use std::sync::{Arc, Mutex};
 
-use fissure::scenario::{MeshedSurface, SurfaceRequest};
-use fissure_preprocess::stuffing::{self, Resolution};
-
-/// A meshed surface with its figures for the panel.
-#[derive(Clone, Debug)]
-pub struct MeshResult {
-    /// What was meshed.
-    pub request: SurfaceRequest,
-    /// Nodes (surface unit) and tetrahedra, with the text report.
-    pub meshed: MeshedSurface,
-    /// Surface check report (text).
-    pub check: String,
-    /// Radius-ratio histogram, 10 bins over 0..1.
-    pub radius_ratio_histogram: [usize; 10],
-    /// Smallest and largest dihedral angle, degrees.
-    pub dihedral_deg: [f64; 2],
-}
+use anyhow::{Result, anyhow};
+use fissure::scenario::SurfaceRequest;
+pub use fissure_preprocess::scenario::MeshedRequest;
+use fissure_preprocess::scenario::mesh_request;
 
 /// Progress shared with the UI.
 #[derive(Default)]
@@ -46,24 +33,28 @@ impl fissure_preprocess::progress::Progress for Shared {
 /// A meshing job running on its own thread.
 pub struct MeshJob {
     shared: Arc<Shared>,
-    rx: Receiver<Result<MeshResult, String>>,
+    rx: Receiver<Result<MeshedRequest>>,
 }
 
 impl MeshJob {
-    /// Starts meshing `path` (a surface file) to about `target_nodes` nodes or at `spacing`.
-    pub fn start(path: PathBuf, target_nodes: Option<usize>, spacing: Option<f64>) -> Self {
+    /// Starts meshing what `request` asks for.
+    pub fn start(request: SurfaceRequest) -> Self {
+        use fissure_preprocess::progress::Progress;
         let shared = Arc::new(Shared::default());
         let (tx, rx) = mpsc::channel();
         let s = shared.clone();
-        let request = SurfaceRequest { path, target_nodes, spacing };
         std::thread::spawn(move || {
-            let _ = tx.send(run(&request, &s));
+            let result = mesh_request(&request, &*s);
+            if result.is_ok() {
+                s.update("done", 1.0);
+            }
+            let _ = tx.send(result.map_err(anyhow::Error::from));
         });
         Self { shared, rx }
     }
 
     /// A job that has already finished with `rx`'s result.
-    pub(crate) fn finished(rx: Receiver<Result<MeshResult, String>>) -> Self {
+    pub(crate) fn finished(rx: Receiver<Result<MeshedRequest>>) -> Self {
         Self { shared: Arc::new(Shared::default()), rx }
     }
 
@@ -72,62 +63,18 @@ impl MeshJob {
         self.shared.stage.lock().map(|s| s.clone()).unwrap_or_default()
     }
 
-    /// Asks the job to stop (it returns an error "cancelled").
+    /// Asks the job to stop (it returns an error saying it was cancelled).
     pub fn cancel(&self) {
         self.shared.cancel.store(true, Ordering::Relaxed);
     }
 
     /// The result, once done.
-    pub fn poll(&self) -> Option<Result<MeshResult, String>> {
+    pub fn poll(&self) -> Option<Result<MeshedRequest>> {
         self.rx.try_recv().ok()
     }
 
     /// Waits for the result (tests and batch use).
-    pub fn wait(self) -> Result<MeshResult, String> {
-        self.rx.recv().unwrap_or_else(|_| Err("the meshing thread ended without a result".into()))
+    pub fn wait(self) -> Result<MeshedRequest> {
+        self.rx.recv().unwrap_or_else(|_| Err(anyhow!("the meshing thread ended without a result")))
     }
-}
-
-/// Meshes synchronously (what the job runs; also the mesher the editor hands to compilation).
-pub fn mesh_now(request: &SurfaceRequest) -> Result<MeshResult, String> {
-    run(request, &Shared::default())
-}
-
-fn run(request: &SurfaceRequest, progress: &Shared) -> Result<MeshResult, String> {
-    use fissure_preprocess::progress::Progress;
-    let name = |p: &Path| p.display().to_string();
-    progress.update("reading the surface", 0.0);
-    let surface = fissure_preprocess::import::read_surface(&request.path).map_err(|e| e.to_string())?;
-    if progress.cancelled() {
-        return Err("cancelled".into());
-    }
-    progress.update("checking the surface", 0.0);
-    let check = fissure_preprocess::check::check(&surface).to_string();
-    if progress.cancelled() {
-        return Err("cancelled".into());
-    }
-    let resolution = match (request.target_nodes, request.spacing) {
-        (_, Some(h)) => Resolution::Spacing(h),
-        (Some(n), None) => Resolution::TargetNodes(n),
-        (None, None) => Resolution::TargetNodes(10_000),
-    };
-    let (m, report) = stuffing::mesh_with(&surface, resolution, progress).map_err(|e| {
-        if matches!(e, stuffing::StuffingError::Cancelled) {
-            "cancelled".to_string()
-        } else {
-            format!("{}: {e}", name(&request.path))
-        }
-    })?;
-    progress.update("done", 1.0);
-    Ok(MeshResult {
-        request: request.clone(),
-        radius_ratio_histogram: report.radius_ratio_histogram,
-        dihedral_deg: [report.min_dihedral_deg, report.max_dihedral_deg],
-        meshed: MeshedSurface {
-            nodes: m.nodes,
-            tets: m.tets,
-            report: format!("{}\n{check}\n{report}", name(&request.path)),
-        },
-        check,
-    })
 }

@@ -1,9 +1,11 @@
 //! Fissure's preprocessing: from a scanned surface to tetrahedra.
 //!
-//! Pure geometry, independent of the simulation core (the `fissure` command line joins them):
-//! [`import`] reads surface and volume mesh files, [`check`] reports and repairs what is wrong
-//! with a surface, [`stuffing`] fills the inside of a surface with tetrahedra, [`inside`] tells
-//! whether points are inside a surface, [`progress`] reports long steps. Units: the
+//! Geometry: [`import`] reads surface and volume mesh files, [`check`] reports and repairs what
+//! is wrong with a surface, [`stuffing`] fills the inside of a surface with tetrahedra,
+//! [`inside`] tells whether points are inside a surface, [`progress`] reports long steps. None of
+//! these knows the simulation core. [`scenario`] is the glue to it (the one module that uses the
+//! core, built without its GPU feature): it meshes what a scenario source asks for and loads its
+//! `inside-surface` tests, for the command line, the editor and the tests alike. Units: the
 //! importers return the file's numbers as they are, with the unit the caller declares; meshing
 //! works in whatever unit it is given.
 
@@ -12,6 +14,7 @@ mod geometry;
 pub mod import;
 pub mod inside;
 pub mod progress;
+pub mod scenario;
 mod spatial;
 pub mod stuffing;
 

@@ -2,8 +2,11 @@
 //! document), compiled into a [`SceneSpec`] and from there into a package. Lengths in the file
 //! are in the unit it declares (`units = "mm"` or `"m"`); the core works in SI.
 //!
-//! This build compiles generated meshes (`[mesh] kind = "box"`) tagged by selectors; surface
-//! import and meshing come with the `preprocess` crate and feed the same compile.
+//! This build compiles generated meshes (`[mesh] kind = "box"`) tagged by selectors. Surface
+//! import and meshing (`[mesh] kind = "surface"`, `inside-surface` selectors) are [`Tools`] the
+//! caller hands in: the `preprocess` crate provides them (its `scenario` module, which depends on
+//! this one) and they feed the same compile. Their errors come back as [`ToolError`]s, the
+//! [`source`](std::error::Error::source) of a [`ScenarioError::Tool`].
 
 use std::collections::HashMap;
 
@@ -55,7 +58,22 @@ pub enum ScenarioError {
         /// The model error.
         source: crate::model::ModelError,
     },
+    /// A tool (the surface mesher, a point-in-surface loader) failed on a file the source names;
+    /// the tool's own error (which names that file, and the line where it has one) is the source.
+    #[error("{path}: {field}: {source}")]
+    Tool {
+        /// The scenario file.
+        path: String,
+        /// The field naming the surface (`mesh.path`, `inside-surface 'ball.obj'`).
+        field: String,
+        /// The tool's error.
+        source: ToolError,
+    },
 }
+
+/// The error a [`Tools`] function returns: any error, kept whole so that the importer's or the
+/// mesher's own message and causes reach the caller (as the source of a [`ScenarioError::Tool`]).
+pub type ToolError = Box<dyn std::error::Error + Send + Sync>;
 
 /// Length unit of a source file.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
@@ -163,7 +181,7 @@ pub struct SurfaceTests {
 pub type InsideTest = Box<dyn Fn([f64; 3]) -> bool + Send + Sync>;
 
 /// Loads the inside test of a surface file (the `preprocess` crate provides one).
-pub type InsideLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<InsideTest, String>;
+pub type InsideLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<InsideTest, ToolError>;
 
 impl SurfaceTests {
     /// Loads a test for every surface `src` names, resolving paths against `base`.
@@ -175,14 +193,17 @@ impl SurfaceTests {
     ) -> Result<Self, ScenarioError> {
         let mut tests = HashMap::new();
         for file in src.selector_surfaces() {
-            let invalid = |what: String| ScenarioError::Invalid {
-                path: path.into(),
-                field: format!("inside-surface '{file}'"),
-                what,
+            let field = format!("inside-surface '{file}'");
+            let Some(loader) = loader else {
+                return Err(ScenarioError::Invalid {
+                    path: path.into(),
+                    field,
+                    what: "needs the preprocess surface reader (use the fissure command line)".into(),
+                });
             };
-            let loader = loader
-                .ok_or_else(|| invalid("needs the preprocess surface reader (use the fissure command line)".into()))?;
-            tests.insert(file.clone(), loader(&base.join(&file)).map_err(invalid)?);
+            let test =
+                loader(&base.join(&file)).map_err(|source| ScenarioError::Tool { path: path.into(), field, source })?;
+            tests.insert(file, test);
         }
         Ok(Self { tests })
     }
@@ -466,15 +487,66 @@ fn legacy_dt_ms(text: &str, path: &str) -> Result<Option<toml::Table>, ScenarioE
     Ok(Some(table))
 }
 
+/// How finely the surface mesher is asked to mesh: a source's `target_nodes` or `spacing` key
+/// (the `preprocess` crate maps it onto its own resolution type).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MeshResolution {
+    /// About this many nodes.
+    TargetNodes(usize),
+    /// This lattice spacing, in the scenario file's unit.
+    Spacing(f64),
+}
+
+impl MeshResolution {
+    /// The resolution a source's keys give: exactly one of `target_nodes` and `spacing`, or
+    /// `None` when it gives both or neither.
+    pub fn from_keys(target_nodes: Option<usize>, spacing: Option<f64>) -> Option<Self> {
+        match (target_nodes, spacing) {
+            (Some(n), None) => Some(MeshResolution::TargetNodes(n)),
+            (None, Some(h)) => Some(MeshResolution::Spacing(h)),
+            _ => None,
+        }
+    }
+}
+
 /// What a scenario asks the surface mesher for (`[mesh] kind = "surface"`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SurfaceRequest {
     /// The surface file, resolved against the scenario file's folder.
     pub path: std::path::PathBuf,
-    /// About this many nodes.
-    pub target_nodes: Option<usize>,
-    /// Or this lattice spacing, in the file's unit.
-    pub spacing: Option<f64>,
+    /// How finely to mesh it.
+    pub resolution: MeshResolution,
+}
+
+impl MeshSource {
+    /// The request a `[mesh] kind = "surface"` makes of the mesher, its file resolved against
+    /// `base` (`None` for a generated mesh). Refuses a source that gives both or neither of
+    /// `target_nodes` and `spacing` (`path` names the scenario file in the error). What
+    /// compiling meshes, and what the editor meshes.
+    pub fn surface_request(&self, path: &str, base: &std::path::Path) -> Result<Option<SurfaceRequest>, ScenarioError> {
+        match self {
+            MeshSource::Box { .. } => Ok(None),
+            MeshSource::Surface { path: file, target_nodes, spacing, .. } => {
+                surface_request(file, *target_nodes, *spacing, path, base).map(Some)
+            }
+        }
+    }
+}
+
+/// The request of a surface mesh source's keys; see [`MeshSource::surface_request`].
+fn surface_request(
+    file: &str,
+    target_nodes: Option<usize>,
+    spacing: Option<f64>,
+    path: &str,
+    base: &std::path::Path,
+) -> Result<SurfaceRequest, ScenarioError> {
+    let resolution = MeshResolution::from_keys(target_nodes, spacing).ok_or_else(|| ScenarioError::Invalid {
+        path: path.into(),
+        field: "mesh".into(),
+        what: "give exactly one of target_nodes and spacing".into(),
+    })?;
+    Ok(SurfaceRequest { path: base.join(file), resolution })
 }
 
 /// A tetrahedral mesh from a surface mesher, in the scenario file's unit, with a report to show.
@@ -490,7 +562,7 @@ pub struct MeshedSurface {
 
 /// Turns a surface request into tetrahedra (the `preprocess` crate provides one; the core
 /// does not mesh surfaces itself).
-pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, String>;
+pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, ToolError>;
 
 /// Reads and compiles a scenario source file (generated meshes only).
 pub fn load(path: &std::path::Path) -> Result<SceneSpec, ScenarioError> {
@@ -577,11 +649,12 @@ pub fn build_grid(
                     "a surface mesh needs the preprocess mesher (use the fissure command line)".into(),
                 ));
             };
-            if target_nodes.is_none() == spacing.is_none() {
-                return Err(invalid("mesh", "give exactly one of target_nodes and spacing".into()));
-            }
-            let req = SurfaceRequest { path: base.join(file), target_nodes: *target_nodes, spacing: *spacing };
-            let m = mesher(&req).map_err(|e| invalid("mesh.path", e))?;
+            let req = surface_request(file, *target_nodes, *spacing, path, base)?;
+            let m = mesher(&req).map_err(|source| ScenarioError::Tool {
+                path: path.into(),
+                field: "mesh.path".into(),
+                source,
+            })?;
             if let Some(n) = expect_tets.filter(|&n| n != m.tets.len()) {
                 return Err(invalid(
                     "mesh.expect_tets",

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use fissure::TetMesh;
 use fissure::scenario::{MeshSource, ScenarioSource, Selector, Tagged};
 
-use crate::meshing::{MeshJob, MeshResult};
+use crate::meshing::{MeshJob, MeshedRequest};
 
 use super::EditorApp;
 
@@ -16,7 +16,7 @@ pub struct MeshState {
     /// The running meshing job, if any.
     pub(crate) job: Option<MeshJob>,
     /// The mesh result of a surface scenario (report and quality).
-    pub result: Option<MeshResult>,
+    pub result: Option<MeshedRequest>,
     /// Target node count for meshing.
     pub target_nodes: usize,
     /// What `grid` was built from (the source's mesh, without `expect_tets`).
@@ -61,8 +61,7 @@ impl EditorApp {
         match result {
             Ok(r) => {
                 let u = self.doc.source.units.scale();
-                let mut t =
-                    TetMesh::new(r.meshed.nodes.iter().map(|p| p.map(|x| x * u)).collect(), r.meshed.tets.clone());
+                let mut t = TetMesh::new(r.mesh.nodes.iter().map(|p| p.map(|x| x * u)).collect(), r.mesh.tets.clone());
                 t.fix_orientation();
                 self.message(format!("meshed: {} nodes, {} tetrahedra", t.num_nodes(), t.num_tets()));
                 self.mesh.grid = Some(Arc::new(t));

@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use eframe::egui::{Pos2, Vec2};
 use fissure::scenario::{self, GroupSource, MeshSource, RegionRule, Selector, SurfaceTests, Tagged};
+use fissure_preprocess::scenario::inside_loader;
 
 use crate::geometry;
 use crate::meshing::MeshJob;
@@ -64,21 +65,27 @@ impl EditorApp {
                         }
                     }
                 }
-                MeshSource::Surface { path, target_nodes, spacing, .. } => {
-                    // Meshed in the background; shown when done.
-                    let full = self.doc.base_dir().join(path);
-                    if mesh.job.is_none() {
-                        mesh.job = Some(MeshJob::start(full, *target_nodes, *spacing));
-                    }
+                MeshSource::Surface { .. } => {
+                    // Meshed in the background, what compiling the source would mesh; shown when
+                    // done.
                     mesh.tagged = None;
-                    mesh.tag_error = Some("meshing...".into());
+                    match key.surface_request("scenario", &self.doc.base_dir()) {
+                        Ok(Some(request)) => {
+                            if mesh.job.is_none() {
+                                mesh.job = Some(MeshJob::start(request));
+                            }
+                            mesh.tag_error = Some("meshing...".into());
+                        }
+                        Ok(None) => {}
+                        Err(e) => mesh.tag_error = Some(e.to_string()),
+                    }
                     return;
                 }
             }
         }
         let Some(grid) = &mesh.grid else { return };
         let surfaces =
-            match SurfaceTests::load(&self.doc.source, "scenario", &self.doc.base_dir(), Some(&crate::inside_loader)) {
+            match SurfaceTests::load(&self.doc.source, "scenario", &self.doc.base_dir(), Some(&inside_loader)) {
                 Ok(s) => s,
                 Err(e) => {
                     mesh.tag_error = Some(e.to_string());

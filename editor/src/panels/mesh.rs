@@ -6,7 +6,7 @@ use egui_plot::{Bar, BarChart, Plot};
 use fissure::scenario::MeshSource;
 
 use crate::app::EditorApp;
-use crate::meshing::MeshResult;
+use crate::meshing::MeshedRequest;
 
 impl EditorApp {
     /// The mesh section.
@@ -51,9 +51,10 @@ impl EditorApp {
 }
 
 /// The dihedral angles, the radius-ratio histogram and the mesher's report.
-fn mesh_quality_ui(ui: &mut egui::Ui, r: &MeshResult) {
-    ui.label(format!("dihedral angles {:.1} - {:.1} deg", r.dihedral_deg[0], r.dihedral_deg[1]));
+fn mesh_quality_ui(ui: &mut egui::Ui, r: &MeshedRequest) {
+    ui.label(format!("dihedral angles {:.1} - {:.1} deg", r.report.min_dihedral_deg, r.report.max_dihedral_deg));
     let bars: Vec<Bar> = r
+        .report
         .radius_ratio_histogram
         .iter()
         .enumerate()
@@ -66,6 +67,6 @@ fn mesh_quality_ui(ui: &mut egui::Ui, r: &MeshResult) {
         .allow_zoom(false)
         .show(ui, |p| p.bar_chart(BarChart::new("radius ratio", bars)));
     egui::CollapsingHeader::new("Surface check and mesh report").show(ui, |ui| {
-        ui.monospace(&r.meshed.report);
+        ui.monospace(&r.text);
     });
 }
