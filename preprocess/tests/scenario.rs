@@ -1,0 +1,192 @@
+//! The scenario glue (`fissure_preprocess::scenario`): one request gives the mesh stuffing
+//! gives it, whoever asks (compiling a source, the command line, the editor); a source gives
+//! exactly one resolution; errors name the file and reach the caller whole, as the source of the
+//! core's `ScenarioError`.
+
+use std::error::Error as _;
+use std::path::{Path, PathBuf};
+
+use fissure::scenario::{self, MeshResolution, ScenarioError, ScenarioSource, SurfaceRequest};
+use fissure_preprocess::import::{ImportError, read_surface};
+use fissure_preprocess::progress::{NoProgress, Progress};
+use fissure_preprocess::scenario::{MeshRequestError, inside_test, mesh_request, tools};
+use fissure_preprocess::stuffing::{self, Resolution};
+
+/// A box from `lo` to `hi` as OBJ text, faces counter-clockwise seen from outside.
+fn box_obj(lo: [f64; 3], hi: [f64; 3]) -> String {
+    let mut s = String::new();
+    for i in 0..8 {
+        let p = [
+            if i & 1 == 0 { lo[0] } else { hi[0] },
+            if i & 2 == 0 { lo[1] } else { hi[1] },
+            if i & 4 == 0 { lo[2] } else { hi[2] },
+        ];
+        s += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    for q in [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]] {
+        s += &format!("f {} {} {} {}\n", q[0] + 1, q[1] + 1, q[2] + 1, q[3] + 1);
+    }
+    s
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write test file");
+    path
+}
+
+/// A scenario on `surface`, its resolution keys `keys`, with an `inside-surface` region on `inner`.
+fn scenario_text(surface: &str, keys: &str, inner: &str) -> String {
+    format!(
+        r#"
+schema = 1
+name = "glue"
+units = "mm"
+
+[mesh]
+kind = "surface"
+path = "{surface}"
+{keys}
+
+[[materials]]
+name = "body"
+young_modulus_pa = 1000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+
+[[materials]]
+name = "core"
+young_modulus_pa = 5000.0
+poisson_ratio = 0.4
+density_kg_per_m3 = 1000.0
+
+[[regions]]
+material = "core"
+select = {{ inside-surface = {{ path = "{inner}" }} }}
+
+[[groups]]
+name = "base"
+select = {{ half-space = {{ point = [0.0, 0.0, 1.0], normal = [0.0, 0.0, 1.0] }} }}
+"#
+    )
+}
+
+fn fixture() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "box.obj", &box_obj([0.0; 3], [20.0, 16.0, 12.0]));
+    write(dir.path(), "inner.obj", &box_obj([5.0, 4.0, 3.0], [15.0, 12.0, 9.0]));
+    write(dir.path(), "bad.obj", "v 0 0 0\nv 1 0 0\nf 1 2 x\n");
+    dir
+}
+
+#[test]
+fn a_request_meshes_as_stuffing_does_and_compiles_to_that_mesh() {
+    let dir = fixture();
+    let path = dir.path().join("box.obj");
+    let surface = read_surface(&path).expect("the box reads");
+    for (resolution, keys) in
+        [(MeshResolution::Spacing(2.5), "spacing = 2.5"), (MeshResolution::TargetNodes(400), "target_nodes = 400")]
+    {
+        let req = SurfaceRequest { path: path.clone(), resolution };
+        let m = mesh_request(&req, &NoProgress).expect("the box meshes");
+        let stuffed = match resolution {
+            MeshResolution::Spacing(h) => Resolution::Spacing(h),
+            MeshResolution::TargetNodes(n) => Resolution::TargetNodes(n),
+        };
+        let (mesh, report) = stuffing::mesh(&surface, stuffed).expect("stuffing meshes the box");
+        assert_eq!(m.mesh, mesh, "{resolution:?}");
+        // The report's sums are parallel reductions: equal up to rounding, not bit for bit.
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0);
+        assert_eq!(m.report.radius_ratio_histogram, report.radius_ratio_histogram);
+        assert_eq!(
+            [m.report.min_dihedral_deg, m.report.max_dihedral_deg],
+            [report.min_dihedral_deg, report.max_dihedral_deg]
+        );
+        assert!(close(m.report.volume, report.volume), "{} {}", m.report.volume, report.volume);
+        assert_eq!(m.request, req);
+        assert_eq!(m.text, format!("{}\n{}\n{}", path.display(), m.check, m.report));
+
+        let text = scenario_text("box.obj", keys, "inner.obj");
+        let (spec, shown) =
+            scenario::compile_with(&text, "glue.toml", dir.path(), tools()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(spec.model.num_tets(), mesh.tets.len(), "{resolution:?}");
+        assert_eq!(spec.model.num_nodes(), mesh.nodes.len(), "{resolution:?}");
+        // The text the command line prints: the file, the check, the mesh report.
+        let shown = shown.expect("a surface mesh has a report");
+        assert!(shown.starts_with(&format!("{}\n{}\n", path.display(), m.check)), "{shown}");
+        assert!(shown.contains("isosurface stuffing"), "{shown}");
+        assert!(spec.model.mesh.region.contains(&1), "the inside-surface region tags the core");
+    }
+}
+
+#[test]
+fn a_source_gives_exactly_one_resolution() {
+    let base = Path::new("/cases");
+    let mesh = |keys: &str| {
+        ScenarioSource::parse(&scenario_text("box.obj", keys, "inner.obj"), "glue.toml").expect("parses").mesh
+    };
+    let req = mesh("spacing = 2.5").surface_request("glue.toml", base).expect("one key");
+    assert_eq!(req, Some(SurfaceRequest { path: base.join("box.obj"), resolution: MeshResolution::Spacing(2.5) }));
+    let req = mesh("target_nodes = 400").surface_request("glue.toml", base).expect("one key");
+    assert_eq!(req.map(|r| r.resolution), Some(MeshResolution::TargetNodes(400)));
+    for keys in ["spacing = 2.5\ntarget_nodes = 400", ""] {
+        let err = mesh(keys).surface_request("glue.toml", base).expect_err("both or neither");
+        assert_eq!(err.to_string(), "glue.toml: mesh: give exactly one of target_nodes and spacing");
+        let err = scenario::compile_with(&scenario_text("box.obj", keys, "inner.obj"), "glue.toml", base, tools())
+            .expect_err("compiling refuses both or neither");
+        assert!(matches!(&err, ScenarioError::Invalid { field, .. } if field == "mesh"), "{err}");
+    }
+}
+
+#[test]
+fn errors_name_the_file_and_keep_the_importers_error_as_their_source() {
+    let dir = fixture();
+    // The mesher: the scenario file, the field, then the importer's message with file and line.
+    let err = scenario::compile_with(
+        &scenario_text("bad.obj", "spacing = 2.5", "inner.obj"),
+        "glue.toml",
+        dir.path(),
+        tools(),
+    )
+    .expect_err("a bad surface");
+    let text = err.to_string();
+    assert!(text.starts_with("glue.toml: mesh.path: ") && text.contains("bad.obj: line 3: "), "{text}");
+    let source = err.source().and_then(|s| s.downcast_ref::<MeshRequestError>());
+    assert!(
+        matches!(source, Some(MeshRequestError::Read(ImportError::Syntax { line: 3, .. }))),
+        "the source is the importer's error: {source:?}"
+    );
+    // The inside loader: the same, under the selector's name.
+    let err =
+        scenario::compile_with(&scenario_text("box.obj", "spacing = 2.5", "bad.obj"), "glue.toml", dir.path(), tools())
+            .expect_err("a bad inside-surface");
+    let text = err.to_string();
+    assert!(text.starts_with("glue.toml: inside-surface 'bad.obj': ") && text.contains("line 3"), "{text}");
+    let source = err.source().and_then(|s| s.downcast_ref::<ImportError>());
+    assert!(matches!(source, Some(ImportError::Syntax { line: 3, .. })), "{source:?}");
+    assert!(inside_test(&dir.path().join("missing.obj")).is_err());
+    // A surface that reads but does not mesh: the file and the mesher's own error.
+    let flat = write(dir.path(), "flat.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    let req = SurfaceRequest { path: flat.clone(), resolution: MeshResolution::TargetNodes(400) };
+    let err = mesh_request(&req, &NoProgress).expect_err("nothing to mesh");
+    assert!(matches!(&err, MeshRequestError::Mesh { path, .. } if *path == flat), "{err}");
+    assert!(err.to_string().starts_with(&format!("{}: the surface is empty", flat.display())), "{err}");
+    assert!(err.source().is_some_and(|s| s.is::<stuffing::StuffingError>()));
+}
+
+#[test]
+fn cancelling_stops_with_an_error_naming_the_file() {
+    struct Cancel;
+    impl Progress for Cancel {
+        fn update(&self, _: &str, _: f64) {}
+        fn cancelled(&self) -> bool {
+            true
+        }
+    }
+    let dir = fixture();
+    let path = dir.path().join("box.obj");
+    let req = SurfaceRequest { path: path.clone(), resolution: MeshResolution::Spacing(2.5) };
+    let err = mesh_request(&req, &Cancel).expect_err("cancelled");
+    assert!(matches!(&err, MeshRequestError::Cancelled { path: p } if *p == path), "{err}");
+    assert_eq!(err.to_string(), format!("{}: meshing was cancelled", path.display()));
+}
