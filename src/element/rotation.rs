@@ -335,7 +335,7 @@ mod tests {
                 Vector3::new(0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64(), 0.2 + 2.0 * rng.next_f64());
             match case % 4 {
                 0 => s.z *= -0.3, // inverted
-                1 => s.z = 0.0,        // flat
+                1 => s.z = 0.0,   // flat
                 _ => {}
             }
             let f = qr * Matrix3::from_diagonal(&s) * w.transpose();
