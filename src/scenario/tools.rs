@@ -1,0 +1,91 @@
+//! What compiling a source asks of the tools the caller hands in (the `preprocess` crate
+//! provides them): surface meshing requests and results, point-in-surface loaders.
+
+use super::{InsideLoader, MeshSource, ScenarioError, ToolError};
+
+/// How finely the surface mesher is asked to mesh: a source's `target_nodes` or `spacing` key
+/// (the `preprocess` crate maps it onto its own resolution type).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MeshResolution {
+    /// About this many nodes.
+    TargetNodes(usize),
+    /// This lattice spacing, in the scenario file's unit.
+    Spacing(f64),
+}
+
+impl MeshResolution {
+    /// The resolution a source's keys give: exactly one of `target_nodes` and `spacing`, or
+    /// `None` when it gives both or neither.
+    pub fn from_keys(target_nodes: Option<usize>, spacing: Option<f64>) -> Option<Self> {
+        match (target_nodes, spacing) {
+            (Some(n), None) => Some(MeshResolution::TargetNodes(n)),
+            (None, Some(h)) => Some(MeshResolution::Spacing(h)),
+            _ => None,
+        }
+    }
+}
+
+/// What a scenario asks the surface mesher for (`[mesh] kind = "surface"`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceRequest {
+    /// The surface file, resolved against the scenario file's folder.
+    pub path: std::path::PathBuf,
+    /// How finely to mesh it.
+    pub resolution: MeshResolution,
+}
+
+impl MeshSource {
+    /// The request a `[mesh] kind = "surface"` makes of the mesher, its file resolved against
+    /// `base` (`None` for a generated mesh). Refuses a source that gives both or neither of
+    /// `target_nodes` and `spacing` (`path` names the scenario file in the error). What
+    /// compiling meshes, and what the editor meshes.
+    pub fn surface_request(&self, path: &str, base: &std::path::Path) -> Result<Option<SurfaceRequest>, ScenarioError> {
+        match self {
+            MeshSource::Box { .. } => Ok(None),
+            MeshSource::Surface { path: file, target_nodes, spacing, .. } => {
+                surface_request(file, *target_nodes, *spacing, path, base).map(Some)
+            }
+        }
+    }
+}
+
+/// The request of a surface mesh source's keys; see [`MeshSource::surface_request`].
+pub(super) fn surface_request(
+    file: &str,
+    target_nodes: Option<usize>,
+    spacing: Option<f64>,
+    path: &str,
+    base: &std::path::Path,
+) -> Result<SurfaceRequest, ScenarioError> {
+    let resolution = MeshResolution::from_keys(target_nodes, spacing).ok_or_else(|| ScenarioError::Invalid {
+        path: path.into(),
+        field: "mesh".into(),
+        what: "give exactly one of target_nodes and spacing".into(),
+    })?;
+    Ok(SurfaceRequest { path: base.join(file), resolution })
+}
+
+/// A tetrahedral mesh from a surface mesher, in the scenario file's unit, with a report to show.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MeshedSurface {
+    /// Node positions (file unit).
+    pub nodes: Vec<[f64; 3]>,
+    /// Tetrahedra.
+    pub tets: Vec<[u32; 4]>,
+    /// A human-readable quality report.
+    pub report: String,
+}
+
+/// Turns a surface request into tetrahedra (the `preprocess` crate provides one; the core
+/// does not mesh surfaces itself).
+pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, ToolError>;
+
+/// What compiling a source may need beyond the core: a surface mesher and point-in-surface
+/// tests (both from the `preprocess` crate; the core does neither).
+#[derive(Clone, Copy, Default)]
+pub struct Tools<'a> {
+    /// Meshes `[mesh] kind = "surface"`.
+    pub mesher: Option<SurfaceMesher<'a>>,
+    /// Loads the surfaces of `inside-surface` selectors.
+    pub inside: Option<InsideLoader<'a>>,
+}
