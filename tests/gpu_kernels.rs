@@ -21,7 +21,7 @@ use fissure::backend::gpu::GpuContext;
 use fissure::backend::gpu::run::{self, RECORD_LEN, SystemInput};
 use fissure::element::{ElementState, element_record, node_force, pair_index, rotated_block, stiffness_block};
 use fissure::mesh::generate::{SplitMix64, box_grid};
-use fissure::solve::{BlockDiagonal, CgSettings, CgWorkspace, PreconditionerKind, Projected, pcg};
+use fissure::solve::{BlockDiagonal, CgSettings, CgWorkspace, Preconditioner, PreconditionerKind, Projected, pcg};
 use fissure::sparse::{Block, BlockCsr};
 use fissure::step::StepSettings;
 use fissure::{Material, Model};
@@ -521,7 +521,7 @@ fn preconditioner_apply_and_its_reductions_match_block_diagonal_apply() {
     let mut z = vec![0.0; f.n3()];
     let rz = pre.apply(&r, &mut z);
     let rr = fissure::solve::dot(&r, &r);
-    let abs_m = BlockDiagonal { inv: pre.inv.iter().map(|b| b.map(f64::abs)).collect() };
+    let mut abs_m = BlockDiagonal::from_inverse_blocks(pre.inv.iter().map(|b| b.map(f64::abs)).collect());
     let mut mag = vec![0.0; f.n3()];
     abs_m.apply(&r.iter().map(|v| v.abs()).collect::<Vec<_>>(), &mut mag);
     let rz_mag: f64 = r.iter().zip(&mag).map(|(r, m)| r.abs() * m).sum();
@@ -635,7 +635,9 @@ fn pcg_matches_the_cpu_solve_capped_and_converged() {
         pre.update(kind, f.a.diagonal_blocks().into_iter(), Some(&f.constrained));
         let cpu_solve = |rel_tol: f64, max_iter: usize| {
             let mut x = x064.clone();
-            let st = pcg(&op, &pre, &b64, &mut x, CgSettings { rel_tol, max_iter }, 0.0, &mut CgWorkspace::default());
+            let mut pre = pre.clone();
+            let st =
+                pcg(&op, &mut pre, &b64, &mut x, CgSettings { rel_tol, max_iter }, 0.0, &mut CgWorkspace::default());
             (x, st)
         };
         let gpu_solve = |rel_tol: f32, max_iter: u32, check_every: u32| {

@@ -2,8 +2,8 @@
 
 use serde::Serialize;
 
-use super::vec::{block_diag_apply_with, cg_update, dot_with, xpby};
-use super::{BlockDiagonal, LinearOperator};
+use super::vec::{cg_update, dot_with, xpby};
+use super::{LinearOperator, Preconditioner};
 
 /// Stopping rule: `|b - A x| <= max(rel_tol |b|, abs_floor)` (the floor is an argument of
 /// [`pcg`]), or `max_iter` iterations.
@@ -57,10 +57,10 @@ impl CgWorkspace {
 /// Each iteration: `q = A p`, `alpha = (r.z)/(p.q)`, `x += alpha p`, `r -= alpha q`,
 /// `z = M^-1 r`, `beta = (r.z)_new/(r.z)`, `p = z + beta p`. The residual is the recursively
 /// updated one; the tolerance is checked on it every iteration (its norm comes fused with the
-/// update, at no extra pass).
+/// update, at no extra pass). `r . z` comes from the preconditioner ([`Preconditioner::apply`]).
 pub fn pcg(
     a: &impl LinearOperator,
-    pre: &BlockDiagonal,
+    pre: &mut impl Preconditioner,
     b: &[f64],
     x: &mut [f64],
     settings: CgSettings,
@@ -93,7 +93,7 @@ pub fn pcg(
         stats.breakdown = true;
         return stats;
     }
-    let mut rz = block_diag_apply_with(&pre.inv, r, z, partials);
+    let mut rz = pre.apply(r, z);
     p.copy_from_slice(z);
     while rr.sqrt() > target && stats.iterations < settings.max_iter {
         a.apply(p, q);
@@ -105,7 +105,7 @@ pub fn pcg(
         let alpha = rz / pq;
         rr = cg_update(alpha, p, q, x, r, partials);
         stats.iterations += 1;
-        let rz_new = block_diag_apply_with(&pre.inv, r, z, partials);
+        let rz_new = pre.apply(r, z);
         if !rz_new.is_finite() || !rr.is_finite() {
             stats.breakdown = true;
             break;
@@ -122,7 +122,7 @@ pub fn pcg(
 mod tests {
     use super::*;
     use crate::mesh::generate::cube;
-    use crate::solve::PreconditionerKind;
+    use crate::solve::{BlockDiagonal, PreconditionerKind};
     use crate::sparse::ReductionLists;
 
     /// A Laplacian-like SPD block matrix on a mesh pattern.
@@ -156,7 +156,7 @@ mod tests {
             pre.update(kind, a.diagonal_blocks().into_iter(), None);
             let mut x = vec![0.0; n];
             let mut ws = CgWorkspace::default();
-            let st = pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-10, max_iter: 500 }, 0.0, &mut ws);
+            let st = pcg(&a, &mut pre, &b, &mut x, CgSettings { rel_tol: 1e-10, max_iter: 500 }, 0.0, &mut ws);
             assert!(st.converged, "{kind:?} {st:?}");
             let mut r = vec![0.0; n];
             a.spmv(&x, &mut r);
@@ -170,7 +170,7 @@ mod tests {
         pre.update(PreconditionerKind::None, a.diagonal_blocks().into_iter(), None);
         let mut x = vec![0.0; n];
         let st =
-            pcg(&a, &pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, 0.0, &mut CgWorkspace::default());
+            pcg(&a, &mut pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, 0.0, &mut CgWorkspace::default());
         assert!(!st.converged && st.iterations == 3 && st.rel_residual > 1e-12);
     }
 }

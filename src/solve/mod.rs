@@ -1,5 +1,6 @@
 //! Linear solvers on a linear-operator trait: preconditioned conjugate gradients with a reusable
-//! workspace (no allocation per solve) and Jacobi / 3x3 block-Jacobi preconditioners.
+//! workspace (no allocation per solve), generic over a [`Preconditioner`]: Jacobi / 3x3
+//! block-Jacobi ([`BlockDiagonal`]).
 
 mod cg;
 mod vec;
@@ -53,6 +54,17 @@ impl LinearOperator for Projected<'_> {
     }
 }
 
+/// A symmetric positive definite preconditioner `M^-1` for PCG.
+///
+/// `apply` takes `&mut self` so that a preconditioner keeps its own scratch (a multigrid cycle's
+/// level vectors, a reduction's partial sums) and applies without allocating. For projected CG
+/// the preconditioner must map a residual that vanishes on the constrained DOFs to a `z` that
+/// vanishes there too.
+pub trait Preconditioner {
+    /// `z = M^-1 r`; returns `r . z`.
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) -> f64;
+}
+
 /// Which preconditioner PCG uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -72,6 +84,8 @@ pub enum PreconditionerKind {
 pub struct BlockDiagonal {
     /// Inverse blocks, row-major.
     pub inv: Vec<Block>,
+    /// Partial sums of `r . z` (scratch of [`Preconditioner::apply`]).
+    partials: Vec<f64>,
 }
 
 impl BlockDiagonal {
@@ -127,8 +141,15 @@ impl BlockDiagonal {
         }
     }
 
-    /// `z = M^-1 r`; returns `r . z`.
-    pub fn apply(&self, r: &[f64], z: &mut [f64]) -> f64 {
-        vec::block_diag_apply(&self.inv, r, z)
+    /// A block-diagonal preconditioner with the given inverse blocks.
+    pub fn from_inverse_blocks(inv: Vec<Block>) -> Self {
+        Self { inv, partials: Vec::new() }
+    }
+}
+
+impl Preconditioner for BlockDiagonal {
+    /// `z_i = inv_i r_i` per node; `r . z` summed in fixed chunks (deterministic).
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) -> f64 {
+        vec::block_diag_apply_with(&self.inv, r, z, &mut self.partials)
     }
 }

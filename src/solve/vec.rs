@@ -96,9 +96,3 @@ pub(crate) fn block_diag_apply_with(inv: &[Block], r: &[f64], z: &mut [f64], par
     });
     s.iter().sum()
 }
-
-/// `z_i = inv_i r_i` per node; returns `r . z`.
-pub(crate) fn block_diag_apply(inv: &[Block], r: &[f64], z: &mut [f64]) -> f64 {
-    let mut p = Vec::new();
-    block_diag_apply_with(inv, r, z, &mut p)
-}

@@ -93,7 +93,7 @@ impl ConstrainedSolve {
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let op = Projected { a, constrained: &marks.fixed };
-                let st = pcg(&op, &self.pre, &self.b_red, sol, opt.cg, opt.floor, &mut self.cg);
+                let st = pcg(&op, &mut self.pre, &self.b_red, sol, opt.cg, opt.floor, &mut self.cg);
                 for &d in &marks.list {
                     sol[d as usize] = value[d as usize];
                 }
@@ -132,7 +132,7 @@ impl ConstrainedSolve {
                 self.pre.update(opt.preconditioner, diag_iter(&r.ff), None);
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
-                let st = pcg(&r.ff, &self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
+                let st = pcg(&r.ff, &mut self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
                 let t_solve = ms(t1);
                 for (new, &old) in r.old_index.iter().enumerate() {
                     let old = old as usize;
@@ -178,7 +178,7 @@ impl ConstrainedSolve {
         x.fill(0.0);
         self.pre.update(opt.preconditioner, diag_iter(a), Some(&marks.fixed));
         let op = Projected { a, constrained: &marks.fixed };
-        pcg(&op, &self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)
+        pcg(&op, &mut self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)
     }
 }
 
