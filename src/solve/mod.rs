@@ -1,7 +1,8 @@
 //! Linear solvers on a linear-operator trait: preconditioned conjugate gradients with a reusable
 //! workspace (no allocation per solve), generic over a [`Preconditioner`]: Jacobi / 3x3
-//! block-Jacobi ([`BlockDiagonal`]).
+//! block-Jacobi ([`BlockDiagonal`]) and smoothed-aggregation algebraic multigrid ([`amg::Amg`]).
 
+pub mod amg;
 mod cg;
 mod vec;
 

@@ -1,0 +1,70 @@
+//! The coarsest level's solve: the dense Cholesky factor `A_c = L L^T` (nalgebra) of the small
+//! coarse operator, applied as `x = L^-T L^-1 b`. Should rounding leave the operator not
+//! numerically positive definite, the symmetric eigen-decomposition `A_c = V diag(mu) V^T`
+//! gives the pseudo-inverse `V diag(1/mu, mu > eps mu_max) V^T` instead (still symmetric and
+//! positive semi-definite, so PCG stays valid).
+
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+
+use crate::sparse::BlockCsr;
+
+/// A factored coarse operator with its solve buffer.
+#[derive(Clone, Debug)]
+pub(super) enum CoarseSolve {
+    /// `L L^T`.
+    Cholesky(Cholesky<f64, Dyn>, DVector<f64>),
+    /// Pseudo-inverse, dense.
+    PseudoInverse(DMatrix<f64>, DVector<f64>),
+}
+
+impl CoarseSolve {
+    /// Factors `a` (dense, `3 nrows` unknowns).
+    pub(super) fn new(a: &BlockCsr) -> Self {
+        let n = 3 * a.nrows;
+        let mut m = DMatrix::<f64>::zeros(n, n);
+        for i in 0..a.nrows {
+            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+                let j = a.cols[k] as usize;
+                for r in 0..3 {
+                    for c in 0..3 {
+                        m[(3 * i + r, 3 * j + c)] = a.values[k][3 * r + c];
+                    }
+                }
+            }
+        }
+        // Exact symmetry (the Galerkin product is symmetric up to rounding).
+        let m = (&m + m.transpose()) * 0.5;
+        let buf = DVector::zeros(n);
+        match Cholesky::new(m.clone()) {
+            Some(l) => CoarseSolve::Cholesky(l, buf),
+            None => {
+                let e = nalgebra::SymmetricEigen::new(m);
+                let mu_max = e.eigenvalues.iter().copied().fold(0.0, f64::max);
+                let inv = e.eigenvalues.map(|mu| if mu > 1e-12 * mu_max { 1.0 / mu } else { 0.0 });
+                let pinv = &e.eigenvectors * DMatrix::from_diagonal(&inv) * e.eigenvectors.transpose();
+                CoarseSolve::PseudoInverse(pinv, buf)
+            }
+        }
+    }
+
+    /// Whether the Cholesky factor exists (false: the pseudo-inverse is used).
+    pub(super) fn is_cholesky(&self) -> bool {
+        matches!(self, CoarseSolve::Cholesky(..))
+    }
+
+    /// `x = A_c^-1 b`.
+    pub(super) fn solve(&mut self, b: &[f64], x: &mut [f64]) {
+        match self {
+            CoarseSolve::Cholesky(l, buf) => {
+                buf.as_mut_slice().copy_from_slice(b);
+                l.solve_mut(buf);
+                x.copy_from_slice(buf.as_slice());
+            }
+            CoarseSolve::PseudoInverse(p, buf) => {
+                buf.as_mut_slice().copy_from_slice(b);
+                let n = x.len();
+                nalgebra::DVectorViewMut::from_slice(x, n).gemv(1.0, p, buf, 0.0);
+            }
+        }
+    }
+}

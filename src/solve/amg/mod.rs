@@ -1,0 +1,540 @@
+//! Smoothed-aggregation algebraic multigrid on 3x3 blocks (Vanek, Mandel and Brezina 1996), the
+//! preconditioner of (projected) CG for `A = c_k K + c_m M`.
+//!
+//! Setup, level `l -> l + 1` (`A_0` is the system matrix with its constrained DOFs replaced by
+//! identity rows and columns, `A~ = P A P + (I - P)`):
+//! 1. strong connections (Frobenius norms of the blocks, threshold `theta`; on the finest level
+//!    from the unconstrained matrix, so that aggregates do not depend on the mask) and
+//!    standard aggregation (pass 1: a node with no aggregated neighbour and its neighbours;
+//!    pass 2: join a neighbour's aggregate; pass 3: the rest), optionally on the distance-2
+//!    graph (aggressive coarsening);
+//! 2. the tentative prolongator `T` from the near-null space (six rigid-body modes on the finest
+//!    level, masked on constrained DOFs) by a QR per aggregate, `B_l = T B_{l+1}`;
+//! 3. the smoothed prolongator `P = (I - omega / lambda D^-1 A_l) T` with
+//!    `lambda ~ lambda_max(D^-1 A_l)` (Lanczos) and `omega = 4/3`;
+//! 4. the Galerkin operator `A_{l+1} = P^T A_l P`, dead coarse DOFs (dropped QR columns) set to
+//!    identity rows and columns;
+//!
+//! until a level has at most `max_coarse_dofs` unknowns, which is factored densely (Cholesky).
+//!
+//! The V-cycle (`z = V(A_0, r)`): `x = S_pre(b)` from zero, `r_l = b - A_l x`,
+//! `x += P V(A_{l+1}, P^T r_l)`, `x = S_post(x, b)`, with `S_post` the adjoint of `S_pre`
+//! (the same Jacobi or Chebyshev sweep; backward after forward Gauss-Seidel), so `M^-1 = V` is
+//! symmetric, and positive definite when the smoother converges (`0 < eig(S A) < 2`).
+//!
+//! Constrained DOFs: `A~` decouples them with identity rows, the near-null space is zero on
+//! them, so `T` and `P` have zero rows there and every smoother leaves a zero residual
+//! component zero: on residuals that vanish on the constrained DOFs (all residuals of projected
+//! CG) `z` vanishes there too, and `M^-1` is SPD on the free DOFs.
+//!
+//! Two refresh granularities: [`Amg::new`] (everything) and [`Amg::refresh`], which keeps the
+//! aggregates and the tentative prolongators (refitted only if the constraint mask changed) and
+//! recomputes the smoother data, smoothed prolongators and Galerkin operators from a matrix of
+//! the same pattern (new values, or elements removed: their blocks are zero).
+
+mod aggregate;
+mod coarse;
+mod product;
+mod smoother;
+mod tentative;
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use self::coarse::CoarseSolve;
+use self::smoother::{LevelOp, Scratch};
+use self::tentative::Modes;
+use super::Preconditioner;
+use super::vec::dot_with;
+use crate::sparse::{Block, BlockCsr};
+
+/// The smoother of each V-cycle level (one application before and its adjoint after the
+/// coarse correction).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Smoother {
+    /// `sweeps` damped block-Jacobi sweeps `x += (omega / lambda) D^-1 (b - A x)`.
+    Jacobi {
+        /// Damping relative to `1 / lambda_max(D^-1 A)` (below 2).
+        omega: f64,
+        /// Sweeps before and after.
+        sweeps: usize,
+    },
+    /// A Chebyshev polynomial of `degree` in `D^-1 A` on `[lower hi, hi]`, `hi = upper lambda`
+    /// (one product with `A` per degree).
+    Chebyshev {
+        /// Polynomial degree.
+        degree: usize,
+        /// Lower end of the damped interval, as a fraction of the upper end.
+        lower: f64,
+        /// Safety factor on the Lanczos estimate (an under-estimate would amplify the top).
+        upper: f64,
+    },
+    /// `sweeps` forward block Gauss-Seidel sweeps before, as many backward after (sequential).
+    SymmetricGaussSeidel {
+        /// Sweeps before and after.
+        sweeps: usize,
+    },
+}
+
+impl Smoother {
+    /// Damped block Jacobi, `omega = 4/3`, one sweep.
+    pub const JACOBI: Smoother = Smoother::Jacobi { omega: 4.0 / 3.0, sweeps: 1 };
+    /// Chebyshev of degree 2 on `[0.1 hi, hi]`, `hi = 1.1 lambda` (the default).
+    pub const CHEBYSHEV: Smoother = Smoother::Chebyshev { degree: 2, lower: 0.1, upper: 1.1 };
+    /// One symmetric block Gauss-Seidel sweep.
+    pub const GAUSS_SEIDEL: Smoother = Smoother::SymmetricGaussSeidel { sweeps: 1 };
+}
+
+/// Setup parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AmgSettings {
+    /// Strength threshold `theta` (0: every non-zero coupling is strong).
+    pub strength_threshold: f64,
+    /// A level with at most this many unknowns is the coarsest (dense Cholesky).
+    pub max_coarse_dofs: usize,
+    /// At most this many levels.
+    pub max_levels: usize,
+    /// The smoother.
+    pub smoother: Smoother,
+    /// Prolongator smoothing `omega` (relative to `1 / lambda_max(D^-1 A)`).
+    pub prolongation_omega: f64,
+    /// Lanczos steps of each spectral estimate.
+    pub lanczos_steps: usize,
+    /// How many of the finest levels aggregate on the distance-2 strong graph (aggressive
+    /// coarsening: larger aggregates, a sparser hierarchy, weaker coarse spaces); 0: none.
+    pub aggressive_levels: usize,
+}
+
+impl Default for AmgSettings {
+    /// `theta = 0`, standard aggregation, Chebyshev smoothing, coarsest level at most 500
+    /// unknowns, `omega = 4/3`, 12 Lanczos steps.
+    fn default() -> Self {
+        Self {
+            strength_threshold: 0.0,
+            max_coarse_dofs: 500,
+            max_levels: 10,
+            smoother: Smoother::CHEBYSHEV,
+            prolongation_omega: 4.0 / 3.0,
+            lanczos_steps: 12,
+            aggressive_levels: 0,
+        }
+    }
+}
+
+/// One level of the hierarchy, for reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelInfo {
+    /// Unknowns.
+    pub dofs: usize,
+    /// Stored 3x3 blocks of the operator.
+    pub blocks: usize,
+    /// Constrained (finest) or dead (coarser) DOFs, identity rows.
+    pub masked_dofs: usize,
+    /// The estimate of `lambda_max(D^-1 A)`.
+    pub lambda_max: f64,
+}
+
+/// Where the last setup or refresh spent its time, ms.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SetupTimes {
+    /// Copy of the finest matrix with the constraints applied.
+    pub copy_ms: f64,
+    /// Strength graphs and aggregation (full setup only).
+    pub aggregation_ms: f64,
+    /// Tentative prolongators (QR per aggregate; at a refresh only if the mask changed).
+    pub tentative_ms: f64,
+    /// Symbolic products (full setup only).
+    pub symbolic_ms: f64,
+    /// Block inverses and spectral estimates.
+    pub smoother_ms: f64,
+    /// Smoothed prolongators, their transposes and the Galerkin products.
+    pub galerkin_ms: f64,
+    /// Dense factorisation of the coarsest level.
+    pub coarse_ms: f64,
+}
+
+impl SetupTimes {
+    /// The sum of the phases.
+    pub fn total_ms(&self) -> f64 {
+        self.copy_ms
+            + self.aggregation_ms
+            + self.tentative_ms
+            + self.symbolic_ms
+            + self.smoother_ms
+            + self.galerkin_ms
+            + self.coarse_ms
+    }
+}
+
+/// The restriction to the next level and what a refresh keeps of it.
+#[derive(Clone, Debug)]
+struct Transfer {
+    /// Block rows per aggregation node of this level (1 on the finest, 2 below).
+    b: usize,
+    /// Aggregate of each node.
+    agg: Vec<u32>,
+    /// Number of aggregates.
+    count: usize,
+    /// Tentative prolongator.
+    t: BlockCsr,
+    /// Where each block of `t` sits in `p`.
+    t_slot: Vec<u32>,
+    /// Smoothed prolongator.
+    p: BlockCsr,
+    /// `P^T`, and the block of `p` each of its blocks transposes.
+    r: BlockCsr,
+    r_map: Vec<u32>,
+    /// `A_l P`.
+    ap: BlockCsr,
+}
+
+/// One level: its operator, smoother data and cycle vectors.
+#[derive(Clone, Debug)]
+struct Level {
+    a: BlockCsr,
+    /// Identity rows (constrained on the finest level, dead below).
+    mask: Vec<bool>,
+    /// Near-null space (unmasked on the finest level).
+    modes: Vec<Modes>,
+    dinv: Vec<Block>,
+    lambda: f64,
+    /// Right-hand side and iterate (empty on the finest level, which uses the caller's).
+    b: Vec<f64>,
+    x: Vec<f64>,
+    /// Smoother scratch.
+    r: Vec<f64>,
+    d: Vec<f64>,
+    down: Option<Transfer>,
+}
+
+impl Level {
+    fn new(a: BlockCsr, mask: Vec<bool>, modes: Vec<Modes>, finest: bool) -> Self {
+        let n = 3 * a.nrows;
+        let cycle = if finest { 0 } else { n };
+        Self {
+            a,
+            mask,
+            modes,
+            dinv: Vec::new(),
+            lambda: 1.0,
+            b: vec![0.0; cycle],
+            x: vec![0.0; cycle],
+            r: vec![0.0; n],
+            d: vec![0.0; n],
+            down: None,
+        }
+    }
+
+    fn smoother_data(&mut self, steps: usize) {
+        smoother::block_inverses(&self.a, &mut self.dinv);
+        self.lambda = smoother::lambda_max(&self.a, &self.dinv, &self.mask, steps);
+    }
+}
+
+/// A smoothed-aggregation hierarchy and the V-cycle's workspace (allocated at setup; applying
+/// allocates nothing).
+#[derive(Clone, Debug)]
+pub struct Amg {
+    settings: AmgSettings,
+    levels: Vec<Level>,
+    coarse: CoarseSolve,
+    partials: Vec<f64>,
+    times: SetupTimes,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// `dst = A~` for `src = A`: the rows and columns of `mask`ed DOFs zeroed, their diagonal 1.
+/// `dst` has the pattern of `src`.
+fn copy_masked(src: &BlockCsr, mask: &[bool], dst: &mut BlockCsr) {
+    let (row_ptr, cols) = (&src.row_ptr, &src.cols);
+    product::row_tasks(row_ptr, &mut dst.values).into_par_iter().for_each(|(start, end, vals)| {
+        vals.copy_from_slice(&src.values[row_ptr[start] as usize..row_ptr[end] as usize]);
+        apply_mask(start, end, row_ptr, cols, mask, vals);
+    });
+}
+
+/// Identity rows and columns for the `mask`ed DOFs of rows `start..end` (values `vals`).
+fn apply_mask(start: usize, end: usize, row_ptr: &[u32], cols: &[u32], mask: &[bool], vals: &mut [Block]) {
+    let base = row_ptr[start] as usize;
+    for i in start..end {
+        let row_masked = [0, 1, 2].map(|r| mask[3 * i + r]);
+        for k in row_ptr[i] as usize..row_ptr[i + 1] as usize {
+            let j = cols[k] as usize;
+            let col_masked = [0, 1, 2].map(|c| mask[3 * j + c]);
+            if !row_masked.iter().chain(&col_masked).any(|&m| m) {
+                continue;
+            }
+            let v = &mut vals[k - base];
+            for r in 0..3 {
+                for c in 0..3 {
+                    if row_masked[r] || col_masked[c] {
+                        v[3 * r + c] = if i == j && r == c { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `P = (I - w D^-1 A) T` into `tr.p` (whose values hold `A T` on entry).
+fn smooth_prolongator(dinv: &[Block], w: f64, tr: &mut Transfer) {
+    let BlockCsr { row_ptr, values, .. } = &mut tr.p;
+    let (row_ptr, t, t_slot) = (&*row_ptr, &tr.t, &tr.t_slot);
+    product::row_tasks(row_ptr, values).into_par_iter().for_each(|(start, end, vals)| {
+        let base = row_ptr[start] as usize;
+        for i in start..end {
+            let m = dinv[i].map(|v| -w * v);
+            for k in row_ptr[i] as usize..row_ptr[i + 1] as usize {
+                vals[k - base] = product::mul(&m, &vals[k - base]);
+            }
+            for q in t.row_ptr[i] as usize..t.row_ptr[i + 1] as usize {
+                let v = &mut vals[t_slot[q] as usize - base];
+                for (vi, ti) in v.iter_mut().zip(&t.values[q]) {
+                    *vi += ti;
+                }
+            }
+        }
+    });
+}
+
+/// The numeric Galerkin step `l -> l + 1`: `P`, `R = P^T`, `A P`, `A_{l+1} = R A P` (dead DOFs
+/// identity).
+fn galerkin(fine: &Level, tr: &mut Transfer, coarse: &mut Level, omega: f64) {
+    product::numeric(&fine.a, &tr.t, &mut tr.p);
+    smooth_prolongator(&fine.dinv, omega / fine.lambda, tr);
+    product::transpose_values(&tr.p, &tr.r_map, &mut tr.r);
+    product::numeric(&fine.a, &tr.p, &mut tr.ap);
+    product::numeric(&tr.r, &tr.ap, &mut coarse.a);
+    let c = &mut coarse.a;
+    apply_mask(0, c.nrows, &c.row_ptr, &c.cols, &coarse.mask, &mut c.values);
+}
+
+impl Amg {
+    /// Full setup from the system matrix `a`, the rest positions of its nodes (for the
+    /// rigid-body modes) and the per-DOF constraint mask (`None`: nothing constrained).
+    pub fn new(a: &BlockCsr, rest: &[[f64; 3]], constrained: Option<&[bool]>, settings: AmgSettings) -> Self {
+        assert_eq!(a.nrows, a.ncols, "a square system");
+        assert_eq!(a.nrows, rest.len(), "one rest position per node");
+        let n = 3 * a.nrows;
+        let mask = constrained.map_or_else(|| vec![false; n], <[bool]>::to_vec);
+        assert_eq!(mask.len(), n, "one constraint flag per DOF");
+        let mut times = SetupTimes::default();
+        let t0 = Instant::now();
+        let mut a0 = a.clone();
+        copy_masked(a, &mask, &mut a0);
+        times.copy_ms = ms(t0);
+        let mut levels = vec![Level::new(a0, mask, tentative::rigid_body_modes(rest), true)];
+        loop {
+            let fine = levels.last_mut().expect("a level");
+            let t0 = Instant::now();
+            fine.smoother_data(settings.lanczos_steps);
+            times.smoother_ms += ms(t0);
+            let dofs = 3 * fine.a.nrows;
+            if dofs <= settings.max_coarse_dofs || levels.len() >= settings.max_levels {
+                break;
+            }
+            let t0 = Instant::now();
+            let finest = levels.len() == 1;
+            let aggressive = levels.len() <= settings.aggressive_levels;
+            let fine = levels.last_mut().expect("a level");
+            // Strength on the finest level from the unconstrained matrix, so that the aggregates
+            // do not depend on the constraint mask (a refresh may bring another one).
+            let b = if finest { 1 } else { 2 };
+            let (mut ptr, mut adj) =
+                aggregate::strength_graph(if finest { a } else { &fine.a }, b, settings.strength_threshold);
+            if aggressive {
+                (ptr, adj) = aggregate::square(&ptr, &adj);
+            }
+            let (agg, count) = aggregate::standard_aggregation(&ptr, &adj);
+            times.aggregation_ms += ms(t0);
+            if count == 0 || 6 * count >= dofs {
+                break; // coarsening stalled: this level is the coarsest
+            }
+            let t0 = Instant::now();
+            let mut t = tentative::pattern(&agg, b, count);
+            let (modes, dead) = tentative::fit(&agg, b, count, &fine.modes, &fine.mask, &mut t);
+            times.tentative_ms += ms(t0);
+            let t0 = Instant::now();
+            let p = product::symbolic(&fine.a, &t);
+            let t_slot = (0..t.nrows)
+                .flat_map(|i| (t.row_ptr[i] as usize..t.row_ptr[i + 1] as usize).map(move |q| (i, q)))
+                .map(|(i, q)| {
+                    p.find(i, t.cols[q] as usize).expect("A T holds T's pattern (A stores its diagonal)") as u32
+                })
+                .collect();
+            let (r, r_map) = product::transpose_pattern(&p);
+            let ap = product::symbolic(&fine.a, &p);
+            let ac = product::symbolic(&r, &ap);
+            times.symbolic_ms += ms(t0);
+            let mut tr = Transfer { b, agg, count, t, t_slot, p, r, r_map, ap };
+            let mut next = Level::new(ac, dead, modes, false);
+            let t0 = Instant::now();
+            galerkin(fine, &mut tr, &mut next, settings.prolongation_omega);
+            times.galerkin_ms += ms(t0);
+            fine.down = Some(tr);
+            levels.push(next);
+        }
+        let t0 = Instant::now();
+        let coarse = CoarseSolve::new(&levels.last().expect("a level").a);
+        times.coarse_ms = ms(t0);
+        Self { settings, levels, coarse, partials: Vec::new(), times }
+    }
+
+    /// Numeric refresh from `a`, a matrix of the pattern of the setup's (new values, removed
+    /// elements' blocks zero), and the constraint mask now: keeps the aggregates and the
+    /// tentative prolongators (refitted, at the cost of a QR per aggregate, only where the mask
+    /// changed the near-null space); recomputes the smoother data, smoothed prolongators,
+    /// Galerkin operators and the coarse factor.
+    pub fn refresh(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) {
+        let fine = &mut self.levels[0];
+        assert!(
+            a.row_ptr == fine.a.row_ptr && a.cols == fine.a.cols,
+            "a numeric refresh needs the matrix pattern of the setup"
+        );
+        let mut times = SetupTimes::default();
+        let t0 = Instant::now();
+        let mut refit = match constrained {
+            Some(c) => c != fine.mask.as_slice(),
+            None => fine.mask.iter().any(|&m| m),
+        };
+        if refit {
+            match constrained {
+                Some(c) => fine.mask.copy_from_slice(c),
+                None => fine.mask.fill(false),
+            }
+        }
+        copy_masked(a, &fine.mask, &mut fine.a);
+        times.copy_ms = ms(t0);
+        for l in 0..self.levels.len() {
+            let (head, tail) = self.levels.split_at_mut(l + 1);
+            let fine = &mut head[l];
+            let t0 = Instant::now();
+            fine.smoother_data(self.settings.lanczos_steps);
+            times.smoother_ms += ms(t0);
+            let Some(mut tr) = fine.down.take() else { break };
+            let next = &mut tail[0];
+            if refit {
+                let t0 = Instant::now();
+                let (modes, dead) = tentative::fit(&tr.agg, tr.b, tr.count, &fine.modes, &fine.mask, &mut tr.t);
+                refit = dead != next.mask || modes != next.modes;
+                next.modes = modes;
+                next.mask = dead;
+                times.tentative_ms += ms(t0);
+            }
+            let t0 = Instant::now();
+            galerkin(fine, &mut tr, next, self.settings.prolongation_omega);
+            times.galerkin_ms += ms(t0);
+            fine.down = Some(tr);
+        }
+        let t0 = Instant::now();
+        self.coarse = CoarseSolve::new(&self.levels.last().expect("a level").a);
+        times.coarse_ms = ms(t0);
+        self.times = times;
+    }
+
+    /// The settings of the setup.
+    pub fn settings(&self) -> &AmgSettings {
+        &self.settings
+    }
+
+    /// Changes the smoother (no setup needed: every smoother uses the same level data).
+    pub fn set_smoother(&mut self, smoother: Smoother) {
+        self.settings.smoother = smoother;
+    }
+
+    /// The levels, finest first.
+    pub fn levels(&self) -> Vec<LevelInfo> {
+        self.levels
+            .iter()
+            .map(|l| LevelInfo {
+                dofs: 3 * l.a.nrows,
+                blocks: l.a.nnz(),
+                masked_dofs: l.mask.iter().filter(|&&m| m).count(),
+                lambda_max: l.lambda,
+            })
+            .collect()
+    }
+
+    /// Operator complexity: stored blocks of all levels over those of the finest.
+    pub fn operator_complexity(&self) -> f64 {
+        let total: usize = self.levels.iter().map(|l| l.a.nnz()).sum();
+        total as f64 / self.levels[0].a.nnz() as f64
+    }
+
+    /// Grid complexity: unknowns of all levels over those of the finest.
+    pub fn grid_complexity(&self) -> f64 {
+        let total: usize = self.levels.iter().map(|l| l.a.nrows).sum();
+        total as f64 / self.levels[0].a.nrows as f64
+    }
+
+    /// Whether the coarsest level has a Cholesky factor (false: a pseudo-inverse).
+    pub fn coarse_is_cholesky(&self) -> bool {
+        self.coarse.is_cholesky()
+    }
+
+    /// The phases of the last setup or refresh.
+    pub fn setup_times(&self) -> SetupTimes {
+        self.times
+    }
+
+    /// One V-cycle `z = V r` (no dot product).
+    pub fn vcycle(&mut self, r: &[f64], z: &mut [f64]) {
+        assert_eq!(r.len(), 3 * self.levels[0].a.nrows);
+        assert_eq!(z.len(), r.len());
+        cycle(&mut self.levels, &mut self.coarse, &self.settings.smoother, r, z);
+    }
+}
+
+impl Preconditioner for Amg {
+    /// One V-cycle; `r . z` summed in fixed chunks (deterministic).
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) -> f64 {
+        self.vcycle(r, z);
+        dot_with(r, z, &mut self.partials)
+    }
+}
+
+/// The smoother on `lev` for `A x = b`: before the coarse correction (from `x = 0`) or after
+/// it (the adjoint).
+fn smooth(lev: &mut Level, sm: &Smoother, b: &[f64], x: &mut [f64], pre: bool) {
+    if pre {
+        x.fill(0.0);
+    }
+    let s = Scratch { r: &mut lev.r, d: &mut lev.d };
+    let op = LevelOp { a: &lev.a, dinv: &lev.dinv };
+    match *sm {
+        Smoother::Jacobi { omega, sweeps } => smoother::jacobi(op, omega / lev.lambda, sweeps, b, x, pre, s),
+        Smoother::Chebyshev { degree, lower, upper } => {
+            let hi = upper * lev.lambda;
+            smoother::chebyshev(op, (lower * hi, hi), degree, b, x, pre, s);
+        }
+        Smoother::SymmetricGaussSeidel { sweeps } => {
+            for _ in 0..sweeps {
+                smoother::gauss_seidel(&lev.a, &lev.dinv, b, x, pre);
+            }
+        }
+    }
+}
+
+/// The V-cycle on `levels` (the first is the current one) for `A x = b`.
+fn cycle(levels: &mut [Level], coarse: &mut CoarseSolve, sm: &Smoother, b: &[f64], x: &mut [f64]) {
+    let (cur, rest) = levels.split_first_mut().expect("a level");
+    if cur.down.is_none() {
+        coarse.solve(b, x);
+        return;
+    }
+    smooth(cur, sm, b, x, true);
+    smoother::residual(&cur.a, b, x, &mut cur.r);
+    let next = &mut rest[0];
+    let (mut nb, mut nx) = (std::mem::take(&mut next.b), std::mem::take(&mut next.x));
+    let tr = cur.down.as_ref().expect("checked above");
+    smoother::spmv(&tr.r, &cur.r, &mut nb);
+    cycle(rest, coarse, sm, &nb, &mut nx);
+    smoother::spmv_add(&tr.p, &nx, x);
+    let next = &mut rest[0];
+    (next.b, next.x) = (nb, nx);
+    smooth(cur, sm, b, x, false);
+}

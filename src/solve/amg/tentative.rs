@@ -1,0 +1,190 @@
+//! The near-null space and the tentative prolongator (Vanek, Mandel and Brezina 1996; pyamg's
+//! `fit_candidates`).
+//!
+//! On the finest level the near-null space `B` (one row per DOF, 6 columns) holds the rigid-body
+//! modes of the rest shape: the translations `e_x, e_y, e_z` and the rotations
+//! `e_k x (p - c)` about the centroid `c`. Rows of constrained DOFs are zeroed: a prescribed DOF
+//! is held by the boundary condition, so the coarse space must not move it.
+//!
+//! For each aggregate `a` with DOF rows `B_a` (its nodes' rows, masked), a QR by modified
+//! Gram-Schmidt (twice, for orthogonality) gives `B_a = Q_a R_a` with orthonormal columns; the
+//! tentative prolongator is the block-diagonal `T = diag(Q_a)` (6 coarse DOFs per aggregate,
+//! coarse block rows `2a` and `2a + 1`) and the coarse near-null space is `B_c = diag(R_a)`,
+//! so that `T B_c = B` on the aggregated DOFs. A column that is (numerically) a combination of
+//! the previous ones, `|v_j| <= 1e-8 |b_j|` after orthogonalisation (a one-node aggregate has
+//! rank 3, one of two nodes rank 5, a partly constrained one less), is dropped: `q_j = 0`,
+//! `R_a` row `j` zero, and the coarse DOF is *dead* (an identity row and column of the coarse
+//! operator, which no fine vector reaches).
+
+use crate::sparse::BlockCsr;
+
+use super::aggregate::NONE;
+
+/// Near-null-space vectors: 6 values per DOF.
+pub(super) type Modes = [f64; 6];
+
+/// Relative size under which an orthogonalised column is dropped.
+const DROP: f64 = 1e-8;
+
+/// The six rigid-body modes at the points `rest` (one row per DOF).
+pub(super) fn rigid_body_modes(rest: &[[f64; 3]]) -> Vec<Modes> {
+    let n = rest.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in rest {
+        for k in 0..3 {
+            c[k] += p[k] / n;
+        }
+    }
+    let mut b = Vec::with_capacity(3 * rest.len());
+    for p in rest {
+        let (x, y, z) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+        // Columns: translations x, y, z; rotations about x, y, z (omega x d).
+        b.push([1.0, 0.0, 0.0, 0.0, z, -y]);
+        b.push([0.0, 1.0, 0.0, -z, 0.0, x]);
+        b.push([0.0, 0.0, 1.0, y, -x, 0.0]);
+    }
+    b
+}
+
+/// The pattern of the tentative prolongator of a level with `b` block rows per node: the block
+/// rows of each aggregated node hold blocks at coarse block columns `2a` and `2a + 1`.
+pub(super) fn pattern(agg: &[u32], b: usize, num_aggregates: usize) -> BlockCsr {
+    let mut row_ptr = vec![0u32];
+    let mut cols = Vec::new();
+    for &a in agg {
+        for _ in 0..b {
+            if a != NONE {
+                cols.extend([2 * a, 2 * a + 1]);
+            }
+            row_ptr.push(cols.len() as u32);
+        }
+    }
+    let nnz = cols.len();
+    BlockCsr { nrows: agg.len() * b, ncols: 2 * num_aggregates, row_ptr, cols, values: vec![[0.0; 9]; nnz] }
+}
+
+/// Fills `t` (from [`pattern`]) with `diag(Q_a)` for the near-null space `modes` with the rows
+/// of `mask`ed DOFs zeroed; returns the coarse near-null space `diag(R_a)` (6 rows per
+/// aggregate) and the coarse dead mask.
+pub(super) fn fit(
+    agg: &[u32],
+    b: usize,
+    num_aggregates: usize,
+    modes: &[Modes],
+    mask: &[bool],
+    t: &mut BlockCsr,
+) -> (Vec<Modes>, Vec<bool>) {
+    let dofs_per_node = 3 * b;
+    // The DOFs of each aggregate, in node order.
+    let mut start = vec![0usize; num_aggregates + 1];
+    for &a in agg {
+        if a != NONE {
+            start[a as usize + 1] += dofs_per_node;
+        }
+    }
+    for a in 0..num_aggregates {
+        start[a + 1] += start[a];
+    }
+    let mut next = start.clone();
+    let mut dofs = vec![0usize; start[num_aggregates]];
+    for (node, &a) in agg.iter().enumerate() {
+        if a != NONE {
+            for d in node * dofs_per_node..(node + 1) * dofs_per_node {
+                dofs[next[a as usize]] = d;
+                next[a as usize] += 1;
+            }
+        }
+    }
+    let mut coarse = vec![[0.0; 6]; 6 * num_aggregates];
+    let mut dead = vec![false; 6 * num_aggregates];
+    let mut q: Vec<Modes> = Vec::new();
+    for a in 0..num_aggregates {
+        let rows = &dofs[start[a]..start[a + 1]];
+        q.clear();
+        q.extend(rows.iter().map(|&d| if mask[d] { [0.0; 6] } else { modes[d] }));
+        let mut r = [[0.0; 6]; 6];
+        for j in 0..6 {
+            let norm0 = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
+            for _pass in 0..2 {
+                for k in 0..j {
+                    let c: f64 = q.iter().map(|v| v[k] * v[j]).sum();
+                    r[k][j] += c;
+                    for v in q.iter_mut() {
+                        v[j] -= c * v[k];
+                    }
+                }
+            }
+            let norm = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
+            if norm > DROP * norm0 && norm > 0.0 {
+                r[j][j] = norm;
+                for v in q.iter_mut() {
+                    v[j] /= norm;
+                }
+            } else {
+                // Dependent column: dropped, and its row of R with it (R_jk = q_j . b_k = 0).
+                for v in q.iter_mut() {
+                    v[j] = 0.0;
+                }
+                dead[6 * a + j] = true;
+            }
+        }
+        for j in 0..6 {
+            if dead[6 * a + j] {
+                r[j] = [0.0; 6];
+            }
+            coarse[6 * a + j] = r[j];
+        }
+        // Row d of Q goes to block row d / 3, row d % 3 of blocks (2a: columns 0..3, 2a+1: 3..6).
+        for (&d, v) in rows.iter().zip(&q) {
+            let (br, k) = (d / 3, d % 3);
+            let s = t.row_ptr[br] as usize;
+            debug_assert_eq!(t.cols[s], 2 * a as u32);
+            for c in 0..3 {
+                t.values[s][3 * k + c] = v[c];
+                t.values[s + 1][3 * k + c] = v[3 + c];
+            }
+        }
+    }
+    (coarse, dead)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::box_grid;
+
+    #[test]
+    fn tentative_columns_are_orthonormal_and_reproduce_the_masked_modes() {
+        let mesh = box_grid([4, 3, 3], [0.03, 0.02, 0.02]);
+        let n = mesh.rest.len();
+        let modes = rigid_body_modes(&mesh.rest);
+        // Aggregates: nodes in groups of 5 (the last smaller), node 0 alone, node 7 isolated.
+        let mut agg: Vec<u32> = (0..n as u32).map(|i| if i == 0 { 0 } else { 1 + (i - 1) / 5 }).collect();
+        agg[7] = NONE;
+        let count = *agg.iter().filter(|&&a| a != NONE).max().expect("aggregates") as usize + 1;
+        // Constrain the x DOF of every node with x = 0, and all DOFs of node 12.
+        let mut mask: Vec<bool> = (0..3 * n).map(|d| d % 3 == 0 && mesh.rest[d / 3][0] == 0.0).collect();
+        mask[36..39].fill(true);
+        let mut t = pattern(&agg, 1, count);
+        let (coarse, dead) = fit(&agg, 1, count, &modes, &mask, &mut t);
+        let td = t.to_dense();
+        // Q^T Q = I on live columns, 0 on dead ones.
+        for i in 0..6 * count {
+            for j in 0..6 * count {
+                let g: f64 = td.iter().map(|row| row[i] * row[j]).sum();
+                let want = if i == j && !dead[i] { 1.0 } else { 0.0 };
+                assert!((g - want).abs() < 1e-12, "({i}, {j}): {g}");
+            }
+        }
+        // T B_c = B (masked) on aggregated DOFs, 0 elsewhere.
+        for d in 0..3 * n {
+            for c in 0..6 {
+                let tb: f64 = (0..6 * count).map(|k| td[d][k] * coarse[k][c]).sum();
+                let want = if mask[d] || agg[d / 3] == NONE { 0.0 } else { modes[d][c] };
+                assert!((tb - want).abs() < 1e-12, "DOF {d}, mode {c}: {tb} vs {want}");
+            }
+        }
+        // The one-node aggregate keeps 3 columns (its x DOF is constrained: 2).
+        assert_eq!(dead[..6].iter().filter(|&&d| !d).count(), 2);
+    }
+}
