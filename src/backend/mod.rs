@@ -16,6 +16,7 @@ use thiserror::Error;
 use crate::constraints::ConstraintGroup;
 use crate::model::Model;
 use crate::solve::CgStats;
+use crate::sparse::BlockCsr;
 use crate::step::{Clock, StepError, StepReport, StepSettings};
 
 pub use cpu::{CpuBackend, Simulator};
@@ -107,6 +108,11 @@ pub trait Backend: Send {
     /// Solves the last step's system `A x = b` for several right-hand sides, the prescribed
     /// DOFs held at zero (the hook for condensed stiffnesses at the instruments).
     fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Result<Vec<SolveResult>, BackendError>;
+    /// The last step's assembled system matrix and its per-DOF constraint mask (true:
+    /// prescribed), where the backend keeps them in f64 (the CPU); `None` otherwise.
+    fn system_matrix(&self) -> Option<(&BlockCsr, &[bool])> {
+        None
+    }
     /// The GPU displacement buffer (f32, 3 per node, metres), for drawing without a copy;
     /// `None` on the CPU.
     #[cfg(feature = "gpu")]

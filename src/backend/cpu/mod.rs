@@ -88,4 +88,8 @@ impl Backend for CpuBackend {
     fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Result<Vec<SolveResult>, BackendError> {
         Ok(self.sim.solve_many(rhs).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
     }
+
+    fn system_matrix(&self) -> Option<(&crate::sparse::BlockCsr, &[bool])> {
+        Some((self.sim.matrix(), self.sim.constrained_dofs()))
+    }
 }

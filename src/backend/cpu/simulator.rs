@@ -90,6 +90,12 @@ impl Simulator {
         &self.ws.a
     }
 
+    /// Per-DOF flags of the last marking (true: prescribed): the constraint mask of the last
+    /// step's solve.
+    pub fn constrained_dofs(&self) -> &[bool] {
+        &self.ws.marks.fixed
+    }
+
     /// Element phase ([`element::element_record`] per element). Returns (inverted, non-finite).
     fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
         let m = &self.model;
