@@ -278,3 +278,13 @@ fn contact_and_fracture_scene_matches_cpu() {
     // f32 and a 1e-6 CG tolerance: contact forces agree to a few 1e-3 of their peak (measured 2.3e-3).
     assert!(worst_f < 5e-3);
 }
+
+#[test]
+fn gpu_refuses_the_multigrid_preconditioner_and_says_why() {
+    let Some(ctx) = context() else { return };
+    let cpu = small_cube(StepSettings { preconditioner: PreconditionerKind::Amg, ..Default::default() });
+    let err = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings)
+        .err()
+        .expect("the GPU has no multigrid");
+    assert!(err.to_string().contains("multigrid"), "{err}");
+}

@@ -5,7 +5,8 @@ use clap::ValueEnum;
 
 use fissure::backend::BackendKind;
 use fissure::solve::PreconditionerKind;
-use fissure::step::BoundaryPath;
+use fissure::solve::amg::SmootherKind;
+use fissure::step::{BoundaryPath, StepSettings};
 
 /// `--backend`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -34,6 +35,8 @@ pub enum Preconditioner {
     Jacobi,
     /// 3x3 block diagonal.
     BlockJacobi,
+    /// Smoothed-aggregation algebraic multigrid (CPU).
+    Amg,
 }
 
 impl From<Preconditioner> for PreconditionerKind {
@@ -42,6 +45,64 @@ impl From<Preconditioner> for PreconditionerKind {
             Preconditioner::None => PreconditionerKind::None,
             Preconditioner::Jacobi => PreconditionerKind::Jacobi,
             Preconditioner::BlockJacobi => PreconditionerKind::BlockJacobi,
+            Preconditioner::Amg => PreconditionerKind::Amg,
+        }
+    }
+}
+
+/// `--amg-smoother`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum AmgSmoother {
+    /// Damped block Jacobi, one sweep.
+    Jacobi,
+    /// Chebyshev of degree 2 in `D^-1 A`.
+    Chebyshev,
+    /// Symmetric block Gauss-Seidel (sequential).
+    GaussSeidel,
+}
+
+impl From<AmgSmoother> for SmootherKind {
+    fn from(s: AmgSmoother) -> Self {
+        match s {
+            AmgSmoother::Jacobi => SmootherKind::Jacobi,
+            AmgSmoother::Chebyshev => SmootherKind::Chebyshev,
+            AmgSmoother::GaussSeidel => SmootherKind::GaussSeidel,
+        }
+    }
+}
+
+/// The solver options `run` and `bench` share, applied over a scene's own `[solver]`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct SolverArgs {
+    /// Preconditioner (default: the scene's).
+    #[arg(long, value_enum)]
+    pub preconditioner: Option<Preconditioner>,
+    /// Multigrid smoother (default: the scene's).
+    #[arg(long, value_enum)]
+    pub amg_smoother: Option<AmgSmoother>,
+    /// Multigrid: aggressive coarsening of the finest level (true/false; default: the scene's).
+    #[arg(long)]
+    pub amg_aggressive: Option<bool>,
+    /// Multigrid: refresh the hierarchy every this many steps (0: only on fracture or release;
+    /// default: the scene's).
+    #[arg(long)]
+    pub amg_refresh_every: Option<u32>,
+}
+
+impl SolverArgs {
+    /// Writes the options given over `s`.
+    pub fn apply(&self, s: &mut StepSettings) {
+        if let Some(p) = self.preconditioner {
+            s.preconditioner = p.into();
+        }
+        if let Some(m) = self.amg_smoother {
+            s.amg_smoother = m.into();
+        }
+        if let Some(a) = self.amg_aggressive {
+            s.amg_aggressive = a;
+        }
+        if let Some(k) = self.amg_refresh_every {
+            s.amg_refresh_every = k;
         }
     }
 }
@@ -74,6 +135,11 @@ mod tests {
         for p in Preconditioner::value_variants() {
             let name = p.to_possible_value().expect("visible").get_name().to_string();
             let core: PreconditionerKind = (*p).into();
+            assert_eq!(serde_json::to_value(core).expect("serialises"), serde_json::Value::String(name));
+        }
+        for p in AmgSmoother::value_variants() {
+            let name = p.to_possible_value().expect("visible").get_name().to_string();
+            let core: SmootherKind = (*p).into();
             assert_eq!(serde_json::to_value(core).expect("serialises"), serde_json::Value::String(name));
         }
         for p in Path::value_variants() {

@@ -36,6 +36,9 @@ pub struct RunArgs {
     /// Warm-start CG from the last velocity only (not extrapolated from the last two).
     #[arg(long)]
     pub no_extrapolate: bool,
+    /// Solver options over the scene's.
+    #[command(flatten)]
+    pub solver: crate::args::SolverArgs,
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
@@ -49,6 +52,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     if args.no_extrapolate {
         spec.settings.extrapolate = false;
     }
+    args.solver.apply(&mut spec.settings);
     let dt = spec.settings.dt_s;
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
     let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;
@@ -149,6 +153,26 @@ pub fn run(args: RunArgs) -> Result<()> {
         first_removal.map_or("none".to_string(), |s| s.to_string()),
         peak.map_or(0, |r| r.removed_elements),
         peak.map_or(0, |r| r.step.step)
+    );
+    let median = |f: &dyn Fn(&fissure::step::StepReport) -> f64| {
+        let mut v: Vec<f64> = steps.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let rebuilds = |k: fissure::step::PrecondRebuild| steps.iter().filter(|s| s.precond_rebuild == k).count();
+    println!(
+        "phases (median ms): element {:.2}, assembly {:.2}, boundary {:.2} (preconditioner setup {:.2}), solve {:.2} (preconditioner apply {:.2}); CG iterations median {} max {}; {:?} preconditioner: {} set up, {} refreshed",
+        median(&|s| s.phases.element_ms),
+        median(&|s| s.phases.assembly_ms),
+        median(&|s| s.phases.boundary_ms),
+        median(&|s| s.phases.precond_setup_ms),
+        median(&|s| s.phases.solve_ms),
+        median(&|s| s.phases.precond_apply_ms),
+        median(&|s| s.cg.iterations as f64),
+        steps.iter().map(|s| s.cg.iterations).max().unwrap_or(0),
+        scene.backend().settings().preconditioner,
+        rebuilds(fissure::step::PrecondRebuild::Setup),
+        rebuilds(fissure::step::PrecondRebuild::Refreshed),
     );
     for g in reports.last().map(|r| r.step.reactions.clone()).unwrap_or_default() {
         println!(

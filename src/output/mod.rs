@@ -214,9 +214,10 @@ fn check_extra(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) {
 }
 
 /// A table of steps, one row per report after a header row. Columns: `step`, `time_s`, the
-/// phase times (`element_ms`, `assembly_ms`, `boundary_ms`, `solve_ms`, `rest_ms`, `total_ms`),
-/// `cg_iterations`, `rel_residual`, `converged` (0/1), `max_displacement_m`,
-/// `inverted_elements`, `non_finite`, `constrained_dofs`; then, for each reaction group of the
+/// phase times (`element_ms`, `assembly_ms`, `boundary_ms`, `solve_ms`, `precond_setup_ms`,
+/// `precond_apply_ms`, `rest_ms`, `total_ms`), `cg_iterations`, `rel_residual` (the true one),
+/// `converged` (0/1), `max_displacement_m`, `inverted_elements`, `non_finite`,
+/// `constrained_dofs`, `precond_rebuild` (0 kept, 1 refreshed, 2 set up); then, for each reaction group of the
 /// first report, `<group>_fx_n`, `_fy_n`, `_fz_n` (force, newtons) and `<group>_tx_n_m`,
 /// `_ty_n_m`, `_tz_n_m` (torque, N m), looked up by name in each report (an empty field where a
 /// report lacks the group); then the `extra` columns (one value per report, such as
@@ -234,6 +235,8 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
         "assembly_ms",
         "boundary_ms",
         "solve_ms",
+        "precond_setup_ms",
+        "precond_apply_ms",
         "rest_ms",
         "total_ms",
         "cg_iterations",
@@ -243,6 +246,7 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
         "inverted_elements",
         "non_finite",
         "constrained_dofs",
+        "precond_rebuild",
     ]
     .map(String::from)
     .into();
@@ -259,7 +263,17 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
     for (i, r) in reports.iter().enumerate() {
         let p = &r.phases;
         let _ = write!(out, "{},", r.step);
-        for v in [r.time_s, p.element_ms, p.assembly_ms, p.boundary_ms, p.solve_ms, p.rest_ms, p.total_ms] {
+        for v in [
+            r.time_s,
+            p.element_ms,
+            p.assembly_ms,
+            p.boundary_ms,
+            p.solve_ms,
+            p.precond_setup_ms,
+            p.precond_apply_ms,
+            p.rest_ms,
+            p.total_ms,
+        ] {
             push_f64(&mut out, v);
             out.push(',');
         }
@@ -267,7 +281,14 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
         push_f64(&mut out, r.cg.rel_residual);
         let _ = write!(out, ",{},", u8::from(r.cg.converged));
         push_f64(&mut out, r.max_displacement_m);
-        let _ = write!(out, ",{},{},{}", r.inverted_elements, r.non_finite, r.constrained_dofs);
+        let _ = write!(
+            out,
+            ",{},{},{},{}",
+            r.inverted_elements,
+            r.non_finite,
+            r.constrained_dofs,
+            r.precond_rebuild.code()
+        );
         for (gi, g) in groups.iter().enumerate() {
             // Same order as the first report in the usual case; by name otherwise.
             let found = match r.reactions.get(gi) {
@@ -463,7 +484,7 @@ mod tests {
         let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), 4);
         let header = &rows[0];
-        assert_eq!(header.len(), 15 + 2 * 6 + 2);
+        assert_eq!(header.len(), 18 + 2 * 6 + 2);
         assert!(rows.iter().all(|r| r.len() == header.len()), "{csv}");
         let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
         for name in ["plate_fx_n", "plate_fy_n", "plate_fz_n", "plate_tx_n_m", "plate_ty_n_m", "plate_tz_n_m"] {
@@ -485,8 +506,8 @@ mod tests {
         rs[1].reactions.truncate(1);
         let csv = steps_csv(&rs, &[]);
         let row: Vec<&str> = csv.lines().nth(2).expect("row 2").split(',').collect();
-        assert_eq!(row.len(), 15 + 12);
-        assert!(row[21..].iter().all(|f| f.is_empty()));
+        assert_eq!(row.len(), 18 + 12);
+        assert!(row[24..].iter().all(|f| f.is_empty()));
 
         assert_eq!(steps_csv(&[], &[]).lines().count(), 1);
     }

@@ -20,13 +20,17 @@ pub struct CgSettings {
 pub struct CgStats {
     /// Iterations run.
     pub iterations: usize,
-    /// Final `|b - A x| / |b|` (0 when `b = 0`).
+    /// Final `|b - A x| / |b|`, recomputed from `x` (0 when `b = 0`); the GPU backend reports
+    /// its recursive residual (f32) here.
     pub rel_residual: f64,
     /// Residual at the start, relative to `|b|` (shows what a warm start saved).
     pub initial_rel_residual: f64,
     /// Whether the tolerance was met (or the residual fell below the absolute floor, when the
     /// right-hand side itself is at rounding level, as for a scene at rest).
     pub converged: bool,
+    /// Restarts from the true residual after the recursive one had drifted below the target
+    /// without it.
+    pub restarts: usize,
     /// The operator was found not positive definite (`p . A p <= 0`) or a value was not finite;
     /// the iterate before it is returned.
     pub breakdown: bool,
@@ -55,9 +59,11 @@ impl CgWorkspace {
 /// when `b` is itself at rounding level; callers set it far below any error that matters.
 ///
 /// Each iteration: `q = A p`, `alpha = (r.z)/(p.q)`, `x += alpha p`, `r -= alpha q`,
-/// `z = M^-1 r`, `beta = (r.z)_new/(r.z)`, `p = z + beta p`. The residual is the recursively
-/// updated one; the tolerance is checked on it every iteration (its norm comes fused with the
-/// update, at no extra pass). `r . z` comes from the preconditioner ([`Preconditioner::apply`]).
+/// `z = M^-1 r`, `beta = (r.z)_new/(r.z)`, `p = z + beta p`. The loop checks the recursively
+/// updated residual every iteration (its norm comes fused with the update, at no extra pass);
+/// at the end the true residual `b - A x` is recomputed (one more product), reported, and
+/// decides `converged`; if it is above the target while the recursive one was below, CG
+/// restarts from it. `r . z` comes from the preconditioner ([`Preconditioner::apply`]).
 pub fn pcg(
     a: &impl LinearOperator,
     pre: &mut impl Preconditioner,
@@ -93,30 +99,57 @@ pub fn pcg(
         stats.breakdown = true;
         return stats;
     }
-    let mut rz = pre.apply(r, z);
-    p.copy_from_slice(z);
-    while rr.sqrt() > target && stats.iterations < settings.max_iter {
-        a.apply(p, q);
-        let pq = dot_with(p, q, partials);
-        if !(pq > 0.0) || !pq.is_finite() {
-            stats.breakdown = true;
+    let mut restarts = 0;
+    while rr.sqrt() > target {
+        let mut rz = pre.apply(r, z);
+        p.copy_from_slice(z);
+        while rr.sqrt() > target && stats.iterations < settings.max_iter {
+            a.apply(p, q);
+            let pq = dot_with(p, q, partials);
+            if !(pq > 0.0) || !pq.is_finite() {
+                stats.breakdown = true;
+                break;
+            }
+            let alpha = rz / pq;
+            rr = cg_update(alpha, p, q, x, r, partials);
+            stats.iterations += 1;
+            if !rr.is_finite() {
+                stats.breakdown = true;
+                break;
+            }
+            if rr.sqrt() <= target || stats.iterations >= settings.max_iter {
+                break; // no preconditioner application for a direction that is not taken
+            }
+            let rz_new = pre.apply(r, z);
+            if !rz_new.is_finite() {
+                stats.breakdown = true;
+                break;
+            }
+            xpby(z, rz_new / rz, p);
+            rz = rz_new;
+        }
+        // The true residual, recomputed: what is reported and what decides convergence. Where
+        // the recursive one drifted below the target without it, CG restarts from the true
+        // residual (residual replacement), at most `MAX_RESTARTS` times.
+        a.apply(x, q);
+        for ((ri, bi), qi) in r.iter_mut().zip(b).zip(q.iter()) {
+            *ri = bi - qi;
+        }
+        rr = dot_with(r, r, partials);
+        let done = rr.sqrt() <= target || stats.breakdown || stats.iterations >= settings.max_iter;
+        if done || restarts == MAX_RESTARTS || !rr.is_finite() {
             break;
         }
-        let alpha = rz / pq;
-        rr = cg_update(alpha, p, q, x, r, partials);
-        stats.iterations += 1;
-        let rz_new = pre.apply(r, z);
-        if !rz_new.is_finite() || !rr.is_finite() {
-            stats.breakdown = true;
-            break;
-        }
-        xpby(z, rz_new / rz, p);
-        rz = rz_new;
+        restarts += 1;
+        stats.restarts = restarts;
     }
     stats.rel_residual = rr.sqrt() / bnorm;
     stats.converged = rr.sqrt() <= target;
     stats
 }
+
+/// Restarts from the true residual a solve may make (see [`pcg`]).
+const MAX_RESTARTS: usize = 3;
 
 #[cfg(test)]
 mod tests {
@@ -162,6 +195,9 @@ mod tests {
             a.spmv(&x, &mut r);
             let res: f64 = r.iter().zip(&b).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
             assert!(res <= 2e-10 * crate::solve::norm(&b), "{kind:?} true residual {res}");
+            // The reported residual is the recomputed one.
+            let reported = st.rel_residual * crate::solve::norm(&b);
+            assert!((reported - res).abs() <= 1e-6 * res, "{kind:?}: reported {reported:e}, true {res:e}");
             let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-7, "{kind:?} error {err}");
         }

@@ -76,6 +76,9 @@ pub enum PreconditionerKind {
     Jacobi,
     /// Inverse of each node's 3x3 diagonal block.
     BlockJacobi,
+    /// Smoothed-aggregation algebraic multigrid ([`amg::Amg`], one V-cycle per application;
+    /// CPU, projected boundary path).
+    Amg,
 }
 
 /// A block-diagonal preconditioner: one 3x3 inverse per node (Jacobi uses diagonal ones).
@@ -112,7 +115,7 @@ impl BlockDiagonal {
                 }
             }
             let mut inv = match kind {
-                PreconditionerKind::None => I3,
+                PreconditionerKind::None | PreconditionerKind::Amg => I3,
                 PreconditionerKind::Jacobi => {
                     let d = |x: f64| {
                         if x > 0.0 && x.is_finite() { 1.0 / x } else { 1.0 }

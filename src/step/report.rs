@@ -19,10 +19,39 @@ pub struct PhaseTimes {
     pub boundary_ms: f64,
     /// PCG.
     pub solve_ms: f64,
+    /// Of `boundary_ms`: the preconditioner's setup or refresh (block inverses; a multigrid
+    /// hierarchy's setup or numeric refresh, 0 in a step that kept it).
+    pub precond_setup_ms: f64,
+    /// Of `solve_ms`: applying the preconditioner (the V-cycles, or the block products).
+    pub precond_apply_ms: f64,
     /// Update, reactions, checks.
     pub rest_ms: f64,
     /// The whole step.
     pub total_ms: f64,
+}
+
+/// What a step did to a preconditioner kept between steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PrecondRebuild {
+    /// Used as it was (or there is nothing to keep: block inverses are formed every step).
+    #[default]
+    Kept,
+    /// Numeric refresh from the current matrix (a multigrid hierarchy's aggregates kept).
+    Refreshed,
+    /// Full setup.
+    Setup,
+}
+
+impl PrecondRebuild {
+    /// 0 kept, 1 refreshed, 2 set up (the CSV column).
+    pub fn code(self) -> u8 {
+        match self {
+            PrecondRebuild::Kept => 0,
+            PrecondRebuild::Refreshed => 1,
+            PrecondRebuild::Setup => 2,
+        }
+    }
 }
 
 /// What one step did.
@@ -46,6 +75,8 @@ pub struct StepReport {
     pub non_finite: usize,
     /// Constrained DOFs.
     pub constrained_dofs: usize,
+    /// What this step did to the preconditioner (a multigrid hierarchy is kept between steps).
+    pub precond_rebuild: PrecondRebuild,
     /// The phase times (not the total) are GPU timestamp-query spans (GPU backend on an adapter
     /// that has them); otherwise they are host wall-clock times.
     pub gpu_timestamps: bool,

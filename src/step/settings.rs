@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::solve::amg::{AmgSettings, SmootherKind};
 use crate::solve::{CgSettings, PreconditionerKind};
 
 /// How constrained DOFs are taken out of the solve (METHOD 5-6). Both give the same answer.
@@ -45,6 +46,15 @@ pub struct StepSettings {
     pub extrapolate: bool,
     /// How constrained DOFs are handled.
     pub boundary: BoundaryPath,
+    /// Multigrid (`preconditioner = "amg"`): the V-cycle's smoother.
+    pub amg_smoother: SmootherKind,
+    /// Multigrid: aggregate the finest level on the distance-2 graph (a sparser, cheaper
+    /// hierarchy that needs more iterations).
+    pub amg_aggressive: bool,
+    /// Multigrid: recompute the hierarchy's operators from the current matrix every this many
+    /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
+    /// released). Between refreshes the last hierarchy preconditions the rotated matrix.
+    pub amg_refresh_every: u32,
     /// GPU backend: check CG convergence every this many iterations (one read-back of the CG
     /// scalars each; more iterations may run past convergence between two checks).
     pub gpu_check_every: u32,
@@ -67,6 +77,9 @@ impl Default for StepSettings {
             warm_start: true,
             extrapolate: true,
             boundary: BoundaryPath::Projected,
+            amg_smoother: SmootherKind::Chebyshev,
+            amg_aggressive: false,
+            amg_refresh_every: 1,
             gpu_check_every: 8,
             rearrange_every_step: false,
         }
@@ -86,6 +99,15 @@ impl StepSettings {
     /// The CG stopping rule.
     pub fn cg(&self) -> CgSettings {
         CgSettings { rel_tol: self.rel_tol, max_iter: self.max_iter }
+    }
+
+    /// The multigrid setup these settings ask for.
+    pub fn amg(&self) -> AmgSettings {
+        AmgSettings {
+            smoother: self.amg_smoother.smoother(),
+            aggressive_levels: usize::from(self.amg_aggressive),
+            ..AmgSettings::default()
+        }
     }
 
     /// `(c_k, c_m) = (beta dt + dt^2, 1 + alpha dt)`: implicit Euler with Rayleigh damping

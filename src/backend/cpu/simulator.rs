@@ -7,7 +7,7 @@ use std::time::Instant;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
-use super::solve::{ConstrainedSolve, SolveOptions, ms};
+use super::solve::{ConstrainedSolve, SolveOptions, SolveOutcome, ms};
 use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, check_group_nodes, empty_reactions};
 use crate::element::{self, ElementState};
 use crate::model::Model;
@@ -189,20 +189,9 @@ impl Simulator {
         Ok(())
     }
 
-    fn solve_options(&self, floor: f64) -> SolveOptions {
-        let s = &self.settings;
-        SolveOptions {
-            boundary: s.boundary,
-            preconditioner: s.preconditioner,
-            cg: s.cg(),
-            rearrange_every_step: s.rearrange_every_step,
-            floor,
-        }
-    }
-
     /// Solves the marked system; the initial guess is in `sol`.
-    fn solve_constrained(&mut self, floor: f64) -> (CgStats, f64, f64) {
-        let opt = self.solve_options(floor);
+    fn solve_constrained(&mut self, floor: f64) -> SolveOutcome {
+        let opt = solve_options(&self.settings, &self.model, &self.active, floor);
         let ws = &mut self.ws;
         ws.solve.solve(&ws.a, &ws.b, &ws.marks, &ws.dof_value, &mut ws.sol, opt)
     }
@@ -278,10 +267,14 @@ impl Simulator {
         }
         let marking = ms(t);
         let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-14);
-        let (cg, t_bc, t_solve) = self.solve_constrained(floor);
+        let out = self.solve_constrained(floor);
+        let cg = out.cg;
         report.cg = cg;
-        report.phases.boundary_ms = marking + t_bc;
-        report.phases.solve_ms = t_solve;
+        report.phases.boundary_ms = marking + out.boundary_ms;
+        report.phases.solve_ms = out.solve_ms;
+        report.phases.precond_setup_ms = out.precond_setup_ms;
+        report.phases.precond_apply_ms = out.precond_apply_ms;
+        report.precond_rebuild = out.rebuild;
 
         let t = Instant::now();
         let bad_sol = self.ws.sol.iter().filter(|v| !v.is_finite()).count();
@@ -319,7 +312,7 @@ impl Simulator {
     pub fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Vec<(Vec<f64>, CgStats)> {
         let c = self.settings.system_coefficients();
         let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
-        let opt = self.solve_options(floor);
+        let opt = solve_options(&self.settings, &self.model, &self.active, floor);
         let ws = &mut self.ws;
         rhs.iter()
             .map(|b| {
@@ -359,7 +352,7 @@ impl Simulator {
             self.mark_constraints(&state.x, state.clock.time_s, None)?;
             self.ws.sol.fill(0.0);
             let floor = self.model.residual_floor(1.0, 0.0, 1.0, 1e-14);
-            let (cg, _, _) = self.solve_constrained(floor);
+            let cg = self.solve_constrained(floor).cg;
             report = StepReport {
                 step: it as u64 + 1,
                 time_s: state.clock.time_s,
@@ -438,5 +431,21 @@ impl Simulator {
         // CG iteration: one SpMV (values, columns, x, y) and about 10 vector passes.
         let cg = self.ws.a.bytes() + 3 * n * 8 * 12;
         (element, assembly, cg)
+    }
+}
+
+/// What the constrained solve needs of the settings and the scene.
+fn solve_options<'a>(s: &StepSettings, model: &'a Model, active: &[f64], floor: f64) -> SolveOptions<'a> {
+    let multigrid = s.preconditioner == crate::solve::PreconditionerKind::Amg;
+    SolveOptions {
+        boundary: s.boundary,
+        preconditioner: s.preconditioner,
+        amg: s.amg(),
+        amg_refresh_every: s.amg_refresh_every,
+        removed_elements: if multigrid { active.iter().filter(|&&a| a == 0.0).count() } else { 0 },
+        rest: &model.mesh.rest,
+        cg: s.cg(),
+        rearrange_every_step: s.rearrange_every_step,
+        floor,
     }
 }

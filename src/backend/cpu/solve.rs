@@ -4,10 +4,12 @@
 
 use std::time::Instant;
 
+use super::precond::{PrecondRequest, StepPreconditioner};
 use crate::constraints::DofMarks;
-use crate::solve::{BlockDiagonal, CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg};
+use crate::solve::amg::AmgSettings;
+use crate::solve::{CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg};
 use crate::sparse::{BlockCsr, Rearrangement};
-use crate::step::BoundaryPath;
+use crate::step::{BoundaryPath, PrecondRebuild};
 
 /// Buffers of the constrained solve, allocated once (the rearranged path's sizes follow the
 /// constrained set).
@@ -24,15 +26,36 @@ pub(super) struct ConstrainedSolve {
     xf: Vec<f64>,
     vd: Vec<f64>,
     yd: Vec<f64>,
-    pre: BlockDiagonal,
+    /// Rest positions in the rearranged order (multigrid on the rearranged path).
+    rest_ff: Vec<[f64; 3]>,
+    pre: StepPreconditioner,
     cg: CgWorkspace,
+}
+
+/// What a constrained solve did.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct SolveOutcome {
+    pub cg: CgStats,
+    /// Boundary phase (including the preconditioner's setup), ms.
+    pub boundary_ms: f64,
+    /// PCG, ms.
+    pub solve_ms: f64,
+    pub rebuild: PrecondRebuild,
+    pub precond_setup_ms: f64,
+    pub precond_apply_ms: f64,
 }
 
 /// What the solve needs from the step: which path, the preconditioner, the stopping rule.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct SolveOptions {
+pub(super) struct SolveOptions<'a> {
     pub boundary: BoundaryPath,
     pub preconditioner: PreconditionerKind,
+    pub amg: AmgSettings,
+    pub amg_refresh_every: u32,
+    /// Elements removed so far.
+    pub removed_elements: usize,
+    /// Rest positions of the nodes (multigrid's rigid-body modes).
+    pub rest: &'a [[f64; 3]],
     pub cg: CgSettings,
     pub rearrange_every_step: bool,
     /// Absolute residual floor.
@@ -56,7 +79,7 @@ impl ConstrainedSolve {
     }
 
     /// Solves `A sol = b` with the prescribed DOFs of `marks` at `value`; the initial guess is
-    /// in `sol` on entry. Returns CG statistics and the boundary and solve times (ms).
+    /// in `sol` on entry.
     pub(super) fn solve(
         &mut self,
         a: &BlockCsr,
@@ -64,8 +87,8 @@ impl ConstrainedSolve {
         marks: &DofMarks,
         value: &[f64],
         sol: &mut [f64],
-        opt: SolveOptions,
-    ) -> (CgStats, f64, f64) {
+        opt: SolveOptions<'_>,
+    ) -> SolveOutcome {
         let t0 = Instant::now();
         match opt.boundary {
             BoundaryPath::Projected => {
@@ -89,7 +112,7 @@ impl ConstrainedSolve {
                     self.b_red[d as usize] = 0.0;
                     sol[d as usize] = 0.0;
                 }
-                self.pre.update(opt.preconditioner, diag_iter(a), Some(&marks.fixed));
+                let (rebuild, setup) = self.pre.prepare(a, Some(&marks.fixed), opt.request(opt.rest, false));
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let op = Projected { a, constrained: &marks.fixed };
@@ -97,14 +120,20 @@ impl ConstrainedSolve {
                 for &d in &marks.list {
                     sol[d as usize] = value[d as usize];
                 }
-                (st, t_bc, ms(t1))
+                self.outcome(st, t_bc, ms(t1), rebuild, setup)
             }
             BoundaryPath::Rearranged => {
-                if self.rearr.is_none() || opt.rearrange_every_step || self.rearranged_for != self.node_fixed {
+                let new_pattern =
+                    self.rearr.is_none() || opt.rearrange_every_step || self.rearranged_for != self.node_fixed;
+                if new_pattern {
                     self.rearr = Some(Rearrangement::build(a, &self.node_fixed));
                     self.rearranged_for.clone_from(&self.node_fixed);
                 }
                 let r = self.rearr.as_mut().expect("built above");
+                if new_pattern && opt.preconditioner == PreconditionerKind::Amg {
+                    self.rest_ff.clear();
+                    self.rest_ff.extend(r.old_index[..r.num_free].iter().map(|&old| opt.rest[old as usize]));
+                }
                 r.gather(a);
                 let nf = r.num_free;
                 let nd = a.nrows - nf;
@@ -129,7 +158,7 @@ impl ConstrainedSolve {
                 for (bi, ti) in self.bf.iter_mut().zip(tmp.iter()) {
                     *bi -= ti;
                 }
-                self.pre.update(opt.preconditioner, diag_iter(&r.ff), None);
+                let (rebuild, setup) = self.pre.prepare(&r.ff, None, opt.request(&self.rest_ff, new_pattern));
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let st = pcg(&r.ff, &mut self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
@@ -143,7 +172,7 @@ impl ConstrainedSolve {
                 // Constraint rows (METHOD 3): y_d = A_df x_f + A_dd x_d, kept for the reactions.
                 r.df.spmv(&self.xf, &mut self.yd);
                 r.dd.spmv_add(&self.vd, &mut self.yd);
-                (st, t_bc, t_solve)
+                self.outcome(st, t_bc, t_solve, rebuild, setup)
             }
         }
     }
@@ -169,21 +198,50 @@ impl ConstrainedSolve {
         b: &[f64],
         marks: &DofMarks,
         x: &mut [f64],
-        opt: SolveOptions,
+        opt: SolveOptions<'_>,
     ) -> CgStats {
         self.b_red.copy_from_slice(b);
         for &d in &marks.list {
             self.b_red[d as usize] = 0.0;
         }
         x.fill(0.0);
-        self.pre.update(opt.preconditioner, diag_iter(a), Some(&marks.fixed));
+        self.pre.prepare(a, Some(&marks.fixed), opt.request(opt.rest, false));
         let op = Projected { a, constrained: &marks.fixed };
         pcg(&op, &mut self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)
     }
 }
 
-fn diag_iter(a: &BlockCsr) -> impl Iterator<Item = crate::sparse::Block> + '_ {
-    (0..a.nrows).map(move |i| a.find(i, i).map_or([0.0; 9], |k| a.values[k]))
+impl ConstrainedSolve {
+    fn outcome(
+        &self,
+        cg: CgStats,
+        boundary_ms: f64,
+        solve_ms: f64,
+        rebuild: PrecondRebuild,
+        setup: f64,
+    ) -> SolveOutcome {
+        SolveOutcome {
+            cg,
+            boundary_ms,
+            solve_ms,
+            rebuild,
+            precond_setup_ms: setup,
+            precond_apply_ms: self.pre.apply_ms(),
+        }
+    }
+}
+
+impl SolveOptions<'_> {
+    fn request<'b>(&self, rest: &'b [[f64; 3]], new_pattern: bool) -> PrecondRequest<'b> {
+        PrecondRequest {
+            kind: self.preconditioner,
+            amg: self.amg,
+            refresh_every: self.amg_refresh_every,
+            removed_elements: self.removed_elements,
+            new_pattern,
+            rest,
+        }
+    }
 }
 
 pub(super) fn ms(t: Instant) -> f64 {

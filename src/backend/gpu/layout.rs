@@ -122,12 +122,13 @@ impl GpuParams {
     }
 }
 
-/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi.
+/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`GpuSimulator::new`
+/// refuses multigrid, which has no GPU kernels yet).
 pub(crate) fn preconditioner_code(kind: PreconditionerKind) -> u32 {
     match kind {
         PreconditionerKind::None => 0,
         PreconditionerKind::Jacobi => 1,
-        PreconditionerKind::BlockJacobi => 2,
+        PreconditionerKind::BlockJacobi | PreconditionerKind::Amg => 2,
     }
 }
 

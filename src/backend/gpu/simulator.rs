@@ -12,7 +12,7 @@ use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer};
 use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
 use crate::model::Model;
-use crate::solve::CgStats;
+use crate::solve::{CgStats, PreconditionerKind};
 use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
 
 /// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
@@ -58,6 +58,11 @@ impl GpuSimulator {
         if settings.boundary != BoundaryPath::Projected {
             return Err(GpuError::Unsupported(
                 "the rearranged boundary path (it is CPU-only; the GPU uses projection)",
+            ));
+        }
+        if settings.preconditioner == PreconditionerKind::Amg {
+            return Err(GpuError::Unsupported(
+                "the multigrid preconditioner (it is CPU-only so far; the GPU has none, jacobi and block-jacobi)",
             ));
         }
         let n = model.num_nodes();
@@ -232,6 +237,7 @@ impl GpuSimulator {
             rel_residual: rel(sc.rr),
             initial_rel_residual: rel(sc.rr0),
             converged: sc.breakdown == 0 && (rel(sc.rr) <= s.rel_tol || (sc.rr as f64).sqrt() <= self.abs_floor),
+            restarts: 0,
             breakdown: sc.breakdown != 0,
         };
 

@@ -86,6 +86,29 @@ impl Smoother {
     pub const GAUSS_SEIDEL: Smoother = Smoother::SymmetricGaussSeidel { sweeps: 1 };
 }
 
+/// The smoother as a scene or the command line names it (the defaults of each kind).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmootherKind {
+    /// [`Smoother::JACOBI`].
+    Jacobi,
+    /// [`Smoother::CHEBYSHEV`].
+    Chebyshev,
+    /// [`Smoother::GAUSS_SEIDEL`] (sequential).
+    GaussSeidel,
+}
+
+impl SmootherKind {
+    /// The smoother with this kind's default parameters.
+    pub fn smoother(self) -> Smoother {
+        match self {
+            SmootherKind::Jacobi => Smoother::JACOBI,
+            SmootherKind::Chebyshev => Smoother::CHEBYSHEV,
+            SmootherKind::GaussSeidel => Smoother::GAUSS_SEIDEL,
+        }
+    }
+}
+
 /// Setup parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AmgSettings {
@@ -133,6 +156,8 @@ pub struct LevelInfo {
     pub masked_dofs: usize,
     /// The estimate of `lambda_max(D^-1 A)`.
     pub lambda_max: f64,
+    /// Stored 3x3 blocks of the smoothed prolongator to the next level (0 on the coarsest).
+    pub prolongator_blocks: usize,
 }
 
 /// Where the last setup or refresh spent its time, ms.
@@ -455,6 +480,7 @@ impl Amg {
                 blocks: l.a.nnz(),
                 masked_dofs: l.mask.iter().filter(|&&m| m).count(),
                 lambda_max: l.lambda,
+                prolongator_blocks: l.down.as_ref().map_or(0, |t| t.p.nnz()),
             })
             .collect()
     }

@@ -1,0 +1,49 @@
+//! The multigrid hierarchy of the blunt-dissection system at step 20: per level the unknowns,
+//! stored blocks of the operator and of the prolongator, and the time of one product with
+//! each, against the finest matrix's product (what a V-cycle's cost is made of).
+//!
+//! `cargo run --release -p fissure --example amg_levels`
+
+use std::time::Instant;
+
+use fissure::backend::BackendKind;
+use fissure::pipeline::ScenePipeline;
+use fissure::solve::amg::{Amg, AmgSettings};
+
+fn main() {
+    let spec = fissure::scenes::built_in("blunt-dissection", 1.0).expect("built-in").expect("scene builds");
+    let rest = spec.model.mesh.rest.clone();
+    let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    for _ in 0..20 {
+        pipeline.step().expect("step");
+    }
+    let (a, mask) = pipeline.backend().system_matrix().expect("CPU");
+    for aggressive in [0, 1] {
+        let mut amg =
+            Amg::new(a, &rest, Some(mask), AmgSettings { aggressive_levels: aggressive, ..Default::default() });
+        println!("aggressive levels {aggressive}: operator complexity {:.2}", amg.operator_complexity());
+        for (l, info) in amg.levels().iter().enumerate() {
+            println!(
+                "  level {l}: {} dofs, {} operator blocks, {} prolongator blocks",
+                info.dofs, info.blocks, info.prolongator_blocks
+            );
+        }
+        let n = 3 * a.nrows;
+        let r: Vec<f64> =
+            (0..n).map(|i| if mask[i] { 0.0 } else { ((i * 7919) % 1000) as f64 / 1000.0 - 0.5 }).collect();
+        let mut z = vec![0.0; n];
+        let mut t_v = Vec::new();
+        let mut t_a = Vec::new();
+        for _ in 0..50 {
+            let t = Instant::now();
+            amg.vcycle(&r, &mut z);
+            t_v.push(t.elapsed().as_secs_f64() * 1e3);
+            let t = Instant::now();
+            a.spmv(&r, &mut z);
+            t_a.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        t_v.sort_by(f64::total_cmp);
+        t_a.sort_by(f64::total_cmp);
+        println!("  V-cycle {:.3} ms, finest SpMV {:.3} ms (medians of 50)", t_v[25], t_a[25]);
+    }
+}
