@@ -1,6 +1,7 @@
 //! The multigrid hierarchy of the blunt-dissection system at step 20: per level the unknowns,
 //! stored blocks of the operator and of the prolongator, and the time of one product with
-//! each, against the finest matrix's product (what a V-cycle's cost is made of).
+//! each, against the finest matrix's product (what a V-cycle's cost is made of), with the cycle
+//! in f64 and in f32.
 //!
 //! `cargo run --release -p fissure --example amg_levels`
 
@@ -18,10 +19,14 @@ fn main() {
         pipeline.step().expect("step");
     }
     let (a, mask) = pipeline.backend().system_matrix().expect("CPU");
-    for aggressive in [0, 1] {
-        let mut amg =
-            Amg::new(a, &rest, Some(mask), AmgSettings { aggressive_levels: aggressive, ..Default::default() });
-        println!("aggressive levels {aggressive}: operator complexity {:.2}", amg.operator_complexity());
+    for (aggressive, single) in [(0, false), (0, true), (1, false), (1, true)] {
+        let settings = AmgSettings { aggressive_levels: aggressive, single_precision: single, ..Default::default() };
+        let mut amg = Amg::new(a, &rest, Some(mask), settings);
+        println!(
+            "aggressive levels {aggressive}, {}: operator complexity {:.2}",
+            if single { "f32 cycle" } else { "f64 cycle" },
+            amg.operator_complexity()
+        );
         for (l, info) in amg.levels().iter().enumerate() {
             println!(
                 "  level {l}: {} dofs, {} operator blocks, {} prolongator blocks",

@@ -129,6 +129,8 @@ fn pcg_with_amg_converges_on_the_cube() {
     check_pcg(&s, AmgSettings { max_coarse_dofs: 60, ..Default::default() });
     // Aggressive coarsening of the finest level: two levels, still convergent.
     check_pcg(&s, AmgSettings { aggressive_levels: 1, ..Default::default() });
+    // The cycle in f32: PCG in f64 still reaches the tolerance in the true residual.
+    check_pcg(&s, AmgSettings { max_coarse_dofs: 60, single_precision: true, ..Default::default() });
 }
 
 #[test]
@@ -137,6 +139,7 @@ fn pcg_with_amg_converges_on_the_blunt_dissection_matrix() {
     let s = blunt_dissection(20);
     assert!(s.mask.iter().filter(|&&m| m).count() > 3 * 225, "base and contact constrained");
     check_pcg(&s, AmgSettings::default());
+    check_pcg(&s, AmgSettings { aggressive_levels: 1, single_precision: true, ..Default::default() });
 }
 
 #[test]

@@ -71,35 +71,35 @@ impl From<AmgSmoother> for SmootherKind {
     }
 }
 
-/// The solver options `run` and `bench` share, applied over a scene's own `[solver]`.
+/// The multigrid options `run` and `bench` share, applied over a scene's own `[solver]`.
 #[derive(clap::Args, Clone, Debug, Default)]
-pub struct SolverArgs {
-    /// Preconditioner (default: the scene's).
-    #[arg(long, value_enum)]
-    pub preconditioner: Option<Preconditioner>,
+pub struct AmgArgs {
     /// Multigrid smoother (default: the scene's).
     #[arg(long, value_enum)]
     pub amg_smoother: Option<AmgSmoother>,
     /// Multigrid: aggressive coarsening of the finest level (true/false; default: the scene's).
     #[arg(long)]
     pub amg_aggressive: Option<bool>,
+    /// Multigrid: the V-cycle in f32 (true/false; default: the scene's).
+    #[arg(long)]
+    pub amg_single_precision: Option<bool>,
     /// Multigrid: refresh the hierarchy every this many steps (0: only on fracture or release;
     /// default: the scene's).
     #[arg(long)]
     pub amg_refresh_every: Option<u32>,
 }
 
-impl SolverArgs {
+impl AmgArgs {
     /// Writes the options given over `s`.
     pub fn apply(&self, s: &mut StepSettings) {
-        if let Some(p) = self.preconditioner {
-            s.preconditioner = p.into();
-        }
         if let Some(m) = self.amg_smoother {
             s.amg_smoother = m.into();
         }
         if let Some(a) = self.amg_aggressive {
             s.amg_aggressive = a;
+        }
+        if let Some(f) = self.amg_single_precision {
+            s.amg_single_precision = f;
         }
         if let Some(k) = self.amg_refresh_every {
             s.amg_refresh_every = k;

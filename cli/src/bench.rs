@@ -56,6 +56,9 @@ pub struct BenchArgs {
     /// Preconditioner.
     #[arg(long, value_enum, default_value_t = crate::args::Preconditioner::BlockJacobi)]
     pub preconditioner: crate::args::Preconditioner,
+    /// Multigrid options (with `--preconditioner amg`).
+    #[command(flatten)]
+    pub amg: crate::args::AmgArgs,
     /// Start each CG from zero instead of the last velocity.
     #[arg(long)]
     pub cold: bool,
@@ -84,6 +87,8 @@ struct Medians {
     element_plus_assembly_ms: f64,
     boundary_ms: f64,
     solve_ms: f64,
+    precond_setup_ms: f64,
+    precond_apply_ms: f64,
     rest_ms: f64,
     total_ms: f64,
     iterations: f64,
@@ -163,13 +168,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "warm (extrapolated)"
         }
     );
+    let mut settings_line = settings_line;
+    if args.preconditioner == crate::args::Preconditioner::Amg {
+        let mut s = StepSettings::default();
+        args.amg.apply(&mut s);
+        settings_line.push_str(&format!(
+            ", multigrid: {:?} smoother, aggressive {}, f32 cycle {}, refresh every {} steps",
+            s.amg_smoother, s.amg_aggressive, s.amg_single_precision, s.amg_refresh_every
+        ));
+    }
     if !args.json {
         println!("fissure bench: {settings_line}");
         for (t, bw) in &bandwidth {
             println!("memory bandwidth (triad, {t} threads): {:.1} GB/s", bw / 1e9);
         }
         println!(
-            "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>5} | {:>5} {:>5} {:>5} | {:>6}",
+            "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>5} | {:>5} {:>5} {:>5} | {:>6}",
             "nodes",
             "tets",
             "blocks",
@@ -180,6 +194,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "el+as",
             "bc",
             "solve",
+            "pc-set",
+            "pc-app",
             "rest",
             "total",
             "iters",
@@ -204,7 +220,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     let m = &r.medians;
                     let b = &r.bandwidth_multiple;
                     println!(
-                        "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>8.2} {:>5.0} | {:>5.1} {:>5.1} {:>5.1} | {:>6}",
+                        "{:>11} {:>7} {:>8} {:>3} {:>10} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>8.2} {:>5.0} | {:>5.1} {:>5.1} {:>5.1} | {:>6}",
                         format!("{}x{}x{}", nodes[0], nodes[1], nodes[2]),
                         r.num_tets,
                         r.matrix_blocks,
@@ -215,6 +231,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
                         m.element_plus_assembly_ms,
                         m.boundary_ms,
                         m.solve_ms,
+                        m.precond_setup_ms,
+                        m.precond_apply_ms,
                         m.rest_ms,
                         m.total_ms,
                         m.iterations,
@@ -237,7 +255,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
-            "phase times are medians over the steps, ms; xEl/xAs/xIt: element, assembly and one CG iteration as multiples of their bandwidth bound"
+            "phase times are medians over the steps, ms (pc-set: preconditioner setup or refresh, part of bc; pc-app: its application, part of solve); xEl/xAs/xIt: element, assembly and one CG iteration as multiples of their bandwidth bound"
         );
         println!("at the last step (for comparison with other FEM codes):");
         for r in &runs {
@@ -273,7 +291,7 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         },
         push_speed_m_per_s: args.push_mm_per_s * 1e-3,
     };
-    let settings = StepSettings {
+    let mut settings = StepSettings {
         dt_s: args.dt_ms * 1e-3,
         rayleigh_mass: args.alpha,
         rayleigh_stiffness: args.beta,
@@ -286,6 +304,7 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         rearrange_every_step: true,
         ..StepSettings::default()
     };
+    args.amg.apply(&mut settings);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
         let sim = problem.build(settings)?;
@@ -315,6 +334,8 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
             element_plus_assembly_ms: col(|r| r.phases.element_ms + r.phases.assembly_ms),
             boundary_ms: col(|r| r.phases.boundary_ms),
             solve_ms,
+            precond_setup_ms: col(|r| r.phases.precond_setup_ms),
+            precond_apply_ms: col(|r| r.phases.precond_apply_ms),
             rest_ms: col(|r| r.phases.rest_ms),
             total_ms: col(|r| r.phases.total_ms),
             iterations,

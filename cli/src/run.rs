@@ -36,9 +36,12 @@ pub struct RunArgs {
     /// Warm-start CG from the last velocity only (not extrapolated from the last two).
     #[arg(long)]
     pub no_extrapolate: bool,
-    /// Solver options over the scene's.
+    /// Preconditioner (default: the scene's).
+    #[arg(long, value_enum)]
+    pub preconditioner: Option<crate::args::Preconditioner>,
+    /// Multigrid options over the scene's.
     #[command(flatten)]
-    pub solver: crate::args::SolverArgs,
+    pub amg: crate::args::AmgArgs,
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
@@ -52,7 +55,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     if args.no_extrapolate {
         spec.settings.extrapolate = false;
     }
-    args.solver.apply(&mut spec.settings);
+    if let Some(p) = args.preconditioner {
+        spec.settings.preconditioner = p.into();
+    }
+    args.amg.apply(&mut spec.settings);
     let dt = spec.settings.dt_s;
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
     let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;

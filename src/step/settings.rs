@@ -51,6 +51,9 @@ pub struct StepSettings {
     /// Multigrid: aggregate the finest level on the distance-2 graph (a sparser, cheaper
     /// hierarchy that needs more iterations).
     pub amg_aggressive: bool,
+    /// Multigrid: run the V-cycle in f32 on a rounded copy of the hierarchy (less memory
+    /// traffic; PCG, the hierarchy's setup and the answer stay in f64).
+    pub amg_single_precision: bool,
     /// Multigrid: recompute the hierarchy's operators from the current matrix every this many
     /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
     /// released). Between refreshes the last hierarchy preconditions the rotated matrix.
@@ -79,6 +82,7 @@ impl Default for StepSettings {
             boundary: BoundaryPath::Projected,
             amg_smoother: SmootherKind::Chebyshev,
             amg_aggressive: false,
+            amg_single_precision: false,
             amg_refresh_every: 1,
             gpu_check_every: 8,
             rearrange_every_step: false,
@@ -106,6 +110,7 @@ impl StepSettings {
         AmgSettings {
             smoother: self.amg_smoother.smoother(),
             aggressive_levels: usize::from(self.amg_aggressive),
+            single_precision: self.amg_single_precision,
             ..AmgSettings::default()
         }
     }

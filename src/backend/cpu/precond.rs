@@ -123,13 +123,14 @@ impl Preconditioner for StepPreconditioner {
         let t0 = Instant::now();
         let rz = match (&mut self.multigrid, self.use_multigrid) {
             (Some(k), true) => {
-                k.amg.vcycle(r, z);
+                // r vanishes on this step's constrained DOFs, so zeroing z there leaves r . z.
+                let rz = k.amg.apply(r, z);
                 for (z, &m) in z.iter_mut().zip(&self.mask) {
                     if m {
                         *z = 0.0;
                     }
                 }
-                crate::solve::dot(r, z)
+                rz
             }
             _ => self.block.apply(r, z),
         };

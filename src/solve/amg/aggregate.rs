@@ -6,7 +6,9 @@
 //! of nodes `k != l` is the Frobenius norm of their `3b x 3b` block,
 //! `s_kl = |A_kl|_F`, and the connection is strong when
 //!
-//!     s_kl > 0   and   s_kl >= theta sqrt(s_kk s_ll)
+//! ```text
+//! s_kl > 0   and   s_kl >= theta sqrt(s_kk s_ll)
+//! ```
 //!
 //! (`theta = 0`: every stored, non-zero coupling; a block that element removal zeroed is not a
 //! connection). Aggregation, on the strong graph `N(i)`:

@@ -6,6 +6,7 @@
 
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
+use super::smoother::Real;
 use crate::sparse::BlockCsr;
 
 /// A factored coarse operator with its solve buffer.
@@ -13,8 +14,8 @@ use crate::sparse::BlockCsr;
 pub(super) enum CoarseSolve {
     /// `L L^T`.
     Cholesky(Cholesky<f64, Dyn>, DVector<f64>),
-    /// Pseudo-inverse, dense.
-    PseudoInverse(DMatrix<f64>, DVector<f64>),
+    /// Pseudo-inverse, dense (with its product's buffer).
+    PseudoInverse(DMatrix<f64>, DVector<f64>, DVector<f64>),
 }
 
 impl CoarseSolve {
@@ -42,7 +43,7 @@ impl CoarseSolve {
                 let mu_max = e.eigenvalues.iter().copied().fold(0.0, f64::max);
                 let inv = e.eigenvalues.map(|mu| if mu > 1e-12 * mu_max { 1.0 / mu } else { 0.0 });
                 let pinv = &e.eigenvectors * DMatrix::from_diagonal(&inv) * e.eigenvectors.transpose();
-                CoarseSolve::PseudoInverse(pinv, buf)
+                CoarseSolve::PseudoInverse(pinv, buf.clone(), buf)
             }
         }
     }
@@ -52,19 +53,21 @@ impl CoarseSolve {
         matches!(self, CoarseSolve::Cholesky(..))
     }
 
-    /// `x = A_c^-1 b`.
-    pub(super) fn solve(&mut self, b: &[f64], x: &mut [f64]) {
-        match self {
+    /// `x = A_c^-1 b`, in f64 whatever the cycle's scalar.
+    pub(super) fn solve<T: Real>(&mut self, b: &[T], x: &mut [T]) {
+        let fill = |buf: &mut DVector<f64>| buf.iter_mut().zip(b).for_each(|(d, s)| *d = s.to_f64());
+        let out = match self {
             CoarseSolve::Cholesky(l, buf) => {
-                buf.as_mut_slice().copy_from_slice(b);
+                fill(buf);
                 l.solve_mut(buf);
-                x.copy_from_slice(buf.as_slice());
+                buf
             }
-            CoarseSolve::PseudoInverse(p, buf) => {
-                buf.as_mut_slice().copy_from_slice(b);
-                let n = x.len();
-                nalgebra::DVectorViewMut::from_slice(x, n).gemv(1.0, p, buf, 0.0);
+            CoarseSolve::PseudoInverse(p, buf, y) => {
+                fill(buf);
+                y.gemv(1.0, p, buf, 0.0);
+                y
             }
-        }
+        };
+        x.iter_mut().zip(out.iter()).for_each(|(d, s)| *d = T::of(*s));
     }
 }

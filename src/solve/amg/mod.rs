@@ -43,7 +43,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use self::coarse::CoarseSolve;
-use self::smoother::{LevelOp, Scratch};
+use self::smoother::{LevelOp, MatRef, Real, Scratch};
 use self::tentative::Modes;
 use super::Preconditioner;
 use super::vec::dot_with;
@@ -127,6 +127,9 @@ pub struct AmgSettings {
     /// How many of the finest levels aggregate on the distance-2 strong graph (aggressive
     /// coarsening: larger aggregates, a sparser hierarchy, weaker coarse spaces); 0: none.
     pub aggressive_levels: usize,
+    /// Run the V-cycle in f32 on a rounded copy of the hierarchy (half the memory traffic;
+    /// the hierarchy is computed in f64 and PCG stays in f64).
+    pub single_precision: bool,
 }
 
 impl Default for AmgSettings {
@@ -141,6 +144,7 @@ impl Default for AmgSettings {
             prolongation_omega: 4.0 / 3.0,
             lanczos_steps: 12,
             aggressive_levels: 0,
+            single_precision: false,
         }
     }
 }
@@ -177,6 +181,8 @@ pub struct SetupTimes {
     pub galerkin_ms: f64,
     /// Dense factorisation of the coarsest level.
     pub coarse_ms: f64,
+    /// Rounding the hierarchy to f32 (single-precision cycle only).
+    pub rounding_ms: f64,
 }
 
 impl SetupTimes {
@@ -189,6 +195,7 @@ impl SetupTimes {
             + self.smoother_ms
             + self.galerkin_ms
             + self.coarse_ms
+            + self.rounding_ms
     }
 }
 
@@ -224,30 +231,78 @@ struct Level {
     modes: Vec<Modes>,
     dinv: Vec<Block>,
     lambda: f64,
-    /// Right-hand side and iterate (empty on the finest level, which uses the caller's).
-    b: Vec<f64>,
-    x: Vec<f64>,
-    /// Smoother scratch.
-    r: Vec<f64>,
-    d: Vec<f64>,
+    /// The f64 cycle's vectors (empty with an f32 cycle).
+    bufs: Bufs<f64>,
+    /// The f32 cycle's copy of the operators and its vectors (`None` with an f64 cycle).
+    single: Option<Single>,
     down: Option<Transfer>,
+}
+
+/// A level's cycle vectors: right-hand side and iterate (empty on the finest level, which uses
+/// the caller's), and the smoother's scratch.
+#[derive(Clone, Debug, Default)]
+struct Bufs<T> {
+    b: Vec<T>,
+    x: Vec<T>,
+    r: Vec<T>,
+    d: Vec<T>,
+}
+
+impl<T: Real> Bufs<T> {
+    fn new(n: usize, finest: bool) -> Self {
+        let cycle = if finest { 0 } else { n };
+        Self {
+            b: vec![T::default(); cycle],
+            x: vec![T::default(); cycle],
+            r: vec![T::default(); n],
+            d: vec![T::default(); n],
+        }
+    }
+}
+
+/// A level's operators rounded to f32 (the patterns are the f64 ones'), and its vectors.
+#[derive(Clone, Debug, Default)]
+struct Single {
+    a: Vec<[f32; 9]>,
+    dinv: Vec<[f32; 9]>,
+    p: Vec<[f32; 9]>,
+    r: Vec<[f32; 9]>,
+    bufs: Bufs<f32>,
+}
+
+fn round_blocks(src: &[Block], dst: &mut Vec<[f32; 9]>) {
+    dst.clear();
+    dst.par_extend(src.par_iter().map(|b| b.map(|v| v as f32)));
 }
 
 impl Level {
     fn new(a: BlockCsr, mask: Vec<bool>, modes: Vec<Modes>, finest: bool) -> Self {
-        let n = 3 * a.nrows;
-        let cycle = if finest { 0 } else { n };
-        Self {
-            a,
-            mask,
-            modes,
-            dinv: Vec::new(),
-            lambda: 1.0,
-            b: vec![0.0; cycle],
-            x: vec![0.0; cycle],
-            r: vec![0.0; n],
-            d: vec![0.0; n],
-            down: None,
+        Self { a, mask, modes, dinv: Vec::new(), lambda: 1.0, bufs: Bufs::default(), single: None, down: None }
+            .with_buffers(finest)
+    }
+
+    fn with_buffers(mut self, finest: bool) -> Self {
+        self.bufs = Bufs::new(3 * self.a.nrows, finest);
+        self
+    }
+
+    /// Makes the cycle's storage for `single` precision (the f32 copy, or the f64 vectors).
+    fn set_precision(&mut self, single: bool, finest: bool) {
+        let n = 3 * self.a.nrows;
+        if single {
+            let s = self.single.get_or_insert_with(|| Single { bufs: Bufs::new(n, finest), ..Default::default() });
+            round_blocks(&self.a.values, &mut s.a);
+            round_blocks(&self.dinv, &mut s.dinv);
+            if let Some(t) = &self.down {
+                round_blocks(&t.p.values, &mut s.p);
+                round_blocks(&t.r.values, &mut s.r);
+            }
+            self.bufs = Bufs::default();
+        } else {
+            self.single = None;
+            if self.bufs.r.len() != n {
+                self.bufs = Bufs::new(n, finest);
+            }
         }
     }
 
@@ -266,6 +321,9 @@ pub struct Amg {
     coarse: CoarseSolve,
     partials: Vec<f64>,
     times: SetupTimes,
+    /// The f32 cycle's input and output on the finest level (empty with an f64 cycle).
+    r32: Vec<f32>,
+    z32: Vec<f32>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -406,7 +464,9 @@ impl Amg {
         let t0 = Instant::now();
         let coarse = CoarseSolve::new(&levels.last().expect("a level").a);
         times.coarse_ms = ms(t0);
-        Self { settings, levels, coarse, partials: Vec::new(), times }
+        let mut amg = Self { settings, levels, coarse, partials: Vec::new(), times, r32: Vec::new(), z32: Vec::new() };
+        amg.round();
+        amg
     }
 
     /// Numeric refresh from `a`, a matrix of the pattern of the setup's (new values, removed
@@ -459,6 +519,21 @@ impl Amg {
         self.coarse = CoarseSolve::new(&self.levels.last().expect("a level").a);
         times.coarse_ms = ms(t0);
         self.times = times;
+        self.round();
+    }
+
+    /// Prepares the cycle's storage for the precision of the settings (after a setup or a
+    /// refresh).
+    fn round(&mut self) {
+        let t0 = Instant::now();
+        let single = self.settings.single_precision;
+        for (l, level) in self.levels.iter_mut().enumerate() {
+            level.set_precision(single, l == 0);
+        }
+        let n = if single { 3 * self.levels[0].a.nrows } else { 0 };
+        self.r32.resize(n, 0.0);
+        self.z32.resize(n, 0.0);
+        self.times.rounding_ms = ms(t0);
     }
 
     /// The settings of the setup.
@@ -511,7 +586,14 @@ impl Amg {
     pub fn vcycle(&mut self, r: &[f64], z: &mut [f64]) {
         assert_eq!(r.len(), 3 * self.levels[0].a.nrows);
         assert_eq!(z.len(), r.len());
-        cycle(&mut self.levels, &mut self.coarse, &self.settings.smoother, r, z);
+        let sm = self.settings.smoother;
+        if self.settings.single_precision {
+            self.r32.par_iter_mut().zip(r.par_iter()).with_min_len(4096).for_each(|(d, s)| *d = *s as f32);
+            cycle::<SingleCycle>(&mut self.levels, &mut self.coarse, &sm, &self.r32, &mut self.z32);
+            z.par_iter_mut().zip(self.z32.par_iter()).with_min_len(4096).for_each(|(d, s)| *d = f64::from(*s));
+        } else {
+            cycle::<DoubleCycle>(&mut self.levels, &mut self.coarse, &sm, r, z);
+        }
     }
 }
 
@@ -523,14 +605,67 @@ impl Preconditioner for Amg {
     }
 }
 
+/// A level as the cycle in one precision sees it: operators and vectors.
+struct LevelView<'a, T> {
+    a: MatRef<'a, T>,
+    dinv: &'a [[T; 9]],
+    lambda: f64,
+    /// Restriction `R = P^T` and prolongation `P` to the next level.
+    down: Option<(MatRef<'a, T>, MatRef<'a, T>)>,
+    bufs: &'a mut Bufs<T>,
+}
+
+/// The scalar of a V-cycle and where a level keeps its operators in it.
+trait CyclePrecision {
+    type T: Real;
+    fn view(l: &mut Level) -> LevelView<'_, Self::T>;
+}
+
+/// The V-cycle in f64 on the hierarchy itself.
+struct DoubleCycle;
+/// The V-cycle in f32 on the rounded copy.
+struct SingleCycle;
+
+impl CyclePrecision for DoubleCycle {
+    type T = f64;
+    fn view(l: &mut Level) -> LevelView<'_, f64> {
+        let Level { a, dinv, lambda, bufs, down, .. } = l;
+        LevelView {
+            a: MatRef::from(&*a),
+            dinv,
+            lambda: *lambda,
+            down: down.as_ref().map(|t| (MatRef::from(&t.r), MatRef::from(&t.p))),
+            bufs,
+        }
+    }
+}
+
+impl CyclePrecision for SingleCycle {
+    type T = f32;
+    fn view(l: &mut Level) -> LevelView<'_, f32> {
+        let Level { a, lambda, single, down, .. } = l;
+        let Single { a: a32, dinv, p, r, bufs } = single.as_mut().expect("the f32 copy exists with an f32 cycle");
+        fn with<'a>(m: &'a BlockCsr, values: &'a [[f32; 9]]) -> MatRef<'a, f32> {
+            MatRef { row_ptr: &m.row_ptr, cols: &m.cols, values }
+        }
+        LevelView {
+            a: MatRef { row_ptr: &a.row_ptr, cols: &a.cols, values: a32 },
+            dinv,
+            lambda: *lambda,
+            down: down.as_ref().map(|t| (with(&t.r, &r[..]), with(&t.p, &p[..]))),
+            bufs,
+        }
+    }
+}
+
 /// The smoother on `lev` for `A x = b`: before the coarse correction (from `x = 0`) or after
 /// it (the adjoint).
-fn smooth(lev: &mut Level, sm: &Smoother, b: &[f64], x: &mut [f64], pre: bool) {
+fn smooth<T: Real>(lev: &mut LevelView<'_, T>, sm: &Smoother, b: &[T], x: &mut [T], pre: bool) {
     if pre {
-        x.fill(0.0);
+        x.fill(T::default());
     }
-    let s = Scratch { r: &mut lev.r, d: &mut lev.d };
-    let op = LevelOp { a: &lev.a, dinv: &lev.dinv };
+    let s = Scratch { r: &mut lev.bufs.r, d: &mut lev.bufs.d };
+    let op = LevelOp { a: lev.a, dinv: lev.dinv };
     match *sm {
         Smoother::Jacobi { omega, sweeps } => smoother::jacobi(op, omega / lev.lambda, sweeps, b, x, pre, s),
         Smoother::Chebyshev { degree, lower, upper } => {
@@ -539,28 +674,29 @@ fn smooth(lev: &mut Level, sm: &Smoother, b: &[f64], x: &mut [f64], pre: bool) {
         }
         Smoother::SymmetricGaussSeidel { sweeps } => {
             for _ in 0..sweeps {
-                smoother::gauss_seidel(&lev.a, &lev.dinv, b, x, pre);
+                smoother::gauss_seidel(lev.a, lev.dinv, b, x, pre);
             }
         }
     }
 }
 
 /// The V-cycle on `levels` (the first is the current one) for `A x = b`.
-fn cycle(levels: &mut [Level], coarse: &mut CoarseSolve, sm: &Smoother, b: &[f64], x: &mut [f64]) {
+fn cycle<P: CyclePrecision>(levels: &mut [Level], coarse: &mut CoarseSolve, sm: &Smoother, b: &[P::T], x: &mut [P::T]) {
     let (cur, rest) = levels.split_first_mut().expect("a level");
     if cur.down.is_none() {
         coarse.solve(b, x);
         return;
     }
-    smooth(cur, sm, b, x, true);
-    smoother::residual(&cur.a, b, x, &mut cur.r);
-    let next = &mut rest[0];
+    let mut v = P::view(cur);
+    smooth(&mut v, sm, b, x, true);
+    smoother::residual(v.a, b, x, &mut v.bufs.r);
+    let (restrict, prolong) = v.down.expect("checked above");
+    let next = P::view(&mut rest[0]).bufs;
     let (mut nb, mut nx) = (std::mem::take(&mut next.b), std::mem::take(&mut next.x));
-    let tr = cur.down.as_ref().expect("checked above");
-    smoother::spmv(&tr.r, &cur.r, &mut nb);
-    cycle(rest, coarse, sm, &nb, &mut nx);
-    smoother::spmv_add(&tr.p, &nx, x);
-    let next = &mut rest[0];
+    smoother::spmv(restrict, &v.bufs.r, &mut nb);
+    cycle::<P>(rest, coarse, sm, &nb, &mut nx);
+    smoother::spmv_add(prolong, &nx, x);
+    let next = P::view(&mut rest[0]).bufs;
     (next.b, next.x) = (nb, nx);
-    smooth(cur, sm, b, x, false);
+    smooth(&mut v, sm, b, x, false);
 }

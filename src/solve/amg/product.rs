@@ -2,8 +2,10 @@
 //! phase (the pattern, once per setup) and a numeric phase (the values into that pattern, at
 //! every refresh):
 //!
-//!     C = A B:   C_ij = sum_k A_ik B_kj      (3x3 blocks, row-major)
-//!     R = P^T:   R_ji = (P_ij)^T
+//! ```text
+//! C = A B:   C_ij = sum_k A_ik B_kj      (3x3 blocks, row-major)
+//! R = P^T:   R_ji = (P_ij)^T
+//! ```
 //!
 //! The numeric phases run rows in parallel and write each row of `C` in place; the result does
 //! not depend on the thread count (each row is summed in the order of `A`'s row and `B`'s rows).

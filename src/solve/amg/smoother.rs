@@ -37,9 +37,86 @@ pub(super) fn block_inverses(a: &BlockCsr, out: &mut Vec<Block>) {
     }));
 }
 
-/// `z_i = dinv_i r_i`.
+/// The scalar a V-cycle runs in: f64, or f32 for half the memory traffic (the hierarchy is
+/// always computed in f64; an f32 cycle applies a rounded copy of it).
+pub(super) trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + 'static
+{
+    /// `v` rounded to this type.
+    fn of(v: f64) -> Self;
+    /// This value in f64.
+    fn to_f64(self) -> f64;
+}
+
+impl Real for f64 {
+    fn of(v: f64) -> Self {
+        v
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+impl Real for f32 {
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+/// A block matrix's pattern with values of type `T` (the pattern of a [`BlockCsr`], shared
+/// by its f32 copy).
+#[derive(Clone, Copy)]
+pub(super) struct MatRef<'a, T> {
+    /// Row starts, `nrows + 1`.
+    pub row_ptr: &'a [u32],
+    /// Block columns.
+    pub cols: &'a [u32],
+    /// Blocks, row-major.
+    pub values: &'a [[T; 9]],
+}
+
+impl<'a> From<&'a BlockCsr> for MatRef<'a, f64> {
+    fn from(a: &'a BlockCsr) -> Self {
+        Self { row_ptr: &a.row_ptr, cols: &a.cols, values: &a.values }
+    }
+}
+
+impl<T: Real> MatRef<'_, T> {
+    fn nrows(&self) -> usize {
+        self.row_ptr.len() - 1
+    }
+
+    /// `(A x)_i`.
+    #[inline]
+    fn row_times(&self, i: usize, x: &[T]) -> [T; 3] {
+        let (s, e) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
+        let mut acc = [T::default(); 3];
+        for k in s..e {
+            let j = self.cols[k] as usize;
+            let v = block_apply(&self.values[k], &x[3 * j..3 * j + 3]);
+            for c in 0..3 {
+                acc[c] += v[c];
+            }
+        }
+        acc
+    }
+}
+
+/// `z_i = m r_i`.
 #[inline]
-fn block_apply(m: &Block, r: &[f64]) -> [f64; 3] {
+fn block_apply<T: Real>(m: &[T; 9], r: &[T]) -> [T; 3] {
     [
         m[0] * r[0] + m[1] * r[1] + m[2] * r[2],
         m[3] * r[0] + m[4] * r[1] + m[5] * r[2],
@@ -48,7 +125,7 @@ fn block_apply(m: &Block, r: &[f64]) -> [f64; 3] {
 }
 
 /// `z = s D^-1 r`.
-pub(super) fn scaled_dinv(dinv: &[Block], s: f64, r: &[f64], z: &mut [f64]) {
+pub(super) fn scaled_dinv<T: Real>(dinv: &[[T; 9]], s: T, r: &[T], z: &mut [T]) {
     z.par_chunks_mut(3).zip(r.par_chunks(3)).zip(dinv.par_iter()).with_min_len(512).for_each(|((z, r), m)| {
         let v = block_apply(m, r);
         for k in 0..3 {
@@ -60,8 +137,8 @@ pub(super) fn scaled_dinv(dinv: &[Block], s: f64, r: &[f64], z: &mut [f64]) {
 /// `f(i, (A x)_i, y_i)` for each block row `i`, rows in parallel in tasks of about 2048 stored
 /// blocks (coarse levels have few, long rows: a fixed number of rows per task would leave
 /// them serial).
-pub(super) fn rows_apply(a: &BlockCsr, x: &[f64], y: &mut [f64], f: impl Fn(usize, [f64; 3], &mut [f64]) + Sync) {
-    let rows = (2048 * a.nrows / a.nnz().max(1)).max(1);
+pub(super) fn rows_apply<T: Real>(a: MatRef<'_, T>, x: &[T], y: &mut [T], f: impl Fn(usize, [T; 3], &mut [T]) + Sync) {
+    let rows = (2048 * a.nrows() / a.values.len().max(1)).max(1);
     y.par_chunks_mut(3 * rows).enumerate().for_each(|(c, chunk)| {
         for (k, yi) in chunk.chunks_exact_mut(3).enumerate() {
             let i = c * rows + k;
@@ -71,12 +148,12 @@ pub(super) fn rows_apply(a: &BlockCsr, x: &[f64], y: &mut [f64], f: impl Fn(usiz
 }
 
 /// `y = A x`.
-pub(super) fn spmv(a: &BlockCsr, x: &[f64], y: &mut [f64]) {
+pub(super) fn spmv<T: Real>(a: MatRef<'_, T>, x: &[T], y: &mut [T]) {
     rows_apply(a, x, y, |_, ax, y| y.copy_from_slice(&ax));
 }
 
 /// `y += A x`.
-pub(super) fn spmv_add(a: &BlockCsr, x: &[f64], y: &mut [f64]) {
+pub(super) fn spmv_add<T: Real>(a: MatRef<'_, T>, x: &[T], y: &mut [T]) {
     rows_apply(a, x, y, |_, ax, y| {
         for k in 0..3 {
             y[k] += ax[k];
@@ -85,7 +162,7 @@ pub(super) fn spmv_add(a: &BlockCsr, x: &[f64], y: &mut [f64]) {
 }
 
 /// `r = b - A x`.
-pub(super) fn residual(a: &BlockCsr, b: &[f64], x: &[f64], r: &mut [f64]) {
+pub(super) fn residual<T: Real>(a: MatRef<'_, T>, b: &[T], x: &[T], r: &mut [T]) {
     rows_apply(a, x, r, |i, ax, r| {
         for k in 0..3 {
             r[k] = b[3 * i + k] - ax[k];
@@ -108,7 +185,7 @@ pub(super) fn lambda_max(a: &BlockCsr, dinv: &[Block], mask: &[bool], steps: usi
     }
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
     for _ in 0..steps.max(1) {
-        spmv(a, &p, &mut q);
+        spmv(MatRef::from(a), &p, &mut q);
         let pq = dot(&p, &q);
         if !(pq > 0.0) {
             break;
@@ -153,25 +230,34 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// A level's matrix and its block-Jacobi inverse.
 #[derive(Clone, Copy)]
-pub(super) struct LevelOp<'a> {
+pub(super) struct LevelOp<'a, T> {
     /// The level matrix.
-    pub a: &'a BlockCsr,
+    pub a: MatRef<'a, T>,
     /// Its diagonal blocks' inverses.
-    pub dinv: &'a [Block],
+    pub dinv: &'a [[T; 9]],
 }
 
 /// Scratch of the polynomial smoothers.
-pub(super) struct Scratch<'a> {
+pub(super) struct Scratch<'a, T> {
     /// Residual.
-    pub r: &'a mut [f64],
+    pub r: &'a mut [T],
     /// Update (Chebyshev).
-    pub d: &'a mut [f64],
+    pub d: &'a mut [T],
 }
 
 /// `sweeps` damped block-Jacobi sweeps `x += w D^-1 (b - A x)`; `zero` says `x` is zero on
 /// entry (the first sweep then needs no product).
-pub(super) fn jacobi(op: LevelOp, w: f64, sweeps: usize, b: &[f64], x: &mut [f64], zero: bool, s: Scratch) {
+pub(super) fn jacobi<T: Real>(
+    op: LevelOp<'_, T>,
+    w: f64,
+    sweeps: usize,
+    b: &[T],
+    x: &mut [T],
+    zero: bool,
+    s: Scratch<'_, T>,
+) {
     let LevelOp { a, dinv } = op;
+    let w = T::of(w);
     for k in 0..sweeps {
         if k == 0 && zero {
             scaled_dinv(dinv, w, b, x);
@@ -188,14 +274,14 @@ pub(super) fn jacobi(op: LevelOp, w: f64, sweeps: usize, b: &[f64], x: &mut [f64
 }
 
 /// One Chebyshev sweep of `degree` on `[lo, hi]` (see the module doc).
-pub(super) fn chebyshev(
-    op: LevelOp,
+pub(super) fn chebyshev<T: Real>(
+    op: LevelOp<'_, T>,
     (lo, hi): (f64, f64),
     degree: usize,
-    b: &[f64],
-    x: &mut [f64],
+    b: &[T],
+    x: &mut [T],
     zero: bool,
-    s: Scratch,
+    s: Scratch<'_, T>,
 ) {
     let LevelOp { a, dinv } = op;
     let (theta, delta) = ((hi + lo) / 2.0, (hi - lo) / 2.0);
@@ -207,9 +293,9 @@ pub(super) fn chebyshev(
     } else {
         residual(a, b, x, r);
     }
-    scaled_dinv(dinv, 1.0 / theta, r, d);
+    scaled_dinv(dinv, T::of(1.0 / theta), r, d);
     for k in 0..degree.max(1) {
-        x.par_iter_mut().zip(d.par_iter()).with_min_len(4096).for_each(|(x, d)| *x += d);
+        x.par_iter_mut().zip(d.par_iter()).with_min_len(4096).for_each(|(x, d)| *x += *d);
         if k + 1 == degree.max(1) {
             break;
         }
@@ -220,7 +306,7 @@ pub(super) fn chebyshev(
             }
         });
         let rho_new = 1.0 / (2.0 * sigma - rho);
-        let (c1, c2) = (rho_new * rho, 2.0 * rho_new / delta);
+        let (c1, c2) = (T::of(rho_new * rho), T::of(2.0 * rho_new / delta));
         d.par_chunks_mut(3).zip(r.par_chunks(3)).zip(dinv.par_iter()).with_min_len(512).for_each(|((d, r), m)| {
             let v = block_apply(m, r);
             for c in 0..3 {
@@ -232,8 +318,8 @@ pub(super) fn chebyshev(
 }
 
 /// One block Gauss-Seidel sweep, forward (`i = 0..n`) or backward (the adjoint).
-pub(super) fn gauss_seidel(a: &BlockCsr, dinv: &[Block], b: &[f64], x: &mut [f64], forward: bool) {
-    let n = a.nrows;
+pub(super) fn gauss_seidel<T: Real>(a: MatRef<'_, T>, dinv: &[[T; 9]], b: &[T], x: &mut [T], forward: bool) {
+    let n = a.nrows();
     let mut row = |i: usize| {
         let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
         let mut acc = [b[3 * i], b[3 * i + 1], b[3 * i + 2]];
