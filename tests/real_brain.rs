@@ -1,7 +1,8 @@
 //! A scenario made from a real brain surface in `../shared/meshes` (the MNI152 2009a template
 //! brain; its licence asks for its notice to be kept, so the scenario is generated here rather
 //! than shipped): import, check, mesh, tag, compile to a package, load it, and press a spatula
-//! into it. Skips, saying why, where `../shared` is absent (a user's fresh clone).
+//! into it. Skips, saying why, where `../shared` is absent (a user's fresh clone). And the
+//! hemisphere the project ships (`meshes/`, BSD-2) through `scenarios/hemisphere-press.toml`.
 
 use std::path::{Path, PathBuf};
 
@@ -81,4 +82,33 @@ motion = {{ keyframes = [
     );
     assert!(r.contact.contact_nodes > 0, "the spatula reaches the brain");
     assert!(f[2] > 0.0, "the brain pushes the spatula up");
+}
+
+/// The shipped hemisphere (`meshes/S1_lh_white_100k.obj`, BSD-2, in the project) as
+/// `scenarios/hemisphere-press.toml` meshes it: about 9,400 nodes, the medial strip fixed, two
+/// spatulas reaching the lateral convexity within the first 80 steps and pushing on it.
+#[test]
+fn shipped_hemisphere_scenario_meshes_and_the_spatulas_press_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/hemisphere-press.toml");
+    let (spec, _) = scenario::load_with_tools(&path, fissure_preprocess::scenario::tools())
+        .unwrap_or_else(|e| panic!("the shipped scenario compiles: {e}"));
+    let nodes = spec.model.num_nodes();
+    assert!((8_500..=10_500).contains(&nodes), "{nodes} nodes");
+    let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    let mut last = None;
+    for k in 0..80 {
+        let r = pipeline.step().expect("step");
+        // `auto` (the default) runs multigrid on a mesh of this size: set up at the first step.
+        if k == 0 {
+            assert_eq!(r.step.precond_rebuild, fissure::step::PrecondRebuild::Setup);
+        }
+        assert!(r.step.cg.converged, "step {}: {:?}", r.step.step, r.step.cg);
+        assert_eq!(r.step.inverted_elements, 0);
+        last = Some(r);
+    }
+    let last = last.expect("steps");
+    assert!(last.contact.contact_nodes > 0, "the blades reached the cortex");
+    for g in last.step.reactions.iter().filter(|g| g.name.starts_with("spatula")) {
+        assert!(g.force_n[0] < -1e-4, "{} pushes in +x, the tissue pushes back: {:?}", g.name, g.force_n);
+    }
 }

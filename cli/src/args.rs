@@ -37,6 +37,8 @@ pub enum Preconditioner {
     BlockJacobi,
     /// Smoothed-aggregation algebraic multigrid (CPU).
     Amg,
+    /// Multigrid on the CPU from 9,000 nodes, else block Jacobi.
+    Auto,
 }
 
 impl From<Preconditioner> for PreconditionerKind {
@@ -46,6 +48,7 @@ impl From<Preconditioner> for PreconditionerKind {
             Preconditioner::Jacobi => PreconditionerKind::Jacobi,
             Preconditioner::BlockJacobi => PreconditionerKind::BlockJacobi,
             Preconditioner::Amg => PreconditionerKind::Amg,
+            Preconditioner::Auto => PreconditionerKind::Auto,
         }
     }
 }

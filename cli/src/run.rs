@@ -176,7 +176,13 @@ pub fn run(args: RunArgs) -> Result<()> {
         median(&|s| s.phases.precond_apply_ms),
         median(&|s| s.cg.iterations as f64),
         steps.iter().map(|s| s.cg.iterations).max().unwrap_or(0),
-        scene.backend().settings().preconditioner,
+        {
+            let (b, kind) = (scene.backend(), scene.backend().settings().preconditioner);
+            match b.kind() {
+                fissure::backend::BackendKind::Cpu => kind.for_cpu(b.model().num_nodes()),
+                fissure::backend::BackendKind::Gpu => kind.for_gpu(),
+            }
+        },
         rebuilds(fissure::step::PrecondRebuild::Setup),
         rebuilds(fissure::step::PrecondRebuild::Refreshed),
     );

@@ -77,8 +77,37 @@ pub enum PreconditionerKind {
     /// Inverse of each node's 3x3 diagonal block.
     BlockJacobi,
     /// Smoothed-aggregation algebraic multigrid ([`amg::Amg`], one V-cycle per application;
-    /// CPU, projected boundary path).
+    /// CPU only).
     Amg,
+    /// Chosen per backend and size ([`PreconditionerKind::for_cpu`], [`PreconditionerKind::for_gpu`]).
+    Auto,
+}
+
+/// `auto` picks multigrid on the CPU from this many nodes. Measured on 2 cores at equal force
+/// error (the solver issue's note): block Jacobi and multigrid are within noise of each other
+/// on the 4,725-node blunt dissection, block Jacobi is ahead on the 7,893-node retraction
+/// (9 iterations in the median), multigrid is 1.6x faster on the 9,356-node real hemisphere
+/// and 1.2-1.4x per step on the 15,625- and 64,000-node cubes.
+pub const AUTO_MULTIGRID_MIN_NODES: usize = 9_000;
+
+impl PreconditionerKind {
+    /// The preconditioner the CPU backend runs for `auto` on a mesh of `nodes` nodes (other
+    /// kinds are themselves).
+    pub fn for_cpu(self, nodes: usize) -> PreconditionerKind {
+        match self {
+            PreconditionerKind::Auto if nodes >= AUTO_MULTIGRID_MIN_NODES => PreconditionerKind::Amg,
+            PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,
+            k => k,
+        }
+    }
+
+    /// The preconditioner the GPU backend runs for `auto`: block Jacobi (it has no multigrid).
+    pub fn for_gpu(self) -> PreconditionerKind {
+        match self {
+            PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,
+            k => k,
+        }
+    }
 }
 
 /// A block-diagonal preconditioner: one 3x3 inverse per node (Jacobi uses diagonal ones).
@@ -101,6 +130,7 @@ impl BlockDiagonal {
         diag: impl Iterator<Item = Block>,
         constrained: Option<&[bool]>,
     ) {
+        let kind = kind.for_gpu(); // `auto` here means block Jacobi
         self.inv.clear();
         const I3: Block = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         for (i, mut b) in diag.enumerate() {
@@ -122,7 +152,7 @@ impl BlockDiagonal {
                     };
                     [d(b[0]), 0.0, 0.0, 0.0, d(b[4]), 0.0, 0.0, 0.0, d(b[8])]
                 }
-                PreconditionerKind::BlockJacobi => {
+                PreconditionerKind::BlockJacobi | PreconditionerKind::Auto => {
                     match nalgebra::Matrix3::from_row_slice(&b).try_inverse() {
                         Some(m) if m.iter().all(|x| x.is_finite()) => {
                             let mut o = [0.0; 9];

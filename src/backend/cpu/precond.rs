@@ -6,7 +6,9 @@
 //! rearrangement) and refreshed numerically from the current matrix when
 //! - elements were removed since the last refresh (their blocks went to zero),
 //! - a DOF the hierarchy holds as constrained is free now (a released contact node: the
-//!   hierarchy's identity row there would mis-scale it), or
+//!   hierarchy's identity row there would mis-scale it),
+//! - more than [`CAPTURED_FRACTION`] of the DOFs were captured since (constrained now, free in
+//!   the hierarchy), or
 //! - `amg_refresh_every` steps have passed (0: never on a schedule).
 //!
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
@@ -19,6 +21,12 @@ use crate::solve::amg::{Amg, AmgSettings};
 use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
 use crate::step::PrecondRebuild;
+
+/// A kept hierarchy is refreshed once more than this fraction of the DOFs were captured
+/// (constrained) since it was built: `P V P` stays valid, but its coarse spaces still span
+/// them. A safeguard for a blade that captures a large patch at once: on the measured scenes
+/// (blunt dissection, the hemisphere press) it never triggers; the schedule and fracture do.
+const CAPTURED_FRACTION: f64 = 0.01;
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]
@@ -78,13 +86,22 @@ impl StepPreconditioner {
         self.mask.extend_from_slice(constrained.unwrap_or(&[]));
         let rebuild = match &mut self.multigrid {
             Some(k) if !req.new_pattern && k.settings == req.amg => {
-                let released = match constrained {
-                    Some(c) => k.mask.iter().zip(c).any(|(&held, &now)| held && !now),
-                    None => k.mask.iter().any(|&m| m),
-                };
+                // DOFs the hierarchy holds constrained that are free now (released), and free
+                // in it that are constrained now (captured since).
+                let (mut released, mut captured) = (false, 0usize);
+                match constrained {
+                    Some(c) => {
+                        for (&held, &now) in k.mask.iter().zip(c) {
+                            released |= held && !now;
+                            captured += usize::from(now && !held);
+                        }
+                    }
+                    None => released = k.mask.iter().any(|&m| m),
+                }
                 k.age += 1;
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
-                if released || scheduled || k.removed != req.removed_elements {
+                let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
+                if released || stale || scheduled || k.removed != req.removed_elements {
                     k.amg.refresh(a, constrained);
                     k.mask.clear();
                     k.mask.extend_from_slice(constrained.unwrap_or(&[]));

@@ -436,10 +436,11 @@ impl Simulator {
 
 /// What the constrained solve needs of the settings and the scene.
 fn solve_options<'a>(s: &StepSettings, model: &'a Model, active: &[f64], floor: f64) -> SolveOptions<'a> {
-    let multigrid = s.preconditioner == crate::solve::PreconditionerKind::Amg;
+    let preconditioner = s.preconditioner.for_cpu(model.num_nodes());
+    let multigrid = preconditioner == crate::solve::PreconditionerKind::Amg;
     SolveOptions {
         boundary: s.boundary,
-        preconditioner: s.preconditioner,
+        preconditioner,
         amg: s.amg(),
         amg_refresh_every: s.amg_refresh_every,
         removed_elements: if multigrid { active.iter().filter(|&&a| a == 0.0).count() } else { 0 },

@@ -122,13 +122,13 @@ impl GpuParams {
     }
 }
 
-/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`GpuSimulator::new`
-/// refuses multigrid, which has no GPU kernels yet).
+/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`auto` on the GPU;
+/// `GpuSimulator::new` refuses multigrid, which has no GPU kernels yet).
 pub(crate) fn preconditioner_code(kind: PreconditionerKind) -> u32 {
-    match kind {
+    match kind.for_gpu() {
         PreconditionerKind::None => 0,
         PreconditionerKind::Jacobi => 1,
-        PreconditionerKind::BlockJacobi | PreconditionerKind::Amg => 2,
+        PreconditionerKind::BlockJacobi | PreconditionerKind::Amg | PreconditionerKind::Auto => 2,
     }
 }
 
