@@ -30,7 +30,7 @@ pub struct AccuracyArgs {
     #[arg(long, value_delimiter = ',', default_value = "1e-2,1e-3,1e-4,1e-5,1e-6,1e-7,1e-8,1e-9,1e-10")]
     pub tols: Vec<f64>,
     /// Preconditioners to try.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,jacobi,block-jacobi")]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,jacobi,block-jacobi,amg")]
     pub preconditioners: Vec<crate::args::Preconditioner>,
     /// Boundary paths to try.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "projected,rearranged")]
