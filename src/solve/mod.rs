@@ -83,11 +83,12 @@ pub enum PreconditionerKind {
     Auto,
 }
 
-/// `auto` picks multigrid on the CPU from this many nodes. Measured on 2 cores at equal force
-/// error (the solver issue's note): block Jacobi and multigrid are within noise of each other
-/// on the 4,725-node blunt dissection, block Jacobi is ahead on the 7,893-node retraction
-/// (9 iterations in the median), multigrid is 1.6x faster on the 9,356-node real hemisphere
-/// and 1.2-1.4x per step on the 15,625- and 64,000-node cubes.
+/// `auto` picks multigrid on the CPU from this many nodes. Measured on 2 cores (the solver
+/// issue's note): at tol 1e-3 block Jacobi and multigrid are within noise of each other in the
+/// median on the 4,725-node blunt dissection and the 7,893-node retraction (multigrid with 3-6x
+/// less force error but a higher max, from its setup and refreshes), multigrid is 1.6x faster
+/// at equal force error on the 9,356-node real hemisphere and 1.2-1.4x per step on the 15,625-
+/// and 64,000-node cubes.
 pub const AUTO_MULTIGRID_MIN_NODES: usize = 9_000;
 
 impl PreconditionerKind {
