@@ -276,14 +276,9 @@ fn round_blocks(src: &[Block], dst: &mut Vec<[f32; 9]>) {
 }
 
 impl Level {
-    fn new(a: BlockCsr, mask: Vec<bool>, modes: Vec<Modes>, finest: bool) -> Self {
+    /// A level without cycle storage ([`Amg::round`] makes it, in the cycle's precision).
+    fn new(a: BlockCsr, mask: Vec<bool>, modes: Vec<Modes>) -> Self {
         Self { a, mask, modes, dinv: Vec::new(), lambda: 1.0, bufs: Bufs::default(), single: None, down: None }
-            .with_buffers(finest)
-    }
-
-    fn with_buffers(mut self, finest: bool) -> Self {
-        self.bufs = Bufs::new(3 * self.a.nrows, finest);
-        self
     }
 
     /// Makes the cycle's storage for `single` precision (the f32 copy, or the f64 vectors).
@@ -410,7 +405,7 @@ impl Amg {
         let mut a0 = a.clone();
         copy_masked(a, &mask, &mut a0);
         times.copy_ms = ms(t0);
-        let mut levels = vec![Level::new(a0, mask, tentative::rigid_body_modes(rest), true)];
+        let mut levels = vec![Level::new(a0, mask, tentative::rigid_body_modes(rest))];
         loop {
             let fine = levels.last_mut().expect("a level");
             let t0 = Instant::now();
@@ -454,7 +449,7 @@ impl Amg {
             let ac = product::symbolic(&r, &ap);
             times.symbolic_ms += ms(t0);
             let mut tr = Transfer { b, agg, count, t, t_slot, p, r, r_map, ap };
-            let mut next = Level::new(ac, dead, modes, false);
+            let mut next = Level::new(ac, dead, modes);
             let t0 = Instant::now();
             galerkin(fine, &mut tr, &mut next, settings.prolongation_omega);
             times.galerkin_ms += ms(t0);
