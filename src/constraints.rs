@@ -43,6 +43,34 @@ impl Motion {
     }
 }
 
+/// A node held against a plane by a stiff spring along the plane's normal and free along the
+/// plane (a sliding contact node): the normal displacement is held up to `force / stiffness`,
+/// the tangential one is free. The spring goes into the step's matrix (implicit), so a stiff
+/// spring is stable.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SlidingNode {
+    /// The node.
+    pub node: u32,
+    /// A point of the plane (the node's place on the instrument's surface), metres.
+    pub anchor_m: [f64; 3],
+    /// The plane's unit normal.
+    pub normal: [f64; 3],
+    /// Spring stiffness along the normal, N/m.
+    pub stiffness_n_per_m: f64,
+    /// A force on the node along the plane for the step (kinetic friction), newtons.
+    pub friction_n: [f64; 3],
+}
+
+impl SlidingNode {
+    /// The force the tissue exerts on the plane's owner at node position `x`:
+    /// `k n (n . (x - anchor)) - friction`.
+    pub fn force_on_support(&self, x: [f64; 3]) -> [f64; 3] {
+        let (n, a) = (self.normal, self.anchor_m);
+        let gap = n[0] * (x[0] - a[0]) + n[1] * (x[1] - a[1]) + n[2] * (x[2] - a[2]);
+        std::array::from_fn(|k| self.stiffness_n_per_m * gap * n[k] - self.friction_n[k])
+    }
+}
+
 /// A named group of nodes with prescribed displacement on some axes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ConstraintGroup {
@@ -61,6 +89,10 @@ pub struct ConstraintGroup {
     /// it replaces `motion` (contact nodes moved with an instrument).
     #[serde(default)]
     pub targets_m: Vec<[f64; 3]>,
+    /// Nodes held against a plane and free along it (sliding contact nodes of the instrument
+    /// this group is); not in `nodes`. Their forces count in the group's reaction.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sliding: Vec<SlidingNode>,
 }
 
 impl ConstraintGroup {
@@ -74,7 +106,15 @@ impl ConstraintGroup {
 
     /// A group with all three axes prescribed and torque reported about the origin.
     pub fn new(name: impl Into<String>, nodes: Vec<u32>, motion: Motion) -> Self {
-        Self { name: name.into(), nodes, axes: [true; 3], motion, torque_point_m: [0.0; 3], targets_m: Vec::new() }
+        Self {
+            name: name.into(),
+            nodes,
+            axes: [true; 3],
+            motion,
+            torque_point_m: [0.0; 3],
+            targets_m: Vec::new(),
+            sliding: Vec::new(),
+        }
     }
 
     /// The same group with only the given axes prescribed.
@@ -131,7 +171,9 @@ pub struct GroupNodeError {
 /// Checks that every group names nodes of a mesh with `num_nodes` nodes.
 pub fn check_group_nodes(groups: &[ConstraintGroup], num_nodes: usize) -> Result<(), GroupNodeError> {
     for g in groups {
-        if let Some(&node) = g.nodes.iter().find(|&&k| k as usize >= num_nodes) {
+        if let Some(node) =
+            g.nodes.iter().copied().chain(g.sliding.iter().map(|s| s.node)).find(|&k| k as usize >= num_nodes)
+        {
             return Err(GroupNodeError { group: g.name.clone(), node, nodes: num_nodes });
         }
     }

@@ -76,6 +76,7 @@ impl ScenePipeline {
             let surface = known_surface
                 .unwrap_or_else(|| crate::contact::surface_nodes(n, &spec.model.mesh.tets, &vec![1.0; ne]));
             let mut c = ContactStage::new(spec.instruments.clone(), surface, n);
+            c.set_node_stiffness(&spec.model, &spec.settings);
             for g in &spec.groups {
                 for &node in &g.nodes {
                     c.excluded[node as usize] = true;
@@ -132,7 +133,8 @@ impl ScenePipeline {
 
     /// One step of the scene.
     pub fn step(&mut self) -> Result<SceneReport, BackendError> {
-        let t_end = self.backend.clock().time_s + self.backend.settings().dt_s;
+        let t_start = self.backend.clock().time_s;
+        let t_end = t_start + self.backend.settings().dt_s;
         let mut report = SceneReport::default();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
@@ -150,7 +152,7 @@ impl ScenePipeline {
                 all.push(g);
             }
             if let Some(contact) = &mut self.contact {
-                let (groups, counts) = contact.update(t_end, &x, |n| backend.constraint_force(n));
+                let (groups, counts) = contact.update(t_start, t_end, &x, |n| backend.constraint_force(n));
                 report.contact = counts;
                 all.extend(groups);
             }

@@ -128,7 +128,7 @@ pub fn dissection_materials() -> Vec<Material> {
 /// (2.5 mm/s each). `scale` 1 gives 15 x 15 x 21 nodes (4,725 nodes, 19,600 tetrahedra); node
 /// counts per side scale with it.
 pub fn blunt_dissection(scale: f64) -> Result<SceneSpec, SceneError> {
-    use crate::contact::{Instrument, InstrumentMotion, InstrumentPose};
+    use crate::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose};
     let side = 0.048;
     let n = |k: usize| ((k as f64 - 1.0) * scale).round().max(4.0) as usize + 1;
     // Keep an even number of cells across x so that the mid-plane is a node plane.
@@ -164,6 +164,7 @@ pub fn blunt_dissection(scale: f64) -> Result<SceneSpec, SceneError> {
             velocity_m_per_s: [sign * 0.0025, 0.0, 0.0],
             angular_velocity_rad_per_s: [0.0; 3],
         },
+        friction: Friction::default(),
     };
     Ok(SceneSpec {
         name: "blunt-dissection".into(),
@@ -180,7 +181,7 @@ pub fn blunt_dissection(scale: f64) -> Result<SceneSpec, SceneError> {
 /// paper; bottom nodes fixed; two spatulas in the fissure retract its banks apart on a
 /// keyframed path. No fracture. `scale` 1 gives about 8,600 nodes and 32,600 tetrahedra.
 pub fn brain_retraction(scale: f64) -> Result<SceneSpec, SceneError> {
-    use crate::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+    use crate::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
     let (a, b, c) = (0.035, 0.060, 0.045);
     let h = 0.00308 / scale;
     let cells = |len: f64| ((len / h).round() as usize).max(4);
@@ -226,6 +227,7 @@ pub fn brain_retraction(scale: f64) -> Result<SceneSpec, SceneError> {
                 Keyframe { time_s: 4.0, pose: at(0.008) },
                 Keyframe { time_s: 6.0, pose: at(0.008) },
             ]),
+            friction: Friction::default(),
         }
     };
     Ok(SceneSpec {

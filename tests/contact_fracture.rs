@@ -3,7 +3,7 @@
 
 use fissure::Simulator;
 use fissure::backend::BackendKind;
-use fissure::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+use fissure::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use fissure::mesh::generate::box_grid;
 use fissure::pipeline::ScenePipeline;
 use fissure::scene::SceneSpec;
@@ -40,6 +40,8 @@ fn press_scene(depth: f64) -> SceneSpec {
             Keyframe { time_s: 10.0, pose: pose(-0.0001 - depth) },
             Keyframe { time_s: 14.0, pose: pose(0.003) },
         ]),
+        // Sticking: the reaction is compared with the same nodes held as a plain condition.
+        friction: Friction::Sticking,
     };
     SceneSpec {
         name: "press".into(),
@@ -114,6 +116,59 @@ fn flat_spatula_reaction_matches_plain_boundary_condition_and_releases() {
     let t = released_at.expect("every contact node is released");
     assert!(t <= t_clear + 2.0 * 0.5 + 1e-9, "released at {t} s, blade clear of the rest surface at {t_clear:.2} s");
     assert_eq!(recaptured, 0, "no node is captured again while the blade moves away (no chatter)");
+}
+
+/// A block pressed by a flat blade (as in [`press_scene`]) that then slides 3 mm along x while
+/// pressed; the reaction on the blade at the last step and the one before, and the sliding
+/// nodes at the last step.
+fn press_and_drag(friction: Friction) -> ([f64; 3], [f64; 3], usize) {
+    let mut spec = press_scene(0.0006);
+    let blade = &mut spec.instruments[0];
+    blade.friction = friction;
+    if let InstrumentMotion::Keyframes(k) = &mut blade.motion {
+        let mut moved = k[1];
+        moved.time_s = 6.0;
+        moved.pose.position_m[0] += 0.003;
+        k.truncate(2);
+        k.push(moved);
+    }
+    let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+    let force = |r: &fissure::pipeline::SceneReport| {
+        r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n
+    };
+    let reports: Vec<_> = (0..14).map(|_| scene.step().expect("step")).collect();
+    let (before, last) = (&reports[12], &reports[13]);
+    (force(last), force(before), last.step.sliding_nodes)
+}
+
+/// Friction modes on a blade dragged along the tissue: sticking drags the top along (a large
+/// force along the blade), frictionless holds only the normal force (none along the blade,
+/// exactly: every contact node's spring is along the face normal z), Coulomb caps the
+/// force along the blade at mu times the normal force (of the step before: the kinetic
+/// friction of a step is set from the normal force the last step left).
+#[test]
+fn a_dragged_blade_pulls_the_tissue_only_as_its_friction_allows() {
+    let ratio = |f: [f64; 3]| f[0].hypot(f[1]) / f[2].abs();
+    let (stick, _, s_sliding) = press_and_drag(Friction::Sticking);
+    let (free, _, f_sliding) = press_and_drag(Friction::Frictionless);
+    let (coulomb, coulomb_before, c_sliding) = press_and_drag(Friction::Coulomb(0.2));
+    let lagged = coulomb[0].hypot(coulomb[1]) / coulomb_before[2];
+    println!(
+        "dragged blade, force along / normal: sticking {:.3e} ({s_sliding} sliding), frictionless {:.3e} ({f_sliding}), coulomb 0.2 {:.3e} ({c_sliding}); normal forces {:.4e} {:.4e} {:.4e} N",
+        ratio(stick),
+        ratio(free),
+        ratio(coulomb),
+        stick[2],
+        free[2],
+        coulomb[2]
+    );
+    assert!(stick[2] > 0.0 && free[2] > 0.0 && coulomb[2] > 0.0, "the block pushes the blade up");
+    assert_eq!(s_sliding, 0, "a sticking blade has no sliding nodes");
+    assert!(ratio(stick) > 0.2, "a sticking blade drags the tissue: {stick:?}");
+    assert!(f_sliding > 0 && ratio(free) < 1e-12, "frictionless holds no force along the blade: {free:?}");
+    assert!(c_sliding > 0, "the Coulomb blade's nodes slide once the drag exceeds the limit");
+    assert!(lagged <= 0.2 * (1.0 + 1e-9), "Coulomb caps the drag at mu: {coulomb:?} after {coulomb_before:?}");
+    assert!(ratio(coulomb) > 0.1, "and sliding nodes carry kinetic friction: {coulomb:?}");
 }
 
 #[test]

@@ -288,3 +288,86 @@ fn gpu_refuses_the_multigrid_preconditioner_and_says_why() {
         .expect("the GPU has no multigrid");
     assert!(err.to_string().contains("multigrid"), "{err}");
 }
+
+/// The sliding-node kernels (`slide.wgsl`, through `run::run_slides`) against the f64 formulas
+/// on the same f32-rounded inputs: `A_ii += dt^2 k n n^T`, `b_i += dt (k n (n . (a - u_i)) + f)`
+/// and the force `k n (n . (u'_i - a)) - f`. Each value is a sum of a few terms of f32 inputs,
+/// so it agrees to a few units of f32 roundoff (6e-8) of the terms' magnitudes: 1e-6.
+#[test]
+fn sliding_node_kernels_match_the_spring_formulas() {
+    let Some(ctx) = context() else { return };
+    use fissure::backend::gpu::run;
+    use fissure::constraints::SlidingNode;
+    let model = Model::new(box_grid([6, 6, 6], [0.02; 3]), vec![Material::SOFT_TISSUE]).expect("model");
+    let n = model.num_nodes();
+    let mut rng = SplitMix64(11);
+    let mut r = |s: f64| ((2.0 * rng.next_f64() - 1.0) * s) as f32;
+    let values: Vec<f32> = (0..9 * model.pattern.nnz()).map(|_| r(10.0)).collect();
+    let rhs: Vec<f32> = (0..3 * n).map(|_| r(1e-3)).collect();
+    let u: Vec<f32> = (0..3 * n).map(|_| r(1e-3)).collect();
+    let u_after: Vec<f32> = (0..3 * n).map(|_| r(1e-3)).collect();
+    let top = model.mesh.nodes_on_plane(2, 0.02, 1e-9);
+    let slides: Vec<SlidingNode> = top
+        .iter()
+        .map(|&node| {
+            let v = [f64::from(r(1.0)), f64::from(r(1.0)), 1.0];
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            // Anchor offsets and normals that are f32 already, so both sides read the same.
+            let a = [r(1e-3), r(1e-3), r(1e-3)].map(f64::from);
+            let rest = model.mesh.rest[node as usize];
+            SlidingNode {
+                node,
+                anchor_m: std::array::from_fn(|k| rest[k] + a[k]),
+                normal: v.map(|c| f64::from((c / len) as f32)),
+                stiffness_n_per_m: f64::from(r(1e3).abs() + 1.0),
+                friction_n: [r(1e-3), r(1e-3), 0.0].map(f64::from),
+            }
+        })
+        .collect();
+    let dt = 0.02f32;
+    let input = run::SlidesInput {
+        model: &model,
+        values: &values,
+        rhs: &rhs,
+        displacement: &u,
+        displacement_after: &u_after,
+        slides: &slides,
+        dt_s: dt,
+    };
+    let out = run::run_slides(&ctx.device, &ctx.queue, &input).expect("run");
+    let dt = f64::from(dt);
+    let (mut want_values, mut want_rhs) = (values.iter().map(|&v| f64::from(v)).collect::<Vec<_>>(), Vec::new());
+    want_rhs.extend(rhs.iter().map(|&v| f64::from(v)));
+    let mut want_force = Vec::new();
+    let mut scale_values = vec![0.0f64; values.len()];
+    for s in &slides {
+        let i = s.node as usize;
+        let rest = model.mesh.rest[i];
+        let a: [f64; 3] = std::array::from_fn(|k| f64::from((s.anchor_m[k] - rest[k]) as f32));
+        let (nv, k) = (s.normal, f64::from(s.stiffness_n_per_m as f32));
+        let pos = model.pattern.find(i, i).expect("diagonal block");
+        for p in 0..3 {
+            for q in 0..3 {
+                want_values[9 * pos + 3 * p + q] += dt * dt * k * nv[p] * nv[q];
+                scale_values[9 * pos + 3 * p + q] = dt * dt * k + f64::from(values[9 * pos + 3 * p + q]).abs();
+            }
+        }
+        let gap: f64 = (0..3).map(|c| nv[c] * (a[c] - f64::from(u[3 * i + c]))).sum();
+        let gap_after: f64 = (0..3).map(|c| nv[c] * (f64::from(u_after[3 * i + c]) - a[c])).sum();
+        for c in 0..3 {
+            want_rhs[3 * i + c] += dt * (k * gap * nv[c] + s.friction_n[c]);
+            want_force.push(k * gap_after * nv[c] - s.friction_n[c]);
+        }
+    }
+    let worst = |got: &[f32], want: &[f64], scale: &dyn Fn(usize) -> f64| {
+        assert_eq!(got.len(), want.len());
+        got.iter().zip(want).enumerate().map(|(i, (&g, &w))| (f64::from(g) - w).abs() / scale(i)).fold(0.0, f64::max)
+    };
+    let kmax = slides.iter().map(|s| s.stiffness_n_per_m).fold(0.0, f64::max);
+    let e_values = worst(&out.values, &want_values, &|i| scale_values[i].max(f64::from(values[i]).abs()).max(1e-30));
+    let e_rhs = worst(&out.rhs, &want_rhs, &|i| f64::from(rhs[i]).abs() + dt * (kmax * 4e-3 + 1e-3));
+    let e_force = worst(&out.forces, &want_force, &|_| kmax * 4e-3 + 1e-3);
+    println!("sliding kernels: worst relative error values {e_values:.2e}, rhs {e_rhs:.2e}, forces {e_force:.2e}");
+    assert!(out.forces.iter().any(|&f| f != 0.0), "the forces are written");
+    assert!(e_values <= 1e-6 && e_rhs <= 1e-6 && e_force <= 1e-6);
+}

@@ -131,15 +131,37 @@ pub fn run(args: RunArgs) -> Result<()> {
         reports.push(r);
     }
     let steps: Vec<_> = reports.iter().map(|r| r.step.clone()).collect();
-    let extra = [
-        ("contact_nodes", reports.iter().map(|r| r.contact.contact_nodes as f64).collect::<Vec<_>>()),
-        ("captured", reports.iter().map(|r| r.contact.captured as f64).collect()),
-        ("released", reports.iter().map(|r| r.contact.released as f64).collect()),
-        ("removed_elements", reports.iter().map(|r| r.removed_elements as f64).collect()),
-        ("avoidance_removed", reports.iter().map(|r| r.avoidance_removed as f64).collect()),
-        ("removed_total", reports.iter().map(|r| r.removed_total as f64).collect()),
-        ("orphan_nodes", reports.iter().map(|r| r.orphan_nodes as f64).collect()),
+    let column = |f: &dyn Fn(&SceneReport) -> usize| reports.iter().map(|r| f(r) as f64).collect::<Vec<_>>();
+    let mut named: Vec<(String, Vec<f64>)> = vec![
+        ("contact_nodes".into(), column(&|r| r.contact.contact_nodes)),
+        ("captured".into(), column(&|r| r.contact.captured)),
+        ("released".into(), column(&|r| r.contact.released)),
     ];
+    // Per instrument: where chatter or sliding shows.
+    let names: Vec<String> =
+        scene.contact.as_ref().map_or(Vec::new(), |c| c.instruments.iter().map(|i| i.name.clone()).collect());
+    for (i, name) in names.iter().enumerate() {
+        let per = |f: fn(&fissure::contact::InstrumentCounts) -> usize| {
+            column(&|r: &SceneReport| r.contact.per_instrument.get(i).map_or(0, f))
+        };
+        named.push((format!("{name}_contact_nodes"), per(|c| c.contact_nodes)));
+        named.push((format!("{name}_captured"), per(|c| c.captured)));
+        named.push((format!("{name}_swept"), per(|c| c.swept)));
+        named.push((format!("{name}_released"), per(|c| c.released)));
+        named.push((format!("{name}_sliding"), per(|c| c.sliding)));
+        let real = |f: fn(&fissure::contact::InstrumentCounts) -> f64| {
+            reports.iter().map(|r| r.contact.per_instrument.get(i).map_or(0.0, f)).collect::<Vec<_>>()
+        };
+        named.push((format!("{name}_capture_depth_m"), real(|c| c.capture_depth_m)));
+        named.push((format!("{name}_tangential_fraction"), real(|c| c.tangential_fraction)));
+    }
+    named.extend([
+        ("removed_elements".into(), column(&|r| r.removed_elements)),
+        ("avoidance_removed".into(), column(&|r| r.avoidance_removed)),
+        ("removed_total".into(), column(&|r| r.removed_total)),
+        ("orphan_nodes".into(), column(&|r| r.orphan_nodes)),
+    ]);
+    let extra: Vec<(&str, Vec<f64>)> = named.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
     output::write_steps_csv(&args.out.join("steps.csv"), &steps, &extra)?;
     output::write_steps_json(&args.out.join("steps.json"), &steps, &extra)?;
     if !frames.is_empty() {

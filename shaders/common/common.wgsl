@@ -26,7 +26,8 @@ struct Params {
     warm_start: u32,
     // Absolute residual floor (see Model::residual_floor).
     abs_tol: f32,
-    _pad1: u32,
+    // Sliding contact nodes (slide.wgsl).
+    n_slides: u32,
     _pad2: u32,
 }
 

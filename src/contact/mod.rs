@@ -2,23 +2,34 @@
 //!
 //! An instrument is a rigid spatula (a thin blade with rounded edges and a rounded tip: a
 //! parry round cuboid) moved by a [`InstrumentMotion`]. Each step, with the instrument at its
-//! pose for the end of the step, every tissue surface node that touches or penetrates it
-//! becomes a contact node: it is projected onto the instrument's surface, remembered in the
-//! instrument's frame, and from then on moved with the instrument (its displacement is known,
-//! its force unknown). The force the tissue exerts on the instrument is the sum of the
-//! constraint forces on its contact nodes, which is what a haptic device renders.
+//! pose for the end of the step, every tissue surface node that the blade reached during the
+//! step becomes a contact node: it is placed on the blade's surface where it met the blade,
+//! remembered in the instrument's frame, and from then on moved with the instrument (its
+//! displacement is known, its force unknown). The force the tissue exerts on the instrument is
+//! the sum of the constraint forces on its contact nodes, which is what a haptic device renders.
+//! [`ContactStage`] (in `stage.rs`) holds the contact nodes and updates them.
 //!
-//! Release: a contact node is let go when its constraint force would pull the tissue towards
-//! the instrument (adhesion), which is also what happens when the instrument moves away. A
-//! released node is only captured again if it penetrates the instrument again, so nodes do not
-//! chatter between steps.
+//! - Capture: a node is reached when it is inside the blade at the step's end pose, or when the
+//!   blade passed over it during the step (the node's path in the blade's frame, from the start
+//!   pose to the end pose, crosses the blade), so a blade thinner than the node spacing cannot
+//!   pass through the tissue. The candidates are the nodes within the blade's bounding sphere of
+//!   that path (the sphere reaches the rounded corners).
+//! - Release, with hysteresis: a contact node is let go when its constraint force pulls the
+//!   instrument (adhesion) by more than [`RELEASE_PULL_FRACTION`] of the mean push of that
+//!   instrument's contact nodes, which is what happens when the instrument moves away. A node
+//!   released in an update is not captured again in the same update; it is captured again only
+//!   when the blade reaches it again.
+//! - Slip ([`Friction`]): the paper's contact nodes stick to the blade (all three axes held).
+//!   Here an instrument's contact nodes stick, slide freely (the default), or stick until their
+//!   tangential force exceeds a Coulomb limit. A sliding node is a
+//!   [`crate::constraints::SlidingNode`]: held on the blade's tangent plane by a stiff spring
+//!   ([`SLIDE_PENALTY`] times its own stiffness) in the step's matrix, free along it, and
+//!   re-anchored on the blade's surface where it is at each update.
 
 use parry3d_f64::math::{Pose, Rot3, Vec3};
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::{Cuboid, RoundCuboid, RoundShape};
 use serde::{Deserialize, Serialize};
-
-use crate::constraints::{ConstraintGroup, Motion};
 
 /// A rigid pose: position (metres) and orientation (unit quaternion `w, x, y, z`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -139,6 +150,26 @@ impl InstrumentMotion {
     }
 }
 
+mod stage;
+
+pub use stage::{ContactCounts, ContactStage, InstrumentCounts, RELEASE_PULL_FRACTION, SLIDE_PENALTY};
+
+/// How contact nodes move along the blade's surface.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Friction {
+    /// Contact nodes stay where they touched the blade (the paper's model: "the contact nodes
+    /// move together with the instrument"); the blade drags the tissue along itself.
+    Sticking,
+    /// Contact nodes slide along the blade: only the normal force is held (wet brain on a
+    /// polished spatula). The default.
+    #[default]
+    Frictionless,
+    /// Coulomb friction with this coefficient: a node slides where its tangential force exceeds
+    /// the coefficient times its normal push.
+    Coulomb(f64),
+}
+
 /// A rigid spatula: a blade of the given length (local x), width (local y) and thickness
 /// (local z), its edges and tip rounded with radius `thickness / 2`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -153,6 +184,10 @@ pub struct Instrument {
     pub thickness_m: f64,
     /// Motion.
     pub motion: InstrumentMotion,
+    /// Tangential behaviour of its contact nodes (absent in packages written before it
+    /// existed: frictionless).
+    #[serde(default)]
+    pub friction: Friction,
 }
 
 impl Instrument {
@@ -161,6 +196,13 @@ impl Instrument {
         let r = 0.5 * self.thickness_m;
         let half = Vec3::new((0.5 * self.length_m - r).max(0.0), (0.5 * self.width_m - r).max(0.0), 0.0);
         RoundShape { inner_shape: Cuboid::new(half), border_radius: r }
+    }
+
+    /// Radius of the blade's bounding sphere about its centre, metres: the rounded corners'
+    /// reach, `sqrt((L/2 - r)^2 + (W/2 - r)^2) + r` with `r = thickness / 2`.
+    pub fn reach_m(&self) -> f64 {
+        let shape = self.shape();
+        shape.inner_shape.half_extents.length() + shape.border_radius
     }
 
     /// Whether the point `p_m` is inside the blade at time `t_s` (the editor warns when an
@@ -188,133 +230,6 @@ impl Instrument {
         if let InstrumentMotion::Live(p) = &mut self.motion {
             *p = pose;
         }
-    }
-}
-
-/// A contact node: the node and where it sits in the instrument's frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Attached {
-    node: u32,
-    local: Vec3,
-    /// Outward normal of the instrument at the attachment, instrument frame.
-    normal: Vec3,
-}
-
-/// Counts of what contact did in one step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct ContactCounts {
-    /// Contact nodes held after the update.
-    pub contact_nodes: usize,
-    /// Nodes captured this step.
-    pub captured: usize,
-    /// Nodes released this step.
-    pub released: usize,
-}
-
-/// The contact stage of a scene: its instruments and their contact nodes.
-#[derive(Clone, Debug, Default)]
-pub struct ContactStage {
-    /// The instruments.
-    pub instruments: Vec<Instrument>,
-    attached: Vec<Vec<Attached>>,
-    /// The tissue's surface nodes (where contact is tested); refreshed when elements are removed.
-    pub surface_nodes: Vec<u32>,
-    /// Nodes other groups already constrain (fixed base): never captured.
-    pub excluded: Vec<bool>,
-}
-
-impl ContactStage {
-    /// A contact stage for `instruments` on a tissue with the given surface nodes.
-    pub fn new(instruments: Vec<Instrument>, surface_nodes: Vec<u32>, num_nodes: usize) -> Self {
-        let attached = vec![Vec::new(); instruments.len()];
-        Self { instruments, attached, surface_nodes, excluded: vec![false; num_nodes] }
-    }
-
-    /// The contact nodes of instrument `i`.
-    pub fn contact_nodes(&self, i: usize) -> Vec<u32> {
-        self.attached[i].iter().map(|a| a.node).collect()
-    }
-
-    /// Updates the contact nodes for a step ending at `t_end_s` and returns one constraint
-    /// group per instrument (named after it, with explicit per-node targets), to be placed in
-    /// the simulator's groups.
-    ///
-    /// `x` is the current positions (flat); `node_force(node)` is the force the tissue exerted
-    /// on the instrument at that node in the last step (zero for new nodes). First release: a
-    /// node whose force has a component along the instrument's outward normal (the instrument
-    /// was pulling the tissue) is let go. Then capture: a free surface node inside or on the
-    /// instrument at its new pose becomes a contact node, projected onto the surface.
-    pub fn update(
-        &mut self,
-        t_end_s: f64,
-        x: &[f64],
-        node_force: impl Fn(u32) -> [f64; 3],
-    ) -> (Vec<ConstraintGroup>, ContactCounts) {
-        let mut counts = ContactCounts::default();
-        let mut taken = std::collections::HashSet::new();
-        for (i, inst) in self.instruments.iter().enumerate() {
-            let pose = inst.motion.pose(t_end_s).to_parry();
-            let rot = pose.rotation;
-            let att = &mut self.attached[i];
-            let before = att.len();
-            att.retain(|a| {
-                let f = Vec3::from_array(node_force(a.node));
-                let n = rot * a.normal;
-                // The tissue pushes the instrument along -n; a pull has f . n > 0.
-                f.dot(n) <= 1e-12 * (1.0 + f.length())
-            });
-            counts.released += before - att.len();
-            for a in att.iter() {
-                taken.insert(a.node);
-            }
-        }
-        for (i, inst) in self.instruments.iter().enumerate() {
-            let shape = inst.shape();
-            let pose = inst.motion.pose(t_end_s).to_parry();
-            let reach = 0.5 * inst.length_m.max(inst.width_m) + inst.thickness_m;
-            for &node in &self.surface_nodes {
-                if self.excluded[node as usize] || taken.contains(&node) {
-                    continue;
-                }
-                let k = 3 * node as usize;
-                let p = Vec3::new(x[k], x[k + 1], x[k + 2]);
-                if (p - pose.translation).length() > reach {
-                    continue;
-                }
-                let local = pose.inverse_transform_point(p);
-                let proj = shape.project_local_point(local, true);
-                let inside = proj.is_inside || (proj.point - local).length() <= 1e-12;
-                if !inside {
-                    continue;
-                }
-                // On the surface: the nearest surface point (for a solid query inside the shape
-                // parry returns the point itself; project onto the boundary instead).
-                let surface = if proj.is_inside { shape.project_local_point(local, false).point } else { proj.point };
-                let inner = shape.inner_shape.project_local_point(surface, true).point;
-                let mut normal = surface - inner;
-                if normal.length() < 1e-15 {
-                    normal = Vec3::Z;
-                }
-                self.attached[i].push(Attached { node, local: surface, normal: normal.normalize() });
-                taken.insert(node);
-                counts.captured += 1;
-            }
-        }
-        let groups = self
-            .instruments
-            .iter()
-            .zip(&self.attached)
-            .map(|(inst, att)| {
-                let pose = inst.motion.pose(t_end_s).to_parry();
-                let mut g =
-                    ConstraintGroup::new(inst.name.clone(), att.iter().map(|a| a.node).collect(), Motion::Fixed);
-                g.targets_m = att.iter().map(|a| pose.transform_point(a.local).to_array()).collect();
-                g.torque_point_m = pose.translation.to_array();
-                g
-            })
-            .collect();
-        counts.contact_nodes = self.attached.iter().map(Vec::len).sum();
-        (groups, counts)
     }
 }
 

@@ -217,7 +217,7 @@ fn check_extra(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) {
 /// phase times (`element_ms`, `assembly_ms`, `boundary_ms`, `solve_ms`, `precond_setup_ms`,
 /// `precond_apply_ms`, `rest_ms`, `total_ms`), `cg_iterations`, `rel_residual` (the true one),
 /// `converged` (0/1), `max_displacement_m`, `inverted_elements`, `non_finite`,
-/// `constrained_dofs`, `precond_rebuild` (0 kept, 1 refreshed, 2 set up); then, for each reaction group of the
+/// `constrained_dofs`, `sliding_nodes`, `precond_rebuild` (0 kept, 1 refreshed, 2 set up); then, for each reaction group of the
 /// first report, `<group>_fx_n`, `_fy_n`, `_fz_n` (force, newtons) and `<group>_tx_n_m`,
 /// `_ty_n_m`, `_tz_n_m` (torque, N m), looked up by name in each report (an empty field where a
 /// report lacks the group); then the `extra` columns (one value per report, such as
@@ -246,6 +246,7 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
         "inverted_elements",
         "non_finite",
         "constrained_dofs",
+        "sliding_nodes",
         "precond_rebuild",
     ]
     .map(String::from)
@@ -283,10 +284,11 @@ pub fn steps_csv(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) -> String {
         push_f64(&mut out, r.max_displacement_m);
         let _ = write!(
             out,
-            ",{},{},{},{}",
+            ",{},{},{},{},{}",
             r.inverted_elements,
             r.non_finite,
             r.constrained_dofs,
+            r.sliding_nodes,
             r.precond_rebuild.code()
         );
         for (gi, g) in groups.iter().enumerate() {
@@ -484,7 +486,7 @@ mod tests {
         let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), 4);
         let header = &rows[0];
-        assert_eq!(header.len(), 18 + 2 * 6 + 2);
+        assert_eq!(header.len(), 19 + 2 * 6 + 2);
         assert!(rows.iter().all(|r| r.len() == header.len()), "{csv}");
         let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
         for name in ["plate_fx_n", "plate_fy_n", "plate_fz_n", "plate_tx_n_m", "plate_ty_n_m", "plate_tz_n_m"] {
@@ -506,8 +508,8 @@ mod tests {
         rs[1].reactions.truncate(1);
         let csv = steps_csv(&rs, &[]);
         let row: Vec<&str> = csv.lines().nth(2).expect("row 2").split(',').collect();
-        assert_eq!(row.len(), 18 + 12);
-        assert!(row[24..].iter().all(|f| f.is_empty()));
+        assert_eq!(row.len(), 19 + 12);
+        assert!(row[25..].iter().all(|f| f.is_empty()));
 
         assert_eq!(steps_csv(&[], &[]).lines().count(), 1);
     }

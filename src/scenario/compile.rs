@@ -6,7 +6,7 @@ use super::{
     SurfaceTests, surface_request,
 };
 use crate::constraints::{ConstraintGroup, Motion};
-use crate::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+use crate::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use crate::material::Material;
 use crate::mesh::generate::box_grid;
 use crate::model::Model;
@@ -174,6 +174,7 @@ pub fn instrument(src: &ScenarioSource, s: &InstrumentSource) -> Instrument {
                 rate_rad_per_s: *rate_rad_per_s,
             },
         },
+        friction: s.friction,
     }
 }
 
@@ -192,6 +193,14 @@ pub fn finish(src: &ScenarioSource, tagged: Tagged, path: &str) -> Result<SceneS
         .collect();
     let model =
         Model::new(tagged.mesh, materials).map_err(|source| ScenarioError::Model { path: path.into(), source })?;
+    for (i, s) in src.instruments.iter().enumerate() {
+        if let Friction::Coulomb(mu) = s.friction
+            && !(mu.is_finite() && mu >= 0.0)
+        {
+            let what = format!("instrument '{}': coulomb coefficient {mu} (expected a finite number >= 0)", s.name);
+            return Err(invalid(&format!("instruments[{i}].friction"), what));
+        }
+    }
     let instruments = src.instruments.iter().map(|s| instrument(src, s)).collect();
     let settings = src.solver;
     settings.validate().map_err(|e| invalid(&format!("solver.{}", e.field), e.to_string()))?;

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{ScenarioError, Selector};
+use crate::contact::Friction;
 use crate::step::StepSettings;
 
 /// Length unit of a source file.
@@ -199,6 +200,10 @@ pub struct InstrumentSource {
     pub thickness: f64,
     /// Motion.
     pub motion: MotionSource,
+    /// Tangential contact: `"frictionless"` (the default), `"sticking"` (the paper's model) or
+    /// `{ coulomb = mu }`.
+    #[serde(default)]
+    pub friction: Friction,
 }
 
 impl ScenarioSource {

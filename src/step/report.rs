@@ -75,6 +75,8 @@ pub struct StepReport {
     pub non_finite: usize,
     /// Constrained DOFs.
     pub constrained_dofs: usize,
+    /// Sliding contact nodes (held against an instrument's surface by a normal spring).
+    pub sliding_nodes: usize,
     /// What this step did to the preconditioner (a multigrid hierarchy is kept between steps).
     pub precond_rebuild: PrecondRebuild,
     /// The phase times (not the total) are GPU timestamp-query spans (GPU backend on an adapter

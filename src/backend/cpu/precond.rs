@@ -14,6 +14,12 @@
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
 //! the DOFs constrained now): `V` is symmetric positive definite on all DOFs, so `P V P` is on
 //! the free ones, whatever the hierarchy's own mask (a subset of this step's).
+//!
+//! Sliding contact nodes carry a stiff normal spring in this step's matrix that a kept
+//! hierarchy has not seen. Their diagonal blocks are inverted every step and wrapped around
+//! the cycle as a symmetric multiplicative correction, `B = S + (I - S A) P V P (I - A S)`
+//! with `S` the inverse diagonal blocks on the sliding nodes (zero elsewhere): still symmetric
+//! positive definite, and exact on the spring's direction.
 
 use std::time::Instant;
 
@@ -40,6 +46,51 @@ pub(super) struct PrecondRequest<'a> {
     pub new_pattern: bool,
     /// Rest positions of the matrix's nodes, in its order (the rigid-body modes).
     pub rest: &'a [[f64; 3]],
+    /// Nodes whose diagonal block carries a sliding contact spring this step.
+    pub stiffened: &'a [u32],
+}
+
+/// The rows of the sliding nodes: each node's inverse diagonal block and its row of blocks.
+#[derive(Clone, Debug, Default)]
+struct SlidePatch {
+    nodes: Vec<u32>,
+    inv: Vec<Block>,
+    /// Per node: `row[ptr[k]..ptr[k + 1]]` are its `(column, block)` pairs.
+    ptr: Vec<usize>,
+    row: Vec<(u32, Block)>,
+    /// Scratch for `r - A S r`.
+    r1: Vec<f64>,
+}
+
+impl SlidePatch {
+    fn set(&mut self, a: &BlockCsr, nodes: &[u32]) {
+        self.nodes.clear();
+        self.nodes.extend_from_slice(nodes);
+        self.inv.clear();
+        self.ptr.clear();
+        self.row.clear();
+        self.ptr.push(0);
+        for &n in nodes {
+            let i = n as usize;
+            let d = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
+            self.inv.push(match nalgebra::Matrix3::from_row_slice(&d).try_inverse() {
+                Some(m) if m.iter().all(|x| x.is_finite()) => std::array::from_fn(|k| m.transpose().as_slice()[k]),
+                _ => [0.0; 9],
+            });
+            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+                self.row.push((a.cols[k], a.values[k]));
+            }
+            self.ptr.push(self.row.len());
+        }
+    }
+}
+
+fn mul(b: &Block, v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|r| b[3 * r] * v[0] + b[3 * r + 1] * v[1] + b[3 * r + 2] * v[2])
+}
+
+fn mul_t(b: &Block, v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|c| b[c] * v[0] + b[3 + c] * v[1] + b[6 + c] * v[2])
 }
 
 /// A kept hierarchy and what it was built for.
@@ -61,6 +112,8 @@ pub(super) struct StepPreconditioner {
     use_multigrid: bool,
     /// This step's constraint mask (empty: none), for `P V P`.
     mask: Vec<bool>,
+    /// The sliding nodes' correction around the cycle (empty: none).
+    patch: SlidePatch,
     /// Time spent in `apply` since the last [`Self::prepare`], ms.
     apply_ms: f64,
 }
@@ -84,6 +137,7 @@ impl StepPreconditioner {
         }
         self.mask.clear();
         self.mask.extend_from_slice(constrained.unwrap_or(&[]));
+        self.patch.set(a, req.stiffened);
         let rebuild = match &mut self.multigrid {
             Some(k) if !req.new_pattern && k.settings == req.amg => {
                 // DOFs the hierarchy holds constrained that are free now (released), and free
@@ -140,14 +194,65 @@ impl Preconditioner for StepPreconditioner {
         let t0 = Instant::now();
         let rz = match (&mut self.multigrid, self.use_multigrid) {
             (Some(k), true) => {
-                // r vanishes on this step's constrained DOFs, so zeroing z there leaves r . z.
-                let rz = k.amg.apply(r, z);
-                for (z, &m) in z.iter_mut().zip(&self.mask) {
-                    if m {
-                        *z = 0.0;
+                let p = &mut self.patch;
+                let mask = &self.mask;
+                let masked = |v: &mut [f64]| {
+                    for (v, &m) in v.iter_mut().zip(mask) {
+                        if m {
+                            *v = 0.0;
+                        }
                     }
+                };
+                if p.nodes.is_empty() {
+                    // r vanishes on this step's constrained DOFs, so zeroing z there leaves r . z.
+                    let rz = k.amg.apply(r, z);
+                    masked(z);
+                    rz
+                } else {
+                    // z1 = S r on the sliding nodes; r1 = P (r - A z1), A z1 through the
+                    // sliding rows transposed (A is symmetric).
+                    p.r1.clear();
+                    p.r1.extend_from_slice(r);
+                    let at = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
+                    let z1: Vec<[f64; 3]> =
+                        p.nodes.iter().zip(&p.inv).map(|(&n, inv)| mul(inv, at(r, n as usize))).collect();
+                    for (k, zs) in z1.iter().enumerate() {
+                        for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
+                            let d = mul_t(blk, *zs);
+                            for c in 0..3 {
+                                p.r1[3 * *j as usize + c] -= d[c];
+                            }
+                        }
+                    }
+                    masked(&mut p.r1);
+                    k.amg.apply(&p.r1, z);
+                    masked(z);
+                    for (&n, zs) in p.nodes.iter().zip(&z1) {
+                        for c in 0..3 {
+                            z[3 * n as usize + c] += zs[c];
+                        }
+                    }
+                    // z_s += S (r - A z)_s, all sliding nodes from the same z (the transpose
+                    // of the first correction, so that B stays symmetric).
+                    let dz: Vec<[f64; 3]> = (0..p.nodes.len())
+                        .map(|k| {
+                            let mut res = at(r, p.nodes[k] as usize);
+                            for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
+                                let d = mul(blk, at(z, *j as usize));
+                                for c in 0..3 {
+                                    res[c] -= d[c];
+                                }
+                            }
+                            mul(&p.inv[k], res)
+                        })
+                        .collect();
+                    for (&n, d) in p.nodes.iter().zip(&dz) {
+                        for c in 0..3 {
+                            z[3 * n as usize + c] += d[c];
+                        }
+                    }
+                    r.iter().zip(z.iter()).map(|(a, b)| a * b).sum()
                 }
-                rz
             }
             _ => self.block.apply(r, z),
         };

@@ -8,7 +8,7 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use super::solve::{ConstrainedSolve, SolveOptions, SolveOutcome, ms};
-use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, check_group_nodes, empty_reactions};
+use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, SlidingNode, check_group_nodes, empty_reactions};
 use crate::element::{self, ElementState};
 use crate::model::Model;
 use crate::solve::CgStats;
@@ -40,6 +40,12 @@ struct Workspace {
     previous: Vec<u32>,
     solve: ConstrainedSolve,
     v_prev: Vec<f64>,
+    /// The sliding nodes of the groups, with the owning group's index.
+    sliding: Vec<(u32, SlidingNode)>,
+    /// Per node: its index in `sliding` (`u32::MAX`: none); allocated with the first slide.
+    slide_index: Vec<u32>,
+    /// The sliding nodes, in `sliding`'s order.
+    slide_nodes: Vec<u32>,
 }
 
 /// A scene being simulated on the CPU: the model, its boundary conditions and solver settings,
@@ -150,10 +156,54 @@ impl Simulator {
     }
 
     /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on
-    /// axes that were not prescribed).
+    /// axes that were not prescribed; the spring force at a sliding node).
     pub fn constraint_force(&self, node: u32) -> [f64; 3] {
         let n = node as usize;
-        [0, 1, 2].map(|k| if self.ws.marks.fixed[3 * n + k] { self.ws.dof_force[3 * n + k] } else { 0.0 })
+        let sliding = self.ws.slide_index.get(n).is_some_and(|&i| i != u32::MAX);
+        [0, 1, 2].map(|k| if sliding || self.ws.marks.fixed[3 * n + k] { self.ws.dof_force[3 * n + k] } else { 0.0 })
+    }
+
+    /// Collects the groups' sliding nodes (with their owners) for this step.
+    fn collect_slides(&mut self) {
+        let ws = &mut self.ws;
+        for (_, s) in &ws.sliding {
+            ws.slide_index[s.node as usize] = u32::MAX;
+        }
+        ws.sliding.clear();
+        for (gi, g) in self.groups.iter().enumerate() {
+            ws.sliding.extend(g.sliding.iter().map(|s| (gi as u32, *s)));
+        }
+        if !ws.sliding.is_empty() && ws.slide_index.is_empty() {
+            ws.slide_index = vec![u32::MAX; self.model.num_nodes()];
+        }
+        for (i, (_, s)) in ws.sliding.iter().enumerate() {
+            ws.slide_index[s.node as usize] = i as u32;
+        }
+        ws.slide_nodes.clear();
+        ws.slide_nodes.extend(ws.sliding.iter().map(|(_, s)| s.node));
+    }
+
+    /// Adds the sliding nodes' springs to the system: `c_a k n n^T` to the node's diagonal
+    /// block and `c_b (k n (n . (anchor - x)) + friction)` to its right-hand side (`c_a = dt^2`,
+    /// `c_b = dt` in a step; 1 and 1 in a static iteration).
+    fn add_slides(&mut self, x: &[f64], c_a: f64, c_b: f64) {
+        let ws = &mut self.ws;
+        for (_, s) in &ws.sliding {
+            let i = s.node as usize;
+            let (n, k) = (s.normal, s.stiffness_n_per_m);
+            if let Some(pos) = ws.a.find(i, i) {
+                let block = &mut ws.a.values[pos];
+                for r in 0..3 {
+                    for c in 0..3 {
+                        block[3 * r + c] += c_a * k * n[r] * n[c];
+                    }
+                }
+            }
+            let gap: f64 = (0..3).map(|r| n[r] * (s.anchor_m[r] - x[3 * i + r])).sum();
+            for r in 0..3 {
+                ws.b[3 * i + r] += c_b * (k * gap * n[r] + s.friction_n[r]);
+            }
+        }
     }
 
     /// The per-element records of the last element phase (rotated gradients, rotated stress).
@@ -191,8 +241,8 @@ impl Simulator {
 
     /// Solves the marked system; the initial guess is in `sol`.
     fn solve_constrained(&mut self, floor: f64) -> SolveOutcome {
-        let opt = solve_options(&self.settings, &self.model, &self.active, floor);
         let ws = &mut self.ws;
+        let opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
         ws.solve.solve(&ws.a, &ws.b, &ws.marks, &ws.dof_value, &mut ws.sol, opt)
     }
 
@@ -210,6 +260,16 @@ impl Simulator {
             let owner = ws.marks.owner[d] as usize;
             let p = [x[3 * node], x[3 * node + 1], x[3 * node + 2]];
             out[owner].add_dof_force(d % 3, f, p, self.groups[owner].torque_point_m);
+        }
+        for (owner, s) in &ws.sliding {
+            let i = s.node as usize;
+            let p = [x[3 * i], x[3 * i + 1], x[3 * i + 2]];
+            let f = s.force_on_support(p);
+            let owner = *owner as usize;
+            for (k, &fk) in f.iter().enumerate() {
+                ws.dof_force[3 * i + k] = fk;
+                out[owner].add_dof_force(k, fk, p, self.groups[owner].torque_point_m);
+            }
         }
         out
     }
@@ -253,7 +313,10 @@ impl Simulator {
 
         let t = Instant::now();
         self.mark_constraints(&state.x, state.clock.time_s + dt, Some(dt))?;
+        self.collect_slides();
+        self.add_slides(&state.x, dt * dt, dt);
         report.constrained_dofs = self.ws.marks.list.len();
+        report.sliding_nodes = self.ws.sliding.len();
         if s.warm_start {
             self.ws.sol.copy_from_slice(&state.v);
             if s.extrapolate && self.ws.v_prev.len() == state.v.len() {
@@ -312,8 +375,8 @@ impl Simulator {
     pub fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Vec<(Vec<f64>, CgStats)> {
         let c = self.settings.system_coefficients();
         let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
-        let opt = solve_options(&self.settings, &self.model, &self.active, floor);
         let ws = &mut self.ws;
+        let opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
         rhs.iter()
             .map(|b| {
                 let mut x = vec![0.0; b.len()];
@@ -350,6 +413,8 @@ impl Simulator {
             });
             self.ws.b = b;
             self.mark_constraints(&state.x, state.clock.time_s, None)?;
+            self.collect_slides();
+            self.add_slides(&state.x, 1.0, 1.0);
             self.ws.sol.fill(0.0);
             let floor = self.model.residual_floor(1.0, 0.0, 1.0, 1e-14);
             let cg = self.solve_constrained(floor).cg;
@@ -435,7 +500,13 @@ impl Simulator {
 }
 
 /// What the constrained solve needs of the settings and the scene.
-fn solve_options<'a>(s: &StepSettings, model: &'a Model, active: &[f64], floor: f64) -> SolveOptions<'a> {
+fn solve_options<'a>(
+    s: &StepSettings,
+    model: &'a Model,
+    active: &[f64],
+    floor: f64,
+    stiffened: &'a [u32],
+) -> SolveOptions<'a> {
     let preconditioner = s.preconditioner.for_cpu(model.num_nodes());
     let multigrid = preconditioner == crate::solve::PreconditionerKind::Amg;
     SolveOptions {
@@ -448,5 +519,6 @@ fn solve_options<'a>(s: &StepSettings, model: &'a Model, active: &[f64], floor: 
         cg: s.cg(),
         rearrange_every_step: s.rearrange_every_step,
         floor,
+        stiffened,
     }
 }

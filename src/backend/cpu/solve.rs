@@ -60,6 +60,8 @@ pub(super) struct SolveOptions<'a> {
     pub rearrange_every_step: bool,
     /// Absolute residual floor.
     pub floor: f64,
+    /// Nodes carrying a sliding contact spring (the multigrid correction around them).
+    pub stiffened: &'a [u32],
 }
 
 impl ConstrainedSolve {
@@ -158,7 +160,9 @@ impl ConstrainedSolve {
                 for (bi, ti) in self.bf.iter_mut().zip(tmp.iter()) {
                     *bi -= ti;
                 }
-                let (rebuild, setup) = self.pre.prepare(&r.ff, None, opt.request(&self.rest_ff, new_pattern));
+                // The rearranged matrix numbers its nodes differently: no sliding-node correction there.
+                let req = PrecondRequest { stiffened: &[], ..opt.request(&self.rest_ff, new_pattern) };
+                let (rebuild, setup) = self.pre.prepare(&r.ff, None, req);
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let st = pcg(&r.ff, &mut self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
@@ -231,8 +235,11 @@ impl ConstrainedSolve {
     }
 }
 
-impl SolveOptions<'_> {
-    fn request<'b>(&self, rest: &'b [[f64; 3]], new_pattern: bool) -> PrecondRequest<'b> {
+impl<'a> SolveOptions<'a> {
+    fn request<'b>(&self, rest: &'b [[f64; 3]], new_pattern: bool) -> PrecondRequest<'b>
+    where
+        'a: 'b,
+    {
         PrecondRequest {
             kind: self.preconditioner,
             amg: self.amg,
@@ -240,6 +247,7 @@ impl SolveOptions<'_> {
             removed_elements: self.removed_elements,
             new_pattern,
             rest,
+            stiffened: self.stiffened,
         }
     }
 }

@@ -45,6 +45,9 @@ pub(crate) struct Buffers {
     pub(crate) scalars: wgpu::Buffer,
     pub(crate) partials: wgpu::Buffer,
     pub(crate) dof_mask: wgpu::Buffer,
+    /// Sliding contact nodes, [`SLIDE_LEN`] f32 each; one record until a scene has slides
+    /// ([`Buffers::grow_slides`]).
+    pub(crate) slides: wgpu::Buffer,
     pub(crate) fixed_dofs: wgpu::Buffer,
     pub(crate) targets: wgpu::Buffer,
     pub(crate) react: wgpu::Buffer,
@@ -75,6 +78,23 @@ pub(crate) fn zeros(dev: &wgpu::Device, label: &str, bytes: usize) -> wgpu::Buff
         usage: STORAGE,
         mapped_at_creation: false,
     })
+}
+
+/// f32 per sliding-node record (`slide.wgsl`).
+pub(crate) const SLIDE_LEN: usize = 12;
+
+/// The `slide.wgsl` record of a sliding node whose rest position is `rest`: the node's bits,
+/// the stiffness, the normal, the anchor relative to the rest position (small numbers in f32),
+/// the friction force and padding.
+pub(crate) fn slide_record(s: &crate::constraints::SlidingNode, rest: [f64; 3]) -> [f32; SLIDE_LEN] {
+    let a = [s.anchor_m[0] - rest[0], s.anchor_m[1] - rest[1], s.anchor_m[2] - rest[2]];
+    let mut r = [0.0f32; SLIDE_LEN];
+    r[0] = f32::from_bits(s.node);
+    r[1] = s.stiffness_n_per_m as f32;
+    for (k, v) in s.normal.iter().chain(&a).chain(&s.friction_n).enumerate() {
+        r[2 + k] = *v as f32;
+    }
+    r
 }
 
 impl Buffers {
@@ -136,6 +156,7 @@ impl Buffers {
             scalars: zeros("scalars", std::mem::size_of::<GpuCgScalars>()),
             partials: zeros("partials", 8 * n_partials as usize),
             dof_mask: zeros("dof_mask", 12 * n),
+            slides: zeros("slides", 4 * SLIDE_LEN),
             fixed_dofs: zeros("fixed_dofs", 12 * n),
             targets: zeros("targets", 12 * n),
             react: zeros("react", 12 * n),
@@ -146,5 +167,15 @@ impl Buffers {
                 mapped_at_creation: false,
             }),
         }
+    }
+
+    /// Makes room for `count` sliding-node records (a new, larger buffer; the passes that
+    /// read it must be bound again). Whether it grew.
+    pub(crate) fn grow_slides(&mut self, dev: &wgpu::Device, count: usize) -> bool {
+        if (4 * SLIDE_LEN * count) as u64 <= self.slides.size() {
+            return false;
+        }
+        self.slides = zeros(dev, "slides", 4 * SLIDE_LEN * count);
+        true
     }
 }

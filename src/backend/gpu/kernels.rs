@@ -50,11 +50,15 @@ pub(crate) enum Kernel {
     DispMax,
     /// `fracture.wgsl` `fracture_check`: the criterion and the candidate list.
     Fracture,
+    /// `slide.wgsl` `slide_add`: the sliding nodes' springs into the matrix and right-hand side.
+    SlideAdd,
+    /// `slide.wgsl` `slide_force`: the sliding nodes' forces on their instruments.
+    SlideForce,
 }
 
 impl Kernel {
     /// Every kernel, in pipeline order.
-    pub(crate) const ALL: [Kernel; 21] = [
+    pub(crate) const ALL: [Kernel; 23] = [
         Kernel::Element,
         Kernel::Matrix,
         Kernel::Rhs,
@@ -76,6 +80,8 @@ impl Kernel {
         Kernel::Reactions,
         Kernel::DispMax,
         Kernel::Fracture,
+        Kernel::SlideAdd,
+        Kernel::SlideForce,
     ];
 
     /// The kernel file (in `shaders/`, without `.wgsl`), the entry point and the workgroup size.
@@ -102,6 +108,8 @@ impl Kernel {
             Kernel::Reactions => ("step", "reactions", 64),
             Kernel::DispMax => ("cg", "disp_max_partial", 256),
             Kernel::Fracture => ("fracture", "fracture_check", 64),
+            Kernel::SlideAdd => ("slide", "slide_add", 64),
+            Kernel::SlideForce => ("slide", "slide_force", 64),
         }
     }
 }
@@ -114,6 +122,7 @@ pub(crate) enum Threads {
     Elems,
     Upper,
     Fixed,
+    Slides,
     One,
 }
 
@@ -126,6 +135,7 @@ impl Threads {
             Threads::Elems => p.n_elems,
             Threads::Upper => p.n_upper,
             Threads::Fixed => p.n_fixed,
+            Threads::Slides => p.n_slides,
             Threads::One => 1,
         }
     }

@@ -48,8 +48,10 @@ pub struct GpuParams {
     pub warm_start: u32,
     /// Absolute residual floor.
     pub abs_tol: f32,
+    /// Sliding contact nodes (`slide.wgsl`).
+    pub n_slides: u32,
     /// Padding.
-    pub pad: [u32; 2],
+    pub pad: u32,
 }
 
 /// CG scalars kept on the GPU; mirrors `CgScalars` in `shaders/common/common.wgsl`.
@@ -163,6 +165,7 @@ mod tests {
         assert_eq!(off("max_iter"), Some(std::mem::offset_of!(GpuParams, max_iter)));
         assert_eq!(off("warm_start"), Some(std::mem::offset_of!(GpuParams, warm_start)));
         assert_eq!(off("abs_tol"), Some(std::mem::offset_of!(GpuParams, abs_tol)));
+        assert_eq!(off("n_slides"), Some(std::mem::offset_of!(GpuParams, n_slides)));
         assert_eq!(std::mem::size_of::<GpuParams>(), 80);
         assert_eq!(std::mem::offset_of!(GpuParams, c_k), 16);
         assert_eq!(std::mem::offset_of!(GpuParams, gravity_x), 32);

@@ -102,6 +102,7 @@ impl Backend for GpuSimulator {
 
     fn set_groups(&mut self, groups: Vec<ConstraintGroup>) -> Result<(), BackendError> {
         check_group_nodes(&groups, self.model.num_nodes()).map_err(GpuError::from)?;
+        self.reserve_slides(groups.iter().map(|g| g.sliding.len()).sum());
         self.groups = groups;
         Ok(())
     }

@@ -29,6 +29,8 @@ pub(crate) struct PassSet {
     pub(crate) finish: Pass,
     pub(crate) reactions: Pass,
     pub(crate) disp_max: Pass,
+    pub(crate) slide_add: Pass,
+    pub(crate) slide_force: Pass,
 }
 
 /// The fracture criterion stage: present only when some region has a fracture threshold.
@@ -156,8 +158,29 @@ impl PassSet {
                 ],
             ),
             disp_max: pass(Kernel::DispMax, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.disp)]),
+            slide_add: slide_add(dev, k, b),
+            slide_force: slide_force(dev, k, b),
         }
     }
+
+    /// Binds the sliding-node passes again (after [`Buffers::grow_slides`]).
+    pub(crate) fn rebind_slides(&mut self, dev: &wgpu::Device, k: &Pipelines, b: &Buffers) {
+        self.slide_add = slide_add(dev, k, b);
+        self.slide_force = slide_force(dev, k, b);
+    }
+}
+
+fn slide_add(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Pass {
+    k.pass(
+        dev,
+        Kernel::SlideAdd,
+        Threads::Slides,
+        &[(0, &b.params), (1, &b.slides), (2, &b.diag_pos), (3, &b.values), (4, &b.rhs), (5, &b.disp)],
+    )
+}
+
+fn slide_force(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Pass {
+    k.pass(dev, Kernel::SlideForce, Threads::Slides, &[(0, &b.params), (1, &b.slides), (5, &b.disp), (6, &b.react)])
 }
 
 impl PassSet {
@@ -198,9 +221,10 @@ impl PassSet {
         it.iter().cycle().take(it.len() * check_every.max(1) as usize).copied().collect()
     }
 
-    /// The end of a step: velocities and displacements, reactions, the largest displacement.
-    pub(crate) fn finish_phase(&self) -> [&Pass; 3] {
-        [&self.finish, &self.reactions, &self.disp_max]
+    /// The end of a step: velocities and displacements, reactions (of the prescribed DOFs and
+    /// the sliding nodes), the largest displacement.
+    pub(crate) fn finish_phase(&self) -> [&Pass; 4] {
+        [&self.finish, &self.reactions, &self.slide_force, &self.disp_max]
     }
 }
 

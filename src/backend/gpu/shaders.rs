@@ -10,13 +10,14 @@ pub const COMMON: &str = include_str!("../../../shaders/common/common.wgsl");
 const EDITOR_VIEW: &str = include_str!("../../../shaders/editor/view.wgsl");
 
 /// Kernel files: (name, source without the common prefix).
-pub const KERNELS: [(&str, &str); 6] = [
+pub const KERNELS: [(&str, &str); 7] = [
     ("element", include_str!("../../../shaders/element.wgsl")),
     ("assemble", include_str!("../../../shaders/assemble.wgsl")),
     ("rhs", include_str!("../../../shaders/rhs.wgsl")),
     ("cg", include_str!("../../../shaders/cg.wgsl")),
     ("step", include_str!("../../../shaders/step.wgsl")),
     ("fracture", include_str!("../../../shaders/fracture.wgsl")),
+    ("slide", include_str!("../../../shaders/slide.wgsl")),
 ];
 
 /// The full source of kernel file `name` (common prefix included).

@@ -4,13 +4,13 @@
 use std::time::Instant;
 
 use super::GpuError;
-use super::buffers::{Buffers, f32s};
+use super::buffers::{Buffers, SLIDE_LEN, f32s, slide_record};
 use super::context::GpuContext;
 use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer};
-use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
+use crate::constraints::{ConstraintGroup, DofMarks, SlidingNode, check_group_nodes, empty_reactions};
 use crate::model::Model;
 use crate::solve::{CgStats, PreconditionerKind};
 use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
@@ -45,6 +45,11 @@ pub struct GpuSimulator {
     /// The simulation's clock.
     pub(crate) clock: Clock,
     n_partials: u32,
+    /// The groups' sliding nodes of this step, with their owners, and their records as uploaded.
+    sliding: Vec<(u32, SlidingNode)>,
+    slide_records: Vec<f32>,
+    /// Per node: its index in `sliding` (`u32::MAX`: none); allocated with the first slide.
+    slide_index: Vec<u32>,
 }
 
 impl GpuSimulator {
@@ -95,6 +100,9 @@ impl GpuSimulator {
             abs_floor: 0.0,
             clock: Clock::default(),
             n_partials,
+            sliding: Vec::new(),
+            slide_records: Vec::new(),
+            slide_index: Vec::new(),
         })
     }
 
@@ -165,6 +173,39 @@ impl GpuSimulator {
         if !self.targets.is_empty() {
             q.write_buffer(&self.bufs.targets, 0, bytemuck::cast_slice(&self.targets));
         }
+        for (_, s) in &self.sliding {
+            self.slide_index[s.node as usize] = u32::MAX;
+        }
+        self.sliding.clear();
+        for (gi, g) in self.groups.iter().enumerate() {
+            self.sliding.extend(g.sliding.iter().map(|s| (gi as u32, *s)));
+        }
+        if self.sliding.is_empty() {
+            return;
+        }
+        if self.slide_index.is_empty() {
+            self.slide_index = vec![u32::MAX; self.model.num_nodes()];
+        }
+        self.slide_records.clear();
+        let rest = &self.model.mesh.rest;
+        for (i, (_, s)) in self.sliding.iter().enumerate() {
+            self.slide_index[s.node as usize] = i as u32;
+            self.slide_records.extend(slide_record(s, rest[s.node as usize]));
+        }
+        q.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
+    }
+
+    /// Makes room for `count` sliding nodes (outside the step: a new buffer, bound again).
+    pub(crate) fn reserve_slides(&mut self, count: usize) {
+        let capacity = self.bufs.slides.size() as usize / (4 * SLIDE_LEN);
+        if count <= capacity {
+            return;
+        }
+        // Room for four times as many (at most one per node), so that a growing contact patch
+        // does not reallocate on every update.
+        let want = (4 * count).min(self.model.num_nodes()).max(count);
+        self.bufs.grow_slides(&self.ctx.device, want);
+        self.passes.rebind_slides(&self.ctx.device, &self.pipelines, &self.bufs);
     }
 
     /// Advances one implicit Euler step on the GPU.
@@ -179,6 +220,7 @@ impl GpuSimulator {
         // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
         self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
         self.params = self.params.with_step(&s, self.fixed.len() as u32, self.clock.step > 0, self.abs_floor);
+        self.params.n_slides = self.sliding.len() as u32;
         let q = &self.ctx.queue;
         q.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         q.write_buffer(&self.bufs.counters, 0, &[0u8; 16]);
@@ -198,7 +240,7 @@ impl GpuSimulator {
             enc = dev.create_command_encoder(&Default::default());
         }
         let t = Instant::now();
-        self.encode(&mut enc, &[&p.matrix, &p.rhs], Some(2), Some(3));
+        self.encode(&mut enc, &[&p.matrix, &p.rhs, &p.slide_add], Some(2), Some(3));
         if !timed {
             self.ctx.queue.submit([enc.finish()]);
             self.wait()?;
@@ -249,9 +291,10 @@ impl GpuSimulator {
         }
         self.ctx.queue.submit([enc.finish()]);
         let nf = self.fixed.len() as u64;
+        let ns = self.sliding.len() as u64;
         let mut sources = vec![
             (&self.bufs.counters, 16),
-            (&self.bufs.react, 4 * nf),
+            (&self.bufs.react, 4 * (nf + 3 * ns)),
             (&self.bufs.partials, 8 * self.n_partials as u64),
         ];
         if let Some(timer) = &self.timer {
@@ -270,17 +313,17 @@ impl GpuSimulator {
             report.gpu_timestamps = true;
         }
         let counters: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..16]);
-        let react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + 4 * nf as usize]);
-        let partials: Vec<f32> = bytemuck::pod_collect_to_vec(
-            &bytes[16 + 4 * nf as usize..16 + 4 * nf as usize + 8 * self.n_partials as usize],
-        );
+        let nr = 4 * (nf + 3 * ns) as usize;
+        let all_react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + nr]);
+        let (react, slide_react) = all_react.split_at(nf as usize);
+        let partials: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16 + nr..16 + nr + 8 * self.n_partials as usize]);
         report.inverted_elements = counters[0] as usize;
-        let bad_react = react.iter().filter(|f| !f.is_finite()).count();
+        let bad_react = all_react.iter().filter(|f| !f.is_finite()).count();
         report.non_finite = counters[1] as usize + bad_react + usize::from(!report.cg.rel_residual.is_finite());
         report.max_displacement_m = partials.iter().step_by(2).fold(0.0f64, |m, &v| m.max(v as f64)).sqrt();
         report.constrained_dofs = self.fixed.len();
         report.reactions = empty_reactions(&self.groups);
-        for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(&react) {
+        for ((&d, &o), &f) in self.fixed.iter().zip(&self.owner).zip(react) {
             self.force[d as usize] = f as f64;
             let node = d as usize / 3;
             let x = self.targets_position(node);
@@ -290,6 +333,15 @@ impl GpuSimulator {
                 x,
                 self.groups[o as usize].torque_point_m,
             );
+        }
+        report.sliding_nodes = self.sliding.len();
+        for ((o, sl), f) in self.sliding.iter().zip(slide_react.chunks_exact(3)) {
+            // Torque arm: the anchor (the node is on the plane within force / stiffness).
+            let (node, o) = (sl.node as usize, *o as usize);
+            for (k, &fk) in f.iter().enumerate() {
+                self.force[3 * node + k] = f64::from(fk);
+                report.reactions[o].add_dof_force(k, f64::from(fk), sl.anchor_m, self.groups[o].torque_point_m);
+            }
         }
         if self.timer.is_none() {
             report.phases.rest_ms = ms(t);
@@ -319,7 +371,8 @@ impl GpuSimulator {
     /// axes that were not prescribed).
     pub fn constraint_force(&self, node: u32) -> [f64; 3] {
         let n = node as usize;
-        [0, 1, 2].map(|k| if self.mask[3 * n + k] != 0 { self.force[3 * n + k] } else { 0.0 })
+        let sliding = self.slide_index.get(n).is_some_and(|&i| i != u32::MAX);
+        [0, 1, 2].map(|k| if sliding || self.mask[3 * n + k] != 0 { self.force[3 * n + k] } else { 0.0 })
     }
 
     /// The displacement buffer (f32, 3 per node, metres; storage usage), for drawing the

@@ -32,6 +32,7 @@
 //! | [`run_finish`] | `finish` |
 //! | [`run_reactions`] | `reactions` |
 //! | [`run_disp_max`] | `disp_max_partial` |
+//! | [`run_slides`] | `slide_add`, then `slide_force` |
 //!
 //! Inputs are f32, as on the GPU: 3 per node (or per DOF) for vectors, one per element for
 //! masks, [`RECORD_LEN`] per element for element records, 9 per stored block of the model's
@@ -58,7 +59,8 @@ pub use solve::{
 };
 pub use step::{
     DispMaxInput, DispMaxOutput, FinishInput, FinishOutput, InitSolveInput, InitSolveOutput, PrescribeInput,
-    ReactionsInput, run_disp_max, run_finish, run_init_solve, run_prescribe, run_reactions,
+    ReactionsInput, SlidesInput, SlidesOutput, run_disp_max, run_finish, run_init_solve, run_prescribe, run_reactions,
+    run_slides,
 };
 
 use bytemuck::Pod;
@@ -74,7 +76,7 @@ use crate::model::Model;
 /// Each runner and the kernels it dispatches (the table of the module documentation). A runner
 /// that dispatches a kernel its row does not name panics, so the table cannot fall behind the
 /// code; a test checks that the rows together name every kernel.
-pub(crate) const RUNNERS: [(&str, &[Kernel]); 18] = [
+pub(crate) const RUNNERS: [(&str, &[Kernel]); 19] = [
     ("run_element", &[Kernel::Element]),
     ("run_assemble_matrix", &[Kernel::Matrix]),
     ("run_assemble_rhs", &[Kernel::Rhs]),
@@ -111,6 +113,7 @@ pub(crate) const RUNNERS: [(&str, &[Kernel]); 18] = [
     ("run_finish", &[Kernel::Finish]),
     ("run_reactions", &[Kernel::Reactions]),
     ("run_disp_max", &[Kernel::DispMax]),
+    ("run_slides", &[Kernel::SlideAdd, Kernel::SlideForce]),
 ];
 
 /// Panics unless `got == want`: an input of the wrong length is the caller's bug.

@@ -3,6 +3,7 @@
 
 use super::{Rig, expect_len};
 use crate::backend::gpu::GpuError;
+use crate::backend::gpu::buffers::slide_record;
 use crate::backend::gpu::layout::GpuParams;
 use crate::model::Model;
 
@@ -222,6 +223,76 @@ pub fn run_reactions(
     rig.poison(&b.react, nf);
     rig.dispatch(&[&rig.passes.reactions]);
     rig.download(&b.react, nf)
+}
+
+/// Input of [`run_slides`].
+#[derive(Clone, Copy, Debug)]
+pub struct SlidesInput<'a> {
+    /// The scene, whose pattern the matrix has.
+    pub model: &'a Model,
+    /// `A`, 9 values per stored block of `model.pattern` (row-major).
+    pub values: &'a [f32],
+    /// The right-hand side `b`, 3 per node.
+    pub rhs: &'a [f32],
+    /// The displacement at the step's start (for the springs' right-hand side), 3 per node.
+    pub displacement: &'a [f32],
+    /// The displacement after the step (for the forces), 3 per node.
+    pub displacement_after: &'a [f32],
+    /// The sliding nodes (distinct nodes).
+    pub slides: &'a [crate::constraints::SlidingNode],
+    /// Time step, s.
+    pub dt_s: f32,
+}
+
+/// Output of [`run_slides`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlidesOutput {
+    /// `A` with the springs added.
+    pub values: Vec<f32>,
+    /// `b` with the springs' terms added.
+    pub rhs: Vec<f32>,
+    /// The force each sliding node exerts on its instrument after the step, 3 per slide.
+    pub forces: Vec<f32>,
+}
+
+/// The sliding contact nodes' springs (`slide.wgsl` `slide_add`, then `slide_force` on the
+/// displacement after the step), one invocation per slide.
+///
+/// # Panics
+/// When an input's length does not fit the model or a slide names a node out of range.
+pub fn run_slides(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    input: &SlidesInput<'_>,
+) -> Result<SlidesOutput, GpuError> {
+    const NAME: &str = "run_slides";
+    let m = input.model;
+    let n = m.num_nodes();
+    expect_len(NAME, "values", input.values.len(), 9 * m.pattern.nnz());
+    expect_len(NAME, "rhs", input.rhs.len(), 3 * n);
+    expect_len(NAME, "displacement", input.displacement.len(), 3 * n);
+    expect_len(NAME, "displacement_after", input.displacement_after.len(), 3 * n);
+    if let Some(s) = input.slides.iter().find(|s| s.node as usize >= n) {
+        panic!("{NAME}: sliding node {} is out of range for {n} nodes", s.node);
+    }
+    let ns = input.slides.len();
+    let params = GpuParams { n_slides: ns as u32, dt: input.dt_s, ..GpuParams::for_scene(m) };
+    let mut rig = Rig::new(NAME, device, queue, m, params);
+    rig.bufs.grow_slides(device, ns);
+    rig.passes.rebind_slides(device, &rig.pipelines, &rig.bufs);
+    let b = &rig.bufs;
+    let records: Vec<f32> = input.slides.iter().flat_map(|s| slide_record(s, m.mesh.rest[s.node as usize])).collect();
+    rig.upload(&b.slides, &records);
+    rig.upload(&b.values, input.values);
+    rig.upload(&b.rhs, input.rhs);
+    rig.upload(&b.disp, input.displacement);
+    rig.dispatch(&[&rig.passes.slide_add]);
+    let values = rig.download(&b.values, input.values.len())?;
+    let rhs = rig.download(&b.rhs, 3 * n)?;
+    rig.upload(&b.disp, input.displacement_after);
+    rig.poison(&b.react, 3 * ns);
+    rig.dispatch(&[&rig.passes.slide_force]);
+    Ok(SlidesOutput { values, rhs, forces: rig.download(&b.react, 3 * ns)? })
 }
 
 /// Input of [`run_disp_max`].

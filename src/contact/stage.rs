@@ -1,0 +1,424 @@
+//! The contact stage: capture (swept), release (with hysteresis) and slip of contact nodes.
+
+use parry3d_f64::math::{Pose, Vec3};
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::shape::RoundCuboid;
+use serde::Serialize;
+
+use super::{Friction, Instrument};
+use crate::constraints::{ConstraintGroup, Motion, SlidingNode};
+use crate::model::Model;
+use crate::step::StepSettings;
+
+/// A contact node is released when it pulls its instrument by more than this fraction of the
+/// mean push of that instrument's contact nodes (hysteresis: a node at the edge of the contact
+/// patch whose force flickers around zero stays, and all nodes go when the instrument moves
+/// away and every force turns into a pull).
+pub const RELEASE_PULL_FRACTION: f64 = 0.05;
+
+/// Penalty factor of a sliding contact node's normal spring: the spring is this many times the
+/// node's own stiffness (the diagonal of the step's system over `dt^2`), so the node sinks
+/// into the blade by at most about 1/this of the motion its force would cause on it alone.
+pub const SLIDE_PENALTY: f64 = 1000.0;
+
+/// A contact node: the node and where it sits in the instrument's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Attached {
+    node: u32,
+    local: Vec3,
+    /// Outward normal of the instrument at the attachment, instrument frame.
+    normal: Vec3,
+    /// Held by a normal spring and free along the blade (else held on all three axes).
+    sliding: bool,
+    /// Kinetic friction on the tissue node while it slides (Coulomb), world frame, newtons.
+    friction: Vec3,
+}
+
+impl Attached {
+    fn new(node: u32, local: Vec3, normal: Vec3, sliding: bool) -> Self {
+        Self { node, local, normal, sliding, friction: Vec3::ZERO }
+    }
+}
+
+/// What contact did for one instrument in one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct InstrumentCounts {
+    /// Contact nodes held after the update.
+    pub contact_nodes: usize,
+    /// Nodes captured this step.
+    pub captured: usize,
+    /// Of those, nodes the blade passed over during the step (outside it at both poses).
+    pub swept: usize,
+    /// Nodes released this step.
+    pub released: usize,
+    /// Of the contact nodes, those free to slide along the blade this step (held by a normal
+    /// spring only).
+    pub sliding: usize,
+    /// Deepest a captured node was inside the blade at the end pose, metres (how far tissue
+    /// got into the blade before it was caught).
+    pub capture_depth_m: f64,
+    /// Of the last step's contact forces (read at this update, before release), the share
+    /// along the blade: `sum |f_t| / sum |f|` over the instrument's contact nodes (0 without
+    /// contact). Near 1 for a sticking blade dragging tissue; a sliding blade drives it to 0.
+    pub tangential_fraction: f64,
+}
+
+/// Counts of what contact did in one step: totals and per instrument.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ContactCounts {
+    /// Contact nodes held after the update.
+    pub contact_nodes: usize,
+    /// Nodes captured this step.
+    pub captured: usize,
+    /// Nodes released this step.
+    pub released: usize,
+    /// Per instrument, in the scene's order.
+    pub per_instrument: Vec<InstrumentCounts>,
+}
+
+/// The contact stage of a scene: its instruments and their contact nodes.
+#[derive(Clone, Debug, Default)]
+pub struct ContactStage {
+    /// The instruments.
+    pub instruments: Vec<Instrument>,
+    attached: Vec<Vec<Attached>>,
+    /// The tissue's surface nodes (where contact is tested); refreshed when elements are removed.
+    pub surface_nodes: Vec<u32>,
+    /// Nodes other groups already constrain (fixed base): never captured.
+    pub excluded: Vec<bool>,
+    /// Per node: force per metre of its own displacement with every other node held (the
+    /// largest eigenvalue of the diagonal block of the step's system over `dt^2`, from the rest
+    /// stiffness); empty when every instrument sticks (nothing slides).
+    node_stiffness: Vec<f64>,
+    /// Per node: released in the update running now (not captured again in it).
+    released_now: Vec<bool>,
+}
+
+impl ContactStage {
+    /// A contact stage for `instruments` on a tissue with the given surface nodes. A
+    /// non-sticking instrument's nodes stick until [`ContactStage::set_node_stiffness`] gives
+    /// their springs a stiffness (the pipeline does).
+    pub fn new(instruments: Vec<Instrument>, surface_nodes: Vec<u32>, num_nodes: usize) -> Self {
+        let attached = vec![Vec::new(); instruments.len()];
+        Self {
+            instruments,
+            attached,
+            surface_nodes,
+            excluded: vec![false; num_nodes],
+            node_stiffness: Vec::new(),
+            released_now: vec![false; num_nodes],
+        }
+    }
+
+    /// Computes the per-node stiffness (for the sliding nodes' springs) from the model's rest
+    /// stiffness and mass and the step's coefficients, when some instrument lets its nodes
+    /// slide (else nothing is stored).
+    pub fn set_node_stiffness(&mut self, model: &Model, settings: &StepSettings) {
+        if self.instruments.iter().all(|i| i.friction == Friction::Sticking) {
+            self.node_stiffness.clear();
+            return;
+        }
+        let c = settings.system_coefficients();
+        let dt2 = settings.dt_s * settings.dt_s;
+        let mut k: Vec<f64> = model.mass.iter().map(|m| c.mass * m / dt2).collect();
+        for (e, nodes) in model.mesh.tets.iter().enumerate() {
+            let coef = &model.elements.coef[e];
+            for (a, &n) in nodes.iter().enumerate() {
+                let g = model.elements.grads[e][a];
+                let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                // Largest eigenvalue of the rest block K_aa = V((lambda + mu) g g^T + mu |g|^2 I).
+                k[n as usize] += c.stiffness / dt2 * (coef.vl + 2.0 * coef.vm) * g2;
+            }
+        }
+        self.node_stiffness = k;
+    }
+
+    /// The contact nodes of instrument `i`.
+    pub fn contact_nodes(&self, i: usize) -> Vec<u32> {
+        self.attached[i].iter().map(|a| a.node).collect()
+    }
+
+    /// Updates the contact nodes for a step from `t_start_s` to `t_end_s` and returns one
+    /// constraint group per instrument (named after it, with explicit per-node targets), to be
+    /// placed in the simulator's groups.
+    ///
+    /// `x` is the current positions (flat); `node_force(node)` is the force the tissue exerted
+    /// on the instrument at that node in the last step (zero for new nodes). First release
+    /// (hysteresis, [`RELEASE_PULL_FRACTION`]), then slip of the nodes kept ([`Friction`]),
+    /// then capture of the free surface nodes the blade reached between the two poses.
+    pub fn update(
+        &mut self,
+        t_start_s: f64,
+        t_end_s: f64,
+        x: &[f64],
+        node_force: impl Fn(u32) -> [f64; 3],
+    ) -> (Vec<ConstraintGroup>, ContactCounts) {
+        let mut per = vec![InstrumentCounts::default(); self.instruments.len()];
+        let mut taken = std::collections::HashSet::new();
+        let mut released = Vec::new();
+        for (i, inst) in self.instruments.iter().enumerate() {
+            let pose = inst.motion.pose(t_end_s).to_parry();
+            let shape = inst.shape();
+            let forces: Vec<Vec3> = self.attached[i].iter().map(|a| Vec3::from_array(node_force(a.node))).collect();
+            let normals: Vec<Vec3> = self.attached[i].iter().map(|a| pose.rotation * a.normal).collect();
+            // The tissue pushes the instrument along -n; a pull has f . n > 0.
+            let push: f64 = forces.iter().zip(&normals).map(|(f, n)| (-f.dot(*n)).max(0.0)).sum();
+            let threshold = RELEASE_PULL_FRACTION * push / forces.len().max(1) as f64;
+            let (mut along, mut total) = (0.0, 0.0);
+            for (f, n) in forces.iter().zip(&normals) {
+                along += (*f - *n * f.dot(*n)).length();
+                total += f.length();
+            }
+            per[i].tangential_fraction = if total > 0.0 { along / total } else { 0.0 };
+            let start = inst.motion.pose(t_start_s).to_parry();
+            let slides = !self.node_stiffness.is_empty();
+            let mut kept = Vec::with_capacity(self.attached[i].len());
+            for ((a, f), n) in self.attached[i].iter().zip(&forces).zip(&normals) {
+                let pull = f.dot(*n);
+                if pull > threshold + 1e-12 * (1.0 + f.length()) {
+                    released.push(a.node);
+                    per[i].released += 1;
+                    continue;
+                }
+                let mut a = *a;
+                if slides {
+                    let nu = 3 * a.node as usize;
+                    let here = start.inverse_transform_point(Vec3::new(x[nu], x[nu + 1], x[nu + 2]));
+                    slip(&mut a, &shape, &start, here, *f, *n, inst.friction);
+                }
+                per[i].sliding += usize::from(a.sliding);
+                taken.insert(a.node);
+                kept.push(a);
+            }
+            self.attached[i] = kept;
+        }
+        for &n in &released {
+            self.released_now[n as usize] = true;
+        }
+        for (i, inst) in self.instruments.iter().enumerate() {
+            let shape = inst.shape();
+            let (start, end) = (inst.motion.pose(t_start_s).to_parry(), inst.motion.pose(t_end_s).to_parry());
+            let reach = inst.reach_m();
+            for &node in &self.surface_nodes {
+                let nu = node as usize;
+                if self.excluded[nu] || self.released_now[nu] || taken.contains(&node) {
+                    continue;
+                }
+                let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
+                // The node's path in the blade's frame over the step (a chord for a rotation).
+                let (l0, l1) = (start.inverse_transform_point(p), end.inverse_transform_point(p));
+                if segment_distance_to_origin(l0, l1) > reach {
+                    continue;
+                }
+                let Some(hit) = reached(&shape, l0, l1) else { continue };
+                if hit.swept {
+                    per[i].swept += 1;
+                }
+                per[i].capture_depth_m = per[i].capture_depth_m.max(hit.depth);
+                // A frictionless blade's nodes slide from the start; a Coulomb one's stick first.
+                let sliding = inst.friction == Friction::Frictionless && !self.node_stiffness.is_empty();
+                per[i].sliding += usize::from(sliding);
+                self.attached[i].push(Attached::new(node, hit.surface, outward_normal(&shape, hit.surface), sliding));
+                taken.insert(node);
+                per[i].captured += 1;
+            }
+        }
+        for &n in &released {
+            self.released_now[n as usize] = false;
+        }
+        let groups = self
+            .instruments
+            .iter()
+            .zip(&self.attached)
+            .map(|(inst, att)| {
+                let pose = inst.motion.pose(t_end_s).to_parry();
+                let stuck = || att.iter().filter(|a| !a.sliding);
+                let mut g = ConstraintGroup::new(inst.name.clone(), stuck().map(|a| a.node).collect(), Motion::Fixed);
+                g.targets_m = stuck().map(|a| pose.transform_point(a.local).to_array()).collect();
+                g.sliding = att
+                    .iter()
+                    .filter(|a| a.sliding)
+                    .map(|a| SlidingNode {
+                        node: a.node,
+                        anchor_m: pose.transform_point(a.local).to_array(),
+                        normal: (pose.rotation * a.normal).to_array(),
+                        stiffness_n_per_m: SLIDE_PENALTY * self.node_stiffness[a.node as usize],
+                        friction_n: a.friction.to_array(),
+                    })
+                    .collect();
+                g.torque_point_m = pose.translation.to_array();
+                g
+            })
+            .collect();
+        for (c, att) in per.iter_mut().zip(&self.attached) {
+            c.contact_nodes = att.len();
+        }
+        let counts = ContactCounts {
+            contact_nodes: per.iter().map(|c| c.contact_nodes).sum(),
+            captured: per.iter().map(|c| c.captured).sum(),
+            released: per.iter().map(|c| c.released).sum(),
+            per_instrument: per,
+        };
+        (groups, counts)
+    }
+}
+
+/// The tangential state of a kept contact node for the coming step, from the force `f` it put
+/// on the instrument in the last step (world, `n` the world normal) and where it is now in the
+/// instrument's frame at the step's start (`here`).
+///
+/// - A sliding node is re-anchored at the blade surface point nearest to where it is (its place
+///   along the blade is its own; the spring holds it on the surface). Under Coulomb friction it
+///   carries the kinetic friction `mu * push` against its slip since the last update, and sticks
+///   again where it barely moved (less than 1e-3 of the blade's thickness).
+/// - A sticking node under Coulomb friction starts to slide where its tangential force exceeds
+///   `mu * push`.
+fn slip(a: &mut Attached, shape: &RoundCuboid, start: &Pose, here: Vec3, f: Vec3, n: Vec3, friction: Friction) {
+    let push = (-f.dot(n)).max(0.0);
+    let tangential = f - n * f.dot(n);
+    match friction {
+        Friction::Sticking => return,
+        Friction::Frictionless => a.sliding = true,
+        Friction::Coulomb(mu) if !a.sliding => {
+            if tangential.length() <= mu * push {
+                return;
+            }
+            // The tissue drags the blade along its tangential force; friction on it opposes.
+            a.sliding = true;
+            a.friction = -tangential.normalize() * (mu * push);
+        }
+        Friction::Coulomb(mu) => {
+            let moved = here - a.local;
+            let local_n = a.normal;
+            let along = moved - local_n * moved.dot(local_n);
+            if along.length() < 1e-3 * 2.0 * shape.border_radius {
+                a.sliding = false;
+                a.friction = Vec3::ZERO;
+            } else {
+                a.friction = -(start.rotation * along.normalize()) * (mu * push);
+            }
+        }
+    }
+    let surface = shape.project_local_point(here, false).point;
+    a.local = surface;
+    a.normal = outward_normal(shape, surface);
+}
+
+/// Where a node met the blade.
+struct Hit {
+    /// The attachment point on the blade's surface, instrument frame.
+    surface: Vec3,
+    /// How deep the node is inside the blade at the end pose (0 when it is not).
+    depth: f64,
+    /// The blade passed over the node (outside at both poses).
+    swept: bool,
+}
+
+/// Whether the blade reached a node whose instrument-frame position went from `l0` (start
+/// pose) to `l1` (end pose), and where: the first crossing of the blade's surface along the
+/// path when it started outside, else (a node inside at the start, such as tissue that moved
+/// into a resting blade) the nearest surface point at the end.
+fn reached(shape: &RoundCuboid, l0: Vec3, l1: Vec3) -> Option<Hit> {
+    let end = shape.project_local_point(l1, false);
+    let depth = if end.is_inside { (end.point - l1).length() } else { 0.0 };
+    let on_surface = !end.is_inside && (end.point - l1).length() <= 1e-12;
+    if shape.contains_local_point(l0) {
+        return (end.is_inside || on_surface).then_some(Hit { surface: end.point, depth, swept: false });
+    }
+    let d = l1 - l0;
+    let len = d.length();
+    if len > 0.0
+        && let Some(toi) = shape.cast_local_ray(&Ray::new(l0, d / len), len, true)
+    {
+        let swept = !end.is_inside && !on_surface;
+        return Some(Hit { surface: l0 + d * (toi / len), depth, swept });
+    }
+    (end.is_inside || on_surface).then_some(Hit { surface: end.point, depth, swept: false })
+}
+
+/// The blade's outward normal at a surface point (instrument frame).
+fn outward_normal(shape: &RoundCuboid, surface: Vec3) -> Vec3 {
+    let inner = shape.inner_shape.project_local_point(surface, true).point;
+    let n = surface - inner;
+    if n.length() < 1e-15 { Vec3::Z } else { n.normalize() }
+}
+
+/// Distance from the origin to the segment `a`-`b`.
+fn segment_distance_to_origin(a: Vec3, b: Vec3) -> f64 {
+    let d = b - a;
+    let len2 = d.length_squared();
+    let s = if len2 > 0.0 { (-a.dot(d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (a + d * s).length()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contact::{InstrumentMotion, InstrumentPose};
+
+    /// The shipped retraction blade (30 x 20 x 1.848 mm), held at the origin, flat in xy.
+    fn retraction_blade(motion: InstrumentMotion, friction: Friction) -> Instrument {
+        Instrument { name: "spatula".into(), length_m: 0.030, width_m: 0.020, thickness_m: 0.001848, motion, friction }
+    }
+
+    fn held_at_origin() -> InstrumentMotion {
+        InstrumentMotion::Live(InstrumentPose::aligned([0.0; 3], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]))
+    }
+
+    #[test]
+    fn a_node_in_the_rounded_corner_is_captured() {
+        let inst = retraction_blade(held_at_origin(), Friction::Sticking);
+        let r = 0.5 * inst.thickness_m;
+        // Just inside the corner's rounding, on the diagonal: beyond 0.5 max(L, W) + thickness.
+        let (cx, cy) = (0.015 - r, 0.010 - r);
+        let u = (cx * cx + cy * cy).sqrt();
+        let p = [cx + 0.99 * r * cx / u, cy + 0.99 * r * cy / u, 0.0];
+        let centre_distance = (p[0] * p[0] + p[1] * p[1]).sqrt();
+        assert!(centre_distance > 0.5 * 0.030 + inst.thickness_m, "the node is outside the old cut-off");
+        assert!(inst.contains(0.0, p), "and inside the blade");
+        assert!((inst.reach_m() - ((0.015 - r).hypot(0.010 - r) + r)).abs() < 1e-15);
+        let mut stage = ContactStage::new(vec![inst], vec![0], 1);
+        let (_, counts) = stage.update(0.0, 0.01, &p, |_| [0.0; 3]);
+        assert_eq!(counts.captured, 1, "the corner node is caught");
+        assert!(counts.per_instrument[0].capture_depth_m > 0.0);
+    }
+
+    #[test]
+    fn a_thin_blade_moving_past_a_node_in_one_step_captures_it_on_its_front_face() {
+        // 0.2 mm thick, moving -z at 1 m/s: 10 mm per 10 ms step, past a node at the origin.
+        let start = InstrumentPose::aligned([0.0, 0.0, 0.004], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
+        let motion = InstrumentMotion::Velocity {
+            start,
+            velocity_m_per_s: [0.0, 0.0, -1.0],
+            angular_velocity_rad_per_s: [0.0; 3],
+        };
+        let inst = Instrument { thickness_m: 0.0002, ..retraction_blade(motion, Friction::Sticking) };
+        assert!(!inst.contains(0.0, [0.0; 3]) && !inst.contains(0.01, [0.0; 3]), "outside at both poses");
+        let mut stage = ContactStage::new(vec![inst], vec![0], 1);
+        let (groups, counts) = stage.update(0.0, 0.01, &[0.0; 3], |_| [0.0; 3]);
+        assert_eq!((counts.captured, counts.per_instrument[0].swept), (1, 1));
+        // At the end pose the blade's centre is at z = -6 mm; its bottom (front) face at -6.1 mm.
+        let z = groups[0].targets_m[0][2];
+        assert!((z - (-0.006 - 0.0001)).abs() < 1e-9, "attached on the face that met the node: z = {z}");
+    }
+
+    #[test]
+    fn a_node_released_in_an_update_is_not_recaptured_in_it() {
+        let inst = retraction_blade(held_at_origin(), Friction::Sticking);
+        // Two nodes on the blade's top face: one pushes, one pulls slightly more than the
+        // hysteresis allows.
+        let x = [0.0, 0.0, 0.000924, 0.005, 0.0, 0.000924];
+        let mut stage = ContactStage::new(vec![inst], vec![0, 1], 2);
+        let (_, c) = stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
+        assert_eq!(c.captured, 2);
+        let force = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.1] };
+        let (_, c) = stage.update(0.01, 0.02, &x, force);
+        assert_eq!((c.released, c.captured, c.contact_nodes), (1, 0, 1), "released and not taken back");
+        // A pull below the hysteresis keeps the node.
+        let mut stage = ContactStage::new(vec![retraction_blade(held_at_origin(), Friction::Sticking)], vec![0, 1], 2);
+        stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
+        let weak = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.01] };
+        let (_, c) = stage.update(0.01, 0.02, &x, weak);
+        assert_eq!((c.released, c.contact_nodes), (0, 2));
+    }
+}
