@@ -1,7 +1,9 @@
 // Boundary conditions and the update of the implicit step (METHOD 3-4).
 //   init_solve: vd = 0; sol = the warm start (v, or 2 v - v_prev) on free DOFs, 0 on constrained.
 //   prescribe:  vd_d = (target_d - (X_d + u_d)) / dt for each constrained DOF.
-//   finish:     v_prev = v; v = sol (free) or vd (constrained); u += dt v.
+//   finish:     v_prev = v; v = sol (free) or vd (constrained); u += dt v; nothing at all when
+//               the step produced a non-finite value (an element's, or the solve's true
+//               residual), so that the state stays as before the step.
 //   reactions:  force the tissue exerts on each constrained DOF, (b - A v)_d / dt.
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -19,6 +21,8 @@
 @group(0) @binding(12) var<storage, read> rhs: array<f32>;
 @group(0) @binding(13) var<storage, read_write> react: array<f32>;
 @group(0) @binding(14) var<storage, read_write> vel_prev: array<f32>;
+@group(0) @binding(15) var<storage, read> counters: array<u32>;
+@group(0) @binding(16) var<storage, read> scalars: CgScalars;
 
 @compute @workgroup_size(64)
 fn init_solve(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -50,6 +54,10 @@ fn prescribe(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
 fn finish(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let d = flat_index(id, nwg, 64u);
     if (d >= params.n_dofs) {
+        return;
+    }
+    // bnorm2 holds |P (b - A x)|^2 after the loop (PassSet::true_residual); NaN and inf fail.
+    if (counters[1] != 0u || !(scalars.bnorm2 <= 3.0e38)) {
         return;
     }
     let v = select(sol[d], vd[d], dof_mask[d] != 0u);

@@ -4,6 +4,7 @@
 #![cfg(feature = "gpu")]
 
 use fissure::Simulator;
+use fissure::backend::BackendKind;
 use fissure::backend::gpu::{GpuContext, GpuSimulator};
 use fissure::mesh::generate::{SplitMix64, box_grid};
 use fissure::scenes::CubeProblem;
@@ -242,7 +243,6 @@ fn fracture_criterion_matches_cpu_and_is_absent_without_thresholds() {
 fn contact_and_fracture_scene_matches_cpu() {
     let Some(ctx) = context() else { return };
     drop(ctx);
-    use fissure::backend::BackendKind;
     use fissure::pipeline::ScenePipeline;
     let make = |kind| {
         let spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
@@ -370,4 +370,94 @@ fn sliding_node_kernels_match_the_spring_formulas() {
     println!("sliding kernels: worst relative error values {e_values:.2e}, rhs {e_rhs:.2e}, forces {e_force:.2e}");
     assert!(out.forces.iter().any(|&f| f != 0.0), "the forces are written");
     assert!(e_values <= 1e-6 && e_rhs <= 1e-6 && e_force <= 1e-6);
+}
+
+/// A device whose largest storage binding is 64 KiB: the cube's matrix (93 KB) does not fit. The simulator refuses it before creating anything, naming the buffer
+/// and the limit, and `backend::open` falls back to the CPU with that message (without the
+/// check, wgpu's default error handler panics on the first oversized buffer).
+#[test]
+fn a_scene_over_the_device_limits_falls_back_to_the_cpu_with_the_reason() {
+    let Some(ctx) = context() else { return };
+    drop(ctx);
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.request_adapter(&Default::default())).expect("adapter");
+    let limits = wgpu::Limits { max_storage_buffer_binding_size: 1 << 16, ..adapter.limits() };
+    let (device, queue) = pollster::block_on(
+        adapter.request_device(&wgpu::DeviceDescriptor { required_limits: limits, ..Default::default() }),
+    )
+    .expect("device with small limits");
+    let cpu = small_cube(StepSettings::default());
+    let values = 36 * cpu.model.pattern.nnz();
+    assert!(values > 1 << 16, "the matrix ({values} bytes) must exceed the limit");
+    let tiny = || GpuContext::from_device(device.clone(), queue.clone(), adapter.get_info());
+    let err = GpuSimulator::new(tiny(), cpu.model.clone(), cpu.groups.clone(), cpu.settings).err().expect("refused");
+    let msg = err.to_string();
+    assert!(msg.contains("matrix values") && msg.contains("max_storage_buffer_binding_size"), "{msg}");
+    let (backend, fallback) =
+        fissure::backend::open(cpu.model.clone(), cpu.groups.clone(), cpu.settings, BackendKind::Gpu, Some(tiny()))
+            .expect("opens on the CPU");
+    assert_eq!(backend.kind(), BackendKind::Cpu);
+    assert!(fallback.expect("a message").contains("matrix values"));
+}
+
+/// A step that produces a non-finite value (a NaN external force) fails with `NonFinite` and
+/// leaves the GPU state as it was before the step: positions bit for bit, and the clock.
+#[test]
+fn a_non_finite_gpu_step_leaves_the_state_as_before() {
+    let Some(ctx) = context() else { return };
+    let cpu = small_cube(StepSettings::default());
+    let mut g = gpu_twin(ctx, &cpu);
+    for _ in 0..3 {
+        g.step().expect("finite step");
+    }
+    let (before, clock) = (g.positions().expect("positions"), fissure::Backend::clock(&g));
+    let mut f = vec![0.0; 3 * cpu.model.num_nodes()];
+    f[3 * (cpu.model.num_nodes() / 2)] = f64::NAN;
+    g.set_external_force(&f);
+    let err = g.step().expect_err("a NaN force fails the step");
+    assert!(matches!(err, fissure::backend::gpu::GpuError::NonFinite { .. }), "{err}");
+    let after = g.positions().expect("positions");
+    assert!(before.iter().zip(&after).all(|(a, b)| a.to_bits() == b.to_bits()), "positions changed");
+    let now = fissure::Backend::clock(&g);
+    assert_eq!((now.step, now.time_s), (clock.step, clock.time_s));
+}
+
+/// The fracture read-back reads the candidate count, then only the candidates: a step with
+/// the criterion creates no staging buffer, on the full-size dissection mesh whose whole
+/// candidate array (4 (ne + 1) bytes) is larger than the read-back buffer.
+#[test]
+fn gpu_steps_with_the_fracture_criterion_create_no_buffer() {
+    let Some(ctx) = context() else { return };
+    let spec = fissure::scenes::blunt_dissection(1.0).expect("scene");
+    let ne = spec.model.num_tets();
+    let mut g = GpuSimulator::new(ctx, spec.model, spec.groups, spec.settings).expect("gpu scene");
+    g.step().expect("step");
+    let before = fissure::backend::gpu::staging_buffers_created();
+    for _ in 0..3 {
+        g.step().expect("step");
+        assert!(g.fracture_candidates().expect("read").is_some_and(|c| c.len() <= ne));
+    }
+    assert_eq!(fissure::backend::gpu::staging_buffers_created(), before, "a step created a staging buffer");
+}
+
+/// The GPU's absolute residual floor (an error of 1e-10 of the scene's size per DOF) stops a
+/// solve whose right-hand side is that small before the relative tolerance is met; such a step
+/// says so (`floor_limited`) instead of passing as met. A top face moved by 1 um per step
+/// makes the relative tolerance (1e-6 of the right-hand side) smaller than the floor.
+#[test]
+fn a_gpu_solve_stopped_by_the_floor_above_the_tolerance_is_flagged() {
+    let Some(ctx) = context() else { return };
+    let model = Model::new(box_grid([5, 5, 5], [0.02; 3]), vec![Material::SOFT_TISSUE]).expect("model");
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let top = model.mesh.nodes_on_plane(2, 0.02, 1e-9);
+    let groups = vec![
+        ConstraintGroup::new("base", base, Motion::Fixed),
+        ConstraintGroup::new("top", top, Motion::Translate { velocity_m_per_s: [0.0, 0.0, -1e-6 / 0.02] }),
+    ];
+    let settings = StepSettings { dt_s: 0.02, ..StepSettings::default() };
+    let mut g = GpuSimulator::new(ctx, model, groups, settings).expect("gpu scene");
+    let r = g.step().expect("step");
+    println!("tiny motion on the GPU: {:?}", r.cg);
+    assert!(r.cg.rel_residual > settings.rel_tol, "the floor stopped the solve above the tolerance");
+    assert!(r.cg.floor_limited, "and the step says so");
 }

@@ -171,12 +171,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut ms: Vec<f64> = steps.iter().map(|s| s.phases.total_ms).collect();
     ms.sort_by(f64::total_cmp);
     let unconverged = steps.iter().filter(|s| !s.cg.converged).count();
+    let floor_limited = steps.iter().filter(|s| s.cg.floor_limited).count();
     let peak = reports.iter().max_by_key(|r| r.removed_elements);
     println!(
-        "summary: median {:.2} ms/step, max {:.2} ms, {} unconverged, {} removed in all, first removal at step {}, peak {} removed at step {}",
+        "summary: median {:.2} ms/step, max {:.2} ms, {} unconverged, {} stopped by the residual floor above the tolerance, {} removed in all, first removal at step {}, peak {} removed at step {}",
         ms[ms.len() / 2],
         ms[ms.len() - 1],
         unconverged,
+        floor_limited,
         reports.last().map_or(0, |r| r.removed_total),
         first_removal.map_or("none".to_string(), |s| s.to_string()),
         peak.map_or(0, |r| r.removed_elements),

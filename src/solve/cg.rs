@@ -20,14 +20,17 @@ pub struct CgSettings {
 pub struct CgStats {
     /// Iterations run.
     pub iterations: usize,
-    /// Final `|b - A x| / |b|`, recomputed from `x` (0 when `b = 0`); the GPU backend reports
-    /// its recursive residual (f32) here.
+    /// Final `|b - A x| / |b|`, recomputed from `x` at the end of the solve (0 when `b = 0`),
+    /// on both backends.
     pub rel_residual: f64,
     /// Residual at the start, relative to `|b|` (shows what a warm start saved).
     pub initial_rel_residual: f64,
     /// Whether the tolerance was met (or the residual fell below the absolute floor, when the
     /// right-hand side itself is at rounding level, as for a scene at rest).
     pub converged: bool,
+    /// Converged by the absolute floor alone: the relative residual is above the tolerance
+    /// (the floor stopped the solve; reported so that it never passes unseen).
+    pub floor_limited: bool,
     /// Restarts from the true residual after the recursive one had drifted below the target
     /// without it.
     pub restarts: usize,
@@ -145,6 +148,7 @@ pub fn pcg(
     }
     stats.rel_residual = rr.sqrt() / bnorm;
     stats.converged = rr.sqrt() <= target;
+    stats.floor_limited = stats.converged && stats.rel_residual > settings.rel_tol;
     stats
 }
 

@@ -4,6 +4,7 @@
 
 use wgpu::util::DeviceExt;
 
+use super::GpuError;
 use super::layout::{GpuCgScalars, GpuParams};
 use crate::model::Model;
 
@@ -97,6 +98,43 @@ pub(crate) fn slide_record(s: &crate::constraints::SlidingNode, rest: [f64; 3]) 
     r
 }
 
+/// Checks, before anything is created, that every buffer `model` needs fits the device's
+/// limits (its largest buffer and largest storage binding), naming the first that does not.
+pub(crate) fn check_limits(model: &Model, n_partials: u32, limits: &wgpu::Limits) -> Result<(), GpuError> {
+    let (n, ne, nnz) = (model.num_nodes() as u64, model.num_tets() as u64, model.pattern.nnz() as u64);
+    let lists = &model.lists;
+    let sizes: [(&'static str, u64); 8] = [
+        ("matrix values", 36 * nnz),
+        ("element records", 80 * ne),
+        ("element frames", 36 * ne),
+        ("element gradients", 48 * ne),
+        ("matrix reduction lists", lists.matrix_list_bytes() as u64),
+        ("node reduction lists", lists.node_list_bytes() as u64),
+        ("block inverses", 36 * n),
+        ("read-back", (std::mem::size_of::<GpuCgScalars>() as u64 + 16 + 12 * n + 8 * u64::from(n_partials) + 128)),
+    ];
+    for (buffer, bytes) in sizes {
+        if bytes > limits.max_buffer_size {
+            return Err(GpuError::TooLarge {
+                buffer,
+                bytes,
+                limit_name: "max_buffer_size",
+                limit: limits.max_buffer_size,
+            });
+        }
+        let binding = limits.max_storage_buffer_binding_size;
+        if buffer != "read-back" && bytes > binding {
+            return Err(GpuError::TooLarge {
+                buffer,
+                bytes,
+                limit_name: "max_storage_buffer_binding_size",
+                limit: binding,
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Buffers {
     /// Uploads `model` and creates the per-step buffers; `n_partials` is the number of
     /// 256-wide reduction workgroups.
@@ -162,7 +200,10 @@ impl Buffers {
             react: zeros("react", 12 * n),
             readback: dev.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("readback"),
-                size: (64 + 12 * n + 8 * n_partials as usize).next_multiple_of(16) as u64,
+                // The end of a step: CG scalars, counters, reactions (at most 3 per node), the
+                // partials and the timestamps.
+                size: (std::mem::size_of::<GpuCgScalars>() + 16 + 12 * n + 8 * n_partials as usize + 8 * 16)
+                    .next_multiple_of(16) as u64,
                 usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             }),

@@ -29,6 +29,7 @@ use thiserror::Error;
 
 pub use context::GpuContext;
 pub use layout::{GpuCgScalars, GpuParams};
+pub use readback::staging_buffers_created;
 pub use simulator::GpuSimulator;
 
 use super::{Backend, BackendError, BackendKind, SolveResult};
@@ -56,8 +57,27 @@ pub enum GpuError {
     /// Reading results back failed.
     #[error("reading back from the GPU failed: {0}")]
     Readback(String),
-    /// The step produced non-finite values; the GPU state is left as it was after the step's
-    /// solve and should be reset.
+    /// A buffer the scene needs is larger than the device allows (checked before any is
+    /// created).
+    #[error(
+        "the scene needs a {buffer} buffer of {bytes} bytes, over the GPU's {limit_name} of {limit} bytes (a smaller mesh, or --backend cpu)"
+    )]
+    TooLarge {
+        /// Which buffer.
+        buffer: &'static str,
+        /// Its size.
+        bytes: u64,
+        /// The device limit it exceeds.
+        limit_name: &'static str,
+        /// That limit.
+        limit: u64,
+    },
+    /// Creating the scene's buffers or pipelines failed on the device (out of memory, or a
+    /// validation error caught by an error scope).
+    #[error("creating the scene on the GPU failed: {0}")]
+    Creation(String),
+    /// The step produced non-finite values; the GPU state (positions, velocities, clock) is
+    /// left as it was before the step.
     #[error("step {step}: {count} non-finite values on the GPU")]
     NonFinite {
         /// Step number.

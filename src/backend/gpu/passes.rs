@@ -31,6 +31,8 @@ pub(crate) struct PassSet {
     pub(crate) disp_max: Pass,
     pub(crate) slide_add: Pass,
     pub(crate) slide_force: Pass,
+    /// `|res|^2` partials (the true residual after the loop).
+    pub(crate) true_rr: Pass,
 }
 
 /// The fracture criterion stage: present only when some region has a fracture threshold.
@@ -141,6 +143,8 @@ impl PassSet {
                     (4, &b.vd),
                     (8, &b.disp),
                     (14, &b.vel_prev),
+                    (15, &b.counters),
+                    (16, &b.scalars),
                 ],
             ),
             reactions: pass(
@@ -158,6 +162,7 @@ impl PassSet {
                 ],
             ),
             disp_max: pass(Kernel::DispMax, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.disp)]),
+            true_rr: pass(Kernel::DotSelf, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.res)]),
             slide_add: slide_add(dev, k, b),
             slide_force: slide_force(dev, k, b),
         }
@@ -219,6 +224,12 @@ impl PassSet {
     pub(crate) fn cg_batch(&self, check_every: u32) -> Vec<&Pass> {
         let it = self.cg_iteration();
         it.iter().cycle().take(it.len() * check_every.max(1) as usize).copied().collect()
+    }
+
+    /// After the CG loop: the true residual `P (b - A x)` into `res` and its squared norm into
+    /// the scalars' `bnorm2` (whose value the host has already read).
+    pub(crate) fn true_residual(&self) -> [&Pass; 3] {
+        [&self.r0, &self.true_rr, &self.reduce_bnorm]
     }
 
     /// The end of a step: velocities and displacements, reactions (of the prescribed DOFs and

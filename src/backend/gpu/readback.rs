@@ -41,6 +41,18 @@ pub(crate) fn wait(device: &wgpu::Device) -> Result<(), GpuError> {
     device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
 }
 
+thread_local! {
+    /// Staging buffers [`read_ranges`] has created on this thread (the step's read-backs fit
+    /// the read-back buffer, so a step never adds one; tests check that).
+    static STAGING_CREATED: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// How many staging buffers the read-backs of this thread have created so far (diagnostic
+/// downloads such as element records and matrices do; a step must not).
+pub fn staging_buffers_created() -> usize {
+    STAGING_CREATED.with(std::cell::Cell::get)
+}
+
 /// Copies `len` bytes of each (buffer, length) source into `readback` (or a staging buffer of
 /// its own when they do not fit), maps it and returns the bytes. Sources sit at 4-byte offsets
 /// and a `Vec<u8>` promises no alignment, so callers decode with `pod_collect_to_vec` /
@@ -52,13 +64,25 @@ pub(crate) fn read(
     readback: &wgpu::Buffer,
     sources: &[(&wgpu::Buffer, u64)],
 ) -> Result<Vec<u8>, GpuError> {
-    let total: u64 = sources.iter().map(|(_, len)| len.next_multiple_of(4)).sum();
+    let at: Vec<(&wgpu::Buffer, u64, u64)> = sources.iter().map(|(b, len)| (*b, 0, *len)).collect();
+    read_ranges(device, queue, readback, &at)
+}
+
+/// As [`read`], for (buffer, byte offset, length) ranges.
+pub(crate) fn read_ranges(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    readback: &wgpu::Buffer,
+    sources: &[(&wgpu::Buffer, u64, u64)],
+) -> Result<Vec<u8>, GpuError> {
+    let total: u64 = sources.iter().map(|(_, _, len)| len.next_multiple_of(4)).sum();
     // The step's read-backs fit the buffer made for them; the diagnostic downloads
     // (positions, element data, matrix) get a staging buffer of their own.
     let staging;
     let target = if total <= readback.size() {
         readback
     } else {
+        STAGING_CREATED.with(|c| c.set(c.get() + 1));
         staging = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("staging"),
             size: total.next_multiple_of(16),
@@ -69,9 +93,9 @@ pub(crate) fn read(
     };
     let mut enc = device.create_command_encoder(&Default::default());
     let mut offset = 0;
-    for (buf, len) in sources {
+    for (buf, from, len) in sources {
         if *len > 0 {
-            enc.copy_buffer_to_buffer(buf, 0, target, offset, *len);
+            enc.copy_buffer_to_buffer(buf, *from, target, offset, *len);
         }
         offset += len.next_multiple_of(4);
     }

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use super::GpuError;
-use super::buffers::{Buffers, SLIDE_LEN, f32s, slide_record};
+use super::buffers::{Buffers, SLIDE_LEN, check_limits, f32s, slide_record};
 use super::context::GpuContext;
 use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
@@ -75,10 +75,19 @@ impl GpuSimulator {
         let dev = &ctx.device;
         let params = GpuParams::for_scene(&model);
         let n_partials = params.n_partials;
+        check_limits(&model, n_partials, &dev.limits())?;
+        // Errors of creation come back through the scopes as a value, not through wgpu's
+        // default handler (which panics); the caller then falls back to the CPU.
+        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let bufs = Buffers::new(dev, &model, n_partials);
         let pipelines = Pipelines::new(dev);
         let passes = PassSet::new(dev, &pipelines, &bufs);
         let fracture = FractureStage::new(dev, &pipelines, &bufs, &model);
+        let invalid = pollster::block_on(validation.pop());
+        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
+            return Err(GpuError::Creation(e.to_string()));
+        }
         let timer = Timer::new(&ctx);
         Ok(Self {
             ctx,
@@ -273,19 +282,19 @@ impl GpuSimulator {
         }
         report.phases.solve_ms = ms(t);
         let bnorm = (sc.bnorm2 as f64).sqrt();
-        let rel = |rr: f32| if bnorm > 0.0 { (rr as f64).sqrt() / bnorm } else { 0.0 };
+        let rel = |rr: f32| if bnorm == 0.0 { 0.0 } else { (rr as f64).sqrt() / bnorm };
         report.cg = CgStats {
             iterations: sc.iterations as usize,
-            rel_residual: rel(sc.rr),
             initial_rel_residual: rel(sc.rr0),
-            converged: sc.breakdown == 0 && (rel(sc.rr) <= s.rel_tol || (sc.rr as f64).sqrt() <= self.abs_floor),
-            restarts: 0,
             breakdown: sc.breakdown != 0,
+            ..CgStats::default()
         };
 
         let t = Instant::now();
         let mut enc = dev.create_command_encoder(&Default::default());
-        self.encode(&mut enc, &p.finish_phase(), Some(8), Some(9));
+        let mut end: Vec<&Pass> = p.true_residual().to_vec();
+        end.extend(p.finish_phase());
+        self.encode(&mut enc, &end, Some(8), Some(9));
         if let Some(timer) = &self.timer {
             enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
         }
@@ -293,6 +302,7 @@ impl GpuSimulator {
         let nf = self.fixed.len() as u64;
         let ns = self.sliding.len() as u64;
         let mut sources = vec![
+            (&self.bufs.scalars, scalars_len),
             (&self.bufs.counters, 16),
             (&self.bufs.react, 4 * (nf + 3 * ns)),
             (&self.bufs.partials, 8 * self.n_partials as u64),
@@ -312,6 +322,16 @@ impl GpuSimulator {
             report.phases.rest_ms = span(8);
             report.gpu_timestamps = true;
         }
+        let after: GpuCgScalars = bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]);
+        let bytes = &bytes[scalars_len as usize..];
+        // The true residual |P (b - A x)|, recomputed after the loop (the loop's recursive one
+        // can drift far below it in f32).
+        let true_abs = f64::from(after.bnorm2).sqrt();
+        // 0 for b = 0; NaN when b or the residual is not finite (counted below).
+        report.cg.rel_residual = if bnorm == 0.0 && true_abs.is_finite() { 0.0 } else { true_abs / bnorm };
+        let met = report.cg.rel_residual <= s.rel_tol;
+        report.cg.converged = !report.cg.breakdown && (met || true_abs <= self.abs_floor);
+        report.cg.floor_limited = report.cg.converged && !met;
         let counters: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..16]);
         let nr = 4 * (nf + 3 * ns) as usize;
         let all_react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + nr]);
@@ -427,11 +447,24 @@ impl GpuSimulator {
         let Some(f) = &self.fracture else { return Ok(None) };
         self.ctx.queue.write_buffer(&f.candidates, 0, &[0u8; 4]);
         self.submit(&[&f.pass]);
-        let ne = self.model.num_tets() as u64;
-        let bytes = self.read(&[(&f.candidates, 4 * (ne + 1))])?;
-        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..4 * (ne as usize + 1)]);
-        let count = words[0] as usize;
-        let mut list = words[1..1 + count].to_vec();
+        // The count first, then only the candidates, in pieces that fit the read-back buffer:
+        // no buffer is created inside the step.
+        let count = bytemuck::pod_read_unaligned::<u32>(&self.read(&[(&f.candidates, 4)])?[..4]) as u64;
+        let count = count.min(self.model.num_tets() as u64);
+        let chunk = (self.bufs.readback.size() / 4).max(1);
+        let mut list: Vec<u32> = Vec::with_capacity(count as usize);
+        let mut done = 0;
+        while done < count {
+            let len = chunk.min(count - done);
+            let bytes = readback::read_ranges(
+                &self.ctx.device,
+                &self.ctx.queue,
+                &self.bufs.readback,
+                &[(&f.candidates, 4 * (1 + done), 4 * len)],
+            )?;
+            list.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes[..4 * len as usize]));
+            done += len;
+        }
         list.sort_unstable();
         Ok(Some(list))
     }
