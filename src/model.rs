@@ -208,6 +208,20 @@ impl Model {
         relative * n.sqrt() * (c_k * self.stiffness_scale + c_m * max_mass) * self.size_m / per_time_s
     }
 
+    /// Lumped node masses of the active elements only (`active[e]` 1 or 0): what removed
+    /// tissue leaves. Equal to [`Model::mass`] with every element active.
+    pub fn active_mass(&self, active: &[f64]) -> Vec<f64> {
+        let mut mass = vec![0.0; self.num_nodes()];
+        for (e, nodes) in self.mesh.tets.iter().enumerate() {
+            let density = self.materials[self.mesh.region[e] as usize].density_kg_per_m3;
+            let m = 0.25 * density * self.elements.volume[e] * active[e];
+            for &n in nodes {
+                mass[n as usize] += m;
+            }
+        }
+        mass
+    }
+
     /// Rest positions as a flat vector.
     pub fn rest_flat(&self) -> Vec<f64> {
         self.mesh.rest.iter().flatten().copied().collect()

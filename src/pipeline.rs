@@ -29,6 +29,9 @@ pub struct SceneReport {
     pub removed_elements: usize,
     /// Of those, removed by singularity avoidance.
     pub avoidance_removed: usize,
+    /// Of those, elements of regions that never break (no fracture threshold), which
+    /// avoidance removed because both sides of a pinch held such elements.
+    pub avoidance_protected: usize,
     /// Elements removed so far.
     pub removed_total: usize,
     /// Nodes with no element left (held where they are, out of the solve).
@@ -38,6 +41,8 @@ pub struct SceneReport {
 /// The fracture stage's state.
 struct FractureStage {
     incidence: fracture::Incidence,
+    /// Per element: its region has no fracture threshold (never breaks).
+    protected: Vec<bool>,
     active: Vec<f64>,
     removed_total: usize,
     orphans: Vec<u32>,
@@ -86,6 +91,13 @@ impl ScenePipeline {
         });
         let fracture = has_fracture.then(|| FractureStage {
             incidence: fracture::Incidence::new(n, &spec.model.mesh.tets),
+            protected: spec
+                .model
+                .mesh
+                .region
+                .iter()
+                .map(|&r| spec.model.materials[r as usize].fracture_threshold_pa.is_none())
+                .collect(),
             active: vec![1.0; ne],
             removed_total: 0,
             orphans: Vec::new(),
@@ -164,10 +176,14 @@ impl ScenePipeline {
             let candidates = self.backend.fracture_candidates(&f.active)?;
             if !candidates.is_empty() {
                 let model = self.backend.model();
-                let removal = fracture::close_singularities(&model.mesh.tets, &f.incidence, &f.active, &candidates);
+                // The smaller side of a pinch by volume, sparing regions that never break.
+                let rule = fracture::SideRule { volume: &model.elements.volume, protected: &f.protected };
+                let removal =
+                    fracture::close_singularities_by(&model.mesh.tets, &f.incidence, &f.active, &candidates, &rule);
                 fracture::apply(&mut f.active, &removal);
                 report.removed_elements = removal.removed.len();
                 report.avoidance_removed = removal.extra;
+                report.avoidance_protected = removal.protected;
                 f.removed_total += removal.removed.len();
                 f.orphans = fracture::orphan_nodes(model.num_nodes(), &model.mesh.tets, &f.active);
                 if let Some(contact) = &mut self.contact {

@@ -38,7 +38,11 @@ fn cube(steps: usize) -> System {
 
 /// The blunt-dissection scene (4,725 nodes, spatulas in contact) after `steps` steps.
 fn blunt_dissection(steps: usize) -> System {
-    let spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+    let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+    // Sticking blades: their contact nodes are constrained DOFs (the projected system).
+    for i in &mut spec.instruments {
+        i.friction = fissure::contact::Friction::Sticking;
+    }
     let rest = spec.model.mesh.rest.clone();
     let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
     for _ in 0..steps {

@@ -28,8 +28,11 @@ fn median(mut v: Vec<usize>) -> usize {
 fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fracture() {
     // 70 steps: the spatulas are in contact from about step 10, elements break from about 43.
     let steps = 70;
-    let bj = blunt_dissection(PreconditionerKind::BlockJacobi, 1e-8, steps);
-    let amg = blunt_dissection(PreconditionerKind::Amg, 1e-8, steps);
+    // 1e-10: the blades' contact nodes slide, held by stiff normal springs (1000 times their own
+    // stiffness), which multiply the system's condition number; at 1e-8 the two solves' forces
+    // differ by more than 1e-5 of the peak.
+    let bj = blunt_dissection(PreconditionerKind::BlockJacobi, 1e-10, steps);
+    let amg = blunt_dissection(PreconditionerKind::Amg, 1e-10, steps);
     let peak = bj
         .iter()
         .flat_map(|r| r.step.reactions.iter().filter(|g| g.name.starts_with("spatula")))
@@ -42,7 +45,7 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fractur
         assert!(a.step.cg.converged && b.step.cg.converged, "step {k}: {:?} {:?}", a.step.cg, b.step.cg);
         // (Steps at rest converge on the absolute floor without an iteration.)
         assert!(
-            a.step.cg.iterations == 0 || a.step.cg.rel_residual <= 1e-8,
+            a.step.cg.iterations == 0 || a.step.cg.rel_residual <= 1e-10,
             "step {k}: the reported residual is the true one, within tolerance: {:?}",
             a.step.cg
         );

@@ -236,3 +236,41 @@ fn brain_retraction_runs_300_steps_with_forces_on_both_spatulas() {
     );
     assert!(peak[0] > 0.0 && peak[1] > 0.0, "both spatulas feel the tissue");
 }
+
+/// Removed elements take their mass with them: a 20 mm block on a fixed base under gravity,
+/// every fifth element removed (every node keeps an element), solved statically. The base
+/// holds the weight of the active elements, `rho g sum V_active` from the mesh's own volumes,
+/// not of all of them (as it did while removed elements kept their mass).
+#[test]
+fn removed_elements_carry_no_weight() {
+    let model = Model::new(box_grid([5, 5, 5], [0.02; 3]), vec![Material::SOFT_TISSUE]).expect("model");
+    let ne = model.num_tets();
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let g = 9.81;
+    let settings = StepSettings {
+        gravity_m_per_s2: Some([0.0, 0.0, -g]),
+        rel_tol: 1e-12,
+        max_iter: 5000,
+        ..StepSettings::default()
+    };
+    let mut sim =
+        Simulator::new(model.clone(), vec![ConstraintGroup::new("base", base, Motion::Fixed)], settings).expect("sim");
+    let active: Vec<f64> = (0..ne).map(|e| if e % 5 == 0 { 0.0 } else { 1.0 }).collect();
+    let mut kept = vec![false; model.num_nodes()];
+    for (_, t) in model.mesh.tets.iter().enumerate().filter(|(e, _)| active[*e] == 1.0) {
+        for &n in t {
+            kept[n as usize] = true;
+        }
+    }
+    assert!(kept.iter().all(|&k| k), "every node keeps an element");
+    sim.set_active(&active);
+    let mut state = sim.rest_state();
+    let r = sim.solve_static(&mut state, 30, 1e-12).expect("static");
+    let rho = model.materials[0].density_kg_per_m3;
+    let v_active: f64 = (0..ne).filter(|&e| active[e] == 1.0).map(|e| model.mesh.tet_volume(e)).sum();
+    let weight = rho * g * v_active;
+    let f = r.reactions[0].force_n[2];
+    println!("base holds {f:+.6e} N; active weight {weight:.6e} N, all elements {:.6e} N", rho * g * 0.02f64.powi(3));
+    assert!(f < 0.0, "the block presses the base down");
+    assert!((f.abs() - weight).abs() <= 1e-6 * weight, "base reaction {f} against the active weight {weight}");
+}

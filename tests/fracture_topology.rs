@@ -149,18 +149,18 @@ fn parts_touching_at_a_vertex_lose_the_smaller_side() {
     cut[2] = 0.0;
     cut[3] = 0.0;
     assert_eq!(singularities(&mesh.tets, &cut), (vec![0], vec![]), "the apex is pinched, no edge is");
-    assert_eq!(remove_from(&mesh, &[2, 3]), Removal { removed: vec![2, 3, 4], extra: 1, iterations: 2 });
+    assert_eq!(remove_from(&mesh, &[2, 3]), Removal { removed: vec![2, 3, 4], extra: 1, iterations: 2, protected: 0 });
     // Strip of 7: {0} against {3, 4, 5, 6}, then {0, 1, 2, 3} against {6}.
     let mesh = vertex_strip(7);
-    assert_eq!(remove_from(&mesh, &[1, 2]), Removal { removed: vec![0, 1, 2], extra: 1, iterations: 2 });
-    assert_eq!(remove_from(&mesh, &[4, 5]), Removal { removed: vec![4, 5, 6], extra: 1, iterations: 2 });
+    assert_eq!(remove_from(&mesh, &[1, 2]), Removal { removed: vec![0, 1, 2], extra: 1, iterations: 2, protected: 0 });
+    assert_eq!(remove_from(&mesh, &[4, 5]), Removal { removed: vec![4, 5, 6], extra: 1, iterations: 2, protected: 0 });
     // One element of the strip: the pinch is at the edge (apex, node 4) between 1 and 3, a tie,
     // so 1 goes; that pinches the apex between {0} and {3, 4} on the next pass, and 0 goes.
     let mesh = vertex_strip(5);
     let mut cut = vec![1.0; 5];
     cut[2] = 0.0;
     assert_eq!(singularities(&mesh.tets, &cut), (vec![], vec![(0, 4)]));
-    assert_eq!(remove_from(&mesh, &[2]), Removal { removed: vec![0, 1, 2], extra: 2, iterations: 3 });
+    assert_eq!(remove_from(&mesh, &[2]), Removal { removed: vec![0, 1, 2], extra: 2, iterations: 3, protected: 0 });
 }
 
 #[test]
@@ -170,17 +170,23 @@ fn parts_touching_along_an_edge_lose_the_smaller_side() {
     let mut cut = vec![1.0; 6];
     cut[1] = 0.0;
     assert_eq!(singularities(&mesh.tets, &cut), (vec![], vec![(0, 1)]), "only the axis is pinched");
-    assert_eq!(remove_from(&mesh, &[1]), Removal { removed: vec![0, 1], extra: 1, iterations: 2 });
-    assert_eq!(remove_from(&mesh, &[4]), Removal { removed: vec![4, 5], extra: 1, iterations: 2 });
-    assert_eq!(remove_from(&mesh, &[5]), Removal { removed: vec![5], extra: 0, iterations: 1 });
+    assert_eq!(remove_from(&mesh, &[1]), Removal { removed: vec![0, 1], extra: 1, iterations: 2, protected: 0 });
+    assert_eq!(remove_from(&mesh, &[4]), Removal { removed: vec![4, 5], extra: 1, iterations: 2, protected: 0 });
+    assert_eq!(remove_from(&mesh, &[5]), Removal { removed: vec![5], extra: 0, iterations: 1, protected: 0 });
     // Closed fan of 8: one cut opens it, two cut it into arcs {1, 2} and {4, 5, 6, 7}; on a tie
     // ({1, 2, 3} against {5, 6, 7}) the component of the lowest-numbered element goes.
     let mesh = edge_fan(8, true);
     assert_eq!(remove_from(&mesh, &[3]).extra, 0);
-    assert_eq!(remove_from(&mesh, &[0, 3]), Removal { removed: vec![0, 1, 2, 3], extra: 2, iterations: 2 });
+    assert_eq!(
+        remove_from(&mesh, &[0, 3]),
+        Removal { removed: vec![0, 1, 2, 3], extra: 2, iterations: 2, protected: 0 }
+    );
     assert_eq!(remove_from(&mesh, &[4, 0]).removed, vec![0, 1, 2, 3, 4]);
     // Three cuts: arcs {1}, {3, 4}, {6, 7}; the axis is checked again until one arc is left.
-    assert_eq!(remove_from(&mesh, &[0, 2, 5]), Removal { removed: vec![0, 1, 2, 3, 4, 5], extra: 3, iterations: 2 });
+    assert_eq!(
+        remove_from(&mesh, &[0, 2, 5]),
+        Removal { removed: vec![0, 1, 2, 3, 4, 5], extra: 3, iterations: 2, protected: 0 }
+    );
 }
 
 // ---------------------------------------------------------------------------------------------

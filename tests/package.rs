@@ -15,7 +15,11 @@ fn source(name: &str) -> SceneSpec {
     scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-fn run(spec: SceneSpec, steps: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+/// `steps` steps at CG tolerance 1e-10, so that what differs between two runs is their input
+/// (node positions that agree to rounding), not where the solver stopped: the sliding contact
+/// nodes' stiff springs amplify a loose solve's stopping error.
+fn run(mut spec: SceneSpec, steps: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    spec.settings.rel_tol = 1e-10;
     let (mut p, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
     let mut forces = Vec::new();
     for _ in 0..steps {

@@ -158,6 +158,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     named.extend([
         ("removed_elements".into(), column(&|r| r.removed_elements)),
         ("avoidance_removed".into(), column(&|r| r.avoidance_removed)),
+        ("avoidance_protected".into(), column(&|r| r.avoidance_protected)),
         ("removed_total".into(), column(&|r| r.removed_total)),
         ("orphan_nodes".into(), column(&|r| r.orphan_nodes)),
     ]);

@@ -98,6 +98,10 @@ pub struct Removal {
     pub removed: Vec<u32>,
     /// How many of `removed` singularity avoidance added (not candidates).
     pub extra: usize,
+    /// Of those, elements of regions that never break (no fracture threshold): avoidance took
+    /// them because both sides of a pinch held such elements (else it takes the side without
+    /// them).
+    pub protected: usize,
     /// Passes of METHOD 7 steps 2-3: each checks the vertices and edges of the elements the pass
     /// before added (the first, those of the candidates). The last pass finds nothing; 0 when no
     /// candidate was active.
@@ -174,11 +178,47 @@ pub fn detect(model: &Model, states: &[ElementState], active: &[f64]) -> Vec<u32
 ///
 /// Passes repeat until one adds nothing. Only the vertices and edges of removed elements can
 /// change, so a mesh without singularities before the call has none after it. Sizes are
-/// compared by element count. Work and memory scale with the elements removed and their
+/// compared by element count here; [`close_singularities_by`] compares volumes and spares
+/// regions that never break. Work and memory scale with the elements removed and their
 /// neighbourhoods, not with the mesh.
 ///
 /// `incidence` must be built from `tets`; `active` is the mask (1 active, 0 removed).
 pub fn close_singularities(tets: &[[u32; 4]], incidence: &Incidence, active: &[f64], candidates: &[u32]) -> Removal {
+    close_singularities_by(tets, incidence, active, candidates, &SideRule::default())
+}
+
+/// Which side of a pinch singularity avoidance removes.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SideRule<'a> {
+    /// Per element: rest volume. The smaller side by volume goes (METHOD 7); empty: by
+    /// element count.
+    pub volume: &'a [f64],
+    /// Per element: never breaks (its region has no fracture threshold). A side without such
+    /// elements goes in preference to one with them; when both have them the smaller goes and
+    /// its protected elements are counted ([`Removal::protected`]). Empty: none is protected.
+    pub protected: &'a [bool],
+}
+
+impl SideRule<'_> {
+    fn size(&self, side: impl Iterator<Item = u32>) -> (f64, usize) {
+        side.fold((0.0, 0), |(v, p), t| {
+            let t = t as usize;
+            let v = v + self.volume.get(t).copied().unwrap_or(1.0);
+            (v, p + usize::from(self.protected.get(t).copied().unwrap_or(false)))
+        })
+    }
+}
+
+/// [`close_singularities`] with the side of each pinch chosen by `rule`: the side without
+/// never-breaking elements if exactly one side is so, else the smaller by volume (the
+/// component of the lowest-numbered tetrahedron on a tie).
+pub fn close_singularities_by(
+    tets: &[[u32; 4]],
+    incidence: &Incidence,
+    active: &[f64],
+    candidates: &[u32],
+    rule: &SideRule<'_>,
+) -> Removal {
     assert_eq!(active.len(), tets.len(), "one mask value per tetrahedron");
     assert_eq!(incidence.num_incidences(), 4 * tets.len(), "incidence built for another mesh");
     let mut rm: HashSet<u32> = HashSet::with_capacity(2 * candidates.len());
@@ -190,6 +230,7 @@ pub fn close_singularities(tets: &[[u32; 4]], incidence: &Incidence, active: &[f
     let mut verts: Vec<u32> = Vec::new();
     let mut edges: Vec<(u32, u32)> = Vec::new();
     let mut next: Vec<u32> = Vec::new();
+    let mut protected = 0;
     while !frontier.is_empty() {
         iterations += 1;
         verts.clear();
@@ -213,10 +254,11 @@ pub fn close_singularities(tets: &[[u32; 4]], incidence: &Incidence, active: &[f
                 scratch.ring.clear();
                 let around = incidence.tets_of(v).iter().copied();
                 scratch.ring.extend(around.filter(|&t| active[t as usize] > 0.0 && !rm.contains(&t)));
-                if !scratch.smaller_side(tets, 2) {
+                if !scratch.smaller_side(tets, 2, rule) {
                     break;
                 }
                 for &t in &scratch.side {
+                    protected += usize::from(rule.protected.get(t as usize).copied().unwrap_or(false));
                     rm.insert(t);
                     next.push(t);
                 }
@@ -229,10 +271,11 @@ pub fn close_singularities(tets: &[[u32; 4]], incidence: &Incidence, active: &[f
                 scratch.ring.extend(
                     around.filter(|&t| active[t as usize] > 0.0 && !rm.contains(&t) && tets[t as usize].contains(&b)),
                 );
-                if !scratch.smaller_side(tets, 3) {
+                if !scratch.smaller_side(tets, 3, rule) {
                     break;
                 }
                 for &t in &scratch.side {
+                    protected += usize::from(rule.protected.get(t as usize).copied().unwrap_or(false));
                     rm.insert(t);
                     next.push(t);
                 }
@@ -242,7 +285,7 @@ pub fn close_singularities(tets: &[[u32; 4]], incidence: &Incidence, active: &[f
     }
     let mut removed: Vec<u32> = rm.into_iter().collect();
     removed.sort_unstable();
-    Removal { extra: removed.len() - initial, removed, iterations }
+    Removal { extra: removed.len() - initial, removed, iterations, protected }
 }
 
 /// Buffers of one [`close_singularities`] call, sized by the largest neighbourhood visited.
@@ -261,9 +304,9 @@ struct Scratch {
 impl Scratch {
     /// Grows the component of `ring[0]` through pairs that share at least `min_shared` nodes
     /// (2: an edge, around a vertex; 3: a face, around an edge). Returns whether it misses part
-    /// of `ring` (a singularity), and then leaves the smaller side (the component on a tie) in
-    /// `side`.
-    fn smaller_side(&mut self, tets: &[[u32; 4]], min_shared: usize) -> bool {
+    /// of `ring` (a singularity), and then leaves the side to remove by `rule` (the component
+    /// on a tie) in `side`.
+    fn smaller_side(&mut self, tets: &[[u32; 4]], min_shared: usize, rule: &SideRule<'_>) -> bool {
         let ring = &self.ring;
         if ring.len() < 2 {
             return false;
@@ -287,7 +330,13 @@ impl Scratch {
         if size == ring.len() {
             return false;
         }
-        let take_component = size <= ring.len() - size;
+        let side_of = |c: bool| ring.iter().zip(&self.in_component).filter(move |&(_, &m)| m == c).map(|(&t, _)| t);
+        let (inside, outside) = (rule.size(side_of(true)), rule.size(side_of(false)));
+        let take_component = match (inside.1 == 0, outside.1 == 0) {
+            (true, false) => true,
+            (false, true) => false,
+            _ => inside.0 <= outside.0,
+        };
         self.side.clear();
         self.side.extend(ring.iter().zip(&self.in_component).filter(|&(_, &c)| c == take_component).map(|(&t, _)| t));
         true
@@ -366,9 +415,31 @@ mod tests {
         // touch only along the edge: {0} goes too.
         let (n, tets) = edge_fan(5, false);
         let r = remove(n, &tets, &[1]);
-        assert_eq!(r, Removal { removed: vec![0, 1], extra: 1, iterations: 2 });
+        assert_eq!(r, Removal { removed: vec![0, 1], extra: 1, iterations: 2, protected: 0 });
         // Removing the end of the fan leaves it connected.
-        assert_eq!(remove(n, &tets, &[4]), Removal { removed: vec![4], extra: 0, iterations: 1 });
+        assert_eq!(remove(n, &tets, &[4]), Removal { removed: vec![4], extra: 0, iterations: 1, protected: 0 });
+    }
+
+    /// The side of a pinch by volume and protection (METHOD 7 asks for the smaller volume): the
+    /// fan of five cut at its second element leaves {0} and {2, 3, 4}; with element 0 ten times
+    /// the others' volume, {2, 3, 4} is the smaller side although it has more elements.
+    #[test]
+    fn avoidance_removes_the_smaller_volume_and_spares_regions_that_never_break() {
+        let (n, tets) = edge_fan(5, false);
+        let inc = Incidence::new(n, &tets);
+        let all = vec![1.0; 5];
+        let volume = [10.0, 1.0, 1.0, 1.0, 1.0];
+        let by = |protected: &[bool]| {
+            close_singularities_by(&tets, &inc, &all, &[1], &SideRule { volume: &volume, protected })
+        };
+        let r = by(&[]);
+        assert_eq!((r.removed, r.protected), (vec![1, 2, 3, 4], 0), "the smaller volume, not the fewer elements");
+        // {2, 3, 4} never breaks: the other side goes, larger as it is.
+        let r = by(&[false, false, true, true, true]);
+        assert_eq!((r.removed, r.protected), (vec![0, 1], 0));
+        // Both sides never break: the smaller volume goes and its protected elements are counted.
+        let r = by(&[true, false, true, true, true]);
+        assert_eq!((r.removed, r.protected), (vec![1, 2, 3, 4], 3));
     }
 
     #[test]
@@ -377,7 +448,10 @@ mod tests {
         // arcs {1, 2} and {4, 5, 6, 7}.
         let (n, tets) = edge_fan(8, true);
         assert_eq!(remove(n, &tets, &[3]).extra, 0);
-        assert_eq!(remove(n, &tets, &[3, 0]), Removal { removed: vec![0, 1, 2, 3], extra: 2, iterations: 2 });
+        assert_eq!(
+            remove(n, &tets, &[3, 0]),
+            Removal { removed: vec![0, 1, 2, 3], extra: 2, iterations: 2, protected: 0 }
+        );
         // A tie (arcs {1, 2, 3} and {5, 6, 7}): the component of the lowest-numbered one goes.
         assert_eq!(remove(n, &tets, &[0, 4]).removed, vec![0, 1, 2, 3, 4]);
     }

@@ -100,7 +100,9 @@ pub struct MaterialSource {
     pub poisson_ratio: f64,
     /// Density, kg/m^3.
     pub density_kg_per_m3: f64,
-    /// Maximum principal stress before an element breaks, Pa (none: never breaks).
+    /// Maximum principal stress before an element breaks, Pa (none: never breaks by stress;
+    /// singularity avoidance spares it unless both sides of a pinch hold such elements, and
+    /// counts those removals as `avoidance_protected`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fracture_threshold_pa: Option<f64>,
     /// Display colour in the editor (sRGB); compiling ignores it.

@@ -70,7 +70,7 @@ impl Backend for CpuBackend {
     }
 
     fn set_active(&mut self, active: &[f64]) -> Result<(), BackendError> {
-        self.sim.active.copy_from_slice(active);
+        self.sim.set_active(active);
         Ok(())
     }
 

@@ -59,8 +59,12 @@ pub struct Simulator {
     pub settings: StepSettings,
     /// External nodal forces, newtons, flat (empty: none).
     pub external_force_n: Vec<f64>,
-    /// Element mask: 1 for an active element, 0 for a removed one (same cost either way).
+    /// Element mask: 1 for an active element, 0 for a removed one (same cost either way). Set
+    /// it with [`Simulator::set_active`], which also takes the removed elements' mass away.
     pub active: Vec<f64>,
+    /// Lumped node masses of the active elements; empty while none was removed (then the
+    /// model's masses are used and nothing is stored).
+    active_mass: Vec<f64>,
     ws: Workspace,
 }
 
@@ -83,7 +87,27 @@ impl Simulator {
             solve: ConstrainedSolve::new(n),
             ..Default::default()
         };
-        Ok(Self { active: vec![1.0; ne], model, groups, settings, external_force_n: Vec::new(), ws })
+        Ok(Self {
+            active: vec![1.0; ne],
+            active_mass: Vec::new(),
+            model,
+            groups,
+            settings,
+            external_force_n: Vec::new(),
+            ws,
+        })
+    }
+
+    /// Sets the element mask (1 active, 0 removed): removed elements add neither stiffness
+    /// nor mass (their quarter of `rho V` leaves each of their nodes).
+    pub fn set_active(&mut self, active: &[f64]) {
+        self.active.copy_from_slice(active);
+        self.active_mass = if active.iter().all(|&a| a == 1.0) { Vec::new() } else { self.model.active_mass(active) };
+    }
+
+    /// Lumped node masses: of the active elements.
+    pub fn mass(&self) -> &[f64] {
+        if self.active_mass.is_empty() { &self.model.mass } else { &self.active_mass }
     }
 
     /// The state at rest at time zero.
@@ -131,7 +155,8 @@ impl Simulator {
         let m = &self.model;
         let el = &m.elements;
         let elems = &self.ws.elems;
-        for (d, mass) in self.ws.diag.iter_mut().zip(&m.mass) {
+        let masses = if self.active_mass.is_empty() { &m.mass } else { &self.active_mass };
+        for (d, mass) in self.ws.diag.iter_mut().zip(masses) {
             *d = c_m * mass;
         }
         let diag = (c_m != 0.0).then_some(&self.ws.diag[..]);
@@ -292,7 +317,7 @@ impl Simulator {
         let t = Instant::now();
         self.assemble_matrix(c.stiffness, c.mass);
         let mut b = std::mem::take(&mut self.ws.b);
-        let (mass, v, fext) = (&self.model.mass, &state.v, &self.external_force_n);
+        let (mass, v, fext) = (self.mass(), &state.v, &self.external_force_n);
         let g = s.gravity_m_per_s2;
         self.assemble_force(&mut b, |i, fel| {
             let mut out = [0.0; 3];
@@ -398,7 +423,7 @@ impl Simulator {
             let (inverted, bad) = self.element_pass(&state.x);
             self.assemble_matrix(1.0, 0.0);
             let mut b = std::mem::take(&mut self.ws.b);
-            let (fext, mass, g) = (&self.external_force_n, &self.model.mass, self.settings.gravity_m_per_s2);
+            let (fext, mass, g) = (&self.external_force_n, self.mass(), self.settings.gravity_m_per_s2);
             self.assemble_force(&mut b, |i, fel| {
                 let mut out = fel;
                 for k in 0..3 {
@@ -472,7 +497,7 @@ impl Simulator {
         let kinetic = state
             .v
             .chunks_exact(3)
-            .zip(&self.model.mass)
+            .zip(self.mass())
             .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
             .sum();
         Energy { kinetic_j: kinetic, elastic_j: elastic }

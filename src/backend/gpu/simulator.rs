@@ -414,9 +414,12 @@ impl GpuSimulator {
         self.ctx.queue.write_buffer(&self.bufs.fext, 0, bytemuck::cast_slice(&f32s(f.iter().copied())));
     }
 
-    /// Sets the element mask (1 active, 0 removed); only it is uploaded.
+    /// Sets the element mask (1 active, 0 removed) and the node masses of the active elements
+    /// (removed tissue adds no inertia or weight); only they are uploaded.
     pub fn set_active(&mut self, active: &[f64]) {
         self.ctx.queue.write_buffer(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
+        let mass = self.model.active_mass(active);
+        self.ctx.queue.write_buffer(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass.into_iter())));
     }
 
     /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
