@@ -16,7 +16,9 @@
 //! - stages: [`backend`] (`cpu`, `gpu`), [`fracture`], [`pipeline`] (composes only the stages a
 //!   scene has), [`scene`] (the spec every stage takes), [`scenes`] (the built-in scenes);
 //! - formats: [`scenario`] (TOML sources), [`package`] (the file a training app loads),
-//!   [`output`] (VTU, CSV, JSON), [`io`] (atomic writes).
+//!   [`output`] (VTU, CSV, JSON), [`io`] (atomic writes);
+//! - for tests: [`skip`] (a missing GPU adapter or shared data skips loudly, or fails where
+//!   required).
 
 pub mod backend;
 pub mod constraints;
@@ -33,6 +35,7 @@ pub mod pipeline;
 pub mod scenario;
 pub mod scene;
 pub mod scenes;
+pub mod skip;
 pub mod solve;
 pub mod sparse;
 pub mod step;

@@ -1,6 +1,7 @@
 //! The GPU backend against the CPU f64 reference, on whatever adapter wgpu finds (lavapipe in
 //! CI, where `.ci/run` installs `mesa-vulkan-drivers`). Without an adapter these tests print
-//! why they skip, except under CI (`CI` set), where a missing adapter is a failure.
+//! why they skip on standard error, except with `FISSURE_REQUIRE_GPU=1` (`.ci/run`), where a
+//! missing adapter is a failure (`fissure::skip`).
 #![cfg(feature = "gpu")]
 
 use fissure::Simulator;
@@ -18,11 +19,10 @@ fn context() -> Option<GpuContext> {
             println!("GPU adapter: {}", c.describe());
             Some(c)
         }
-        Err(e) if std::env::var_os("CI").is_none() => {
-            println!("skipping GPU test: {e}");
+        Err(e) => {
+            fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU test", &format!("no adapter ({e})"));
             None
         }
-        Err(e) => panic!("CI must have a GPU adapter (lavapipe): {e}"),
     }
 }
 

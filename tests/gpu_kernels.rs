@@ -12,8 +12,8 @@
 //! One file (over 700 lines) on purpose: the tests share one deformed mesh, its f32-rounded
 //! inputs and the comparison helpers, and read as one table of kernel against reference.
 //!
-//! Like `tests/gpu.rs`: without an adapter these tests print why they skip, except under CI
-//! (`CI` set), where a missing adapter is a failure.
+//! Like `tests/gpu.rs`: without an adapter these tests say on standard error that they skip,
+//! except with `FISSURE_REQUIRE_GPU=1` (`.ci/run`), where a missing adapter is a failure.
 #![cfg(feature = "gpu")]
 #![allow(clippy::unwrap_used)]
 
@@ -32,11 +32,10 @@ fn context() -> Option<GpuContext> {
             println!("GPU adapter: {}", c.describe());
             Some(c)
         }
-        Err(e) if std::env::var_os("CI").is_none() => {
-            println!("skipping GPU test: {e}");
+        Err(e) => {
+            fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU test", &format!("no adapter ({e})"));
             None
         }
-        Err(e) => panic!("CI must have a GPU adapter (lavapipe): {e}"),
     }
 }
 

@@ -16,7 +16,8 @@ fn shared_mesh(name: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        println!("skipping: {} not found (../shared exists in the team's sessions and CI only)", p.display());
+        let what = format!("{} not found (../shared exists in the team's sessions and CI only)", p.display());
+        fissure::skip::missing(fissure::skip::Requirement::SharedData, name, &what);
         None
     }
 }

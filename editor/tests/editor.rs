@@ -25,8 +25,8 @@ fn adapter_available() -> bool {
     let instance = eframe::wgpu::Instance::new(eframe::wgpu::InstanceDescriptor::new_without_display_handle_from_env());
     let ok = pollster::block_on(instance.request_adapter(&Default::default())).is_ok();
     if !ok {
-        assert!(std::env::var_os("CI").is_none(), "CI is set but no wgpu adapter (install mesa-vulkan-drivers)");
-        eprintln!("skipped: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+        let what = "no wgpu adapter (install mesa-vulkan-drivers for lavapipe)";
+        fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "editor rendering test", what);
     }
     ok
 }
@@ -80,51 +80,10 @@ fn drop_file(h: &mut Harness<'_, EditorApp>, path: &Path) {
     h.step();
 }
 
-/// A closed ellipsoid surface (mm) written as OBJ: what the test imports when `../shared`
-/// is missing.
-fn write_ellipsoid(path: &Path) {
-    let (nu, nv) = (32, 16);
-    let mut s = String::new();
-    s.push_str("v 0 0 20\n");
-    for j in 1..nv {
-        let v = std::f64::consts::PI * j as f64 / nv as f64;
-        for i in 0..nu {
-            let u = 2.0 * std::f64::consts::PI * i as f64 / nu as f64;
-            s.push_str(&format!("v {} {} {}\n", 30.0 * v.sin() * u.cos(), 22.0 * v.sin() * u.sin(), 20.0 * v.cos()));
-        }
-    }
-    s.push_str("v 0 0 -20\n");
-    let ring = |j: usize, i: usize| 2 + (j - 1) * nu + (i % nu);
-    for i in 0..nu {
-        s.push_str(&format!("f 1 {} {}\n", ring(1, i), ring(1, i + 1)));
-    }
-    for j in 1..nv - 1 {
-        for i in 0..nu {
-            let (a, b, c, d) = (ring(j, i), ring(j, i + 1), ring(j + 1, i + 1), ring(j + 1, i));
-            s.push_str(&format!("f {a} {d} {c}\nf {a} {c} {b}\n"));
-        }
-    }
-    let last = 2 + (nv - 1) * nu;
-    for i in 0..nu {
-        s.push_str(&format!("f {last} {} {}\n", ring(nv - 1, i + 1), ring(nv - 1, i)));
-    }
-    std::fs::write(path, s).expect("write the test surface");
-}
-
-/// A surface to import: a clean one from `../shared/meshes` when present, else a generated one.
-fn test_surface(dir: &Path) -> PathBuf {
-    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/meshes");
-    // The white-matter surface is clean (the pial ones cross themselves; see its README).
-    for name in ["S1_lh_white_100k.obj", "mni152_2009a_brain_60k.obj"] {
-        let p = shared.join(name);
-        if p.exists() {
-            return p;
-        }
-    }
-    eprintln!("../shared/meshes not found: importing a generated ellipsoid instead");
-    let p = dir.join("ellipsoid.obj");
-    write_ellipsoid(&p);
-    p
+/// A surface to import: the project's real white-matter surface (`meshes/`, shipped with the
+/// project; clean, unlike the pial ones, which cross themselves).
+fn test_surface() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../meshes/S1_lh_white_100k.obj")
 }
 
 #[test]
@@ -138,7 +97,7 @@ fn a_whole_case_from_surface_to_package_matches_the_runtime() {
     // Opens on the built-in case.
     assert_eq!(h.state().doc.source.name, "blunt-dissection");
 
-    let surface = test_surface(tmp.path());
+    let surface = test_surface();
     h.state_mut().mesh.target_nodes = 3_000;
     drop_file(&mut h, &surface);
     assert!(h.state().meshing(), "dropping a surface starts meshing: {:?}", h.state().dialogs.messages);

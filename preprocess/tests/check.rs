@@ -276,9 +276,15 @@ fn reference_stats(dir: &Path, file: &str) -> Option<serde_json::Value> {
 fn real_meshes_import_and_check() {
     let dir = Path::new(MESHES);
     let Ok(entries) = std::fs::read_dir(dir) else {
-        println!("skipping: {} is missing (the shared test meshes are not checked out here)", dir.display());
+        let what = format!("{} is missing (the shared test meshes are not checked out here)", dir.display());
+        fissure::skip::missing(fissure::skip::Requirement::SharedData, "real_meshes_import_and_check", &what);
         return;
     };
+    if !dir.join("stats.json").exists() {
+        let what = format!("{} has no stats.json (the reference figures)", dir.display());
+        fissure::skip::missing(fissure::skip::Requirement::SharedData, "real_meshes_import_and_check", &what);
+        return;
+    }
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
@@ -346,7 +352,12 @@ fn real_meshes_import_and_check() {
 fn real_head_with_holes_punched_is_repaired() {
     let path = Path::new(MESHES).join("fsaverage_head.obj");
     if !path.exists() {
-        println!("skipping: {} is missing", path.display());
+        let what = format!("{} is missing", path.display());
+        fissure::skip::missing(
+            fissure::skip::Requirement::SharedData,
+            "real_head_with_holes_punched_is_repaired",
+            &what,
+        );
         return;
     }
     let original = read_surface(&path).expect("read");
@@ -425,7 +436,12 @@ fn ply_of(s: &Surface) -> Vec<u8> {
 fn real_pial_round_trips_through_gifti_and_ply() {
     let path = Path::new(MESHES).join("S1_lh_pial_full.obj.gz");
     if !path.exists() {
-        println!("skipping: {} is missing", path.display());
+        let what = format!("{} is missing", path.display());
+        fissure::skip::missing(
+            fissure::skip::Requirement::SharedData,
+            "real_pial_round_trips_through_gifti_and_ply",
+            &what,
+        );
         return;
     }
     let s = read_surface(&path).expect("read");

@@ -282,7 +282,8 @@ fn the_inside_test_agrees_with_analytic_shapes() {
 
 fn shared_surfaces() -> Option<Vec<PathBuf>> {
     let Ok(entries) = std::fs::read_dir(MESHES) else {
-        println!("skipping: {MESHES} is missing (the shared test meshes are not checked out here)");
+        let what = format!("{MESHES} is missing (the shared test meshes are not checked out here)");
+        fissure::skip::missing(fissure::skip::Requirement::SharedData, "stuffing on the shared surfaces", &what);
         return None;
     };
     let mut files: Vec<PathBuf> = entries
@@ -324,7 +325,12 @@ fn real_surfaces_mesh_within_the_bound() {
 fn the_inside_test_on_the_full_pial_surface_finds_its_volume_fraction() {
     let path = Path::new(MESHES).join("S1_lh_pial_full.obj.gz");
     if !path.exists() {
-        println!("skipping: {} is missing", path.display());
+        let what = format!("{} is missing", path.display());
+        fissure::skip::missing(
+            fissure::skip::Requirement::SharedData,
+            "the_inside_test_on_the_full_pial_surface",
+            &what,
+        );
         return;
     }
     let s = read_surface(&path).expect("read");

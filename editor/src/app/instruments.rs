@@ -78,6 +78,7 @@ impl EditorApp {
                         },
                     },
                 ]),
+                friction: Default::default(),
             })
         });
     }

@@ -2,6 +2,7 @@
 //! velocity, or keyframes), driving one live, removing one, adding a spatula.
 
 use eframe::egui;
+use fissure::contact::Friction;
 use fissure::scenario::{InstrumentSource, KeyframeSource, MotionSource, PoseSource};
 
 use crate::app::{EditorApp, Tool};
@@ -48,6 +49,7 @@ fn instrument_ui(ui: &mut egui::Ui, inst: &mut InstrumentSource) {
         ui.add(egui::DragValue::new(&mut inst.width).range(0.01..=1e3).speed(0.1).prefix("W "));
         ui.add(egui::DragValue::new(&mut inst.thickness).range(0.01..=1e3).speed(0.05).prefix("T "));
     });
+    friction_ui(ui, &mut inst.friction);
     match &mut inst.motion {
         MotionSource::Velocity { start, velocity_per_s } => {
             pose_ui(ui, "start", start);
@@ -56,6 +58,27 @@ fn instrument_ui(ui: &mut egui::Ui, inst: &mut InstrumentSource) {
         MotionSource::Pivot { start, .. } => pose_ui(ui, "start", start),
         MotionSource::Keyframes(keys) => keyframes_ui(ui, keys),
     }
+}
+
+/// How the blade holds the tissue along itself: sticking (the paper), frictionless, Coulomb.
+fn friction_ui(ui: &mut egui::Ui, f: &mut Friction) {
+    ui.horizontal(|ui| {
+        ui.label("contact");
+        ui.selectable_value(f, Friction::Frictionless, "frictionless")
+            .on_hover_text("the tissue slides along the blade; only the normal force is held");
+        ui.selectable_value(f, Friction::Sticking, "sticking")
+            .on_hover_text("the tissue moves with the blade where it touched it (the paper's model)");
+        let mu = match *f {
+            Friction::Coulomb(mu) => mu,
+            _ => 0.2,
+        };
+        if ui.selectable_label(matches!(f, Friction::Coulomb(_)), "Coulomb").clicked() {
+            *f = Friction::Coulomb(mu);
+        }
+        if let Friction::Coulomb(mu) = f {
+            ui.add(egui::DragValue::new(mu).range(0.0..=2.0).speed(0.01).prefix("mu "));
+        }
+    });
 }
 
 /// Keyframes: time and position of each, removing one (not the last left), adding one.

@@ -419,7 +419,7 @@ impl GpuSimulator {
     pub fn set_active(&mut self, active: &[f64]) {
         self.ctx.queue.write_buffer(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
         let mass = self.model.active_mass(active);
-        self.ctx.queue.write_buffer(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass.into_iter())));
+        self.ctx.queue.write_buffer(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));
     }
 
     /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
