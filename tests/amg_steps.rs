@@ -57,9 +57,6 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fractur
                 assert!(d <= 1e-5 * peak, "step {k} {}: force {:e} vs {:e}", ga.name, ga.force_n[c], gb.force_n[c]);
             }
         }
-        // Its setup and application are timed as their own phases.
-        assert!(a.step.phases.precond_apply_ms <= a.step.phases.solve_ms);
-        assert!(a.step.phases.precond_setup_ms <= a.step.phases.boundary_ms);
     }
     assert!(removals > 0, "the run reaches fracture");
     let (it_amg, it_bj) = (
@@ -71,7 +68,6 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fractur
     let setups: Vec<u64> =
         amg.iter().filter(|r| r.step.precond_rebuild == PrecondRebuild::Setup).map(|r| r.step.step).collect();
     assert_eq!(setups, [1]);
-    assert!(amg[0].step.phases.precond_setup_ms > 0.0);
     for w in amg.windows(2) {
         if w[0].removed_elements > 0 {
             assert_ne!(

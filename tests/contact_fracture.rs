@@ -203,6 +203,7 @@ fn blunt_dissection_breaks_connective_tissue_not_body_for_300_steps() {
     );
     assert!(removed_ct > 0, "the connective tissue breaks");
     assert!(removed_body <= removed_ct / 10, "the body does not break ({removed_body} body elements removed)");
+    assert_eq!(unconverged, 0, "every step meets the CG tolerance");
 }
 
 #[test]
@@ -214,6 +215,7 @@ fn brain_retraction_runs_300_steps_with_forces_on_both_spatulas() {
     assert!(!scene.has_fracture(), "no fracture stage in this scene");
     let mut unconverged = 0;
     let mut peak = [0.0f64; 2];
+    let mut last = None;
     for k in 0..300 {
         let r = scene.step().expect("every step finite");
         unconverged += usize::from(!r.step.cg.converged);
@@ -229,12 +231,28 @@ fn brain_retraction_runs_300_steps_with_forces_on_both_spatulas() {
                 r.step.reactions.iter().skip(1).map(|g| g.force_n[0]).collect::<Vec<_>>()
             );
         }
+        last = Some(r);
     }
     println!(
         "brain retraction {nodes} nodes {tets} tets: peak |Fx| left {:.3e} N, right {:.3e} N, {unconverged} unconverged",
         peak[0], peak[1]
     );
-    assert!(peak[0] > 0.0 && peak[1] > 0.0, "both spatulas feel the tissue");
+    assert_eq!(unconverged, 0, "every step meets the CG tolerance");
+    // Held apart since t = 4 s: the left blade pushes its bank to -x and the tissue pushes it
+    // back (+x), the right one mirrors it, both mostly along x (the blades' normal), equal
+    // within 20% (the mesh is mirror-symmetric about the fissure up to its tetrahedra's split).
+    let last = last.expect("steps");
+    let force = |name: &str| last.step.reactions.iter().find(|g| g.name == name).expect("group").force_n;
+    let (l, r) = (force("spatula-left"), force("spatula-right"));
+    let norm = |f: [f64; 3]| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    println!("held: left {l:?} N, right {r:?} N");
+    assert!(l[0] > 0.0 && r[0] < 0.0, "the banks push the blades back towards the fissure");
+    assert!(l[0] >= 0.9 * norm(l) && -r[0] >= 0.9 * norm(r), "mostly along the blades' normal");
+    assert!((l[0] + r[0]).abs() <= 0.2 * l[0].max(-r[0]), "mirror forces");
+    // Order of magnitude: a column of tissue E A delta / L with E = 1 kPa, A = 20 mm x 11.8 mm
+    // (blade width x insertion), delta = 7.4 mm (8 mm less the gap to the wall), L = 14.4 mm
+    // (wall to the convexity): 0.12 N; a shear estimate gives 0.065 N. Within ten times either.
+    assert!((0.0065..1.2).contains(&l[0]), "left force {} N", l[0]);
 }
 
 /// Removed elements take their mass with them: a 20 mm block on a fixed base under gravity,

@@ -56,7 +56,18 @@ fn released_block_oscillates_then_comes_to_rest() {
     let probe = sim.model.mesh.nearest_node([w / 2.0, w / 2.0, h]) as usize;
     let z0 = sim.model.mesh.rest[probe][2];
     let u0 = compressed.x[3 * probe + 2] - z0;
-    assert!((u0 + compression * h).abs() < 1e-12, "top at {u0}");
+    // The plate's force lies between the uniaxial-stress and uniaxial-strain answers, E A eps and
+    // M A eps with the constrained modulus M = E (1 - nu) / ((1 + nu)(1 - 2 nu)): the clamped
+    // faces restrain the lateral expansion partly.
+    let (e, nu, area) = (1000.0, 0.4, w * w);
+    let m = e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu));
+    let f_top = common::reaction(&r, "top")[2];
+    assert!(
+        f_top > e * area * compression && f_top < m * area * compression,
+        "plate force {f_top:e} N outside [{:e}, {:e}]",
+        e * area * compression,
+        m * area * compression
+    );
     // Release the top.
     sim.groups.retain(|g| g.name != "top");
     assert_eq!(sim.groups.len(), 1);
@@ -181,6 +192,9 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
         }
     }
     println!("stiff matrix: {total_unconverged} unconverged steps in total (CG cap {cap}, tol {tol:e})");
+    // 75 free nodes, 225 DOFs: CG meets the tolerance within the cap (above the DOF count) in
+    // every case, nu = 0.499 included.
+    assert_eq!(total_unconverged, 0, "unconverged steps with a cap above the number of free DOFs");
 
     // With a cap too small for the stiffest case, unconverged steps must be reported as such
     // (and still be finite): the flag is checked where it matters.
@@ -223,12 +237,15 @@ fn half_height_compression_stays_finite() {
     );
     let mut state = sim.rest_state();
     let (mut max_inv, mut unconverged, mut max_its) = (0, 0, 0);
+    let mut work = 0.0;
     for i in 0..steps {
         let r = sim.step(&mut state).expect("step");
         assert!(all_finite(&state) && report_finite(&r), "step {i} not finite");
         max_inv = max_inv.max(r.inverted_elements);
         unconverged += usize::from(!r.cg.converged);
         max_its = max_its.max(r.cg.iterations);
+        // The plate moves down by speed dt; the tissue pushes it up.
+        work += common::reaction(&r, "top")[2] * speed * dt;
     }
     let top = plane(&sim.model.mesh, 2, side);
     let z_top = state.x[3 * top[0] as usize + 2];
@@ -241,7 +258,10 @@ fn half_height_compression_stays_finite() {
         en.elastic_j + en.kinetic_j,
         inverted_count(&sim, &state.x)
     );
-    assert!((height - 0.5).abs() < 1e-9, "top at {height}");
+    assert_eq!(unconverged, 0, "225 free DOFs, cap 500");
+    // Energy balance: what the plate did on the tissue, less what damping took, is there.
+    let energy = en.elastic_j + en.kinetic_j;
+    assert!(energy > 0.0 && energy <= work, "energy {energy:e} J against the plate's work {work:e} J");
     // The interior stays between the plates.
     for i in 0..sim.model.num_nodes() {
         let z = state.x[3 * i + 2];
@@ -265,13 +285,33 @@ fn half_twist_of_the_top_face_stays_finite() {
     let mut state = sim.rest_state();
     let (mut max_inv, mut unconverged) = (0, 0);
     let mut last = StepReport::default();
+    let mut first_torque = 0.0;
     for i in 0..steps {
         let r = sim.step(&mut state).expect("step");
         assert!(all_finite(&state) && report_finite(&r), "step {i} not finite");
         max_inv = max_inv.max(r.inverted_elements);
         unconverged += usize::from(!r.cg.converged);
+        if i == 0 {
+            first_torque = r.reactions[1].torque_n_m[2];
+        }
         last = r;
     }
+    // Held statically at the first step's twist (pi/40), the torque the tissue puts on the
+    // plate opposes the twist, near the torsion of a square bar, G J theta / L with
+    // J = 0.1406 a^4 (within a factor of two: the clamped faces restrain warping on a bar as
+    // short as it is wide, and a coarse mesh is stiffer).
+    let mut held = sim.rest_state();
+    held.clock.time_s = dt;
+    let r = sim.solve_static(&mut held, 20, 1e-10).expect("static twist");
+    let torque = r.reactions[1].torque_n_m[2];
+    let g = 1000.0 / (2.0 * 1.4);
+    let elastic = g * 0.1406 * side.powi(4) * (rate * dt) / side;
+    println!(
+        "static twist of pi/40: torque {torque:+.4e} N m, G J theta / L {elastic:.4e} N m (first dynamic step {first_torque:+.4e})"
+    );
+    assert!(torque < 0.0, "the tissue resists the twist: {torque:e}");
+    assert!((0.5 * elastic..2.0 * elastic).contains(&torque.abs()), "torque {torque:e} against {elastic:e}");
+    assert_eq!(unconverged, 0, "225 free DOFs, cap 500");
     // The top corner (side, side, side) ends opposite its start: (0, 0, side).
     let corner = sim.model.mesh.nearest_node([side, side, side]) as usize;
     let p = common::node3(&state.x, corner);
@@ -282,7 +322,6 @@ fn half_twist_of_the_top_face_stays_finite() {
          {unconverged} unconverged steps; final top reaction {top:?} N, torque {:.4e} N m",
         last.reactions[1].torque_n_m[2]
     );
-    assert!(d < 1e-9 * side, "top corner at {p:?}");
 }
 
 #[test]

@@ -311,14 +311,22 @@ fn stretched_box_breaks_where_the_stress_exceeds_the_threshold() {
         sim.step(&mut state).expect("step");
     }
     let ne = sim.model.num_tets();
+    // max |s_i| of a symmetric stress is its largest singular value: computed here by an SVD,
+    // not by the criterion's own eigenvalue path.
     let stress = |sim: &fissure::Simulator, e: usize| {
         let v = sim.model.elements.volume[e];
-        let sigma = sim.element_states()[e].s.map(|x| x / v);
-        let p = fissure::element::principal_stresses(&sigma);
-        p[0].abs().max(p[2].abs())
+        let [xx, yy, zz, xy, xz, yz] = sim.element_states()[e].s.map(|x| x / v);
+        let m = nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz);
+        m.singular_values().max()
     };
     let mut levels: Vec<f64> = (0..ne).map(|e| stress(&sim, e)).collect();
     levels.sort_by(f64::total_cmp);
+    // The stresses are at the first step's positions: a 1 mm stretch of a 60 mm column (0.1 s
+    // at 10 mm/s), E eps = 1000 / 60 Pa along the column, where most elements are (the
+    // clamped ends, which hold the lateral contraction, raise it a little).
+    let (median, uniaxial) = (levels[ne / 2], 1000.0 / 60.0);
+    println!("stretched box: median element max |s_i| {median:.2} Pa, E eps {uniaxial:.2} Pa");
+    assert!((0.8 * uniaxial..1.25 * uniaxial).contains(&median), "median stress {median} Pa");
     let threshold = levels[ne * 9 / 10];
     assert!(threshold > 1.0 && levels[ne - 1] > threshold, "stress levels up to {} Pa", levels[ne - 1]);
     // No threshold: nothing breaks.

@@ -244,39 +244,64 @@ fn contact_and_fracture_scene_matches_cpu() {
     let Some(ctx) = context() else { return };
     drop(ctx);
     use fissure::pipeline::ScenePipeline;
-    let make = |kind| {
-        let spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
+    let make = |kind, rel_tol: Option<f64>| {
+        let mut spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
+        if let Some(t) = rel_tol {
+            spec.settings.rel_tol = t;
+        }
         let (p, fallback) = ScenePipeline::new(spec, kind).expect("pipeline");
         assert!(fallback.is_none(), "{fallback:?}");
         p
     };
-    let (mut cpu, mut gpu) = (make(BackendKind::Cpu), make(BackendKind::Gpu));
-    let (mut worst_abs, mut peak) = (0.0f64, 0.0f64);
+    let tol = fissure::step::StepSettings::default().rel_tol;
+    let (mut cpu, mut gpu) = (make(BackendKind::Cpu, None), make(BackendKind::Gpu, None));
+    // The reference: the CPU solved far tighter; the loose CPU run's distance to it is what
+    // stopping CG at the scene's tolerance costs.
+    let mut tight = make(BackendKind::Cpu, Some(1e-10));
+    let (mut gpu_err, mut cpu_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut gpu_res, mut cpu_res) = (0.0f64, 0.0f64);
     let mut first = None;
     for _ in 0..120 {
         let rc = cpu.step().expect("cpu");
         let rg = gpu.step().expect("gpu");
+        let rt = tight.step().expect("tight cpu");
+        // Steps CG solved (not those at rest, stopped by the floor at a relative residual of 1).
+        if !rg.step.cg.floor_limited {
+            gpu_res = gpu_res.max(rg.step.cg.rel_residual);
+        }
+        if !rc.step.cg.floor_limited {
+            cpu_res = cpu_res.max(rc.step.cg.rel_residual);
+        }
         assert_eq!(rc.contact.contact_nodes, rg.contact.contact_nodes, "step {}: contact nodes", rc.step.step);
         assert_eq!(rc.removed_total, rg.removed_total, "step {}: removed elements", rc.step.step);
         if rc.removed_elements > 0 && first.is_none() {
             first = Some(rc.step.step);
         }
-        for (a, b) in rc.step.reactions.iter().zip(&rg.step.reactions).filter(|(a, _)| a.name.starts_with("spatula")) {
-            peak = peak.max(a.force_n.iter().map(|f| f.abs()).fold(0.0, f64::max));
+        let spatulas = |r: &fissure::pipeline::SceneReport| {
+            r.step.reactions.iter().filter(|g| g.name.starts_with("spatula")).map(|g| g.force_n).collect::<Vec<_>>()
+        };
+        for ((c, g), t) in spatulas(&rc).iter().zip(spatulas(&rg)).zip(spatulas(&rt)) {
+            peak = peak.max(t.iter().map(|f| f.abs()).fold(0.0, f64::max));
             for k in 0..3 {
-                worst_abs = worst_abs.max((a.force_n[k] - b.force_n[k]).abs());
+                gpu_err = gpu_err.max((g[k] - t[k]).abs());
+                cpu_err = cpu_err.max((c[k] - t[k]).abs());
             }
         }
     }
     assert_eq!(cpu.active(), gpu.active(), "same removed set");
     let removed = cpu.active().iter().filter(|&&a| a == 0.0).count();
-    let worst_f = worst_abs / peak;
+    let (gpu_err, cpu_err) = (gpu_err / peak, cpu_err / peak);
     println!(
-        "dissection at scale 0.5, 120 steps: {removed} elements removed on both (first at step {first:?}), worst spatula force difference {worst_f:.2e} of the peak force {peak:.3e} N"
+        "dissection at scale 0.5, 120 steps: {removed} elements removed on both (first at step {first:?}); spatula forces against a CPU run at 1e-10: GPU {gpu_err:.2e} (worst true residual {gpu_res:.2e}), CPU at the scene's tolerance {tol:e} {cpu_err:.2e} (worst {cpu_res:.2e}), of the peak force {peak:.3e} N"
     );
     assert!(removed > 0, "the scene must fracture within 120 steps");
-    // f32 and a 1e-6 CG tolerance: contact forces agree to a few 1e-3 of their peak (measured 2.3e-3).
-    assert!(worst_f < 5e-3);
+    // A force's error from stopping CG scales with the residual left: the GPU's is its CPU
+    // twin's error scaled by the ratio of their worst true residuals, with a factor of two for
+    // the different paths f32 and f64 CG take, plus f32 rounding of the forces: a contact
+    // force is (b - A v)_d / dt, where inertia and stiffness terms cancel to about 1/3000 of
+    // their size, times the f32 unit roundoff 6e-8: 2e-4 of the peak.
+    let bound = 2.0 * cpu_err * (gpu_res / cpu_res).max(1.0) + 2e-4;
+    assert!(gpu_err <= bound, "GPU {gpu_err:e} against the bound {bound:e} (CPU {cpu_err:e})");
 }
 
 #[test]

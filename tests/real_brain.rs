@@ -82,7 +82,12 @@ motion = {{ keyframes = [
         r.contact.contact_nodes, f, r.step.cg.iterations
     );
     assert!(r.contact.contact_nodes > 0, "the spatula reaches the brain");
-    assert!(f[2] > 0.0, "the brain pushes the spatula up");
+    // The blade moves straight down: the brain pushes it up, mostly along z.
+    let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    assert!(f[2] >= 0.866 * norm, "the brain pushes the spatula up: {f:?}");
+    // Order of magnitude: the blade (30 x 20 mm) about 5.9 mm into tissue of E = 1 kPa; a column
+    // to the fixed plane (131 mm) gives 0.027 N, a flat punch 0.19 N. Within ten times either.
+    assert!((2.7e-3..1.9).contains(&f[2]), "spatula force {} N", f[2]);
 }
 
 /// The shipped hemisphere (`meshes/S1_lh_white_100k.obj`, BSD-2, in the project) as
@@ -110,6 +115,13 @@ fn shipped_hemisphere_scenario_meshes_and_the_spatulas_press_it() {
     let last = last.expect("steps");
     assert!(last.contact.contact_nodes > 0, "the blades reached the cortex");
     for g in last.step.reactions.iter().filter(|g| g.name.starts_with("spatula")) {
-        assert!(g.force_n[0] < -1e-4, "{} pushes in +x, the tissue pushes back: {:?}", g.name, g.force_n);
+        let f = g.force_n;
+        let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        // Each blade pushes in +x and the tissue pushes back along the blade's normal.
+        assert!(-f[0] >= 0.707 * norm, "{} pushes in +x, the tissue pushes back: {f:?}", g.name);
+        // At most ten times a flat punch of the whole face 4.7 mm deep (the deepest the face
+        // gets into the convexity by step 80; E = 1 kPa, 30 x 20 mm): 0.155 N. No lower bound:
+        // the posterior blade has only just reached the cortex at step 80.
+        assert!(-f[0] < 1.55, "{}: {} N", g.name, f[0]);
     }
 }

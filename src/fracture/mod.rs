@@ -495,25 +495,33 @@ mod tests {
         let model = Model::new(mesh, materials).expect("valid model");
         let mut rng = SplitMix64(11);
         let mut states = vec![ElementState::default(); ne];
+        // Each stress is R diag(s1, s2, s3) R^T with a random rotation R and principal values
+        // chosen here, so whether max |s_i| exceeds the threshold is known without an
+        // eigen-solve (the criterion's own function is not the reference).
+        let mut expected = Vec::new();
         for (e, st) in states.iter_mut().enumerate() {
-            // Stresses of magnitude around the threshold, some exactly on the Frobenius bound.
-            let scale = 200.0 * rng.next_f64();
-            let sigma = [(); 6].map(|_| scale * (2.0 * rng.next_f64() - 1.0));
+            let principal = [(); 3].map(|_| 200.0 * (2.0 * rng.next_f64() - 1.0));
+            let axis = nalgebra::Vector3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5);
+            let rot = nalgebra::Rotation3::new(axis * 6.0).into_inner();
+            let m = rot * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::from(principal)) * rot.transpose();
+            let sigma = [m[(0, 0)], m[(1, 1)], m[(2, 2)], m[(0, 1)], m[(0, 2)], m[(1, 2)]];
             st.s = sigma.map(|x| x * model.elements.volume[e]);
+            let above = principal.iter().map(|p| p.abs()).fold(0.0, f64::max) > 100.0;
+            // Away from the threshold by more than rounding (the ulp-level cases are below).
+            let margin = principal.iter().all(|p| (p.abs() - 100.0).abs() > 1e-6);
+            expected.push(if margin { Some(above) } else { None });
         }
         // A uniaxial stress just above the threshold, whose norm is its only principal value.
         states[0].s = [100.0 * (1.0 + 1e-9) * model.elements.volume[0], 0.0, 0.0, 0.0, 0.0, 0.0];
         states[2].s = [100.0 * (1.0 - 1e-9) * model.elements.volume[2], 0.0, 0.0, 0.0, 0.0, 0.0];
+        (expected[0], expected[2]) = (Some(true), Some(false));
         states[4].s = [f64::NAN; 6];
         let mut active = vec![1.0; ne];
         active[6] = 0.0;
         let found = detect(&model, &states, &active);
         let brute: Vec<u32> = (0..ne)
             .filter(|&e| e % 2 == 0 && e != 4 && active[e] > 0.0)
-            .filter(|&e| {
-                let sigma = states[e].s.map(|x| x / model.elements.volume[e]);
-                element::fracture_ratio(&sigma, 100.0) > 1.0
-            })
+            .filter(|&e| expected[e].expect("no principal value within rounding of the threshold"))
             .map(|e| e as u32)
             .collect();
         assert_eq!(found, brute);
