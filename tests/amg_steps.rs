@@ -43,9 +43,9 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fractur
     for (a, b) in amg.iter().zip(&bj) {
         let k = a.step.step;
         assert!(a.step.cg.converged && b.step.cg.converged, "step {k}: {:?} {:?}", a.step.cg, b.step.cg);
-        // (Steps at rest converge on the absolute floor without an iteration.)
+        // (Steps at rest, or nearly, converge on the absolute floor, and say so.)
         assert!(
-            a.step.cg.iterations == 0 || a.step.cg.rel_residual <= 1e-10,
+            a.step.cg.floor_limited || a.step.cg.rel_residual <= 1e-10,
             "step {k}: the reported residual is the true one, within tolerance: {:?}",
             a.step.cg
         );

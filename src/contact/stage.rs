@@ -13,8 +13,10 @@ use crate::step::StepSettings;
 /// A contact node is released when it pulls its instrument by more than this fraction of the
 /// mean push of that instrument's contact nodes (hysteresis: a node at the edge of the contact
 /// patch whose force flickers around zero stays, and all nodes go when the instrument moves
-/// away and every force turns into a pull).
-pub const RELEASE_PULL_FRACTION: f64 = 0.05;
+/// away and every force turns into a pull). On the built-in retraction (frictionless blades
+/// advancing 40 um a step) the nodes released in alternate steps pull by 0.25-0.54 of the mean
+/// push; 0.25 keeps most of them (203 releases in 300 steps at 0.05, 48 at 0.25).
+pub const RELEASE_PULL_FRACTION: f64 = 0.25;
 
 /// Penalty factor of a sliding contact node's normal spring: the spring is this many times the
 /// node's own stiffness (the diagonal of the step's system over `dt^2`), so the node sinks
@@ -215,10 +217,11 @@ impl ContactStage {
                     per[i].swept += 1;
                 }
                 per[i].capture_depth_m = per[i].capture_depth_m.max(hit.depth);
-                // A frictionless blade's nodes slide from the start; a Coulomb one's stick first.
-                let sliding = inst.friction == Friction::Frictionless && !self.node_stiffness.is_empty();
-                per[i].sliding += usize::from(sliding);
-                self.attached[i].push(Attached::new(node, hit.surface, outward_normal(&shape, hit.surface), sliding));
+                // A new contact node is held on all axes for its first step, placed exactly on the
+                // surface; a frictionless blade lets it slide from the next update. (Caught
+                // inside the blade by the spring instead, it is thrown out past the surface in
+                // one step, pulls, is released and falls back in: a two-step chatter.)
+                self.attached[i].push(Attached::new(node, hit.surface, outward_normal(&shape, hit.surface), false));
                 taken.insert(node);
                 per[i].captured += 1;
             }
@@ -411,7 +414,7 @@ mod tests {
         let mut stage = ContactStage::new(vec![inst], vec![0, 1], 2);
         let (_, c) = stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
         assert_eq!(c.captured, 2);
-        let force = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.1] };
+        let force = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.5] };
         let (_, c) = stage.update(0.01, 0.02, &x, force);
         assert_eq!((c.released, c.captured, c.contact_nodes), (1, 0, 1), "released and not taken back");
         // A pull below the hysteresis keeps the node.
