@@ -2,8 +2,8 @@
 //! deepest a tissue surface node sits inside an instrument (depth below the blade's surface),
 //! and the capture/release counts. The blade-corner check of the contact issue.
 //!
-//! `cargo run --release --example contact_penetration -- [scene] [steps]` (default
-//! brain-retraction, 300).
+//! `cargo run --release --example contact_penetration -- [scene] [steps]`: a built-in scene or
+//! a scenario source (`.toml`; default brain-retraction, 300 steps).
 
 use fissure::backend::BackendKind;
 use fissure::pipeline::ScenePipeline;
@@ -14,7 +14,12 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let scene = args.next().unwrap_or_else(|| "brain-retraction".into());
     let steps: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(300);
-    let spec = fissure::scenes::built_in(&scene, 1.0).expect("known scene").expect("scene builds");
+    let spec = if scene.ends_with(".toml") {
+        let tools = fissure_preprocess::scenario::tools();
+        fissure::scenario::load_with_tools(std::path::Path::new(&scene), tools).expect("scenario compiles").0
+    } else {
+        fissure::scenes::built_in(&scene, 1.0).expect("known scene").expect("scene builds")
+    };
     let instruments = spec.instruments.clone();
     let surface = fissure::contact::surface_nodes(
         spec.model.num_nodes(),
@@ -23,6 +28,7 @@ fn main() {
     );
     let (mut p, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
     let (mut worst, mut worst_step, mut captured, mut released) = (0.0f64, 0, 0, 0);
+    let mut worst_at = Vec3::ZERO;
     for _ in 0..steps {
         let r = p.step().expect("step");
         captured += r.contact.captured;
@@ -41,14 +47,17 @@ fn main() {
                 if proj.is_inside {
                     let depth = (proj.point - local).length();
                     if depth > worst {
-                        (worst, worst_step) = (depth, r.step.step);
+                        (worst, worst_step, worst_at) = (depth, r.step.step, local);
                     }
                 }
             }
         }
     }
     println!(
-        "{scene}, {steps} steps: deepest surface node inside a blade {:.4} mm (step {worst_step}); {captured} captures, {released} releases",
-        worst * 1e3
+        "{scene}, {steps} steps: deepest surface node inside a blade {:.4} mm (step {worst_step}, at ({:.2}, {:.2}, {:.2}) mm in the blade's frame); {captured} captures, {released} releases",
+        worst * 1e3,
+        worst_at.x * 1e3,
+        worst_at.y * 1e3,
+        worst_at.z * 1e3
     );
 }
