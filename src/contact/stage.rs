@@ -14,8 +14,9 @@ use crate::step::StepSettings;
 /// mean push of that instrument's contact nodes (hysteresis: a node at the edge of the contact
 /// patch whose force flickers around zero stays, and all nodes go when the instrument moves
 /// away and every force turns into a pull). On the built-in retraction (frictionless blades
-/// advancing 40 um a step) the nodes released in alternate steps pull by 0.25-0.54 of the mean
-/// push; 0.25 keeps most of them (203 releases in 300 steps at 0.05, 48 at 0.25).
+/// advancing 40 um a step) the nodes released in alternate steps pulled by 0.25-0.54 of the
+/// mean push (203 releases in 300 steps at 0.05, 48 at 0.25); a pulling node that the blade
+/// would be inside again by the step's end is kept too (4 releases).
 pub const RELEASE_PULL_FRACTION: f64 = 0.25;
 
 /// Penalty factor of a sliding contact node's normal spring: the spring is this many times the
@@ -177,15 +178,19 @@ impl ContactStage {
             let mut kept = Vec::with_capacity(self.attached[i].len());
             for ((a, f), n) in self.attached[i].iter().zip(&forces).zip(&normals) {
                 let pull = f.dot(*n);
-                if pull > threshold + 1e-12 * (1.0 + f.length()) {
+                let nu = 3 * a.node as usize;
+                let p = Vec3::new(x[nu], x[nu + 1], x[nu + 2]);
+                // A pulling node is let go unless the blade, advancing, would be inside it again
+                // by the step's end: released, it would be caught at once (the period-two
+                // chatter of a node at the edge of an advancing blade's patch).
+                if pull > threshold + 1e-12 * (1.0 + f.length()) && !advancing_into(&shape, &pose, p) {
                     released.push(a.node);
                     per[i].released += 1;
                     continue;
                 }
                 let mut a = *a;
                 if slides {
-                    let nu = 3 * a.node as usize;
-                    let here = start.inverse_transform_point(Vec3::new(x[nu], x[nu + 1], x[nu + 2]));
+                    let here = start.inverse_transform_point(p);
                     slip(&mut a, &shape, &start, here, *f, *n, inst.friction);
                 }
                 per[i].sliding += usize::from(a.sliding);
@@ -307,6 +312,14 @@ fn slip(a: &mut Attached, shape: &RoundCuboid, start: &Pose, here: Vec3, f: Vec3
     a.normal = outward_normal(shape, surface);
 }
 
+/// Whether the blade at its end pose `pose` holds the point `p` inside it by more than rounding
+/// (it advances into where the node is now).
+fn advancing_into(shape: &RoundCuboid, pose: &Pose, p: Vec3) -> bool {
+    let local = pose.inverse_transform_point(p);
+    let proj = shape.project_local_point(local, false);
+    proj.is_inside && (proj.point - local).length() > 1e-9
+}
+
 /// Where a node met the blade.
 struct Hit {
     /// The attachment point on the blade's surface, instrument frame.
@@ -423,5 +436,28 @@ mod tests {
         let weak = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.01] };
         let (_, c) = stage.update(0.01, 0.02, &x, weak);
         assert_eq!((c.released, c.contact_nodes), (0, 2));
+    }
+
+    /// A pulling node that the blade, advancing, would be inside again by the step's end is
+    /// kept (released, it would be caught at once: a period-two chatter); the same pull on a
+    /// blade at rest releases it.
+    #[test]
+    fn an_advancing_blade_keeps_a_pulling_node_that_it_would_catch_again() {
+        // The blade's top face at z = 0.924 mm, moving up at 4 mm/s (40 um per 10 ms step).
+        let start = InstrumentPose::aligned([0.0; 3], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
+        let motion = InstrumentMotion::Velocity {
+            start,
+            velocity_m_per_s: [0.0, 0.0, 0.004],
+            angular_velocity_rad_per_s: [0.0; 3],
+        };
+        let x = [0.0, 0.0, 0.000924, 0.005, 0.0, 0.000924];
+        let pulls = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.5] };
+        let mut stage = ContactStage::new(vec![retraction_blade(motion, Friction::Sticking)], vec![0, 1], 2);
+        assert_eq!(stage.update(0.0, 0.0, &x, |_| [0.0; 3]).1.captured, 2);
+        let (_, c) = stage.update(0.0, 0.01, &x, pulls);
+        assert_eq!((c.released, c.contact_nodes), (0, 2), "kept: the blade advances into it");
+        let mut stage = ContactStage::new(vec![retraction_blade(held_at_origin(), Friction::Sticking)], vec![0, 1], 2);
+        stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
+        assert_eq!(stage.update(0.01, 0.02, &x, pulls).1.released, 1, "released by a blade at rest");
     }
 }
