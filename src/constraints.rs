@@ -181,9 +181,10 @@ pub fn check_group_nodes(groups: &[ConstraintGroup], num_nodes: usize) -> Result
 }
 
 /// The DOFs a list of groups prescribes at one time, with the group that owns each and its
-/// target position: what both backends mark before a step. A DOF named by several groups
-/// follows the last. Buffers are allocated once and reused; marking costs the prescribed DOFs
-/// of this and the last call, not the mesh.
+/// target position, and the groups' sliding nodes: what both backends mark before a step. A
+/// DOF named by several groups follows the last. Buffers are allocated once and reused (the
+/// per-node sliding index with the first sliding node); marking costs the prescribed DOFs and
+/// sliding nodes of this and the last call, not the mesh.
 #[derive(Clone, Debug, Default)]
 pub struct DofMarks {
     /// Per DOF: prescribed.
@@ -194,6 +195,10 @@ pub struct DofMarks {
     pub target_m: Vec<f64>,
     /// The prescribed DOFs, ascending.
     pub list: Vec<u32>,
+    /// The groups' sliding nodes, each with its owning group's index, in group order.
+    pub sliding: Vec<(u32, SlidingNode)>,
+    /// Per node: its index in `sliding` (`u32::MAX`: none); empty until a node slides.
+    slide_index: Vec<u32>,
 }
 
 impl DofMarks {
@@ -204,7 +209,14 @@ impl DofMarks {
             owner: vec![0; 3 * num_nodes],
             target_m: vec![0.0; 3 * num_nodes],
             list: Vec::new(),
+            sliding: Vec::new(),
+            slide_index: Vec::new(),
         }
+    }
+
+    /// Whether `node` slides in the last marking.
+    pub fn is_sliding(&self, node: usize) -> bool {
+        self.slide_index.get(node).is_some_and(|&i| i != u32::MAX)
     }
 
     /// Marks the DOFs `groups` prescribe at time `t_s` (`rest` gives each node's rest position)
@@ -232,6 +244,19 @@ impl DofMarks {
             }
         }
         self.list.sort_unstable();
+        for (_, s) in &self.sliding {
+            self.slide_index[s.node as usize] = u32::MAX;
+        }
+        self.sliding.clear();
+        for (gi, g) in groups.iter().enumerate() {
+            self.sliding.extend(g.sliding.iter().map(|s| (gi as u32, *s)));
+        }
+        if !self.sliding.is_empty() && self.slide_index.is_empty() {
+            self.slide_index = vec![u32::MAX; self.fixed.len() / 3];
+        }
+        for (i, (_, s)) in self.sliding.iter().enumerate() {
+            self.slide_index[s.node as usize] = i as u32;
+        }
     }
 
     /// The first node with some but not all of its axes prescribed.

@@ -148,7 +148,6 @@ impl Model {
             volume: Vec::with_capacity(ne),
             coef: Vec::with_capacity(ne),
         };
-        let mut mass = vec![0.0; mesh.num_nodes()];
         for (t, nodes) in mesh.tets.iter().enumerate() {
             let region = mesh.region[t];
             let mat = materials.get(region as usize).ok_or(ModelError::MissingMaterial {
@@ -167,11 +166,8 @@ impl Model {
             });
             el.grads.push(g);
             el.volume.push(rest.volume);
-            let m = element::lumped_mass(&rest, mat.density_kg_per_m3);
-            for &n in nodes {
-                mass[n as usize] += m;
-            }
         }
+        let mass = lumped_masses(&mesh, &materials, &el.volume, |_| 1.0);
         let (pattern, lists) = ReductionLists::build(mesh.num_nodes(), &mesh.tets);
         // Mean diagonal of K_aa = V (lambda + 2 mu) |g_a|^2 / 3 + ... : tr(K_aa)/3 summed per node.
         let mut kdiag = vec![0.0; mesh.num_nodes()];
@@ -211,19 +207,25 @@ impl Model {
     /// Lumped node masses of the active elements only (`active[e]` 1 or 0): what removed
     /// tissue leaves. Equal to [`Model::mass`] with every element active.
     pub fn active_mass(&self, active: &[f64]) -> Vec<f64> {
-        let mut mass = vec![0.0; self.num_nodes()];
-        for (e, nodes) in self.mesh.tets.iter().enumerate() {
-            let density = self.materials[self.mesh.region[e] as usize].density_kg_per_m3;
-            let m = 0.25 * density * self.elements.volume[e] * active[e];
-            for &n in nodes {
-                mass[n as usize] += m;
-            }
-        }
-        mass
+        lumped_masses(&self.mesh, &self.materials, &self.elements.volume, |e| active[e])
     }
 
     /// Rest positions as a flat vector.
     pub fn rest_flat(&self) -> Vec<f64> {
         self.mesh.rest.iter().flatten().copied().collect()
     }
+}
+
+/// Lumped node masses: each node gets a quarter of `rho V` of every element around it, times
+/// the element's `weight` (1 for the model's masses, the mask value for the active ones).
+fn lumped_masses(mesh: &TetMesh, materials: &[Material], volume: &[f64], weight: impl Fn(usize) -> f64) -> Vec<f64> {
+    let mut mass = vec![0.0; mesh.num_nodes()];
+    for (e, nodes) in mesh.tets.iter().enumerate() {
+        let density = materials[mesh.region[e] as usize].density_kg_per_m3;
+        let m = 0.25 * density * volume[e] * weight(e);
+        for &n in nodes {
+            mass[n as usize] += m;
+        }
+    }
+    mass
 }

@@ -93,8 +93,8 @@ pub struct ContactStage {
     /// largest eigenvalue of the diagonal block of the step's system over `dt^2`, from the rest
     /// stiffness); empty when every instrument sticks (nothing slides).
     node_stiffness: Vec<f64>,
-    /// Per node: released in the update running now (not captured again in it).
-    released_now: Vec<bool>,
+    /// Per node, during an update: held, released or captured in it (not captured again in it).
+    busy: Vec<bool>,
 }
 
 impl ContactStage {
@@ -109,7 +109,7 @@ impl ContactStage {
             surface_nodes,
             excluded: vec![false; num_nodes],
             node_stiffness: Vec::new(),
-            released_now: vec![false; num_nodes],
+            busy: vec![false; num_nodes],
         }
     }
 
@@ -157,7 +157,6 @@ impl ContactStage {
         node_force: impl Fn(u32) -> [f64; 3],
     ) -> (Vec<ConstraintGroup>, ContactCounts) {
         let mut per = vec![InstrumentCounts::default(); self.instruments.len()];
-        let mut taken = std::collections::HashSet::new();
         let mut released = Vec::new();
         for (i, inst) in self.instruments.iter().enumerate() {
             let pose = inst.motion.pose(t_end_s).to_parry();
@@ -183,6 +182,7 @@ impl ContactStage {
                 // A pulling node is let go unless the blade, advancing, would be inside it again
                 // by the step's end: released, it would be caught at once (the period-two
                 // chatter of a node at the edge of an advancing blade's patch).
+                self.busy[a.node as usize] = true;
                 if pull > threshold + 1e-12 * (1.0 + f.length()) && !advancing_into(&shape, &pose, p) {
                     released.push(a.node);
                     per[i].released += 1;
@@ -194,13 +194,9 @@ impl ContactStage {
                     slip(&mut a, &shape, &start, here, *f, *n, inst.friction);
                 }
                 per[i].sliding += usize::from(a.sliding);
-                taken.insert(a.node);
                 kept.push(a);
             }
             self.attached[i] = kept;
-        }
-        for &n in &released {
-            self.released_now[n as usize] = true;
         }
         for (i, inst) in self.instruments.iter().enumerate() {
             let shape = inst.shape();
@@ -208,7 +204,7 @@ impl ContactStage {
             let reach = inst.reach_m();
             for &node in &self.surface_nodes {
                 let nu = node as usize;
-                if self.excluded[nu] || self.released_now[nu] || taken.contains(&node) {
+                if self.excluded[nu] || self.busy[nu] {
                     continue;
                 }
                 let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
@@ -227,12 +223,12 @@ impl ContactStage {
                 // inside the blade by the spring instead, it is thrown out past the surface in
                 // one step, pulls, is released and falls back in: a two-step chatter.)
                 self.attached[i].push(Attached::new(node, hit.surface, outward_normal(&shape, hit.surface), false));
-                taken.insert(node);
+                self.busy[nu] = true;
                 per[i].captured += 1;
             }
         }
-        for &n in &released {
-            self.released_now[n as usize] = false;
+        for n in released.iter().copied().chain(self.attached.iter().flatten().map(|a| a.node)) {
+            self.busy[n as usize] = false;
         }
         let groups = self
             .instruments

@@ -163,11 +163,6 @@ pub fn fracture_ratio(s: &[f64; 6], threshold_pa: f64) -> f64 {
     p[0].abs().max(p[2].abs()) / threshold_pa
 }
 
-/// Lumped mass of each of the element's nodes: a quarter of `rho V`.
-pub fn lumped_mass(rest: &RestElement, density: f64) -> f64 {
-    0.25 * density * rest.volume
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,7 @@ mod cg;
 mod vec;
 
 pub use cg::{CgSettings, CgStats, CgWorkspace, pcg};
+pub(crate) use vec::dot_with;
 pub use vec::{axpy, dot, norm};
 
 use serde::{Deserialize, Serialize};
@@ -154,14 +155,7 @@ impl BlockDiagonal {
                     [d(b[0]), 0.0, 0.0, 0.0, d(b[4]), 0.0, 0.0, 0.0, d(b[8])]
                 }
                 PreconditionerKind::BlockJacobi | PreconditionerKind::Auto => {
-                    match nalgebra::Matrix3::from_row_slice(&b).try_inverse() {
-                        Some(m) if m.iter().all(|x| x.is_finite()) => {
-                            let mut o = [0.0; 9];
-                            o.copy_from_slice(m.transpose().as_slice()); // column-major storage of M^T = row-major M
-                            o
-                        }
-                        _ => I3,
-                    }
+                    crate::sparse::invert_block(&b).unwrap_or(I3)
                 }
             };
             // P M^-1 P: the constrained components of z stay zero.

@@ -7,6 +7,13 @@ use super::PAR_MIN_LEN;
 /// One 3x3 block, row-major.
 pub type Block = [f64; 9];
 
+/// The inverse of a 3x3 block (row-major), `None` when it is singular or not finite.
+pub(crate) fn invert_block(b: &Block) -> Option<Block> {
+    let m = nalgebra::Matrix3::from_row_slice(b).try_inverse()?;
+    // Column-major storage of M^T is row-major M.
+    m.iter().all(|x| x.is_finite()).then(|| std::array::from_fn(|k| m.transpose().as_slice()[k]))
+}
+
 /// A block CSR matrix: `nrows x ncols` blocks, columns sorted within each row.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BlockCsr {

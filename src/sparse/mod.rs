@@ -6,6 +6,7 @@ pub mod matrix;
 pub mod rearrange;
 pub mod reduction;
 
+pub(crate) use matrix::invert_block;
 pub use matrix::{Block, BlockCsr};
 pub use rearrange::Rearrangement;
 pub use reduction::ReductionLists;

@@ -58,8 +58,11 @@ struct SlidePatch {
     /// Per node: `row[ptr[k]..ptr[k + 1]]` are its `(column, block)` pairs.
     ptr: Vec<usize>,
     row: Vec<(u32, Block)>,
-    /// Scratch for `r - A S r`.
+    /// Scratch of `apply`: `r - A S r`, the two corrections and the dot product's partials.
     r1: Vec<f64>,
+    z1: Vec<[f64; 3]>,
+    dz: Vec<[f64; 3]>,
+    partials: Vec<f64>,
 }
 
 impl SlidePatch {
@@ -73,10 +76,7 @@ impl SlidePatch {
         for &n in nodes {
             let i = n as usize;
             let d = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
-            self.inv.push(match nalgebra::Matrix3::from_row_slice(&d).try_inverse() {
-                Some(m) if m.iter().all(|x| x.is_finite()) => std::array::from_fn(|k| m.transpose().as_slice()[k]),
-                _ => [0.0; 9],
-            });
+            self.inv.push(crate::sparse::invert_block(&d).unwrap_or([0.0; 9]));
             for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
                 self.row.push((a.cols[k], a.values[k]));
             }
@@ -214,9 +214,9 @@ impl Preconditioner for StepPreconditioner {
                     p.r1.clear();
                     p.r1.extend_from_slice(r);
                     let at = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
-                    let z1: Vec<[f64; 3]> =
-                        p.nodes.iter().zip(&p.inv).map(|(&n, inv)| mul(inv, at(r, n as usize))).collect();
-                    for (k, zs) in z1.iter().enumerate() {
+                    p.z1.clear();
+                    p.z1.extend(p.nodes.iter().zip(&p.inv).map(|(&n, inv)| mul(inv, at(r, n as usize))));
+                    for (k, zs) in p.z1.iter().enumerate() {
                         for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
                             let d = mul_t(blk, *zs);
                             for c in 0..3 {
@@ -227,31 +227,30 @@ impl Preconditioner for StepPreconditioner {
                     masked(&mut p.r1);
                     k.amg.apply(&p.r1, z);
                     masked(z);
-                    for (&n, zs) in p.nodes.iter().zip(&z1) {
+                    for (&n, zs) in p.nodes.iter().zip(&p.z1) {
                         for c in 0..3 {
                             z[3 * n as usize + c] += zs[c];
                         }
                     }
                     // z_s += S (r - A z)_s, all sliding nodes from the same z (the transpose
                     // of the first correction, so that B stays symmetric).
-                    let dz: Vec<[f64; 3]> = (0..p.nodes.len())
-                        .map(|k| {
-                            let mut res = at(r, p.nodes[k] as usize);
-                            for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
-                                let d = mul(blk, at(z, *j as usize));
-                                for c in 0..3 {
-                                    res[c] -= d[c];
-                                }
+                    p.dz.clear();
+                    p.dz.extend((0..p.nodes.len()).map(|k| {
+                        let mut res = at(r, p.nodes[k] as usize);
+                        for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
+                            let d = mul(blk, at(z, *j as usize));
+                            for c in 0..3 {
+                                res[c] -= d[c];
                             }
-                            mul(&p.inv[k], res)
-                        })
-                        .collect();
-                    for (&n, d) in p.nodes.iter().zip(&dz) {
+                        }
+                        mul(&p.inv[k], res)
+                    }));
+                    for (&n, d) in p.nodes.iter().zip(&p.dz) {
                         for c in 0..3 {
                             z[3 * n as usize + c] += d[c];
                         }
                     }
-                    r.iter().zip(z.iter()).map(|(a, b)| a * b).sum()
+                    crate::solve::dot_with(r, z, &mut p.partials)
                 }
             }
             _ => self.block.apply(r, z),

@@ -8,7 +8,7 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use super::solve::{ConstrainedSolve, SolveOptions, SolveOutcome, ms};
-use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, SlidingNode, check_group_nodes, empty_reactions};
+use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, check_group_nodes, empty_reactions};
 use crate::element::{self, ElementState};
 use crate::model::Model;
 use crate::solve::CgStats;
@@ -40,11 +40,7 @@ struct Workspace {
     previous: Vec<u32>,
     solve: ConstrainedSolve,
     v_prev: Vec<f64>,
-    /// The sliding nodes of the groups, with the owning group's index.
-    sliding: Vec<(u32, SlidingNode)>,
-    /// Per node: its index in `sliding` (`u32::MAX`: none); allocated with the first slide.
-    slide_index: Vec<u32>,
-    /// The sliding nodes, in `sliding`'s order.
+    /// The marking's sliding nodes, in its order (the multigrid's correction around them).
     slide_nodes: Vec<u32>,
 }
 
@@ -184,28 +180,8 @@ impl Simulator {
     /// axes that were not prescribed; the spring force at a sliding node).
     pub fn constraint_force(&self, node: u32) -> [f64; 3] {
         let n = node as usize;
-        let sliding = self.ws.slide_index.get(n).is_some_and(|&i| i != u32::MAX);
+        let sliding = self.ws.marks.is_sliding(n);
         [0, 1, 2].map(|k| if sliding || self.ws.marks.fixed[3 * n + k] { self.ws.dof_force[3 * n + k] } else { 0.0 })
-    }
-
-    /// Collects the groups' sliding nodes (with their owners) for this step.
-    fn collect_slides(&mut self) {
-        let ws = &mut self.ws;
-        for (_, s) in &ws.sliding {
-            ws.slide_index[s.node as usize] = u32::MAX;
-        }
-        ws.sliding.clear();
-        for (gi, g) in self.groups.iter().enumerate() {
-            ws.sliding.extend(g.sliding.iter().map(|s| (gi as u32, *s)));
-        }
-        if !ws.sliding.is_empty() && ws.slide_index.is_empty() {
-            ws.slide_index = vec![u32::MAX; self.model.num_nodes()];
-        }
-        for (i, (_, s)) in ws.sliding.iter().enumerate() {
-            ws.slide_index[s.node as usize] = i as u32;
-        }
-        ws.slide_nodes.clear();
-        ws.slide_nodes.extend(ws.sliding.iter().map(|(_, s)| s.node));
     }
 
     /// Adds the sliding nodes' springs to the system: `c_a k n n^T` to the node's diagonal
@@ -213,7 +189,7 @@ impl Simulator {
     /// `c_b = dt` in a step; 1 and 1 in a static iteration).
     fn add_slides(&mut self, x: &[f64], c_a: f64, c_b: f64) {
         let ws = &mut self.ws;
-        for (_, s) in &ws.sliding {
+        for (_, s) in &ws.marks.sliding {
             let i = s.node as usize;
             let (n, k) = (s.normal, s.stiffness_n_per_m);
             if let Some(pos) = ws.a.find(i, i) {
@@ -251,6 +227,8 @@ impl Simulator {
         ws.previous.clone_from(&ws.marks.list);
         ws.marks.mark(&self.groups, &self.model.mesh.rest, t_s);
         ws.solve.mark_nodes(&ws.previous, &ws.marks);
+        ws.slide_nodes.clear();
+        ws.slide_nodes.extend(ws.marks.sliding.iter().map(|(_, s)| s.node));
         for &d in &ws.marks.list {
             let d = d as usize;
             let delta = ws.marks.target_m[d] - x[d];
@@ -286,7 +264,7 @@ impl Simulator {
             let p = [x[3 * node], x[3 * node + 1], x[3 * node + 2]];
             out[owner].add_dof_force(d % 3, f, p, self.groups[owner].torque_point_m);
         }
-        for (owner, s) in &ws.sliding {
+        for (owner, s) in &ws.marks.sliding {
             let i = s.node as usize;
             let p = [x[3 * i], x[3 * i + 1], x[3 * i + 2]];
             let f = s.force_on_support(p);
@@ -338,10 +316,9 @@ impl Simulator {
 
         let t = Instant::now();
         self.mark_constraints(&state.x, state.clock.time_s + dt, Some(dt))?;
-        self.collect_slides();
         self.add_slides(&state.x, dt * dt, dt);
         report.constrained_dofs = self.ws.marks.list.len();
-        report.sliding_nodes = self.ws.sliding.len();
+        report.sliding_nodes = self.ws.marks.sliding.len();
         if s.warm_start {
             self.ws.sol.copy_from_slice(&state.v);
             if s.extrapolate && self.ws.v_prev.len() == state.v.len() {
@@ -438,7 +415,6 @@ impl Simulator {
             });
             self.ws.b = b;
             self.mark_constraints(&state.x, state.clock.time_s, None)?;
-            self.collect_slides();
             self.add_slides(&state.x, 1.0, 1.0);
             self.ws.sol.fill(0.0);
             let floor = self.model.residual_floor(1.0, 0.0, 1.0, 1e-14);

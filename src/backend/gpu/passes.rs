@@ -226,16 +226,12 @@ impl PassSet {
         it.iter().cycle().take(it.len() * check_every.max(1) as usize).copied().collect()
     }
 
-    /// After the CG loop: the true residual `P (b - A x)` into `res` and its squared norm into
-    /// the scalars' `bnorm2` (whose value the host has already read).
-    pub(crate) fn true_residual(&self) -> [&Pass; 3] {
-        [&self.r0, &self.true_rr, &self.reduce_bnorm]
-    }
-
-    /// The end of a step: velocities and displacements, reactions (of the prescribed DOFs and
-    /// the sliding nodes), the largest displacement.
-    pub(crate) fn finish_phase(&self) -> [&Pass; 4] {
-        [&self.finish, &self.reactions, &self.slide_force, &self.disp_max]
+    /// The end of a step: the true residual `P (b - A x)` into `res` and its squared norm into
+    /// the scalars' `bnorm2` (whose value the host has already read), then the velocities and
+    /// displacements (`finish` reads that norm: nothing moves after a non-finite solve), the
+    /// reactions (of the prescribed DOFs and the sliding nodes) and the largest displacement.
+    pub(crate) fn finish_phase(&self) -> [&Pass; 7] {
+        [&self.r0, &self.true_rr, &self.reduce_bnorm, &self.finish, &self.reactions, &self.slide_force, &self.disp_max]
     }
 }
 

@@ -64,18 +64,17 @@ pub(crate) fn read(
     readback: &wgpu::Buffer,
     sources: &[(&wgpu::Buffer, u64)],
 ) -> Result<Vec<u8>, GpuError> {
-    let at: Vec<(&wgpu::Buffer, u64, u64)> = sources.iter().map(|(b, len)| (*b, 0, *len)).collect();
-    read_ranges(device, queue, readback, &at)
+    read_ranges(device, queue, readback, sources.iter().map(|&(b, len)| (b, 0, len)))
 }
 
 /// As [`read`], for (buffer, byte offset, length) ranges.
-pub(crate) fn read_ranges(
+pub(crate) fn read_ranges<'a>(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     readback: &wgpu::Buffer,
-    sources: &[(&wgpu::Buffer, u64, u64)],
+    sources: impl Iterator<Item = (&'a wgpu::Buffer, u64, u64)> + Clone,
 ) -> Result<Vec<u8>, GpuError> {
-    let total: u64 = sources.iter().map(|(_, _, len)| len.next_multiple_of(4)).sum();
+    let total: u64 = sources.clone().map(|(_, _, len)| len.next_multiple_of(4)).sum();
     // The step's read-backs fit the buffer made for them; the diagnostic downloads
     // (positions, element data, matrix) get a staging buffer of their own.
     let staging;
@@ -94,8 +93,8 @@ pub(crate) fn read_ranges(
     let mut enc = device.create_command_encoder(&Default::default());
     let mut offset = 0;
     for (buf, from, len) in sources {
-        if *len > 0 {
-            enc.copy_buffer_to_buffer(buf, *from, target, offset, *len);
+        if len > 0 {
+            enc.copy_buffer_to_buffer(buf, from, target, offset, len);
         }
         offset += len.next_multiple_of(4);
     }

@@ -10,7 +10,7 @@ use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer};
-use crate::constraints::{ConstraintGroup, DofMarks, SlidingNode, check_group_nodes, empty_reactions};
+use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
 use crate::model::Model;
 use crate::solve::{CgStats, PreconditionerKind};
 use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
@@ -45,11 +45,8 @@ pub struct GpuSimulator {
     /// The simulation's clock.
     pub(crate) clock: Clock,
     n_partials: u32,
-    /// The groups' sliding nodes of this step, with their owners, and their records as uploaded.
-    sliding: Vec<(u32, SlidingNode)>,
+    /// The sliding nodes' records as uploaded.
     slide_records: Vec<f32>,
-    /// Per node: its index in `sliding` (`u32::MAX`: none); allocated with the first slide.
-    slide_index: Vec<u32>,
 }
 
 impl GpuSimulator {
@@ -109,9 +106,7 @@ impl GpuSimulator {
             abs_floor: 0.0,
             clock: Clock::default(),
             n_partials,
-            sliding: Vec::new(),
             slide_records: Vec::new(),
-            slide_index: Vec::new(),
         })
     }
 
@@ -182,23 +177,12 @@ impl GpuSimulator {
         if !self.targets.is_empty() {
             q.write_buffer(&self.bufs.targets, 0, bytemuck::cast_slice(&self.targets));
         }
-        for (_, s) in &self.sliding {
-            self.slide_index[s.node as usize] = u32::MAX;
-        }
-        self.sliding.clear();
-        for (gi, g) in self.groups.iter().enumerate() {
-            self.sliding.extend(g.sliding.iter().map(|s| (gi as u32, *s)));
-        }
-        if self.sliding.is_empty() {
+        if c.sliding.is_empty() {
             return;
-        }
-        if self.slide_index.is_empty() {
-            self.slide_index = vec![u32::MAX; self.model.num_nodes()];
         }
         self.slide_records.clear();
         let rest = &self.model.mesh.rest;
-        for (i, (_, s)) in self.sliding.iter().enumerate() {
-            self.slide_index[s.node as usize] = i as u32;
+        for (_, s) in &c.sliding {
             self.slide_records.extend(slide_record(s, rest[s.node as usize]));
         }
         q.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
@@ -229,7 +213,7 @@ impl GpuSimulator {
         // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
         self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
         self.params = self.params.with_step(&s, self.fixed.len() as u32, self.clock.step > 0, self.abs_floor);
-        self.params.n_slides = self.sliding.len() as u32;
+        self.params.n_slides = self.marks.sliding.len() as u32;
         let q = &self.ctx.queue;
         q.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         q.write_buffer(&self.bufs.counters, 0, &[0u8; 16]);
@@ -292,15 +276,13 @@ impl GpuSimulator {
 
         let t = Instant::now();
         let mut enc = dev.create_command_encoder(&Default::default());
-        let mut end: Vec<&Pass> = p.true_residual().to_vec();
-        end.extend(p.finish_phase());
-        self.encode(&mut enc, &end, Some(8), Some(9));
+        self.encode(&mut enc, &p.finish_phase(), Some(8), Some(9));
         if let Some(timer) = &self.timer {
             enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
         }
         self.ctx.queue.submit([enc.finish()]);
         let nf = self.fixed.len() as u64;
-        let ns = self.sliding.len() as u64;
+        let ns = self.marks.sliding.len() as u64;
         let mut sources = vec![
             (&self.bufs.scalars, scalars_len),
             (&self.bufs.counters, 16),
@@ -354,8 +336,8 @@ impl GpuSimulator {
                 self.groups[o as usize].torque_point_m,
             );
         }
-        report.sliding_nodes = self.sliding.len();
-        for ((o, sl), f) in self.sliding.iter().zip(slide_react.chunks_exact(3)) {
+        report.sliding_nodes = self.marks.sliding.len();
+        for ((o, sl), f) in self.marks.sliding.iter().zip(slide_react.chunks_exact(3)) {
             // Torque arm: the anchor (the node is on the plane within force / stiffness).
             let (node, o) = (sl.node as usize, *o as usize);
             for (k, &fk) in f.iter().enumerate() {
@@ -391,7 +373,7 @@ impl GpuSimulator {
     /// axes that were not prescribed).
     pub fn constraint_force(&self, node: u32) -> [f64; 3] {
         let n = node as usize;
-        let sliding = self.slide_index.get(n).is_some_and(|&i| i != u32::MAX);
+        let sliding = self.marks.is_sliding(n);
         [0, 1, 2].map(|k| if sliding || self.mask[3 * n + k] != 0 { self.force[3 * n + k] } else { 0.0 })
     }
 
@@ -463,7 +445,7 @@ impl GpuSimulator {
                 &self.ctx.device,
                 &self.ctx.queue,
                 &self.bufs.readback,
-                &[(&f.candidates, 4 * (1 + done), 4 * len)],
+                std::iter::once((&f.candidates, 4 * (1 + done), 4 * len)),
             )?;
             list.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes[..4 * len as usize]));
             done += len;

@@ -29,11 +29,7 @@ pub(super) fn block_inverses(a: &BlockCsr, out: &mut Vec<Block>) {
     out.clear();
     out.extend((0..a.nrows).map(|i| {
         let b = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
-        match nalgebra::Matrix3::from_row_slice(&b).try_inverse() {
-            // Column-major storage of M^T is row-major M.
-            Some(m) if m.iter().all(|x| x.is_finite()) => std::array::from_fn(|k| m.transpose().as_slice()[k]),
-            _ => I3,
-        }
+        crate::sparse::invert_block(&b).unwrap_or(I3)
     }));
 }
 
