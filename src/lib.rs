@@ -15,6 +15,8 @@
 //!   [`backend::Backend`] trait;
 //! - stages: [`backend`] (`cpu`, `gpu`), [`fracture`], [`pipeline`] (composes only the stages a
 //!   scene has), [`scene`] (the spec every stage takes), [`scenes`] (the built-in scenes);
+//! - runtime: [`haptics`] (the 1 kHz force loop between physics steps, devices, the UDP
+//!   bridge);
 //! - formats: [`scenario`] (TOML sources), [`package`] (the file a training app loads),
 //!   [`output`] (VTU, CSV, JSON), [`io`] (atomic writes);
 //! - for tests: [`skip`] (a missing GPU adapter or shared data skips loudly, or fails where
@@ -25,6 +27,7 @@ pub mod constraints;
 pub mod contact;
 pub mod element;
 pub mod fracture;
+pub mod haptics;
 pub mod io;
 pub mod material;
 pub mod mesh;

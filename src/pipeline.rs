@@ -111,6 +111,12 @@ impl ScenePipeline {
         self.backend.as_ref()
     }
 
+    /// The backend, for computations on the last step's system ([`Backend::solve_many`]: the
+    /// condensed stiffness at an instrument). Groups set here are replaced at the next step.
+    pub fn backend_mut(&mut self) -> &mut dyn Backend {
+        self.backend.as_mut()
+    }
+
     /// Simulated time, s (the backend's clock).
     pub fn time_s(&self) -> f64 {
         self.backend.clock().time_s

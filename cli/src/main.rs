@@ -1,9 +1,11 @@
 //! The `fissure` command line: `demo` (the built-in default scene), `bench` (the paper's cube
-//! benchmark with bandwidth bounds), `accuracy` (error against run time).
+//! benchmark with bandwidth bounds), `accuracy` (error against run time), `haptics` (the
+//! 1 kHz force loop with a device).
 
 mod accuracy;
 mod args;
 mod bench;
+mod haptics_cmd;
 mod mesher;
 mod package_cmd;
 mod run;
@@ -42,6 +44,9 @@ enum Command {
     /// Run a scene (built-in name, scenario .toml or package .fsp) and write its per-step
     /// CSV/JSON (and VTU frames with --vtu).
     Run(run::RunArgs),
+    /// Physics and the 1 kHz haptic loop together with a scripted or network (UDP) device;
+    /// writes the loop's force log next to the physics-rate forces.
+    Haptics(haptics_cmd::HapticsArgs),
     /// Compile a scenario source (or built-in scene) into a package.
     Compile(package_cmd::CompileArgs),
     /// Check and mesh a surface file (OBJ, STL, PLY, GIfTI) and report the mesh's quality.
@@ -89,6 +94,7 @@ fn run_command(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Accuracy(args) => accuracy::run(args),
         Command::Run(args) => run::run(args),
+        Command::Haptics(args) => haptics_cmd::run(args),
         Command::Compile(args) => package_cmd::compile(args),
         Command::Mesh(args) => mesher::run(args),
         Command::Inspect { package } => package_cmd::inspect(&package),

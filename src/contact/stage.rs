@@ -5,7 +5,7 @@ use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::RoundCuboid;
 use serde::Serialize;
 
-use super::{Friction, Instrument};
+use super::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use crate::constraints::{ConstraintGroup, Motion, SlidingNode};
 use crate::model::Model;
 use crate::step::StepSettings;
@@ -139,6 +139,57 @@ impl ContactStage {
     /// The contact nodes of instrument `i`.
     pub fn contact_nodes(&self, i: usize) -> Vec<u32> {
         self.attached[i].iter().map(|a| a.node).collect()
+    }
+
+    /// How many contact nodes instrument `i` holds.
+    pub fn num_contact_nodes(&self, i: usize) -> usize {
+        self.attached[i].len()
+    }
+
+    /// Drives instrument `i` from outside (a haptic device): it moves from `start` at
+    /// `t_start_s` to `end` at `t_end_s` in the coming step (so the blade's sweep over the step
+    /// is tested for capture as for a scripted motion).
+    pub fn drive(&mut self, i: usize, t_start_s: f64, start: InstrumentPose, t_end_s: f64, end: InstrumentPose) {
+        self.instruments[i].motion = InstrumentMotion::Keyframes(vec![
+            Keyframe { time_s: t_start_s, pose: start },
+            Keyframe { time_s: t_end_s.max(t_start_s), pose: end },
+        ]);
+    }
+
+    /// The free surface node nearest to instrument `i`'s blade at `pose` (positions `x`, flat):
+    /// the node, its distance to the blade (metres, 0 inside) and the unit vector from it to
+    /// the blade's nearest point; `None` without a free surface node within `range_m` of the
+    /// blade.
+    pub fn nearest_surface(
+        &self,
+        i: usize,
+        pose: InstrumentPose,
+        x: &[f64],
+        range_m: f64,
+    ) -> Option<(u32, f64, [f64; 3])> {
+        let inst = &self.instruments[i];
+        let shape = inst.shape();
+        let pose = pose.to_parry();
+        let reach = inst.reach_m() + range_m;
+        let mut best: Option<(u32, f64, Vec3)> = None;
+        for &node in &self.surface_nodes {
+            let nu = node as usize;
+            if self.excluded[nu] {
+                continue;
+            }
+            let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
+            let local = pose.inverse_transform_point(p);
+            if local.length() > reach {
+                continue;
+            }
+            let proj = shape.project_local_point(local, false);
+            let d = if proj.is_inside { 0.0 } else { (proj.point - local).length() };
+            if d <= range_m && best.is_none_or(|(_, b, _)| d < b) {
+                let dir = if d > 0.0 { (proj.point - local) / d } else { -outward_normal(&shape, proj.point) };
+                best = Some((node, d, pose.rotation * dir));
+            }
+        }
+        best.map(|(node, d, n)| (node, d, n.to_array()))
     }
 
     /// Updates the contact nodes for a step from `t_start_s` to `t_end_s` and returns one

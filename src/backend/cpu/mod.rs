@@ -86,8 +86,8 @@ impl Backend for CpuBackend {
         Ok(Some(crate::fracture::stress_ratios(&self.sim.model, self.sim.element_states())))
     }
 
-    fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Result<Vec<SolveResult>, BackendError> {
-        Ok(self.sim.solve_many(rhs).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
+    fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Result<Vec<SolveResult>, BackendError> {
+        Ok(self.sim.solve_many(rhs, rel_tol).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
     }
 
     fn system_matrix(&self) -> Option<(&crate::sparse::BlockCsr, &[bool])> {

@@ -373,12 +373,15 @@ impl Simulator {
     /// prescribed DOFs held at zero) for each right-hand side of `rhs` (flat, `3 n` each), from a
     /// zero start with the step's preconditioner and stopping rule. What a condensed stiffness at
     /// the instruments needs (several solves per physics step); the answer is `A_ff^-1 b_f` on
-    /// the free DOFs and zero on the prescribed ones.
-    pub fn solve_many(&mut self, rhs: &[Vec<f64>]) -> Vec<(Vec<f64>, CgStats)> {
+    /// the free DOFs and zero on the prescribed ones. `rel_tol` replaces the step's tolerance.
+    pub fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Vec<(Vec<f64>, CgStats)> {
         let c = self.settings.system_coefficients();
         let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
         let ws = &mut self.ws;
-        let opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
+        let mut opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
+        if let Some(tol) = rel_tol {
+            opt.cg.rel_tol = tol;
+        }
         rhs.iter()
             .map(|b| {
                 let mut x = vec![0.0; b.len()];

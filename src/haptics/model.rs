@@ -1,0 +1,171 @@
+//! The local contact model one physics step leaves for the haptic loop:
+//! `f(p, t) = f_k + S_k (p - p_k) + r_k (t - t_k)`, plus a one-sided proxy for contact that
+//! begins between steps.
+//!
+//! `S_k` answers "what would the step have given with the instrument elsewhere"; the next step
+//! also starts from a tissue that has moved on (it relaxes or loads at the pose it is held at).
+//! `r_k` is that drift, measured as what the pose change does not explain: `r_k = (f_k -
+//! f_{k-1} - S_{k-1} (p_k - p_{k-1})) / (t_k - t_{k-1})`, kept only while the contact patch keeps its nodes (a
+//! capture or release is an event, not a trend). On the blunt-dissection scene it takes the
+//! next-step prediction error from 2.7% (median) to 0.03% (see `fissure haptics`).
+
+use serde::{Deserialize, Serialize};
+
+use super::DeviceLimits;
+
+/// Contact that has not begun yet: the nearest tissue surface node to a blade without contact
+/// nodes, so that a push between two physics steps meets a surface instead of passing through
+/// it unfelt. While the blade is within `gap_m` of it, nothing is felt; past it, a one-sided
+/// spring pushes the blade back along `normal`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Proxy {
+    /// Unit vector from the node to the blade's nearest surface point (the way out), world.
+    pub normal: [f64; 3],
+    /// Distance between them at the model's pose, metres (> 0: apart).
+    pub gap_m: f64,
+    /// Stiffness of the one-sided spring, N/m.
+    pub stiffness_n_per_m: f64,
+}
+
+impl Proxy {
+    /// Force on the blade at a translation `dp` from the model's pose, newtons.
+    pub fn force_at(&self, dp: [f64; 3]) -> [f64; 3] {
+        let n = self.normal;
+        let gap = self.gap_m + n[0] * dp[0] + n[1] * dp[1] + n[2] * dp[2];
+        if gap >= 0.0 {
+            return [0.0; 3];
+        }
+        n.map(|c| -gap * self.stiffness_n_per_m * c)
+    }
+}
+
+/// What the haptic loop renders for one instrument between two physics steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LocalModel {
+    /// The physics step it comes from.
+    pub step: u64,
+    /// The instrument's translation at that step, metres.
+    pub position_m: [f64; 3],
+    /// Loop time at which that pose was read, seconds (`t_k`).
+    pub pose_time_s: f64,
+    /// `r_k`: the force's drift at a held pose, newtons per second of loop time.
+    pub drift_n_per_s: [f64; 3],
+    /// The drift is extrapolated this far past `t_k` at most, seconds (two physics periods).
+    pub horizon_s: f64,
+    /// The reaction force of that step on the instrument, newtons.
+    pub force_n: [f64; 3],
+    /// Its torque about the instrument's origin, N m (held between steps).
+    pub torque_n_m: [f64; 3],
+    /// `dF / dp`, N/m: the step's condensed stiffness, symmetrised and clamped to the device
+    /// ([`LocalModel::new`]).
+    pub stiffness_n_per_m: [[f64; 3]; 3],
+    /// Contact that may begin before the next step (only for a blade without contact nodes).
+    pub proxy: Option<Proxy>,
+}
+
+impl LocalModel {
+    /// A model from a step's reaction and condensed stiffness. `S` is symmetrised and its
+    /// eigenvalues clamped to `[-max_stiffness, 0]`: a positive one would make the model push
+    /// the device along its motion (an active, energy-creating spring), and one stiffer than
+    /// the device can render stably would make the loop ring.
+    pub fn new(
+        step: u64,
+        position_m: [f64; 3],
+        pose_time_s: f64,
+        force_n: [f64; 3],
+        torque_n_m: [f64; 3],
+        stiffness_n_per_m: [[f64; 3]; 3],
+        limits: &DeviceLimits,
+    ) -> Self {
+        let s = nalgebra::Matrix3::from_fn(|i, j| 0.5 * (stiffness_n_per_m[i][j] + stiffness_n_per_m[j][i]));
+        let s = if s.iter().all(|v| v.is_finite()) { s } else { nalgebra::Matrix3::zeros() };
+        let mut eig = s.symmetric_eigen();
+        for l in eig.eigenvalues.iter_mut() {
+            *l = l.clamp(-limits.max_stiffness_n_per_m, 0.0);
+        }
+        let c = eig.recompose();
+        Self {
+            step,
+            position_m,
+            pose_time_s,
+            drift_n_per_s: [0.0; 3],
+            horizon_s: 0.0,
+            force_n,
+            torque_n_m,
+            stiffness_n_per_m: std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)])),
+            proxy: None,
+        }
+    }
+
+    /// Sets the drift from the model of the step before (`previous`) and how many contact
+    /// nodes each had: zero unless both had the same, non-zero number.
+    pub fn set_drift(&mut self, previous: &LocalModel, nodes: usize, previous_nodes: usize) {
+        let dt = self.pose_time_s - previous.pose_time_s;
+        if nodes == 0 || nodes != previous_nodes || !(dt > 0.0) {
+            return;
+        }
+        // What the pose change alone explains (the previous model without its own drift).
+        let missed = LocalModel { drift_n_per_s: [0.0; 3], proxy: None, ..*previous }
+            .force_at(self.position_m, self.pose_time_s);
+        self.drift_n_per_s = std::array::from_fn(|k| (self.force_n[k] - missed[k]) / dt);
+        if !self.drift_n_per_s.iter().all(|v| v.is_finite()) {
+            self.drift_n_per_s = [0.0; 3];
+        }
+        self.horizon_s = 2.0 * dt;
+    }
+
+    /// The force at translation `p_m` and loop time `t_s`, newtons: `f_k + S (p - p_k) + r (t -
+    /// t_k)` (the time clamped to `[t_k, t_k + horizon]`), plus the proxy's push.
+    pub fn force_at(&self, p_m: [f64; 3], t_s: f64) -> [f64; 3] {
+        let dp: [f64; 3] = std::array::from_fn(|k| p_m[k] - self.position_m[k]);
+        let proxy = self.proxy.map_or([0.0; 3], |p| p.force_at(dp));
+        let dt = (t_s - self.pose_time_s).clamp(0.0, self.horizon_s);
+        std::array::from_fn(|i| {
+            let s = &self.stiffness_n_per_m[i];
+            self.force_n[i] + s[0] * dp[0] + s[1] * dp[1] + s[2] * dp[2] + self.drift_n_per_s[i] * dt + proxy[i]
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_active_or_too_stiff_direction_is_clamped_and_the_rest_kept() {
+        let limits = DeviceLimits { max_stiffness_n_per_m: 500.0, ..DeviceLimits::default() };
+        // -100 N/m along x, +50 (active) along y, -2000 (too stiff) along z.
+        let s = [[-100.0, 0.0, 0.0], [0.0, 50.0, 0.0], [0.0, 0.0, -2000.0]];
+        let m = LocalModel::new(1, [0.0; 3], 0.0, [0.1, 0.0, 0.0], [0.0; 3], s, &limits);
+        let f = m.force_at([0.001, 0.001, 0.001], 0.0);
+        assert!((f[0] - (0.1 - 0.1)).abs() < 1e-12, "{f:?}");
+        assert!(f[1].abs() < 1e-12, "the active direction is dropped: {f:?}");
+        assert!((f[2] + 0.5).abs() < 1e-12, "clamped to the device's 500 N/m: {f:?}");
+    }
+
+    #[test]
+    fn the_drift_is_what_the_last_model_missed_and_only_for_the_same_patch() {
+        let limits = DeviceLimits::default();
+        let s = [[-10.0, 0.0, 0.0], [0.0; 3], [0.0; 3]];
+        let a = LocalModel::new(1, [0.0; 3], 0.0, [0.1, 0.0, 0.0], [0.0; 3], s, &limits);
+        // Moved 1 mm: the model says 0.09 N; the step gave 0.095 N 20 ms later.
+        let mut b = LocalModel::new(2, [0.001, 0.0, 0.0], 0.02, [0.095, 0.0, 0.0], [0.0; 3], s, &limits);
+        b.set_drift(&a, 3, 3);
+        assert!((b.drift_n_per_s[0] - 0.25).abs() < 1e-9, "{:?}", b.drift_n_per_s);
+        // Held there one period on: 0.095 + 0.005; past the horizon it stops growing.
+        assert!((b.force_at([0.001, 0.0, 0.0], 0.04)[0] - 0.1).abs() < 1e-12);
+        assert!((b.force_at([0.001, 0.0, 0.0], 1.0)[0] - 0.105).abs() < 1e-12);
+        let mut c = b;
+        c.drift_n_per_s = [0.0; 3];
+        c.set_drift(&a, 4, 3);
+        assert_eq!(c.drift_n_per_s, [0.0; 3], "a capture is not a trend");
+    }
+
+    #[test]
+    fn the_proxy_pushes_back_only_past_the_surface() {
+        let p = Proxy { normal: [0.0, 0.0, 1.0], gap_m: 0.001, stiffness_n_per_m: 200.0 };
+        assert_eq!(p.force_at([0.0, 0.0, -0.0005]), [0.0; 3]);
+        let f = p.force_at([0.0, 0.0, -0.0015]);
+        assert!((f[2] - 0.1).abs() < 1e-12, "{f:?}");
+    }
+}

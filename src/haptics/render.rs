@@ -1,0 +1,243 @@
+//! The haptic loop's force for one instrument: the local model at the device's pose, a blend
+//! from the previous model when a new physics step arrives, a passivity controller, and the
+//! device's force limit.
+//!
+//! Passivity (time-domain passivity, Hannaford and Ryu 2002): the device holds each force
+//! until the next sample, so over the sample ending at `n` the environment absorbs
+//! `e_n = -F_{n-1} . (p_n - p_{n-1})` joules. Their running sum `E_n` is what the hand has put
+//! in; a passive environment never gives back more than it was given, `E_n >= 0`. A local
+//! model rendered with a lag (the physics step is one period old, and a sampled spring is
+//! active by itself) can break that. When `E_n < 0`, the controller adds a damping force
+//! `F_pc = (E_n / |dp_n|^2) dp_n` against the motion for the next sample, sized to dissipate
+//! the deficit if the device keeps moving as it did; the energy it takes is counted when it
+//! has acted.
+
+use serde::Serialize;
+
+use super::{DeviceLimits, LocalModel};
+
+/// Settings of the haptic loop's rendering.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RenderSettings {
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// How long the force blends from the previous local model to a new one, seconds (0: it
+    /// switches at once).
+    pub handover_s: f64,
+    /// Run the passivity controller.
+    pub passivity: bool,
+    /// Render the local model (false: hold the last physics step's force, the paper's way).
+    pub local_model: bool,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self { rate_hz: 1000.0, handover_s: 0.005, passivity: true, local_model: true }
+    }
+}
+
+/// One haptic sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Sample {
+    /// Loop time, seconds.
+    pub time_s: f64,
+    /// The device's translation, metres.
+    pub position_m: [f64; 3],
+    /// The force sent to the device, newtons (the tissue's push on the instrument).
+    pub force_n: [f64; 3],
+    /// The blended local models' force before passivity and saturation, newtons.
+    pub model_force_n: [f64; 3],
+    /// The passivity controller's damping force, newtons.
+    pub passivity_force_n: [f64; 3],
+    /// The force was cut to the device's maximum.
+    pub saturated: bool,
+    /// The physics step of the newest model in use (0: none yet).
+    pub model_step: u64,
+    /// Energy the environment has absorbed so far, joules (`E_n`).
+    pub energy_j: f64,
+}
+
+/// The haptic force of one instrument.
+#[derive(Clone, Debug)]
+pub struct Renderer {
+    settings: RenderSettings,
+    limits: DeviceLimits,
+    current: Option<LocalModel>,
+    previous: Option<LocalModel>,
+    since_s: f64,
+    last: Option<Sample>,
+    energy_j: f64,
+    pc_force: [f64; 3],
+}
+
+impl Renderer {
+    /// A renderer for a device with `limits`.
+    pub fn new(settings: RenderSettings, limits: DeviceLimits) -> Self {
+        Self {
+            settings,
+            limits,
+            current: None,
+            previous: None,
+            since_s: 0.0,
+            last: None,
+            energy_j: 0.0,
+            pc_force: [0.0; 3],
+        }
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &RenderSettings {
+        &self.settings
+    }
+
+    /// A new physics step's model, arrived at loop time `time_s`.
+    pub fn set_model(&mut self, model: LocalModel, time_s: f64) {
+        if self.current.is_some_and(|c| c.step == model.step) {
+            return;
+        }
+        self.previous = self.current.replace(model);
+        self.since_s = time_s;
+    }
+
+    /// The newest model.
+    pub fn model(&self) -> Option<&LocalModel> {
+        self.current.as_ref()
+    }
+
+    fn model_force(&self, time_s: f64, p: [f64; 3]) -> [f64; 3] {
+        let eval = |m: &LocalModel| if self.settings.local_model { m.force_at(p, time_s) } else { m.force_n };
+        let Some(cur) = &self.current else { return [0.0; 3] };
+        let new = eval(cur);
+        let alpha =
+            if self.settings.handover_s > 0.0 { (time_s - self.since_s) / self.settings.handover_s } else { 1.0 };
+        match &self.previous {
+            Some(prev) if alpha < 1.0 => {
+                let old = eval(prev);
+                let a = alpha.max(0.0);
+                std::array::from_fn(|k| (1.0 - a) * old[k] + a * new[k])
+            }
+            _ => new,
+        }
+    }
+
+    /// The force for the device at loop time `time_s` and translation `p_m`.
+    pub fn sample(&mut self, time_s: f64, p_m: [f64; 3]) -> Sample {
+        if let Some(last) = &self.last {
+            let dp: [f64; 3] = std::array::from_fn(|k| p_m[k] - last.position_m[k]);
+            self.energy_j -= dot(last.force_n, dp);
+            let dp2 = dot(dp, dp);
+            self.pc_force = if self.settings.passivity && self.energy_j < 0.0 && dp2 > 0.0 {
+                dp.map(|d| self.energy_j / dp2 * d)
+            } else {
+                [0.0; 3]
+            };
+        }
+        let model = self.model_force(time_s, p_m);
+        let mut f: [f64; 3] = std::array::from_fn(|k| model[k] + self.pc_force[k]);
+        let norm = dot(f, f).sqrt();
+        let saturated = norm > self.limits.max_force_n;
+        if saturated {
+            f = f.map(|c| c * self.limits.max_force_n / norm);
+        }
+        if !f.iter().all(|c| c.is_finite()) {
+            f = [0.0; 3];
+        }
+        let s = Sample {
+            time_s,
+            position_m: p_m,
+            force_n: f,
+            model_force_n: model,
+            passivity_force_n: self.pc_force,
+            saturated,
+            model_step: self.current.map_or(0, |m| m.step),
+            energy_j: self.energy_j,
+        };
+        self.last = Some(s);
+        s
+    }
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spring(step: u64, at: f64, k: f64) -> LocalModel {
+        // A wall at z = 0 seen from the model's pose z = at: f = -k z.
+        LocalModel::new(
+            step,
+            [0.0, 0.0, at],
+            0.0,
+            [0.0, 0.0, -k * at],
+            [0.0; 3],
+            [[0.0; 3], [0.0; 3], [0.0, 0.0, -k]],
+            &DeviceLimits::default(),
+        )
+    }
+
+    /// A stiff wall rendered over a push and a pull from models one period old gives energy
+    /// back: held (the paper's way) by the lag, as a local model by the zero-order hold alone.
+    /// The passivity controller takes it out, up to the last sample's worth (it acts one
+    /// sample after the deficit is seen).
+    #[test]
+    fn the_passivity_controller_keeps_a_sampled_stiff_wall_passive() {
+        let run = |passivity: bool, local_model: bool| {
+            let settings = RenderSettings { passivity, local_model, handover_s: 0.0, ..RenderSettings::default() };
+            let mut r = Renderer::new(settings, DeviceLimits { max_force_n: 100.0, ..DeviceLimits::default() });
+            let mut one_sample: f64 = 0.0;
+            let mut last: Option<Sample> = None;
+            for n in 0..=400 {
+                let t = n as f64 * 1e-3;
+                // In 2 mm and out again over 0.4 s; the model is refreshed every 20 samples
+                // from the pose of one period before (the physics' lag).
+                let z = |t: f64| -0.002 * (std::f64::consts::PI * t / 0.4).sin();
+                if n % 20 == 0 {
+                    r.set_model(spring(n as u64 / 20 + 1, z((t - 0.02).max(0.0)), 800.0), t);
+                }
+                let s = r.sample(t, [0.0, 0.0, z(t)]);
+                if let Some(l) = last {
+                    one_sample = one_sample.max((l.force_n[2] * (s.position_m[2] - l.position_m[2])).abs());
+                }
+                last = Some(s);
+            }
+            (r.energy_j, one_sample)
+        };
+        for local in [false, true] {
+            let (raw, _) = run(false, local);
+            let (pc, one) = run(true, local);
+            println!(
+                "closed path over an 800 N/m wall, {}: energy absorbed {raw:.3e} J raw, {pc:.3e} J with the controller (one sample: {one:.3e} J)",
+                if local { "local model" } else { "held force" }
+            );
+            assert!(raw < -1e-5, "the rendering is active on its own: {raw}");
+            assert!(pc >= -one, "the controller leaves at most one sample's energy: {pc} vs {one}");
+        }
+    }
+
+    #[test]
+    fn a_new_model_blends_in_over_the_handover() {
+        let settings = RenderSettings { handover_s: 0.004, passivity: false, ..RenderSettings::default() };
+        let mut r = Renderer::new(settings, DeviceLimits::default());
+        r.set_model(spring(1, -0.001, 1000.0), 0.0);
+        let f0 = r.sample(0.0, [0.0, 0.0, -0.001]).force_n[2];
+        r.set_model(spring(2, -0.002, 500.0), 0.001);
+        let f: Vec<f64> = (1..=6).map(|n| r.sample(n as f64 * 1e-3, [0.0, 0.0, -0.001]).force_n[2]).collect();
+        // From 1 N (old model) to 0.5 N (new) in four equal steps.
+        assert!((f0 - 1.0).abs() < 1e-12);
+        for (got, want) in f.iter().zip([1.0, 0.875, 0.75, 0.625, 0.5, 0.5]) {
+            assert!((got - want).abs() < 1e-9, "{f:?}");
+        }
+    }
+
+    #[test]
+    fn the_force_is_cut_to_the_device_maximum() {
+        let mut r =
+            Renderer::new(RenderSettings::default(), DeviceLimits { max_force_n: 0.5, ..DeviceLimits::default() });
+        r.set_model(spring(1, -0.001, 1000.0), 0.0);
+        let s = r.sample(0.0, [0.0, 0.0, -0.003]);
+        assert!(s.saturated && (s.force_n[2] - 0.5).abs() < 1e-12, "{s:?}");
+    }
+}

@@ -1,0 +1,137 @@
+//! The condensed stiffness of an instrument: how the reaction force of the last implicit step
+//! changes when the instrument's translation changes, with the rest of the tissue solved for
+//! (the Schur complement of the step's system onto the instrument's rigid DOFs).
+//!
+//! The step solves `A v = b` for the velocities, `A = c_m M + c_k K` (+ the sliding nodes'
+//! springs `dt^2 k n n^T`), `b = M v0 + dt f(x0)` (+ `dt k n (n . (a - x0))` per sliding node).
+//! Neither `A` nor the held nodes' rows of `b` depend on where the instrument is: only the
+//! prescribed velocities `v_d = (target_d - x_d) / dt` (sticking contact nodes) and the
+//! sliding nodes' anchors `a` do. For a translation `dp` of the instrument (metres):
+//!
+//! - a held DOF `d` of the instrument moves with it, `dv_d = T dp / dt`, `T` the 3-column
+//!   rigid map (identity per node);
+//! - a sliding node's anchor moves by `dp`, so its right-hand side changes by `dt k n n^T dp`;
+//! - the free DOFs answer `dv_f = A_ff^-1 (g - A_fd dv_d)`, `g` the sliding nodes' change;
+//! - the held DOF's reaction (force of the tissue on the instrument, N) is
+//!   `f_d = (b_d - (A v)_d) / dt`, so `df_d = -(A dv)_d / dt`; a sliding node's is
+//!   `k n (n . (x0 + dt v - a))`, so `df = k n n^T (dt dv - dp)`.
+//!
+//! Summed over the instrument's nodes, `dF = S dp` with `S` a 3x3 matrix in N/m. With only
+//! held nodes this is `S = -T^T (A_dd - A_df A_ff^-1 A_fd) T / dt^2`: minus the Schur
+//! complement, over `dt^2` because `A` carries `dt^2 K` and `v` is a displacement over `dt`.
+//! `S` is symmetric and negative semidefinite (the tissue pushes back); it includes the inertia
+//! of the tissue over one step (`c_m M / dt^2`), as the next step's reaction does. It costs three
+//! solves with the step's matrix and preconditioner ([`Backend::solve_many`]).
+
+use crate::backend::{Backend, BackendError};
+use crate::solve::CgStats;
+
+/// An instrument's condensed stiffness at the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Condensed {
+    /// `dF / dp`: change of the reaction force on the instrument (N) per metre of its
+    /// translation, row `k` the force's axis, column `j` the motion's. Negative semidefinite.
+    pub stiffness_n_per_m: [[f64; 3]; 3],
+    /// The three solves.
+    pub solves: [CgStats; 3],
+}
+
+/// The condensed stiffness of constraint group `group` (an instrument's: held nodes and
+/// sliding nodes) at the last step of `backend`, its solves to `rel_tol` (`None`: the
+/// step's). Zero without contact nodes (no solve);
+/// [`BackendError::Unsupported`] where the backend keeps no f64 system matrix (the GPU).
+pub fn condensed_stiffness(
+    backend: &mut dyn Backend,
+    group: usize,
+    rel_tol: Option<f64>,
+) -> Result<Condensed, BackendError> {
+    let dt = backend.settings().dt_s;
+    let Some(g) = backend.groups().get(group).cloned() else {
+        return Ok(Condensed::default());
+    };
+    if g.nodes.is_empty() && g.sliding.is_empty() {
+        return Ok(Condensed::default());
+    }
+    let Some((a, mask)) = backend.system_matrix() else {
+        return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
+    };
+    let n3 = mask.len();
+    // The instrument's held DOFs (those its group prescribes and the step held).
+    let held: Vec<usize> = g
+        .nodes
+        .iter()
+        .flat_map(|&n| (0..3).filter(|&k| g.axes[k]).map(move |k| 3 * n as usize + k))
+        .filter(|&d| mask[d])
+        .collect();
+    let mut moved = Vec::with_capacity(3);
+    let mut rhs = Vec::with_capacity(3);
+    for j in 0..3 {
+        let mut y = vec![0.0; n3];
+        for &d in &held {
+            if d % 3 == j {
+                y[d] = 1.0 / dt;
+            }
+        }
+        let mut w = vec![0.0; n3];
+        a.spmv(&y, &mut w);
+        let mut r: Vec<f64> = w.iter().map(|v| -v).collect();
+        for s in &g.sliding {
+            let i = 3 * s.node as usize;
+            for k in 0..3 {
+                r[i + k] += dt * s.stiffness_n_per_m * s.normal[k] * s.normal[j];
+            }
+        }
+        moved.push(y);
+        rhs.push(r);
+    }
+    let sols = backend.solve_many(&rhs, rel_tol)?;
+    let Some((a, _)) = backend.system_matrix() else {
+        return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
+    };
+    let mut out = Condensed::default();
+    let mut w = vec![0.0; n3];
+    for (j, (mut dv, sol)) in moved.into_iter().zip(sols).enumerate() {
+        for (v, s) in dv.iter_mut().zip(&sol.x) {
+            *v += s;
+        }
+        a.spmv(&dv, &mut w);
+        for &d in &held {
+            out.stiffness_n_per_m[d % 3][j] -= w[d] / dt;
+        }
+        for s in &g.sliding {
+            let i = 3 * s.node as usize;
+            let n = s.normal;
+            let stretch: f64 = (0..3).map(|k| n[k] * (dt * dv[i + k] - if k == j { 1.0 } else { 0.0 })).sum();
+            for k in 0..3 {
+                out.stiffness_n_per_m[k][j] += s.stiffness_n_per_m * n[k] * stretch;
+            }
+        }
+        out.solves[j] = sol.cg;
+    }
+    Ok(out)
+}
+
+/// The stiffness of the tissue at a free node along the unit vector `normal`, N/m: the force
+/// a step would need per metre of that node's displacement along it, the rest of the tissue
+/// solved for, `1 / (n^T (A_ff^-1)_ii n dt^2)` (one solve). What a blade would feel on first
+/// touching that node (the proxy's spring). `None` on a held node or a backend without the
+/// f64 matrix, or when the solve gives no positive compliance.
+pub fn point_stiffness(
+    backend: &mut dyn Backend,
+    node: u32,
+    normal: [f64; 3],
+    rel_tol: Option<f64>,
+) -> Result<Option<(f64, CgStats)>, BackendError> {
+    let dt = backend.settings().dt_s;
+    let i = 3 * node as usize;
+    let Some((_, mask)) = backend.system_matrix() else { return Ok(None) };
+    if i + 2 >= mask.len() || mask[i..i + 3].iter().any(|&m| m) {
+        return Ok(None);
+    }
+    let mut rhs = vec![0.0; mask.len()];
+    rhs[i..i + 3].copy_from_slice(&normal);
+    let sol = backend.solve_many(&[rhs], rel_tol)?;
+    let Some(sol) = sol.into_iter().next() else { return Ok(None) };
+    let compliance: f64 = (0..3).map(|k| normal[k] * sol.x[i + k]).sum();
+    Ok((compliance > 0.0 && compliance.is_finite()).then(|| (1.0 / (compliance * dt * dt), sol.cg)))
+}

@@ -1,0 +1,266 @@
+//! Haptics: the condensed stiffness against a dense Schur complement and against the step
+//! itself with the instrument moved, the local model's prediction of the next step on the
+//! built-in scenes, and passivity over a closed path on real physics.
+
+use fissure::backend::BackendKind;
+use fissure::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+use fissure::haptics::{
+    DeviceLimits, RenderSettings, ScriptedDevice, SessionSettings, condensed_stiffness, point_stiffness, run_simulated,
+};
+use fissure::mesh::generate::box_grid;
+use fissure::pipeline::ScenePipeline;
+use fissure::scene::SceneSpec;
+use fissure::scenes;
+use fissure::step::StepSettings;
+use fissure::{ConstraintGroup, Material, Model, Motion};
+use nalgebra::{DMatrix, DVector};
+
+const SIDE: f64 = 0.02;
+const HEIGHT: f64 = 0.01;
+const THICKNESS: f64 = 0.002;
+
+/// The blade's pose `dz` below its start (its bottom face 0.1 mm above the block's top face),
+/// tilted a little so that the three axes couple.
+fn blade_pose(dz: f64) -> InstrumentPose {
+    InstrumentPose::aligned(
+        [SIDE / 2.0, SIDE / 2.0, HEIGHT + 0.0001 + THICKNESS / 2.0 - dz],
+        [1.0, 0.0, 0.2],
+        [-0.2, 0.0, 1.0],
+    )
+}
+
+/// A block on a fixed base and a blade (narrower than the block) above its top face.
+fn press(friction: Friction, rel_tol: f64, young_pa: f64) -> SceneSpec {
+    let mesh = box_grid([6, 6, 4], [SIDE, SIDE, HEIGHT]);
+    let model =
+        Model::new(mesh, vec![Material { young_modulus_pa: young_pa, ..Material::SOFT_TISSUE }]).expect("model");
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let blade = Instrument {
+        name: "spatula".into(),
+        length_m: 0.012,
+        width_m: 0.010,
+        thickness_m: THICKNESS,
+        motion: InstrumentMotion::Keyframes(vec![
+            Keyframe { time_s: 0.0, pose: blade_pose(0.0) },
+            Keyframe { time_s: 0.4, pose: blade_pose(0.0021) },
+            Keyframe { time_s: 0.8, pose: blade_pose(0.0) },
+        ]),
+        friction,
+    };
+    SceneSpec {
+        name: "press".into(),
+        model,
+        groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
+        instruments: vec![blade],
+        settings: StepSettings { rel_tol, max_iter: 5000, ..StepSettings::default() },
+        surface_nodes: None,
+    }
+}
+
+/// Steps a press scene `steps` times, driving the blade along its scripted path; on the last
+/// step the blade's end pose is moved by `extra` (metres).
+fn step_press(scene: &mut ScenePipeline, steps: usize, extra: [f64; 3]) -> fissure::pipeline::SceneReport {
+    let dt = scene.backend().settings().dt_s;
+    let mut last = None;
+    for k in 0..steps {
+        let t0 = scene.time_s();
+        let contact = scene.contact.as_mut().expect("contact stage");
+        let motion = contact.instruments[0].motion.clone();
+        let (start, mut end) = (motion.pose(t0), motion.pose(t0 + dt));
+        if k + 1 == steps {
+            for i in 0..3 {
+                end.position_m[i] += extra[i];
+            }
+        }
+        // Keep the scripted motion for the next step's poses.
+        contact.drive(0, t0, start, t0 + dt, end);
+        last = Some(scene.step().expect("step"));
+        scene.contact.as_mut().expect("contact").instruments[0].motion = motion;
+    }
+    last.expect("a step")
+}
+
+fn spatula_force(r: &fissure::pipeline::SceneReport) -> [f64; 3] {
+    r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n
+}
+
+fn group_of(scene: &ScenePipeline) -> usize {
+    scene.backend().groups().iter().position(|g| g.name == "spatula").expect("spatula group")
+}
+
+/// `S = -T^T (A_dd - A_df A_ff^-1 A_fd) T / dt^2` from the dense matrix of the step (sticking
+/// blade: every contact node held on all axes).
+#[test]
+fn condensed_stiffness_matches_a_dense_schur_complement() {
+    let (mut scene, _) = ScenePipeline::new(press(Friction::Sticking, 1e-13, 3000.0), BackendKind::Cpu).expect("scene");
+    step_press(&mut scene, 8, [0.0; 3]);
+    let nodes = scene.contact.as_ref().expect("contact").num_contact_nodes(0);
+    assert!(nodes >= 4, "the blade holds a patch: {nodes}");
+    let g = group_of(&scene);
+    let group = scene.backend().groups()[g].clone();
+    let dt = scene.backend().settings().dt_s;
+    let got = condensed_stiffness(scene.backend_mut(), g, None).expect("stiffness");
+    let (a, mask) = scene.backend().system_matrix().expect("cpu matrix");
+    let dense = a.to_dense();
+    let free: Vec<usize> = (0..mask.len()).filter(|&d| !mask[d]).collect();
+    let held: Vec<usize> = group.nodes.iter().flat_map(|&n| (0..3).map(move |k| 3 * n as usize + k)).collect();
+    let sub = |rows: &[usize], cols: &[usize]| DMatrix::from_fn(rows.len(), cols.len(), |i, j| dense[rows[i]][cols[j]]);
+    let (a_ff, a_fd, a_dd) = (sub(&free, &free), sub(&free, &held), sub(&held, &held));
+    let schur = &a_dd - a_fd.transpose() * a_ff.lu().solve(&a_fd).expect("A_ff invertible");
+    let t = DMatrix::from_fn(held.len(), 3, |i, j| if held[i] % 3 == j { 1.0 } else { 0.0 });
+    let want = -(t.transpose() * schur * &t) / (dt * dt);
+    let scale = want.amax();
+    let mut err: f64 = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            err = err.max((got.stiffness_n_per_m[i][j] - want[(i, j)]).abs());
+        }
+    }
+    println!(
+        "condensed stiffness, {nodes} held nodes: |S| {scale:.4e} N/m, dense reference to {:.2e} relative",
+        err / scale
+    );
+    assert!(scale > 0.0 && err <= 1e-9 * scale, "S {:?} vs dense {want}", got.stiffness_n_per_m);
+    // Negative definite: the tissue pushes back along every direction.
+    assert!(want.symmetric_eigen().eigenvalues.iter().all(|&l| l < 0.0));
+}
+
+/// `dF/dp` against the step itself: the same step run again with the blade's end pose moved
+/// by 1 um along each axis (the step is linear in the blade's pose: rotations come from the
+/// start positions), for held and for sliding contact nodes.
+#[test]
+fn condensed_stiffness_is_the_steps_response_to_moving_the_blade() {
+    for friction in [Friction::Sticking, Friction::Frictionless] {
+        let steps = 9;
+        let spec = press(friction, 1e-13, 3000.0);
+        let (mut base, _) = ScenePipeline::new(spec.clone(), BackendKind::Cpu).expect("scene");
+        let f0 = spatula_force(&step_press(&mut base, steps, [0.0; 3]));
+        let g = group_of(&base);
+        let sliding = base.backend().groups()[g].sliding.len();
+        let nodes = base.contact.as_ref().expect("contact").contact_nodes(0);
+        let s = condensed_stiffness(base.backend_mut(), g, None).expect("stiffness").stiffness_n_per_m;
+        let h = 1e-6;
+        let mut err: f64 = 0.0;
+        let mut scale: f64 = 0.0;
+        for j in 0..3 {
+            let (mut moved, _) = ScenePipeline::new(spec.clone(), BackendKind::Cpu).expect("scene");
+            let mut e = [0.0; 3];
+            e[j] = h;
+            let f1 = spatula_force(&step_press(&mut moved, steps, e));
+            assert_eq!(moved.contact.as_ref().expect("contact").contact_nodes(0), nodes, "the same contact nodes");
+            for i in 0..3 {
+                let fd = (f1[i] - f0[i]) / h;
+                err = err.max((fd - s[i][j]).abs());
+                scale = scale.max(s[i][j].abs());
+            }
+        }
+        println!(
+            "{friction:?}: {} contact nodes ({sliding} sliding), |S| {scale:.4e} N/m, step response to {:.2e} relative",
+            nodes.len(),
+            err / scale
+        );
+        assert!(!nodes.is_empty() && scale > 0.0);
+        assert_eq!(sliding > 0, friction == Friction::Frictionless);
+        assert!(err <= 1e-5 * scale, "{friction:?}: S {s:?}");
+    }
+}
+
+/// The proxy's spring: the tissue's stiffness at one free node along a direction, against
+/// `1 / (n^T (A_ff^-1) n) / dt^2` from the dense matrix.
+#[test]
+fn point_stiffness_matches_the_dense_compliance() {
+    let (mut scene, _) = ScenePipeline::new(press(Friction::Sticking, 1e-13, 3000.0), BackendKind::Cpu).expect("scene");
+    step_press(&mut scene, 1, [0.0; 3]);
+    let node = scene.backend().model().mesh.nodes_on_plane(2, HEIGHT, 1e-9)[7];
+    let n = [0.0, 0.6, 0.8];
+    let dt = scene.backend().settings().dt_s;
+    let (got, _) = point_stiffness(scene.backend_mut(), node, n, None).expect("solve").expect("a free node");
+    let (a, mask) = scene.backend().system_matrix().expect("matrix");
+    let dense = a.to_dense();
+    let free: Vec<usize> = (0..mask.len()).filter(|&d| !mask[d]).collect();
+    let a_ff = DMatrix::from_fn(free.len(), free.len(), |i, j| dense[free[i]][free[j]]);
+    let mut rhs = DVector::zeros(free.len());
+    for k in 0..3 {
+        let at = free.iter().position(|&d| d == 3 * node as usize + k).expect("free");
+        rhs[at] = n[k];
+    }
+    let x = a_ff.lu().solve(&rhs).expect("solve");
+    let want = 1.0 / (rhs.dot(&x) * dt * dt);
+    println!("point stiffness {got:.6e} N/m, dense {want:.6e}");
+    assert!((got - want).abs() <= 1e-9 * want);
+}
+
+/// The local model of step k predicts step k+1's reaction at the pose of step k+1 on the two
+/// built-in scenes (half size), driven by a scripted device along their own paths.
+#[test]
+fn the_local_model_predicts_the_next_steps_reaction_on_the_built_in_scenes() {
+    for (name, spec) in [
+        ("blunt dissection", scenes::blunt_dissection(0.5).expect("scene")),
+        ("retraction", scenes::brain_retraction(0.5).expect("scene")),
+    ] {
+        let mut dev = ScriptedDevice::new(spec.instruments[0].motion.clone(), DeviceLimits::default());
+        let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+        let settings = SessionSettings {
+            instrument: 0,
+            render: RenderSettings::default(),
+            steps: 150,
+            stiffness_rel_tol: Some(1e-4),
+        };
+        let run = run_simulated(&mut scene, &mut dev, &settings).expect("run");
+        let (mut local, mut hold) = run.prediction_errors(0.05);
+        local.sort_by(f64::total_cmp);
+        hold.sort_by(f64::total_cmp);
+        let q = |v: &[f64], p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+        let within = local.iter().filter(|&&e| e <= 0.05).count() as f64 / local.len() as f64;
+        println!(
+            "{name}: {} step pairs, local model error p50 {:.3}% p90 {:.3}% max {:.1}% ({:.0}% within 5%), holding p50 {:.3}% p90 {:.3}% max {:.1}%",
+            local.len(),
+            100.0 * q(&local, 0.5),
+            100.0 * q(&local, 0.9),
+            100.0 * q(&local, 1.0),
+            100.0 * within,
+            100.0 * q(&hold, 0.5),
+            100.0 * q(&hold, 0.9),
+            100.0 * q(&hold, 1.0)
+        );
+        assert!(local.len() >= 80, "{name}: enough steps in contact: {}", local.len());
+        assert!(within >= 0.9, "{name}: 90% of the predictions within 5%");
+        assert!(q(&local, 0.5) < 0.2 * q(&hold, 0.5), "{name}: far better than holding the force");
+    }
+}
+
+/// A closed path over a stiff contact (in 2.1 mm and out again) returns no net energy to the
+/// device with the passivity controller, beyond one sample's worth; the contact is stiff
+/// enough that the device's stiffness limit and the force limit act.
+#[test]
+fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
+    let run = |passivity: bool, local_model: bool| {
+        let spec = press(Friction::Frictionless, 1e-8, 30_000.0);
+        let mut dev = ScriptedDevice::new(
+            spec.instruments[0].motion.clone(),
+            DeviceLimits { max_force_n: 3.3, max_stiffness_n_per_m: 400.0 },
+        );
+        let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+        let settings = SessionSettings {
+            instrument: 0,
+            render: RenderSettings { passivity, local_model, ..RenderSettings::default() },
+            steps: 45,
+            stiffness_rel_tol: Some(1e-4),
+        };
+        let r = run_simulated(&mut scene, &mut dev, &settings).expect("run");
+        let peak = r.samples.iter().map(|s| s.force_n[2].abs()).fold(0.0, f64::max);
+        let (e, one) = r.absorbed_energy_j();
+        let pc = r.samples.iter().filter(|s| s.passivity_force_n != [0.0; 3]).count();
+        (e, one, peak, pc)
+    };
+    for local in [false, true] {
+        let (raw, _, peak, _) = run(false, local);
+        let (e, one, _, pc) = run(true, local);
+        println!(
+            "closed path, {}: energy absorbed {raw:.3e} J without the controller, {e:.3e} J with it ({pc} samples active, one sample {one:.2e} J); peak force {peak:.3} N",
+            if local { "local model" } else { "held force" }
+        );
+        assert!(peak > 0.1, "a stiff contact");
+        assert!(e >= -one, "no net energy returned: {e} J");
+    }
+}
