@@ -58,7 +58,14 @@ pub struct ScenePipeline {
     /// Contact stage, when the scene has instruments.
     pub contact: Option<ContactStage>,
     fracture: Option<FractureStage>,
+    /// Positions at the start of the step (contact scenes: the release after the step needs
+    /// them).
+    x_start: Vec<f64>,
 }
+
+/// How many times a step is solved again at most because contact nodes would pull an
+/// instrument (each time without the nodes that did).
+pub const MAX_RELEASE_RESOLVES: usize = 3;
 
 impl ScenePipeline {
     /// Builds the scene on `kind`; returns the fallback message when the GPU was asked for and
@@ -102,8 +109,14 @@ impl ScenePipeline {
             removed_total: 0,
             orphans: Vec::new(),
         });
-        let (backend, fallback) = backend::open(spec.model, spec.groups.clone(), spec.settings, kind, ctx)?;
-        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture }, fallback))
+        let (mut backend, fallback) = backend::open(spec.model, spec.groups.clone(), spec.settings, kind, ctx)?;
+        // Contact nodes that would pull an instrument are released in the step itself, which
+        // is then solved again from the state before it.
+        backend.keep_undo(contact.is_some());
+        Ok((
+            Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, x_start: Vec::new() },
+            fallback,
+        ))
     }
 
     /// The backend the scene runs on.
@@ -173,11 +186,38 @@ impl ScenePipeline {
                 let (groups, counts) = contact.update(t_start, t_end, &x, |n| backend.constraint_force(n));
                 report.contact = counts;
                 all.extend(groups);
+                self.x_start.clear();
+                self.x_start.extend_from_slice(&x);
             }
             drop(x);
             self.backend.set_groups(all)?;
         }
         report.step = self.backend.step()?;
+        if let Some(contact) = &mut self.contact {
+            for _ in 0..MAX_RELEASE_RESOLVES {
+                let backend = self.backend.as_ref();
+                let released = contact.release_pulling(t_end, &self.x_start, |n| backend.constraint_force(n));
+                if released.iter().all(|&r| r == 0) {
+                    break;
+                }
+                for (c, r) in report.contact.per_instrument.iter_mut().zip(&released) {
+                    c.released += r;
+                    c.contact_nodes -= r;
+                }
+                let total: usize = released.iter().sum();
+                report.contact.released += total;
+                report.contact.contact_nodes -= total;
+                report.contact.resolves += 1;
+                let n_contact = contact.instruments.len();
+                let mut all: Vec<ConstraintGroup> = self.backend.groups().to_vec();
+                let keep = all.len() - n_contact;
+                all.truncate(keep);
+                all.extend(contact.groups(t_end));
+                self.backend.undo_step()?;
+                self.backend.set_groups(all)?;
+                report.step = self.backend.step()?;
+            }
+        }
         if let Some(f) = &mut self.fracture {
             let candidates = self.backend.fracture_candidates(&f.active)?;
             if !candidates.is_empty() {

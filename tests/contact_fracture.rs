@@ -1,6 +1,8 @@
 //! Instruments, contact and fracture: contact reactions against plain boundary conditions,
 //! release without chatter, and the two built-in scenes run for 300 steps.
 
+mod common;
+
 use fissure::Simulator;
 use fissure::backend::BackendKind;
 use fissure::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
@@ -291,4 +293,34 @@ fn removed_elements_carry_no_weight() {
     println!("base holds {f:+.6e} N; active weight {weight:.6e} N, all elements {:.6e} N", rho * g * 0.02f64.powi(3));
     assert!(f < 0.0, "the block presses the base down");
     assert!((f.abs() - weight).abs() <= 1e-6 * weight, "base reaction {f} against the active weight {weight}");
+}
+
+/// The release tug: a blade pressed 1 mm into the block at 5 mm/s and pulled back out at the
+/// same speed (real-time steps). A contact node that would pull the blade is let go in the
+/// step where it would (the step is solved again without it), so the tissue's force on the
+/// blade never points into the tissue beyond the solver's noise, for sticking and sliding
+/// contact alike; the re-solves are counted.
+#[test]
+fn pulling_the_blade_back_never_pulls_the_tissue() {
+    for friction in [Friction::Sticking, Friction::Frictionless] {
+        let spec = common::tug_scene(friction);
+        let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+        let (mut peak, mut worst, mut resolves, mut released) = (0.0f64, 0.0f64, 0, 0);
+        for _ in 0..25 {
+            let r = scene.step().expect("step");
+            let fz = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n[2];
+            peak = peak.max(fz);
+            worst = worst.min(fz);
+            resolves += r.contact.resolves;
+            released += r.contact.released;
+        }
+        println!(
+            "{friction:?}: peak push {peak:.4e} N, strongest pull {:.3e} N ({:.2e} of the peak), {released} released, {resolves} steps solved again",
+            -worst,
+            -worst / peak
+        );
+        assert!(peak > 1e-3, "the blade pressed the tissue");
+        assert!(released > 0, "every node is let go on the way out");
+        assert!(-worst <= 1e-6 * peak, "{friction:?}: the tissue pulls the blade by {:.3e} N", -worst);
+    }
 }

@@ -4,6 +4,8 @@
 //! missing adapter is a failure (`fissure::skip`).
 #![cfg(feature = "gpu")]
 
+mod common;
+
 use fissure::Simulator;
 use fissure::backend::BackendKind;
 use fissure::backend::gpu::{GpuContext, GpuSimulator};
@@ -485,4 +487,49 @@ fn a_gpu_solve_stopped_by_the_floor_above_the_tolerance_is_flagged() {
     println!("tiny motion on the GPU: {:?}", r.cg);
     assert!(r.cg.rel_residual > settings.rel_tol, "the floor stopped the solve above the tolerance");
     assert!(r.cg.floor_limited, "and the step says so");
+}
+
+/// The release tug on the GPU: contact nodes that would pull the retracting blade are let go
+/// in the same step, which is solved again from the state before it (the undo copies the
+/// state on the device); the tissue never pulls the blade by more than f32 noise, and a step
+/// undone and solved again gives the step it undid.
+#[test]
+fn a_retracting_blade_on_the_gpu_never_pulls_the_tissue() {
+    let Some(ctx) = context() else { return };
+    for friction in [fissure::contact::Friction::Sticking, fissure::contact::Friction::Frictionless] {
+        let spec = common::tug_scene(friction);
+        let (mut scene, fallback) =
+            fissure::pipeline::ScenePipeline::new_on(spec, BackendKind::Gpu, Some(ctx.clone())).expect("scene");
+        assert!(fallback.is_none(), "{fallback:?}");
+        let (mut peak, mut worst, mut resolves) = (0.0f64, 0.0f64, 0);
+        for _ in 0..25 {
+            let r = scene.step().expect("step");
+            let fz = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n[2];
+            peak = peak.max(fz);
+            worst = worst.min(fz);
+            resolves += r.contact.resolves;
+        }
+        println!(
+            "gpu {friction:?}: peak push {peak:.4e} N, strongest pull {:.3e} N, {resolves} steps solved again",
+            -worst
+        );
+        assert!(peak > 1e-3 && resolves > 0);
+        assert!(-worst <= 1e-4 * peak, "{friction:?}: the tissue pulls the blade by {:.3e} N", -worst);
+    }
+    // Undo: the same step twice from the same state.
+    let cpu = small_cube(StepSettings::default());
+    let mut g = gpu_twin(ctx, &cpu);
+    g.keep_undo(true);
+    for _ in 0..3 {
+        g.step().expect("step");
+    }
+    let once = g.positions().expect("positions");
+    assert!(g.undo_step(), "a kept step can be undone");
+    assert!(!g.undo_step(), "only once");
+    g.step().expect("step");
+    let again = g.positions().expect("positions");
+    let scale = once.iter().zip(&cpu.model.rest_flat()).map(|(a, r)| (a - r).abs()).fold(0.0, f64::max);
+    let diff = once.iter().zip(&again).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    println!("undo and solve again: {diff:.3e} m apart (motion {scale:.3e} m)");
+    assert!(scale > 0.0 && diff <= 1e-5 * scale, "{diff} vs {scale}");
 }

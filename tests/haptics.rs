@@ -205,9 +205,10 @@ fn the_local_model_predicts_the_next_steps_reaction_on_the_built_in_scenes() {
             render: RenderSettings::default(),
             steps: 150,
             stiffness_rel_tol: Some(1e-4),
+            wait_for_device_s: 1.0,
         };
         let run = run_simulated(&mut scene, &mut dev, &settings).expect("run");
-        let (mut local, mut hold) = run.prediction_errors(0.05);
+        let (mut local, mut hold) = run.prediction_errors(0.05, None);
         local.sort_by(f64::total_cmp);
         hold.sort_by(f64::total_cmp);
         let q = |v: &[f64], p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
@@ -246,6 +247,7 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
             render: RenderSettings { passivity, local_model, ..RenderSettings::default() },
             steps: 45,
             stiffness_rel_tol: Some(1e-4),
+            wait_for_device_s: 1.0,
         };
         let r = run_simulated(&mut scene, &mut dev, &settings).expect("run");
         let peak = r.samples.iter().map(|s| s.force_n[2].abs()).fold(0.0, f64::max);

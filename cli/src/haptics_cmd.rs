@@ -72,6 +72,13 @@ pub struct HapticsArgs {
     /// Relative tolerance of the condensed-stiffness solves.
     #[arg(long, default_value_t = 1e-4)]
     pub stiffness_tol: f64,
+    /// Seconds to wait for the device's first pose (a UDP client) before giving up.
+    #[arg(long, default_value_t = 30.0)]
+    pub wait: f64,
+    /// Write the driven instrument's scripted path as a trajectory file (t,x,y,z,qw,qx,qy,qz
+    /// at the loop rate, over the steps' time) and exit: a replay for a driver program.
+    #[arg(long)]
+    pub write_trajectory: Option<PathBuf>,
     /// Output folder: haptics.csv (the loop's samples), physics.csv (per step), summary.json,
     /// force.svg.
     #[arg(long, default_value = "out-haptics")]
@@ -118,8 +125,27 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
     if let Some(msg) = fallback {
         eprintln!("{msg}");
     }
-    let settings =
-        SessionSettings { instrument, render, steps: args.steps, stiffness_rel_tol: Some(args.stiffness_tol) };
+    let settings = SessionSettings {
+        instrument,
+        render,
+        steps: args.steps,
+        stiffness_rel_tol: Some(args.stiffness_tol),
+        wait_for_device_s: args.wait,
+    };
+    if let Some(path) = &args.write_trajectory {
+        let duration = args.steps as f64 * scene.backend().settings().dt_s;
+        let n = (duration * args.rate).round() as usize;
+        let mut text = String::from("time_s,x_m,y_m,z_m,qw,qx,qy,qz\n");
+        for k in 0..=n {
+            let t = k as f64 / args.rate;
+            let p = motion.pose(t);
+            let (x, q) = (p.position_m, p.orientation);
+            let _ = writeln!(text, "{t},{},{},{},{},{},{},{}", x[0], x[1], x[2], q[0], q[1], q[2], q[3]);
+        }
+        fissure::io::write_atomic(path, text.as_bytes())?;
+        println!("wrote {} ({} poses over {duration} s)", path.display(), n + 1);
+        return Ok(());
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
     println!(
         "haptics: {}, {} nodes, device drives {name:?}, loop {} Hz, physics dt {} ms on {} ({threads} physics threads), {} steps",
@@ -199,6 +225,12 @@ pub struct Summary {
     hold_error: [f64; 4],
     predicted_steps: usize,
     within_5_percent: f64,
+    /// The local model's error over the pairs whose second step had no contact event or
+    /// fracture, and over those that had one: p50, p90, p99, max, and how many.
+    prediction_error_quiet: [f64; 4],
+    quiet_steps: usize,
+    prediction_error_events: [f64; 4],
+    event_steps: usize,
     /// The paper's 1 Hz low-pass of the physics-rate force against the loop's force: the lag
     /// that fits best, ms, and the RMS difference at that lag and at none, relative to the
     /// loop force's RMS.
@@ -242,7 +274,9 @@ fn lowpass_1hz(run: &HapticRun) -> Vec<[f64; 3]> {
 fn summarise(run: &HapticRun, clock: Clock) -> Summary {
     let periods: Vec<f64> = run.periods_s.iter().map(|p| p * 1e3).collect();
     let peak = run.physics.iter().map(|p| norm(p.model.force_n)).fold(0.0, f64::max);
-    let (pred, hold) = run.prediction_errors(0.05);
+    let (pred, hold) = run.prediction_errors(0.05, None);
+    let (quiet, _) = run.prediction_errors(0.05, Some(false));
+    let (eventful, _) = run.prediction_errors(0.05, Some(true));
     let max_jump = |v: &mut dyn Iterator<Item = [f64; 3]>| {
         let mut last: Option<[f64; 3]> = None;
         let mut m: f64 = 0.0;
@@ -292,6 +326,10 @@ fn summarise(run: &HapticRun, clock: Clock) -> Summary {
         prediction_error: percentiles(&pred),
         hold_error: percentiles(&hold),
         predicted_steps: pred.len(),
+        prediction_error_quiet: percentiles(&quiet),
+        quiet_steps: quiet.len(),
+        prediction_error_events: percentiles(&eventful),
+        event_steps: eventful.len(),
         within_5_percent: pred.iter().filter(|&&e| e <= 0.05).count() as f64 / pred.len().max(1) as f64,
         lowpass_lag_ms: best as f64 * sample_dt * 1e3,
         lowpass_rms_error_at_lag: best_e,
@@ -331,6 +369,19 @@ fn print_summary(s: &Summary) {
         100.0 * h50,
         100.0 * h90,
         100.0 * hmax
+    );
+    let [q50, q90, _, qmax] = s.prediction_error_quiet;
+    let [v50, v90, _, vmax] = s.prediction_error_events;
+    println!(
+        "  of which {} steps without a contact event or fracture: p50 {:.2}%, p90 {:.2}%, max {:.2}%; {} with one: p50 {:.2}%, p90 {:.2}%, max {:.2}%",
+        s.quiet_steps,
+        100.0 * q50,
+        100.0 * q90,
+        100.0 * qmax,
+        s.event_steps,
+        100.0 * v50,
+        100.0 * v90,
+        100.0 * vmax
     );
     println!(
         "1 Hz low-pass (paper): best-fit lag {:.0} ms, RMS difference from the loop force {:.1}% at that lag, {:.1}% at none",

@@ -136,6 +136,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         ("contact_nodes".into(), column(&|r| r.contact.contact_nodes)),
         ("captured".into(), column(&|r| r.contact.captured)),
         ("released".into(), column(&|r| r.contact.released)),
+        ("contact_resolves".into(), column(&|r| r.contact.resolves)),
     ];
     // Per instrument: where chatter or sliding shows.
     let names: Vec<String> =

@@ -93,6 +93,13 @@ pub trait Backend: Send {
     /// Replaces the boundary-condition groups (takes effect at the next step); refuses a group
     /// that names a node the mesh does not have.
     fn set_groups(&mut self, groups: Vec<ConstraintGroup>) -> Result<(), BackendError>;
+    /// Keeps a copy of the state from before each step (or stops keeping it), for
+    /// [`Backend::undo_step`]; off by default (a scene without contact never undoes).
+    fn keep_undo(&mut self, on: bool);
+    /// Puts the state (positions, velocities, warm start, clock) back to what it was before the
+    /// last step, so that the step can be solved again with other boundary conditions.
+    /// [`BackendError::Unsupported`] unless [`Backend::keep_undo`] is on and a step ran.
+    fn undo_step(&mut self) -> Result<(), BackendError>;
     /// Sets the element mask (1 active, 0 removed).
     fn set_active(&mut self, active: &[f64]) -> Result<(), BackendError>;
     /// Force the tissue exerted on the support at `node` in the last step, newtons (zero on

@@ -75,6 +75,9 @@ pub struct ContactCounts {
     pub captured: usize,
     /// Nodes released this step.
     pub released: usize,
+    /// Times the step was solved again because contact nodes would have pulled an instrument
+    /// (released in the same step).
+    pub resolves: usize,
     /// Per instrument, in the scene's order.
     pub per_instrument: Vec<InstrumentCounts>,
 }
@@ -212,11 +215,7 @@ impl ContactStage {
         for (i, inst) in self.instruments.iter().enumerate() {
             let pose = inst.motion.pose(t_end_s).to_parry();
             let shape = inst.shape();
-            let forces: Vec<Vec3> = self.attached[i].iter().map(|a| Vec3::from_array(node_force(a.node))).collect();
-            let normals: Vec<Vec3> = self.attached[i].iter().map(|a| pose.rotation * a.normal).collect();
-            // The tissue pushes the instrument along -n; a pull has f . n > 0.
-            let push: f64 = forces.iter().zip(&normals).map(|(f, n)| (-f.dot(*n)).max(0.0)).sum();
-            let threshold = RELEASE_PULL_FRACTION * push / forces.len().max(1) as f64;
+            let (forces, normals, threshold) = pulls(&self.attached[i], &pose, &node_force);
             let (mut along, mut total) = (0.0, 0.0);
             for (f, n) in forces.iter().zip(&normals) {
                 along += (*f - *n * f.dot(*n)).length();
@@ -281,8 +280,24 @@ impl ContactStage {
         for n in released.iter().copied().chain(self.attached.iter().flatten().map(|a| a.node)) {
             self.busy[n as usize] = false;
         }
-        let groups = self
-            .instruments
+        let groups = self.groups(t_end_s);
+        for (c, att) in per.iter_mut().zip(&self.attached) {
+            c.contact_nodes = att.len();
+        }
+        let counts = ContactCounts {
+            contact_nodes: per.iter().map(|c| c.contact_nodes).sum(),
+            captured: per.iter().map(|c| c.captured).sum(),
+            released: per.iter().map(|c| c.released).sum(),
+            resolves: 0,
+            per_instrument: per,
+        };
+        (groups, counts)
+    }
+
+    /// One constraint group per instrument for the step ending at `t_end_s`: its held nodes
+    /// with their targets on the blade, its sliding nodes with their springs.
+    pub fn groups(&self, t_end_s: f64) -> Vec<ConstraintGroup> {
+        self.instruments
             .iter()
             .zip(&self.attached)
             .map(|(inst, att)| {
@@ -304,18 +319,50 @@ impl ContactStage {
                 g.torque_point_m = pose.translation.to_array();
                 g
             })
-            .collect();
-        for (c, att) in per.iter_mut().zip(&self.attached) {
-            c.contact_nodes = att.len();
-        }
-        let counts = ContactCounts {
-            contact_nodes: per.iter().map(|c| c.contact_nodes).sum(),
-            captured: per.iter().map(|c| c.captured).sum(),
-            released: per.iter().map(|c| c.released).sum(),
-            per_instrument: per,
-        };
-        (groups, counts)
+            .collect()
     }
+
+    /// Releases, after a step, the contact nodes whose force in that step pulled their
+    /// instrument by more than the release threshold ([`RELEASE_PULL_FRACTION`]; kept, as in
+    /// [`ContactStage::update`], where the blade advances into the node's place at the step's
+    /// start, `x_start`). Returns how many were released per instrument: the caller solves the
+    /// step again without them, so that a retracting blade never pulls the tissue.
+    pub fn release_pulling(
+        &mut self,
+        t_end_s: f64,
+        x_start: &[f64],
+        node_force: impl Fn(u32) -> [f64; 3],
+    ) -> Vec<usize> {
+        let mut released = vec![0; self.instruments.len()];
+        for (i, inst) in self.instruments.iter().enumerate() {
+            let pose = inst.motion.pose(t_end_s).to_parry();
+            let shape = inst.shape();
+            let (forces, normals, threshold) = pulls(&self.attached[i], &pose, &node_force);
+            let mut k = 0;
+            self.attached[i].retain(|a| {
+                let (f, n) = (forces[k], normals[k]);
+                k += 1;
+                let nu = 3 * a.node as usize;
+                let p = Vec3::new(x_start[nu], x_start[nu + 1], x_start[nu + 2]);
+                let pull = f.dot(n) > threshold + 1e-12 * (1.0 + f.length()) && !advancing_into(&shape, &pose, p);
+                released[i] += usize::from(pull);
+                !pull
+            });
+        }
+        released
+    }
+}
+
+/// The contact nodes' forces on the instrument (`node_force`), the blade's outward normals at
+/// them (world, at `pose`), and the pull beyond which a node is released: the tissue pushes
+/// the instrument along `-n`, a pull has `f . n > 0`; the threshold is
+/// [`RELEASE_PULL_FRACTION`] of the mean push.
+fn pulls(attached: &[Attached], pose: &Pose, node_force: &impl Fn(u32) -> [f64; 3]) -> (Vec<Vec3>, Vec<Vec3>, f64) {
+    let forces: Vec<Vec3> = attached.iter().map(|a| Vec3::from_array(node_force(a.node))).collect();
+    let normals: Vec<Vec3> = attached.iter().map(|a| pose.rotation * a.normal).collect();
+    let push: f64 = forces.iter().zip(&normals).map(|(f, n)| (-f.dot(*n)).max(0.0)).sum();
+    let threshold = RELEASE_PULL_FRACTION * push / forces.len().max(1) as f64;
+    (forces, normals, threshold)
 }
 
 /// The tangential state of a kept contact node for the coming step, from the force `f` it put

@@ -49,6 +49,9 @@ pub enum HapticsError {
     /// The haptic loop's thread could not start or panicked.
     #[error("haptic loop: {0}")]
     Thread(String),
+    /// The device gave no pose in time (a bridge no client connected to).
+    #[error("no pose from the device within {0} s (is the driver program running and sending to this port?)")]
+    NoDevice(f64),
     /// The device failed.
     #[error(transparent)]
     Device(#[from] DeviceError),

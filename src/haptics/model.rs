@@ -5,8 +5,9 @@
 //! `S_k` answers "what would the step have given with the instrument elsewhere"; the next step
 //! also starts from a tissue that has moved on (it relaxes or loads at the pose it is held at).
 //! `r_k` is that drift, measured as what the pose change does not explain: `r_k = (f_k -
-//! f_{k-1} - S_{k-1} (p_k - p_{k-1})) / (t_k - t_{k-1})`, kept only while the contact patch keeps its nodes (a
-//! capture or release is an event, not a trend). On the blunt-dissection scene it takes the
+//! f_{k-1} - S_{k-1} (p_k - p_{k-1})) / (t_k - t_{k-1})`, kept only while the contact does not
+//! change (a capture, a release or a fracture is an event, not a trend: the last trend goes on
+//! through it). On the blunt-dissection scene it takes the
 //! next-step prediction error from 2.7% (median) to 0.03% (see `fissure haptics`).
 
 use serde::{Deserialize, Serialize};
@@ -97,21 +98,29 @@ impl LocalModel {
         }
     }
 
-    /// Sets the drift from the model of the step before (`previous`) and how many contact
-    /// nodes each had: zero unless both had the same, non-zero number.
-    pub fn set_drift(&mut self, previous: &LocalModel, nodes: usize, previous_nodes: usize) {
+    /// Sets the drift from the model of the step before (`previous`) when the contact did not
+    /// change between them (`same_contact`: no node captured or released, no element
+    /// removed), else keeps the previous model's (an event is not a trend; the trend goes
+    /// on).
+    pub fn set_drift(&mut self, previous: &LocalModel, same_contact: bool) {
         let dt = self.pose_time_s - previous.pose_time_s;
-        if nodes == 0 || nodes != previous_nodes || !(dt > 0.0) {
+        if !(dt > 0.0) {
+            return;
+        }
+        if !same_contact {
+            // The trend goes on through an event.
+            self.drift_n_per_s = previous.drift_n_per_s;
+            self.horizon_s = 2.0 * dt;
             return;
         }
         // What the pose change alone explains (the previous model without its own drift).
-        let missed = LocalModel { drift_n_per_s: [0.0; 3], proxy: None, ..*previous }
+        let explained = LocalModel { drift_n_per_s: [0.0; 3], proxy: None, ..*previous }
             .force_at(self.position_m, self.pose_time_s);
-        self.drift_n_per_s = std::array::from_fn(|k| (self.force_n[k] - missed[k]) / dt);
-        if !self.drift_n_per_s.iter().all(|v| v.is_finite()) {
-            self.drift_n_per_s = [0.0; 3];
+        let r: [f64; 3] = std::array::from_fn(|k| (self.force_n[k] - explained[k]) / dt);
+        if r.iter().all(|v| v.is_finite()) {
+            self.drift_n_per_s = r;
+            self.horizon_s = 2.0 * dt;
         }
-        self.horizon_s = 2.0 * dt;
     }
 
     /// The force at translation `p_m` and loop time `t_s`, newtons: `f_k + S (p - p_k) + r (t -
@@ -150,15 +159,14 @@ mod tests {
         let a = LocalModel::new(1, [0.0; 3], 0.0, [0.1, 0.0, 0.0], [0.0; 3], s, &limits);
         // Moved 1 mm: the model says 0.09 N; the step gave 0.095 N 20 ms later.
         let mut b = LocalModel::new(2, [0.001, 0.0, 0.0], 0.02, [0.095, 0.0, 0.0], [0.0; 3], s, &limits);
-        b.set_drift(&a, 3, 3);
+        b.set_drift(&a, true);
         assert!((b.drift_n_per_s[0] - 0.25).abs() < 1e-9, "{:?}", b.drift_n_per_s);
         // Held there one period on: 0.095 + 0.005; past the horizon it stops growing.
         assert!((b.force_at([0.001, 0.0, 0.0], 0.04)[0] - 0.1).abs() < 1e-12);
         assert!((b.force_at([0.001, 0.0, 0.0], 1.0)[0] - 0.105).abs() < 1e-12);
-        let mut c = b;
-        c.drift_n_per_s = [0.0; 3];
-        c.set_drift(&a, 4, 3);
-        assert_eq!(c.drift_n_per_s, [0.0; 3], "a capture is not a trend");
+        let mut c = LocalModel::new(3, [0.001, 0.0, 0.0], 0.04, [0.2, 0.0, 0.0], [0.0; 3], s, &limits);
+        c.set_drift(&b, false);
+        assert_eq!(c.drift_n_per_s, b.drift_n_per_s, "a capture is not a trend: the last one goes on");
     }
 
     #[test]

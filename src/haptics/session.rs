@@ -49,6 +49,9 @@ pub struct PhysicsRecord {
     pub stiffness_converged: bool,
     /// Contact nodes of the instrument.
     pub contact_nodes: usize,
+    /// The step had a contact event (a node of the instrument captured or released) or
+    /// removed elements: a change no local model foresees.
+    pub event: bool,
     /// Milliseconds the step took (the scene step, then the stiffness).
     pub step_ms: f64,
     /// Milliseconds the condensed stiffness took.
@@ -73,8 +76,9 @@ impl HapticRun {
     /// How well each step's local model predicts the next step's reaction: per step pair
     /// with contact in both and a force over `floor` of the peak, `|f_k(p_{k+1}, t_{k+1}) -
     /// f_{k+1}| / |f_{k+1}|`, and the same for holding the force (`|f_k - f_{k+1}| /
-    /// |f_{k+1}|`).
-    pub fn prediction_errors(&self, floor: f64) -> (Vec<f64>, Vec<f64>) {
+    /// |f_{k+1}|`). `events`: `Some(false)` only the pairs whose second step had no event,
+    /// `Some(true)` only those that had one, `None` all.
+    pub fn prediction_errors(&self, floor: f64, events: Option<bool>) -> (Vec<f64>, Vec<f64>) {
         let norm = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
         let diff = |a: [f64; 3], b: [f64; 3]| norm([a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
         let peak = self.physics.iter().map(|p| norm(p.model.force_n)).fold(0.0, f64::max);
@@ -82,7 +86,12 @@ impl HapticRun {
         for w in self.physics.windows(2) {
             let (a, b) = (&w[0], &w[1]);
             let fb = norm(b.model.force_n);
-            if a.contact_nodes == 0 || b.contact_nodes == 0 || fb <= floor * peak || fb == 0.0 {
+            if a.contact_nodes == 0
+                || b.contact_nodes == 0
+                || fb <= floor * peak
+                || fb == 0.0
+                || events.is_some_and(|e| e != b.event)
+            {
                 continue;
             }
             local.push(diff(a.model.force_at(b.model.position_m, b.model.pose_time_s), b.model.force_n) / fb);
@@ -117,6 +126,9 @@ pub struct SessionSettings {
     /// Relative tolerance of the condensed-stiffness solves (`None`: the step's). A few
     /// per cent of error in `S` is a few per cent of the force change between steps.
     pub stiffness_rel_tol: Option<f64>,
+    /// Wall-clock runs: how long the physics waits for the device's first pose, seconds
+    /// (a bridge with no client), before the run stops with [`HapticsError::NoDevice`].
+    pub wait_for_device_s: f64,
 }
 
 /// What the physics side keeps from step to step to build the local models.
@@ -179,7 +191,7 @@ impl ModelBuilder {
             &self.limits,
         );
         if let Some((prev, prev_nodes)) = &self.previous {
-            model.set_drift(prev, nodes, *prev_nodes);
+            model.set_drift(prev, nodes > 0 && nodes == *prev_nodes && !had_event(report, i));
         }
         if nodes == 0 {
             let near = {
@@ -216,9 +228,16 @@ fn record(
         stiffness_iterations: c.solves.iter().map(|s| s.iterations).sum(),
         stiffness_converged: c.solves.iter().all(|s| s.converged || s.iterations == 0),
         contact_nodes: nodes,
+        event: false,
         step_ms: ms.0,
         stiffness_ms: ms.1,
     }
+}
+
+/// Whether step `report` captured or released a node of instrument `i` or removed elements.
+fn had_event(report: &SceneReport, i: usize) -> bool {
+    let counts = report.contact.per_instrument.get(i).copied().unwrap_or_default();
+    counts.captured > 0 || counts.released > 0 || report.removed_elements > 0
 }
 
 fn contact_nodes(scene: &ScenePipeline, i: usize) -> usize {
@@ -264,7 +283,9 @@ pub fn run_simulated(
         }
         renderer.set_model(model, t_end);
         let nodes = contact_nodes(scene, i);
-        run.physics.push(record(&report, model, &condensed, nodes, t_end - t0, (step_ms, stiffness_ms)));
+        let mut rec = record(&report, model, &condensed, nodes, t_end - t0, (step_ms, stiffness_ms));
+        rec.event = had_event(&report, i);
+        run.physics.push(rec);
     }
     run.stiffness_available = builder.stiffness.unwrap_or(true);
     Ok(run)
@@ -372,6 +393,9 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
                 if loop_thread.is_finished() {
                     return Ok(());
                 }
+                if previous.is_none() && start.elapsed().as_secs_f64() > settings.wait_for_device_s {
+                    return Err(HapticsError::NoDevice(settings.wait_for_device_s));
+                }
                 std::thread::sleep(Duration::from_millis(1));
             };
             let from = previous.unwrap_or(pose);
@@ -386,7 +410,9 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
             shared.lock().unwrap_or_else(|e| e.into_inner()).model = Some(model);
             let nodes = contact_nodes(scene, i);
             let ready = start.elapsed().as_secs_f64();
-            run.physics.push(record(&report, model, &condensed, nodes, ready, (step_ms, stiffness_ms)));
+            let mut rec = record(&report, model, &condensed, nodes, ready, (step_ms, stiffness_ms));
+            rec.event = had_event(&report, i);
+            run.physics.push(rec);
         }
         Ok(())
     })();

@@ -76,3 +76,37 @@ pub fn norm3(v: [f64; 3]) -> f64 {
 pub fn node3(v: &[f64], i: usize) -> [f64; 3] {
     [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
 }
+
+/// The release-tug scene: a 20 x 20 x 10 mm block on a fixed base; a 16 x 12 x 2 mm blade
+/// starting 1 mm above its top face is pressed 1 mm down at 5 mm/s and pulled back out at the
+/// same speed (default, real-time steps).
+pub fn tug_scene(friction: fissure::contact::Friction) -> fissure::scene::SceneSpec {
+    use fissure::contact::{Instrument, InstrumentMotion, InstrumentPose, Keyframe};
+    let (side, height) = (0.02, 0.01);
+    let mesh = fissure::mesh::generate::box_grid([7, 7, 4], [side, side, height]);
+    let model = Model::new(mesh, vec![Material::SOFT_TISSUE]).expect("model");
+    let base = model.mesh.nodes_on_plane(2, 0.0, 1e-9);
+    let pose = |dz: f64| {
+        InstrumentPose::aligned([side / 2.0, side / 2.0, height + 0.001 + dz], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    };
+    let blade = Instrument {
+        name: "spatula".into(),
+        length_m: 0.016,
+        width_m: 0.012,
+        thickness_m: 0.002,
+        motion: InstrumentMotion::Keyframes(vec![
+            Keyframe { time_s: 0.0, pose: pose(0.0) },
+            Keyframe { time_s: 0.2, pose: pose(-0.001) },
+            Keyframe { time_s: 0.4, pose: pose(0.0) },
+        ]),
+        friction,
+    };
+    fissure::scene::SceneSpec {
+        name: "tug".into(),
+        model,
+        groups: vec![ConstraintGroup::new("base", base, Motion::Fixed)],
+        instruments: vec![blade],
+        settings: StepSettings::default(),
+        surface_nodes: None,
+    }
+}

@@ -20,13 +20,15 @@ pub struct CpuBackend {
     pub sim: Simulator,
     /// Its state (positions, velocities, the clock).
     pub state: State,
+    /// The state and warm-start history before the last step, when kept.
+    undo: Option<(State, Vec<f64>, bool)>,
 }
 
 impl CpuBackend {
     /// Runs `sim` from rest.
     pub fn new(sim: Simulator) -> Self {
         let state = sim.rest_state();
-        Self { sim, state }
+        Self { sim, state, undo: None }
     }
 }
 
@@ -52,7 +54,28 @@ impl Backend for CpuBackend {
     }
 
     fn step(&mut self) -> Result<StepReport, BackendError> {
+        if let Some((state, history, valid)) = &mut self.undo {
+            state.clone_from(&self.state);
+            history.clone_from(self.sim.warm_start_history());
+            *valid = true;
+        }
         Ok(self.sim.step(&mut self.state)?)
+    }
+
+    fn keep_undo(&mut self, on: bool) {
+        self.undo = on.then(|| (self.state.clone(), Vec::new(), false));
+    }
+
+    fn undo_step(&mut self) -> Result<(), BackendError> {
+        match &mut self.undo {
+            Some((state, history, valid)) if *valid => {
+                self.state.clone_from(state);
+                self.sim.warm_start_history().clone_from(history);
+                *valid = false;
+                Ok(())
+            }
+            _ => Err(BackendError::Unsupported { backend: "cpu", what: "undo without a kept step" }),
+        }
     }
 
     fn positions(&self) -> Result<Cow<'_, [f64]>, BackendError> {

@@ -277,6 +277,12 @@ impl Simulator {
         out
     }
 
+    /// The velocity the warm start extrapolates from (the one before the last step's start);
+    /// saved and put back with the state when a step is undone.
+    pub(crate) fn warm_start_history(&mut self) -> &mut Vec<f64> {
+        &mut self.ws.v_prev
+    }
+
     /// Advances `state` by one implicit Euler step.
     pub fn step(&mut self, state: &mut State) -> Result<StepReport, StepError> {
         let t_start = Instant::now();

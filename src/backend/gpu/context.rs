@@ -2,7 +2,8 @@
 
 use super::GpuError;
 
-/// A wgpu device and queue with a description of the adapter.
+/// A wgpu device and queue with a description of the adapter (cloning shares them).
+#[derive(Clone)]
 pub struct GpuContext {
     /// Device.
     pub device: wgpu::Device,

@@ -132,6 +132,18 @@ impl Backend for GpuSimulator {
         Ok(())
     }
 
+    fn keep_undo(&mut self, on: bool) {
+        GpuSimulator::keep_undo(self, on);
+    }
+
+    fn undo_step(&mut self) -> Result<(), BackendError> {
+        if GpuSimulator::undo_step(self) {
+            Ok(())
+        } else {
+            Err(BackendError::Unsupported { backend: "gpu", what: "undo without a kept step" })
+        }
+    }
+
     fn constraint_force(&self, node: u32) -> [f64; 3] {
         GpuSimulator::constraint_force(self, node)
     }

@@ -47,6 +47,17 @@ pub struct GpuSimulator {
     n_partials: u32,
     /// The sliding nodes' records as uploaded.
     slide_records: Vec<f32>,
+    /// Copies of the state before the last step, when kept ([`GpuSimulator::keep_undo`]).
+    undo: Option<UndoBuffers>,
+}
+
+/// The state before a step: displacement, velocity, warm-start history, clock.
+struct UndoBuffers {
+    disp: wgpu::Buffer,
+    vel: wgpu::Buffer,
+    vel_prev: wgpu::Buffer,
+    clock: Clock,
+    valid: bool,
 }
 
 impl GpuSimulator {
@@ -107,6 +118,7 @@ impl GpuSimulator {
             clock: Clock::default(),
             n_partials,
             slide_records: Vec::new(),
+            undo: None,
         })
     }
 
@@ -207,6 +219,7 @@ impl GpuSimulator {
         let s = self.settings;
         let dt = s.dt_s;
         let mut report = StepReport { step: self.clock.step + 1, time_s: self.clock.time_s + dt, ..Default::default() };
+        self.save_undo();
         self.upload_constraints(self.clock.time_s + dt);
         let c = s.system_coefficients();
         // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
@@ -402,6 +415,56 @@ impl GpuSimulator {
         self.ctx.queue.write_buffer(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
         let mass = self.model.active_mass(active);
         self.ctx.queue.write_buffer(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));
+    }
+
+    /// Keeps copies of the state before each step (three buffers of the state's size, made
+    /// here and not in a step), or drops them.
+    pub fn keep_undo(&mut self, on: bool) {
+        if !on {
+            self.undo = None;
+            return;
+        }
+        if self.undo.is_none() {
+            let bytes = 12 * self.model.num_nodes();
+            let dev = &self.ctx.device;
+            self.undo = Some(UndoBuffers {
+                disp: super::buffers::zeros(dev, "undo disp", bytes),
+                vel: super::buffers::zeros(dev, "undo vel", bytes),
+                vel_prev: super::buffers::zeros(dev, "undo vel_prev", bytes),
+                clock: self.clock,
+                valid: false,
+            });
+        }
+    }
+
+    /// Copies the state into the undo buffers (before a step).
+    fn save_undo(&mut self) {
+        let Some(u) = &mut self.undo else { return };
+        let b = &self.bufs;
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        for (from, to) in [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)] {
+            enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        u.clock = self.clock;
+        u.valid = true;
+    }
+
+    /// Puts the state from before the last step back; false when none is kept.
+    pub fn undo_step(&mut self) -> bool {
+        let Some(u) = &mut self.undo else { return false };
+        if !u.valid {
+            return false;
+        }
+        let b = &self.bufs;
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        for (to, from) in [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)] {
+            enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.clock = u.clock;
+        u.valid = false;
+        true
     }
 
     /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
