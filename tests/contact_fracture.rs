@@ -305,15 +305,7 @@ fn pulling_the_blade_back_never_pulls_the_tissue() {
     for friction in [Friction::Sticking, Friction::Frictionless] {
         let spec = common::tug_scene(friction);
         let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
-        let (mut peak, mut worst, mut resolves, mut released) = (0.0f64, 0.0f64, 0, 0);
-        for _ in 0..25 {
-            let r = scene.step().expect("step");
-            let fz = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n[2];
-            peak = peak.max(fz);
-            worst = worst.min(fz);
-            resolves += r.contact.resolves;
-            released += r.contact.released;
-        }
+        let (peak, worst, resolves, released) = common::run_tug(&mut scene);
         println!(
             "{friction:?}: peak push {peak:.4e} N, strongest pull {:.3e} N ({:.2e} of the peak), {released} released, {resolves} steps solved again",
             -worst,

@@ -501,14 +501,7 @@ fn a_retracting_blade_on_the_gpu_never_pulls_the_tissue() {
         let (mut scene, fallback) =
             fissure::pipeline::ScenePipeline::new_on(spec, BackendKind::Gpu, Some(ctx.clone())).expect("scene");
         assert!(fallback.is_none(), "{fallback:?}");
-        let (mut peak, mut worst, mut resolves) = (0.0f64, 0.0f64, 0);
-        for _ in 0..25 {
-            let r = scene.step().expect("step");
-            let fz = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n[2];
-            peak = peak.max(fz);
-            worst = worst.min(fz);
-            resolves += r.contact.resolves;
-        }
+        let (peak, worst, resolves, _) = common::run_tug(&mut scene);
         println!(
             "gpu {friction:?}: peak push {peak:.4e} N, strongest pull {:.3e} N, {resolves} steps solved again",
             -worst

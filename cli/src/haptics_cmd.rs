@@ -502,46 +502,88 @@ fn force_svg(run: &HapticRun) -> String {
         ("paper's 1 Hz low-pass of it", "#d62728", lp.iter().map(|f| f[axis]).collect()),
         ("haptic loop force (1 kHz, local model)", "#1f77b4", run.samples.iter().map(|s| s.force_n[axis]).collect()),
     ];
-    let (w, hgt, m) = (900.0, 420.0, 60.0);
-    let (t0, t1) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0).max(1e-9));
+    // The zoom: 0.2 s around the largest change of the held force.
+    let jump = (1..series[0].2.len())
+        .max_by(|&a, &b| {
+            let d = |i: usize| (series[0].2[i] - series[0].2[i - 1]).abs();
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap_or(0);
+    let (t_first, t_last) = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
+    let zoom_at = t.get(jump).copied().unwrap_or(t_first);
+    let zoom = ((zoom_at - 0.1).max(t_first), (zoom_at + 0.1).min(t_last));
+    let (w, hgt) = (900.0, 760.0);
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{hgt}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+    );
+    let name = ["x", "y", "z"][axis];
+    panel(&mut s, &t, &series, (t_first, t_last), 0.0, &format!("force {name} [N], whole run"), 3);
+    panel(
+        &mut s,
+        &t,
+        &series,
+        zoom,
+        340.0,
+        &format!("force {name} [N], 0.2 s around the largest physics-rate jump"),
+        1,
+    );
+    for (k, (label, colour, _)) in series.iter().enumerate() {
+        let _ = writeln!(s, "<text x=\"70\" y=\"{}\" fill=\"{colour}\">{label}</text>", 700.0 + 16.0 * k as f64);
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// One plot of `series` over the times `range`, 900 x 320 px from `top`; every `stride`-th
+/// sample is drawn.
+fn panel(
+    s: &mut String,
+    t: &[f64],
+    series: &[(&str, &str, Vec<f64>); 3],
+    range: (f64, f64),
+    top: f64,
+    title: &str,
+    stride: usize,
+) {
+    let (w, h, m) = (900.0, 320.0, 60.0);
+    let inside = |x: f64| x >= range.0 && x <= range.1;
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
-    for (_, _, v) in &series {
-        for &y in v {
-            lo = lo.min(y);
-            hi = hi.max(y);
+    for (_, _, v) in series {
+        for (&x, &y) in t.iter().zip(v) {
+            if inside(x) {
+                lo = lo.min(y);
+                hi = hi.max(y);
+            }
         }
     }
     if hi - lo < 1e-12 {
         hi = lo + 1.0;
     }
-    let px = |x: f64| m + (x - t0) / (t1 - t0).max(1e-12) * (w - 2.0 * m);
-    let py = |y: f64| hgt - m - (y - lo) / (hi - lo) * (hgt - 2.0 * m);
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{hgt}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
-    );
-    let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>", py(0.0), w - m, py(0.0));
-    let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{m}\" x2=\"{m}\" y2=\"{}\" stroke=\"black\"/>", hgt - m);
+    let span = (range.1 - range.0).max(1e-12);
+    let px = |x: f64| m + (x - range.0) / span * (w - 2.0 * m);
+    let py = |y: f64| top + h - m / 2.0 - (y - lo) / (hi - lo) * (h - 1.5 * m);
+    let _ =
+        writeln!(s, "<line x1=\"{m}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"black\"/>", py(0.0), w - m, py(0.0));
+    let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{:.1}\" x2=\"{m}\" y2=\"{:.1}\" stroke=\"black\"/>", py(hi), py(lo));
     let _ = writeln!(
         s,
-        "<text x=\"{m}\" y=\"{}\">force {} [N]: {lo:.3e} to {hi:.3e}; time {t0:.2} to {t1:.2} s</text>",
-        m - 20.0,
-        ["x", "y", "z"][axis]
+        "<text x=\"{m}\" y=\"{}\">{title}: {lo:.3e} to {hi:.3e}; time {:.3} to {:.3} s</text>",
+        top + 20.0,
+        range.0,
+        range.1
     );
-    for (k, (label, colour, v)) in series.iter().enumerate() {
-        let pts: Vec<String> =
-            t.iter().zip(v).step_by(2).map(|(&x, &y)| format!("{:.1},{:.1}", px(x), py(y))).collect();
+    for (_, colour, v) in series {
+        let pts: Vec<String> = t
+            .iter()
+            .zip(v)
+            .filter(|(x, _)| inside(**x))
+            .step_by(stride)
+            .map(|(&x, &y)| format!("{:.1},{:.1}", px(x), py(y)))
+            .collect();
         let _ = writeln!(
             s,
             "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.2\" points=\"{}\"/>",
             pts.join(" ")
         );
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{label}</text>",
-            m + 10.0,
-            hgt - m + 18.0 + 14.0 * k as f64
-        );
     }
-    s.push_str("</svg>\n");
-    s
 }

@@ -110,3 +110,18 @@ pub fn tug_scene(friction: fissure::contact::Friction) -> fissure::scene::SceneS
         surface_nodes: None,
     }
 }
+
+/// Runs the tug scene's 25 steps (`tug_scene`) and returns the peak push of the tissue on the
+/// blade (N, up), the strongest pull (N, <= 0: down), the re-solves and the releases.
+pub fn run_tug(scene: &mut fissure::pipeline::ScenePipeline) -> (f64, f64, usize, usize) {
+    let (mut peak, mut worst, mut resolves, mut released) = (0.0f64, 0.0f64, 0, 0);
+    for _ in 0..25 {
+        let r = scene.step().expect("step");
+        let fz = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group").force_n[2];
+        peak = peak.max(fz);
+        worst = worst.min(fz);
+        resolves += r.contact.resolves;
+        released += r.contact.released;
+    }
+    (peak, worst, resolves, released)
+}

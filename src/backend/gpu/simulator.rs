@@ -51,6 +51,15 @@ pub struct GpuSimulator {
     undo: Option<UndoBuffers>,
 }
 
+/// Copies each `(from, to)` buffer pair whole, in one submission.
+fn copy_buffers(ctx: &GpuContext, pairs: [(&wgpu::Buffer, &wgpu::Buffer); 3]) {
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    for (from, to) in pairs {
+        enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
+    }
+    ctx.queue.submit([enc.finish()]);
+}
+
 /// The state before a step: displacement, velocity, warm-start history, clock.
 struct UndoBuffers {
     disp: wgpu::Buffer,
@@ -441,11 +450,7 @@ impl GpuSimulator {
     fn save_undo(&mut self) {
         let Some(u) = &mut self.undo else { return };
         let b = &self.bufs;
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        for (from, to) in [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)] {
-            enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
-        }
-        self.ctx.queue.submit([enc.finish()]);
+        copy_buffers(&self.ctx, [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)]);
         u.clock = self.clock;
         u.valid = true;
     }
@@ -457,11 +462,7 @@ impl GpuSimulator {
             return false;
         }
         let b = &self.bufs;
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        for (to, from) in [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)] {
-            enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
-        }
-        self.ctx.queue.submit([enc.finish()]);
+        copy_buffers(&self.ctx, [(&u.disp, &b.disp), (&u.vel, &b.vel), (&u.vel_prev, &b.vel_prev)]);
         self.clock = u.clock;
         u.valid = false;
         true
