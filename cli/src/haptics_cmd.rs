@@ -117,9 +117,9 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         passivity: !args.no_passivity,
         local_model: !args.hold,
     };
-    if !(args.rate.is_finite() && args.rate > 0.0) {
-        bail!("--rate: expected a loop rate > 0 Hz, got {}", args.rate);
-    }
+    render
+        .validate(&limits)
+        .map_err(|e| anyhow::anyhow!("haptics settings (--rate, --handover-ms, --max-force, --max-stiffness): {e}"))?;
     let name = spec.instruments[instrument].name.clone();
     let (mut scene, fallback) = ScenePipeline::new(spec, fissure::backend::BackendKind::Cpu)?;
     if let Some(msg) = fallback {

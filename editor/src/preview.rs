@@ -2,13 +2,20 @@
 //! The UI sends commands; the thread sends back one frame per step with what the viewport and
 //! the readouts need. On the GPU backend the frame carries no positions: the viewport draws the
 //! simulator's displacement buffer directly.
+//!
+//! With an instrument driven by the mouse, the runtime's haptic loop runs too, at 1 kHz on a
+//! thread of its own, with the mouse as its device: each step leaves the instrument's local
+//! contact model ([`fissure::haptics::ModelBuilder`]) and the loop renders it at the mouse's
+//! pose; the UI draws and plots the loop's force.
 
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use fissure::backend::{BackendKind, GpuDevice};
 use fissure::contact::InstrumentPose;
+use fissure::haptics::{DeviceLimits, HapticDevice, HapticLoop, LoopHandle, ModelBuilder, RenderSettings, Sample};
 use fissure::pipeline::ScenePipeline;
 use fissure::scene::SceneSpec;
 
@@ -71,6 +78,40 @@ pub struct Frame {
     pub error: Option<String>,
 }
 
+/// Haptic samples the UI keeps for its plot (2 s at 1 kHz).
+const RECENT_SAMPLES: usize = 2000;
+
+/// The mouse as a haptic device: its pose is the drive tool's; the force it is sent is what
+/// the UI draws (from the loop's recent samples).
+pub struct MouseDevice {
+    pose: Arc<Mutex<Option<InstrumentPose>>>,
+}
+
+impl HapticDevice for MouseDevice {
+    fn limits(&self) -> DeviceLimits {
+        DeviceLimits::default()
+    }
+
+    fn read_pose(&mut self, _time_s: f64) -> Option<InstrumentPose> {
+        *self.pose.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write_force(&mut self, _time_s: f64, _force_n: [f64; 3], _torque_n_m: [f64; 3]) {}
+}
+
+/// The haptic loop of a mouse-driven instrument.
+struct MouseHaptics {
+    haptic: HapticLoop<MouseDevice>,
+    pose: Arc<Mutex<Option<InstrumentPose>>>,
+}
+
+/// What the preview thread needs to feed the haptic loop.
+struct HapticFeed {
+    instrument: usize,
+    builder: ModelBuilder,
+    link: LoopHandle,
+}
+
 /// A running preview.
 pub struct Preview {
     tx: Sender<Command>,
@@ -82,12 +123,34 @@ pub struct Preview {
     pub backend: String,
     /// The scene's instrument names.
     pub instruments: Vec<String>,
+    haptics: Option<MouseHaptics>,
 }
 
 impl Preview {
     /// Starts the scene on `kind`, paused. `gpu` is the renderer's device for the GPU backend.
-    pub fn start(spec: SceneSpec, kind: BackendKind, gpu: Option<GpuDevice>) -> Result<Self, String> {
+    /// `live`: the instrument the mouse drives, which gets the haptic loop.
+    pub fn start(
+        spec: SceneSpec,
+        kind: BackendKind,
+        gpu: Option<GpuDevice>,
+        live: Option<usize>,
+    ) -> Result<Self, String> {
         let instruments: Vec<String> = spec.instruments.iter().map(|i| i.name.clone()).collect();
+        let (haptics, feed) = match live.and_then(|i| spec.instruments.get(i).map(|inst| (i, inst.motion.pose(0.0)))) {
+            Some((i, pose)) => {
+                let pose = Arc::new(Mutex::new(Some(pose)));
+                let device = MouseDevice { pose: Arc::clone(&pose) };
+                let haptic = HapticLoop::spawn(device, RenderSettings::default(), false, 0, RECENT_SAMPLES)
+                    .map_err(|e| e.to_string())?;
+                let feed = HapticFeed {
+                    instrument: i,
+                    builder: ModelBuilder::new(i, DeviceLimits::default(), Some(1e-4)),
+                    link: haptic.handle(),
+                };
+                (Some(MouseHaptics { haptic, pose }), Some(feed))
+            }
+            None => (None, None),
+        };
         let dt = spec.settings.dt_s;
         let (pipeline, fallback) = ScenePipeline::new_on(spec, kind, gpu).map_err(|e| e.to_string())?;
         let backend = match fallback {
@@ -100,9 +163,23 @@ impl Preview {
         let (thread_tx, rx) = mpsc::channel();
         let handle = std::thread::Builder::new()
             .name("fissure-preview".into())
-            .spawn(move || run(pipeline, dt, thread_rx, thread_tx))
+            .spawn(move || run(pipeline, dt, thread_rx, thread_tx, feed))
             .map_err(|e| format!("starting the preview thread: {e}"))?;
-        Ok(Self { tx, rx, handle: Some(handle), gpu_displacements, backend, instruments })
+        Ok(Self { tx, rx, handle: Some(handle), gpu_displacements, backend, instruments, haptics })
+    }
+
+    /// Moves the mouse-driven instrument `i` to `pose`: the next step's pose, and at once the
+    /// haptic loop's.
+    pub fn set_live_pose(&self, i: usize, pose: InstrumentPose) {
+        if let Some(h) = &self.haptics {
+            *h.pose.lock().unwrap_or_else(|e| e.into_inner()) = Some(pose);
+        }
+        self.send(Command::LivePose(i, pose));
+    }
+
+    /// The haptic loop's newest samples (2 s), oldest first; empty without a driven instrument.
+    pub fn haptic_samples(&self) -> Vec<Sample> {
+        self.haptics.as_ref().map(|h| h.haptic.handle().recent()).unwrap_or_default()
     }
 
     /// Sends a command (ignored when the thread has ended).
@@ -132,7 +209,7 @@ impl Drop for Preview {
     }
 }
 
-fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) {
+fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>, mut feed: Option<HapticFeed>) {
     // Rest positions once, not per step (the CPU frames carry displacements).
     let rest = p.backend().model().rest_flat();
     let mut playing = false;
@@ -192,7 +269,7 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) 
             // Do not try to catch up after a slow stretch.
             next_due = next_due.max(now);
         }
-        let frame = step(&mut p, &rest, want_stress);
+        let frame = step(&mut p, &rest, want_stress, feed.as_mut());
         if frame.error.is_some() {
             playing = false;
             pending = 0;
@@ -205,13 +282,23 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>) 
     }
 }
 
-fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool) -> Frame {
+fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool, feed: Option<&mut HapticFeed>) -> Frame {
     let t = Instant::now();
+    let pose_time = feed.as_ref().map_or(0.0, |f| f.link.time_s());
     let report = match p.step() {
         Ok(r) => r,
         Err(e) => return Frame { error: Some(format!("step failed: {e}")), ..Frame::default() },
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
+    // The driven instrument's local model for the haptic loop.
+    if let Some(f) = feed
+        && let Some(pose) = p.contact.as_ref().and_then(|c| c.instruments.get(f.instrument)).map(|i| i.motion.pose(0.0))
+    {
+        match f.builder.build(p, pose, pose_time, &report) {
+            Ok((model, _, _)) => f.link.set_model(model),
+            Err(e) => return Frame { error: Some(format!("haptic model failed: {e}")), ..Frame::default() },
+        }
+    }
     let instrument_force_n = p
         .contact
         .as_ref()
@@ -254,5 +341,45 @@ fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool) -> Frame {
         active,
         stress,
         error: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A mouse-driven spatula pushed into the fissure wall: the haptic loop runs beside the
+    /// preview, renders the steps' local models at the mouse's pose, and its force grows as
+    /// the spatula presses (and follows the mouse between steps).
+    #[test]
+    fn a_mouse_driven_instrument_gets_the_haptic_loop() {
+        let spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
+        let start = spec.instruments[0].motion.pose(0.0);
+        let mut spec = spec;
+        spec.instruments[0].motion = fissure::contact::InstrumentMotion::Live(start);
+        let preview = Preview::start(spec, BackendKind::Cpu, None, Some(0)).expect("preview");
+        // 2.5 mm/s towards the left wall, as the scripted spatula moves, one step at a time.
+        let mut peak: f64 = 0.0;
+        for k in 1..=80 {
+            let mut pose = start;
+            pose.position_m[0] -= 0.0025 * 0.02 * k as f64;
+            preview.set_live_pose(0, pose);
+            preview.send(Command::Step(1));
+            let frame = preview.wait_frame(Duration::from_secs(20)).expect("a frame");
+            assert!(frame.error.is_none(), "{:?}", frame.error);
+            peak = peak.max(frame.info.instrument_force_n[0][0].abs());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        let samples = preview.haptic_samples();
+        let last = samples.last().expect("the loop ran");
+        let newest_step = last.model_step;
+        println!(
+            "{} haptic samples kept, newest from step {newest_step}, force {:?} N (physics peak |fx| {peak:.3e} N)",
+            samples.len(),
+            last.force_n
+        );
+        assert!(samples.len() > 100, "the loop samples at 1 kHz");
+        assert!(newest_step >= 70, "it renders the newest steps' models");
+        assert!(peak > 1e-3 && last.force_n[0].abs() > 0.5 * peak, "the loop renders the contact force");
     }
 }

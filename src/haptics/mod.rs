@@ -22,12 +22,14 @@
 //!   when a step arrives, a time-domain passivity controller, the device's force limit;
 //! - [`device`]: the [`HapticDevice`] trait and a scripted device; [`udp`]: the network bridge
 //!   for an external driver program (its protocol is documented there);
-//! - [`session`]: physics and the loop together, in simulated or wall-clock time.
+//! - [`haptic_loop`]: the loop's thread; [`session`]: physics and the loop together, in
+//!   simulated or wall-clock time ([`ModelBuilder`] builds each step's model).
 //!
 //! Rotation (a 6-DOF device): the local model is translational; the torque of step `k` is held
 //! until the next step.
 
 pub mod device;
+pub mod haptic_loop;
 pub mod model;
 pub mod render;
 pub mod session;
@@ -35,9 +37,10 @@ pub mod stiffness;
 pub mod udp;
 
 pub use device::{DeviceError, DeviceLimits, HapticDevice, ScriptedDevice};
+pub use haptic_loop::{HapticLoop, LoopHandle, LoopLog};
 pub use model::{LocalModel, Proxy};
 pub use render::{RenderSettings, Renderer, Sample};
-pub use session::{HapticRun, PhysicsRecord, SessionSettings, run_simulated, run_wall_clock};
+pub use session::{HapticRun, ModelBuilder, PhysicsRecord, SessionSettings, run_simulated, run_wall_clock};
 pub use stiffness::{Condensed, condensed_stiffness, point_stiffness};
 
 /// Why a haptic session stopped.
@@ -49,6 +52,9 @@ pub enum HapticsError {
     /// The haptic loop's thread could not start or panicked.
     #[error("haptic loop: {0}")]
     Thread(String),
+    /// A setting the loop cannot run with (names the field and what was expected).
+    #[error("haptic loop settings: {0}")]
+    Settings(String),
     /// The device gave no pose in time (a bridge no client connected to).
     #[error("no pose from the device within {0} s (is the driver program running and sending to this port?)")]
     NoDevice(f64),

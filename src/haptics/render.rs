@@ -30,6 +30,31 @@ pub struct RenderSettings {
     pub local_model: bool,
 }
 
+impl RenderSettings {
+    /// Checks the values a loop cannot run with; the error names the field and what was
+    /// expected.
+    pub fn validate(&self, limits: &DeviceLimits) -> Result<(), String> {
+        let check = |ok: bool, field: &str, value: f64, expected: &str| {
+            if ok { Ok(()) } else { Err(format!("{field} = {value}: expected {expected}")) }
+        };
+        check(self.rate_hz.is_finite() && self.rate_hz > 0.0, "rate_hz", self.rate_hz, "a loop rate > 0 Hz")?;
+        check(
+            self.handover_s.is_finite() && self.handover_s >= 0.0,
+            "handover_s",
+            self.handover_s,
+            "a hand-over >= 0 s",
+        )?;
+        check(
+            limits.max_force_n.is_finite() && limits.max_force_n > 0.0,
+            "max_force_n",
+            limits.max_force_n,
+            "a force > 0 N",
+        )?;
+        let k = limits.max_stiffness_n_per_m;
+        check(k.is_finite() && k >= 0.0, "max_stiffness_n_per_m", k, "a stiffness >= 0 N/m")
+    }
+}
+
 impl Default for RenderSettings {
     fn default() -> Self {
         Self { rate_hz: 1000.0, handover_s: 0.005, passivity: true, local_model: true }
@@ -230,6 +255,16 @@ mod tests {
         for (got, want) in f.iter().zip([1.0, 0.875, 0.75, 0.625, 0.5, 0.5]) {
             assert!((got - want).abs() < 1e-9, "{f:?}");
         }
+    }
+
+    #[test]
+    fn settings_a_loop_cannot_run_with_are_named() {
+        let limits = DeviceLimits::default();
+        let e = RenderSettings { rate_hz: 0.0, ..RenderSettings::default() }.validate(&limits).expect_err("rate 0");
+        assert!(e.contains("rate_hz"), "{e}");
+        let e = RenderSettings::default().validate(&DeviceLimits { max_force_n: f64::NAN, ..limits }).expect_err("nan");
+        assert!(e.contains("max_force_n"), "{e}");
+        assert!(RenderSettings::default().validate(&limits).is_ok());
     }
 
     #[test]

@@ -12,15 +12,13 @@
 //!   physics on the calling thread as fast as it can (never ahead of real time); what a
 //!   training app runs, and what the loop-period figures come from.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
 use super::{
-    Condensed, HapticDevice, HapticsError, LocalModel, Proxy, RenderSettings, Renderer, Sample, condensed_stiffness,
-    point_stiffness,
+    Condensed, HapticDevice, HapticLoop, HapticsError, LocalModel, Proxy, RenderSettings, Renderer, Sample,
+    condensed_stiffness, point_stiffness,
 };
 use crate::backend::BackendError;
 use crate::contact::InstrumentPose;
@@ -131,24 +129,29 @@ pub struct SessionSettings {
     pub wait_for_device_s: f64,
 }
 
-/// What the physics side keeps from step to step to build the local models.
-struct ModelBuilder {
+/// Builds each physics step's local model for one instrument (what the physics side keeps
+/// from step to step: the previous model for the drift, whether the backend gives a condensed
+/// stiffness).
+pub struct ModelBuilder {
     instrument: usize,
     limits: super::DeviceLimits,
     rel_tol: Option<f64>,
     /// Whether the backend gave a condensed stiffness (unknown before the first contact).
-    stiffness: Option<bool>,
+    pub stiffness: Option<bool>,
     previous: Option<(LocalModel, usize)>,
 }
 
 impl ModelBuilder {
-    fn new(instrument: usize, limits: super::DeviceLimits, rel_tol: Option<f64>) -> Self {
+    /// A builder for instrument `instrument` (index in the scene) and a device with `limits`;
+    /// `rel_tol`: the condensed-stiffness solves' tolerance (`None`: the step's).
+    pub fn new(instrument: usize, limits: super::DeviceLimits, rel_tol: Option<f64>) -> Self {
         Self { instrument, limits, rel_tol, stiffness: None, previous: None }
     }
 
     /// The local model of the last step for the instrument driven to `pose` (read at loop
-    /// time `pose_time_s`), with its condensed stiffness and the milliseconds that took.
-    fn build(
+    /// time `pose_time_s`), with its condensed stiffness and the milliseconds that took (the
+    /// condensed stiffness, the drift and the proxy).
+    pub fn build(
         &mut self,
         scene: &mut ScenePipeline,
         pose: InstrumentPose,
@@ -251,8 +254,9 @@ pub fn run_simulated(
     device: &mut dyn HapticDevice,
     settings: &SessionSettings,
 ) -> Result<HapticRun, HapticsError> {
-    let i = settings.instrument;
+    let i = check_instrument(scene, settings.instrument)?;
     let limits = device.limits();
+    settings.render.validate(&limits).map_err(HapticsError::Settings)?;
     let dt = scene.backend().settings().dt_s;
     let per_step = ((settings.render.rate_hz * dt).round() as usize).max(1);
     let h = dt / per_step as f64;
@@ -291,17 +295,20 @@ pub fn run_simulated(
     Ok(run)
 }
 
+/// The instrument index if the scene has it.
+fn check_instrument(scene: &ScenePipeline, i: usize) -> Result<usize, HapticsError> {
+    let n = scene.contact.as_ref().map_or(0, |c| c.instruments.len());
+    if i < n {
+        Ok(i)
+    } else {
+        Err(HapticsError::Settings(format!("instrument = {i}: expected an instrument of the scene, which has {n}")))
+    }
+}
+
 fn current_pose(scene: &ScenePipeline, i: usize, t_s: f64) -> InstrumentPose {
     scene.contact.as_ref().map_or(InstrumentPose { position_m: [0.0; 3], orientation: [1.0, 0.0, 0.0, 0.0] }, |c| {
         c.instruments[i].motion.pose(t_s)
     })
-}
-
-/// What the two threads share.
-#[derive(Default)]
-struct Shared {
-    pose: Option<InstrumentPose>,
-    model: Option<LocalModel>,
 }
 
 /// Runs `settings.steps` physics steps on the calling thread and the haptic loop on its own
@@ -312,69 +319,12 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
     device: D,
     settings: &SessionSettings,
 ) -> Result<(HapticRun, D), HapticsError> {
-    let i = settings.instrument;
+    let i = check_instrument(scene, settings.instrument)?;
     let limits = device.limits();
     let dt = scene.backend().settings().dt_s;
-    let shared = Arc::new(Mutex::new(Shared::default()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let start = Instant::now();
-    let period = Duration::from_secs_f64(1.0 / settings.render.rate_hz);
-    let render = settings.render;
     let expected = (settings.steps as f64 * dt * settings.render.rate_hz * 2.0) as usize + 1024;
-    let loop_thread = {
-        let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
-        let mut device = device;
-        std::thread::Builder::new()
-            .name("haptics".into())
-            .spawn(move || {
-                let mut renderer = Renderer::new(render, limits);
-                let mut samples = Vec::with_capacity(expected);
-                let mut periods = Vec::with_capacity(expected);
-                let mut last_tick: Option<Instant> = None;
-                let mut next = Instant::now();
-                let mut pose = None;
-                let mut torque = [0.0; 3];
-                while !stop.load(Ordering::Relaxed) {
-                    // Sleep to just before the tick, then spin: the OS's sleep is too coarse.
-                    let now = Instant::now();
-                    if next > now + Duration::from_micros(200) {
-                        std::thread::sleep(next - now - Duration::from_micros(200));
-                    }
-                    while Instant::now() < next {
-                        std::hint::spin_loop();
-                    }
-                    let tick = Instant::now();
-                    if let Some(l) = last_tick {
-                        periods.push((tick - l).as_secs_f64());
-                    }
-                    last_tick = Some(tick);
-                    next += period;
-                    if next < tick {
-                        next = tick + period; // fell behind: do not burst
-                    }
-                    let t = (tick - start).as_secs_f64();
-                    if let Some(p) = device.read_pose(t) {
-                        pose = Some(p);
-                    }
-                    {
-                        let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
-                        if pose.is_some() {
-                            s.pose = pose;
-                        }
-                        if let Some(m) = s.model.take() {
-                            torque = m.torque_n_m;
-                            renderer.set_model(m, t);
-                        }
-                    }
-                    let Some(p) = pose else { continue };
-                    let sample = renderer.sample(t, p.position_m);
-                    device.write_force(t, sample.force_n, torque);
-                    samples.push(sample);
-                }
-                (samples, periods, device)
-            })
-            .map_err(|e| HapticsError::Thread(e.to_string()))?
-    };
+    let haptic = HapticLoop::spawn(device, settings.render, true, expected, 0)?;
+    let link = haptic.handle();
     let mut run = HapticRun::default();
     let mut builder = ModelBuilder::new(i, limits, settings.stiffness_rel_tol);
     let mut previous: Option<InstrumentPose> = None;
@@ -382,18 +332,18 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
         for _ in 0..settings.steps {
             // Never ahead of real time: the step ending at t_end starts at wall time t_start.
             let t_start = scene.time_s();
-            let ahead = t_start - start.elapsed().as_secs_f64();
+            let ahead = t_start - link.time_s();
             if ahead > 0.0 {
                 std::thread::sleep(Duration::from_secs_f64(ahead));
             }
             let (pose, pose_time) = loop {
-                if let Some(p) = shared.lock().unwrap_or_else(|e| e.into_inner()).pose {
-                    break (p, start.elapsed().as_secs_f64());
+                if let Some(p) = link.pose() {
+                    break (p, link.time_s());
                 }
-                if loop_thread.is_finished() {
+                if haptic.is_finished() {
                     return Ok(());
                 }
-                if previous.is_none() && start.elapsed().as_secs_f64() > settings.wait_for_device_s {
+                if previous.is_none() && link.time_s() > settings.wait_for_device_s {
                     return Err(HapticsError::NoDevice(settings.wait_for_device_s));
                 }
                 std::thread::sleep(Duration::from_millis(1));
@@ -407,21 +357,19 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
             let report = scene.step()?;
             let step_ms = t.elapsed().as_secs_f64() * 1e3;
             let (model, condensed, stiffness_ms) = builder.build(scene, pose, pose_time, &report)?;
-            shared.lock().unwrap_or_else(|e| e.into_inner()).model = Some(model);
+            link.set_model(model);
             let nodes = contact_nodes(scene, i);
-            let ready = start.elapsed().as_secs_f64();
-            let mut rec = record(&report, model, &condensed, nodes, ready, (step_ms, stiffness_ms));
+            let mut rec = record(&report, model, &condensed, nodes, link.time_s(), (step_ms, stiffness_ms));
             rec.event = had_event(&report, i);
             run.physics.push(rec);
         }
         Ok(())
     })();
-    stop.store(true, Ordering::Relaxed);
-    let joined = loop_thread.join();
+    let log = haptic.stop();
     result?;
-    let (samples, periods, device) = joined.map_err(|_| HapticsError::Thread("the haptic loop panicked".into()))?;
-    run.samples = samples;
-    run.periods_s = periods;
+    let log = log?;
+    run.samples = log.samples;
+    run.periods_s = log.periods_s;
     run.stiffness_available = builder.stiffness.unwrap_or(true);
-    Ok((run, device))
+    Ok((run, log.device))
 }

@@ -5,8 +5,6 @@ use eframe::egui::Vec2;
 use fissure::TetMesh;
 use fissure::scenario::{self, InstrumentSource, KeyframeSource, MotionSource, PoseSource, ScenarioSource};
 
-use crate::preview::Command;
-
 use super::EditorApp;
 
 /// The instruments of `src` in SI units.
@@ -103,7 +101,7 @@ impl EditorApp {
         }
         self.preview.live_pose = Some(pose);
         if let Some(p) = &self.preview.run {
-            p.send(Command::LivePose(i, pose));
+            p.set_live_pose(i, pose);
         }
     }
 }

@@ -50,6 +50,10 @@ pub struct PreviewState {
     pub live: Option<usize>,
     /// The live instrument's pose.
     pub(crate) live_pose: Option<InstrumentPose>,
+    /// The haptic loop's force on the live instrument, the last 2 s at 1 kHz: (loop time s,
+    /// |force| N), and the newest force, N.
+    pub(crate) haptic: Vec<[f64; 2]>,
+    pub(crate) haptic_force_n: Option<[f64; 3]>,
 }
 
 impl Default for PreviewState {
@@ -68,6 +72,8 @@ impl Default for PreviewState {
             ms_trace: Vec::new(),
             live: None,
             live_pose: None,
+            haptic: Vec::new(),
+            haptic_force_n: None,
         }
     }
 }
@@ -85,6 +91,8 @@ impl PreviewState {
         self.forces.clear();
         self.ms_trace.clear();
         self.live_pose = None;
+        self.haptic.clear();
+        self.haptic_force_n = None;
     }
 
     /// Takes one frame in. Returns whether the geometry must be rebuilt (elements removed,
@@ -156,7 +164,7 @@ impl EditorApp {
             )),
             _ => None,
         };
-        match Preview::start(spec, self.preview.backend, gpu) {
+        match Preview::start(spec, self.preview.backend, gpu, self.preview.live) {
             Ok(p) => {
                 self.message(format!("preview on {}", p.backend));
                 self.preview.forces =
@@ -224,6 +232,10 @@ impl EditorApp {
     /// Takes the frames the preview sent.
     pub fn poll_preview(&mut self) {
         let Some(p) = &self.preview.run else { return };
+        let samples = p.haptic_samples();
+        self.preview.haptic_force_n = samples.last().map(|s| s.force_n);
+        self.preview.haptic =
+            samples.iter().map(|s| [s.time_s, s.force_n.iter().map(|f| f * f).sum::<f64>().sqrt()]).collect();
         let frames: Vec<Frame> = p.frames();
         for f in frames {
             self.apply_frame(f);

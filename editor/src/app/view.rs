@@ -254,8 +254,10 @@ impl EditorApp {
                 lines.push(Vertex::at(c[a], colour));
                 lines.push(Vertex::at(c[b], colour));
             }
-            // The reaction force (what the haptic device renders) as an arrow from the blade.
-            if let Some(f) = preview.last_step.as_ref().and_then(|s| s.instrument_force_n.get(i)) {
+            // The reaction force (what the haptic device renders) as an arrow from the blade: the
+            // haptic loop's newest force for the driven instrument, the step's for the others.
+            let haptic = if preview.live == Some(i) { preview.haptic_force_n.as_ref() } else { None };
+            if let Some(f) = haptic.or_else(|| preview.last_step.as_ref().and_then(|s| s.instrument_force_n.get(i))) {
                 let centre = [0, 1, 2].map(|k| (0..8).map(|j| c[j][k]).sum::<f64>() / 8.0);
                 let scale = inst.length_m / 0.2; // 0.2 N per blade length
                 let tip = [0, 1, 2].map(|k| centre[k] + f[k] * scale);

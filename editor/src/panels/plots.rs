@@ -1,4 +1,5 @@
-//! The plots under the viewport: each instrument's reaction force, and the time per step.
+//! The plots under the viewport: each instrument's reaction force, and the time per step; with
+//! an instrument driven by the mouse, the haptic loop's force at 1 kHz too.
 
 use eframe::egui;
 use egui_plot::{Legend, Line, Plot};
@@ -20,4 +21,12 @@ pub(crate) fn plots_ui(ui: &mut egui::Ui, preview: &PreviewState) {
             p.line(Line::new("step time", preview.ms_trace.clone()));
         });
     });
+    if !preview.haptic.is_empty() {
+        Plot::new("haptic")
+            .height(90.0)
+            .legend(Legend::default())
+            .x_axis_label("loop time, s")
+            .y_axis_label("N")
+            .show(ui, |p| p.line(Line::new("haptic loop force (1 kHz, driven instrument)", preview.haptic.clone())));
+    }
 }
