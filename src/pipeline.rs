@@ -216,6 +216,9 @@ impl ScenePipeline {
                 self.backend.undo_step()?;
                 self.backend.set_groups(all)?;
                 report.step = self.backend.step()?;
+                for (k, c) in report.contact.per_instrument.iter_mut().enumerate() {
+                    c.sliding = contact.num_sliding_nodes(k);
+                }
             }
         }
         if let Some(f) = &mut self.fracture {

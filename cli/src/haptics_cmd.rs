@@ -57,6 +57,10 @@ pub struct HapticsArgs {
     /// Render the held physics-rate force (the paper's way) instead of the local model.
     #[arg(long)]
     pub hold: bool,
+    /// Let the loop's thread sleep between ticks instead of busy-waiting (frees a core; ticks
+    /// come late on a loaded machine).
+    #[arg(long)]
+    pub sleep: bool,
     /// The device's largest force, newtons.
     #[arg(long, default_value_t = DeviceLimits::default().max_force_n)]
     pub max_force: f64,
@@ -95,6 +99,14 @@ pub fn run(args: HapticsArgs) -> Result<()> {
 
 fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
     let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
+    for (name, value) in [("--stiffness-tol", args.stiffness_tol), ("--wait", args.wait)]
+        .into_iter()
+        .chain(args.tol.map(|t| ("--tol", t)))
+    {
+        if !(value.is_finite() && value > 0.0) {
+            bail!("{name}: expected a finite value > 0, got {value}");
+        }
+    }
     if let Some(tol) = args.tol {
         spec.settings.rel_tol = tol;
     }
@@ -116,6 +128,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         handover_s: args.handover_ms * 1e-3,
         passivity: !args.no_passivity,
         local_model: !args.hold,
+        spin: !args.sleep,
     };
     render
         .validate(&limits)
@@ -288,6 +301,11 @@ fn summarise(run: &HapticRun, clock: Clock) -> Summary {
         }
         m
     };
+    let sample_dt = if run.samples.len() > 1 {
+        (run.samples[run.samples.len() - 1].time_s - run.samples[0].time_s) / (run.samples.len() - 1) as f64
+    } else {
+        0.0
+    };
     let lp = lowpass_1hz(run);
     let rendered: Vec<[f64; 3]> = run.samples.iter().map(|s| s.force_n).collect();
     let rms = |shift: usize| {
@@ -299,7 +317,8 @@ fn summarise(run: &HapticRun, clock: Clock) -> Summary {
         }
         if n == 0 || s == 0.0 { f64::NAN } else { (e / s).sqrt() }
     };
-    let max_shift = rendered.len() / 2;
+    // Lags up to 2 s (the 1 Hz filter's lag is about 0.16 s).
+    let max_shift = (rendered.len() / 2).min((2.0 / sample_dt.max(1e-6)) as usize);
     let (mut best, mut best_e) = (0, f64::INFINITY);
     for shift in (0..max_shift).step_by(5) {
         let e = rms(shift);
@@ -307,11 +326,6 @@ fn summarise(run: &HapticRun, clock: Clock) -> Summary {
             (best, best_e) = (shift, e);
         }
     }
-    let sample_dt = if run.samples.len() > 1 {
-        (run.samples[run.samples.len() - 1].time_s - run.samples[0].time_s) / (run.samples.len() - 1) as f64
-    } else {
-        0.0
-    };
     let steps_ms: Vec<f64> = run.physics.iter().map(|p| p.step_ms).collect();
     let stiff_ms: Vec<f64> = run.physics.iter().filter(|p| p.contact_nodes > 0).map(|p| p.stiffness_ms).collect();
     Summary {

@@ -103,6 +103,7 @@ impl HapticDevice for MouseDevice {
 struct MouseHaptics {
     haptic: HapticLoop<MouseDevice>,
     pose: Arc<Mutex<Option<InstrumentPose>>>,
+    instrument: usize,
 }
 
 /// What the preview thread needs to feed the haptic loop.
@@ -147,7 +148,7 @@ impl Preview {
                     builder: ModelBuilder::new(i, DeviceLimits::default(), Some(1e-4)),
                     link: haptic.handle(),
                 };
-                (Some(MouseHaptics { haptic, pose }), Some(feed))
+                (Some(MouseHaptics { haptic, pose, instrument: i }), Some(feed))
             }
             None => (None, None),
         };
@@ -171,7 +172,7 @@ impl Preview {
     /// Moves the mouse-driven instrument `i` to `pose`: the next step's pose, and at once the
     /// haptic loop's.
     pub fn set_live_pose(&self, i: usize, pose: InstrumentPose) {
-        if let Some(h) = &self.haptics {
+        if let Some(h) = self.haptics.as_ref().filter(|h| h.instrument == i) {
             *h.pose.lock().unwrap_or_else(|e| e.into_inner()) = Some(pose);
         }
         self.send(Command::LivePose(i, pose));

@@ -98,6 +98,8 @@ pub struct ContactStage {
     node_stiffness: Vec<f64>,
     /// Per node, during an update: held, released or captured in it (not captured again in it).
     busy: Vec<bool>,
+    /// Nodes released after the last step (it pulled): not captured in the next update either.
+    released_after_step: Vec<u32>,
 }
 
 impl ContactStage {
@@ -113,6 +115,7 @@ impl ContactStage {
             excluded: vec![false; num_nodes],
             node_stiffness: Vec::new(),
             busy: vec![false; num_nodes],
+            released_after_step: Vec::new(),
         }
     }
 
@@ -147,6 +150,11 @@ impl ContactStage {
     /// How many contact nodes instrument `i` holds.
     pub fn num_contact_nodes(&self, i: usize) -> usize {
         self.attached[i].len()
+    }
+
+    /// How many of instrument `i`'s contact nodes slide along it.
+    pub fn num_sliding_nodes(&self, i: usize) -> usize {
+        self.attached[i].iter().filter(|a| a.sliding).count()
     }
 
     /// Drives instrument `i` from outside (a haptic device): it moves from `start` at
@@ -211,7 +219,11 @@ impl ContactStage {
         node_force: impl Fn(u32) -> [f64; 3],
     ) -> (Vec<ConstraintGroup>, ContactCounts) {
         let mut per = vec![InstrumentCounts::default(); self.instruments.len()];
-        let mut released = Vec::new();
+        let mut released = std::mem::take(&mut self.released_after_step);
+        // A node let go after the last step because it pulled is not caught again at once.
+        for &n in &released {
+            self.busy[n as usize] = true;
+        }
         for (i, inst) in self.instruments.iter().enumerate() {
             let pose = inst.motion.pose(t_end_s).to_parry();
             let shape = inst.shape();
@@ -326,7 +338,8 @@ impl ContactStage {
     /// instrument by more than the release threshold ([`RELEASE_PULL_FRACTION`]; kept, as in
     /// [`ContactStage::update`], where the blade advances into the node's place at the step's
     /// start, `x_start`). Returns how many were released per instrument: the caller solves the
-    /// step again without them, so that a retracting blade never pulls the tissue.
+    /// step again without them, so that a retracting blade never pulls the tissue. They are not
+    /// captured again in the next update (no capture, pull, release cycle).
     pub fn release_pulling(
         &mut self,
         t_end_s: f64,
@@ -346,6 +359,9 @@ impl ContactStage {
                 let p = Vec3::new(x_start[nu], x_start[nu + 1], x_start[nu + 2]);
                 let pull = f.dot(n) > threshold + 1e-12 * (1.0 + f.length()) && !advancing_into(&shape, &pose, p);
                 released[i] += usize::from(pull);
+                if pull {
+                    self.released_after_step.push(a.node);
+                }
                 !pull
             });
         }

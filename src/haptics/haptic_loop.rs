@@ -104,9 +104,10 @@ impl<D: HapticDevice + 'static> HapticLoop<D> {
                     let mut pose = None;
                     let mut torque = [0.0; 3];
                     while !stop.load(Ordering::Relaxed) {
-                        // Sleep to just before the tick, then spin: the OS's sleep is too coarse.
+                        // Spin to the tick, or sleep to just before it and spin the rest (the OS's
+                        // sleep is too coarse).
                         let now = Instant::now();
-                        if next > now + Duration::from_micros(200) {
+                        if !render.spin && next > now + Duration::from_micros(200) {
                             std::thread::sleep(next - now - Duration::from_micros(200));
                         }
                         while Instant::now() < next {

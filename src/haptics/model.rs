@@ -62,6 +62,9 @@ pub struct LocalModel {
     pub stiffness_n_per_m: [[f64; 3]; 3],
     /// Contact that may begin before the next step (only for a blade without contact nodes).
     pub proxy: Option<Proxy>,
+    /// `S` symmetrised but not clamped, N/m: what the drift is measured against (a clamp's
+    /// error must not become a trend).
+    pub unclamped_n_per_m: [[f64; 3]; 3],
 }
 
 impl LocalModel {
@@ -85,6 +88,7 @@ impl LocalModel {
             *l = l.clamp(-limits.max_stiffness_n_per_m, 0.0);
         }
         let c = eig.recompose();
+        let unclamped = std::array::from_fn(|i| std::array::from_fn(|j| s[(i, j)]));
         Self {
             step,
             position_m,
@@ -95,6 +99,7 @@ impl LocalModel {
             torque_n_m,
             stiffness_n_per_m: std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)])),
             proxy: None,
+            unclamped_n_per_m: unclamped,
         }
     }
 

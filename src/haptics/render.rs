@@ -9,25 +9,39 @@
 //! model rendered with a lag (the physics step is one period old, and a sampled spring is
 //! active by itself) can break that. When `E_n < 0`, the controller adds a damping force
 //! `F_pc = (E_n / |dp_n|^2) dp_n` against the motion for the next sample, sized to dissipate
-//! the deficit if the device keeps moving as it did; the energy it takes is counted when it
-//! has acted.
+//! the deficit if the device keeps moving as it did (its force capped at the device's maximum,
+//! motion below [`PC_NOISE_M`] ignored); the energy it takes is counted when it has acted. When
+//! the motion reverses right after, that one sample's damping pushes along the new motion: the
+//! energy a run can end with is bounded below by about one sample's `|F| |dp|`.
+//!
+//! Hand-over: when a new step's model arrives, the difference between what the loop was sending
+//! and what the new model gives there fades out linearly over the hand-over time, so the force
+//! is continuous whatever blend was under way.
 
 use serde::Serialize;
 
 use super::{DeviceLimits, LocalModel};
+
+/// Device motion between two samples below which the passivity controller does not act,
+/// metres (sensor noise).
+pub const PC_NOISE_M: f64 = 1e-9;
 
 /// Settings of the haptic loop's rendering.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct RenderSettings {
     /// Loop rate, Hz.
     pub rate_hz: f64,
-    /// How long the force blends from the previous local model to a new one, seconds (0: it
-    /// switches at once).
+    /// How long the force takes to go over from the previous local model to a new one,
+    /// seconds (0: it switches at once).
     pub handover_s: f64,
     /// Run the passivity controller.
     pub passivity: bool,
     /// Render the local model (false: hold the last physics step's force, the paper's way).
     pub local_model: bool,
+    /// The loop's thread busy-waits between ticks (holding a core), instead of sleeping until
+    /// just before each: on a loaded machine a sleeping thread gives its core away and wakes
+    /// late (measured on this 2-core machine: p99 period 1.0 ms spinning, 1.7-3.3 ms sleeping).
+    pub spin: bool,
 }
 
 impl RenderSettings {
@@ -37,7 +51,7 @@ impl RenderSettings {
         let check = |ok: bool, field: &str, value: f64, expected: &str| {
             if ok { Ok(()) } else { Err(format!("{field} = {value}: expected {expected}")) }
         };
-        check(self.rate_hz.is_finite() && self.rate_hz > 0.0, "rate_hz", self.rate_hz, "a loop rate > 0 Hz")?;
+        check((1.0..=100_000.0).contains(&self.rate_hz), "rate_hz", self.rate_hz, "a loop rate from 1 Hz to 100 kHz")?;
         check(
             self.handover_s.is_finite() && self.handover_s >= 0.0,
             "handover_s",
@@ -57,7 +71,7 @@ impl RenderSettings {
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        Self { rate_hz: 1000.0, handover_s: 0.005, passivity: true, local_model: true }
+        Self { rate_hz: 1000.0, handover_s: 0.005, passivity: true, local_model: true, spin: true }
     }
 }
 
@@ -88,7 +102,9 @@ pub struct Renderer {
     settings: RenderSettings,
     limits: DeviceLimits,
     current: Option<LocalModel>,
-    previous: Option<LocalModel>,
+    /// At a hand-over, the force the loop was sending minus the new model's there; it fades
+    /// out over the hand-over time.
+    offset: [f64; 3],
     since_s: f64,
     last: Option<Sample>,
     energy_j: f64,
@@ -102,7 +118,7 @@ impl Renderer {
             settings,
             limits,
             current: None,
-            previous: None,
+            offset: [0.0; 3],
             since_s: 0.0,
             last: None,
             energy_j: 0.0,
@@ -120,8 +136,21 @@ impl Renderer {
         if self.current.is_some_and(|c| c.step == model.step) {
             return;
         }
-        self.previous = self.current.replace(model);
+        // Continuous at the switch, whatever blend was under way: the new model plus what the
+        // loop sent beyond it at the last sample, fading out.
+        self.offset = match &self.last {
+            Some(last) => {
+                let there = self.eval(&model, last.time_s, last.position_m);
+                std::array::from_fn(|k| last.model_force_n[k] - there[k])
+            }
+            None => [0.0; 3],
+        };
+        self.current = Some(model);
         self.since_s = time_s;
+    }
+
+    fn eval(&self, m: &LocalModel, time_s: f64, p: [f64; 3]) -> [f64; 3] {
+        if self.settings.local_model { m.force_at(p, time_s) } else { m.force_n }
     }
 
     /// The newest model.
@@ -130,19 +159,12 @@ impl Renderer {
     }
 
     fn model_force(&self, time_s: f64, p: [f64; 3]) -> [f64; 3] {
-        let eval = |m: &LocalModel| if self.settings.local_model { m.force_at(p, time_s) } else { m.force_n };
         let Some(cur) = &self.current else { return [0.0; 3] };
-        let new = eval(cur);
+        let new = self.eval(cur, time_s, p);
         let alpha =
             if self.settings.handover_s > 0.0 { (time_s - self.since_s) / self.settings.handover_s } else { 1.0 };
-        match &self.previous {
-            Some(prev) if alpha < 1.0 => {
-                let old = eval(prev);
-                let a = alpha.max(0.0);
-                std::array::from_fn(|k| (1.0 - a) * old[k] + a * new[k])
-            }
-            _ => new,
-        }
+        let fade = 1.0 - alpha.clamp(0.0, 1.0);
+        std::array::from_fn(|k| new[k] + fade * self.offset[k])
     }
 
     /// The force for the device at loop time `time_s` and translation `p_m`.
@@ -151,8 +173,11 @@ impl Renderer {
             let dp: [f64; 3] = std::array::from_fn(|k| p_m[k] - last.position_m[k]);
             self.energy_j -= dot(last.force_n, dp);
             let dp2 = dot(dp, dp);
-            self.pc_force = if self.settings.passivity && self.energy_j < 0.0 && dp2 > 0.0 {
-                dp.map(|d| self.energy_j / dp2 * d)
+            // Its force is capped at the device's maximum (the sum is cut to it below too), and
+            // motion below 1 nm is sensor noise, not a velocity to damp.
+            self.pc_force = if self.settings.passivity && self.energy_j < 0.0 && dp2 > PC_NOISE_M * PC_NOISE_M {
+                let alpha = (-self.energy_j / dp2).min(self.limits.max_force_n / dp2.sqrt());
+                dp.map(|d| -alpha * d)
             } else {
                 [0.0; 3]
             };

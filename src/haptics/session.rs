@@ -138,7 +138,8 @@ pub struct ModelBuilder {
     rel_tol: Option<f64>,
     /// Whether the backend gave a condensed stiffness (unknown before the first contact).
     pub stiffness: Option<bool>,
-    previous: Option<(LocalModel, usize)>,
+    /// The last model, with its contact node count and how many of them slid.
+    previous: Option<(LocalModel, usize, usize)>,
 }
 
 impl ModelBuilder {
@@ -193,8 +194,12 @@ impl ModelBuilder {
             condensed.stiffness_n_per_m,
             &self.limits,
         );
-        if let Some((prev, prev_nodes)) = &self.previous {
-            model.set_drift(prev, nodes > 0 && nodes == *prev_nodes && !had_event(report, i));
+        // The same patch: as many nodes, as many of them sliding (a new node is held for its
+        // first step, then slides), nothing captured, released or broken.
+        let sliding = report.contact.per_instrument.get(i).map_or(0, |c| c.sliding);
+        if let Some((prev, prev_nodes, prev_sliding)) = &self.previous {
+            let same = nodes > 0 && nodes == *prev_nodes && sliding == *prev_sliding && !had_event(report, i);
+            model.set_drift(prev, same);
         }
         if nodes == 0 {
             let near = {
@@ -209,7 +214,7 @@ impl ModelBuilder {
             }
         }
         let stiffness_ms = t.elapsed().as_secs_f64() * 1e3;
-        self.previous = Some((model, nodes));
+        self.previous = Some((model, nodes, sliding));
         Ok((model, condensed, stiffness_ms))
     }
 }
@@ -322,7 +327,10 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
     let i = check_instrument(scene, settings.instrument)?;
     let limits = device.limits();
     let dt = scene.backend().settings().dt_s;
-    let expected = (settings.steps as f64 * dt * settings.render.rate_hz * 2.0) as usize + 1024;
+    // Reserved so that the loop does not allocate while it runs; capped at ten minutes at the
+    // rate (a longer run grows its log).
+    let expected = ((settings.steps as f64 * dt * settings.render.rate_hz * 2.0) as usize + 1024)
+        .min((600.0 * settings.render.rate_hz) as usize);
     let haptic = HapticLoop::spawn(device, settings.render, true, expected, 0)?;
     let link = haptic.handle();
     let mut run = HapticRun::default();

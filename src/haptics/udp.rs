@@ -249,9 +249,9 @@ impl UdpDevice {
             let (len, from) = match self.socket.recv_from(&mut buf) {
                 Ok(r) => r,
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                // An ICMP "port unreachable" from a client that left shows up as an error on
-                // some systems: nothing to read this tick.
-                Err(_) => break,
+                // An ICMP "port unreachable" from a client that left, or an oversized datagram,
+                // shows up as an error on some systems: skip it (the loop is bounded).
+                Err(_) => continue,
             };
             let packet = match PosePacket::decode(&buf[..len]) {
                 Ok(p) => p,

@@ -110,6 +110,13 @@ impl Backend for CpuBackend {
     }
 
     fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Result<Vec<SolveResult>, BackendError> {
+        if self.sim.settings.boundary == crate::step::BoundaryPath::Rearranged {
+            // Its preconditioner is built for the rearranged free block, not the full matrix.
+            return Err(BackendError::Unsupported {
+                backend: "cpu",
+                what: "solve_many on the rearranged boundary path",
+            });
+        }
         Ok(self.sim.solve_many(rhs, rel_tol).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
     }
 
