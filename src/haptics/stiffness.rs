@@ -56,12 +56,17 @@ pub fn condensed_stiffness(
         return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
     };
     let n3 = mask.len();
-    // The instrument's held DOFs (those its group prescribes and the step held).
+    // The instrument's held DOFs: those its group prescribes, the step held, and no later group
+    // names (a DOF named by several groups follows the last).
+    let later: std::collections::HashSet<usize> = backend.groups()[group + 1..]
+        .iter()
+        .flat_map(|l| l.nodes.iter().flat_map(move |&n| (0..3).filter(|&k| l.axes[k]).map(move |k| 3 * n as usize + k)))
+        .collect();
     let held: Vec<usize> = g
         .nodes
         .iter()
         .flat_map(|&n| (0..3).filter(|&k| g.axes[k]).map(move |k| 3 * n as usize + k))
-        .filter(|&d| mask[d])
+        .filter(|&d| mask[d] && !later.contains(&d))
         .collect();
     let mut moved = Vec::with_capacity(3);
     let mut rhs = Vec::with_capacity(3);
