@@ -218,6 +218,10 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>, 
     let mut speed = 1.0f64;
     let mut want_stress = false;
     let mut next_due = Instant::now();
+    // Mouse-driven instruments: (index, newest pose, pose at the last step's end). Each step
+    // moves the blade from the one to the other, so a fast drag sweeps the tissue for capture
+    // as a scripted motion does.
+    let mut live: Vec<(usize, InstrumentPose, InstrumentPose)> = Vec::new();
     loop {
         // Drain commands; block while idle.
         let idle = !playing && pending == 0;
@@ -250,8 +254,12 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>, 
                 Command::Step(n) => pending += n,
                 Command::Speed(s) => speed = s,
                 Command::LivePose(i, pose) => {
-                    if let Some(inst) = p.contact.as_mut().and_then(|c| c.instruments.get_mut(i)) {
-                        inst.set_live_pose(pose);
+                    let t = p.time_s();
+                    if let Some(inst) = p.contact.as_ref().and_then(|c| c.instruments.get(i)) {
+                        match live.iter_mut().find(|l| l.0 == i) {
+                            Some(l) => l.1 = pose,
+                            None => live.push((i, pose, inst.motion.pose(t))),
+                        }
                     }
                 }
                 Command::WantStress(w) => want_stress = w,
@@ -269,6 +277,13 @@ fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>, 
             next_due += Duration::from_secs_f64(dt / speed.max(1e-3));
             // Do not try to catch up after a slow stretch.
             next_due = next_due.max(now);
+        }
+        let (t0, t1) = (p.time_s(), p.time_s() + dt);
+        if let Some(c) = p.contact.as_mut() {
+            for (i, newest, last) in &mut live {
+                c.drive(*i, t0, *last, t1, *newest);
+                *last = *newest;
+            }
         }
         let frame = step(&mut p, &rest, want_stress, feed.as_mut());
         if frame.error.is_some() {
@@ -293,7 +308,8 @@ fn step(p: &mut ScenePipeline, rest: &[f64], want_stress: bool, feed: Option<&mu
     let ms = t.elapsed().as_secs_f64() * 1e3;
     // The driven instrument's local model for the haptic loop.
     if let Some(f) = feed
-        && let Some(pose) = p.contact.as_ref().and_then(|c| c.instruments.get(f.instrument)).map(|i| i.motion.pose(0.0))
+        && let Some(pose) =
+            p.contact.as_ref().and_then(|c| c.instruments.get(f.instrument)).map(|i| i.motion.pose(p.time_s()))
     {
         match f.builder.build(p, pose, pose_time, &report) {
             Ok((model, _, _)) => f.link.set_model(model),
