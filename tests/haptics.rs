@@ -99,7 +99,7 @@ fn condensed_stiffness_matches_a_dense_schur_complement() {
     let g = group_of(&scene);
     let group = scene.backend().groups()[g].clone();
     let dt = scene.backend().settings().dt_s;
-    let got = condensed_stiffness(scene.backend_mut(), g, None).expect("stiffness");
+    let got = condensed_stiffness(scene.backend_mut(), g, None, None).expect("stiffness");
     let (a, mask) = scene.backend().system_matrix().expect("cpu matrix");
     let dense = a.to_dense();
     let free: Vec<usize> = (0..mask.len()).filter(|&d| !mask[d]).collect();
@@ -138,7 +138,7 @@ fn condensed_stiffness_is_the_steps_response_to_moving_the_blade() {
         let g = group_of(&base);
         let sliding = base.backend().groups()[g].sliding.len();
         let nodes = base.contact.as_ref().expect("contact").contact_nodes(0);
-        let s = condensed_stiffness(base.backend_mut(), g, None).expect("stiffness").stiffness_n_per_m;
+        let s = condensed_stiffness(base.backend_mut(), g, None, None).expect("stiffness").stiffness_n_per_m;
         let h = 1e-6;
         let mut err: f64 = 0.0;
         let mut scale: f64 = 0.0;
@@ -205,6 +205,7 @@ fn the_local_model_predicts_the_next_steps_reaction_on_the_built_in_scenes() {
             render: RenderSettings::default(),
             steps: 150,
             stiffness_rel_tol: Some(1e-4),
+            stiffness_warm_start: true,
             wait_for_device_s: 1.0,
         };
         let run = run_simulated(&mut scene, &mut dev, &settings).expect("run");
@@ -247,6 +248,7 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
             render: RenderSettings { passivity, local_model, ..RenderSettings::default() },
             steps: 45,
             stiffness_rel_tol: Some(1e-4),
+            stiffness_warm_start: true,
             wait_for_device_s: 1.0,
         };
         let r = run_simulated(&mut scene, &mut dev, &settings).expect("run");

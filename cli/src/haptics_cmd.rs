@@ -73,6 +73,10 @@ pub struct HapticsArgs {
     /// CG relative tolerance (default: the scene's).
     #[arg(long)]
     pub tol: Option<f64>,
+    /// Start the condensed-stiffness solves from zero each step, not from the last step's
+    /// solutions (to measure what the warm start saves).
+    #[arg(long)]
+    pub cold_stiffness: bool,
     /// Relative tolerance of the condensed-stiffness solves.
     #[arg(long, default_value_t = 1e-4)]
     pub stiffness_tol: f64,
@@ -143,6 +147,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         render,
         steps: args.steps,
         stiffness_rel_tol: Some(args.stiffness_tol),
+        stiffness_warm_start: !args.cold_stiffness,
         wait_for_device_s: args.wait,
     };
     if let Some(path) = &args.write_trajectory {

@@ -114,8 +114,14 @@ pub trait Backend: Send {
     fn stress_ratios(&self) -> Result<Option<Vec<f64>>, BackendError>;
     /// Solves the last step's system `A x = b` for several right-hand sides, the prescribed
     /// DOFs held at zero (the hook for condensed stiffnesses at the instruments), to the
-    /// relative tolerance `rel_tol` (`None`: the step's).
-    fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Result<Vec<SolveResult>, BackendError>;
+    /// relative tolerance `rel_tol` (`None`: the step's), from `guess` (one start per
+    /// right-hand side, its held DOFs ignored; `None`: from zero).
+    fn solve_many(
+        &mut self,
+        rhs: &[Vec<f64>],
+        rel_tol: Option<f64>,
+        guess: Option<&[Vec<f64>]>,
+    ) -> Result<Vec<SolveResult>, BackendError>;
     /// The last step's assembled system matrix and its per-DOF constraint mask (true:
     /// prescribed), where the backend keeps them in f64 (the CPU); `None` otherwise.
     fn system_matrix(&self) -> Option<(&BlockCsr, &[bool])> {

@@ -124,6 +124,9 @@ pub struct SessionSettings {
     /// Relative tolerance of the condensed-stiffness solves (`None`: the step's). A few
     /// per cent of error in `S` is a few per cent of the force change between steps.
     pub stiffness_rel_tol: Option<f64>,
+    /// Start the condensed-stiffness solves from the last step's solutions (else from zero;
+    /// off only to measure what the warm start saves).
+    pub stiffness_warm_start: bool,
     /// Wall-clock runs: how long the physics waits for the device's first pose, seconds
     /// (a bridge with no client), before the run stops with [`HapticsError::NoDevice`].
     pub wait_for_device_s: f64,
@@ -136,17 +139,20 @@ pub struct ModelBuilder {
     instrument: usize,
     limits: super::DeviceLimits,
     rel_tol: Option<f64>,
+    warm_start: bool,
     /// Whether the backend gave a condensed stiffness (unknown before the first contact).
     pub stiffness: Option<bool>,
     /// The last model, with its contact node count and how many of them slid.
     previous: Option<(LocalModel, usize, usize)>,
+    /// The last step's condensed-stiffness solutions: this step's starting guesses.
+    guess: Vec<Vec<f64>>,
 }
 
 impl ModelBuilder {
     /// A builder for instrument `instrument` (index in the scene) and a device with `limits`;
     /// `rel_tol`: the condensed-stiffness solves' tolerance (`None`: the step's).
     pub fn new(instrument: usize, limits: super::DeviceLimits, rel_tol: Option<f64>) -> Self {
-        Self { instrument, limits, rel_tol, stiffness: None, previous: None }
+        Self { instrument, limits, rel_tol, warm_start: true, stiffness: None, previous: None, guess: Vec::new() }
     }
 
     /// The local model of the last step for the instrument driven to `pose` (read at loop
@@ -171,9 +177,11 @@ impl ModelBuilder {
         let group = scene.backend().groups().iter().position(|g| g.name == name);
         let condensed = match (group, self.stiffness) {
             (Some(g), None | Some(true)) if nodes > 0 => {
-                match condensed_stiffness(scene.backend_mut(), g, self.rel_tol) {
-                    Ok(c) => {
+                let guess = (self.warm_start && !self.guess.is_empty()).then_some(&self.guess[..]);
+                match condensed_stiffness(scene.backend_mut(), g, self.rel_tol, guess) {
+                    Ok(mut c) => {
                         self.stiffness = Some(true);
+                        self.guess = std::mem::take(&mut c.solutions);
                         c
                     }
                     Err(BackendError::Unsupported { .. }) => {
@@ -268,6 +276,7 @@ pub fn run_simulated(
     let mut renderer = Renderer::new(settings.render, limits);
     let mut run = HapticRun::default();
     let mut builder = ModelBuilder::new(i, limits, settings.stiffness_rel_tol);
+    builder.warm_start = settings.stiffness_warm_start;
     let t0 = scene.time_s();
     let mut previous = device.read_pose(t0).unwrap_or_else(|| current_pose(scene, i, t0));
     for _ in 0..settings.steps {
@@ -335,6 +344,7 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
     let link = haptic.handle();
     let mut run = HapticRun::default();
     let mut builder = ModelBuilder::new(i, limits, settings.stiffness_rel_tol);
+    builder.warm_start = settings.stiffness_warm_start;
     let mut previous: Option<InstrumentPose> = None;
     let result: Result<(), HapticsError> = (|| {
         for _ in 0..settings.steps {

@@ -27,23 +27,28 @@ use crate::backend::{Backend, BackendError};
 use crate::solve::CgStats;
 
 /// An instrument's condensed stiffness at the last step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Condensed {
     /// `dF / dp`: change of the reaction force on the instrument (N) per metre of its
     /// translation, row `k` the force's axis, column `j` the motion's. Negative semidefinite.
     pub stiffness_n_per_m: [[f64; 3]; 3],
     /// The three solves.
     pub solves: [CgStats; 3],
+    /// Their solutions (flat, `3 n` each; empty without contact), the next step's starting
+    /// guesses.
+    pub solutions: Vec<Vec<f64>>,
 }
 
 /// The condensed stiffness of constraint group `group` (an instrument's: held nodes and
 /// sliding nodes) at the last step of `backend`, its solves to `rel_tol` (`None`: the
-/// step's). Zero without contact nodes (no solve);
-/// [`BackendError::Unsupported`] where the backend keeps no f64 system matrix (the GPU).
+/// step's) from `guess` (the last step's [`Condensed::solutions`]; `None`: from zero). Zero
+/// without contact nodes (no solve); [`BackendError::Unsupported`] where the backend keeps no
+/// f64 system matrix (the GPU).
 pub fn condensed_stiffness(
     backend: &mut dyn Backend,
     group: usize,
     rel_tol: Option<f64>,
+    guess: Option<&[Vec<f64>]>,
 ) -> Result<Condensed, BackendError> {
     let dt = backend.settings().dt_s;
     let Some(g) = backend.groups().get(group).cloned() else {
@@ -62,12 +67,18 @@ pub fn condensed_stiffness(
         .iter()
         .flat_map(|l| l.nodes.iter().flat_map(move |&n| (0..3).filter(|&k| l.axes[k]).map(move |k| 3 * n as usize + k)))
         .collect();
-    let held: Vec<usize> = g
+    let mut held: Vec<usize> = g
         .nodes
         .iter()
         .flat_map(|&n| (0..3).filter(|&k| g.axes[k]).map(move |k| 3 * n as usize + k))
         .filter(|&d| mask[d] && !later.contains(&d))
         .collect();
+    held.sort_unstable();
+    held.dedup();
+    // `A y` with `y` non-zero only on the held nodes, by their block rows (A is symmetric):
+    // what the contact patch touches, not a product over the whole mesh.
+    let mut nodes: Vec<usize> = held.iter().map(|d| d / 3).collect();
+    nodes.dedup();
     let mut moved = Vec::with_capacity(3);
     let mut rhs = Vec::with_capacity(3);
     for j in 0..3 {
@@ -77,9 +88,17 @@ pub fn condensed_stiffness(
                 y[d] = 1.0 / dt;
             }
         }
-        let mut w = vec![0.0; n3];
-        a.spmv(&y, &mut w);
-        let mut r: Vec<f64> = w.iter().map(|v| -v).collect();
+        let mut r = vec![0.0; n3];
+        for &i in &nodes {
+            let yi = [y[3 * i], y[3 * i + 1], y[3 * i + 2]];
+            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+                // (A y)_c += A_ci y_i = A_ic^T y_i.
+                let (c, b) = (a.cols[k] as usize, &a.values[k]);
+                for col in 0..3 {
+                    r[3 * c + col] -= b[col] * yi[0] + b[3 + col] * yi[1] + b[6 + col] * yi[2];
+                }
+            }
+        }
         for s in &g.sliding {
             let i = 3 * s.node as usize;
             for k in 0..3 {
@@ -89,19 +108,23 @@ pub fn condensed_stiffness(
         moved.push(y);
         rhs.push(r);
     }
-    let sols = backend.solve_many(&rhs, rel_tol)?;
+    let sols = backend.solve_many(&rhs, rel_tol, guess)?;
     let Some((a, _)) = backend.system_matrix() else {
         return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
     };
     let mut out = Condensed::default();
-    let mut w = vec![0.0; n3];
     for (j, (mut dv, sol)) in moved.into_iter().zip(sols).enumerate() {
         for (v, s) in dv.iter_mut().zip(&sol.x) {
             *v += s;
         }
-        a.spmv(&dv, &mut w);
-        for &d in &held {
-            out.stiffness_n_per_m[d % 3][j] -= w[d] / dt;
+        // `(A dv)_d` on the held rows only.
+        for &i in &nodes {
+            let w = a.row_times(i, &dv);
+            for k in 0..3 {
+                if held.binary_search(&(3 * i + k)).is_ok() {
+                    out.stiffness_n_per_m[k][j] -= w[k] / dt;
+                }
+            }
         }
         for s in &g.sliding {
             let i = 3 * s.node as usize;
@@ -112,6 +135,7 @@ pub fn condensed_stiffness(
             }
         }
         out.solves[j] = sol.cg;
+        out.solutions.push(sol.x);
     }
     Ok(out)
 }
@@ -135,7 +159,7 @@ pub fn point_stiffness(
     }
     let mut rhs = vec![0.0; mask.len()];
     rhs[i..i + 3].copy_from_slice(&normal);
-    let sol = backend.solve_many(&[rhs], rel_tol)?;
+    let sol = backend.solve_many(&[rhs], rel_tol, None)?;
     let Some(sol) = sol.into_iter().next() else { return Ok(None) };
     let compliance: f64 = (0..3).map(|k| normal[k] * sol.x[i + k]).sum();
     Ok((compliance > 0.0 && compliance.is_finite()).then(|| (1.0 / (compliance * dt * dt), sol.cg)))

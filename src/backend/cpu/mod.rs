@@ -109,7 +109,12 @@ impl Backend for CpuBackend {
         Ok(Some(crate::fracture::stress_ratios(&self.sim.model, self.sim.element_states())))
     }
 
-    fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Result<Vec<SolveResult>, BackendError> {
+    fn solve_many(
+        &mut self,
+        rhs: &[Vec<f64>],
+        rel_tol: Option<f64>,
+        guess: Option<&[Vec<f64>]>,
+    ) -> Result<Vec<SolveResult>, BackendError> {
         if self.sim.settings.boundary == crate::step::BoundaryPath::Rearranged {
             // Its preconditioner is built for the rearranged free block, not the full matrix.
             return Err(BackendError::Unsupported {
@@ -117,7 +122,7 @@ impl Backend for CpuBackend {
                 what: "solve_many on the rearranged boundary path",
             });
         }
-        Ok(self.sim.solve_many(rhs, rel_tol).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
+        Ok(self.sim.solve_many(rhs, rel_tol, guess).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
     }
 
     fn system_matrix(&self) -> Option<(&crate::sparse::BlockCsr, &[bool])> {

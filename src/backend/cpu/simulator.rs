@@ -376,11 +376,17 @@ impl Simulator {
     }
 
     /// Solves the last step's system `A x = b` (the matrix of the last [`Self::step`], its
-    /// prescribed DOFs held at zero) for each right-hand side of `rhs` (flat, `3 n` each), from a
-    /// zero start with the step's preconditioner and stopping rule. What a condensed stiffness at
-    /// the instruments needs (several solves per physics step); the answer is `A_ff^-1 b_f` on
-    /// the free DOFs and zero on the prescribed ones. `rel_tol` replaces the step's tolerance.
-    pub fn solve_many(&mut self, rhs: &[Vec<f64>], rel_tol: Option<f64>) -> Vec<(Vec<f64>, CgStats)> {
+    /// prescribed DOFs held at zero) for each right-hand side of `rhs` (flat, `3 n` each), from
+    /// `guess` (one per right-hand side; a zero start without) with the step's preconditioner
+    /// and stopping rule. What a condensed stiffness at the instruments needs (several solves
+    /// per physics step, each close to the last step's); the answer is `A_ff^-1 b_f` on the
+    /// free DOFs and zero on the prescribed ones. `rel_tol` replaces the step's tolerance.
+    pub fn solve_many(
+        &mut self,
+        rhs: &[Vec<f64>],
+        rel_tol: Option<f64>,
+        guess: Option<&[Vec<f64>]>,
+    ) -> Vec<(Vec<f64>, CgStats)> {
         let c = self.settings.system_coefficients();
         let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
         let ws = &mut self.ws;
@@ -389,8 +395,12 @@ impl Simulator {
             opt.cg.rel_tol = tol;
         }
         rhs.iter()
-            .map(|b| {
-                let mut x = vec![0.0; b.len()];
+            .enumerate()
+            .map(|(k, b)| {
+                let mut x = match guess.and_then(|g| g.get(k)).filter(|g| g.len() == b.len()) {
+                    Some(g) => g.clone(),
+                    None => vec![0.0; b.len()],
+                };
                 let st = ws.solve.solve_free(&ws.a, b, &ws.marks, &mut x, opt);
                 (x, st)
             })

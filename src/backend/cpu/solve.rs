@@ -194,8 +194,9 @@ impl ConstrainedSolve {
         }
     }
 
-    /// Projected PCG on `A` with the DOFs of `marks` held at zero, from a zero start:
-    /// `x_f = A_ff^-1 b_f`, `x_d = 0` (the hook for several right-hand sides).
+    /// Projected PCG on `A` with the DOFs of `marks` held at zero, from the start in `x` (its
+    /// held DOFs set to zero): `x_f = A_ff^-1 b_f`, `x_d = 0` (the hook for several
+    /// right-hand sides).
     pub(super) fn solve_free(
         &mut self,
         a: &BlockCsr,
@@ -208,7 +209,9 @@ impl ConstrainedSolve {
         for &d in &marks.list {
             self.b_red[d as usize] = 0.0;
         }
-        x.fill(0.0);
+        for &d in &marks.list {
+            x[d as usize] = 0.0;
+        }
         self.pre.prepare(a, Some(&marks.fixed), opt.request(opt.rest, false));
         let op = Projected { a, constrained: &marks.fixed };
         pcg(&op, &mut self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)

@@ -157,7 +157,12 @@ impl Backend for GpuSimulator {
         Ok(self.fracture_ratios()?.map(|r| r.into_iter().map(f64::from).collect()))
     }
 
-    fn solve_many(&mut self, _rhs: &[Vec<f64>], _rel_tol: Option<f64>) -> Result<Vec<SolveResult>, BackendError> {
+    fn solve_many(
+        &mut self,
+        _rhs: &[Vec<f64>],
+        _rel_tol: Option<f64>,
+        _guess: Option<&[Vec<f64>]>,
+    ) -> Result<Vec<SolveResult>, BackendError> {
         Err(BackendError::Unsupported { backend: "gpu", what: "solve_many (several right-hand sides) yet" })
     }
 
