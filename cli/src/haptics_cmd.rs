@@ -199,8 +199,10 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
             }
         }
     };
-    let summary = summarise(&run, clock);
-    write_outputs(&args.out, &run, &summary)?;
+    let held = held_force(&run);
+    let lp = lowpass_1hz(&run, &held);
+    let summary = summarise(&run, clock, &lp);
+    write_outputs(&args.out, &run, &summary, (&held, &lp))?;
     print_summary(&summary);
     Ok(())
 }
@@ -264,20 +266,31 @@ pub struct Summary {
     peak_force_n: f64,
 }
 
-/// The paper's filter: first order, 1 Hz cut-off, on the physics-rate force held between steps,
-/// sampled at the loop's times.
-fn lowpass_1hz(run: &HapticRun) -> Vec<[f64; 3]> {
-    let rc = 1.0 / (2.0 * std::f64::consts::PI);
-    let mut y = [0.0; 3];
+/// The physics-rate force as a device would have felt it held between steps (each step's force
+/// from when its model was ready), at the loop's sample times.
+fn held_force(run: &HapticRun) -> Vec<[f64; 3]> {
     let mut k = 0;
-    let mut last_t = run.samples.first().map_or(0.0, |s| s.time_s);
     run.samples
         .iter()
         .map(|s| {
             while k + 1 < run.physics.len() && run.physics[k + 1].ready_s <= s.time_s {
                 k += 1;
             }
-            let f = run.physics.get(k).filter(|p| p.ready_s <= s.time_s).map_or([0.0; 3], |p| p.model.force_n);
+            run.physics.get(k).filter(|p| p.ready_s <= s.time_s).map_or([0.0; 3], |p| p.model.force_n)
+        })
+        .collect()
+}
+
+/// The paper's filter: first order, 1 Hz cut-off, on the held physics-rate force
+/// ([`held_force`]), at the loop's sample times.
+fn lowpass_1hz(run: &HapticRun, held: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let rc = 1.0 / (2.0 * std::f64::consts::PI);
+    let mut y = [0.0; 3];
+    let mut last_t = run.samples.first().map_or(0.0, |s| s.time_s);
+    run.samples
+        .iter()
+        .zip(held)
+        .map(|(s, &f)| {
             let h = (s.time_s - last_t).max(0.0);
             last_t = s.time_s;
             let a = h / (rc + h);
@@ -289,7 +302,7 @@ fn lowpass_1hz(run: &HapticRun) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn summarise(run: &HapticRun, clock: Clock) -> Summary {
+fn summarise(run: &HapticRun, clock: Clock, lp: &[[f64; 3]]) -> Summary {
     let periods: Vec<f64> = run.periods_s.iter().map(|p| p * 1e3).collect();
     let peak = run.physics.iter().map(|p| norm(p.model.force_n)).fold(0.0, f64::max);
     let (pred, hold) = run.prediction_errors(0.05, None);
@@ -311,7 +324,6 @@ fn summarise(run: &HapticRun, clock: Clock) -> Summary {
     } else {
         0.0
     };
-    let lp = lowpass_1hz(run);
     let rendered: Vec<[f64; 3]> = run.samples.iter().map(|s| s.force_n).collect();
     let rms = |shift: usize| {
         let (mut e, mut s, mut n) = (0.0, 0.0, 0);
@@ -420,7 +432,8 @@ fn print_summary(s: &Summary) {
     );
 }
 
-fn write_outputs(dir: &Path, run: &HapticRun, summary: &Summary) -> Result<()> {
+/// `forces`: the held physics-rate force and its 1 Hz low-pass at the sample times (the plot).
+fn write_outputs(dir: &Path, run: &HapticRun, summary: &Summary, forces: (&[[f64; 3]], &[[f64; 3]])) -> Result<()> {
     let mut h = String::from(
         "time_s,x_m,y_m,z_m,fx_n,fy_n,fz_n,model_fx_n,model_fy_n,model_fz_n,pc_fx_n,pc_fy_n,pc_fz_n,saturated,model_step,energy_j\n",
     );
@@ -489,32 +502,20 @@ fn write_outputs(dir: &Path, run: &HapticRun, summary: &Summary) -> Result<()> {
     }
     fissure::io::write_atomic(&dir.join("physics.csv"), p.as_bytes())?;
     fissure::io::write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(summary)?.as_bytes())?;
-    fissure::io::write_atomic(&dir.join("force.svg"), force_svg(run).as_bytes())?;
+    fissure::io::write_atomic(&dir.join("force.svg"), force_svg(run, forces.0, forces.1).as_bytes())?;
     Ok(())
 }
 
 /// The force along its largest axis: the loop's samples, the physics-rate force held, and the
 /// paper's 1 Hz low-pass of it.
-fn force_svg(run: &HapticRun) -> String {
+fn force_svg(run: &HapticRun, held: &[[f64; 3]], lp: &[[f64; 3]]) -> String {
     let axis = (0..3)
         .max_by(|&a, &b| {
             let peak = |k: usize| run.samples.iter().map(|s| s.force_n[k].abs()).fold(0.0, f64::max);
             peak(a).total_cmp(&peak(b))
         })
         .unwrap_or(0);
-    let lp = lowpass_1hz(run);
-    let held: Vec<f64> = {
-        let mut k = 0;
-        run.samples
-            .iter()
-            .map(|s| {
-                while k + 1 < run.physics.len() && run.physics[k + 1].ready_s <= s.time_s {
-                    k += 1;
-                }
-                run.physics.get(k).filter(|p| p.ready_s <= s.time_s).map_or(0.0, |p| p.model.force_n[axis])
-            })
-            .collect()
-    };
+    let held: Vec<f64> = held.iter().map(|f| f[axis]).collect();
     let t: Vec<f64> = run.samples.iter().map(|s| s.time_s).collect();
     let series: [(&str, &str, Vec<f64>); 3] = [
         ("physics-rate force, held (50 Hz)", "#999999", held),
