@@ -58,9 +58,6 @@ pub struct ScenePipeline {
     /// Contact stage, when the scene has instruments.
     pub contact: Option<ContactStage>,
     fracture: Option<FractureStage>,
-    /// Positions at the start of the step (contact scenes: the release after the step needs
-    /// them).
-    x_start: Vec<f64>,
 }
 
 /// How many times a step is solved again at most because contact nodes would pull an
@@ -114,7 +111,7 @@ impl ScenePipeline {
         // is then solved again from the state before it.
         backend.keep_undo(contact.is_some());
         Ok((
-            Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, x_start: Vec::new() },
+            Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture },
             fallback,
         ))
     }
@@ -186,8 +183,6 @@ impl ScenePipeline {
                 let (groups, counts) = contact.update(t_start, t_end, &x, |n| backend.constraint_force(n));
                 report.contact = counts;
                 all.extend(groups);
-                self.x_start.clear();
-                self.x_start.extend_from_slice(&x);
             }
             drop(x);
             self.backend.set_groups(all)?;
@@ -196,7 +191,7 @@ impl ScenePipeline {
         if let Some(contact) = &mut self.contact {
             for _ in 0..MAX_RELEASE_RESOLVES {
                 let backend = self.backend.as_ref();
-                let released = contact.release_pulling(t_end, &self.x_start, |n| backend.constraint_force(n));
+                let released = contact.release_pulling(t_end, |n| backend.constraint_force(n));
                 if released.iter().all(|&r| r == 0) {
                     break;
                 }

@@ -50,7 +50,8 @@ pub struct InstrumentCounts {
     pub contact_nodes: usize,
     /// Nodes captured this step.
     pub captured: usize,
-    /// Of those, nodes the blade passed over during the step (outside it at both poses).
+    /// Of those, nodes the blade passed over during the step (outside it at both poses), or
+    /// that went through it over the last step (outside it before and after).
     pub swept: usize,
     /// Nodes released this step.
     pub released: usize,
@@ -100,6 +101,12 @@ pub struct ContactStage {
     busy: Vec<bool>,
     /// Nodes released after the last step (it pulled): not captured in the next update either.
     released_after_step: Vec<u32>,
+    /// The positions (flat) at the last update, the step's start: where a released node is
+    /// judged from, and the start of each node's own path over the step for the next update's
+    /// capture (tissue that moved through a blade). Empty before the first update.
+    x_start: Vec<f64>,
+    /// Each instrument's pose at the last update's start time (with `x_start`).
+    pose_start: Vec<Pose>,
 }
 
 impl ContactStage {
@@ -116,6 +123,8 @@ impl ContactStage {
             node_stiffness: Vec::new(),
             busy: vec![false; num_nodes],
             released_after_step: Vec::new(),
+            x_start: Vec::new(),
+            pose_start: Vec::new(),
         }
     }
 
@@ -210,7 +219,9 @@ impl ContactStage {
     /// `x` is the current positions (flat); `node_force(node)` is the force the tissue exerted
     /// on the instrument at that node in the last step (zero for new nodes). First release
     /// (hysteresis, [`RELEASE_PULL_FRACTION`]), then slip of the nodes kept ([`Friction`]),
-    /// then capture of the free surface nodes the blade reached between the two poses.
+    /// then capture of the free surface nodes the blade reached between the two poses, or that
+    /// went through the blade over the last step (the node's own path from the last update's
+    /// positions, in the blade's frame at each end: tissue driven through a resting thin blade).
     pub fn update(
         &mut self,
         t_start_s: f64,
@@ -264,6 +275,8 @@ impl ContactStage {
             let shape = inst.shape();
             let (start, end) = (inst.motion.pose(t_start_s).to_parry(), inst.motion.pose(t_end_s).to_parry());
             let reach = inst.reach_m();
+            // The last step: where each node was at its start, in the blade's frame then.
+            let last = (self.x_start.len() == x.len()).then(|| self.pose_start.get(i)).flatten();
             for &node in &self.surface_nodes {
                 let nu = node as usize;
                 if self.excluded[nu] || self.busy[nu] {
@@ -272,10 +285,19 @@ impl ContactStage {
                 let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
                 // The node's path in the blade's frame over the step (a chord for a rotation).
                 let (l0, l1) = (start.inverse_transform_point(p), end.inverse_transform_point(p));
-                if segment_distance_to_origin(l0, l1) > reach {
+                let before = last.map(|pose| {
+                    let q = &self.x_start[3 * nu..3 * nu + 3];
+                    pose.inverse_transform_point(Vec3::new(q[0], q[1], q[2]))
+                });
+                let near = segment_distance_to_origin(l0, l1) <= reach
+                    || before.is_some_and(|lp| segment_distance_to_origin(lp, l0) <= reach);
+                if !near {
                     continue;
                 }
-                let Some(hit) = reached(&shape, l0, l1) else { continue };
+                let Some(hit) = before.and_then(|lp| crossed(&shape, lp, l0)).or_else(|| reached(&shape, l0, l1))
+                else {
+                    continue;
+                };
                 if hit.swept {
                     per[i].swept += 1;
                 }
@@ -292,6 +314,10 @@ impl ContactStage {
         for n in released.iter().copied().chain(self.attached.iter().flatten().map(|a| a.node)) {
             self.busy[n as usize] = false;
         }
+        self.x_start.clear();
+        self.x_start.extend_from_slice(x);
+        self.pose_start.clear();
+        self.pose_start.extend(self.instruments.iter().map(|inst| inst.motion.pose(t_start_s).to_parry()));
         let groups = self.groups(t_end_s);
         for (c, att) in per.iter_mut().zip(&self.attached) {
             c.contact_nodes = att.len();
@@ -340,12 +366,8 @@ impl ContactStage {
     /// start, `x_start`). Returns how many were released per instrument: the caller solves the
     /// step again without them, so that a retracting blade never pulls the tissue. They are not
     /// captured again in the next update (no capture, pull, release cycle).
-    pub fn release_pulling(
-        &mut self,
-        t_end_s: f64,
-        x_start: &[f64],
-        node_force: impl Fn(u32) -> [f64; 3],
-    ) -> Vec<usize> {
+    pub fn release_pulling(&mut self, t_end_s: f64, node_force: impl Fn(u32) -> [f64; 3]) -> Vec<usize> {
+        let x_start = &self.x_start;
         let mut released = vec![0; self.instruments.len()];
         for (i, inst) in self.instruments.iter().enumerate() {
             let pose = inst.motion.pose(t_end_s).to_parry();
@@ -462,6 +484,24 @@ fn reached(shape: &RoundCuboid, l0: Vec3, l1: Vec3) -> Option<Hit> {
     (end.is_inside || on_surface).then_some(Hit { surface: end.point, depth, swept: false })
 }
 
+/// Whether a node went through the blade over the last step: outside it at the step's start
+/// (instrument frame `lp`, by more than rounding: a node the blade let go sits on its surface)
+/// and on the far side by the step's end (`l0`, outside again), its path crossing the blade. It
+/// is attached where it entered, so it is put back on the side it came from.
+fn crossed(shape: &RoundCuboid, lp: Vec3, l0: Vec3) -> Option<Hit> {
+    let outside = |l: Vec3| {
+        let proj = shape.project_local_point(l, false);
+        !proj.is_inside && (proj.point - l).length() > 1e-9
+    };
+    let d = l0 - lp;
+    let len = d.length();
+    if len == 0.0 || !outside(lp) || !outside(l0) {
+        return None;
+    }
+    let toi = shape.cast_local_ray(&Ray::new(lp, d / len), len, true)?;
+    Some(Hit { surface: lp + d * (toi / len), depth: 0.0, swept: true })
+}
+
 /// The blade's outward normal at a surface point (instrument frame).
 fn outward_normal(shape: &RoundCuboid, surface: Vec3) -> Vec3 {
     let inner = shape.inner_shape.project_local_point(surface, true).point;
@@ -526,6 +566,34 @@ mod tests {
         // At the end pose the blade's centre is at z = -6 mm; its bottom (front) face at -6.1 mm.
         let z = groups[0].targets_m[0][2];
         assert!((z - (-0.006 - 0.0001)).abs() < 1e-9, "attached on the face that met the node: z = {z}");
+    }
+
+    /// Tissue driven through a resting blade thinner than its motion in one step: the node is
+    /// outside the blade at both updates, on opposite sides. It is caught on the face it came
+    /// from (before, only the blade's own sweep and the inside test could catch it: it passed).
+    #[test]
+    fn a_node_that_went_through_a_resting_thin_blade_is_caught_on_the_side_it_came_from() {
+        let inst = Instrument { thickness_m: 0.0002, ..retraction_blade(held_at_origin(), Friction::Sticking) };
+        let mut stage = ContactStage::new(vec![inst], vec![0, 1], 2);
+        // Node 0 above the blade, node 1 beside it (beyond its 15 mm half-length).
+        let before = [0.0, 0.0, 0.001, 0.020, 0.0, 0.001];
+        assert_eq!(stage.update(0.0, 0.01, &before, |_| [0.0; 3]).1.captured, 0);
+        // One step later both moved 2 mm down: node 0 through the blade, node 1 past its end.
+        let after = [0.0, 0.0, -0.001, 0.020, 0.0, -0.001];
+        let (groups, c) = stage.update(0.01, 0.02, &after, |_| [0.0; 3]);
+        assert_eq!((c.captured, c.per_instrument[0].swept), (1, 1), "only the node that crossed the blade");
+        assert_eq!(groups[0].nodes, vec![0]);
+        let z = groups[0].targets_m[0][2];
+        // parry casts rays on a rounded shape iteratively (to about 1e-10 m here).
+        assert!((z - 0.0001).abs() < 1e-9, "attached on the top face it came through: z = {z}");
+        // A node that comes close without crossing is not caught.
+        let mut stage = ContactStage::new(
+            vec![Instrument { thickness_m: 0.0002, ..retraction_blade(held_at_origin(), Friction::Sticking) }],
+            vec![0],
+            1,
+        );
+        stage.update(0.0, 0.01, &[0.0, 0.0, 0.001], |_| [0.0; 3]);
+        assert_eq!(stage.update(0.01, 0.02, &[0.0, 0.0, 0.0002], |_| [0.0; 3]).1.captured, 0);
     }
 
     #[test]
