@@ -110,10 +110,7 @@ impl ScenePipeline {
         // Contact nodes that would pull an instrument are released in the step itself, which
         // is then solved again from the state before it.
         backend.keep_undo(contact.is_some());
-        Ok((
-            Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture },
-            fallback,
-        ))
+        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture }, fallback))
     }
 
     /// The backend the scene runs on.

@@ -91,7 +91,14 @@ fn element_kernel_matches_cpu_including_inverted_elements() {
             s_err / s_scale
         );
         assert!(!invert || inverted > 0, "the inverted case must contain inverted elements");
-        assert!(h_err <= 1e-5 * h_scale, "h: {h_err} vs scale {h_scale}");
+        // Why these bounds (u = 6e-8, the f32 unit roundoff): the kernel's rotation comes from
+        // Jacobi sweeps on F^T F run to rounding (off-diagonal <= 1e-13 of the diagonal), at
+        // most 10 sweeps of 3 rotations of about 6 dependent operations each: 180 roundings,
+        // 1.1e-5, on an entry of R and so of the rotated gradients h = R^T grad N. The stress is
+        // C (R^T F - I): the strain subtracts the identity from R^T F, so its absolute error is
+        // R's, relative to the largest strain of these states (the bend's 0.004 * 40 = 0.16):
+        // 1.1e-5 / 0.16 = 7e-5 of the largest stress, 1e-4 with the product by C.
+        assert!(h_err <= 1.1e-5 * h_scale, "h: {h_err} vs scale {h_scale}");
         assert!(s_err <= 1e-4 * s_scale, "stress: {s_err} vs scale {s_scale}");
     }
 }
@@ -114,7 +121,11 @@ fn assembled_matrix_and_dynamic_steps_match_cpu() {
             let scale = a.values.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
             let err = a.values.iter().flatten().zip(&ga).fold(0.0f64, |m, (c, g)| m.max((c - *g as f64).abs()));
             println!("assembled A: max error {:.2e} relative to max |A|", err / scale);
-            assert!(err <= 1e-5 * scale);
+            // An entry of A is a sum of the element blocks R K_e R^T of the (up to 24)
+            // elements at a node pair: R's 1.1e-5 (the element kernel test) times two, plus the
+            // products' and the reduction's roundings (a few dozen u = 6e-8): 2.5e-5 of the
+            // entry, at most that of max |A|.
+            assert!(err <= 2.5e-5 * scale);
         }
         let xg = gpu.positions().expect("positions");
         let umax = rc.max_displacement_m;
@@ -136,11 +147,23 @@ fn assembled_matrix_and_dynamic_steps_match_cpu() {
         );
         assert!(rg.cg.converged, "GPU step {} did not converge: {:?}", step + 1, rg.cg);
         assert_eq!(rg.constrained_dofs, rc.constrained_dofs);
+        // The largest displacement is the prescribed top's, which both paths hold exactly up
+        // to f32 storage of the displacement (20 steps of one rounding each): 20 u = 1.2e-6;
+        // 1e-3 is loose on purpose (a wrong boundary path is off by the step's motion).
         assert!((rg.max_displacement_m - umax).abs() <= 1e-3 * umax);
     }
     println!(
         "worst over 20 steps: positions {worst_x:.2e} of the displacement scale, top force {worst_f:.2e} relative"
     );
+    // Positions: each path stops CG at a relative residual of 1e-6 and the GPU solves with A
+    // perturbed by 2.5e-5 (above); the solution moves by the condition number of the
+    // preconditioned system times both. Its iterations (14-27 to 1e-6 with block Jacobi)
+    // put that condition number near (27 / ln(2 / 1e-6))^2 = 3.5, so at most about
+    // 3.5 * (2e-6 + 2.5e-5) = 1e-4 of the step's displacement, accumulated over 20 steps in
+    // the worst case but damped by the implicit step: 1e-4 of the displacement scale.
+    // The top force is a reaction (b - A v)_d / dt, a difference of the held rows' inertia
+    // and stiffness terms: its relative error is the positions' times how much those cancel,
+    // which this test does not measure; the bound allows a factor of 20 (2e-3).
     assert!(worst_x <= 1e-4, "positions differ by {worst_x} of the displacement scale");
     assert!(worst_f <= 2e-3, "top force differs by {worst_f}");
 }
@@ -180,9 +203,13 @@ fn gpu_scene_with_gravity_jacobi_and_a_rotating_group_matches_cpu() {
         worst = worst.max(dx / rc.max_displacement_m);
         let tc = rc.reactions[1].torque_n_m[2];
         let tg = rg.reactions[1].torque_n_m[2];
+        // As the top force of the dynamic-steps test (2e-3, a reaction after cancellation),
+        // plus the GPU's torque arm: the rest position on a partially held node's free axes
+        // (documented on `targets_position`), here none, and the f32 targets: 5e-3.
         assert!((tc - tg).abs() <= 5e-3 * tc.abs(), "torque CPU {tc} GPU {tg}");
     }
     println!("twist with gravity, Jacobi: worst position difference {worst:.2e} of the displacement scale");
+    // The dynamic-steps test's bound (1e-4, residual and f32 matrix through the condition).
     assert!(worst <= 1e-4);
 }
 
@@ -232,6 +259,8 @@ fn fracture_criterion_matches_cpu_and_is_absent_without_thresholds() {
         candidates.len()
     );
     assert!(!expected.is_empty(), "the deformed state must break some elements");
+    // The ratio is the largest principal stress over the threshold: the stress's 1e-4 (the
+    // element kernel test) carried through a symmetric 3x3 eigenvalue of a few more roundings.
     assert!(worst <= 1e-4 * scale);
     assert_eq!(candidates, expected);
     // A scene without thresholds has no fracture stage at all.
@@ -487,6 +516,70 @@ fn a_gpu_solve_stopped_by_the_floor_above_the_tolerance_is_flagged() {
     println!("tiny motion on the GPU: {:?}", r.cg);
     assert!(r.cg.rel_residual > settings.rel_tol, "the floor stopped the solve above the tolerance");
     assert!(r.cg.floor_limited, "and the step says so");
+}
+
+/// The residual a GPU step reports is the true `|P (b - A x)| / |P b|` of the answer it
+/// kept, not the CG's recursive one (which, in f32, runs below the true residual once that
+/// stalls at f32 rounding): recomputed here in f64 from the f32 matrix, right-hand side and
+/// answer the GPU holds, on a soft cube and on a stiff, nearly incompressible one (E = 1 MPa,
+/// nu = 0.499: the f32 solve stalls there, and the recursive residual leaves the true one).
+///
+/// How close the f32 evaluation can be: the last subtraction `b_i - (A x)_i` is exact when
+/// the two are within a factor 2 (Sterbenz), which they are near convergence, so the error is
+/// the accumulation of `(A x)_i`, a few f32 roundings of `|b_i|` of random sign, against a
+/// residual of 1e-6 to 1e-4 of `|b|`: a few percent of it at 1e-6, less above. The test allows
+/// 10%, plus the two norms' tree sums (64 levels at most, `gamma_64` relative each). A
+/// recursive residual misses the true one by a factor on a stalled solve.
+#[test]
+fn the_gpu_reports_the_true_residual_of_its_answer() {
+    let Some(ctx) = context() else { return };
+    let u = f64::from(f32::EPSILON) / 2.0;
+    let gamma64 = 64.0 * u / (1.0 - 64.0 * u);
+    let stiff = Material { young_modulus_pa: 1e6, poisson_ratio: 0.499, ..Material::SOFT_TISSUE };
+    for (name, material) in [("soft", Material::SOFT_TISSUE), ("stiff", stiff)] {
+        let settings = StepSettings { rel_tol: 1e-6, max_iter: 400, ..StepSettings::default() };
+        let cpu = CubeProblem { nodes: [6, 6, 7], material, ..CubeProblem::default() }.build(settings).expect("scene");
+        let pattern = cpu.model.pattern.clone();
+        let mut gpu = gpu_twin(ctx.clone(), &cpu);
+        for step in 0..8 {
+            let r = gpu.step().expect("gpu step");
+            let values = gpu.matrix_values().expect("matrix");
+            let fissure::backend::gpu::LastSolve { rhs: b, solution: x, mask } = gpu.last_solve().expect("last solve");
+            let (mut r2, mut b2) = (0.0f64, 0.0f64);
+            for i in 0..pattern.nrows {
+                for c in 0..3 {
+                    let d = 3 * i + c;
+                    if mask[d] != 0 {
+                        continue;
+                    }
+                    let mut ax = 0.0f64;
+                    // The kernel multiplies by x on every column (the held DOFs' too).
+                    for k in pattern.row_ptr[i] as usize..pattern.row_ptr[i + 1] as usize {
+                        for cc in 0..3 {
+                            let j = 3 * pattern.cols[k] as usize + cc;
+                            ax += f64::from(values[9 * k + 3 * c + cc]) * f64::from(x[j]);
+                        }
+                    }
+                    r2 += (f64::from(b[d]) - ax).powi(2);
+                    b2 += f64::from(b[d]).powi(2);
+                }
+            }
+            let true_rel = (r2 / b2).sqrt();
+            let allowed = (0.1 + 2.0 * gamma64) * true_rel;
+            let gap = (r.cg.rel_residual - true_rel).abs();
+            println!(
+                "{name} cube step {}: {} it, reported {:.4e}, recomputed in f64 {true_rel:.4e} ({:.1}% apart), converged {}, floor {}",
+                step + 1,
+                r.cg.iterations,
+                r.cg.rel_residual,
+                100.0 * gap / true_rel,
+                r.cg.converged,
+                r.cg.floor_limited
+            );
+            assert!(gap <= allowed, "{name} step {}: reported {:e}, true {true_rel:e}", step + 1, r.cg.rel_residual);
+            assert_eq!(r.cg.converged && !r.cg.floor_limited, r.cg.rel_residual <= settings.rel_tol);
+        }
+    }
 }
 
 /// The release tug on the GPU: contact nodes that would pull the retracting blade are let go

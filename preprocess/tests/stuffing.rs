@@ -294,6 +294,19 @@ fn shared_surfaces() -> Option<Vec<PathBuf>> {
     Some(files)
 }
 
+/// Area of a triangulated surface.
+fn surface_area(s: &Surface) -> f64 {
+    s.triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| s.vertices[i as usize]);
+            let (u, v) = ([0, 1, 2].map(|k| b[k] - a[k]), [0, 1, 2].map(|k| c[k] - a[k]));
+            let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+        })
+        .sum()
+}
+
 #[test]
 fn real_surfaces_mesh_within_the_bound() {
     let Some(files) = shared_surfaces() else { return };
@@ -301,22 +314,35 @@ fn real_surfaces_mesh_within_the_bound() {
     for path in &files {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let s = read_surface(path).unwrap_or_else(|e| panic!("{e}"));
+        let mut last_error = f64::INFINITY;
         for target in [10_000, 40_000] {
             let started = Instant::now();
             let (m, r) = mesh(&s, Resolution::TargetNodes(target)).unwrap_or_else(|e| panic!("{name}: {e}"));
             println!("== {name}, {target} nodes ({:.2} s)\n{r}", started.elapsed().as_secs_f64());
             check_mesh(&name, &m, &r);
             assert!((m.nodes.len() as f64 / target as f64 - 1.0).abs() < 0.1, "{name}: {} nodes", m.nodes.len());
-            // The smooth surfaces within 1%; the cortical ones lose or gain what is thinner than
-            // the spacing (5 mm at 10,000 nodes): sulci bridged (pial), gyral blades cut (white).
-            let allowed = if name.contains("pial") {
-                8.0
+            // The mesh loses or gains what is thinner than the spacing (sulci bridged on the
+            // pial surface, gyral blades cut on the white one). That volume lies between the
+            // surface and the mesh boundary, so it is at most about the surface's area times
+            // the mean distance from its vertices to the boundary (a slab over each piece of
+            // surface as thick as its distance to the boundary: an over-estimate for a bridged
+            // sulcus, whose walls are far from the bridge but close to each other), plus the
+            // boundary's own distance to the surface on the other side.
+            let area = surface_area(&s);
+            let slab = area * (r.surface_to_boundary_mean + r.boundary_to_surface_mean);
+            let allowed = 100.0 * slab / r.surface_volume;
+            let err = volume_error(&r);
+            println!("{name}: volume error {err:+.2}%, slab estimate {allowed:.2}%");
+            assert!(err.abs() < allowed, "{name}: {r}");
+            // Which way: bridged sulci add volume, cut gyral blades take it away; and less of
+            // either at the finer spacing.
+            if name.contains("pial") {
+                assert!(err > 0.0, "{name}: bridged sulci add volume, got {err:+.2}%");
             } else if name.contains("white") {
-                12.0
-            } else {
-                1.0
-            };
-            assert!(volume_error(&r).abs() < allowed, "{name}: {r}");
+                assert!(err < 0.0, "{name}: cut gyral blades remove volume, got {err:+.2}%");
+            }
+            assert!(err.abs() < last_error, "{name}: the volume error must fall with the spacing");
+            last_error = err.abs();
         }
     }
 }

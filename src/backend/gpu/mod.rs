@@ -30,7 +30,7 @@ use thiserror::Error;
 pub use context::GpuContext;
 pub use layout::{GpuCgScalars, GpuParams};
 pub use readback::staging_buffers_created;
-pub use simulator::GpuSimulator;
+pub use simulator::{GpuSimulator, LastSolve};
 
 use super::{Backend, BackendError, BackendKind, SolveResult};
 use crate::constraints::{ConstraintGroup, GroupNodeError, check_group_nodes};

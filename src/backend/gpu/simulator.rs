@@ -527,12 +527,36 @@ impl GpuSimulator {
         Ok(Some(bytemuck::pod_collect_to_vec(&bytes[..4 * ne as usize])))
     }
 
+    /// The last step's solve as the GPU held it (f32), with [`Self::matrix_values`] enough to
+    /// recompute the residual `|P (b - A x)|` the step reported (a diagnostic: two downloads).
+    pub fn last_solve(&self) -> Result<LastSolve, GpuError> {
+        let nd = 12 * self.model.num_nodes() as u64;
+        let bytes = self.read(&[(&self.bufs.b_red, nd), (&self.bufs.sol, nd)])?;
+        let (b, x) = bytes[..2 * nd as usize].split_at(nd as usize);
+        Ok(LastSolve {
+            rhs: bytemuck::pod_collect_to_vec(b),
+            solution: bytemuck::pod_collect_to_vec(x),
+            mask: self.mask.clone(),
+        })
+    }
+
     /// The system matrix values of the last step (9 per stored block, the model's pattern).
     pub fn matrix_values(&self) -> Result<Vec<f32>, GpuError> {
         let nnz = self.model.pattern.nnz() as u64;
         let bytes = self.read(&[(&self.bufs.values, 36 * nnz)])?;
         Ok(bytemuck::pod_collect_to_vec(&bytes[..36 * nnz as usize]))
     }
+}
+
+/// A GPU step's linear solve as the device held it ([`GpuSimulator::last_solve`]).
+#[derive(Clone, Debug)]
+pub struct LastSolve {
+    /// The right-hand side the CG solved for, `P (b - A v_d)` (3 per node).
+    pub rhs: Vec<f32>,
+    /// Its answer (warm-started from the last step's), the prescribed DOFs not used.
+    pub solution: Vec<f32>,
+    /// Per DOF, 1 where it is prescribed.
+    pub mask: Vec<u32>,
 }
 
 fn ms(t: Instant) -> f64 {
