@@ -268,3 +268,51 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
         assert!(e >= -one, "no net energy returned: {e} J");
     }
 }
+
+/// The condensed stiffness on the GPU (its f32 matrix rows and f32 solves) against the CPU's
+/// f64 one on the same press, held and sliding contact: the local model a training app gets
+/// on either backend.
+#[cfg(feature = "gpu")]
+#[test]
+fn condensed_stiffness_on_the_gpu_matches_the_cpu() {
+    if let Err(e) = fissure::backend::gpu::GpuContext::new() {
+        fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU condensed stiffness", &format!("{e}"));
+        return;
+    }
+    for friction in [Friction::Sticking, Friction::Frictionless] {
+        let (mut cpu, _) = ScenePipeline::new(press(friction, 1e-12, 3000.0), BackendKind::Cpu).expect("cpu");
+        let (mut gpu, fallback) = ScenePipeline::new(press(friction, 1e-6, 3000.0), BackendKind::Gpu).expect("gpu");
+        assert!(fallback.is_none(), "{fallback:?}");
+        step_press(&mut cpu, 8, [0.0; 3]);
+        step_press(&mut gpu, 8, [0.0; 3]);
+        let nodes = |s: &ScenePipeline| s.contact.as_ref().expect("contact").contact_nodes(0);
+        assert_eq!(nodes(&cpu), nodes(&gpu), "{friction:?}: the same contact patch");
+        let (gc, gg) = (group_of(&cpu), group_of(&gpu));
+        let want = condensed_stiffness(cpu.backend_mut(), gc, Some(1e-12), None).expect("cpu");
+        let got = condensed_stiffness(gpu.backend_mut(), gg, Some(1e-5), None).expect("gpu stiffness");
+        let scale = want.stiffness_n_per_m.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = want
+            .stiffness_n_per_m
+            .iter()
+            .flatten()
+            .zip(got.stiffness_n_per_m.iter().flatten())
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let worst_res = got.solves.iter().map(|c| c.rel_residual).fold(0.0, f64::max);
+        println!(
+            "{friction:?}: {} contact nodes, |S| {scale:.4e} N/m, GPU against CPU {:.2e} relative; GPU solves {:?} iterations, worst true residual {worst_res:.1e}",
+            nodes(&gpu).len(),
+            err / scale,
+            got.solves.map(|c| c.iterations)
+        );
+        assert!(scale > 0.0 && got.solves.iter().all(|c| c.converged), "{:?}", got.solves);
+        // The GPU's solves stop at a relative residual of 1e-5; their error is that times the
+        // condition of the preconditioned system, about 10 here ((39 iterations / ln(2e5))^2,
+        // from CG's iteration bound), and the state the GPU stepped to (f32, at 1e-6) is
+        // within that. A sliding node's spring is SLIDE_PENALTY times stiffer than the tissue
+        // around it, and CG's error, small in the A-norm, is sqrt(SLIDE_PENALTY) times larger
+        // relative in that stiff direction, which the spring's force reads.
+        let penalty = if friction == Friction::Sticking { 1.0 } else { fissure::contact::SLIDE_PENALTY.sqrt() };
+        let bound = 10.0 * 1e-5 * penalty;
+        assert!(err <= bound * scale, "{friction:?}: GPU {:?} CPU {:?}", got.stiffness_n_per_m, want.stiffness_n_per_m);
+    }
+}

@@ -42,6 +42,9 @@ pub struct HapticsArgs {
     /// Size scale of a built-in scene.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
+    /// Where physics and the condensed stiffness run (the GPU's in f32).
+    #[arg(long, value_enum, default_value_t = crate::args::Backend::Cpu)]
+    pub backend: crate::args::Backend,
     /// Clock (a UDP device always runs on the wall clock).
     #[arg(long, value_enum, default_value_t = Clock::Wall)]
     pub clock: Clock,
@@ -138,7 +141,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         .validate(&limits)
         .map_err(|e| anyhow::anyhow!("haptics settings (--rate, --handover-ms, --max-force, --max-stiffness): {e}"))?;
     let name = spec.instruments[instrument].name.clone();
-    let (mut scene, fallback) = ScenePipeline::new(spec, fissure::backend::BackendKind::Cpu)?;
+    let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;
     if let Some(msg) = fallback {
         eprintln!("{msg}");
     }

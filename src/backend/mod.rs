@@ -127,6 +127,13 @@ pub trait Backend: Send {
     fn system_matrix(&self) -> Option<(&BlockCsr, &[bool])> {
         None
     }
+    /// The last step's system matrix on the block rows of `nodes` (row `k` is node
+    /// `nodes[k]`'s) and the per-DOF constraint mask: what a condensed stiffness needs of the
+    /// matrix (the contact patch's rows). From [`Backend::system_matrix`] where there is one;
+    /// the GPU downloads those rows (f32 values in f64). `None`: this backend cannot.
+    fn system_rows(&self, nodes: &[usize]) -> Result<Option<(BlockCsr, Vec<bool>)>, BackendError> {
+        Ok(self.system_matrix().map(|(a, mask)| (a.rows_of(nodes), mask.to_vec())))
+    }
     /// The GPU displacement buffer (f32, 3 per node, metres), for drawing without a copy;
     /// `None` on the CPU.
     #[cfg(feature = "gpu")]

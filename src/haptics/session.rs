@@ -65,8 +65,8 @@ pub struct HapticRun {
     pub samples: Vec<Sample>,
     /// Wall-clock period of each haptic loop iteration, seconds (wall-clock runs only).
     pub periods_s: Vec<f64>,
-    /// Whether the condensed stiffness was available (false on a backend without an f64
-    /// matrix: the GPU; the loop then renders the held force plus the proxy).
+    /// Whether the condensed stiffness was available (false on a backend that cannot give the
+    /// system's rows or solve with it; the loop then renders the held force plus the proxy).
     pub stiffness_available: bool,
 }
 

@@ -42,8 +42,9 @@ pub struct Condensed {
 /// The condensed stiffness of constraint group `group` (an instrument's: held nodes and
 /// sliding nodes) at the last step of `backend`, its solves to `rel_tol` (`None`: the
 /// step's) from `guess` (the last step's [`Condensed::solutions`]; `None`: from zero). Zero
-/// without contact nodes (no solve); [`BackendError::Unsupported`] where the backend keeps no
-/// f64 system matrix (the GPU).
+/// without contact nodes (no solve); [`BackendError::Unsupported`] where the backend cannot
+/// give the matrix rows ([`Backend::system_rows`]). On the GPU the rows and the solves are
+/// f32 (the step's own precision).
 pub fn condensed_stiffness(
     backend: &mut dyn Backend,
     group: usize,
@@ -57,9 +58,15 @@ pub fn condensed_stiffness(
     if g.nodes.is_empty() && g.sliding.is_empty() {
         return Ok(Condensed::default());
     }
-    let Some((a, mask)) = backend.system_matrix() else {
-        return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
+    // The matrix rows of the group's nodes (the contact patch): all the Schur complement needs
+    // of the matrix besides the solves.
+    let mut patch: Vec<usize> = g.nodes.iter().chain(g.sliding.iter().map(|s| &s.node)).map(|&n| n as usize).collect();
+    patch.sort_unstable();
+    patch.dedup();
+    let Some((a, mask)) = backend.system_rows(&patch)? else {
+        return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no system matrix rows)" });
     };
+    let row = |i: usize| patch.binary_search(&i).expect("a contact node is one of the group's");
     let n3 = mask.len();
     // The instrument's held DOFs: those its group prescribes, the step held, and no later group
     // names (a DOF named by several groups follows the last).
@@ -75,10 +82,17 @@ pub fn condensed_stiffness(
         .collect();
     held.sort_unstable();
     held.dedup();
-    // `A y` with `y` non-zero only on the held nodes, by their block rows (A is symmetric):
-    // what the contact patch touches, not a product over the whole mesh.
+    // The sliding nodes are moved with the instrument too (`y_s = e_j / dt`), so that the
+    // solve answers only their correction `dv_s - y_s`: the normal spring's stretch is then
+    // `n . dt (dv_s - y_s)`, read off the correction itself instead of the difference of
+    // `dt dv_s` and `e_j` (which cancel to 1/SLIDE_PENALTY of their size, leaving the f32
+    // solves of the GPU a 1% error). The spring's term of `A y_s` and `g` cancel exactly.
+    // `A y` with `y` non-zero only on the contact nodes, by their block rows (A is
+    // symmetric): what the contact patch touches, not a product over the whole mesh.
     let mut nodes: Vec<usize> = held.iter().map(|d| d / 3).collect();
     nodes.dedup();
+    let mut moved_nodes = nodes.clone();
+    moved_nodes.extend(g.sliding.iter().map(|s| s.node as usize));
     let mut moved = Vec::with_capacity(3);
     let mut rhs = Vec::with_capacity(3);
     for j in 0..3 {
@@ -88,10 +102,14 @@ pub fn condensed_stiffness(
                 y[d] = 1.0 / dt;
             }
         }
+        for s in &g.sliding {
+            y[3 * s.node as usize + j] = 1.0 / dt;
+        }
         let mut r = vec![0.0; n3];
-        for &i in &nodes {
+        for &i in &moved_nodes {
             let yi = [y[3 * i], y[3 * i + 1], y[3 * i + 2]];
-            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+            let r_i = row(i);
+            for k in a.row_ptr[r_i] as usize..a.row_ptr[r_i + 1] as usize {
                 // (A y)_c += A_ci y_i = A_ic^T y_i.
                 let (c, b) = (a.cols[k] as usize, &a.values[k]);
                 for col in 0..3 {
@@ -109,9 +127,6 @@ pub fn condensed_stiffness(
         rhs.push(r);
     }
     let sols = backend.solve_many(&rhs, rel_tol, guess)?;
-    let Some((a, _)) = backend.system_matrix() else {
-        return Err(BackendError::Unsupported { backend: "this", what: "condensed stiffness (no f64 system matrix)" });
-    };
     let mut out = Condensed::default();
     for (j, (mut dv, sol)) in moved.into_iter().zip(sols).enumerate() {
         for (v, s) in dv.iter_mut().zip(&sol.x) {
@@ -119,7 +134,7 @@ pub fn condensed_stiffness(
         }
         // `(A dv)_d` on the held rows only.
         for &i in &nodes {
-            let w = a.row_times(i, &dv);
+            let w = a.row_times(row(i), &dv);
             for k in 0..3 {
                 if held.binary_search(&(3 * i + k)).is_ok() {
                     out.stiffness_n_per_m[k][j] -= w[k] / dt;
@@ -129,7 +144,8 @@ pub fn condensed_stiffness(
         for s in &g.sliding {
             let i = 3 * s.node as usize;
             let n = s.normal;
-            let stretch: f64 = (0..3).map(|k| n[k] * (dt * dv[i + k] - if k == j { 1.0 } else { 0.0 })).sum();
+            // dt dv_s - e_j = dt (dv_s - y_s), the solve's correction at the node.
+            let stretch: f64 = (0..3).map(|k| n[k] * dt * sol.x[i + k]).sum();
             for k in 0..3 {
                 out.stiffness_n_per_m[k][j] += s.stiffness_n_per_m * n[k] * stretch;
             }
@@ -144,7 +160,7 @@ pub fn condensed_stiffness(
 /// a step would need per metre of that node's displacement along it, the rest of the tissue
 /// solved for, `1 / (n^T (A_ff^-1)_ii n dt^2)` (one solve). What a blade would feel on first
 /// touching that node (the proxy's spring). `None` on a held node or a backend without the
-/// f64 matrix, or when the solve gives no positive compliance.
+/// matrix rows, or when the solve gives no positive compliance.
 pub fn point_stiffness(
     backend: &mut dyn Backend,
     node: u32,
@@ -153,7 +169,7 @@ pub fn point_stiffness(
 ) -> Result<Option<(f64, CgStats)>, BackendError> {
     let dt = backend.settings().dt_s;
     let i = 3 * node as usize;
-    let Some((_, mask)) = backend.system_matrix() else { return Ok(None) };
+    let Some((_, mask)) = backend.system_rows(&[])? else { return Ok(None) };
     if i + 2 >= mask.len() || mask[i..i + 3].iter().any(|&m| m) {
         return Ok(None);
     }

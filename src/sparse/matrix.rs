@@ -82,6 +82,28 @@ impl BlockCsr {
         acc
     }
 
+    /// The block rows `nodes` of this matrix, in that order, as a matrix of `nodes.len()` rows
+    /// (row `k` is row `nodes[k]`, the columns unchanged), with their values (none when this is
+    /// a pattern without values).
+    pub fn rows_of(&self, nodes: &[usize]) -> BlockCsr {
+        let mut rows = BlockCsr {
+            nrows: nodes.len(),
+            ncols: self.ncols,
+            row_ptr: Vec::with_capacity(nodes.len() + 1),
+            ..Default::default()
+        };
+        rows.row_ptr.push(0);
+        for &i in nodes {
+            let (lo, hi) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
+            rows.cols.extend_from_slice(&self.cols[lo..hi]);
+            if self.values.len() == self.cols.len() {
+                rows.values.extend_from_slice(&self.values[lo..hi]);
+            }
+            rows.row_ptr.push(rows.cols.len() as u32);
+        }
+        rows
+    }
+
     /// The diagonal blocks (zero where a row stores none).
     pub fn diagonal_blocks(&self) -> Vec<Block> {
         (0..self.nrows).map(|i| self.find(i, i).map_or([0.0; 9], |k| self.values[k])).collect()

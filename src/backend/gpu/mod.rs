@@ -35,6 +35,7 @@ pub use simulator::{GpuSimulator, LastSolve};
 use super::{Backend, BackendError, BackendKind, SolveResult};
 use crate::constraints::{ConstraintGroup, GroupNodeError, check_group_nodes};
 use crate::model::Model;
+use crate::sparse::BlockCsr;
 use crate::step::{Clock, StepReport, StepSettings};
 
 /// Why the GPU backend could not start or run.
@@ -159,11 +160,18 @@ impl Backend for GpuSimulator {
 
     fn solve_many(
         &mut self,
-        _rhs: &[Vec<f64>],
-        _rel_tol: Option<f64>,
-        _guess: Option<&[Vec<f64>]>,
+        rhs: &[Vec<f64>],
+        rel_tol: Option<f64>,
+        guess: Option<&[Vec<f64>]>,
     ) -> Result<Vec<SolveResult>, BackendError> {
-        Err(BackendError::Unsupported { backend: "gpu", what: "solve_many (several right-hand sides) yet" })
+        Ok(GpuSimulator::solve_many(self, rhs, rel_tol, guess)?
+            .into_iter()
+            .map(|(x, cg)| SolveResult { x, cg })
+            .collect())
+    }
+
+    fn system_rows(&self, nodes: &[usize]) -> Result<Option<(BlockCsr, Vec<bool>)>, BackendError> {
+        Ok(Some((GpuSimulator::system_rows(self, nodes)?, self.constrained_mask())))
     }
 
     fn gpu_displacement(&self) -> Option<&wgpu::Buffer> {

@@ -13,6 +13,7 @@ use super::readback::{self, TIMESTAMPS, Timer};
 use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
 use crate::model::Model;
 use crate::solve::{CgStats, PreconditionerKind};
+use crate::sparse::{Block, BlockCsr};
 use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
 
 /// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
@@ -378,6 +379,132 @@ impl GpuSimulator {
         Ok(report)
     }
 
+    /// Solves the last step's system `A x = b` for each right-hand side of `rhs` (flat, `3 n`
+    /// each), with the matrix, constraint mask and preconditioner the step left on the device:
+    /// the answer is `A_ff^-1 b_f` on the free DOFs, zero on the prescribed ones, from `guess`
+    /// (one per right-hand side; zero without), to `rel_tol` (`None`: the step's) in the true
+    /// residual `|P (b - A x)| / |P b|`, recomputed after the loop as the step's is. What the
+    /// instruments' condensed stiffnesses need (`haptics::condensed_stiffness`). The step's
+    /// scratch vectors are reused (its answer was already applied): nothing is created.
+    pub fn solve_many(
+        &mut self,
+        rhs: &[Vec<f64>],
+        rel_tol: Option<f64>,
+        guess: Option<&[Vec<f64>]>,
+    ) -> Result<Vec<(Vec<f64>, CgStats)>, GpuError> {
+        let n3 = 3 * self.model.num_nodes();
+        if let Some(b) = rhs.iter().find(|b| b.len() != n3) {
+            return Err(GpuError::Readback(format!("a right-hand side of {} values for {n3} DOFs", b.len())));
+        }
+        let tol = rel_tol.unwrap_or(self.settings.rel_tol);
+        // No absolute floor: the stopping rule is relative to each right-hand side's own size.
+        let params = GpuParams { rel_tol: tol as f32, abs_tol: 0.0, ..self.params };
+        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&params));
+        let p = &self.passes;
+        let start = [&p.bnorm, &p.reduce_bnorm, &p.r0, &p.precond_apply, &p.reduce_init, &p.update_p];
+        let end = [&p.r0, &p.true_rr, &p.reduce_bnorm];
+        let batch = p.cg_batch(self.settings.gpu_check_every);
+        let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
+        let masked = |v: &[f64]| -> Vec<f32> {
+            v.iter().zip(&self.mask).map(|(&x, &m)| if m != 0 { 0.0 } else { x as f32 }).collect()
+        };
+        let mut out = Vec::with_capacity(rhs.len());
+        for (k, b) in rhs.iter().enumerate() {
+            let q = &self.ctx.queue;
+            q.write_buffer(&self.bufs.b_red, 0, bytemuck::cast_slice(&masked(b)));
+            let x0 = match guess.and_then(|g| g.get(k)).filter(|g| g.len() == n3) {
+                Some(g) => masked(g),
+                None => vec![0.0; n3],
+            };
+            q.write_buffer(&self.bufs.sol, 0, bytemuck::cast_slice(&x0));
+            let read_scalars = |sim: &Self, extra: u64| -> Result<(GpuCgScalars, Vec<u8>), GpuError> {
+                let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len), (&sim.bufs.sol, extra)])?;
+                Ok((bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]), bytes))
+            };
+            // PCG, then the true residual; restarted from it (at most MAX_SOLVE_RESTARTS times)
+            // when the recursive residual ran below the tolerance without the true one.
+            let mut stats = CgStats::default();
+            let mut bytes;
+            loop {
+                self.submit(&start);
+                let (mut sc, _) = read_scalars(self, 0)?;
+                let bnorm = f64::from(sc.bnorm2).sqrt();
+                if stats.restarts == 0 {
+                    stats.initial_rel_residual = if bnorm == 0.0 { 0.0 } else { f64::from(sc.rr0).sqrt() / bnorm };
+                }
+                let mut batches = 0;
+                while sc.done == 0 && stats.iterations + (sc.iterations as usize) < self.settings.max_iter {
+                    self.submit(&batch);
+                    sc = read_scalars(self, 0)?.0;
+                    batches += 1;
+                    if batches > self.settings.max_iter {
+                        break;
+                    }
+                }
+                stats.iterations += sc.iterations as usize;
+                stats.breakdown |= sc.breakdown != 0;
+                self.submit(&end);
+                let after;
+                (after, bytes) = read_scalars(self, 4 * n3 as u64)?;
+                let true_abs = f64::from(after.bnorm2).sqrt();
+                stats.rel_residual = if bnorm == 0.0 && true_abs.is_finite() { 0.0 } else { true_abs / bnorm };
+                stats.converged = !stats.breakdown && stats.rel_residual <= tol;
+                let again = !stats.converged
+                    && !stats.breakdown
+                    && stats.rel_residual.is_finite()
+                    && stats.iterations < self.settings.max_iter
+                    && stats.restarts < MAX_SOLVE_RESTARTS;
+                if !again {
+                    break;
+                }
+                stats.restarts += 1;
+            }
+            let x: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[scalars_len as usize..scalars_len as usize + 4 * n3]);
+            let x = x.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { f64::from(v) }).collect();
+            out.push((x, stats));
+        }
+        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        Ok(out)
+    }
+
+    /// The last step's system matrix on the block rows of `nodes` (in that order), in f64 from
+    /// the device's f32 values, the columns those of the model's pattern: what a condensed
+    /// stiffness needs of the matrix (the contact patch's rows), one download of those ranges.
+    pub fn system_rows(&self, nodes: &[usize]) -> Result<BlockCsr, GpuError> {
+        let pat = &self.model.pattern;
+        let ranges: Vec<(usize, usize)> =
+            nodes.iter().map(|&i| (pat.row_ptr[i] as usize, pat.row_ptr[i + 1] as usize)).collect();
+        let mut rows = pat.rows_of(nodes);
+        rows.values.clear();
+        // In pieces that fit the read-back buffer (no staging buffer per physics step).
+        rows.values.reserve(rows.cols.len());
+        let room = self.bufs.readback.size() as usize / 36;
+        let mut piece = 0;
+        while piece < ranges.len() {
+            let (mut end, mut blocks) = (piece, 0);
+            while end < ranges.len() && (blocks + ranges[end].1 - ranges[end].0 <= room || end == piece) {
+                blocks += ranges[end].1 - ranges[end].0;
+                end += 1;
+            }
+            let values = &self.bufs.values;
+            let bytes = readback::read_ranges(
+                &self.ctx.device,
+                &self.ctx.queue,
+                &self.bufs.readback,
+                ranges[piece..end].iter().map(|&(lo, hi)| (values, 36 * lo as u64, 36 * (hi - lo) as u64)),
+            )?;
+            let v: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..36 * blocks]);
+            rows.values.extend(v.chunks_exact(9).map(|b| -> Block { std::array::from_fn(|k| f64::from(b[k])) }));
+            piece = end;
+        }
+        Ok(rows)
+    }
+
+    /// Per DOF, whether the last step prescribed it.
+    pub fn constrained_mask(&self) -> Vec<bool> {
+        self.mask.iter().map(|&m| m != 0).collect()
+    }
+
     /// Position used as the torque arm of constrained DOF `d` of `node`: where the step put it
     /// (its targets on the constrained axes; the rest position on unconstrained axes of a
     /// partially constrained node, an approximation the CPU path does not make).
@@ -547,6 +674,10 @@ impl GpuSimulator {
         Ok(bytemuck::pod_collect_to_vec(&bytes[..36 * nnz as usize]))
     }
 }
+
+/// Restarts of a [`GpuSimulator::solve_many`] solve from its true residual when the recursive
+/// one ran below the tolerance without it (f32 drift; the CPU's PCG does the same).
+const MAX_SOLVE_RESTARTS: usize = 3;
 
 /// A GPU step's linear solve as the device held it ([`GpuSimulator::last_solve`]).
 #[derive(Clone, Debug)]
