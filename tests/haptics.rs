@@ -5,7 +5,8 @@
 use fissure::backend::BackendKind;
 use fissure::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use fissure::haptics::{
-    DeviceLimits, RenderSettings, ScriptedDevice, SessionSettings, condensed_stiffness, point_stiffness, run_simulated,
+    DeviceLimits, RenderSettings, ScriptedDevice, SessionSettings, condensed_stiffness, condensed_wrench,
+    point_stiffness, run_simulated,
 };
 use fissure::mesh::generate::box_grid;
 use fissure::pipeline::ScenePipeline;
@@ -60,6 +61,12 @@ fn press(friction: Friction, rel_tol: f64, young_pa: f64) -> SceneSpec {
 /// Steps a press scene `steps` times, driving the blade along its scripted path; on the last
 /// step the blade's end pose is moved by `extra` (metres).
 fn step_press(scene: &mut ScenePipeline, steps: usize, extra: [f64; 3]) -> fissure::pipeline::SceneReport {
+    step_press_turned(scene, steps, [extra[0], extra[1], extra[2], 0.0, 0.0, 0.0])
+}
+
+/// [`step_press`] with the last end pose also turned about the blade's centre by the rotation
+/// vector `extra[3..]` (radians, world axes).
+fn step_press_turned(scene: &mut ScenePipeline, steps: usize, extra: [f64; 6]) -> fissure::pipeline::SceneReport {
     let dt = scene.backend().settings().dt_s;
     let mut last = None;
     for k in 0..steps {
@@ -71,6 +78,7 @@ fn step_press(scene: &mut ScenePipeline, steps: usize, extra: [f64; 3]) -> fissu
             for i in 0..3 {
                 end.position_m[i] += extra[i];
             }
+            end.orientation = turned(end.orientation, [extra[3], extra[4], extra[5]]);
         }
         // Keep the scripted motion for the next step's poses.
         contact.drive(0, t0, start, t0 + dt, end);
@@ -78,6 +86,22 @@ fn step_press(scene: &mut ScenePipeline, steps: usize, extra: [f64; 3]) -> fissu
         scene.contact.as_mut().expect("contact").instruments[0].motion = motion;
     }
     last.expect("a step")
+}
+
+/// The orientation `q` (`[w, x, y, z]`) turned by the rotation vector `theta` (world axes).
+fn turned(q: [f64; 4], theta: [f64; 3]) -> [f64; 4] {
+    let angle = (theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2]).sqrt();
+    if angle == 0.0 {
+        return q;
+    }
+    let (s, c) = ((0.5 * angle).sin() / angle, (0.5 * angle).cos());
+    let r = [c, s * theta[0], s * theta[1], s * theta[2]];
+    [
+        r[0] * q[0] - r[1] * q[1] - r[2] * q[2] - r[3] * q[3],
+        r[0] * q[1] + r[1] * q[0] + r[2] * q[3] - r[3] * q[2],
+        r[0] * q[2] - r[1] * q[3] + r[2] * q[0] + r[3] * q[1],
+        r[0] * q[3] + r[1] * q[2] - r[2] * q[1] + r[3] * q[0],
+    ]
 }
 
 fn spatula_force(r: &fissure::pipeline::SceneReport) -> [f64; 3] {
@@ -165,6 +189,74 @@ fn condensed_stiffness_is_the_steps_response_to_moving_the_blade() {
     }
 }
 
+/// `d(F, tau) / d(p, theta)` against the step itself: the same step run again with the
+/// blade's end pose moved by 1 um along each axis and turned by 1e-4 rad about each axis
+/// (central differences: the step is not linear in the rotation), held and sliding contact.
+/// The translation block is the 3-DOF condensed stiffness.
+#[test]
+fn condensed_wrench_is_the_steps_response_to_moving_and_turning_the_blade() {
+    for friction in [Friction::Sticking, Friction::Frictionless] {
+        let steps = 9;
+        let spec = press(friction, 1e-13, 3000.0);
+        let (mut base, _) = ScenePipeline::new(spec.clone(), BackendKind::Cpu).expect("scene");
+        step_press(&mut base, steps, [0.0; 3]);
+        let g = group_of(&base);
+        let nodes = base.contact.as_ref().expect("contact").contact_nodes(0);
+        let w = condensed_wrench(base.backend_mut(), g, None, None).expect("wrench").stiffness;
+        let s3 = condensed_stiffness(base.backend_mut(), g, None, None).expect("stiffness").stiffness_n_per_m;
+        let wrench = |r: &fissure::pipeline::SceneReport| {
+            let g = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group");
+            [g.force_n[0], g.force_n[1], g.force_n[2], g.torque_n_m[0], g.torque_n_m[1], g.torque_n_m[2]]
+        };
+        // Errors per block, against each block's own scale (N/m, N, N m/m, N m).
+        let (mut err, mut scale) = ([[0.0f64; 2]; 2], [[0.0f64; 2]; 2]);
+        for j in 0..6 {
+            let h = if j < 3 { 1e-6 } else { 1e-4 };
+            let run = |sign: f64| {
+                let (mut moved, _) = ScenePipeline::new(spec.clone(), BackendKind::Cpu).expect("scene");
+                let mut e = [0.0; 6];
+                e[j] = sign * h;
+                let r = step_press_turned(&mut moved, steps, e);
+                assert_eq!(moved.contact.as_ref().expect("contact").contact_nodes(0), nodes, "the same contact nodes");
+                wrench(&r)
+            };
+            let (plus, minus) = (run(1.0), run(-1.0));
+            for i in 0..6 {
+                let fd = (plus[i] - minus[i]) / (2.0 * h);
+                let b = [i / 3, j / 3];
+                err[b[0]][b[1]] = err[b[0]][b[1]].max((fd - w[i][j]).abs());
+                scale[b[0]][b[1]] = scale[b[0]][b[1]].max(fd.abs());
+            }
+        }
+        let rel = |a: usize, b: usize| err[a][b] / scale[a][b];
+        println!(
+            "{friction:?}: {} contact nodes; step response to dF/dp {:.1e}, dF/dtheta {:.1e}, dtau/dp {:.1e}, dtau/dtheta {:.1e} relative (scales {:.3e} N/m, {:.3e} N, {:.3e} N, {:.3e} N m)",
+            nodes.len(),
+            rel(0, 0),
+            rel(0, 1),
+            rel(1, 0),
+            rel(1, 1),
+            scale[0][0],
+            scale[0][1],
+            scale[1][0],
+            scale[1][1]
+        );
+        for (i, row) in s3.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                assert!((v - w[i][j]).abs() <= 1e-12 * scale[0][0], "the translation block is the 3-DOF stiffness");
+            }
+        }
+        // Central differences of a smooth response: their error is h^2 times the third
+        // derivative, 1e-8 of the scale for a response curving on the blade's size (1e-2 rad);
+        // the solves are at 1e-13.
+        for a in 0..2 {
+            for b in 0..2 {
+                assert!(scale[a][b] > 0.0 && rel(a, b) <= 1e-5, "{friction:?} block ({a}, {b}): {w:?}");
+            }
+        }
+    }
+}
+
 /// The proxy's spring: the tissue's stiffness at one free node along a direction, against
 /// `1 / (n^T (A_ff^-1) n) / dt^2` from the dense matrix.
 #[test]
@@ -207,6 +299,7 @@ fn the_local_model_predicts_the_next_steps_reaction_on_the_built_in_scenes() {
             stiffness_rel_tol: Some(1e-4),
             stiffness_warm_start: true,
             wait_for_device_s: 1.0,
+            rotation: false,
         };
         let run = run_simulated(&mut scene, &mut dev, &settings).expect("run");
         let (mut local, mut hold) = run.prediction_errors(0.05, None);
@@ -240,7 +333,7 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
         let spec = press(Friction::Frictionless, 1e-8, 30_000.0);
         let mut dev = ScriptedDevice::new(
             spec.instruments[0].motion.clone(),
-            DeviceLimits { max_force_n: 3.3, max_stiffness_n_per_m: 400.0 },
+            DeviceLimits { max_force_n: 3.3, max_stiffness_n_per_m: 400.0, ..DeviceLimits::default() },
         );
         let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
         let settings = SessionSettings {
@@ -250,6 +343,7 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
             stiffness_rel_tol: Some(1e-4),
             stiffness_warm_start: true,
             wait_for_device_s: 1.0,
+            rotation: false,
         };
         let r = run_simulated(&mut scene, &mut dev, &settings).expect("run");
         let peak = r.samples.iter().map(|s| s.force_n[2].abs()).fold(0.0, f64::max);
@@ -315,4 +409,118 @@ fn condensed_stiffness_on_the_gpu_matches_the_cpu() {
         let bound = 10.0 * 1e-5 * penalty;
         assert!(err <= bound * scale, "{friction:?}: GPU {:?} CPU {:?}", got.stiffness_n_per_m, want.stiffness_n_per_m);
     }
+}
+
+/// The press's blade at time `t`: down 2.1 mm until `press_t`, rocked about its width by
+/// +-0.05 rad (period 0.4 s) until `out_t`, then back up over `press_t` (a closed path when
+/// the rocking ends on a whole period).
+fn rocking(t: f64, press_t: f64, out_t: f64) -> InstrumentPose {
+    let depth = 0.0021 * (t / press_t).min(1.0).min(((out_t + press_t - t) / press_t).max(0.0));
+    let rock = (t.min(out_t) - press_t).max(0.0);
+    let angle = 0.05 * (2.0 * std::f64::consts::PI * rock / 0.4).sin();
+    let mut p = blade_pose(depth);
+    p.orientation = turned(p.orientation, [0.0, angle, 0.0]);
+    p
+}
+
+/// Passivity with the rotation: a closed path (pressed in, rocked one period, out again)
+/// with the 6-DOF model and the torque rendered returns no net energy to the device beyond
+/// one sample's worth, counting the torque's work.
+#[test]
+fn a_closed_rocking_path_with_torque_returns_no_energy() {
+    let (press_t, out_t) = (0.4, 0.8);
+    let keys: Vec<Keyframe> = (0..=60)
+        .map(|k| Keyframe { time_s: 0.02 * k as f64, pose: rocking(0.02 * k as f64, press_t, out_t) })
+        .collect();
+    let limits = DeviceLimits { max_torque_n_m: 0.2, ..DeviceLimits::default() };
+    let run = |passivity: bool| {
+        let mut spec = press(Friction::Sticking, 1e-10, 3000.0);
+        spec.instruments[0].motion = InstrumentMotion::Keyframes(keys.clone());
+        let mut dev = ScriptedDevice::new(spec.instruments[0].motion.clone(), limits);
+        let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+        let settings = SessionSettings {
+            instrument: 0,
+            render: RenderSettings { passivity, ..RenderSettings::default() },
+            steps: 60,
+            stiffness_rel_tol: Some(1e-8),
+            stiffness_warm_start: true,
+            wait_for_device_s: 1.0,
+            rotation: true,
+        };
+        run_simulated(&mut scene, &mut dev, &settings).expect("run")
+    };
+    let (free, controlled) = (run(false), run(true));
+    let torque =
+        controlled.samples.iter().map(|s| s.torque_n_m.iter().map(|t| t.abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+    assert!(controlled.samples.iter().all(|s| s.torque_rendered) && torque > 0.0, "the torque is rendered");
+    let ((e_free, _), (e, one)) = (free.absorbed_energy_j(), controlled.absorbed_energy_j());
+    println!(
+        "closed rocking path, torque rendered (largest {torque:.3e} N m): energy absorbed {e_free:.3e} J without the controller, {e:.3e} J with it (one sample {one:.2e} J)"
+    );
+    assert!(e >= -one, "the device got {:.3e} J back", -e);
+}
+
+/// A blade pressed 2.1 mm into the block and then rocked about its width by +-0.05 rad
+/// (period 0.4 s, 20 steps) while held there: the 6-DOF local model (six solves, the force
+/// and torque following the rotation) predicts each next step's reaction and torque within
+/// the 5%; the translational one sees no motion (its drift follows the trend a step
+/// late) and holds the torque.
+#[test]
+fn the_six_dof_model_predicts_the_next_step_of_a_rocking_blade() {
+    let press_t = 0.4;
+    let rocked = |t: f64| rocking(t, press_t, f64::INFINITY);
+    let keys: Vec<Keyframe> =
+        (0..=60).map(|k| Keyframe { time_s: 0.02 * k as f64, pose: rocked(0.02 * k as f64) }).collect();
+    let run = |rotation: bool| {
+        let mut spec = press(Friction::Sticking, 1e-10, 3000.0);
+        spec.instruments[0].motion = InstrumentMotion::Keyframes(keys.clone());
+        let mut dev = ScriptedDevice::new(spec.instruments[0].motion.clone(), DeviceLimits::default());
+        let (mut scene, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+        let settings = SessionSettings {
+            instrument: 0,
+            render: RenderSettings::default(),
+            steps: 60,
+            stiffness_rel_tol: Some(1e-8),
+            stiffness_warm_start: true,
+            wait_for_device_s: 1.0,
+            rotation,
+        };
+        let run = run_simulated(&mut scene, &mut dev, &settings).expect("run");
+        // Over the rocking, steps without a contact event: the force's and the torque's
+        // prediction error, each against its own peak over those steps.
+        let norm = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        let pairs: Vec<_> = run.physics.windows(2).filter(|w| w[1].time_s > press_t + 0.03 && !w[1].event).collect();
+        let (fpk, tpk) = pairs
+            .iter()
+            .fold((0.0f64, 0.0f64), |m, w| (m.0.max(norm(w[1].model.force_n)), m.1.max(norm(w[1].model.torque_n_m))));
+        let (mut ef, mut et) = (Vec::new(), Vec::new());
+        for w in &pairs {
+            let (a, b) = (&w[0].model, &w[1].model);
+            let q = rocked(b.pose_time_s).orientation;
+            let (f, t) = a.wrench_at(b.position_m, q, b.pose_time_s);
+            ef.push(norm(std::array::from_fn(|k| f[k] - b.force_n[k])) / fpk);
+            et.push(norm(std::array::from_fn(|k| t[k] - b.torque_n_m[k])) / tpk);
+        }
+        ef.sort_by(f64::total_cmp);
+        et.sort_by(f64::total_cmp);
+        (ef, et)
+    };
+    let ((f3, t3), (f6, t6)) = (run(false), run(true));
+    let q = |v: &[f64], p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    println!(
+        "rocking blade, {} step pairs, errors of the peak: force 3-DOF p50 {:.2}% p90 {:.2}%, 6-DOF p50 {:.3}% p90 {:.3}%; torque 3-DOF (held) p50 {:.1}% p90 {:.1}%, 6-DOF p50 {:.2}% p90 {:.2}%",
+        f6.len(),
+        100.0 * q(&f3, 0.5),
+        100.0 * q(&f3, 0.9),
+        100.0 * q(&f6, 0.5),
+        100.0 * q(&f6, 0.9),
+        100.0 * q(&t3, 0.5),
+        100.0 * q(&t3, 0.9),
+        100.0 * q(&t6, 0.5),
+        100.0 * q(&t6, 0.9)
+    );
+    assert!(f6.len() >= 20, "enough rocking steps in contact: {}", f6.len());
+    assert!(q(&f6, 0.9) <= 0.05 && q(&t6, 0.9) <= 0.05, "the 6-DOF model within 5% on 90% of the steps");
+    assert!(q(&t6, 0.5) < 0.5 * q(&t3, 0.5), "the torque better than held by half at least");
+    assert!(q(&f6, 0.5) < q(&f3, 0.5), "and the force better than the translational model's");
 }

@@ -70,6 +70,17 @@ pub struct HapticsArgs {
     /// The device's stiffest stable spring, N/m.
     #[arg(long, default_value_t = DeviceLimits::default().max_stiffness_n_per_m)]
     pub max_stiffness: f64,
+    /// Model the instrument's rotation too (a 6-DOF local model: six condensed-stiffness
+    /// solves per step; the force and torque follow the device's orientation).
+    #[arg(long)]
+    pub rotation: bool,
+    /// The device's largest torque, N m (0: it renders none; the torque is sent for
+    /// information).
+    #[arg(long, default_value_t = DeviceLimits::default().max_torque_n_m)]
+    pub max_torque: f64,
+    /// The device's stiffest stable rotational spring, N m / rad.
+    #[arg(long, default_value_t = DeviceLimits::default().max_rotational_stiffness_n_m_per_rad)]
+    pub max_rotational_stiffness: f64,
     /// Physics threads (default: all cores but the loop's).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -81,7 +92,7 @@ pub struct HapticsArgs {
     #[arg(long)]
     pub cold_stiffness: bool,
     /// Relative tolerance of the condensed-stiffness solves.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-3)]
     pub stiffness_tol: f64,
     /// Seconds to wait for the device's first pose (a UDP client) before giving up.
     #[arg(long, default_value_t = 30.0)]
@@ -129,7 +140,12 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
     };
     let motion = spec.instruments[instrument].motion.clone();
     let orientation = motion.pose(0.0).orientation;
-    let limits = DeviceLimits { max_force_n: args.max_force, max_stiffness_n_per_m: args.max_stiffness };
+    let limits = DeviceLimits {
+        max_force_n: args.max_force,
+        max_stiffness_n_per_m: args.max_stiffness,
+        max_torque_n_m: args.max_torque,
+        max_rotational_stiffness_n_m_per_rad: args.max_rotational_stiffness,
+    };
     let render = RenderSettings {
         rate_hz: args.rate,
         handover_s: args.handover_ms * 1e-3,
@@ -152,6 +168,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         stiffness_rel_tol: Some(args.stiffness_tol),
         stiffness_warm_start: !args.cold_stiffness,
         wait_for_device_s: args.wait,
+        rotation: args.rotation,
     };
     if let Some(path) = &args.write_trajectory {
         let duration = args.steps as f64 * scene.backend().settings().dt_s;
@@ -470,8 +487,10 @@ fn write_outputs(dir: &Path, run: &HapticRun, summary: &Summary, forces: (&[[f64
     );
     for (k, r) in run.physics.iter().enumerate() {
         // The force this step's model predicts at the next step's pose.
-        let pred =
-            run.physics.get(k + 1).map_or([f64::NAN; 3], |n| r.model.force_at(n.model.position_m, n.model.pose_time_s));
+        let pred = run.physics.get(k + 1).map_or([f64::NAN; 3], |n| {
+            let q = n.model.rotation.map_or([1.0, 0.0, 0.0, 0.0], |r| r.orientation);
+            r.model.wrench_at(n.model.position_m, q, n.model.pose_time_s).0
+        });
         let (x, f, s) = (r.model.position_m, r.model.force_n, r.raw_stiffness_n_per_m);
         let _ = writeln!(
             p,

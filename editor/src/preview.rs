@@ -145,7 +145,7 @@ impl Preview {
                     .map_err(|e| e.to_string())?;
                 let feed = HapticFeed {
                     instrument: i,
-                    builder: ModelBuilder::new(i, DeviceLimits::default(), Some(1e-4)),
+                    builder: ModelBuilder::new(i, DeviceLimits::default(), Some(1e-3)),
                     link: haptic.handle(),
                 };
                 (Some(MouseHaptics { haptic, pose, instrument: i }), Some(feed))

@@ -15,13 +15,40 @@ pub struct DeviceLimits {
     pub max_force_n: f64,
     /// Stiffest spring it renders stably, N/m (the local model's stiffness is clamped to it).
     pub max_stiffness_n_per_m: f64,
+    /// Largest torque it renders, N m; 0 for a device that senses its rotation but renders
+    /// only force (a Touch): the torque is then not sent, and the rotation still changes the
+    /// force through the local model.
+    pub max_torque_n_m: f64,
+    /// Stiffest rotational spring it renders stably, N m / rad: with `max_stiffness_n_per_m`
+    /// it sets the length `L = sqrt(this / max_stiffness_n_per_m)` by which a rotation is
+    /// weighed against a translation when the 6-DOF model is clamped.
+    pub max_rotational_stiffness_n_m_per_rad: f64,
 }
 
 impl Default for DeviceLimits {
     /// Of the order of a desktop device (a Geomagic Touch renders about 3.3 N and about
-    /// 1 N/mm).
+    /// 1 N/mm, and no torque). The rotational stiffness is the translational one at 7 mm,
+    /// about a blade's half-width (`L` = 7 mm): a placeholder to be set from a 6-DOF device's
+    /// data sheet.
     fn default() -> Self {
-        Self { max_force_n: 3.3, max_stiffness_n_per_m: 1000.0 }
+        Self {
+            max_force_n: 3.3,
+            max_stiffness_n_per_m: 1000.0,
+            max_torque_n_m: 0.0,
+            max_rotational_stiffness_n_m_per_rad: 1000.0 * 0.007 * 0.007,
+        }
+    }
+}
+
+impl DeviceLimits {
+    /// `L`, metres: a rotation of `theta` weighs as a translation of `L theta` (see
+    /// [`DeviceLimits::max_rotational_stiffness_n_m_per_rad`]).
+    pub fn rotation_length_m(&self) -> f64 {
+        if self.max_stiffness_n_per_m > 0.0 {
+            (self.max_rotational_stiffness_n_m_per_rad / self.max_stiffness_n_per_m).sqrt()
+        } else {
+            0.0
+        }
     }
 }
 

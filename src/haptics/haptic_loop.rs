@@ -102,7 +102,6 @@ impl<D: HapticDevice + 'static> HapticLoop<D> {
                     let mut last_tick: Option<Instant> = None;
                     let mut next = Instant::now();
                     let mut pose = None;
-                    let mut torque = [0.0; 3];
                     while !stop.load(Ordering::Relaxed) {
                         // Spin to the tick, or sleep to just before it and spin the rest (the OS's
                         // sleep is too coarse).
@@ -134,12 +133,11 @@ impl<D: HapticDevice + 'static> HapticLoop<D> {
                             s.model.take()
                         };
                         if let Some(m) = model {
-                            torque = m.torque_n_m;
                             renderer.set_model(m, t);
                         }
                         let Some(p) = pose else { continue };
-                        let sample = renderer.sample(t, p.position_m);
-                        device.write_force(t, sample.force_n, torque);
+                        let sample = renderer.sample_pose(t, p.position_m, Some(p.orientation));
+                        device.write_force(t, sample.force_n, sample.torque_n_m);
                         if keep_all {
                             samples.push(sample);
                         }

@@ -25,8 +25,10 @@
 //! - [`haptic_loop`]: the loop's thread; [`session`]: physics and the loop together, in
 //!   simulated or wall-clock time ([`ModelBuilder`] builds each step's model).
 //!
-//! Rotation (a 6-DOF device): the local model is translational; the torque of step `k` is held
-//! until the next step.
+//! Rotation (a 6-DOF device, [`SessionSettings::rotation`]): six solves
+//! ([`condensed_wrench`]) and a model whose force and torque follow the device's orientation
+//! ([`LocalModel::with_rotation`]); without it the model is translational and the torque of
+//! step `k` is held until the next step.
 
 pub mod device;
 pub mod haptic_loop;
@@ -41,7 +43,7 @@ pub use haptic_loop::{HapticLoop, LoopHandle, LoopLog};
 pub use model::{LocalModel, Proxy};
 pub use render::{RenderSettings, Renderer, Sample};
 pub use session::{HapticRun, ModelBuilder, PhysicsRecord, SessionSettings, run_simulated, run_wall_clock};
-pub use stiffness::{Condensed, condensed_stiffness, point_stiffness};
+pub use stiffness::{Condensed, CondensedWrench, condensed_stiffness, condensed_wrench, point_stiffness};
 
 /// Why a haptic session stopped.
 #[derive(Debug, thiserror::Error)]

@@ -65,7 +65,11 @@ impl RenderSettings {
             "a force > 0 N",
         )?;
         let k = limits.max_stiffness_n_per_m;
-        check(k.is_finite() && k >= 0.0, "max_stiffness_n_per_m", k, "a stiffness >= 0 N/m")
+        check(k.is_finite() && k >= 0.0, "max_stiffness_n_per_m", k, "a stiffness >= 0 N/m")?;
+        let t = limits.max_torque_n_m;
+        check(t.is_finite() && t >= 0.0, "max_torque_n_m", t, "a torque >= 0 N m (0: none rendered)")?;
+        let kr = limits.max_rotational_stiffness_n_m_per_rad;
+        check(kr.is_finite() && kr >= 0.0, "max_rotational_stiffness_n_m_per_rad", kr, "a stiffness >= 0 N m/rad")
     }
 }
 
@@ -82,12 +86,21 @@ pub struct Sample {
     pub time_s: f64,
     /// The device's translation, metres.
     pub position_m: [f64; 3],
+    /// Its orientation, unit quaternion `[w, x, y, z]` (identity for a device whose rotation
+    /// is not read).
+    pub orientation: [f64; 4],
     /// The force sent to the device, newtons (the tissue's push on the instrument).
     pub force_n: [f64; 3],
     /// The blended local models' force before passivity and saturation, newtons.
     pub model_force_n: [f64; 3],
     /// The passivity controller's damping force, newtons.
     pub passivity_force_n: [f64; 3],
+    /// The torque for the device, N m: rendered (with the passivity controller's and cut to
+    /// its maximum) when it renders torque, else the blended models' torque, for information.
+    pub torque_n_m: [f64; 3],
+    /// The torque was rendered (the device renders torque and its rotation is read): its work
+    /// counts in the energy.
+    pub torque_rendered: bool,
     /// The force was cut to the device's maximum.
     pub saturated: bool,
     /// The physics step of the newest model in use (0: none yet).
@@ -105,8 +118,14 @@ pub struct Renderer {
     /// At a hand-over, the force the loop was sending minus the new model's there; it fades
     /// out over the hand-over time.
     offset: [f64; 3],
+    /// The same for the torque.
+    offset_torque: [f64; 3],
     since_s: f64,
     last: Option<Sample>,
+    /// The device's orientation at the last sample (a 6-DOF device).
+    last_orientation: Option<[f64; 4]>,
+    /// The blended models' torque at the last sample.
+    last_model_torque: [f64; 3],
     energy_j: f64,
     pc_force: [f64; 3],
 }
@@ -119,8 +138,11 @@ impl Renderer {
             limits,
             current: None,
             offset: [0.0; 3],
+            offset_torque: [0.0; 3],
             since_s: 0.0,
             last: None,
+            last_orientation: None,
+            last_model_torque: [0.0; 3],
             energy_j: 0.0,
             pc_force: [0.0; 3],
         }
@@ -138,19 +160,28 @@ impl Renderer {
         }
         // Continuous at the switch, whatever blend was under way: the new model plus what the
         // loop sent beyond it at the last sample, fading out.
-        self.offset = match &self.last {
+        (self.offset, self.offset_torque) = match &self.last {
             Some(last) => {
-                let there = self.eval(&model, last.time_s, last.position_m);
-                std::array::from_fn(|k| last.model_force_n[k] - there[k])
+                let (f, t) = self.eval(&model, last.time_s, last.position_m, self.last_orientation);
+                (
+                    std::array::from_fn(|k| last.model_force_n[k] - f[k]),
+                    std::array::from_fn(|k| self.last_model_torque[k] - t[k]),
+                )
             }
-            None => [0.0; 3],
+            None => ([0.0; 3], [0.0; 3]),
         };
         self.current = Some(model);
         self.since_s = time_s;
     }
 
-    fn eval(&self, m: &LocalModel, time_s: f64, p: [f64; 3]) -> [f64; 3] {
-        if self.settings.local_model { m.force_at(p, time_s) } else { m.force_n }
+    fn eval(&self, m: &LocalModel, time_s: f64, p: [f64; 3], q: Option<[f64; 4]>) -> ([f64; 3], [f64; 3]) {
+        if !self.settings.local_model {
+            return (m.force_n, m.torque_n_m);
+        }
+        match (q, m.rotation) {
+            (Some(q), Some(_)) => m.wrench_at(p, q, time_s),
+            _ => (m.force_at(p, time_s), m.torque_n_m),
+        }
     }
 
     /// The newest model.
@@ -158,39 +189,71 @@ impl Renderer {
         self.current.as_ref()
     }
 
-    fn model_force(&self, time_s: f64, p: [f64; 3]) -> [f64; 3] {
-        let Some(cur) = &self.current else { return [0.0; 3] };
-        let new = self.eval(cur, time_s, p);
+    fn model_wrench(&self, time_s: f64, p: [f64; 3], q: Option<[f64; 4]>) -> ([f64; 3], [f64; 3]) {
+        let Some(cur) = &self.current else { return ([0.0; 3], [0.0; 3]) };
+        let (f, t) = self.eval(cur, time_s, p, q);
         let alpha =
             if self.settings.handover_s > 0.0 { (time_s - self.since_s) / self.settings.handover_s } else { 1.0 };
         let fade = 1.0 - alpha.clamp(0.0, 1.0);
-        std::array::from_fn(|k| new[k] + fade * self.offset[k])
+        (
+            std::array::from_fn(|k| f[k] + fade * self.offset[k]),
+            std::array::from_fn(|k| t[k] + fade * self.offset_torque[k]),
+        )
     }
 
-    /// The force for the device at loop time `time_s` and translation `p_m`.
+    /// The force for the device at loop time `time_s` and translation `p_m` (a device whose
+    /// rotation is not read: the model's torque is held, not sent).
     pub fn sample(&mut self, time_s: f64, p_m: [f64; 3]) -> Sample {
+        self.sample_pose(time_s, p_m, None)
+    }
+
+    /// The force and torque for the device at loop time `time_s`, translation `p_m` and (a
+    /// 6-DOF device) orientation `q`. With a torque to render (`max_torque_n_m > 0`) the
+    /// rotation's work counts in the passivity controller's energy, a rotation weighed as a
+    /// translation of `L theta` ([`DeviceLimits::rotation_length_m`]) in its damping.
+    pub fn sample_pose(&mut self, time_s: f64, p_m: [f64; 3], q: Option<[f64; 4]>) -> Sample {
+        let torque_out = self.limits.max_torque_n_m > 0.0 && q.is_some();
+        let l = self.limits.rotation_length_m();
+        let mut pc_torque = [0.0; 3];
         if let Some(last) = &self.last {
             let dp: [f64; 3] = std::array::from_fn(|k| p_m[k] - last.position_m[k]);
-            self.energy_j -= dot(last.force_n, dp);
-            let dp2 = dot(dp, dp);
+            let dth = match (torque_out, q, self.last_orientation) {
+                (true, Some(q), Some(q0)) => super::model::rotation_between(q0, q),
+                _ => [0.0; 3],
+            };
+            self.energy_j -= dot(last.force_n, dp) + dot(last.torque_n_m, dth);
+            // The motion in (p, L theta), metres.
+            let dq2 = dot(dp, dp) + l * l * dot(dth, dth);
             // Its force is capped at the device's maximum (the sum is cut to it below too), and
             // motion below 1 nm is sensor noise, not a velocity to damp.
-            self.pc_force = if self.settings.passivity && self.energy_j < 0.0 && dp2 > PC_NOISE_M * PC_NOISE_M {
-                let alpha = (-self.energy_j / dp2).min(self.limits.max_force_n / dp2.sqrt());
-                dp.map(|d| -alpha * d)
+            let (f, t) = if self.settings.passivity && self.energy_j < 0.0 && dq2 > PC_NOISE_M * PC_NOISE_M {
+                let alpha = (-self.energy_j / dq2).min(self.limits.max_force_n / dq2.sqrt());
+                (dp.map(|d| -alpha * d), dth.map(|d| -alpha * l * l * d))
             } else {
-                [0.0; 3]
+                ([0.0; 3], [0.0; 3])
             };
+            self.pc_force = f;
+            pc_torque = t;
         }
-        let model = self.model_force(time_s, p_m);
+        let (model, model_torque) = self.model_wrench(time_s, p_m, q);
         let mut f: [f64; 3] = std::array::from_fn(|k| model[k] + self.pc_force[k]);
         let norm = dot(f, f).sqrt();
-        let saturated = norm > self.limits.max_force_n;
+        let mut saturated = norm > self.limits.max_force_n;
         if saturated {
             f = f.map(|c| c * self.limits.max_force_n / norm);
         }
         if !f.iter().all(|c| c.is_finite()) {
             f = [0.0; 3];
+        }
+        // A device that renders no torque is told the model's, for information.
+        let mut t = if torque_out { std::array::from_fn(|k| model_torque[k] + pc_torque[k]) } else { model_torque };
+        let tn = dot(t, t).sqrt();
+        if torque_out && tn > self.limits.max_torque_n_m {
+            saturated = true;
+            t = t.map(|c| c * self.limits.max_torque_n_m / tn);
+        }
+        if !t.iter().all(|c| c.is_finite()) {
+            t = [0.0; 3];
         }
         let s = Sample {
             time_s,
@@ -198,11 +261,16 @@ impl Renderer {
             force_n: f,
             model_force_n: model,
             passivity_force_n: self.pc_force,
+            orientation: q.unwrap_or([1.0, 0.0, 0.0, 0.0]),
+            torque_n_m: t,
+            torque_rendered: torque_out,
             saturated,
             model_step: self.current.map_or(0, |m| m.step),
             energy_j: self.energy_j,
         };
         self.last = Some(s);
+        self.last_orientation = q;
+        self.last_model_torque = model_torque;
         s
     }
 }
@@ -265,6 +333,54 @@ mod tests {
             assert!(raw < -1e-5, "the rendering is active on its own: {raw}");
             assert!(pc >= -one, "the controller leaves at most one sample's energy: {pc} vs {one}");
         }
+    }
+
+    /// The same for a rotational wall (a 6-DOF model rendering torque, held one period late),
+    /// turned in 0.2 rad and back about z: the torque's work counts in the energy and the
+    /// controller's rotational damping takes the deficit out.
+    #[test]
+    fn the_passivity_controller_keeps_a_sampled_rotational_wall_passive() {
+        let limits = DeviceLimits { max_force_n: 100.0, max_torque_n_m: 10.0, ..DeviceLimits::default() };
+        let k = 0.5 * limits.max_rotational_stiffness_n_m_per_rad;
+        let turn = |a: f64| [(0.5 * a).cos(), 0.0, 0.0, (0.5 * a).sin()];
+        let run = |passivity: bool| {
+            let settings = RenderSettings { passivity, handover_s: 0.0, ..RenderSettings::default() };
+            let mut r = Renderer::new(settings, limits);
+            let mut one_sample: f64 = 0.0;
+            let mut last: Option<Sample> = None;
+            for n in 0..=400 {
+                let t = n as f64 * 1e-3;
+                let a = |t: f64| 0.2 * (std::f64::consts::PI * t / 0.4).sin();
+                if n % 20 == 0 {
+                    let at = a((t - 0.02).max(0.0));
+                    let mut w = [[0.0; 6]; 6];
+                    w[5][5] = -k;
+                    let m = LocalModel::new(
+                        n as u64 / 20 + 1,
+                        [0.0; 3],
+                        t,
+                        [0.0; 3],
+                        [0.0, 0.0, -k * at],
+                        [[0.0; 3]; 3],
+                        &limits,
+                    )
+                    .with_rotation(turn(at), w, &limits);
+                    r.set_model(m, t);
+                }
+                let s = r.sample_pose(t, [0.0; 3], Some(turn(a(t))));
+                if let Some(l) = last {
+                    one_sample = one_sample.max((l.torque_n_m[2] * (a(t) - a(t - 1e-3))).abs());
+                }
+                last = Some(s);
+            }
+            (r.energy_j, one_sample)
+        };
+        let ((raw, _), (pc, one)) = (run(false), run(true));
+        println!(
+            "closed turn against a {k:.3e} N m/rad wall: energy absorbed {raw:.3e} J raw, {pc:.3e} J with the controller (one sample {one:.3e} J)"
+        );
+        assert!(raw < 0.0, "the sampled rendering is active on its own: {raw}");
+        assert!(pc >= -one, "the controller leaves at most one sample's energy: {pc} vs {one}");
     }
 
     #[test]

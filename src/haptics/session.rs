@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use super::{
     Condensed, HapticDevice, HapticLoop, HapticsError, LocalModel, Proxy, RenderSettings, Renderer, Sample,
-    condensed_stiffness, point_stiffness,
+    condensed_stiffness, condensed_wrench, point_stiffness,
 };
 use crate::backend::BackendError;
 use crate::contact::InstrumentPose;
@@ -92,19 +92,26 @@ impl HapticRun {
             {
                 continue;
             }
-            local.push(diff(a.model.force_at(b.model.position_m, b.model.pose_time_s), b.model.force_n) / fb);
+            // At step k+1's pose: its translation and, for a 6-DOF model, its orientation.
+            let q = b.model.rotation.map_or([1.0, 0.0, 0.0, 0.0], |r| r.orientation);
+            let (predicted, _) = a.model.wrench_at(b.model.position_m, q, b.model.pose_time_s);
+            local.push(diff(predicted, b.model.force_n) / fb);
             hold.push(diff(a.model.force_n, b.model.force_n) / fb);
         }
         (local, hold)
     }
 
     /// Energy the environment absorbed over the run as the device felt it, joules: each force
-    /// held over the motion to the next sample, `-sum F_{n-1} . (p_n - p_{n-1})`; and the
-    /// largest magnitude of one sample's term.
+    /// (and rendered torque) held over the motion to the next sample, `-sum F_{n-1} . (p_n -
+    /// p_{n-1}) + tau_{n-1} . dtheta_n`; and the largest magnitude of one sample's term.
     pub fn absorbed_energy_j(&self) -> (f64, f64) {
         let (mut e, mut one): (f64, f64) = (0.0, 0.0);
         for w in self.samples.windows(2) {
-            let de: f64 = -(0..3).map(|k| w[0].force_n[k] * (w[1].position_m[k] - w[0].position_m[k])).sum::<f64>();
+            let mut de: f64 = -(0..3).map(|k| w[0].force_n[k] * (w[1].position_m[k] - w[0].position_m[k])).sum::<f64>();
+            if w[0].torque_rendered {
+                let th = super::model::rotation_between(w[0].orientation, w[1].orientation);
+                de -= (0..3).map(|k| w[0].torque_n_m[k] * th[k]).sum::<f64>();
+            }
             e += de;
             one = one.max(de.abs());
         }
@@ -130,6 +137,10 @@ pub struct SessionSettings {
     /// Wall-clock runs: how long the physics waits for the device's first pose, seconds
     /// (a bridge with no client), before the run stops with [`HapticsError::NoDevice`].
     pub wait_for_device_s: f64,
+    /// Model the instrument's rotation too (a device that reads its orientation): six
+    /// condensed-stiffness solves per step instead of three, and a force and torque that
+    /// follow the rotation between steps ([`LocalModel::with_rotation`]).
+    pub rotation: bool,
 }
 
 /// Builds each physics step's local model for one instrument (what the physics side keeps
@@ -142,6 +153,8 @@ pub struct ModelBuilder {
     warm_start: bool,
     /// Whether the backend gave a condensed stiffness (unknown before the first contact).
     pub stiffness: Option<bool>,
+    /// Model the rotation too ([`SessionSettings::rotation`]).
+    pub rotation: bool,
     /// The last model, with its contact node count and how many of them slid.
     previous: Option<(LocalModel, usize, usize)>,
     /// The last step's condensed-stiffness solutions: this step's starting guesses.
@@ -152,7 +165,16 @@ impl ModelBuilder {
     /// A builder for instrument `instrument` (index in the scene) and a device with `limits`;
     /// `rel_tol`: the condensed-stiffness solves' tolerance (`None`: the step's).
     pub fn new(instrument: usize, limits: super::DeviceLimits, rel_tol: Option<f64>) -> Self {
-        Self { instrument, limits, rel_tol, warm_start: true, stiffness: None, previous: None, guess: Vec::new() }
+        Self {
+            instrument,
+            limits,
+            rel_tol,
+            warm_start: true,
+            stiffness: None,
+            rotation: false,
+            previous: None,
+            guess: Vec::new(),
+        }
     }
 
     /// The local model of the last step for the instrument driven to `pose` (read at loop
@@ -175,10 +197,25 @@ impl ModelBuilder {
         let (force, torque) = reaction.map_or(([0.0; 3], [0.0; 3]), |g| (g.force_n, g.torque_n_m));
         let t = Instant::now();
         let group = scene.backend().groups().iter().position(|g| g.name == name);
+        let mut wrench = None;
         let condensed = match (group, self.stiffness) {
             (Some(g), None | Some(true)) if nodes > 0 => {
                 let guess = (self.warm_start && !self.guess.is_empty()).then_some(&self.guess[..]);
-                match condensed_stiffness(scene.backend_mut(), g, self.rel_tol, guess) {
+                let solved = if self.rotation {
+                    condensed_wrench(scene.backend_mut(), g, self.rel_tol, guess).map(|w| {
+                        wrench = Some(w.stiffness);
+                        let mut c = Condensed { solutions: w.solutions, ..Condensed::default() };
+                        for (k, row) in c.stiffness_n_per_m.iter_mut().enumerate() {
+                            row.copy_from_slice(&w.stiffness[k][..3]);
+                        }
+                        c.solves.clone_from_slice(&w.solves[..3]);
+                        c.rotation_solves = w.solves[3..].to_vec();
+                        c
+                    })
+                } else {
+                    condensed_stiffness(scene.backend_mut(), g, self.rel_tol, guess)
+                };
+                match solved {
                     Ok(mut c) => {
                         self.stiffness = Some(true);
                         self.guess = std::mem::take(&mut c.solutions);
@@ -202,6 +239,9 @@ impl ModelBuilder {
             condensed.stiffness_n_per_m,
             &self.limits,
         );
+        if self.rotation {
+            model = model.with_rotation(pose.orientation, wrench.unwrap_or([[0.0; 6]; 6]), &self.limits);
+        }
         // The same patch: as many nodes, as many of them sliding (a new node is held for its
         // first step, then slides), nothing captured, released or broken.
         let sliding = report.contact.per_instrument.get(i).map_or(0, |c| c.sliding);
@@ -241,8 +281,8 @@ fn record(
         ready_s,
         model,
         raw_stiffness_n_per_m: c.stiffness_n_per_m,
-        stiffness_iterations: c.solves.iter().map(|s| s.iterations).sum(),
-        stiffness_converged: c.solves.iter().all(|s| s.converged || s.iterations == 0),
+        stiffness_iterations: c.solves.iter().chain(&c.rotation_solves).map(|s| s.iterations).sum(),
+        stiffness_converged: c.solves.iter().chain(&c.rotation_solves).all(|s| s.converged || s.iterations == 0),
         contact_nodes: nodes,
         event: false,
         step_ms: ms.0,
@@ -277,6 +317,7 @@ pub fn run_simulated(
     let mut run = HapticRun::default();
     let mut builder = ModelBuilder::new(i, limits, settings.stiffness_rel_tol);
     builder.warm_start = settings.stiffness_warm_start;
+    builder.rotation = settings.rotation;
     let t0 = scene.time_s();
     let mut previous = device.read_pose(t0).unwrap_or_else(|| current_pose(scene, i, t0));
     for _ in 0..settings.steps {
@@ -295,8 +336,8 @@ pub fn run_simulated(
         for j in 1..=per_step {
             let ts = t_start + j as f64 * h;
             let p = device.read_pose(ts).unwrap_or(pose);
-            let s = renderer.sample(ts, p.position_m);
-            device.write_force(ts, s.force_n, model.torque_n_m);
+            let s = renderer.sample_pose(ts, p.position_m, Some(p.orientation));
+            device.write_force(ts, s.force_n, s.torque_n_m);
             run.samples.push(s);
         }
         renderer.set_model(model, t_end);
@@ -345,6 +386,7 @@ pub fn run_wall_clock<D: HapticDevice + 'static>(
     let mut run = HapticRun::default();
     let mut builder = ModelBuilder::new(i, limits, settings.stiffness_rel_tol);
     builder.warm_start = settings.stiffness_warm_start;
+    builder.rotation = settings.rotation;
     let mut previous: Option<InstrumentPose> = None;
     let result: Result<(), HapticsError> = (|| {
         for _ in 0..settings.steps {

@@ -34,6 +34,24 @@ pub struct Condensed {
     pub stiffness_n_per_m: [[f64; 3]; 3],
     /// The three solves.
     pub solves: [CgStats; 3],
+    /// The three rotation solves, when the rotation was condensed too (empty otherwise).
+    pub rotation_solves: Vec<CgStats>,
+    /// Their solutions (flat, `3 n` each; empty without contact), the next step's starting
+    /// guesses.
+    pub solutions: Vec<Vec<f64>>,
+}
+
+/// An instrument's condensed stiffness for its full rigid motion (a 6-DOF device): how the
+/// reaction force and its torque change with the instrument's translation and rotation.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CondensedWrench {
+    /// `d(F, tau) / d(p, theta)`: rows the force (N) then the torque about the instrument's
+    /// origin (N m); columns the translation (per metre) then the rotation about the origin
+    /// (per radian, world axes). With the load terms of a rotation (the torque arm and a
+    /// sliding node's normal turn with the blade), so not symmetric.
+    pub stiffness: [[f64; 6]; 6],
+    /// The six solves.
+    pub solves: Vec<CgStats>,
     /// Their solutions (flat, `3 n` each; empty without contact), the next step's starting
     /// guesses.
     pub solutions: Vec<Vec<f64>>,
@@ -51,12 +69,54 @@ pub fn condensed_stiffness(
     rel_tol: Option<f64>,
     guess: Option<&[Vec<f64>]>,
 ) -> Result<Condensed, BackendError> {
+    let w = condense(backend, group, false, rel_tol, guess)?;
+    let mut out = Condensed { solutions: w.solutions, ..Condensed::default() };
+    for (k, row) in out.stiffness_n_per_m.iter_mut().enumerate() {
+        row.copy_from_slice(&w.stiffness[k][..3]);
+    }
+    for (s, c) in out.solves.iter_mut().zip(w.solves) {
+        *s = c;
+    }
+    Ok(out)
+}
+
+/// [`condensed_stiffness`] for the translation and the rotation of the instrument: six
+/// solves, and the torque as well as the force. A rotation `theta` about the instrument's
+/// origin `c` (the group's torque point) moves a contact node at `x` by `theta x (x - c)`, a
+/// sliding node's anchor likewise, and turns its normal by `theta x n`; the torque
+/// `tau = sum (x_i - c) x f_i` changes with the forces and with the arms.
+pub fn condensed_wrench(
+    backend: &mut dyn Backend,
+    group: usize,
+    rel_tol: Option<f64>,
+    guess: Option<&[Vec<f64>]>,
+) -> Result<CondensedWrench, BackendError> {
+    condense(backend, group, true, rel_tol, guess)
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// The condensation for the translations (3 columns, force rows only) or for the full rigid
+/// motion (6 columns, force and torque rows).
+fn condense(
+    backend: &mut dyn Backend,
+    group: usize,
+    rotation: bool,
+    rel_tol: Option<f64>,
+    guess: Option<&[Vec<f64>]>,
+) -> Result<CondensedWrench, BackendError> {
     let dt = backend.settings().dt_s;
     let Some(g) = backend.groups().get(group).cloned() else {
-        return Ok(Condensed::default());
+        return Ok(CondensedWrench::default());
     };
     if g.nodes.is_empty() && g.sliding.is_empty() {
-        return Ok(Condensed::default());
+        return Ok(CondensedWrench::default());
     }
     // The matrix rows of the group's nodes (the contact patch): all the Schur complement needs
     // of the matrix besides the solves.
@@ -82,28 +142,57 @@ pub fn condensed_stiffness(
         .collect();
     held.sort_unstable();
     held.dedup();
-    // The sliding nodes are moved with the instrument too (`y_s = e_j / dt`), so that the
-    // solve answers only their correction `dv_s - y_s`: the normal spring's stretch is then
-    // `n . dt (dv_s - y_s)`, read off the correction itself instead of the difference of
-    // `dt dv_s` and `e_j` (which cancel to 1/SLIDE_PENALTY of their size, leaving the f32
-    // solves of the GPU a 1% error). The spring's term of `A y_s` and `g` cancel exactly.
-    // `A y` with `y` non-zero only on the contact nodes, by their block rows (A is
-    // symmetric): what the contact patch touches, not a product over the whole mesh.
     let mut nodes: Vec<usize> = held.iter().map(|d| d / 3).collect();
     nodes.dedup();
+    // For a rotation: where the contact nodes are after the step (the arms), and the forces
+    // they put on the instrument (the torque's change with its arms).
+    let c = g.torque_point_m;
+    let (x, force) = if rotation {
+        let x = backend.positions()?.into_owned();
+        let f: Vec<[f64; 3]> = patch.iter().map(|&i| backend.constraint_force(i as u32)).collect();
+        (x, f)
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let at = |x: &[f64], i: usize| [x[3 * i], x[3 * i + 1], x[3 * i + 2]];
+    // Where column `j` moves a point `p` rigidly with the instrument (per unit of it).
+    let motion = |j: usize, p: [f64; 3]| -> [f64; 3] {
+        if j < 3 {
+            std::array::from_fn(|k| if k == j { 1.0 } else { 0.0 })
+        } else {
+            let axis = std::array::from_fn(|k| if k == j - 3 { 1.0 } else { 0.0 });
+            cross(axis, [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        }
+    };
+    let turn = |j: usize, n: [f64; 3]| -> [f64; 3] {
+        if j < 3 { [0.0; 3] } else { cross(std::array::from_fn(|k| if k == j - 3 { 1.0 } else { 0.0 }), n) }
+    };
+    let columns = if rotation { 6 } else { 3 };
+    // The sliding nodes are moved with the instrument too (`y_s = da / dt`, `da` their
+    // anchor's motion), so that the solve answers only their correction `dv_s - y_s`: the
+    // normal spring's stretch is then `n . dt (dv_s - y_s)`, read off the correction itself
+    // instead of the difference of `dt dv_s` and `da` (which cancel to 1/SLIDE_PENALTY of
+    // their size, leaving the f32 solves of the GPU a 1% error). The spring's term of `A y_s`
+    // and the anchor's term of `g` cancel exactly.
+    // `A y` with `y` non-zero only on the contact nodes, by their block rows (A is
+    // symmetric): what the contact patch touches, not a product over the whole mesh.
     let mut moved_nodes = nodes.clone();
     moved_nodes.extend(g.sliding.iter().map(|s| s.node as usize));
-    let mut moved = Vec::with_capacity(3);
-    let mut rhs = Vec::with_capacity(3);
-    for j in 0..3 {
+    let mut moved = Vec::with_capacity(columns);
+    let mut rhs = Vec::with_capacity(columns);
+    for j in 0..columns {
         let mut y = vec![0.0; n3];
         for &d in &held {
-            if d % 3 == j {
-                y[d] = 1.0 / dt;
-            }
+            let i = d / 3;
+            // A held node sits on its target: where the step put it.
+            let p = g.nodes.iter().position(|&n| n as usize == i).map_or([0.0; 3], |k| g.targets_m[k]);
+            y[d] = motion(j, p)[d % 3] / dt;
         }
         for s in &g.sliding {
-            y[3 * s.node as usize + j] = 1.0 / dt;
+            let m = motion(j, s.anchor_m);
+            for k in 0..3 {
+                y[3 * s.node as usize + k] = m[k] / dt;
+            }
         }
         let mut r = vec![0.0; n3];
         for &i in &moved_nodes {
@@ -117,40 +206,62 @@ pub fn condensed_stiffness(
                 }
             }
         }
+        // The sliding nodes' right-hand side and matrix terms move with the anchor `a` and
+        // turn with the normal `n`: `d(b - A v)_s = dt k [n (n . da) + dn (n . (a - x)) +
+        // n (dn . (a - x))]`, `x` where the step put the node.
         for s in &g.sliding {
-            let i = 3 * s.node as usize;
+            let i = s.node as usize;
+            let (n, da, dn) = (s.normal, motion(j, s.anchor_m), turn(j, s.normal));
+            let gap = if rotation { std::array::from_fn(|k| s.anchor_m[k] - at(&x, i)[k]) } else { [0.0; 3] };
+            let (nda, ngap, dngap) = (dot(n, da), dot(n, gap), dot(dn, gap));
             for k in 0..3 {
-                r[i + k] += dt * s.stiffness_n_per_m * s.normal[k] * s.normal[j];
+                r[3 * i + k] += dt * s.stiffness_n_per_m * (n[k] * nda + dn[k] * ngap + n[k] * dngap);
             }
         }
         moved.push(y);
         rhs.push(r);
     }
     let sols = backend.solve_many(&rhs, rel_tol, guess)?;
-    let mut out = Condensed::default();
+    let mut out = CondensedWrench::default();
     for (j, (mut dv, sol)) in moved.into_iter().zip(sols).enumerate() {
         for (v, s) in dv.iter_mut().zip(&sol.x) {
             *v += s;
         }
+        // Each contact node's change of force, then the force's and the torque's.
+        let mut add = |i: usize, df: [f64; 3]| {
+            for k in 0..3 {
+                out.stiffness[k][j] += df[k];
+            }
+            if rotation {
+                // d((x_i - c) x f_i) = (dx_i - dc) x f_i + (x_i - c) x df_i.
+                let dc = if j < 3 { motion(j, c) } else { [0.0; 3] };
+                let dx = std::array::from_fn(|k| dt * dv[3 * i + k] - dc[k]);
+                let arm = std::array::from_fn(|k| at(&x, i)[k] - c[k]);
+                let f = force[row(i)];
+                let (t1, t2) = (cross(dx, f), cross(arm, df));
+                for k in 0..3 {
+                    out.stiffness[3 + k][j] += t1[k] + t2[k];
+                }
+            }
+        };
         // `(A dv)_d` on the held rows only.
         for &i in &nodes {
             let w = a.row_times(row(i), &dv);
-            for k in 0..3 {
-                if held.binary_search(&(3 * i + k)).is_ok() {
-                    out.stiffness_n_per_m[k][j] -= w[k] / dt;
-                }
-            }
+            let df = std::array::from_fn(|k| if held.binary_search(&(3 * i + k)).is_ok() { -w[k] / dt } else { 0.0 });
+            add(i, df);
         }
+        // A sliding node's force `k n (n . (x - a))`: `df = k [dn (n . (x - a)) + n (dn . (x
+        // - a)) + n (n . (dt dv - da))]`, where `dt dv - da = dt (dv - y)`, the solve's
+        // correction at the node.
         for s in &g.sliding {
-            let i = 3 * s.node as usize;
-            let n = s.normal;
-            // dt dv_s - e_j = dt (dv_s - y_s), the solve's correction at the node.
-            let stretch: f64 = (0..3).map(|k| n[k] * dt * sol.x[i + k]).sum();
-            for k in 0..3 {
-                out.stiffness_n_per_m[k][j] += s.stiffness_n_per_m * n[k] * stretch;
-            }
+            let i = s.node as usize;
+            let (n, dn) = (s.normal, turn(j, s.normal));
+            let stretch = dt * dot(n, at(&sol.x, i));
+            let gap = if rotation { std::array::from_fn(|k| at(&x, i)[k] - s.anchor_m[k]) } else { [0.0; 3] };
+            let (ngap, dngap) = (dot(n, gap), dot(dn, gap));
+            add(i, std::array::from_fn(|k| s.stiffness_n_per_m * (dn[k] * ngap + n[k] * dngap + n[k] * stretch)));
         }
-        out.solves[j] = sol.cg;
+        out.solves.push(sol.cg);
         out.solutions.push(sol.x);
     }
     Ok(out)
