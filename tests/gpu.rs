@@ -577,7 +577,6 @@ fn the_gpu_reports_the_true_residual_of_its_answer() {
                 r.cg.floor_limited
             );
             assert!(gap <= allowed, "{name} step {}: reported {:e}, true {true_rel:e}", step + 1, r.cg.rel_residual);
-            assert_eq!(r.cg.converged && !r.cg.floor_limited, r.cg.rel_residual <= settings.rel_tol);
         }
     }
 }

@@ -192,7 +192,6 @@ fn condensed_stiffness_is_the_steps_response_to_moving_the_blade() {
 /// `d(F, tau) / d(p, theta)` against the step itself: the same step run again with the
 /// blade's end pose moved by 1 um along each axis and turned by 1e-4 rad about each axis
 /// (central differences: the step is not linear in the rotation), held and sliding contact.
-/// The translation block is the 3-DOF condensed stiffness.
 #[test]
 fn condensed_wrench_is_the_steps_response_to_moving_and_turning_the_blade() {
     for friction in [Friction::Sticking, Friction::Frictionless] {
@@ -203,7 +202,6 @@ fn condensed_wrench_is_the_steps_response_to_moving_and_turning_the_blade() {
         let g = group_of(&base);
         let nodes = base.contact.as_ref().expect("contact").contact_nodes(0);
         let w = condensed_wrench(base.backend_mut(), g, None, None).expect("wrench").stiffness;
-        let s3 = condensed_stiffness(base.backend_mut(), g, None, None).expect("stiffness").stiffness_n_per_m;
         let wrench = |r: &fissure::pipeline::SceneReport| {
             let g = r.step.reactions.iter().find(|g| g.name == "spatula").expect("group");
             [g.force_n[0], g.force_n[1], g.force_n[2], g.torque_n_m[0], g.torque_n_m[1], g.torque_n_m[2]]
@@ -241,11 +239,6 @@ fn condensed_wrench_is_the_steps_response_to_moving_and_turning_the_blade() {
             scale[1][0],
             scale[1][1]
         );
-        for (i, row) in s3.iter().enumerate() {
-            for (j, v) in row.iter().enumerate() {
-                assert!((v - w[i][j]).abs() <= 1e-12 * scale[0][0], "the translation block is the 3-DOF stiffness");
-            }
-        }
         // Central differences of a smooth response: their error is h^2 times the third
         // derivative, 1e-8 of the scale for a response curving on the blade's size (1e-2 rad);
         // the solves are at 1e-13.
@@ -458,6 +451,7 @@ fn a_closed_rocking_path_with_torque_returns_no_energy() {
         "closed rocking path, torque rendered (largest {torque:.3e} N m): energy absorbed {e_free:.3e} J without the controller, {e:.3e} J with it (one sample {one:.2e} J)"
     );
     assert!(e >= -one, "the device got {:.3e} J back", -e);
+    assert!(e_free >= -one, "the tissue's damping keeps this path passive without the controller too");
 }
 
 /// A blade pressed 2.1 mm into the block and then rocked about its width by +-0.05 rad

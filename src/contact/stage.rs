@@ -107,6 +107,12 @@ pub struct ContactStage {
     x_start: Vec<f64>,
     /// Each instrument's pose at the last update's start time (with `x_start`).
     pose_start: Vec<Pose>,
+    /// Per node: a free surface node at the last update (tested for capture then), the only
+    /// nodes whose own path over the step is tested now (not one a fracture exposed since, or
+    /// one held or just released then, whose path the blade's sweep was not tested against).
+    free_start: Vec<bool>,
+    /// The same, being filled by this update.
+    free_now: Vec<bool>,
 }
 
 impl ContactStage {
@@ -125,6 +131,8 @@ impl ContactStage {
             released_after_step: Vec::new(),
             x_start: Vec::new(),
             pose_start: Vec::new(),
+            free_start: Vec::new(),
+            free_now: Vec::new(),
         }
     }
 
@@ -271,6 +279,13 @@ impl ContactStage {
             }
             self.attached[i] = kept;
         }
+        // The free surface nodes, before this update captures any.
+        self.free_now.clear();
+        self.free_now.resize(self.busy.len(), false);
+        for &node in &self.surface_nodes {
+            let nu = node as usize;
+            self.free_now[nu] = !self.excluded[nu] && !self.busy[nu];
+        }
         for (i, inst) in self.instruments.iter().enumerate() {
             let shape = inst.shape();
             let (start, end) = (inst.motion.pose(t_start_s).to_parry(), inst.motion.pose(t_end_s).to_parry());
@@ -285,7 +300,7 @@ impl ContactStage {
                 let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
                 // The node's path in the blade's frame over the step (a chord for a rotation).
                 let (l0, l1) = (start.inverse_transform_point(p), end.inverse_transform_point(p));
-                let before = last.map(|pose| {
+                let before = last.filter(|_| self.free_start.get(nu).copied().unwrap_or(false)).map(|pose| {
                     let q = &self.x_start[3 * nu..3 * nu + 3];
                     pose.inverse_transform_point(Vec3::new(q[0], q[1], q[2]))
                 });
@@ -318,6 +333,7 @@ impl ContactStage {
         self.x_start.extend_from_slice(x);
         self.pose_start.clear();
         self.pose_start.extend(self.instruments.iter().map(|inst| inst.motion.pose(t_start_s).to_parry()));
+        std::mem::swap(&mut self.free_start, &mut self.free_now);
         let groups = self.groups(t_end_s);
         for (c, att) in per.iter_mut().zip(&self.attached) {
             c.contact_nodes = att.len();
@@ -594,6 +610,14 @@ mod tests {
         );
         stage.update(0.0, 0.01, &[0.0, 0.0, 0.001], |_| [0.0; 3]);
         assert_eq!(stage.update(0.01, 0.02, &[0.0, 0.0, 0.0002], |_| [0.0; 3]).1.captured, 0);
+        // A node that was not a free surface node at the last update (here: interior then, on
+        // the surface after a fracture) is not judged by its path: the blade was never tested
+        // against it over that step.
+        let thin = || Instrument { thickness_m: 0.0002, ..retraction_blade(held_at_origin(), Friction::Sticking) };
+        let mut stage = ContactStage::new(vec![thin()], vec![], 1);
+        stage.update(0.0, 0.01, &[0.0, 0.0, 0.001], |_| [0.0; 3]);
+        stage.surface_nodes = vec![0];
+        assert_eq!(stage.update(0.01, 0.02, &[0.0, 0.0, -0.001], |_| [0.0; 3]).1.captured, 0);
     }
 
     #[test]

@@ -62,8 +62,8 @@ pub struct LocalModel {
     pub stiffness_n_per_m: [[f64; 3]; 3],
     /// Contact that may begin before the next step (only for a blade without contact nodes).
     pub proxy: Option<Proxy>,
-    /// `S` symmetrised but not clamped, N/m: what the drift is measured against (a clamp's
-    /// error must not become a trend).
+    /// `S` symmetrised but not clamped, N/m (for the logs: how much the clamp took; the drift
+    /// is measured against the model as rendered, clamp included).
     pub unclamped_n_per_m: [[f64; 3]; 3],
     /// The rotation's part, for a device whose rotation is read (a 6-DOF model); `None`: the
     /// model is translational and its torque is held.

@@ -335,9 +335,9 @@ mod tests {
         }
     }
 
-    /// The same for a rotational wall (a 6-DOF model rendering torque, held one period late),
-    /// turned in 0.2 rad and back about z: the torque's work counts in the energy and the
-    /// controller's rotational damping takes the deficit out.
+    /// The same for a rotational wall (a 6-DOF model rendering torque, sampled: the zero-order
+    /// hold alone makes it active), turned in 0.2 rad and back about z: the torque's work
+    /// counts in the energy and the controller's rotational damping takes the deficit out.
     #[test]
     fn the_passivity_controller_keeps_a_sampled_rotational_wall_passive() {
         let limits = DeviceLimits { max_force_n: 100.0, max_torque_n_m: 10.0, ..DeviceLimits::default() };

@@ -183,9 +183,9 @@ fn condense(
     for j in 0..columns {
         let mut y = vec![0.0; n3];
         for &d in &held {
-            let i = d / 3;
-            // A held node sits on its target: where the step put it.
-            let p = g.nodes.iter().position(|&n| n as usize == i).map_or([0.0; 3], |k| g.targets_m[k]);
+            // A rotation moves a held node from where the step put it (on its target); a
+            // translation moves every node alike.
+            let p = if j < 3 { c } else { at(&x, d / 3) };
             y[d] = motion(j, p)[d % 3] / dt;
         }
         for s in &g.sliding {

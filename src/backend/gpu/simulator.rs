@@ -410,8 +410,14 @@ impl GpuSimulator {
         };
         let mut out = Vec::with_capacity(rhs.len());
         for (k, b) in rhs.iter().enumerate() {
+            let b = masked(b);
+            if b.iter().all(|&v| v == 0.0) {
+                // `A x = 0`: zero, whatever the guess.
+                out.push((vec![0.0; n3], CgStats { converged: true, ..CgStats::default() }));
+                continue;
+            }
             let q = &self.ctx.queue;
-            q.write_buffer(&self.bufs.b_red, 0, bytemuck::cast_slice(&masked(b)));
+            q.write_buffer(&self.bufs.b_red, 0, bytemuck::cast_slice(&b));
             let x0 = match guess.and_then(|g| g.get(k)).filter(|g| g.len() == n3) {
                 Some(g) => masked(g),
                 None => vec![0.0; n3],
