@@ -112,7 +112,12 @@ fn assembled_matrix_and_dynamic_steps_match_cpu() {
     let mut state = cpu.rest_state();
     let mut worst_x = 0.0f64;
     let mut worst_f = 0.0f64;
+    let mut worst_ratio = 0.0f64;
+    let mut xg_before = state.x.clone();
+    let top = cpu.groups[1].nodes.clone();
+    let dt = settings.dt_s;
     for step in 0..20 {
+        let xc_before = state.x.clone();
         let rc = cpu.step(&mut state).expect("cpu step");
         let rg = gpu.step().expect("gpu step");
         if step == 0 {
@@ -134,6 +139,42 @@ fn assembled_matrix_and_dynamic_steps_match_cpu() {
         let fg = rg.reactions[1].force_n[2];
         worst_x = worst_x.max(dx / umax);
         worst_f = worst_f.max((fc - fg).abs() / fc.abs());
+        // The top force is a reaction, sum_d (b_d - (A v)_d) / dt over the top's z DOFs: a
+        // difference of terms. How much they cancel, from the CPU's matrix and velocities
+        // (`|b_d| <= |f_d dt| + |(A v)_d|`): a relative error of the velocities becomes this
+        // many times larger in the force.
+        let a = cpu.matrix();
+        let (mut terms, mut sum) = (0.0f64, 0.0f64);
+        for &n in &top {
+            let i = n as usize;
+            let mut av = 0.0;
+            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+                let j = a.cols[k] as usize;
+                av += (0..3).map(|c| (a.values[k][6 + c] * state.v[3 * j + c]).abs()).sum::<f64>();
+            }
+            let f = cpu.constraint_force(n)[2] * dt;
+            terms += f.abs() + 2.0 * av;
+            sum += f;
+        }
+        let cancel = terms / sum.abs();
+        // The velocities' relative difference, GPU against CPU, over this step.
+        let (mut dv, mut vmax) = (0.0f64, 0.0f64);
+        for k in 0..xg.len() {
+            let (vc, vg) = ((state.x[k] - xc_before[k]) / dt, (xg[k] - xg_before[k]) / dt);
+            dv = dv.max((vc - vg).abs());
+            vmax = vmax.max(vc.abs());
+        }
+        xg_before.clone_from(&xg);
+        let ratio = ((fc - fg).abs() / fc.abs()) / (cancel * dv / vmax + cancel * 1e-6);
+        worst_ratio = worst_ratio.max(ratio);
+        if step == 0 || step == 19 {
+            println!(
+                "step {:>2}: reaction terms cancel {cancel:.1}x; velocities {:.2e} apart (relative); force {:.2e} apart",
+                step + 1,
+                dv / vmax,
+                (fc - fg).abs() / fc.abs()
+            );
+        }
         println!(
             "step {:>2}: CPU {:>3} it (res {:.1e}), GPU {:>3} it (res {:.1e}); positions {:.2e} of max displacement; top force CPU {:+.6e} GPU {:+.6e} N",
             step + 1,
@@ -161,11 +202,15 @@ fn assembled_matrix_and_dynamic_steps_match_cpu() {
     // put that condition number near (27 / ln(2 / 1e-6))^2 = 3.5, so at most about
     // 3.5 * (2e-6 + 2.5e-5) = 1e-4 of the step's displacement, accumulated over 20 steps in
     // the worst case but damped by the implicit step: 1e-4 of the displacement scale.
-    // The top force is a reaction (b - A v)_d / dt, a difference of the held rows' inertia
-    // and stiffness terms: its relative error is the positions' times how much those cancel,
-    // which this test does not measure; the bound allows a factor of 20 (2e-3).
     assert!(worst_x <= 1e-4, "positions differ by {worst_x} of the displacement scale");
-    assert!(worst_f <= 2e-3, "top force differs by {worst_f}");
+    // The top force, each step: at most the velocities' relative difference times the
+    // measured cancellation, plus the f32 evaluation of the reaction (a few dozen roundings
+    // of u = 6e-8, 1e-6, times the same cancellation).
+    println!("force difference over its bound: at most {worst_ratio:.3}");
+    assert!(
+        worst_ratio <= 1.0,
+        "top force differs by {worst_f}, more than the velocities and the cancellation explain"
+    );
 }
 
 #[test]
@@ -292,10 +337,36 @@ fn contact_and_fracture_scene_matches_cpu() {
     let (mut gpu_err, mut cpu_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
     let (mut gpu_res, mut cpu_res) = (0.0f64, 0.0f64);
     let mut first = None;
+    // The f32 evaluation of the spatulas' forces on the GPU: a sliding node's force is
+    // k n (n . (u - a')), u its displacement and a' its anchor less its rest position (f32
+    // each, slide.wgsl); the gap's f32 error is at most about 4 roundings of
+    // sum_k |n_k| (|u_k| + |a'_k|) (the two operands and the three-term dot product), times
+    // k. Summed over the nodes, from the tight CPU run's state: the worst step's, in newtons.
+    let u32 = f64::from(f32::EPSILON) / 2.0;
+    let mut f32_force: f64 = 0.0;
     for _ in 0..120 {
         let rc = cpu.step().expect("cpu");
         let rg = gpu.step().expect("gpu");
         let rt = tight.step().expect("tight cpu");
+        {
+            let b = tight.backend();
+            let (x, rest) = (b.positions().expect("positions"), &b.model().mesh.rest);
+            let mut worst = 0.0;
+            for g in b.groups().iter().filter(|g| g.name.starts_with("spatula")) {
+                let mut e = 0.0;
+                for s in &g.sliding {
+                    let i = s.node as usize;
+                    let size: f64 = (0..3)
+                        .map(|k| {
+                            s.normal[k].abs() * ((x[3 * i + k] - rest[i][k]).abs() + (s.anchor_m[k] - rest[i][k]).abs())
+                        })
+                        .sum();
+                    e += s.stiffness_n_per_m * 4.0 * u32 * size;
+                }
+                worst = f64::max(worst, e);
+            }
+            f32_force = f32_force.max(worst);
+        }
         // Steps CG solved (not those at rest, stopped by the floor at a relative residual of 1).
         if !rg.step.cg.floor_limited {
             gpu_res = gpu_res.max(rg.step.cg.rel_residual);
@@ -328,10 +399,11 @@ fn contact_and_fracture_scene_matches_cpu() {
     assert!(removed > 0, "the scene must fracture within 120 steps");
     // A force's error from stopping CG scales with the residual left: the GPU's is its CPU
     // twin's error scaled by the ratio of their worst true residuals, with a factor of two for
-    // the different paths f32 and f64 CG take, plus f32 rounding of the forces: a contact
-    // force is (b - A v)_d / dt, where inertia and stiffness terms cancel to about 1/3000 of
-    // their size, times the f32 unit roundoff 6e-8: 2e-4 of the peak.
-    let bound = 2.0 * cpu_err * (gpu_res / cpu_res).max(1.0) + 2e-4;
+    // the different paths f32 and f64 CG take, plus the f32 evaluation of the spatulas'
+    // (sliding) forces, measured above.
+    let f32_term = f32_force / peak;
+    println!("f32 evaluation of the spatula forces: at most {f32_term:.2e} of the peak");
+    let bound = 2.0 * cpu_err * (gpu_res / cpu_res).max(1.0) + f32_term;
     assert!(gpu_err <= bound, "GPU {gpu_err:e} against the bound {bound:e} (CPU {cpu_err:e})");
 }
 
