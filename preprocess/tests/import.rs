@@ -232,3 +232,45 @@ fn errors_name_the_line_and_the_element() {
         .expect_err("bad input");
     assert!(matches!(e, ImportError::Syntax { line: 3, .. }), "{e}");
 }
+
+/// A UTF-8 byte-order mark before a text file (an editor on Windows writes one) is skipped: the
+/// first vertex is kept (before, OBJ lost it and PLY refused the header), in every text format.
+#[test]
+fn a_byte_order_mark_before_a_text_file_is_skipped() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d = dir.path();
+    let expected = canonical(&unit_box());
+    let bom = |text: &str| [&[0xEF, 0xBB, 0xBF][..], text.as_bytes()].concat();
+    for (name, text) in [
+        ("box.obj", obj_text()),
+        ("box.stl", stl_ascii()),
+        ("box.ply", ply_ascii()),
+        ("box.gii", gifti(Encoding::Ascii, false, "LittleEndian", None)),
+    ] {
+        let path = write(d, name, &bom(&text));
+        let s = read_surface(&path).unwrap_or_else(|e| panic!("{name} with a byte-order mark: {e}"));
+        assert_eq!((s.vertices.len(), s.triangles.len()), (8, 12), "{name}");
+        assert_eq!(canonical(&s), expected, "{name}: not the same box");
+    }
+}
+
+/// A path that is not a regular file (a named pipe, a device behind a symlink) is refused at
+/// once, naming it: reading one would block for a writer or never end (before, `/dev/zero`
+/// read until memory ran out and a pipe hung).
+#[cfg(unix)]
+#[test]
+fn a_path_that_is_not_a_regular_file_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let link = dir.path().join("zero.obj");
+    std::os::unix::fs::symlink("/dev/zero", &link).expect("symlink");
+    let fifo = dir.path().join("pipe.stl");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo").success();
+    assert!(made, "mkfifo");
+    for path in [&link, &fifo] {
+        let err = read_surface(path).expect_err("not a regular file");
+        let msg = err.to_string();
+        assert!(msg.contains(&path.display().to_string()) && msg.contains("not a regular file"), "{msg}");
+    }
+    let err = read_volume(&dir.path().join("pipe.msh")).expect_err("missing");
+    assert!(!err.to_string().is_empty());
+}

@@ -6,8 +6,14 @@ use std::path::Path;
 use super::error::{ImportError, Result, invalid};
 use super::limits::MAX_DECOMPRESSED_BYTES;
 
-/// The bytes of `path`, gunzipped first when `gz`.
+/// The bytes of `path`, gunzipped first when `gz`. Only a regular file (through symlinks) is
+/// read: a named pipe would block for a writer and a device such as `/dev/zero` never ends.
 pub(super) fn read_bytes(path: &Path, gz: bool) -> Result<Vec<u8>> {
+    let meta = std::fs::metadata(path).map_err(|source| ImportError::Io { path: path.to_owned(), source })?;
+    if !meta.is_file() {
+        let kind = if meta.is_dir() { "a directory" } else { "a pipe, socket or device" };
+        return Err(invalid(path, "file", format!("is not a regular file ({kind}); expected a surface or mesh file")));
+    }
     let raw = std::fs::read(path).map_err(|source| ImportError::Io { path: path.to_owned(), source })?;
     if !gz {
         return Ok(raw);

@@ -63,7 +63,13 @@ pub fn read_surface(path: &Path) -> Result<Surface> {
         _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
     };
     let data = gz::read_bytes(path, gz)?;
-    let surface = reader(path, &data)?;
+    // A UTF-8 byte-order mark before a text format (not before a binary STL's free header).
+    let text = ext != "stl" || data.get(3..8) == Some(&b"solid"[..]);
+    let data = match data.strip_prefix(&[0xEF, 0xBB, 0xBF]) {
+        Some(rest) if text => rest,
+        _ => &data[..],
+    };
+    let surface = reader(path, data)?;
     validate_surface(path, &surface)?;
     Ok(surface)
 }
