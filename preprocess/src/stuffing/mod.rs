@@ -97,6 +97,24 @@ pub enum StuffingError {
         /// Enclosed volume.
         volume: f64,
     },
+    /// The coordinates are finite but so large that the enclosed volume overflows.
+    #[error(
+        "the surface's coordinates reach {largest:e}: its volume overflows a 64-bit float; expected coordinates in millimetres or metres"
+    )]
+    Overflow {
+        /// Largest coordinate magnitude.
+        largest: f64,
+    },
+    /// No lattice point fell inside the surface: it is thinner than the spacing everywhere.
+    #[error(
+        "no tetrahedron at spacing {spacing:e}: the surface is thinner than the spacing (its thinnest extent is {thinnest:e}); ask for more nodes or a spacing below {thinnest:e}"
+    )]
+    NothingInside {
+        /// Spacing used.
+        spacing: f64,
+        /// The smallest extent of the surface's bounding box.
+        thinnest: f64,
+    },
     /// The lattice would be too large.
     #[error("spacing {spacing:e} needs {cells} lattice cells (limit {limit}); ask for fewer nodes")]
     TooFine {
@@ -152,6 +170,10 @@ pub fn mesh_with(
         return Err(StuffingError::BadIndex { triangle: t, vertices: nv });
     }
     let volume = surface.signed_volume().abs();
+    if !surface.triangles.is_empty() && !volume.is_finite() {
+        let largest = surface.vertices.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        return Err(StuffingError::Overflow { largest });
+    }
     if surface.triangles.is_empty() || volume.is_nan() || volume <= 0.0 {
         return Err(StuffingError::Empty { triangles: surface.triangles.len(), volume });
     }
@@ -180,6 +202,11 @@ pub fn mesh_with(
     };
     let stuffer = Stuffer::new(surface, &inside, h, progress)?;
     let out = stuffer.stencils(progress)?;
+    if out.tets.is_empty() {
+        let (lo, hi) = surface.bounds();
+        let thinnest = (0..3).map(|k| hi[k] - lo[k]).fold(f64::INFINITY, f64::min);
+        return Err(StuffingError::NothingInside { spacing: h, thinnest });
+    }
     let report = stuffer.report(&out, surface, volume, progress)?;
     Ok((out, report))
 }
@@ -316,6 +343,29 @@ mod tests {
         let mut s = sphere(1.0, 8, 8);
         s.triangles[2][0] = 1000;
         assert!(matches!(mesh(&s, Resolution::Spacing(0.1)), Err(StuffingError::BadIndex { triangle: 2, .. })));
+        // Coordinates of 1e300: finite, but the volume overflows; its own message.
+        let mut s = sphere(1.0, 8, 8);
+        s.vertices.iter_mut().flatten().for_each(|x| *x *= 1e300);
+        assert!(matches!(mesh(&s, Resolution::Spacing(0.1)), Err(StuffingError::Overflow { .. })));
+    }
+
+    /// A plate thinner than the spacing has no lattice point inside: an error that says so and
+    /// what to ask for, not an empty mesh (before: 0 nodes, 0 tetrahedra, no error).
+    #[test]
+    fn a_plate_thinner_than_the_spacing_is_an_error_that_says_so() {
+        let (lo, hi) = ([0.0, 0.0, 0.0], [1.0, 1.0, 0.001]);
+        let v: Vec<[f64; 3]> = (0..8).map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] })).collect();
+        // The box's twelve outward triangles (vertex i has bit k set when at hi on axis k).
+        let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        let triangles = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        let plate = Surface { vertices: v, triangles };
+        assert!((plate.signed_volume() - 0.001).abs() < 1e-12, "outward: {}", plate.signed_volume());
+        let err = mesh(&plate, Resolution::Spacing(0.1)).expect_err("nothing inside");
+        assert!(
+            matches!(err, StuffingError::NothingInside { thinnest, .. } if (thinnest - 0.001).abs() < 1e-12),
+            "{err}"
+        );
+        assert!(err.to_string().contains("thinner than the spacing"), "{err}");
     }
 
     #[test]
