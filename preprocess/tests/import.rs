@@ -274,3 +274,25 @@ fn a_path_that_is_not_a_regular_file_is_refused() {
     let err = read_volume(&dir.path().join("pipe.msh")).expect_err("missing");
     assert!(!err.to_string().is_empty());
 }
+
+/// An OBJ whose faces are in several groups (`g`) is one surface: the vertices the groups share
+/// stay shared (before, each group got its own copies and the box read as 6 open pieces).
+#[test]
+fn obj_groups_share_their_vertices() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut text = String::from("# a box in two groups\n");
+    for p in BOX_VERTICES {
+        text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    for (k, q) in BOX_QUADS.iter().enumerate() {
+        if k % 3 == 0 {
+            text += &format!("g side{k}\n");
+        }
+        text += &format!("f {} {} {} {}\n", q[0] + 1, q[1] + 1, q[2] + 1, q[3] + 1);
+    }
+    let s = read_surface(&write(dir.path(), "groups.obj", text.as_bytes())).expect("read");
+    assert_eq!((s.vertices.len(), s.triangles.len()), (8, 12));
+    assert_eq!(canonical(&s), canonical(&unit_box()));
+    let report = check(&s);
+    assert!(report.is_clean(), "{report}");
+}

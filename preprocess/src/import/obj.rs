@@ -22,15 +22,31 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
     let (models, _materials) = tobj::load_obj_buf(&mut cursor, &options, |_| Err(tobj::LoadError::OpenFileFailed))
         .map_err(|e| diagnose_obj(path, data).unwrap_or(ImportError::Obj { path: path.to_owned(), source: e }))?;
     let mut surface = Surface::default();
+    // tobj gives each group (`g`, `o`) its own copy of the vertices it uses: a vertex that two
+    // groups share is one vertex of the file, so the copies are joined again (by their exact
+    // coordinates, which the copies keep) instead of cutting the surface along the groups.
+    let mut seen: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::new();
     for model in &models {
         let mesh = &model.mesh;
-        let base = surface.vertices.len();
-        if base + mesh.positions.len() / 3 > u32::MAX as usize {
+        if surface.vertices.len() + mesh.positions.len() / 3 > u32::MAX as usize {
             return Err(invalid(path, "vertices", format!("more than {} vertices", u32::MAX)));
         }
-        surface.vertices.extend(mesh.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
-        let base = base as u32;
-        surface.triangles.extend(mesh.indices.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        let ids: Vec<u32> = mesh
+            .positions
+            .chunks_exact(3)
+            .map(|p| {
+                let p = [p[0], p[1], p[2]];
+                if models.len() == 1 {
+                    surface.vertices.push(p);
+                    return surface.vertices.len() as u32 - 1;
+                }
+                *seen.entry(p.map(f64::to_bits)).or_insert_with(|| {
+                    surface.vertices.push(p);
+                    surface.vertices.len() as u32 - 1
+                })
+            })
+            .collect();
+        surface.triangles.extend(mesh.indices.chunks_exact(3).map(|t| [0, 1, 2].map(|k| ids[t[k] as usize])));
     }
     if surface.vertices.iter().any(|p| p.iter().any(|c| !c.is_finite())) {
         // tobj renumbers vertices: find the offending one in file order for the message.
