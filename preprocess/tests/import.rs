@@ -296,3 +296,22 @@ fn obj_groups_share_their_vertices() {
     let report = check(&s);
     assert!(report.is_clean(), "{report}");
 }
+
+/// Bytes that are not UTF-8 in a name (an ASCII STL's `solid` name in Latin-1, as older
+/// exporters write it) do not refuse the file (before: "expected text, found bytes that are
+/// not UTF-8"); elsewhere they still do, naming the line.
+#[test]
+fn a_latin1_name_does_not_refuse_an_ascii_stl() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = stl_ascii();
+    let (first, rest) = text.split_once('\n').expect("lines");
+    assert!(first.starts_with("solid"), "{first}");
+    let named = [&b"solid caf\xe9\n"[..], rest.as_bytes()].concat();
+    let s = read_surface(&write(dir.path(), "latin.stl", &named)).expect("a Latin-1 name");
+    assert_eq!(canonical(&s), canonical(&unit_box()));
+    let mut bad = text.into_bytes();
+    let at = bad.windows(6).position(|w| w == b"vertex").expect("a vertex line") + 7;
+    bad.insert(at, 0xE9);
+    let err = read_surface(&write(dir.path(), "bad.stl", &bad)).expect_err("a number in Latin-1");
+    assert!(err.to_string().contains("not UTF-8"), "{err}");
+}

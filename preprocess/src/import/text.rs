@@ -5,6 +5,10 @@ use std::path::Path;
 
 use super::error::{Result, syntax};
 
+/// Keywords whose line carries a free-text name the readers do not use (ASCII STL, OBJ, PLY):
+/// bytes there need not be UTF-8.
+const NAME_KEYWORDS: [&str; 8] = ["solid", "endsolid", "o", "g", "usemtl", "mtllib", "comment", "obj_info"];
+
 /// Lines of a byte buffer, numbered from 1, without their `\n` / `\r\n`.
 pub(super) struct Lines<'a> {
     data: &'a [u8],
@@ -46,7 +50,22 @@ impl<'a> Lines<'a> {
                 Some(at) => &raw[..at],
                 None => raw,
             };
-            let text = std::str::from_utf8(raw).map_err(|_| syntax(path, line, "text", "bytes that are not UTF-8"))?;
+            let text = match std::str::from_utf8(raw) {
+                Ok(t) => t,
+                // A name after a keyword that introduces one (an ASCII STL's `solid café` in
+                // Latin-1, an OBJ group) is free text the readers skip: read up to it.
+                Err(e) => {
+                    let valid = std::str::from_utf8(&raw[..e.valid_up_to()]).unwrap_or_default();
+                    let first = valid.split_ascii_whitespace().next().unwrap_or_default();
+                    // The keyword whole, the name after it.
+                    let named = NAME_KEYWORDS.iter().any(|k| first.eq_ignore_ascii_case(k))
+                        && valid.trim_start().len() > first.len();
+                    if !named {
+                        return Err(syntax(path, line, "text", "bytes that are not UTF-8"));
+                    }
+                    valid
+                }
+            };
             if text.trim().is_empty() {
                 continue;
             }
