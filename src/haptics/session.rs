@@ -204,13 +204,7 @@ impl ModelBuilder {
                 let solved = if self.rotation {
                     condensed_wrench(scene.backend_mut(), g, self.rel_tol, guess).map(|w| {
                         wrench = Some(w.stiffness);
-                        let mut c = Condensed { solutions: w.solutions, ..Condensed::default() };
-                        for (k, row) in c.stiffness_n_per_m.iter_mut().enumerate() {
-                            row.copy_from_slice(&w.stiffness[k][..3]);
-                        }
-                        c.solves.clone_from_slice(&w.solves[..3]);
-                        c.rotation_solves = w.solves[3..].to_vec();
-                        c
+                        Condensed::from(w)
                     })
                 } else {
                     condensed_stiffness(scene.backend_mut(), g, self.rel_tol, guess)

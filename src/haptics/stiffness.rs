@@ -69,15 +69,24 @@ pub fn condensed_stiffness(
     rel_tol: Option<f64>,
     guess: Option<&[Vec<f64>]>,
 ) -> Result<Condensed, BackendError> {
-    let w = condense(backend, group, false, rel_tol, guess)?;
-    let mut out = Condensed { solutions: w.solutions, ..Condensed::default() };
-    for (k, row) in out.stiffness_n_per_m.iter_mut().enumerate() {
-        row.copy_from_slice(&w.stiffness[k][..3]);
+    Ok(condense(backend, group, false, rel_tol, guess)?.into())
+}
+
+impl From<CondensedWrench> for Condensed {
+    /// The translational part: `dF / dp`, the three translation solves (the rotation solves,
+    /// if any, in `rotation_solves`) and every solution.
+    fn from(w: CondensedWrench) -> Self {
+        let mut out = Condensed { solutions: w.solutions, ..Condensed::default() };
+        for (k, row) in out.stiffness_n_per_m.iter_mut().enumerate() {
+            row.copy_from_slice(&w.stiffness[k][..3]);
+        }
+        let mut solves = w.solves.into_iter();
+        for (s, c) in out.solves.iter_mut().zip(solves.by_ref()) {
+            *s = c;
+        }
+        out.rotation_solves = solves.collect();
+        out
     }
-    for (s, c) in out.solves.iter_mut().zip(w.solves) {
-        *s = c;
-    }
-    Ok(out)
 }
 
 /// [`condensed_stiffness`] for the translation and the rotation of the instrument: six
