@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// How a group's nodes move, as a function of time from the start of the simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Motion {
     /// Held at the rest position.
     Fixed,
@@ -48,6 +48,7 @@ impl Motion {
 /// the tangential one is free. The spring goes into the step's matrix (implicit), so a stiff
 /// spring is stable.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SlidingNode {
     /// The node.
     pub node: u32,
@@ -73,6 +74,7 @@ impl SlidingNode {
 
 /// A named group of nodes with prescribed displacement on some axes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ConstraintGroup {
     /// Name shown in reports ("base", "plate", "spatula-left").
     pub name: String,

@@ -88,6 +88,26 @@ impl IoError {
 /// Distinguishes the temporary files of concurrent writes from one process.
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
+/// Reads a whole file that is a regular file (after following links) of at most `max_bytes`
+/// bytes: a directory, a named pipe, a socket or a device (`/dev/zero` behind a link) is refused
+/// before reading, instead of blocking or reading until memory runs out. The error says which.
+pub fn read_regular(path: &Path, max_bytes: Option<u64>) -> io::Result<Vec<u8>> {
+    let meta = fs::metadata(path)?;
+    if !meta.is_file() {
+        let kind = if meta.is_dir() { "a directory" } else { "a pipe, socket or device" };
+        return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("is not a regular file ({kind})")));
+    }
+    if let Some(max) = max_bytes
+        && meta.len() > max
+    {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("is {} bytes, over the limit of {max} bytes for this kind of file", meta.len()),
+        ));
+    }
+    fs::read(path)
+}
+
 /// Writes `bytes` to `path` so that readers see either the old file or the whole new one.
 ///
 /// The bytes go to a temporary file in the same directory (`.<name>.tmp-<pid>-<n>`, hidden on

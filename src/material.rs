@@ -5,6 +5,7 @@ use thiserror::Error;
 
 /// Material of one region, SI units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Material {
     /// Young's modulus E, pascals.
     pub young_modulus_pa: f64,

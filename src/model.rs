@@ -29,6 +29,23 @@ pub enum ModelError {
         /// What the mesh needs.
         expected: String,
     },
+    /// A stored part that is not what the mesh and materials give (a package written wrong,
+    /// or edited): the part, the first item that differs and by how much.
+    #[error("{what}: {detail}")]
+    Stored {
+        /// Which item ("element 17", "node 4", "stiffness_scale").
+        what: String,
+        /// What differs.
+        detail: String,
+    },
+    /// The stored matrix pattern or reduction lists do not fit the mesh.
+    #[error("{array}: {what}")]
+    Lists {
+        /// The array (package name).
+        array: &'static str,
+        /// What is wrong.
+        what: String,
+    },
     /// A tetrahedron names a region with no material.
     #[error("tetrahedron {tet}: region {region} has no material (the scene defines {materials})")]
     MissingMaterial {
@@ -124,6 +141,7 @@ impl Model {
         if let Some((what, got, _, expected)) = sizes.into_iter().find(|(_, got, want, _)| got != want) {
             return Err(ModelError::Inconsistent { what, got, expected });
         }
+        check_stored(&p)?;
         Ok(Model {
             mesh: p.mesh,
             materials: p.materials,
@@ -142,46 +160,10 @@ impl Model {
         for (i, m) in materials.iter().enumerate() {
             m.validate(i)?;
         }
-        let ne = mesh.num_tets();
-        let mut el = ElementConstants {
-            grads: Vec::with_capacity(ne),
-            volume: Vec::with_capacity(ne),
-            coef: Vec::with_capacity(ne),
-        };
-        for (t, nodes) in mesh.tets.iter().enumerate() {
-            let region = mesh.region[t];
-            let mat = materials.get(region as usize).ok_or(ModelError::MissingMaterial {
-                tet: t,
-                region,
-                materials: materials.len(),
-            })?;
-            let rest = element::rest_element(nodes.map(|n| mesh.rest[n as usize]))
-                .ok_or(ModelError::Mesh(MeshError::Degenerate { tet: t, volume: mesh.tet_volume(t), min: 0.0 }))?;
-            let (lambda, mu) = mat.lame();
-            let g = rest.grads;
-            el.coef.push(StiffnessCoef {
-                vl: rest.volume * lambda,
-                vm: rest.volume * mu,
-                gg: PAIRS.map(|(a, b)| rest.volume * mu * (g[a][0] * g[b][0] + g[a][1] * g[b][1] + g[a][2] * g[b][2])),
-            });
-            el.grads.push(g);
-            el.volume.push(rest.volume);
-        }
+        let el = element_constants(&mesh, &materials)?;
         let mass = lumped_masses(&mesh, &materials, &el.volume, |_| 1.0);
         let (pattern, lists) = ReductionLists::build(mesh.num_nodes(), &mesh.tets);
-        // Mean diagonal of K_aa = V (lambda + 2 mu) |g_a|^2 / 3 + ... : tr(K_aa)/3 summed per node.
-        let mut kdiag = vec![0.0; mesh.num_nodes()];
-        for (t, nodes) in mesh.tets.iter().enumerate() {
-            let c = &el.coef[t];
-            for (a, &n) in nodes.iter().enumerate() {
-                let g = el.grads[t][a];
-                let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-                kdiag[n as usize] += ((c.vl + c.vm) * g2 + 3.0 * c.gg[element::pair_index(a, a)]) / 3.0;
-            }
-        }
-        let stiffness_scale = kdiag.iter().fold(0.0f64, |m, &k| m.max(k));
-        let (lo, hi) = mesh.bounds();
-        let size_m = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+        let (stiffness_scale, size_m) = scales(&mesh, &el);
         Ok(Model { mesh, materials, elements: el, mass, pattern, lists, stiffness_scale, size_m })
     }
 
@@ -214,6 +196,115 @@ impl Model {
     pub fn rest_flat(&self) -> Vec<f64> {
         self.mesh.rest.iter().flatten().copied().collect()
     }
+}
+
+/// The per-element constants of a validated mesh (the region of every element has a material).
+fn element_constants(mesh: &TetMesh, materials: &[Material]) -> Result<ElementConstants, ModelError> {
+    let ne = mesh.num_tets();
+    let mut el = ElementConstants {
+        grads: Vec::with_capacity(ne),
+        volume: Vec::with_capacity(ne),
+        coef: Vec::with_capacity(ne),
+    };
+    for (t, nodes) in mesh.tets.iter().enumerate() {
+        let region = mesh.region[t];
+        let mat = materials.get(region as usize).ok_or(ModelError::MissingMaterial {
+            tet: t,
+            region,
+            materials: materials.len(),
+        })?;
+        let rest = element::rest_element(nodes.map(|n| mesh.rest[n as usize]))
+            .ok_or(ModelError::Mesh(MeshError::Degenerate { tet: t, volume: mesh.tet_volume(t), min: 0.0 }))?;
+        let (lambda, mu) = mat.lame();
+        let g = rest.grads;
+        el.coef.push(StiffnessCoef {
+            vl: rest.volume * lambda,
+            vm: rest.volume * mu,
+            gg: PAIRS.map(|(a, b)| rest.volume * mu * (g[a][0] * g[b][0] + g[a][1] * g[b][1] + g[a][2] * g[b][2])),
+        });
+        el.grads.push(g);
+        el.volume.push(rest.volume);
+    }
+    Ok(el)
+}
+
+/// [`Model::stiffness_scale`] and [`Model::size_m`].
+fn scales(mesh: &TetMesh, el: &ElementConstants) -> (f64, f64) {
+    // Mean diagonal of K_aa = V (lambda + 2 mu) |g_a|^2 / 3 + ... : tr(K_aa)/3 summed per node.
+    let mut kdiag = vec![0.0; mesh.num_nodes()];
+    for (t, nodes) in mesh.tets.iter().enumerate() {
+        let c = &el.coef[t];
+        for (a, &n) in nodes.iter().enumerate() {
+            let g = el.grads[t][a];
+            let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+            kdiag[n as usize] += ((c.vl + c.vm) * g2 + 3.0 * c.gg[element::pair_index(a, a)]) / 3.0;
+        }
+    }
+    let stiffness_scale = kdiag.iter().fold(0.0f64, |m, &k| m.max(k));
+    let (lo, hi) = mesh.bounds();
+    let size_m = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+    (stiffness_scale, size_m)
+}
+
+/// How far stored precomputed values may be from what this build computes from the same mesh
+/// and materials, relative to the item's scale: a writer on another platform or compiler rounds
+/// differently (a few ulps), a corrupted or edited value is off by far more.
+pub const STORED_REL_TOL: f64 = 1e-9;
+
+/// Largest `|a - b|` over the largest `|b|` of an item (0 when both are 0, infinite when a
+/// value is not finite).
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let diff =
+        a.iter().zip(b).fold(0.0f64, |m, (x, y)| if (x - y).is_nan() { f64::INFINITY } else { m.max((x - y).abs()) });
+    if diff == 0.0 { 0.0 } else { diff / scale }
+}
+
+/// Recomputes what a package stores from its mesh and materials (O(elements), no matrix) and
+/// checks the stored parts against it: the gradients (which then sum to zero and invert the rest
+/// edges), volumes (`|det Dm| / 6`), stiffness coefficients, lumped masses (which then total
+/// `rho V`), the two scales, and the pattern and reduction lists' meaning.
+fn check_stored(p: &ModelParts) -> Result<(), ModelError> {
+    let el = element_constants(&p.mesh, &p.materials)?;
+    let differs = |what: String, part: &str, d: f64| ModelError::Stored {
+        what,
+        detail: format!(
+            "stored {part}: off by {d:.3e} (relative) from what the rest positions and materials give (expected within {STORED_REL_TOL:e})"
+        ),
+    };
+    for e in 0..p.mesh.num_tets() {
+        let flat = |g: &[[f64; 3]; 4]| -> [f64; 12] { std::array::from_fn(|k| g[k / 3][k % 3]) };
+        let d = rel_diff(&flat(&p.elements.grads[e]), &flat(&el.grads[e]));
+        if !(d <= STORED_REL_TOL) {
+            return Err(differs(format!("element {e}"), "gradients", d));
+        }
+        let d = rel_diff(&[p.elements.volume[e]], &[el.volume[e]]);
+        if !(d <= STORED_REL_TOL) {
+            return Err(differs(format!("element {e}"), "volume", d));
+        }
+        let coef = |c: &StiffnessCoef| -> [f64; 12] {
+            std::array::from_fn(|k| if k < 2 { [c.vl, c.vm][k] } else { c.gg[k - 2] })
+        };
+        let d = rel_diff(&coef(&p.elements.coef[e]), &coef(&el.coef[e]));
+        if !(d <= STORED_REL_TOL) {
+            return Err(differs(format!("element {e}"), "stiffness coefficients", d));
+        }
+    }
+    let mass = lumped_masses(&p.mesh, &p.materials, &el.volume, |_| 1.0);
+    for (n, (a, b)) in p.mass.iter().zip(&mass).enumerate() {
+        let d = rel_diff(&[*a], &[*b]);
+        if !(d <= STORED_REL_TOL) {
+            return Err(differs(format!("node {n}"), "mass", d));
+        }
+    }
+    let (stiffness_scale, size_m) = scales(&p.mesh, &el);
+    for (what, a, b) in [("stiffness_scale", p.stiffness_scale, stiffness_scale), ("size_m", p.size_m, size_m)] {
+        let d = rel_diff(&[a], &[b]);
+        if !(d <= STORED_REL_TOL) {
+            return Err(differs(what.into(), "value", d));
+        }
+    }
+    p.lists.check(&p.pattern, &p.mesh.tets).map_err(|(array, what)| ModelError::Lists { array, what })
 }
 
 /// Lumped node masses: each node gets a quarter of `rho V` of every element around it, times

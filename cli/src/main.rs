@@ -64,6 +64,14 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // Rust ignores SIGPIPE, so a write to a closed pipe (`fissure inspect X | head`) is an error
+    // that `println!` turns into a panic. Restore the default action: the process ends quietly,
+    // as other command-line tools do.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's action to its default before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match run_command(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -103,6 +111,7 @@ fn run_command(cli: Cli) -> Result<()> {
 }
 
 fn demo(steps: usize, backend: args::Backend) -> Result<()> {
+    anyhow::ensure!(steps >= 1, "--steps {steps}: nothing to run (expected at least 1 step)");
     let spec = scenes::blunt_dissection(1.0).context("building the blunt-dissection scene")?;
     let dt_ms = spec.settings.dt_s * 1e3;
     let tol = spec.settings.rel_tol;

@@ -45,10 +45,18 @@ pub fn load_scene(source: &str, scale: f64) -> Result<fissure::scene::SceneSpec>
     }
 }
 
+/// Prints the scene's warnings ([`fissure::scene::SceneSpec::warnings`]) on standard error.
+pub fn print_warnings(spec: &fissure::scene::SceneSpec) {
+    for w in spec.warnings() {
+        eprintln!("warning: {}: {w}", spec.name);
+    }
+}
+
 pub fn compile(args: CompileArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let spec = load_scene(&args.source, 1.0)?;
     let compiled_ms = t.elapsed().as_secs_f64() * 1e3;
+    print_warnings(&spec);
     package::write(&spec, &args.out)?;
     let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
     println!(
@@ -119,6 +127,7 @@ pub fn inspect(path: &Path) -> Result<()> {
 pub fn validate(path: &Path) -> Result<()> {
     let t = std::time::Instant::now();
     let spec = package::read(path)?;
+    print_warnings(&spec);
     println!(
         "{}: valid (schema {}, every checksum and index range checked), '{}' {} nodes {} tets, loaded in {:.1} ms",
         path.display(),

@@ -45,10 +45,27 @@ pub struct RunArgs {
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
+    /// Exit with an error (after writing the outputs) when any step's solve did not converge.
+    /// Without it an unconverged step is counted in the summary; a step that fails (non-finite
+    /// values) or a non-finite force always ends the run with an error.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// A step's forces that are not finite (the step itself refuses non-finite positions).
+fn non_finite_forces(r: &SceneReport) -> Vec<String> {
+    r.step
+        .reactions
+        .iter()
+        .filter(|g| !g.force_n.iter().chain(&g.torque_n_m).all(|x| x.is_finite()))
+        .map(|g| format!("{} ({:?} N)", g.name, g.force_n))
+        .collect()
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
+    anyhow::ensure!(args.steps >= 1, "--steps {}: nothing to run (expected at least 1 step)", args.steps);
     let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
+    crate::package_cmd::print_warnings(&spec);
     if let Some(tol) = args.tol {
         spec.settings.rel_tol = tol;
     }
@@ -59,6 +76,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         spec.settings.preconditioner = p.into();
     }
     args.amg.apply(&mut spec.settings);
+    // The command line's overrides get the check the scene's own values got.
+    spec.settings.validate().context("the solver settings after the command line's options")?;
     let dt = spec.settings.dt_s;
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
     let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;
@@ -78,8 +97,20 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut reports: Vec<SceneReport> = Vec::with_capacity(args.steps);
     let mut frames: Vec<(f64, String)> = Vec::new();
     let mut first_removal = None;
+    // A step that fails ends the loop; what the run has is written first, then the error.
+    let mut failure: Option<anyhow::Error> = None;
     for k in 0..args.steps {
-        let r = scene.step().with_context(|| format!("{} step {}", scene.name, k + 1))?;
+        let r = match scene.step() {
+            Ok(r) => r,
+            Err(e) => {
+                failure = Some(anyhow::Error::new(e).context(format!("{} step {}", scene.name, k + 1)));
+                break;
+            }
+        };
+        let bad = non_finite_forces(&r);
+        if !bad.is_empty() {
+            failure = Some(anyhow::anyhow!("{} step {}: non-finite force on {}", scene.name, k + 1, bad.join(", ")));
+        }
         if r.removed_elements > 0 && first_removal.is_none() {
             first_removal = Some(r.step.step);
         }
@@ -129,6 +160,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             frames.push((r.step.time_s, name));
         }
         reports.push(r);
+        if failure.is_some() {
+            break;
+        }
+    }
+    if reports.is_empty() {
+        return Err(failure.unwrap_or_else(|| anyhow::anyhow!("no step ran")));
     }
     let steps: Vec<_> = reports.iter().map(|r| r.step.clone()).collect();
     let column = |f: &dyn Fn(&SceneReport) -> usize| reports.iter().map(|r| f(r) as f64).collect::<Vec<_>>();
@@ -219,5 +256,19 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
     println!("wrote {}", args.out.join("steps.csv").display());
+    if let Some(e) = failure {
+        return Err(e.context(format!(
+            "the run stopped after {} of {} steps (outputs written)",
+            reports.len(),
+            args.steps
+        )));
+    }
+    if args.strict && unconverged > 0 {
+        anyhow::bail!(
+            "--strict: {unconverged} of {} steps did not converge to the tolerance {:e} (see steps.csv)",
+            steps.len(),
+            scene.backend().settings().rel_tol
+        );
+    }
     Ok(())
 }

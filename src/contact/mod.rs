@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 
 /// A rigid pose: position (metres) and orientation (unit quaternion `w, x, y, z`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct InstrumentPose {
     /// Position of the instrument's origin (the blade's centre), metres.
     pub position_m: [f64; 3],
@@ -64,6 +65,7 @@ impl InstrumentPose {
 
 /// A pose keyframe.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Keyframe {
     /// Time, seconds.
     pub time_s: f64,
@@ -79,7 +81,7 @@ pub trait PoseSource: Send {
 
 /// How an instrument moves.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum InstrumentMotion {
     /// Piecewise-linear position and spherical-linear orientation between keyframes (held
     /// before the first and after the last).
@@ -173,6 +175,7 @@ pub enum Friction {
 /// A rigid spatula: a blade of the given length (local x), width (local y) and thickness
 /// (local z), its edges and tip rounded with radius `thickness / 2`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Instrument {
     /// Name used for its constraint group and in reports.
     pub name: String,

@@ -5,15 +5,18 @@
 //! ```text
 //! 0   8  magic  "FISSPKG\0"
 //! 8   4  u32 LE schema version
-//! 12  4  u32 LE reserved (0)
+//! 12  4  u32 LE CRC-32 of the manifest's M bytes (schema 1: reserved, 0)
 //! 16  8  u64 LE manifest length M
 //! 24  M  manifest, UTF-8 JSON
 //! ..     arrays, little-endian, each starting at a multiple of 8 (offsets in the manifest are
 //!        from the start of the file), each with a CRC-32 in the manifest
 //! ```
 //!
-//! Loading checks the magic, the version, every checksum, and every index range, then builds the
-//! model without recomputing anything.
+//! Loading checks the magic, the version, the manifest's checksum and every array's, refuses a
+//! field or an array this schema does not have, checks every index range and what the arrays
+//! mean (the precomputed values against the rest positions and materials, the lists against the
+//! elements: `Model::from_parts`), and the values of the scene ([`crate::scene::SceneSpec::check`],
+//! the same check `compile` makes). Schema 1 (no manifest checksum) is still read.
 
 use std::path::Path;
 
@@ -31,8 +34,11 @@ use crate::step::StepSettings;
 
 /// The file's first 8 bytes.
 pub const MAGIC: &[u8; 8] = b"FISSPKG\0";
-/// The schema version this build writes and reads.
-pub const SCHEMA_VERSION: u32 = 1;
+/// The schema version this build writes (it reads this one and schema 1).
+pub const SCHEMA_VERSION: u32 = 2;
+/// The oldest schema this build reads: schema 1 has no manifest checksum (its header's bytes
+/// 12..16 are 0).
+pub const OLDEST_SCHEMA: u32 = 1;
 
 /// What is wrong with a package, naming the file and the part.
 #[derive(Debug, Error)]
@@ -63,6 +69,16 @@ pub enum PackageError {
         /// Version found.
         found: u32,
     },
+    /// The manifest's checksum does not match.
+    #[error("{path}: the manifest is corrupt (CRC-32 {found:08x}, the header says {expected:08x})")]
+    ManifestChecksum {
+        /// File.
+        path: String,
+        /// Computed.
+        found: u32,
+        /// Recorded.
+        expected: u32,
+    },
     /// An array's checksum does not match.
     #[error("{path}: array '{array}' is corrupt (CRC-32 {found:08x}, manifest says {expected:08x})")]
     Checksum {
@@ -84,6 +100,14 @@ pub enum PackageError {
         array: String,
         /// What is wrong.
         what: String,
+    },
+    /// A value of the scene is invalid (the check `compile` makes too).
+    #[error("{path}: {source}")]
+    Scene {
+        /// File.
+        path: String,
+        /// The check's error.
+        source: crate::scene::SpecError,
     },
     /// The model inside is invalid.
     #[error("{path}: {source}")]
@@ -107,6 +131,7 @@ pub enum DType {
 
 /// One array's entry in the manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ArrayEntry {
     /// Name.
     pub name: String,
@@ -124,6 +149,7 @@ pub struct ArrayEntry {
 
 /// Which stages the scene has (and so which data the package holds).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Stages {
     /// Implicit dynamics (always).
     pub dynamics: bool,
@@ -135,6 +161,7 @@ pub struct Stages {
 
 /// A constraint group as stored: its nodes are the array `group.<index>.nodes`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GroupManifest {
     /// The group with its node list emptied.
     pub group: ConstraintGroup,
@@ -144,6 +171,7 @@ pub struct GroupManifest {
 
 /// The JSON manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Manifest {
     /// Schema version.
     pub schema: u32,
@@ -287,7 +315,7 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
     let mut out = Vec::with_capacity(data_start as usize + blob.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
-    out.extend_from_slice(&0u32.to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&json).to_le_bytes());
     out.extend_from_slice(&(json.len() as u64).to_le_bytes());
     out.extend_from_slice(&json);
     out.resize(data_start as usize, 0);
@@ -296,8 +324,13 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
 }
 
 /// Writes a scene's package to `path` atomically (temporary file, then rename).
+///
+/// The bytes are read back with [`from_bytes`] first, so a package that a reader would refuse is
+/// never written: the error names the target file.
 pub fn write(spec: &SceneSpec, path: &Path) -> Result<(), PackageError> {
-    crate::io::write_atomic(path, &to_bytes(spec)).map_err(|e| PackageError::Io {
+    let bytes = to_bytes(spec);
+    from_bytes(&bytes, &path.display().to_string())?;
+    crate::io::write_atomic(path, &bytes).map_err(|e| PackageError::Io {
         path: path.display().to_string(),
         what: "writing the package",
         source: std::io::Error::other(e.to_string()),
@@ -306,7 +339,7 @@ pub fn write(spec: &SceneSpec, path: &Path) -> Result<(), PackageError> {
 
 /// Reads and checks a package file.
 pub fn read(path: &Path) -> Result<SceneSpec, PackageError> {
-    let bytes = std::fs::read(path).map_err(|source| PackageError::Io {
+    let bytes = crate::io::read_regular(path, None).map_err(|source| PackageError::Io {
         path: path.display().to_string(),
         what: "reading",
         source,
@@ -324,14 +357,25 @@ pub fn manifest(bytes: &[u8], path: &str) -> Result<Manifest, PackageError> {
     if version > SCHEMA_VERSION {
         return Err(PackageError::NewerSchema { path: path.into(), found: version });
     }
-    if version == 0 {
-        return Err(fmt("schema version 0 is not valid".into()));
+    if version < OLDEST_SCHEMA {
+        return Err(fmt(format!("schema version {version} is not valid (versions start at {OLDEST_SCHEMA})")));
+    }
+    let recorded = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes"));
+    if version == 1 && recorded != 0 {
+        return Err(fmt(format!("header bytes 12..16 are {recorded:08x}; schema 1 has 0 there")));
     }
     let len = u64::from_le_bytes(bytes[16..24].try_into().expect("8 bytes"));
     let end = 24u64.checked_add(len).filter(|&e| e <= bytes.len() as u64).ok_or_else(|| {
         fmt(format!("manifest of {len} bytes runs past the end of the file ({} bytes): truncated?", bytes.len()))
     })?;
-    let m: Manifest = serde_json::from_slice(&bytes[24..end as usize]).map_err(|e| fmt(format!("manifest: {e}")))?;
+    let json = &bytes[24..end as usize];
+    if version >= 2 {
+        let found = crc32fast::hash(json);
+        if found != recorded {
+            return Err(PackageError::ManifestChecksum { path: path.into(), found, expected: recorded });
+        }
+    }
+    let m: Manifest = serde_json::from_slice(json).map_err(|e| fmt(format!("manifest: {e}")))?;
     if m.schema != version {
         return Err(fmt(format!("manifest says schema {} but the header says {version}", m.schema)));
     }
@@ -351,7 +395,11 @@ impl Reader<'_> {
         if e.dtype != dtype {
             return Err(err(format!("type {:?}, expected {dtype:?}", e.dtype)));
         }
-        let count: u64 = e.shape.iter().product();
+        let count = e
+            .shape
+            .iter()
+            .try_fold(1u64, |c, &d| c.checked_mul(d))
+            .ok_or_else(|| err(format!("shape {:?} overflows a 64-bit count", e.shape)))?;
         let width = match dtype {
             DType::F64 => 8,
             DType::U32 => 4,
@@ -421,13 +469,95 @@ impl Reader<'_> {
     }
 }
 
+/// The arrays a package of this manifest holds: the fixed ones, each group's node list and,
+/// with contact, the surface nodes.
+fn expected_arrays(m: &Manifest) -> Vec<String> {
+    let mut names: Vec<String> = FIXED_ARRAYS.iter().map(|s| s.to_string()).collect();
+    names.extend(m.groups.iter().map(|g| g.nodes_array.clone()));
+    if m.stages.contact {
+        names.push("surface_nodes".into());
+    }
+    names
+}
+
+/// The arrays every package holds.
+const FIXED_ARRAYS: [&str; 15] = [
+    "rest_m",
+    "tets",
+    "region",
+    "mass_kg",
+    "grads",
+    "volume_m3",
+    "stiffness_coef",
+    "pattern.row_ptr",
+    "pattern.cols",
+    "lists.upper_ptr",
+    "lists.upper_src",
+    "lists.upper_dst",
+    "lists.upper_row",
+    "lists.node_ptr",
+    "lists.node_src",
+];
+
+/// The array table: each name once and one this manifest needs, each array after the
+/// manifest, aligned to 8, and no two arrays sharing bytes.
+fn check_table(m: &Manifest, data_start: u64, path: &str) -> Result<(), PackageError> {
+    let err = |array: &str, what: String| PackageError::Array { path: path.into(), array: array.into(), what };
+    let expected = expected_arrays(m);
+    let mut seen = std::collections::HashSet::new();
+    for e in &m.arrays {
+        if !seen.insert(e.name.as_str()) {
+            return Err(err(&e.name, "listed twice in the manifest".into()));
+        }
+        if !expected.contains(&e.name) {
+            return Err(err(&e.name, "not an array this package has (unknown name, or a stage it lacks)".into()));
+        }
+        if e.offset < data_start || !e.offset.is_multiple_of(8) {
+            return Err(err(
+                &e.name,
+                format!("offset {} is not a multiple of 8 at or after the manifest's end ({data_start})", e.offset),
+            ));
+        }
+    }
+    let mut spans: Vec<(u64, u64, &str)> =
+        m.arrays.iter().map(|e| (e.offset, e.offset.saturating_add(e.bytes), e.name.as_str())).collect();
+    spans.sort_unstable();
+    if let Some(w) = spans.windows(2).find(|w| w[0].1 > w[1].0) {
+        return Err(err(
+            w[1].2,
+            format!("bytes {}..{} overlap array '{}' ({}..{})", w[1].0, w[1].1, w[0].2, w[0].0, w[0].1),
+        ));
+    }
+    let mut names = std::collections::HashSet::new();
+    for g in &m.groups {
+        if !names.insert(g.nodes_array.as_str()) || FIXED_ARRAYS.contains(&g.nodes_array.as_str()) {
+            return Err(err(&g.nodes_array, format!("group '{}' names an array another part uses", g.group.name)));
+        }
+    }
+    if m.materials.len() > usize::from(u16::MAX) + 1 {
+        return Err(PackageError::Format {
+            path: path.into(),
+            what: format!("{} materials; a region id holds at most {}", m.materials.len(), usize::from(u16::MAX) + 1),
+        });
+    }
+    Ok(())
+}
+
 /// Parses and checks package bytes (`path` names the source in errors).
 pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
     let manifest = manifest(bytes, path)?;
+    let data_start = 24 + u64::from_le_bytes(bytes[16..24].try_into().expect("manifest checked the header"));
+    check_table(&manifest, data_start, path)?;
     let r = Reader { bytes, path, manifest: &manifest };
     let (n, ne) = (manifest.num_nodes, manifest.num_tets);
-    let rest = r.f64s("rest_m", 3 * n)?;
-    let tets = r.u32s("tets", Some(4 * ne))?;
+    let count = |what: &str, k: u64, of: u64| {
+        of.checked_mul(k).ok_or_else(|| PackageError::Format {
+            path: path.into(),
+            what: format!("{what} = {of} is too large (its arrays' sizes overflow)"),
+        })
+    };
+    let rest = r.f64s("rest_m", count("num_nodes", 3, n)?)?;
+    let tets = r.u32s("tets", Some(count("num_tets", 4, ne)?))?;
     r.range("tets", &tets, n)?;
     let region = r.u32s("region", Some(ne))?;
     r.range("region", &region, manifest.materials.len() as u64)?;
@@ -542,12 +672,14 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
         size_m: manifest.size_m,
     })
     .map_err(|source| PackageError::Model { path: path.into(), source })?;
-    Ok(SceneSpec {
+    let spec = SceneSpec {
         name: manifest.name.clone(),
         model,
         groups,
         instruments: manifest.instruments.clone(),
         settings: manifest.solver,
         surface_nodes,
-    })
+    };
+    spec.check().map_err(|source| PackageError::Scene { path: path.into(), source })?;
+    Ok(spec)
 }

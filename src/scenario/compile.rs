@@ -26,6 +26,17 @@ pub fn build_grid(
             if nodes.iter().any(|&n| n < 2) || size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
                 return Err(invalid("mesh", format!("nodes {nodes:?} (each >= 2) and size {size:?} (each > 0)")));
             }
+            let count = nodes.iter().try_fold(1u64, |c, &n| c.checked_mul(n as u64));
+            if count.is_none_or(|c| c > super::MAX_BOX_NODES) {
+                return Err(invalid(
+                    "mesh.nodes",
+                    format!(
+                        "{nodes:?} is {} nodes: at most {}",
+                        count.map_or("more than 2^64".into(), |c| c.to_string()),
+                        super::MAX_BOX_NODES
+                    ),
+                ));
+            }
             Ok((box_grid(*nodes, size.map(|s| s * u)), None))
         }
         MeshSource::Surface { path: file, target_nodes, spacing, expect_tets } => {
@@ -80,6 +91,35 @@ pub fn tag(
     let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
     if src.materials.is_empty() {
         return Err(invalid("materials", "at least one material is needed".into()));
+    }
+    if src.materials.len() > usize::from(u16::MAX) + 1 {
+        return Err(invalid(
+            "materials",
+            format!("{} materials: a region id holds at most {}", src.materials.len(), usize::from(u16::MAX) + 1),
+        ));
+    }
+    let rules = src.regions.len() + src.carve.len() + src.groups.len();
+    if rules > super::MAX_RULES {
+        return Err(invalid(
+            "regions",
+            format!(
+                "{rules} region, carve and group rules: at most {} (each costs a pass over the mesh)",
+                super::MAX_RULES
+            ),
+        ));
+    }
+    let selectors = src
+        .regions
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (format!("regions[{i}].select"), &r.select))
+        .chain(src.carve.iter().enumerate().map(|(i, s)| (format!("carve[{i}]"), s)))
+        .chain(src.groups.iter().enumerate().map(|(i, g)| (format!("groups[{i}] '{}'.select", g.name), &g.select)));
+    for (field, sel) in selectors {
+        sel.check().map_err(|what| invalid(&field, what))?;
+    }
+    if grid.tets.is_empty() {
+        return Err(invalid("mesh", "the mesh has no tetrahedra".into()));
     }
     let u = src.units.scale();
     let in_file = |p: [f64; 3]| p.map(|x| x / u);
@@ -201,8 +241,55 @@ pub fn finish(src: &ScenarioSource, tagged: Tagged, path: &str) -> Result<SceneS
             return Err(invalid(&format!("instruments[{i}].friction"), what));
         }
     }
+    for (i, s) in src.instruments.iter().enumerate() {
+        let poses: Vec<(String, &PoseSource)> = match &s.motion {
+            MotionSource::Velocity { start, .. } | MotionSource::Pivot { start, .. } => {
+                vec![(format!("instruments[{i}] '{}'.motion.start", s.name), start)]
+            }
+            MotionSource::Keyframes(k) => k
+                .iter()
+                .enumerate()
+                .map(|(j, k)| (format!("instruments[{i}] '{}'.motion.keyframes[{j}].pose", s.name), &k.pose))
+                .collect(),
+        };
+        for (field, p) in poses {
+            check_axes(&p.length_axis, &p.thickness_axis).map_err(|what| invalid(&field, what))?;
+        }
+    }
     let instruments = src.instruments.iter().map(|s| instrument(src, s)).collect();
     let settings = src.solver;
     settings.validate().map_err(|e| invalid(&format!("solver.{}", e.field), e.to_string()))?;
-    Ok(SceneSpec { name: src.name.clone(), model, groups: tagged.groups, instruments, settings, surface_nodes: None })
+    let spec =
+        SceneSpec { name: src.name.clone(), model, groups: tagged.groups, instruments, settings, surface_nodes: None };
+    // The package reader's check: a source that compiles gives a package that loads.
+    spec.check().map_err(|e| {
+        // The check sees SI values: say so where the source's lengths were scaled.
+        let scaled = e.field.contains("_m") && src.units.scale() != 1.0;
+        invalid(&e.field, if scaled { format!("{} (in metres: the source's lengths scaled)", e.what) } else { e.what })
+    })?;
+    Ok(spec)
+}
+
+/// How far from perpendicular a blade's two axes may be (the cosine of their angle): the pose is
+/// the rotation that takes x to the length axis and z to the thickness axis, which exists only for
+/// perpendicular axes.
+pub const AXES_COS_TOL: f64 = 1e-6;
+
+/// A pose's `length_axis` and `thickness_axis`: finite, not zero, perpendicular.
+fn check_axes(length: &[f64; 3], thickness: &[f64; 3]) -> Result<(), String> {
+    let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    for (name, v) in [("length_axis", length), ("thickness_axis", thickness)] {
+        if !v.iter().all(|x| x.is_finite()) || norm(v) == 0.0 {
+            return Err(format!("{name} = {v:?}: expected a finite, non-zero direction"));
+        }
+    }
+    let cos = (length[0] * thickness[0] + length[1] * thickness[1] + length[2] * thickness[2])
+        / (norm(length) * norm(thickness));
+    if cos.abs() > AXES_COS_TOL {
+        return Err(format!(
+            "length_axis {length:?} and thickness_axis {thickness:?} are {:.4} degrees apart: expected perpendicular axes (within cos {AXES_COS_TOL:e})",
+            cos.clamp(-1.0, 1.0).acos().to_degrees()
+        ));
+    }
+    Ok(())
 }

@@ -76,6 +76,18 @@ pub use selector::*;
 pub use source::*;
 pub use tools::*;
 
+/// The largest scenario source read, in bytes: a painted 1M-element list is about 8 MB; a
+/// larger source is a mistake or an attack, and parsing it takes gigabytes.
+pub const MAX_SOURCE_BYTES: usize = 32 << 20;
+
+/// The most region, carve and group rules a source may have together (each is a pass over the
+/// mesh's elements or nodes).
+pub const MAX_RULES: usize = 10_000;
+
+/// The most nodes a generated `box` mesh may have (a box of 2M nodes is 10M tetrahedra, over a
+/// gigabyte of model): the count is checked, overflow included, before anything is allocated.
+pub const MAX_BOX_NODES: u64 = 2_000_000;
+
 /// Reads and compiles a scenario source file (generated meshes only).
 pub fn load(path: &std::path::Path) -> Result<SceneSpec, ScenarioError> {
     load_with(path, None).map(|(s, _)| s)
@@ -92,8 +104,10 @@ pub fn load_with(
 
 /// Reads and compiles a scenario source file with `tools`.
 pub fn load_with_tools(path: &std::path::Path, tools: Tools) -> Result<(SceneSpec, Option<String>), ScenarioError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
+    let io = |source| ScenarioError::Io { path: path.display().to_string(), source };
+    let bytes = crate::io::read_regular(path, Some(MAX_SOURCE_BYTES as u64)).map_err(io)?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| io(std::io::Error::new(std::io::ErrorKind::InvalidData, format!("not UTF-8 text ({e})"))))?;
     let base = path.parent().map(std::path::Path::to_path_buf).unwrap_or_default();
     compile_with(&text, &path.display().to_string(), &base, tools)
 }
@@ -121,6 +135,13 @@ pub fn compile_with(
     base: &std::path::Path,
     tools: Tools,
 ) -> Result<(SceneSpec, Option<String>), ScenarioError> {
+    if text.len() > MAX_SOURCE_BYTES {
+        return Err(ScenarioError::Invalid {
+            path: path.into(),
+            field: "file".into(),
+            what: format!("{} bytes of source: at most {MAX_SOURCE_BYTES}", text.len()),
+        });
+    }
     let src = ScenarioSource::parse(text, path)?;
     let (grid, report) = build_grid(&src, path, base, tools.mesher)?;
     let surfaces = SurfaceTests::load(&src, path, base, tools.inside)?;

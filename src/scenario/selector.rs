@@ -68,7 +68,16 @@ pub enum Selector {
     List(Vec<u32>),
     /// Everything the inner selector does not select.
     Not(Box<Selector>),
+    /// Everything any of the inner selectors selects (a union).
+    Any(Vec<Selector>),
 }
+
+/// The most points a `band` polyline may have: its cost is items x segments, and a fissure's
+/// line needs hundreds, not millions.
+pub const MAX_BAND_POINTS: usize = 10_000;
+
+/// The most selectors one rule may nest (through `not` and `any`) or hold in its `any` lists.
+pub const MAX_SELECTOR_PARTS: usize = 1_000;
 
 /// Squared distance from `p` to the segment `a b`.
 fn segment_distance2(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -143,6 +152,81 @@ impl Selector {
             Selector::InsideSurface { path } => surfaces.tests.get(path).is_some_and(|t| t(p)),
             Selector::List(ids) => ids.contains(&(index as u32)),
             Selector::Not(s) => !s.selects(index, p, surfaces),
+            Selector::Any(v) => v.iter().any(|s| s.selects(index, p, surfaces)),
+        }
+    }
+
+    /// Checks the selector's own values (what it selects is the caller's): finite numbers,
+    /// `plane` axis 0-2 with a tolerance >= 0, radii and normals that are not zero, a `band` of at
+    /// most [`MAX_BAND_POINTS`] points, at most [`MAX_SELECTOR_PARTS`] selectors in all.
+    pub fn check(&self) -> Result<(), String> {
+        let mut parts = 0;
+        self.check_parts(&mut parts)
+    }
+
+    fn check_parts(&self, parts: &mut usize) -> Result<(), String> {
+        *parts += 1;
+        if *parts > MAX_SELECTOR_PARTS {
+            return Err(format!("more than {MAX_SELECTOR_PARTS} selectors in one rule"));
+        }
+        let finite = |what: &str, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {
+            Some(x) => Err(format!("{what} has {x}: expected finite numbers")),
+            None => Ok(()),
+        };
+        let positive = |what: &str, v: f64, zero_ok: bool| {
+            if v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0)) {
+                Ok(())
+            } else {
+                Err(format!("{what} = {v}: expected a finite number {}", if zero_ok { ">= 0" } else { "> 0" }))
+            }
+        };
+        match self {
+            Selector::All | Selector::InsideSurface { .. } | Selector::List(_) => Ok(()),
+            Selector::Box { min, max } => {
+                finite("box min", min)?;
+                finite("box max", max)?;
+                match (0..3).find(|&k| min[k] > max[k]) {
+                    Some(k) => Err(format!("box min {min:?} is above max {max:?} on axis {k}: it selects nothing")),
+                    None => Ok(()),
+                }
+            }
+            Selector::Sphere { centre, radius } => {
+                finite("sphere centre", centre)?;
+                positive("sphere radius", *radius, true)
+            }
+            Selector::Ellipsoid { centre, radii } => {
+                finite("ellipsoid centre", centre)?;
+                radii.iter().try_for_each(|&r| positive("ellipsoid radius", r, false))
+            }
+            Selector::HalfSpace { point, normal } => {
+                finite("half-space point", point)?;
+                finite("half-space normal", normal)?;
+                if normal.iter().all(|&x| x == 0.0) {
+                    return Err("half-space normal is zero: expected the direction away from what it selects".into());
+                }
+                Ok(())
+            }
+            Selector::Plane { axis, value, tolerance } => {
+                if *axis > 2 {
+                    return Err(format!("plane axis = {axis}: expected 0, 1 or 2 (x, y, z)"));
+                }
+                finite("plane value", &[*value])?;
+                positive("plane tolerance", *tolerance, true)
+            }
+            Selector::Band { polyline, radius } => {
+                if polyline.is_empty() || polyline.len() > MAX_BAND_POINTS {
+                    return Err(format!("band polyline of {} points: expected 1 to {MAX_BAND_POINTS}", polyline.len()));
+                }
+                polyline.iter().try_for_each(|p| finite("band polyline", p))?;
+                positive("band radius", *radius, true)
+            }
+            Selector::Not(inner) => inner.check_parts(parts),
+            Selector::Any(v) => {
+                if v.is_empty() {
+                    return Err("`any` of no selectors selects nothing".into());
+                }
+                v.iter().try_for_each(|s| s.check_parts(parts))
+            }
         }
     }
 
@@ -160,6 +244,13 @@ impl Selector {
                 m
             }
             Selector::Not(s) => s.mask(positions, surfaces).into_iter().map(|x| !x).collect(),
+            Selector::Any(v) => {
+                let mut m = vec![false; positions.len()];
+                for s in v {
+                    m.iter_mut().zip(s.mask(positions, surfaces)).for_each(|(a, b)| *a |= b);
+                }
+                m
+            }
             other => positions.iter().enumerate().map(|(i, &p)| other.selects(i, p, surfaces)).collect(),
         }
     }

@@ -239,6 +239,7 @@ impl ScenarioSource {
             match s {
                 Selector::InsideSurface { path } if !out.contains(path) => out.push(path.clone()),
                 Selector::Not(inner) => walk(inner, out),
+                Selector::Any(v) => v.iter().for_each(|s| walk(s, out)),
                 _ => {}
             }
         }

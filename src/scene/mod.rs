@@ -2,6 +2,14 @@
 //! contact, the instruments and the step settings. Built in code ([`crate::scenes`]), from a
 //! scenario source ([`crate::scenario`]) or read from a package ([`crate::package`]).
 
+mod check;
+mod warnings;
+
+pub use check::{MAX_SCENE_MULTIPLE, QUATERNION_NORM_TOL, SpecError};
+pub use warnings::{
+    Components, MOST_NODES_FRACTION, PLAUSIBLE_SIZE_M, REACH_HORIZON_S, SceneWarning, components, scene_warnings,
+};
+
 use crate::constraints::{ConstraintGroup, GroupNodeError};
 use crate::contact::Instrument;
 use crate::model::{Model, ModelError};
@@ -46,6 +54,12 @@ impl SceneSpec {
     /// Whether any region can fracture (the fracture stage exists only then).
     pub fn has_fracture(&self) -> bool {
         self.model.materials.iter().any(|m| m.fracture_threshold_pa.is_some())
+    }
+
+    /// What is probably a mistake in the scene ([`scene_warnings`]: the editor, `compile`,
+    /// `validate` and `run` show the same list).
+    pub fn warnings(&self) -> Vec<SceneWarning> {
+        scene_warnings(&self.model.mesh, &self.groups, &self.instruments)
     }
 
     /// Whether the scene has instruments (the contact stage exists only then).

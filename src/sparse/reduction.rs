@@ -129,6 +129,115 @@ impl ReductionLists {
         (pattern, ReductionLists { upper_ptr, upper_src, upper_dst, upper_row, nnz, node_ptr, node_src })
     }
 
+    /// Checks that the lists mean what [`ReductionLists::build`] gives for `tets`, whoever wrote
+    /// them (a package): every row of `pattern` strictly sorted with its diagonal; each upper
+    /// block's destination in its own row, its mirror at the transposed position; each matrix
+    /// slot `16 e + 4 a + b` under the block of its element's nodes `(a, b)`, every slot of every
+    /// element listed once; each node slot `4 e + a` under its own node, every one once. Index
+    /// ranges and the once-only destinations are the caller's (the package reader names them).
+    /// The error names the array (as the package does) and the first entry that is wrong.
+    pub fn check(&self, pattern: &BlockCsr, tets: &[[u32; 4]]) -> Result<(), (&'static str, String)> {
+        let n = pattern.nrows;
+        let ptr = &pattern.row_ptr;
+        let nnz = pattern.cols.len();
+        let monotone = |p: &[u32], len: usize, total: usize| {
+            p.len() == len + 1 && p[0] == 0 && p[len] as usize == total && p.windows(2).all(|w| w[0] <= w[1])
+        };
+        // The ranges the package reader checks and names, for a caller that built the parts
+        // itself: what follows indexes by them.
+        let ranges = [
+            ("pattern.row_ptr", monotone(ptr, n, nnz)),
+            ("pattern.cols", pattern.cols.iter().all(|&c| (c as usize) < n)),
+            ("lists.upper_row", self.upper_row.len() == self.upper_dst.len()),
+            ("lists.upper_row", self.upper_row.iter().all(|&r| (r as usize) < n)),
+            ("lists.upper_ptr", monotone(&self.upper_ptr, self.upper_dst.len(), self.upper_src.len())),
+            ("lists.upper_dst", self.upper_dst.iter().flatten().all(|&d| (d as usize) < nnz)),
+            ("lists.upper_src", self.upper_src.iter().all(|&s| ((s >> 4) as usize) < tets.len())),
+            ("lists.node_ptr", monotone(&self.node_ptr, n, self.node_src.len())),
+            ("lists.node_src", self.node_src.iter().all(|&s| (s as usize) < 4 * tets.len())),
+            ("tets", tets.iter().flatten().all(|&v| (v as usize) < n)),
+        ];
+        if let Some((array, _)) = ranges.iter().find(|(_, ok)| !ok) {
+            return Err((array, "sizes or index ranges do not fit the mesh".into()));
+        }
+        for i in 0..n {
+            let row = &pattern.cols[ptr[i] as usize..ptr[i + 1] as usize];
+            if let Some(k) = row.windows(2).position(|w| w[0] >= w[1]) {
+                return Err(("pattern.cols", format!("row {i} is not strictly increasing at column {}", row[k + 1])));
+            }
+            if row.binary_search(&(i as u32)).is_err() {
+                return Err(("pattern.cols", format!("row {i} has no diagonal block")));
+            }
+        }
+        let row_of = |k: usize| ptr.partition_point(|&p| p as usize <= k) - 1;
+        let mut slot_seen = vec![false; 16 * tets.len()];
+        for (u, &[d0, d1]) in self.upper_dst.iter().enumerate() {
+            let (d0, d1) = (d0 as usize, d1 as usize);
+            let r = self.upper_row[u] as usize;
+            let c = pattern.cols[d0] as usize;
+            if row_of(d0) != r || c < r {
+                return Err((
+                    "lists.upper_dst",
+                    format!(
+                        "upper block {u} of row {r} writes block {d0}, which is not in row {r} at or right of the diagonal"
+                    ),
+                ));
+            }
+            if row_of(d1) != c || pattern.cols[d1] as usize != r || (c == r && d0 != d1) {
+                return Err((
+                    "lists.upper_dst",
+                    format!("upper block {u} ({r}, {c}) has its mirror at block {d1}, not at ({c}, {r})"),
+                ));
+            }
+            for &s in &self.upper_src[self.upper_ptr[u] as usize..self.upper_ptr[u + 1] as usize] {
+                let (e, a, b) = ((s >> 4) as usize, ((s >> 2) & 3) as usize, (s & 3) as usize);
+                if tets[e][a] as usize != r || tets[e][b] as usize != c {
+                    return Err((
+                        "lists.upper_src",
+                        format!(
+                            "slot {s} (element {e}, nodes {} and {}) is listed under block ({r}, {c})",
+                            tets[e][a], tets[e][b]
+                        ),
+                    ));
+                }
+                if std::mem::replace(&mut slot_seen[s as usize], true) {
+                    return Err(("lists.upper_src", format!("slot {s} is listed twice")));
+                }
+            }
+        }
+        if self.upper_src.len() != 10 * tets.len() {
+            return Err((
+                "lists.upper_src",
+                format!("{} slots, expected 10 per element ({})", self.upper_src.len(), 10 * tets.len()),
+            ));
+        }
+        let mut node_seen = vec![false; 4 * tets.len()];
+        for i in 0..n {
+            for &s in &self.node_src[self.node_ptr[i] as usize..self.node_ptr[i + 1] as usize] {
+                if tets[s as usize / 4][s as usize % 4] as usize != i {
+                    return Err((
+                        "lists.node_src",
+                        format!(
+                            "slot {s} (element {}, node {}) is listed under node {i}",
+                            s / 4,
+                            tets[s as usize / 4][s as usize % 4]
+                        ),
+                    ));
+                }
+                if std::mem::replace(&mut node_seen[s as usize], true) {
+                    return Err(("lists.node_src", format!("slot {s} is listed twice")));
+                }
+            }
+        }
+        if self.node_src.len() != 4 * tets.len() {
+            return Err((
+                "lists.node_src",
+                format!("{} slots, expected 4 per element ({})", self.node_src.len(), 4 * tets.len()),
+            ));
+        }
+        Ok(())
+    }
+
     /// Destination of each upper block and of its mirror in the full matrix.
     pub fn upper_dst(&self) -> &[[u32; 2]] {
         &self.upper_dst

@@ -129,8 +129,14 @@ impl StepSettings {
         if !(self.dt_s.is_finite() && self.dt_s > 0.0) {
             return Err(bad("dt_s", self.dt_s, "a finite time step > 0 s"));
         }
-        if !(self.rel_tol.is_finite() && self.rel_tol > 0.0) {
-            return Err(bad("rel_tol", self.rel_tol, "a finite tolerance > 0"));
+        if !(self.rel_tol > 0.0 && self.rel_tol < 1.0) {
+            return Err(bad("rel_tol", self.rel_tol, "a relative tolerance in (0, 1): at 1 or more no iteration runs"));
+        }
+        if self.max_iter == 0 {
+            return Err(bad("max_iter", 0.0, "at least 1 iteration"));
+        }
+        if self.gpu_check_every == 0 {
+            return Err(bad("gpu_check_every", 0.0, "at least 1 (iterations between the GPU's convergence checks)"));
         }
         for (field, v) in [("rayleigh_mass", self.rayleigh_mass), ("rayleigh_stiffness", self.rayleigh_stiffness)] {
             if !(v.is_finite() && v >= 0.0) {

@@ -4,11 +4,11 @@
 use std::fmt;
 use std::path::Path;
 
-use fissure::TetMesh;
 use fissure::scenario::{self, ScenarioSource, Tagged};
+use fissure::scene::SceneWarning;
 
 use super::EditorApp;
-use super::tagging::{fixed_nodes, region_counts};
+use super::tagging::region_counts;
 
 /// Something the export prompt warns about. `Display` gives the sentence the editor shows.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,22 +28,10 @@ pub enum Warning {
     UnknownMaterial(String),
     /// A material (other than the first, the default region's) has no tetrahedra.
     EmptyMaterial(String),
-    /// A connected body with no fixed node: it drifts under any load.
-    FreeBody {
-        /// The body, counted from 1.
-        body: usize,
-        /// Its node count.
-        nodes: usize,
-    },
-    /// An instrument starts with surface nodes inside its blade.
-    InstrumentInside {
-        /// The instrument's name.
-        name: String,
-        /// Surface nodes inside it at t = 0.
-        surface_nodes: usize,
-    },
-    /// The source has no instrument: the package has no contact stage.
-    NoInstrument,
+    /// What [`fissure::scene::scene_warnings`] finds on the tagged mesh (the list `fissure
+    /// compile`, `validate` and `run` print): free bodies, instruments inside or out of reach of
+    /// the tissue, a group holding most nodes, a size that is not a brain's, no instrument.
+    Scene(SceneWarning),
 }
 
 impl fmt::Display for Warning {
@@ -53,13 +41,7 @@ impl fmt::Display for Warning {
             Warning::MaterialOutOfRange { index, name, reason } => write!(f, "material {index} '{name}': {reason}"),
             Warning::UnknownMaterial(m) => write!(f, "a region rule names '{m}', which has no material"),
             Warning::EmptyMaterial(m) => write!(f, "material '{m}' has no tetrahedra"),
-            Warning::FreeBody { body, nodes } => {
-                write!(f, "body {body} ({nodes} nodes) has no fixed node: it will move freely")
-            }
-            Warning::InstrumentInside { name, surface_nodes } => {
-                write!(f, "instrument '{name}' starts inside the tissue ({surface_nodes} surface nodes inside it)")
-            }
-            Warning::NoInstrument => write!(f, "no instrument: the package has no contact stage"),
+            Warning::Scene(w) => write!(f, "{w}"),
         }
     }
 }
@@ -95,75 +77,9 @@ pub fn export_warnings(src: &ScenarioSource, tagged: Option<&Tagged>, tag_error:
             w.push(Warning::EmptyMaterial(m.name.clone()));
         }
     }
-    // Bodies (connected components) with no prescribed node drift under any load.
-    let comps = components(&t.mesh);
-    let mut has_fixed = vec![false; comps.count];
-    for &n in &fixed_nodes(Some(t)) {
-        has_fixed[comps.of_node[n as usize] as usize] = true;
-    }
-    for (c, ok) in has_fixed.iter().enumerate() {
-        if !ok {
-            let nodes = comps.of_node.iter().filter(|&&k| k as usize == c).count();
-            w.push(Warning::FreeBody { body: c + 1, nodes });
-        }
-    }
-    let surface = fissure::contact::surface_nodes(t.mesh.num_nodes(), &t.mesh.tets, &vec![1.0; t.mesh.num_tets()]);
-    for inst in super::instruments::instruments_si(src) {
-        let inside = surface.iter().filter(|&&n| inst.contains(0.0, t.mesh.rest[n as usize])).count();
-        if inside > 0 {
-            w.push(Warning::InstrumentInside { name: inst.name, surface_nodes: inside });
-        }
-    }
-    if src.instruments.is_empty() {
-        w.push(Warning::NoInstrument);
-    }
+    let instruments = super::instruments::instruments_si(src);
+    w.extend(fissure::scene::scene_warnings(&t.mesh, &t.groups, &instruments).into_iter().map(Warning::Scene));
     w
-}
-
-/// Connected components of a mesh (nodes sharing a tetrahedron).
-struct Components {
-    /// Component of each node (0 for a node in no tetrahedron).
-    of_node: Vec<u32>,
-    count: usize,
-}
-
-fn components(mesh: &TetMesh) -> Components {
-    let n = mesh.num_nodes();
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
-    for t in &mesh.tets {
-        for k in 1..4 {
-            let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
-            if a != b {
-                parent[a as usize] = b;
-            }
-        }
-    }
-    let used: Vec<bool> = {
-        let mut u = vec![false; n];
-        mesh.tets.iter().flatten().for_each(|&i| u[i as usize] = true);
-        u
-    };
-    let mut label = vec![u32::MAX; n];
-    let mut count = 0;
-    let mut of_node = vec![0; n];
-    for i in 0..n {
-        let r = find(&mut parent, i as u32) as usize;
-        if used[i] {
-            if label[r] == u32::MAX {
-                label[r] = count;
-                count += 1;
-            }
-            of_node[i] = label[r];
-        }
-    }
-    Components { of_node, count: count as usize }
 }
 
 impl EditorApp {
@@ -283,11 +199,10 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
     fn a_body_with_no_fixed_node_is_a_free_body() {
         let mut src = source(CLEAN);
         src.groups.clear();
-        let nodes = tagged(&src).mesh.num_nodes();
-        assert_eq!(warnings(&src), vec![Warning::FreeBody { body: 1, nodes }]);
+        assert_eq!(warnings(&src), vec![Warning::Scene(SceneWarning::NoGroup)]);
         assert_eq!(
-            Warning::FreeBody { body: 1, nodes: 27 }.to_string(),
-            "body 1 (27 nodes) has no fixed node: it will move freely"
+            Warning::Scene(SceneWarning::FreeBody { body: 1, nodes: 27 }).to_string(),
+            "body 1 (27 nodes) has no node in any group: it will move freely"
         );
     }
 
@@ -299,7 +214,13 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
         src.mesh = fissure::scenario::MeshSource::Box { nodes: [3, 3, 5], size: [4.0, 4.0, 8.0] };
         src.carve.push(Selector::Box { min: [-1.0, -1.0, 2.2], max: [5.0, 5.0, 3.8] });
         src.instruments.clear();
-        assert_eq!(warnings(&src), vec![Warning::FreeBody { body: 2, nodes: 27 }, Warning::NoInstrument]);
+        assert_eq!(
+            warnings(&src),
+            vec![
+                Warning::Scene(SceneWarning::FreeBody { body: 2, nodes: 27 }),
+                Warning::Scene(SceneWarning::NoInstrument)
+            ]
+        );
     }
 
     #[test]
@@ -360,10 +281,10 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
         }
         let w = warnings(&src);
         assert!(
-            matches!(&w[..], [Warning::InstrumentInside { name, surface_nodes }] if name == "spatula" && *surface_nodes > 0),
+            matches!(&w[..], [Warning::Scene(SceneWarning::InstrumentInside { name, surface_nodes, .. })] if name == "spatula" && *surface_nodes > 0),
             "{w:?}"
         );
-        assert!(w[0].to_string().starts_with("instrument 'spatula' starts inside the tissue ("), "{}", w[0]);
+        assert!(w[0].to_string().starts_with("instrument 'spatula' starts inside the tissue: "), "{}", w[0]);
     }
 
     #[test]
@@ -371,7 +292,7 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
         let mut src = source(CLEAN);
         src.instruments.clear();
         let w = warnings(&src);
-        assert_eq!(w, vec![Warning::NoInstrument]);
+        assert_eq!(w, vec![Warning::Scene(SceneWarning::NoInstrument)]);
         assert_eq!(w[0].to_string(), "no instrument: the package has no contact stage");
     }
 

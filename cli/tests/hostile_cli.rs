@@ -1,0 +1,121 @@
+//! The command line under misuse: nothing panics, every refusal exits non-zero with a message
+//! that says what was expected, a run that fails writes what it has and then fails, and
+//! `--strict` turns unconverged steps into a failing exit status.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+fn fissure(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fissure")).args(args).output().expect("fissure runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn zero_steps_is_refused_not_a_panic() {
+    for cmd in [&["run", "demo-block", "--steps", "0"][..], &["demo", "--steps", "0"][..]] {
+        let o = fissure(cmd);
+        let err = stderr(&o);
+        assert!(!o.status.success(), "{cmd:?} succeeded");
+        assert!(!err.contains("panicked"), "{cmd:?}: {err}");
+        assert!(err.contains("--steps 0") && err.contains("at least 1"), "{cmd:?}: {err}");
+    }
+}
+
+#[test]
+fn command_line_overrides_get_the_scenes_checks() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("out");
+    let o = fissure(&["run", "demo-block", "--steps", "2", "--tol", "1", "--out", out.to_str().expect("utf-8")]);
+    let err = stderr(&o);
+    assert!(!o.status.success() && err.contains("rel_tol") && err.contains("(0, 1)"), "{err}");
+}
+
+/// Runs `fissure args` with its output read as `| head -1` reads it: one line, then the pipe
+/// closed. Returns the line and the standard error.
+fn head_one(args: &[&str]) -> (String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fissure"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fissure");
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut first).expect("a line");
+    let o = child.wait_with_output().expect("ends");
+    (first, stderr(&o))
+}
+
+#[test]
+fn a_closed_pipe_ends_the_command_quietly() {
+    let dir = tempfile::tempdir().expect("dir");
+    let pkg = dir.path().join("demo.fsp");
+    let o = fissure(&["compile", "demo-block", "-o", pkg.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (first, err) = head_one(&["inspect", pkg.to_str().expect("utf-8")]);
+    assert!(first.contains("schema"), "{first}");
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "inspect: {err}");
+    // Output well past a pipe's buffer (64 KiB on Linux), so the write after the close happens.
+    let src = capped_source(dir.path());
+    let out = dir.path().join("out");
+    let args =
+        ["run", src.to_str().expect("utf-8"), "--steps", "2000", "--verbose", "--out", out.to_str().expect("utf-8")];
+    let (first, err) = head_one(&args);
+    assert!(first.contains("blunt-dissection"), "{first}");
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "run --verbose: {err}");
+}
+
+/// A small blunt-dissection source under gravity with `[solver]` capped at one CG iteration.
+fn capped_source(dir: &Path) -> std::path::PathBuf {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/blunt-dissection.toml");
+    let text = std::fs::read_to_string(base).expect("read");
+    assert!(text.contains("max_iter = 500"));
+    // Under gravity from the first step, so that every step has something to solve.
+    let text = text
+        .replace("max_iter = 500", "max_iter = 1\ngravity_m_per_s2 = [0.0, 0.0, -9.81]")
+        .replace("nodes = [15, 15, 21]", "nodes = [6, 6, 8]");
+    let path = dir.join("capped.toml");
+    std::fs::write(&path, text).expect("write");
+    path
+}
+
+#[test]
+fn strict_fails_a_run_with_unconverged_steps_after_writing_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let src = capped_source(dir.path());
+    let out = dir.path().join("out");
+    let args = ["run", src.to_str().expect("utf-8"), "--steps", "3", "--out", out.to_str().expect("utf-8")];
+    let lax = fissure(&args);
+    assert!(lax.status.success(), "{}", stderr(&lax));
+    let summary = String::from_utf8_lossy(&lax.stdout).into_owned();
+    assert!(summary.contains("3 unconverged"), "{summary}");
+    std::fs::remove_dir_all(&out).expect("clean");
+    let strict = fissure(&[&args[..], &["--strict"]].concat());
+    let err = stderr(&strict);
+    assert!(!strict.status.success(), "--strict passed: {err}");
+    assert!(err.contains("--strict: 3 of 3 steps did not converge"), "{err}");
+    assert!(out.join("steps.csv").exists(), "the outputs are written before the failure");
+}
+
+#[test]
+fn compile_validate_and_run_print_the_scenes_warnings() {
+    let dir = tempfile::tempdir().expect("dir");
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/brain-retraction.toml");
+    let text = std::fs::read_to_string(base).expect("read").replace("units = \"mm\"", "units = \"m\"");
+    let src = dir.path().join("metres.toml");
+    std::fs::write(&src, text).expect("write");
+    let pkg = dir.path().join("metres.fsp");
+    let out = dir.path().join("out");
+    let (src, pkg, out) = (src.to_str().expect("utf-8"), pkg.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
+    for args in
+        [&["compile", src, "-o", pkg][..], &["validate", pkg][..], &["run", pkg, "--steps", "1", "--out", out][..]]
+    {
+        let o = fissure(args);
+        let err = stderr(&o);
+        assert!(o.status.success(), "{args:?}: {err}");
+        assert!(err.contains("warning: brain-retraction: the tissue is 1.484e2 m across"), "{args:?}: {err}");
+    }
+}
