@@ -60,8 +60,68 @@ pub struct MeshedRequest {
     pub check: SurfaceReport,
     /// Quality and fidelity of the mesh: dihedral range, radius-ratio histogram, distances.
     pub report: MeshReport,
-    /// The text report: the surface file, the check and the mesh report, one after the other.
+    /// The text report: the surface file, the check and the mesh report, one after the other,
+    /// then the warnings (each on a line starting `warning: `).
     pub text: String,
+    /// What is probably wrong with the surface or the mesh ([`surface_warnings`], and what the
+    /// reader left out of the file).
+    pub warnings: Vec<String>,
+}
+
+/// A meshed volume further than this from the volume the surface encloses (relative) is
+/// warned about: the mesh's boundary follows a closed surface to within a few per cent at the
+/// resolutions used (the shipped hemisphere: -9% at 9,400 nodes), an open surface or a fin is off
+/// by far more (+34% to +68% in the cases this was measured on).
+pub const VOLUME_MISMATCH_WARN: f64 = 0.15;
+
+/// What is probably wrong with a surface that was meshed anyway: holes (the mesher's
+/// winding-number inside test closes them its own way), fins and other non-manifold edges,
+/// neighbours wound against each other, faces wound inward, self-intersections, and a meshed
+/// volume far from the surface's.
+pub fn surface_warnings(check: &SurfaceReport, report: &MeshReport) -> Vec<String> {
+    let mut w = Vec::new();
+    if check.boundary_edges > 0 {
+        w.push(format!(
+            "the surface is open: {} boundary edges in {} holes; the mesh closes them as the winding number does, which may not be the anatomy (close the holes in the editor's repair or in the source)",
+            check.boundary_edges, check.holes
+        ));
+    }
+    if check.non_manifold_edges > 0 || check.non_manifold_vertices > 0 {
+        w.push(format!(
+            "the surface is not manifold: {} edges with more than two faces (fins, T-junctions) and {} vertices joining separate fans",
+            check.non_manifold_edges, check.non_manifold_vertices
+        ));
+    }
+    if check.inconsistent_edges > 0 {
+        w.push(format!(
+            "{} edges join faces wound against each other (flipped faces): the enclosed volume and the inside test are unreliable there",
+            check.inconsistent_edges
+        ));
+    }
+    if check.orientation == crate::check::Orientation::Inward && check.is_consistently_oriented() {
+        w.push("every face is wound inward (negative enclosed volume); the mesh is the same, but the file's normals point into the tissue".into());
+    }
+    if check.self_intersections + check.folded_pairs > 0 {
+        w.push(format!(
+            "the surface intersects itself: {} triangles in {}{} intersecting pairs",
+            check.self_intersecting_triangles,
+            check.self_intersections + check.folded_pairs,
+            if check.self_intersections_capped { "+ (search stopped)" } else { "" }
+        ));
+    }
+    if report.surface_volume > 0.0 {
+        let mismatch = report.volume / report.surface_volume - 1.0;
+        if mismatch.abs() > VOLUME_MISMATCH_WARN {
+            w.push(format!(
+                "the mesh's volume {:.4e} is {:+.1}% off the {:.4e} the surface encloses (warned above {:.0}%): an open or non-manifold surface, or a spacing too coarse for thin parts",
+                report.volume,
+                100.0 * mismatch,
+                report.surface_volume,
+                100.0 * VOLUME_MISMATCH_WARN
+            ));
+        }
+    }
+    w
 }
 
 impl From<MeshedRequest> for MeshedSurface {
@@ -79,7 +139,7 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
     let cancelled = || MeshRequestError::Cancelled { path: path.clone() };
     let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
     progress.begin(&format!("reading {name}"));
-    let surface = read_surface(path)?;
+    let (surface, mut warnings) = crate::import::read_surface_noting(path)?;
     if progress.cancelled() {
         return Err(cancelled());
     }
@@ -92,8 +152,12 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
         StuffingError::Cancelled => cancelled(),
         source => MeshRequestError::Mesh { path: path.clone(), source },
     })?;
-    let text = format!("{}\n{check}\n{report}", path.display());
-    Ok(MeshedRequest { request: req.clone(), mesh, check, report, text })
+    warnings.extend(surface_warnings(&check, &report));
+    let mut text = format!("{}\n{check}\n{report}", path.display());
+    for w in &warnings {
+        text.push_str(&format!("\nwarning: {w}"));
+    }
+    Ok(MeshedRequest { request: req.clone(), mesh, check, report, text, warnings })
 }
 
 /// The point-in-surface test of an `inside-surface` selector: reads the surface file and tests

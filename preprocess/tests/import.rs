@@ -30,6 +30,9 @@ fn every_surface_format_imports_to_the_same_box() {
         write(d, "box_gzip.gii", gifti(Encoding::GzipBase64, false, "LittleEndian", None).as_bytes()),
         // In ASCII, the byte order does not matter.
         write(d, "box_ascii_big.gii", gifti(Encoding::Ascii, false, "BigEndian", None).as_bytes()),
+        // Big-endian binary arrays are valid GIfTI: byte-swapped on reading.
+        write(d, "box_base64_big.gii", gifti(Encoding::Base64, false, "BigEndian", None).as_bytes()),
+        write(d, "box_gzip_big_columns.gii", gifti(Encoding::GzipBase64, true, "BigEndian", None).as_bytes()),
     ];
     for path in &files {
         let s = read_surface(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -127,8 +130,7 @@ fn bad_input_gives_errors_not_panics() {
         ("truncated_vertices.ply", ply_binary(None)[..400].to_vec(), too_large),
         ("truncated_faces.ply", ply_binary(None)[..ply_header_len() + 300].to_vec(), truncated),
         ("huge.gii", gii_b64.replacen("Dim0=\"8\"", "Dim0=\"1000000000\"", 1).into_bytes(), too_large),
-        ("big_endian.gii", gifti(Encoding::Base64, false, "BigEndian", None).into_bytes(), unsupported),
-        ("big_endian_gzip.gii", gifti(Encoding::GzipBase64, false, "BigEndian", None).into_bytes(), unsupported),
+        ("middle_endian.gii", gifti(Encoding::Base64, false, "MiddleEndian", None).into_bytes(), any),
         ("external.gii", gii_b64.replace("Base64Binary", "ExternalFileBinary").into_bytes(), unsupported),
         ("bad_base64.gii", gii_b64.replacen("<Data>", "<Data>!!", 1).into_bytes(), any),
         ("not_xml.gii", b"<GIFTI><DataArray>".to_vec(), any),

@@ -170,7 +170,7 @@ fn errors_name_the_file_and_keep_the_importers_error_as_their_source() {
     let req = SurfaceRequest { path: flat.clone(), resolution: MeshResolution::TargetNodes(400) };
     let err = mesh_request(&req, &NoProgress).expect_err("nothing to mesh");
     assert!(matches!(&err, MeshRequestError::Mesh { path, .. } if *path == flat), "{err}");
-    assert!(err.to_string().starts_with(&format!("{}: the surface is empty", flat.display())), "{err}");
+    assert!(err.to_string().starts_with(&format!("{}: the 1 faces enclose no volume", flat.display())), "{err}");
     assert!(err.source().is_some_and(|s| s.is::<stuffing::StuffingError>()));
 }
 

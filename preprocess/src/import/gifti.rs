@@ -138,14 +138,13 @@ fn gifti_array(path: &Path, at: &str, array: roxmltree::Node, integer: bool) -> 
             }
         }
         "Base64Binary" | "GZipBase64Binary" => {
-            if attr("Endian") == Some("BigEndian") {
-                return Err(ImportError::Unsupported {
-                    path: path.to_owned(),
-                    what: format!("{at}: Endian=\"BigEndian\""),
-                    instead: "expected LittleEndian (re-save the file, e.g. with nibabel, to get little-endian arrays)"
-                        .into(),
-                });
-            }
+            // Both byte orders are valid GIfTI; a missing attribute reads as little-endian (what
+            // every writer seen uses).
+            let big = match attr("Endian").unwrap_or("LittleEndian") {
+                "LittleEndian" => false,
+                "BigEndian" => true,
+                other => return Err(bad(format!("Endian {other:?}; expected LittleEndian or BigEndian"))),
+            };
             let compact: Vec<u8> = text.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
             let needed = count.saturating_mul(size);
             let decoded_max = compact.len() as u64 / 4 * 3 + 3;
@@ -182,7 +181,7 @@ fn gifti_array(path: &Path, at: &str, array: roxmltree::Node, integer: bool) -> 
                 )));
             }
             values.reserve(count as usize);
-            values.extend(bytes.chunks_exact(size as usize).map(|b| ty.decode(b, false)));
+            values.extend(bytes.chunks_exact(size as usize).map(|b| ty.decode(b, big)));
         }
         other => {
             return Err(ImportError::Unsupported {

@@ -7,7 +7,9 @@
 //!
 //! Numbers are returned as they are in the file: no unit conversion, no rounding (OBJ is read in
 //! f64; STL stores f32), and GIfTI's `CoordinateSystemTransformMatrix` is not applied.
-//! Polygons are split into triangle fans.
+//! Polygons are split into triangles by ear clipping (a convex polygon into the fan from its first
+//! corner), so that a concave face is covered by triangles inside it; a polygon that crosses
+//! itself is refused, naming the face.
 //!
 //! Nothing here panics on bad input. Every problem is an [`ImportError`] that names the file,
 //! where in it the problem is (a line, counting from 1, and/or a vertex, face or element,
@@ -21,6 +23,7 @@ mod gz;
 mod limits;
 mod obj;
 mod ply;
+mod polygon;
 mod stl;
 mod tetgen;
 mod text;
@@ -72,6 +75,31 @@ pub fn read_surface(path: &Path) -> Result<Surface> {
     let surface = reader(path, data)?;
     validate_surface(path, &surface)?;
     Ok(surface)
+}
+
+/// [`read_surface`], with notes on what the file holds that a surface does not use (an OBJ's
+/// line and point elements, which are left out): sentences for the caller to show as warnings.
+pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
+    let surface = read_surface(path)?;
+    let mut notes = Vec::new();
+    if extension(path).0 == "obj" {
+        let data = gz::read_bytes(path, extension(path).1)?;
+        let (mut lines, mut points) = (0usize, 0usize);
+        for line in data.split(|&b| b == b'\n') {
+            match obj::is_line_or_point(line) {
+                Some(b'l') => lines += 1,
+                Some(_) => points += 1,
+                None => {}
+            }
+        }
+        if lines + points > 0 {
+            notes.push(format!(
+                "{}: {lines} line (l) and {points} point (p) elements left out: only faces make the surface",
+                path.display()
+            ));
+        }
+    }
+    Ok((surface, notes))
 }
 
 /// Reads a tetrahedral mesh: TetGen (`.node` or `.ele`: the other file of the pair is found

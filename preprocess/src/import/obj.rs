@@ -12,12 +12,18 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
     // `reordering` features, which add fields.
     #[allow(clippy::needless_update)]
     let options = tobj::LoadOptions {
-        triangulate: true,
+        // Polygons come back whole (`face_arities`) and are split by ear clipping here: tobj's
+        // fan folds a concave polygon over its outside.
+        triangulate: false,
         ignore_points: true,
         ignore_lines: true,
         single_index: false,
         ..Default::default()
     };
+    // tobj turns a polyline of three or more points into a face even with `ignore_lines`: blank
+    // the line and point records first (kept as empty lines, so line numbers stay right).
+    let filtered = without_lines_and_points(data);
+    let data = filtered.as_deref().unwrap_or(data);
     let mut cursor = std::io::Cursor::new(data);
     let (models, _materials) = tobj::load_obj_buf(&mut cursor, &options, |_| Err(tobj::LoadError::OpenFileFailed))
         .map_err(|e| diagnose_obj(path, data).unwrap_or(ImportError::Obj { path: path.to_owned(), source: e }))?;
@@ -46,7 +52,22 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
                 })
             })
             .collect();
-        surface.triangles.extend(mesh.indices.chunks_exact(3).map(|t| [0, 1, 2].map(|k| ids[t[k] as usize])));
+        if mesh.face_arities.is_empty() {
+            surface.triangles.extend(mesh.indices.chunks_exact(3).map(|t| [0, 1, 2].map(|k| ids[t[k] as usize])));
+        } else {
+            let mut start = 0usize;
+            for (f, &arity) in mesh.face_arities.iter().enumerate() {
+                let face: Vec<u32> =
+                    mesh.indices[start..start + arity as usize].iter().map(|&i| ids[i as usize]).collect();
+                start += arity as usize;
+                let triangles = super::polygon::triangulate(&surface.vertices, &face).map_err(|what| {
+                    let group =
+                        if model.name.is_empty() { String::new() } else { format!(" of group '{}'", model.name) };
+                    invalid(path, "face", format!("face {f}{group} ({arity} corners): {what}"))
+                })?;
+                surface.triangles.extend(triangles);
+            }
+        }
     }
     if surface.vertices.iter().any(|p| p.iter().any(|c| !c.is_finite())) {
         // tobj renumbers vertices: find the offending one in file order for the message.
@@ -55,6 +76,33 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
         }
     }
     Ok(surface)
+}
+
+/// Whether a record is a line (`l`) or point (`p`) element.
+pub(super) fn is_line_or_point(line: &[u8]) -> Option<u8> {
+    let start = line.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(line.len());
+    let rest = &line[start..];
+    match rest {
+        [c @ (b'l' | b'p'), w, ..] if w.is_ascii_whitespace() => Some(*c),
+        _ => None,
+    }
+}
+
+/// The file with its line and point records blanked (`None`: it has none).
+fn without_lines_and_points(data: &[u8]) -> Option<Vec<u8>> {
+    if !data.split(|&b| b == b'\n').any(|l| is_line_or_point(l).is_some()) {
+        return None;
+    }
+    let mut out = Vec::with_capacity(data.len());
+    for (i, line) in data.split(|&b| b == b'\n').enumerate() {
+        if i > 0 {
+            out.push(b'\n');
+        }
+        if is_line_or_point(line).is_none() {
+            out.extend_from_slice(line);
+        }
+    }
+    Some(out)
 }
 
 /// A line-by-line pass over an OBJ file that tobj refused (or that holds a non-finite vertex),

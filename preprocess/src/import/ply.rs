@@ -1,5 +1,5 @@
 //! PLY, ASCII or binary (little- or big-endian): the header's elements and properties, then the
-//! `vertex` positions and the `face` index lists (split into triangle fans). [`PlyType`] also
+//! `vertex` positions and the `face` index lists (split into triangles by ear clipping). [`PlyType`] also
 //! decodes GIfTI's binary arrays.
 
 use std::path::Path;
@@ -253,7 +253,9 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
         PlyFormat::Binary { big } => PlyBody::Binary { data: body_data, pos: 0, big, header_len },
     };
     let mut vertices: Option<Vec<[f64; 3]>> = None;
-    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    // Faces as read: their corners (flat) and corner counts, split after the vertices are known.
+    let mut corners: Vec<u32> = Vec::new();
+    let mut arities: Vec<u32> = Vec::new();
     let mut face_ids: Vec<u64> = Vec::new();
     let mut saw_faces = false;
     let mut list: Vec<f64> = Vec::new();
@@ -325,7 +327,6 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                                 ));
                             }
                             let nv = vertices.as_ref().map(Vec::len);
-                            let mut idx = [0u32; 3];
                             let to_index = |v: f64| -> Result<u32> {
                                 let ok = v.fract() == 0.0
                                     && v >= 0.0
@@ -344,13 +345,11 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                                     })
                                 }
                             };
-                            idx[0] = to_index(list[0])?;
-                            for j in 1..list.len() - 1 {
-                                idx[1] = to_index(list[j])?;
-                                idx[2] = to_index(list[j + 1])?;
-                                triangles.push(idx);
-                                face_ids.push(item);
+                            for &v in &list {
+                                corners.push(to_index(v)?);
                             }
+                            arities.push(list.len() as u32);
+                            face_ids.push(item);
                         }
                     }
                 }
@@ -371,8 +370,12 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
         return Err(invalid(path, "header", "no \"face\" element; expected one"));
     }
     // Faces read before the vertices could not be checked as they were read.
-    for (t, &face) in triangles.iter().zip(&face_ids) {
-        if let Some(&i) = t.iter().find(|&&i| i as usize >= vertices.len()) {
+    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(arities.len());
+    let mut start = 0usize;
+    for (&arity, &face) in arities.iter().zip(&face_ids) {
+        let poly = &corners[start..start + arity as usize];
+        start += arity as usize;
+        if let Some(&i) = poly.iter().find(|&&i| i as usize >= vertices.len()) {
             return Err(ImportError::IndexOutOfRange {
                 path: path.to_owned(),
                 at: format!("face {face}"),
@@ -380,6 +383,9 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                 expected: format!("a vertex index from 0 to {}", vertices.len() as i64 - 1),
             });
         }
+        let t = super::polygon::triangulate(&vertices, poly)
+            .map_err(|what| invalid(path, format!("face {face}"), format!("{arity} corners: {what}")))?;
+        triangles.extend(t);
     }
     Ok(Surface { vertices, triangles })
 }

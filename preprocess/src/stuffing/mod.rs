@@ -89,13 +89,26 @@ pub struct TetMeshOut {
 /// Why meshing failed.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum StuffingError {
-    /// Nothing to mesh.
-    #[error("the surface is empty or encloses no volume ({triangles} triangles, volume {volume:e})")]
-    Empty {
+    /// No faces at all.
+    #[error("the surface has no faces ({vertices} vertices, 0 triangles): nothing encloses a volume")]
+    NoFaces {
+        /// Vertices.
+        vertices: usize,
+    },
+    /// Faces that enclose no volume: a flat or open sheet, or faces wound against each other so
+    /// that their volumes cancel.
+    #[error(
+        "the {triangles} faces enclose no volume (signed volume {volume:e}); {flipped} edges join faces wound against each other (flipped faces cancel the volume) and {open} edges are open (a sheet encloses nothing)"
+    )]
+    NoVolume {
         /// Triangles.
         triangles: usize,
-        /// Enclosed volume.
+        /// Signed enclosed volume.
         volume: f64,
+        /// Edges used twice in the same direction.
+        flipped: usize,
+        /// Edges used once.
+        open: usize,
     },
     /// The coordinates are finite but so large that the enclosed volume overflows.
     #[error(
@@ -155,6 +168,29 @@ pub fn mesh(surface: &Surface, resolution: Resolution) -> Result<(TetMeshOut, Me
     mesh_with(surface, resolution, &NoProgress)
 }
 
+/// The volume of the surface's bounding box (the scale "no volume" is measured against).
+fn bounding_volume(surface: &Surface) -> f64 {
+    let (lo, hi) = surface.bounds();
+    (0..3).map(|k| (hi[k] - lo[k]).max(0.0)).product()
+}
+
+/// Edges used twice in the same direction (neighbours wound against each other) and edges used
+/// once (open), counted only to explain a surface that encloses no volume.
+fn edge_faults(triangles: &[[u32; 3]]) -> (usize, usize) {
+    let mut directed: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+    for t in triangles {
+        for k in 0..3 {
+            *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+        }
+    }
+    let flipped = directed
+        .iter()
+        .filter(|&(&(a, b), &c)| a < b && (c > 1 || directed.get(&(b, a)).copied().unwrap_or(0) > 1))
+        .count();
+    let open = directed.keys().filter(|&&(a, b)| !directed.contains_key(&(b, a))).count();
+    (flipped, open)
+}
+
 /// [`mesh`], reporting each long step to `progress` and stopping with
 /// [`StuffingError::Cancelled`] when it asks to.
 pub fn mesh_with(
@@ -174,8 +210,17 @@ pub fn mesh_with(
         let largest = surface.vertices.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
         return Err(StuffingError::Overflow { largest });
     }
-    if surface.triangles.is_empty() || volume.is_nan() || volume <= 0.0 {
-        return Err(StuffingError::Empty { triangles: surface.triangles.len(), volume });
+    if surface.triangles.is_empty() {
+        return Err(StuffingError::NoFaces { vertices: nv });
+    }
+    if volume.is_nan() || volume <= 1e-12 * bounding_volume(surface) {
+        let (flipped, open) = edge_faults(&surface.triangles);
+        return Err(StuffingError::NoVolume {
+            triangles: surface.triangles.len(),
+            volume: surface.signed_volume(),
+            flipped,
+            open,
+        });
     }
     if let Resolution::Spacing(h) = resolution
         && (!h.is_finite() || h <= 0.0)
@@ -331,7 +376,7 @@ mod tests {
 
     #[test]
     fn bad_input_is_an_error() {
-        assert!(matches!(mesh(&Surface::default(), Resolution::TargetNodes(100)), Err(StuffingError::Empty { .. })));
+        assert!(matches!(mesh(&Surface::default(), Resolution::TargetNodes(100)), Err(StuffingError::NoFaces { .. })));
         let mut s = sphere(1.0, 8, 8);
         s.vertices[3][1] = f64::NAN;
         assert_eq!(mesh(&s, Resolution::Spacing(0.1)), Err(StuffingError::NonFinite { vertex: 3 }));

@@ -212,25 +212,28 @@ pub fn gifti(encoding: Encoding, column_major: bool, endian: &str, vertex_count:
             ("ASCII", coords, faces)
         }
         _ => {
+            let be = endian == "BigEndian";
+            let f = |x: f64| if be { (x as f32).to_be_bytes() } else { (x as f32).to_le_bytes() };
+            let i = |x: u32| if be { (x as i32).to_be_bytes() } else { (x as i32).to_le_bytes() };
             let (mut cb, mut fb) = (Vec::new(), Vec::new());
             if column_major {
                 for c in 0..3 {
                     for p in BOX_VERTICES {
-                        cb.extend((p[c] as f32).to_le_bytes());
+                        cb.extend(f(p[c]));
                     }
                     for t in &tris {
-                        fb.extend((t[c] as i32).to_le_bytes());
+                        fb.extend(i(t[c]));
                     }
                 }
             } else {
                 for p in BOX_VERTICES {
                     for c in p {
-                        cb.extend((c as f32).to_le_bytes());
+                        cb.extend(f(c));
                     }
                 }
                 for t in &tris {
-                    for &i in t {
-                        fb.extend((i as i32).to_le_bytes());
+                    for &k in t {
+                        fb.extend(i(k));
                     }
                 }
             }
