@@ -112,6 +112,11 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
         ),
         ("empty any", edit(&b, plane, "select = { any = [] }"), "selects nothing"),
         (
+            "a plane between node layers",
+            edit(&b, plane, "select = { plane = { axis = 2, value = 5.0 } }"),
+            "the nearest are 2.000000e-1 away, at 4.8",
+        ),
+        (
             "zero ellipsoid radius",
             edit(&b, plane, "select = { ellipsoid = { centre = [0.0, 0.0, 0.0], radii = [1.0, 0.0, 1.0] } }"),
             "ellipsoid radius",

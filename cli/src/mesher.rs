@@ -105,7 +105,7 @@ pub fn run(args: MeshArgs) -> Result<()> {
     println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
     if let Some(out) = args.out {
         let x: Vec<f64> = m.mesh.nodes.iter().flatten().copied().collect();
-        fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[])
+        fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[], "the surface file's unit")
             .with_context(|| format!("writing {}", out.display()))?;
         println!("wrote {}", out.display());
     }

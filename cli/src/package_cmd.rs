@@ -59,6 +59,17 @@ pub fn compile(args: CompileArgs) -> Result<()> {
     print_warnings(&spec);
     package::write(&spec, &args.out)?;
     let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    let (lo, hi) = spec.model.mesh.bounds();
+    println!(
+        "{}: bounding box [{:.2}, {:.2}, {:.2}] to [{:.2}, {:.2}, {:.2}] mm (SI in the package)",
+        spec.name,
+        lo[0] * 1e3,
+        lo[1] * 1e3,
+        lo[2] * 1e3,
+        hi[0] * 1e3,
+        hi[1] * 1e3,
+        hi[2] * 1e3
+    );
     println!(
         "{}: {} nodes, {} tets, {} groups, {} instruments, fracture {} -> {} ({:.2} MB, compiled in {compiled_ms:.0} ms)",
         spec.name,
@@ -97,14 +108,75 @@ pub fn inspect(path: &Path) -> Result<()> {
             mat.fracture_threshold_pa.map_or("none".into(), |t| format!("{t} Pa"))
         );
     }
+    // The whole package for what the manifest does not say (the bounding box); a package that
+    // does not load still has its manifest listed, with the reason.
+    match package::from_bytes(&bytes, &path.display().to_string()) {
+        Ok(spec) => {
+            let (lo, hi) = spec.model.mesh.bounds();
+            let mm = |v: [f64; 3]| format!("[{:.2}, {:.2}, {:.2}]", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
+            println!(
+                "  bounding box {} to {} mm ({:.2} x {:.2} x {:.2} mm, diagonal {:.4} m)",
+                mm(lo),
+                mm(hi),
+                (hi[0] - lo[0]) * 1e3,
+                (hi[1] - lo[1]) * 1e3,
+                (hi[2] - lo[2]) * 1e3,
+                spec.model.size_m
+            );
+            for w in spec.warnings() {
+                println!("  warning: {w}");
+            }
+        }
+        Err(e) => println!("  does not load: {e}"),
+    }
+    let count = |name: &str| {
+        m.arrays
+            .iter()
+            .find(|a| a.name == name)
+            .map_or(0, |a| a.shape.iter().try_fold(1u64, |c, &d| c.checked_mul(d)).unwrap_or(u64::MAX))
+    };
     for g in &m.groups {
         println!(
-            "  group '{}': axes {:?}, motion {:?}, nodes in '{}'",
-            g.group.name, g.group.axes, g.group.motion, g.nodes_array
+            "  group '{}': {} nodes (array '{}'), axes {:?}, motion {}",
+            g.group.name,
+            count(&g.nodes_array),
+            g.nodes_array,
+            g.group.axes,
+            serde_json::to_string(&g.group.motion).unwrap_or_default()
         );
     }
+    if m.stages.contact {
+        println!("  surface nodes (contact candidates): {}", count("surface_nodes"));
+    }
     for i in &m.instruments {
-        println!("  instrument '{}': {} x {} x {} m", i.name, i.length_m, i.width_m, i.thickness_m);
+        let p = i.motion.pose(0.0);
+        let kind = match &i.motion {
+            fissure::contact::InstrumentMotion::Keyframes(k) => {
+                format!("{} keyframes over {} s", k.len(), k.last().map_or(0.0, |k| k.time_s))
+            }
+            fissure::contact::InstrumentMotion::Velocity { velocity_m_per_s: v, .. } => {
+                format!("velocity [{:.3}, {:.3}, {:.3}] mm/s", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3)
+            }
+            fissure::contact::InstrumentMotion::Pivot { rate_rad_per_s, .. } => {
+                format!("pivot at {rate_rad_per_s} rad/s")
+            }
+            fissure::contact::InstrumentMotion::Live(_) => "live (moved by the device)".into(),
+        };
+        println!(
+            "  instrument '{}': {:.2} x {:.2} x {:.2} mm, {:?} friction, at t = 0 centre [{:.2}, {:.2}, {:.2}] mm, orientation (w, x, y, z) [{:.4}, {:.4}, {:.4}, {:.4}], {kind}",
+            i.name,
+            i.length_m * 1e3,
+            i.width_m * 1e3,
+            i.thickness_m * 1e3,
+            i.friction,
+            p.position_m[0] * 1e3,
+            p.position_m[1] * 1e3,
+            p.position_m[2] * 1e3,
+            p.orientation[0],
+            p.orientation[1],
+            p.orientation[2],
+            p.orientation[3]
+        );
     }
     println!(
         "  solver: dt {} s, CG tol {:e}, cap {}, {:?}",

@@ -45,11 +45,44 @@ pub struct RunArgs {
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
+    /// Write into `--out` even when it holds files that `run` does not write.
+    #[arg(long)]
+    pub force: bool,
     /// Exit with an error (after writing the outputs) when any step's solve did not converge.
     /// Without it an unconverged step is counted in the summary; a step that fails (non-finite
     /// values) or a non-finite force always ends the run with an error.
     #[arg(long)]
     pub strict: bool,
+}
+
+/// Whether `name` is a file `run` writes (so a folder holding only such files is an earlier run's).
+fn written_by_run(name: &str) -> bool {
+    matches!(name, "steps.csv" | "steps.json") || name.ends_with(".vtu") || name.ends_with(".pvd")
+}
+
+/// Refuses an output folder that holds something `run` did not write (unless `force`): a typo
+/// in `--out` must not mix the run's files into another folder or overwrite a `steps.csv` there.
+fn check_out_folder(out: &std::path::Path, force: bool) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        anyhow::ensure!(!out.exists(), "--out {}: exists and is not a folder", out.display());
+        return Ok(());
+    };
+    if force {
+        return Ok(());
+    }
+    let foreign: Vec<String> = entries
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !written_by_run(n))
+        .take(3)
+        .collect();
+    anyhow::ensure!(
+        foreign.is_empty(),
+        "--out {}: the folder holds files `fissure run` does not write ({}): choose another folder, or pass --force to write there anyway",
+        out.display(),
+        foreign.join(", ")
+    );
+    Ok(())
 }
 
 /// A step's forces that are not finite (the step itself refuses non-finite positions).
@@ -64,6 +97,7 @@ fn non_finite_forces(r: &SceneReport) -> Vec<String> {
 
 pub fn run(args: RunArgs) -> Result<()> {
     anyhow::ensure!(args.steps >= 1, "--steps {}: nothing to run (expected at least 1 step)", args.steps);
+    check_out_folder(&args.out, args.force)?;
     let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
     crate::package_cmd::print_warnings(&spec);
     if let Some(tol) = args.tol {
@@ -156,6 +190,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 Some(&active),
                 &cells,
                 &[("displacement_m", &disp, 3)],
+                "m",
             )?;
             frames.push((r.step.time_s, name));
         }

@@ -119,3 +119,46 @@ fn compile_validate_and_run_print_the_scenes_warnings() {
         assert!(err.contains("warning: brain-retraction: the tissue is 1.484e2 m across"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn inspect_shows_the_box_the_groups_and_the_instruments() {
+    let dir = tempfile::tempdir().expect("dir");
+    let pkg = dir.path().join("bd.fsp");
+    let o = fissure(&["compile", "blunt-dissection", "-o", pkg.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = fissure(&["inspect", pkg.to_str().expect("utf-8")]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}", stderr(&o));
+    for expect in [
+        "bounding box [0.00, 0.00, 0.00] to [48.00, 48.00, 48.00] mm",
+        "group 'base': 225 nodes",
+        "surface nodes (contact candidates): ",
+        "instrument 'spatula-left': 30.00 x 16.00 x 2.00 mm",
+        "at t = 0 centre [22.29, 24.00, 43.00] mm",
+        "velocity [-2.500, 0.000, 0.000] mm/s",
+    ] {
+        assert!(text.contains(expect), "no '{expect}' in:\n{text}");
+    }
+}
+
+#[test]
+fn run_refuses_an_output_folder_it_did_not_write_unless_forced() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("papers");
+    std::fs::create_dir_all(&out).expect("dir");
+    std::fs::write(out.join("notes.txt"), "mine").expect("write");
+    let o = out.to_str().expect("utf-8");
+    let refused = fissure(&["run", "demo-block", "--steps", "1", "--out", o]);
+    let err = stderr(&refused);
+    assert!(!refused.status.success() && err.contains("notes.txt") && err.contains("--force"), "{err}");
+    assert!(!out.join("steps.csv").exists());
+    let forced = fissure(&["run", "demo-block", "--steps", "1", "--out", o, "--force"]);
+    assert!(forced.status.success(), "{}", stderr(&forced));
+    // A folder holding only an earlier run's files is written again without --force.
+    let again = fissure(&["run", "demo-block", "--steps", "1", "--vtu", "1", "--out", &format!("{o}/run")]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    let again = fissure(&["run", "demo-block", "--steps", "1", "--out", &format!("{o}/run")]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    let vtu = std::fs::read_to_string(out.join("run/frame_00001.vtu")).expect("frame");
+    assert!(vtu.contains("positions in m") && vtu.contains("metres_per_length_unit"), "the VTU says its unit");
+}

@@ -92,6 +92,7 @@ pub fn vtu(
     active: Option<&[f64]>,
     cell_data: &[(&str, &[f64])],
     point_data: &[(&str, &[f64], usize)],
+    length_unit: &str,
 ) -> String {
     assert!(positions.len().is_multiple_of(3), "vtu: {} position values is not 3 per node", positions.len());
     let nodes = positions.len() / 3;
@@ -120,7 +121,26 @@ pub fn vtu(
     let mut out = String::with_capacity(1024 + 25 * numbers);
     out.push_str("<?xml version=\"1.0\"?>\n");
     out.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
+    let _ = writeln!(
+        out,
+        "  <!-- Fissure: positions in {}, other quantities SI (their names give the unit) -->",
+        length_unit.replace("--", "- -")
+    );
     out.push_str("  <UnstructuredGrid>\n");
+    // The unit as data too (a reader may not keep comments): metres per length unit.
+    let metres = match length_unit {
+        "m" => Some(1.0),
+        "mm" => Some(1e-3),
+        _ => None,
+    };
+    if let Some(m) = metres {
+        out.push_str("    <FieldData>\n");
+        let _ = writeln!(
+            out,
+            "      <DataArray type=\"Float64\" Name=\"metres_per_length_unit\" NumberOfTuples=\"1\" format=\"ascii\">{m:e}</DataArray>"
+        );
+        out.push_str("    </FieldData>\n");
+    }
     let _ = writeln!(out, "    <Piece NumberOfPoints=\"{nodes}\" NumberOfCells=\"{}\">", kept.len());
 
     out.push_str("      <PointData>\n");
@@ -175,8 +195,9 @@ pub fn write_vtu(
     active: Option<&[f64]>,
     cell_data: &[(&str, &[f64])],
     point_data: &[(&str, &[f64], usize)],
+    length_unit: &str,
 ) -> Result<(), IoError> {
-    write_atomic(path, vtu(positions, tets, active, cell_data, point_data).as_bytes())
+    write_atomic(path, vtu(positions, tets, active, cell_data, point_data, length_unit).as_bytes())
 }
 
 /// A ParaView time collection (`.pvd`): one `DataSet` per `(time in seconds, file name)` entry,
@@ -370,7 +391,7 @@ mod tests {
             let j = i + rest[i..].find('>').expect("unterminated tag");
             let tag = &rest[i + 1..j];
             rest = &rest[j + 1..];
-            if tag.starts_with('?') || tag.ends_with('/') {
+            if tag.starts_with('?') || tag.starts_with('!') || tag.ends_with('/') {
                 continue;
             }
             if let Some(name) = tag.strip_prefix('/') {
@@ -415,7 +436,9 @@ mod tests {
             Some(&active),
             &[("element_id", &ids)],
             &[("displacement_m", &disp, 3), ("a<&\"b", &vec![0.5; nodes], 1)],
+            "m",
         );
+        assert!(xml.contains("positions in m,") && xml.contains("Name=\"metres_per_length_unit\""));
         assert_tags_nest(&xml);
         assert_eq!(attr(&xml, "type"), "UnstructuredGrid");
         assert_eq!(attr(&xml, "NumberOfPoints"), "8");
@@ -434,7 +457,8 @@ mod tests {
         assert_eq!(array(&xml, "Name=\"displacement_m\""), disp, "values read back exactly");
 
         // No mask: every element.
-        let all = vtu(&positions, &mesh.tets, None, &[], &[]);
+        let all = vtu(&positions, &mesh.tets, None, &[], &[], "the surface file's unit");
+        assert!(all.contains("positions in the surface file's unit") && !all.contains("<FieldData>"));
         assert_tags_nest(&all);
         assert_eq!(attr(&all, "NumberOfCells"), "5");
         assert_eq!(array(&all, "Name=\"connectivity\"").len(), 20);

@@ -178,7 +178,8 @@ pub fn tag(
             .filter_map(|(n, hit)| hit.then_some(n as u32))
             .collect();
         if nodes.is_empty() {
-            return Err(invalid(&format!("groups[{i}] '{}'", g.name), "selects no node".into()));
+            let why = g.select.why_empty(&node_positions).map_or(String::new(), |w| format!(": {w}"));
+            return Err(invalid(&format!("groups[{i}] '{}'", g.name), format!("selects no node{why}")));
         }
         let motion = match g.velocity_per_s {
             Some(v) => Motion::Translate { velocity_m_per_s: v.map(|x| x * u) },

@@ -34,7 +34,8 @@ pub enum Selector {
         /// Semi-axes.
         radii: [f64; 3],
     },
-    /// The side of a plane the normal points away from: `(p - point) . normal <= 0`.
+    /// The side of a plane the normal points away from: `(p - point) . normal <= 0` (the normal
+    /// is the outward normal of the selected side: `normal = [0, 0, 1]` selects below the plane).
     HalfSpace {
         /// A point on the plane.
         point: [f64; 3],
@@ -153,6 +154,28 @@ impl Selector {
             Selector::List(ids) => ids.contains(&(index as u32)),
             Selector::Not(s) => !s.selects(index, p, surfaces),
             Selector::Any(v) => v.iter().any(|s| s.selects(index, p, surfaces)),
+        }
+    }
+
+    /// Why the selector picked none of `positions` (file unit), where that can be said with
+    /// numbers: a `plane`'s tolerance and how far the nearest positions are; a `half-space`'s
+    /// side (it selects `(p - point) . normal <= 0`, the side the normal points away from).
+    pub fn why_empty(&self, positions: &[[f64; 3]]) -> Option<String> {
+        match self {
+            Selector::Plane { axis, value, tolerance } if *axis < 3 => {
+                let nearest = positions
+                    .iter()
+                    .map(|p| p[*axis])
+                    .min_by(|a, b| (a - value).abs().total_cmp(&(b - value).abs()))?;
+                Some(format!(
+                    "plane axis {axis} = {value} with tolerance {tolerance}: the nearest are {:.6e} away, at {nearest} (raise `tolerance` or move `value`)",
+                    (nearest - value).abs()
+                ))
+            }
+            Selector::HalfSpace { normal, .. } => Some(format!(
+                "a half-space selects the side its normal {normal:?} points away from ((p - point) . normal <= 0): is the normal the wrong way round?"
+            )),
+            _ => None,
         }
     }
 
