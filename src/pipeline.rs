@@ -77,6 +77,9 @@ impl ScenePipeline {
         kind: BackendKind,
         ctx: Option<GpuDevice>,
     ) -> Result<(Self, Option<String>), SceneError> {
+        // A scene built in code gets the check compile and the package reader make (an
+        // instrument of size 1e300 or a NaN pose must not reach the contact geometry).
+        spec.check().map_err(|source| SceneError::Value { name: spec.name.clone(), source })?;
         let has_fracture = spec.has_fracture();
         let known_surface = spec.surface_nodes.take();
         let n = spec.model.num_nodes();

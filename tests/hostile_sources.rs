@@ -112,6 +112,16 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
         ),
         ("empty any", edit(&b, plane, "select = { any = [] }"), "selects nothing"),
         (
+            "a group list past the mesh's nodes",
+            edit(&b, plane, "select = { list = [0, 1, 4725] }"),
+            "node 4725 is out of range",
+        ),
+        (
+            "a carve list past the mesh's tetrahedra",
+            edit(&b, "units = \"mm\"", "units = \"mm\"\ncarve = [ { list = [19600] } ]"),
+            "carve[0]: tetrahedron 19600 is out of range",
+        ),
+        (
             "a plane between node layers",
             edit(&b, plane, "select = { plane = { axis = 2, value = 5.0 } }"),
             "the nearest are 2.000000e-1 away, at 4.8",
@@ -208,4 +218,27 @@ fn a_source_or_package_that_is_a_pipe_or_device_is_refused_without_reading() {
     let msg = package::read(&zero).expect_err("device refused").to_string();
     assert!(msg.contains("zero.fsp") && msg.contains("not a regular file"), "{msg}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_scene_built_in_code_gets_the_same_check_before_it_runs() {
+    use fissure::backend::BackendKind;
+    use fissure::pipeline::ScenePipeline;
+    let mut spec = fissure::scenes::built_in("blunt-dissection", 1.0).expect("known").expect("builds");
+    spec.instruments[0].length_m = 1e300;
+    let r = std::panic::catch_unwind(move || ScenePipeline::new(spec, BackendKind::Cpu).map(|_| ()));
+    let msg = r.expect("no panic").expect_err("refused").to_string();
+    assert!(msg.contains("blunt-dissection") && msg.contains("length_m"), "{msg}");
+}
+
+#[test]
+fn a_source_over_the_size_limit_is_refused_before_parsing() {
+    let b = base();
+    let filler = "#".repeat(1 << 20) + "\n";
+    let big = b.clone() + &filler.repeat(scenario::MAX_SOURCE_BYTES / filler.len() + 1);
+    let t = std::time::Instant::now();
+    let msg = scenario::compile(&big, "big.toml").expect_err("refused").to_string();
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    println!("{msg} ({ms:.1} ms)");
+    assert!(msg.starts_with("big.toml") && msg.contains(&format!("at most {}", scenario::MAX_SOURCE_BYTES)), "{msg}");
 }

@@ -162,3 +162,25 @@ fn run_refuses_an_output_folder_it_did_not_write_unless_forced() {
     let vtu = std::fs::read_to_string(out.join("run/frame_00001.vtu")).expect("frame");
     assert!(vtu.contains("positions in m") && vtu.contains("metres_per_length_unit"), "the VTU says its unit");
 }
+
+#[test]
+fn a_run_whose_step_fails_writes_what_it_has_and_exits_non_zero() {
+    // Brain retraction with a Young's modulus of 1e165 Pa: finite, so it compiles, but once the
+    // spatulas reach the banks (about step 15) the forces' squares overflow and the step refuses
+    // its non-finite result.
+    let dir = tempfile::tempdir().expect("dir");
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/brain-retraction.toml");
+    let text = std::fs::read_to_string(base).expect("read");
+    assert!(text.contains("young_modulus_pa = 1000.0"));
+    let src = dir.path().join("stiff.toml");
+    std::fs::write(&src, text.replace("young_modulus_pa = 1000.0", "young_modulus_pa = 1e165")).expect("write");
+    let out = dir.path().join("out");
+    let o = fissure(&["run", src.to_str().expect("utf-8"), "--steps", "60", "--out", out.to_str().expect("utf-8")]);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "a failed step exited 0: {err}");
+    assert!(err.contains("the run stopped after") && err.contains("(outputs written)"), "{err}");
+    let csv = std::fs::read_to_string(out.join("steps.csv")).expect("the steps before the failure are written");
+    let rows = csv.lines().count() - 1;
+    assert!(rows >= 1 && rows < 60, "{rows} rows");
+    println!("{err}");
+}

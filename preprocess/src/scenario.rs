@@ -68,6 +68,20 @@ pub struct MeshedRequest {
     pub warnings: Vec<String>,
 }
 
+/// A surface whose bounding-box diagonal (in the file's unit, which the file does not say) is
+/// neither a brain's size in millimetres (1 to 1,000) nor in metres (0.001 to 1): the warning says
+/// what it would be in each.
+pub fn extent_warning(diagonal: f64) -> Option<String> {
+    let as_mm = (1.0..=1000.0).contains(&diagonal);
+    let as_m = (1e-3..=1.0).contains(&diagonal);
+    (!(as_mm || as_m)).then(|| {
+        format!(
+            "the surface is {diagonal:.3e} file units across: {:.3e} m if they are millimetres, {diagonal:.3e} m if metres; a brain is about 0.17 m (check the file's unit and the scenario's `units`)",
+            diagonal * 1e-3
+        )
+    })
+}
+
 /// A meshed volume further than this from the volume the surface encloses (relative) is
 /// warned about: the mesh's boundary follows a closed surface to within a few per cent at the
 /// resolutions used (the shipped hemisphere: -9% at 9,400 nodes), an open surface or a fin is off
@@ -153,7 +167,15 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
         source => MeshRequestError::Mesh { path: path.clone(), source },
     })?;
     warnings.extend(surface_warnings(&check, &report));
-    let mut text = format!("{}\n{check}\n{report}", path.display());
+    let (lo, hi) = surface.bounds();
+    let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+    if let Some(w) = extent_warning(diagonal) {
+        warnings.push(w);
+    }
+    let mut text = format!(
+        "{}\nbounding box {lo:?} to {hi:?} in the file's unit (diagonal {diagonal:.6e})\n{check}\n{report}",
+        path.display()
+    );
     for w in &warnings {
         text.push_str(&format!("\nwarning: {w}"));
     }

@@ -151,3 +151,26 @@ fn faces_that_enclose_nothing_are_refused_with_the_reason() {
     let err = mesh_request(&req("cancel.obj", &both), &NoProgress).expect_err("refused").to_string();
     assert!(err.contains("enclose no volume") && err.contains("flipped faces"), "{err}");
 }
+
+#[test]
+fn a_surface_of_no_plausible_size_gets_a_warning_with_its_extent() {
+    let dir = tempfile::tempdir().expect("dir");
+    let scaled = |f: f64| {
+        let mut s = String::new();
+        for p in BOX_VERTICES {
+            s += &format!("v {} {} {}\n", p[0] * f, p[1] * f, p[2] * f);
+        }
+        for q in BOX_QUADS {
+            s += &format!("f {} {} {} {}\n", q[0] + 1, q[1] + 1, q[2] + 1, q[3] + 1);
+        }
+        s
+    };
+    // The box is about 4.2 units across: 10^5 times that, and 10^-4 times.
+    for (name, f) in [("huge.obj", 1e5), ("tiny.obj", 1e-4)] {
+        let m = meshed(&write(dir.path(), name, scaled(f).as_bytes()));
+        assert!(m.text.contains("bounding box"), "{}", m.text);
+        assert!(m.warnings.iter().any(|w| w.contains("file units across")), "{name}: {:?}", m.warnings);
+    }
+    let m = meshed(&write(dir.path(), "mm.obj", scaled(10.0).as_bytes()));
+    assert!(!m.warnings.iter().any(|w| w.contains("file units across")), "{:?}", m.warnings);
+}

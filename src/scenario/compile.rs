@@ -2,8 +2,8 @@
 //! carving, groups) its selectors give, and the scene with the model's precompute.
 
 use super::{
-    InstrumentSource, MeshSource, MotionSource, PoseSource, ScenarioError, ScenarioSource, Selector, SurfaceMesher,
-    SurfaceTests, surface_request,
+    InstrumentSource, MeshSource, MotionSource, PoseSource, ScenarioError, ScenarioSource, SurfaceMesher, SurfaceTests,
+    surface_request,
 };
 use crate::constraints::{ConstraintGroup, Motion};
 use crate::contact::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
@@ -142,9 +142,7 @@ pub fn tag(
         let m = material_index(&rule.material).ok_or_else(|| {
             invalid(&format!("regions[{i}].material"), format!("'{}' is not among the materials", rule.material))
         })?;
-        if let Selector::List(ids) = &rule.select
-            && let Some(bad) = ids.iter().find(|&&t| t as usize >= grid.num_tets())
-        {
+        if let Some(bad) = rule.select.list_index_out_of_range(grid.num_tets()) {
             return Err(invalid(
                 &format!("regions[{i}].select"),
                 format!("tetrahedron {bad} is out of range (the mesh has {})", grid.num_tets()),
@@ -157,6 +155,14 @@ pub fn tag(
         }
     }
     let mut keep = vec![true; grid.num_tets()];
+    for (i, s) in src.carve.iter().enumerate() {
+        if let Some(bad) = s.list_index_out_of_range(grid.num_tets()) {
+            return Err(invalid(
+                &format!("carve[{i}]"),
+                format!("tetrahedron {bad} is out of range (the mesh has {})", grid.num_tets()),
+            ));
+        }
+    }
     for s in &src.carve {
         keep.iter_mut().zip(s.mask(&centroids, surfaces)).for_each(|(k, hit)| *k &= !hit);
     }
@@ -170,6 +176,12 @@ pub fn tag(
     let mut groups = Vec::new();
     let node_positions: Vec<[f64; 3]> = mesh.rest.iter().map(|&p| in_file(p)).collect();
     for (i, g) in src.groups.iter().enumerate() {
+        if let Some(bad) = g.select.list_index_out_of_range(mesh.num_nodes()) {
+            return Err(invalid(
+                &format!("groups[{i}] '{}'.select", g.name),
+                format!("node {bad} is out of range (the compiled mesh has {} nodes)", mesh.num_nodes()),
+            ));
+        }
         let nodes: Vec<u32> = g
             .select
             .mask(&node_positions, surfaces)

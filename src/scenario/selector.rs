@@ -179,6 +179,18 @@ impl Selector {
         }
     }
 
+    /// The first index of a `list` (here or inside `not` / `any`) that is not below `count`: a
+    /// list names tetrahedra or nodes of one mesh, and an index past its end is a list painted on
+    /// another mesh, not something to drop silently.
+    pub fn list_index_out_of_range(&self, count: usize) -> Option<u32> {
+        match self {
+            Selector::List(ids) => ids.iter().copied().find(|&i| i as usize >= count),
+            Selector::Not(inner) => inner.list_index_out_of_range(count),
+            Selector::Any(v) => v.iter().find_map(|s| s.list_index_out_of_range(count)),
+            _ => None,
+        }
+    }
+
     /// Checks the selector's own values (what it selects is the caller's): finite numbers,
     /// `plane` axis 0-2 with a tolerance >= 0, radii and normals that are not zero, a `band` of at
     /// most [`MAX_BAND_POINTS`] points, at most [`MAX_SELECTOR_PARTS`] selectors in all.

@@ -24,6 +24,14 @@ pub enum SceneError {
     /// The boundary conditions are invalid.
     #[error(transparent)]
     Step(#[from] StepError),
+    /// A value of the scene is out of range ([`SceneSpec::check`]).
+    #[error("scene '{name}': {source}")]
+    Value {
+        /// The scene.
+        name: String,
+        /// What is wrong.
+        source: SpecError,
+    },
 }
 
 impl From<GroupNodeError> for SceneError {

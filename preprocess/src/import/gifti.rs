@@ -6,7 +6,7 @@ use std::io::Read;
 use std::path::Path;
 
 use super::error::{ImportError, Result, check_finite, invalid};
-use super::limits::{MAX_DECOMPRESSED_BYTES, check_count};
+use super::limits::{check_count, max_decompressed_bytes};
 use super::ply::PlyType;
 use crate::Surface;
 
@@ -150,8 +150,8 @@ fn gifti_array(path: &Path, at: &str, array: roxmltree::Node, integer: bool) -> 
             let decoded_max = compact.len() as u64 / 4 * 3 + 3;
             if encoding == "Base64Binary" {
                 check_count(path, || format!("{at}: Dim0 x Dim1"), count, size, decoded_max)?;
-            } else if needed > MAX_DECOMPRESSED_BYTES {
-                check_count(path, || format!("{at}: Dim0 x Dim1"), count, size, MAX_DECOMPRESSED_BYTES)?;
+            } else if needed > max_decompressed_bytes() {
+                check_count(path, || format!("{at}: Dim0 x Dim1"), count, size, max_decompressed_bytes())?;
             }
             let engine = base64::engine::GeneralPurpose::new(
                 &base64::alphabet::STANDARD,

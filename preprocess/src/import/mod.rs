@@ -33,7 +33,7 @@ use std::path::Path;
 use crate::Surface;
 pub use error::ImportError;
 use error::{Result, check_finite, invalid};
-pub use limits::MAX_DECOMPRESSED_BYTES;
+pub use limits::{DECLARED_MULTIPLE, DECLARED_SLACK_BYTES, MAX_DECOMPRESSED_BYTES, max_decompressed_bytes};
 
 /// A tetrahedral mesh read from a file (TetGen or Gmsh).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -65,7 +65,7 @@ pub fn read_surface(path: &Path) -> Result<Surface> {
         "gii" => gifti::read_gifti,
         _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
     };
-    let data = gz::read_bytes(path, gz)?;
+    let data = gz::read_bytes(path, gz, &ext)?;
     // A UTF-8 byte-order mark before a text format (not before a binary STL's free header).
     let text = ext != "stl" || data.get(3..8) == Some(&b"solid"[..]);
     let data = match data.strip_prefix(&[0xEF, 0xBB, 0xBF]) {
@@ -83,7 +83,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let surface = read_surface(path)?;
     let mut notes = Vec::new();
     if extension(path).0 == "obj" {
-        let data = gz::read_bytes(path, extension(path).1)?;
+        let data = gz::read_bytes(path, extension(path).1, "obj")?;
         let (mut lines, mut points) = (0usize, 0usize);
         for line in data.split(|&b| b == b'\n') {
             match obj::is_line_or_point(line) {
@@ -111,7 +111,7 @@ pub fn read_volume(path: &Path) -> Result<VolumeMesh> {
     let (ext, gz) = extension(path);
     let mesh = match ext.as_str() {
         "node" | "ele" => tetgen::read_pair(path, &ext, gz)?,
-        "msh" => gmsh::read_gmsh(path, &gz::read_bytes(path, gz)?)?,
+        "msh" => gmsh::read_gmsh(path, &gz::read_bytes(path, gz, "msh")?)?,
         _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: VOLUME_FORMATS }),
     };
     Ok(mesh)

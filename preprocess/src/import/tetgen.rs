@@ -16,8 +16,8 @@ pub(super) fn read_pair(path: &Path, ext: &str, gz: bool) -> Result<VolumeMesh> 
     let (node_path, ele_path) = if ext == "node" { (path, sibling.as_path()) } else { (sibling.as_path(), path) };
     let node_gz = extension(node_path).1;
     let ele_gz = extension(ele_path).1;
-    let node_data = read_bytes(node_path, node_gz)?;
-    let ele_data = read_bytes(ele_path, ele_gz)?;
+    let node_data = read_bytes(node_path, node_gz, "node")?;
+    let ele_data = read_bytes(ele_path, ele_gz, "ele")?;
     read_tetgen(node_path, &node_data, ele_path, &ele_data)
 }
 
