@@ -181,6 +181,6 @@ fn a_run_whose_step_fails_writes_what_it_has_and_exits_non_zero() {
     assert!(err.contains("the run stopped after") && err.contains("(outputs written)"), "{err}");
     let csv = std::fs::read_to_string(out.join("steps.csv")).expect("the steps before the failure are written");
     let rows = csv.lines().count() - 1;
-    assert!(rows >= 1 && rows < 60, "{rows} rows");
+    assert!((1..60).contains(&rows), "{rows} rows");
     println!("{err}");
 }
