@@ -133,6 +133,7 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
     let (tol, cap) = (1e-6, 500);
     let steps = 20;
     let mut total_unconverged = 0;
+    let mut worst_ratio = 0.0f64;
     println!("E [Pa]    nu     dt [ms] | unconverged  max CG its  worst rel_residual | final energy / work");
     for e_pa in [10.0, 1e3, 1e6] {
         for nu in [0.3, 0.45, 0.49, 0.499] {
@@ -175,13 +176,18 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
                     let en = sim.energy(&state);
                     let total = en.kinetic_j + en.elastic_j;
                     assert!(total.is_finite() && total >= 0.0);
-                    // Generous bound: no more than twice the work done (plus a rounding floor).
+                    // What the scheme guarantees: implicit Euler dissipates, so the energy is at
+                    // most the work done on the tissue (multiply the step's equation by
+                    // v_{n+1}: E_{n+1} - E_n = W_n - dt v C v - |dv|_M^2 / 2 - |dx|_K^2 / 2),
+                    // up to the CG tolerance on that work and a rounding floor. (Until issue 14
+                    // this allowed twice the work.)
                     let floor = 1e-12 * e_pa * side.powi(3);
                     assert!(
-                        total <= 2.0 * work.max(0.0) + floor,
-                        "E {e_pa} nu {nu} dt {dt} step {i}: energy {total:e} J exceeds twice the work {work:e} J"
+                        total <= work.max(0.0) * (1.0 + 10.0 * tol) + floor,
+                        "E {e_pa} nu {nu} dt {dt} step {i}: energy {total:e} J exceeds the work {work:e} J"
                     );
                     ratio = total / work;
+                    worst_ratio = worst_ratio.max(ratio);
                 }
                 total_unconverged += unconverged;
                 println!(
@@ -191,7 +197,9 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
             }
         }
     }
-    println!("stiff matrix: {total_unconverged} unconverged steps in total (CG cap {cap}, tol {tol:e})");
+    println!(
+        "stiff matrix: {total_unconverged} unconverged steps in total (CG cap {cap}, tol {tol:e}); largest energy / work over every step {worst_ratio:.6}"
+    );
     // 75 free nodes, 225 DOFs: CG meets the tolerance within the cap (above the DOF count) in
     // every case, nu = 0.499 included.
     assert_eq!(total_unconverged, 0, "unconverged steps with a cap above the number of free DOFs");

@@ -126,7 +126,7 @@ fn uniaxial_compression_with_free_lateral_faces() {
     let mut sim = Simulator::new(model, groups, s).expect("simulator");
     let mut state = sim.rest_state();
     state.clock.time_s = 1.0;
-    let report = sim.solve_static(&mut state, 20, 1e-10).expect("static solve");
+    let report = sim.solve_static(&mut state, 20, 1e-12).expect("static solve");
     assert!(report.cg.converged, "{:?}", report.cg);
 
     let area = lx * ly;
@@ -155,9 +155,12 @@ fn uniaxial_compression_with_free_lateral_faces() {
         report.step,
         report.cg.iterations
     );
-    assert!(force_err.abs() < 0.01, "reaction error {force_err:e}");
-    assert!(((lateral_x - expected_lateral) / expected_lateral).abs() < 0.01, "lateral strain x {lateral_x:e}");
-    assert!(((lateral_y - expected_lateral) / expected_lateral).abs() < 0.01, "lateral strain y {lateral_y:e}");
+    // Linear tetrahedra hold a uniform strain exactly, and the corotational rotation of a pure
+    // stretch is the identity: the answer is exact up to the solve's tolerance (issue 14 asked
+    // for 1e-9 instead of the 1% this test had).
+    assert!(force_err.abs() < 1e-9, "reaction error {force_err:e}");
+    assert!(((lateral_x - expected_lateral) / expected_lateral).abs() < 1e-9, "lateral strain x {lateral_x:e}");
+    assert!(((lateral_y - expected_lateral) / expected_lateral).abs() < 1e-9, "lateral strain y {lateral_y:e}");
     // Equilibrium: the supports carry what the top carries.
     assert!((f_top[2] + f_bottom[2]).abs() < 1e-6 * expected.abs(), "top {} + bottom {}", f_top[2], f_bottom[2]);
 }
