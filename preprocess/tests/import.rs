@@ -33,6 +33,10 @@ fn every_surface_format_imports_to_the_same_box() {
         // Big-endian binary arrays are valid GIfTI: byte-swapped on reading.
         write(d, "box_base64_big.gii", gifti(Encoding::Base64, false, "BigEndian", None).as_bytes()),
         write(d, "box_gzip_big_columns.gii", gifti(Encoding::GzipBase64, true, "BigEndian", None).as_bytes()),
+        // FreeSurfer's binary surfaces: by their names, and by the magic number under any other.
+        write(d, "lh.pial", &freesurfer_surface()),
+        write(d, "rh.white.gz", &gzip(&freesurfer_surface())),
+        write(d, "box.fs-surface", &freesurfer_surface()),
     ];
     for path in &files {
         let s = read_surface(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -42,7 +46,7 @@ fn every_surface_format_imports_to_the_same_box() {
         assert!((s.signed_volume() - BOX_VOLUME).abs() < 1e-12, "{}: volume", path.display());
     }
     // Formats that keep the file's vertex order give exactly the box.
-    for name in ["box_binary.ply", "box_ascii.gii", "box_base64_columns.gii", "box_gzip.gii"] {
+    for name in ["box_binary.ply", "box_ascii.gii", "box_base64_columns.gii", "box_gzip.gii", "lh.pial"] {
         assert_eq!(read_surface(&d.join(name)).expect("read"), unit_box(), "{name}");
     }
 }
@@ -131,6 +135,38 @@ fn bad_input_gives_errors_not_panics() {
         ("truncated_faces.ply", ply_binary(None)[..ply_header_len() + 300].to_vec(), truncated),
         ("huge.gii", gii_b64.replacen("Dim0=\"8\"", "Dim0=\"1000000000\"", 1).into_bytes(), too_large),
         ("middle_endian.gii", gifti(Encoding::Base64, false, "MiddleEndian", None).into_bytes(), any),
+        (
+            "lh.white",
+            {
+                let mut b = freesurfer_surface();
+                b[2] = 0xFF; // the quadrangle format
+                b
+            },
+            unsupported,
+        ),
+        ("rh.pial", b"not a surface at all".to_vec(), any),
+        ("lh.orig", freesurfer_surface()[..60].to_vec(), too_large),
+        (
+            "lh.smoothwm",
+            {
+                let mut b = freesurfer_surface();
+                let n = b.len();
+                // The last face's last index: 8 (one past the last vertex).
+                b[n - 44 - 4..n - 44].copy_from_slice(&8i32.to_be_bytes());
+                b
+            },
+            out_of_range,
+        ),
+        (
+            "lh.inflated",
+            {
+                let mut b = freesurfer_surface();
+                let at = b.windows(2).position(|w| w == b"\n\n").expect("comment end") + 2;
+                b[at..at + 4].copy_from_slice(&1_000_000_000i32.to_be_bytes());
+                b
+            },
+            too_large,
+        ),
         ("external.gii", gii_b64.replace("Base64Binary", "ExternalFileBinary").into_bytes(), unsupported),
         ("bad_base64.gii", gii_b64.replacen("<Data>", "<Data>!!", 1).into_bytes(), any),
         ("not_xml.gii", b"<GIFTI><DataArray>".to_vec(), any),

@@ -1,7 +1,7 @@
 //! Reading surface and volume meshes from files.
 //!
 //! [`read_surface`] reads a triangle surface from Wavefront OBJ, STL (binary or ASCII), PLY
-//! (ASCII or binary) or GIfTI; [`read_volume`] reads a tetrahedral mesh from TetGen
+//! (ASCII or binary), GIfTI or FreeSurfer's binary triangle format (`lh.pial`); [`read_volume`] reads a tetrahedral mesh from TetGen
 //! `.node`/`.ele` or Gmsh `.msh` (versions 2.2 and 4.1, ASCII). The format is chosen by the
 //! extension; a trailing `.gz` (`brain.obj.gz`) is decompressed first.
 //!
@@ -17,6 +17,7 @@
 //! against the size of the file before anything is allocated from them.
 
 mod error;
+mod freesurfer;
 mod gifti;
 mod gmsh;
 mod gz;
@@ -45,7 +46,15 @@ pub struct VolumeMesh {
     pub tets: Vec<[u32; 4]>,
 }
 
-const SURFACE_FORMATS: &str = ".obj, .stl, .ply or .gii (optionally followed by .gz)";
+const SURFACE_FORMATS: &str =
+    ".obj, .stl, .ply, .gii or a FreeSurfer surface (lh.pial, rh.white, ...; optionally followed by .gz)";
+
+/// A surface format's reader: the file's path (for messages) and its bytes.
+type SurfaceReader = fn(&Path, &[u8]) -> Result<Surface>;
+
+/// The names FreeSurfer gives its surfaces, after the hemisphere (`lh.pial`): read as its
+/// binary triangle format.
+const FREESURFER_NAMES: [&str; 8] = ["pial", "white", "orig", "smoothwm", "inflated", "sphere", "mid", "graymid"];
 const VOLUME_FORMATS: &str = ".node, .ele or .msh (optionally followed by .gz)";
 
 /// Reads a triangle surface, choosing the format by the extension: `.obj` (Wavefront, through
@@ -58,14 +67,22 @@ const VOLUME_FORMATS: &str = ".node, .ele or .msh (optionally followed by .gz)";
 /// face uses; the other formats keep the file's vertex order and all its vertices.
 pub fn read_surface(path: &Path) -> Result<Surface> {
     let (ext, gz) = extension(path);
-    let reader: fn(&Path, &[u8]) -> Result<Surface> = match ext.as_str() {
-        "obj" => obj::read_obj,
-        "stl" => stl::read_stl,
-        "ply" => ply::read_ply,
-        "gii" => gifti::read_gifti,
-        _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
+    let known: Option<SurfaceReader> = match ext.as_str() {
+        "obj" => Some(obj::read_obj),
+        "stl" => Some(stl::read_stl),
+        "ply" => Some(ply::read_ply),
+        "gii" => Some(gifti::read_gifti),
+        e if FREESURFER_NAMES.contains(&e) => Some(freesurfer::read_freesurfer),
+        _ => None,
     };
+    // FreeSurfer's surfaces have no extension of their own (`lh.pial`, `rh.white`): any other
+    // name is read as one when it starts with the format's magic number.
     let data = gz::read_bytes(path, gz, &ext)?;
+    let reader = match known {
+        Some(r) => r,
+        None if freesurfer::looks_like(&data) => freesurfer::read_freesurfer,
+        None => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
+    };
     // A UTF-8 byte-order mark before a text format (not before a binary STL's free header).
     let text = ext != "stl" || data.get(3..8) == Some(&b"solid"[..]);
     let data = match data.strip_prefix(&[0xEF, 0xBB, 0xBF]) {

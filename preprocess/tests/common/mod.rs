@@ -334,3 +334,26 @@ pub fn gmsh41() -> String {
     }
     s + "$EndElements\n"
 }
+
+/// The box in FreeSurfer's binary triangle format (big-endian, with the creation comment and a
+/// trailing volume-geometry tag as `mris_convert` writes them).
+pub fn freesurfer_surface() -> Vec<u8> {
+    let mut b = vec![0xFF, 0xFF, 0xFE];
+    b.extend_from_slice(b"created by fissure-tests on today\n\n");
+    let tris = box_triangles();
+    b.extend((BOX_VERTICES.len() as i32).to_be_bytes());
+    b.extend((tris.len() as i32).to_be_bytes());
+    for p in BOX_VERTICES {
+        for c in p {
+            b.extend((c as f32).to_be_bytes());
+        }
+    }
+    for t in &tris {
+        for &i in t {
+            b.extend((i as i32).to_be_bytes());
+        }
+    }
+    b.extend_from_slice(&[0, 0, 0, 2, 0, 0, 0, 0, 0, 0, 0, 20]);
+    b.extend_from_slice(b"valid = 1  # volume info valid\n");
+    b
+}
