@@ -66,6 +66,13 @@ const VOLUME_FORMATS: &str = ".node, .ele or .msh (optionally followed by .gz)";
 /// OBJ note: tobj numbers vertices in the order faces first use them and leaves out vertices no
 /// face uses; the other formats keep the file's vertex order and all its vertices.
 pub fn read_surface(path: &Path) -> Result<Surface> {
+    read_surface_noting(path).map(|(surface, _)| surface)
+}
+
+/// [`read_surface`], with notes on what the file holds that a surface does not use (an OBJ's
+/// line and point elements, which are left out): sentences for the caller to show as warnings.
+/// The file is read (and decompressed) once.
+pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let (ext, gz) = extension(path);
     let known: Option<SurfaceReader> = match ext.as_str() {
         "obj" => Some(obj::read_obj),
@@ -91,16 +98,8 @@ pub fn read_surface(path: &Path) -> Result<Surface> {
     };
     let surface = reader(path, data)?;
     validate_surface(path, &surface)?;
-    Ok(surface)
-}
-
-/// [`read_surface`], with notes on what the file holds that a surface does not use (an OBJ's
-/// line and point elements, which are left out): sentences for the caller to show as warnings.
-pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
-    let surface = read_surface(path)?;
     let mut notes = Vec::new();
-    if extension(path).0 == "obj" {
-        let data = gz::read_bytes(path, extension(path).1, "obj")?;
+    if ext == "obj" {
         let (mut lines, mut points) = (0usize, 0usize);
         for line in data.split(|&b| b == b'\n') {
             match obj::is_line_or_point(line) {
