@@ -35,6 +35,7 @@ pub mod model;
 pub mod output;
 pub mod package;
 pub mod pipeline;
+pub mod report;
 pub mod scenario;
 pub mod scene;
 pub mod scenes;

@@ -9,6 +9,7 @@ use crate::element::{self, PAIRS};
 use crate::material::{Material, MaterialError};
 use crate::mesh::{MeshError, TetMesh};
 use crate::sparse::{BlockCsr, ReductionLists};
+use crate::step::Energy;
 
 /// Why a model could not be built.
 #[derive(Debug, Error)]
@@ -190,6 +191,35 @@ impl Model {
     /// tissue leaves. Equal to [`Model::mass`] with every element active.
     pub fn active_mass(&self, active: &[f64]) -> Vec<f64> {
         lumped_masses(&self.mesh, &self.materials, &self.elements.volume, |e| active[e])
+    }
+
+    /// Kinetic and corotational elastic energy at positions `x` and velocities `v` (flat, 3 per
+    /// node), of the elements with `active[e] = 1`, with node masses `mass`:
+    /// `sum_e V_e psi(F_e, R_e) + sum_i m_i |v_i|^2 / 2`, the rotations computed afresh by polar
+    /// decomposition. Any backend's positions can be rated (the stability check downloads them).
+    pub fn energy(&self, x: &[f64], v: &[f64], active: &[f64], mass: &[f64]) -> Energy {
+        use rayon::prelude::*;
+        let el = &self.elements;
+        let elastic = self
+            .mesh
+            .tets
+            .par_iter()
+            .enumerate()
+            .filter(|&(e, _)| active[e] != 0.0)
+            .map(|(e, nodes)| {
+                let xe = nodes.map(|n| {
+                    let k = 3 * n as usize;
+                    [x[k], x[k + 1], x[k + 2]]
+                });
+                let f = element::deformation_gradient(&xe, &el.grads[e]);
+                let (r, _) = element::rotation(&f, &mut nalgebra::Matrix3::identity());
+                let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
+                active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu)
+            })
+            .sum();
+        let kinetic =
+            v.chunks_exact(3).zip(mass).map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])).sum();
+        Energy { kinetic_j: kinetic, elastic_j: elastic }
     }
 
     /// Rest positions as a flat vector.

@@ -165,8 +165,9 @@ fn schema_1_packages_still_read_and_a_schema_1_header_must_be_clean() {
     old[8..12].copy_from_slice(&1u32.to_le_bytes());
     old[12..16].copy_from_slice(&0u32.to_le_bytes());
     let text = String::from_utf8(old[24..24 + len].to_vec()).expect("utf-8");
-    assert!(text.starts_with("{\"schema\":2,"), "{}", &text[..20]);
-    old[24..24 + len].copy_from_slice(text.replacen("{\"schema\":2,", "{\"schema\":1,", 1).as_bytes());
+    let current = format!("{{\"schema\":{},", package::SCHEMA_VERSION);
+    assert!(text.starts_with(&current), "{}", &text[..20]);
+    old[24..24 + len].copy_from_slice(text.replacen(&current, "{\"schema\":1,", 1).as_bytes());
     let a = package::from_bytes(&old, "old.fsp").expect("schema 1 reads");
     assert_eq!(a.model.mesh, package::from_bytes(&good, "good").expect("good").model.mesh);
     let mut dirty = old.clone();

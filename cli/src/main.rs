@@ -8,6 +8,8 @@ mod bench;
 mod haptics_cmd;
 mod mesher;
 mod package_cmd;
+mod plots;
+mod report_cmd;
 mod run;
 mod stats;
 
@@ -41,6 +43,10 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Error against run time on the 15x15x21-node cube under dynamic compression.
     Accuracy(accuracy::AccuracyArgs),
+    /// Error against run time for a scene: a reference run, a sweep of the solver settings,
+    /// plots, report.md / report.json and the recommended setting; `--stability` adds the stiff
+    /// and extreme variants, `--apply` writes the recommendation into the scenario or package.
+    Report(report_cmd::ReportArgs),
     /// Run a scene (built-in name, scenario .toml or package .fsp) and write its per-step
     /// CSV/JSON (and VTU frames with --vtu).
     Run(run::RunArgs),
@@ -101,6 +107,7 @@ fn run_command(cli: Cli) -> Result<()> {
         Command::Demo { steps, backend } => demo(steps, backend),
         Command::Bench(args) => bench::run(args),
         Command::Accuracy(args) => accuracy::run(args),
+        Command::Report(args) => report_cmd::run(args),
         Command::Run(args) => run::run(args),
         Command::Haptics(args) => haptics_cmd::run(args),
         Command::Compile(args) => package_cmd::compile(args),

@@ -182,6 +182,18 @@ pub fn inspect(path: &Path) -> Result<()> {
         "  solver: dt {} s, CG tol {:e}, cap {}, {:?}",
         m.solver.dt_s, m.solver.rel_tol, m.solver.max_iter, m.solver.preconditioner
     );
+    match &m.report {
+        None => {
+            println!("  report: none recorded (`fissure report {} --record` measures and records one)", path.display())
+        }
+        Some(r) => {
+            let stale = if r.matches(&m.solver) { "" } else { " (STALE: measured at other solver settings)" };
+            println!("  report{stale}:");
+            for line in r.lines() {
+                println!("    {line}");
+            }
+        }
+    }
     println!("  {:<20} {:>4} {:>14} {:>10} {:>10}", "array", "type", "shape", "bytes", "crc32");
     for a in &m.arrays {
         println!(

@@ -60,9 +60,15 @@ fn written_by_run(name: &str) -> bool {
     matches!(name, "steps.csv" | "steps.json") || name.ends_with(".vtu") || name.ends_with(".pvd")
 }
 
-/// Refuses an output folder that holds something `run` did not write (unless `force`): a typo
-/// in `--out` must not mix the run's files into another folder or overwrite a `steps.csv` there.
-fn check_out_folder(out: &std::path::Path, force: bool) -> Result<()> {
+/// Refuses an output folder that holds something `command` did not write (`written_by` says
+/// which names it writes) unless `force`: a typo in `--out` must not mix a command's files into
+/// another folder or overwrite a `steps.csv` there.
+pub fn check_out_folder(
+    out: &std::path::Path,
+    force: bool,
+    command: &str,
+    written_by: impl Fn(&str) -> bool,
+) -> Result<()> {
     let Ok(entries) = std::fs::read_dir(out) else {
         anyhow::ensure!(!out.exists(), "--out {}: exists and is not a folder", out.display());
         return Ok(());
@@ -73,12 +79,12 @@ fn check_out_folder(out: &std::path::Path, force: bool) -> Result<()> {
     let foreign: Vec<String> = entries
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| !written_by_run(n))
+        .filter(|n| !written_by(n))
         .take(3)
         .collect();
     anyhow::ensure!(
         foreign.is_empty(),
-        "--out {}: the folder holds files `fissure run` does not write ({}): choose another folder, or pass --force to write there anyway",
+        "--out {}: the folder holds files `fissure {command}` does not write ({}): choose another folder, or pass --force to write there anyway",
         out.display(),
         foreign.join(", ")
     );
@@ -97,7 +103,7 @@ fn non_finite_forces(r: &SceneReport) -> Vec<String> {
 
 pub fn run(args: RunArgs) -> Result<()> {
     anyhow::ensure!(args.steps >= 1, "--steps {}: nothing to run (expected at least 1 step)", args.steps);
-    check_out_folder(&args.out, args.force)?;
+    check_out_folder(&args.out, args.force, "run", written_by_run)?;
     let mut spec = crate::package_cmd::load_scene(&args.scene, args.scale)?;
     crate::package_cmd::print_warnings(&spec);
     if let Some(tol) = args.tol {

@@ -17,6 +17,7 @@ pub mod meshing;
 mod panels;
 pub mod preview;
 pub mod render;
+pub mod report;
 
 pub use app::EditorApp;
 

@@ -3,6 +3,8 @@
 //! wgpu (lavapipe here and in CI). Without a wgpu adapter the tests print why and return,
 //! unless `CI` is set, where a missing adapter is a failure.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
@@ -19,25 +21,10 @@ use fissure_editor::document::StateDir;
 /// Preview steps of the whole-case test (20 ms each).
 const STEPS: usize = 20;
 
-const SIZE: Vec2 = Vec2::new(1280.0, 860.0);
+use common::{SIZE, harness};
 
 fn adapter_available() -> bool {
-    let instance = eframe::wgpu::Instance::new(eframe::wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let ok = pollster::block_on(instance.request_adapter(&Default::default())).is_ok();
-    if !ok {
-        let what = "no wgpu adapter (install mesa-vulkan-drivers for lavapipe)";
-        fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "editor rendering test", what);
-    }
-    ok
-}
-
-fn harness(state: &Path) -> Harness<'static, EditorApp> {
-    let state = StateDir { dir: state.to_path_buf() };
-    Harness::builder()
-        .with_size(SIZE)
-        .wgpu_setup(fissure_editor::wgpu_setup(true))
-        .with_max_steps(50)
-        .build_eframe(move |cc| EditorApp::new(state, cc.wgpu_render_state.clone()))
+    common::adapter_available("editor rendering test")
 }
 
 /// The viewport's rectangle on screen (the central panel), from the accessibility tree is not

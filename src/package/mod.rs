@@ -16,7 +16,8 @@
 //! field or an array this schema does not have, checks every index range and what the arrays
 //! mean (the precomputed values against the rest positions and materials, the lists against the
 //! elements: `Model::from_parts`), and the values of the scene ([`crate::scene::SceneSpec::check`],
-//! the same check `compile` makes). Schema 1 (no manifest checksum) is still read.
+//! the same check `compile` makes). Schema 3 adds the optional report summary
+//! ([`ReportSummary`]); schemas 1 (no manifest checksum) and 2 are still read.
 
 use std::path::Path;
 
@@ -28,14 +29,16 @@ use crate::contact::Instrument;
 use crate::material::Material;
 use crate::mesh::TetMesh;
 use crate::model::{ElementConstants, Model, ModelParts, StiffnessCoef};
+use crate::report::ReportSummary;
 use crate::scene::SceneSpec;
 use crate::sparse::{BlockCsr, ReductionLists};
 use crate::step::StepSettings;
 
 /// The file's first 8 bytes.
 pub const MAGIC: &[u8; 8] = b"FISSPKG\0";
-/// The schema version this build writes (it reads this one and schema 1).
-pub const SCHEMA_VERSION: u32 = 2;
+/// The schema version this build writes (it reads every one from [`OLDEST_SCHEMA`]). Schema 2
+/// added the manifest checksum, schema 3 the optional report summary.
+pub const SCHEMA_VERSION: u32 = 3;
 /// The oldest schema this build reads: schema 1 has no manifest checksum (its header's bytes
 /// 12..16 are 0).
 pub const OLDEST_SCHEMA: u32 = 1;
@@ -202,6 +205,10 @@ pub struct Manifest {
     pub size_m: f64,
     /// The arrays.
     pub arrays: Vec<ArrayEntry>,
+    /// What `fissure report` measured of the scene at these solver settings (schema 3; absent
+    /// when no report was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub report: Option<ReportSummary>,
 }
 
 enum Data<'a> {
@@ -211,6 +218,11 @@ enum Data<'a> {
 
 /// Serialises a scene into package bytes.
 pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
+    to_bytes_with_report(spec, None)
+}
+
+/// Serialises a scene and a report's summary into package bytes.
+pub fn to_bytes_with_report(spec: &SceneSpec, report: Option<&ReportSummary>) -> Vec<u8> {
     let m = &spec.model;
     let el = &m.elements;
     let stages = Stages { dynamics: true, contact: !spec.instruments.is_empty(), fracture: spec.has_fracture() };
@@ -296,6 +308,7 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
         stiffness_scale: m.stiffness_scale,
         size_m: m.size_m,
         arrays: entries,
+        report: report.cloned(),
     };
     // Offsets grow by the header + manifest + padding; the manifest's length changes with the
     // offsets' digits, so iterate to a fixed point (two rounds suffice).
@@ -328,7 +341,21 @@ pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
 /// The bytes are read back with [`from_bytes`] first, so a package that a reader would refuse is
 /// never written: the error names the target file.
 pub fn write(spec: &SceneSpec, path: &Path) -> Result<(), PackageError> {
-    let bytes = to_bytes(spec);
+    write_with_report(spec, None, path)
+}
+
+/// As [`write()`], with a report's summary; refused when the summary was measured at other solver
+/// settings than the scene's.
+pub fn write_with_report(spec: &SceneSpec, report: Option<&ReportSummary>, path: &Path) -> Result<(), PackageError> {
+    if let Some(r) = report
+        && !r.matches(&spec.settings)
+    {
+        return Err(PackageError::Format {
+            path: path.display().to_string(),
+            what: "the report summary was measured at other solver settings than the package's".into(),
+        });
+    }
+    let bytes = to_bytes_with_report(spec, report);
     from_bytes(&bytes, &path.display().to_string())?;
     crate::io::write_atomic(path, &bytes).map_err(|e| PackageError::Io {
         path: path.display().to_string(),
@@ -379,7 +406,30 @@ pub fn manifest(bytes: &[u8], path: &str) -> Result<Manifest, PackageError> {
     if m.schema != version {
         return Err(fmt(format!("manifest says schema {} but the header says {version}", m.schema)));
     }
+    if let Some(r) = &m.report {
+        if version < 3 {
+            return Err(fmt(format!("manifest has a `report`, which schema {version} does not have (schema 3 does)")));
+        }
+        check_report(r).map_err(|what| fmt(format!("report: {what}")))?;
+    }
     Ok(m)
+}
+
+/// The summary's numbers: finite errors and times >= 0, valid settings.
+fn check_report(r: &ReportSummary) -> Result<(), String> {
+    for (field, v) in [
+        ("median_step_ms", r.median_step_ms),
+        ("displacement_error", r.displacement_error),
+        ("force_error", r.force_error),
+        ("budget.force", r.budget.force),
+        ("budget.displacement", r.budget.displacement),
+        ("budget.fracture", r.budget.fracture),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(format!("{field} = {v}: expected a finite value >= 0"));
+        }
+    }
+    r.settings.validate().map_err(|e| e.to_string())
 }
 
 struct Reader<'a> {

@@ -102,12 +102,17 @@ impl EditorApp {
         scenario::finish(&self.doc.source, t, &self.doc.source.name).map_err(|e| e.to_string())
     }
 
-    /// Writes the package.
+    /// Writes the package, with the report's summary when the last report measured the document
+    /// as it is ([`EditorApp::report_summary`]).
     pub fn export(&mut self, path: &Path) -> bool {
-        let result = self.compile().and_then(|spec| fissure::package::write(&spec, path).map_err(|e| e.to_string()));
+        let summary = self.report_summary();
+        let result = self.compile().and_then(|spec| {
+            fissure::package::write_with_report(&spec, summary.as_ref(), path).map_err(|e| e.to_string())
+        });
         match result {
             Ok(()) => {
-                self.message(format!("exported {}", path.display()));
+                let with = if summary.is_some() { " with the report's summary" } else { "" };
+                self.message(format!("exported {}{with}", path.display()));
                 true
             }
             Err(e) => {
@@ -117,16 +122,19 @@ impl EditorApp {
         }
     }
 
-    /// Asks where to export; with warnings, asks whether to export anyway.
+    /// Asks where to export, then opens the export dialog: the warnings, the report (run it,
+    /// see its summary and plots) and export or cancel.
     pub(crate) fn ask_export(&mut self) {
         if let Some(p) = rfd::FileDialog::new().add_filter("Fissure package", &["fsp"]).save_file() {
-            let w = self.warnings();
-            if w.is_empty() {
-                self.export(&p);
-            } else {
-                self.dialogs.export_prompt = Some((p, w));
-            }
+            self.open_export_dialog(p);
         }
+    }
+
+    /// Opens the export dialog for `path` (what [`EditorApp::ask_export`] does after the file
+    /// dialog).
+    pub fn open_export_dialog(&mut self, path: std::path::PathBuf) {
+        let w = self.warnings();
+        self.dialogs.export_prompt = Some((path, w));
     }
 }
 

@@ -17,6 +17,7 @@ pub mod files;
 pub mod instruments;
 pub mod meshing;
 pub mod playback;
+pub mod report;
 pub mod shortcuts;
 pub mod tagging;
 pub mod tools;
@@ -51,7 +52,7 @@ pub struct DialogState {
     pub show_help: bool,
     /// The "unsaved changes" prompt is open (a close was requested on a dirty document).
     pub quit_prompt: bool,
-    /// The "export with warnings?" prompt: the chosen path and the warnings.
+    /// The export dialog: the chosen path and the warnings (with the report beside them).
     pub export_prompt: Option<(PathBuf, Vec<String>)>,
     /// The recovery copy on offer ("recover unsaved work?").
     pub recovery: Option<Recovery>,
@@ -111,6 +112,8 @@ pub struct EditorApp {
     pub preview: PreviewState,
     /// Dialogs, prompts and messages.
     pub dialogs: DialogState,
+    /// The export dialog's report (a quick report in the background, its last result).
+    pub report: report::ReportState,
     /// Warnings of the current document (recomputed after an edit, not every frame).
     warnings_cache: Option<Vec<String>>,
     frame_times: FrameTimes,
@@ -133,6 +136,7 @@ impl EditorApp {
             tools: ToolState::default(),
             preview: PreviewState::default(),
             dialogs: DialogState { recovery, ..Default::default() },
+            report: report::ReportState::default(),
             warnings_cache: None,
             frame_times: FrameTimes::default(),
             gpu,
@@ -180,6 +184,7 @@ impl EditorApp {
         }
         self.poll_meshing();
         self.poll_preview();
+        self.poll_report();
         if self.warnings_cache.is_none() {
             self.warnings_cache = Some(self.warnings());
         }
@@ -199,7 +204,7 @@ impl EditorApp {
         });
         egui::CentralPanel::default().show(ui, |ui| self.viewport_ui(ui));
         self.show_dialogs(&ctx);
-        if self.preview.playing || self.mesh.job.is_some() {
+        if self.preview.playing || self.mesh.job.is_some() || self.report.job.is_some() {
             ctx.request_repaint();
         }
     }

@@ -1,5 +1,5 @@
-//! The dialogs: recovering an autosave, unsaved changes on quit, exporting with warnings, the
-//! keyboard shortcuts.
+//! The dialogs: recovering an autosave, unsaved changes on quit, exporting (the warnings and
+//! the report), the keyboard shortcuts.
 
 use eframe::egui;
 
@@ -68,23 +68,42 @@ impl EditorApp {
         });
     }
 
-    /// "Export with warnings?": the warnings, export anyway or cancel.
+    /// The export dialog: the warnings, the report (run it in the background, its summary and
+    /// plots; the summary goes into the package), export or cancel.
     fn export_dialog(&mut self, ctx: &egui::Context) {
         let Some((path, warnings)) = self.dialogs.export_prompt.clone() else { return };
-        egui::Window::new("Export with warnings?").collapsible(false).show(ctx, |ui| {
-            for w in &warnings {
-                ui.label(w);
+        let (mut export, mut close) = (false, false);
+        let title = if warnings.is_empty() { "Export" } else { "Export with warnings?" };
+        egui::Window::new(title).collapsible(false).default_width(720.0).show(ctx, |ui| {
+            ui.label(format!("Package: {}", path.display()));
+            if warnings.is_empty() {
+                ui.label("No warnings.");
+            } else {
+                for w in &warnings {
+                    ui.label(w);
+                }
             }
+            ui.separator();
+            self.report_ui(ui);
+            ui.separator();
             ui.horizontal(|ui| {
-                if ui.button("Export anyway").clicked() {
-                    self.export(&path);
-                    self.dialogs.export_prompt = None;
+                let running = self.report.job.is_some();
+                let text = if warnings.is_empty() { "Export package" } else { "Export anyway" };
+                if ui.add_enabled(!running, egui::Button::new(text)).clicked() {
+                    export = true;
                 }
                 if ui.button("Cancel").clicked() {
-                    self.dialogs.export_prompt = None;
+                    close = true;
                 }
             });
         });
+        if export {
+            self.export(&path);
+            close = true;
+        }
+        if close {
+            self.dialogs.export_prompt = None;
+        }
     }
 }
 

@@ -12,6 +12,7 @@ pub mod mesh;
 pub mod plots;
 pub mod preview_bar;
 pub mod regions;
+pub mod report;
 pub mod side;
 pub mod status;
 pub mod tools;

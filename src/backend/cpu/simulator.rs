@@ -4,7 +4,6 @@
 
 use std::time::Instant;
 
-use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use super::solve::{ConstrainedSolve, SolveOptions, SolveOutcome, ms};
@@ -469,33 +468,10 @@ impl Simulator {
         Ok(report)
     }
 
-    /// Kinetic and corotational elastic energy of `state` (rotations computed afresh).
+    /// Kinetic and corotational elastic energy of `state` ([`Model::energy`] with this
+    /// simulator's element mask and masses).
     pub fn energy(&self, state: &State) -> Energy {
-        let el = &self.model.elements;
-        let elastic = self
-            .model
-            .mesh
-            .tets
-            .par_iter()
-            .enumerate()
-            .map(|(e, nodes)| {
-                let xe = nodes.map(|n| {
-                    let k = 3 * n as usize;
-                    [state.x[k], state.x[k + 1], state.x[k + 2]]
-                });
-                let f = element::deformation_gradient(&xe, &el.grads[e]);
-                let (r, _) = element::rotation(&f, &mut Matrix3::identity());
-                let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
-                self.active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu)
-            })
-            .sum();
-        let kinetic = state
-            .v
-            .chunks_exact(3)
-            .zip(self.mass())
-            .map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-            .sum();
-        Energy { kinetic_j: kinetic, elastic_j: elastic }
+        self.model.energy(&state.x, &state.v, &self.active, self.mass())
     }
 
     /// Bytes each phase must move at least (for bandwidth-bound multiples): element, assembly,
