@@ -130,7 +130,7 @@ impl EditorApp {
         }
     }
 
-    /// Opens the export dialog for `path` (what [`EditorApp::ask_export`] does after the file
+    /// Opens the export dialog for `path` (what the menu's export does after the file
     /// dialog).
     pub fn open_export_dialog(&mut self, path: std::path::PathBuf) {
         let w = self.warnings();
