@@ -236,8 +236,8 @@ fn markdown(
         "Reference run: `{}` (median {:.2} ms per step, {} unconverged steps, {} elements removed). Errors are the maximum over \
          the run: displacement relative to the largest reference displacement ({:.3} mm), force relative to each \
          instrument's peak reference force ({}), the worst instrument counted; (RMS) is the root-mean-square \
-         over the nodes at the worst instant, small beside the maximum when one node (a contact node captured \
-         in one run and not in the other) carries the error. Budget: force {}%, displacement {}%, \
+         over the nodes at the worst instant, small beside the maximum when a few nodes carry the error (a contact \
+         node captured in one run only, a weakly attached piece of the mesh). Budget: force {}%, displacement {}%, \
          fracture within {}% of the elements removed and one step of the first removal.\n",
         report.reference.config.label,
         report.reference.median_step_ms,

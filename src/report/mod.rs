@@ -192,8 +192,9 @@ pub struct RunResult {
     /// Displacement error (see the module), relative.
     pub displacement_error: f64,
     /// The root-mean-square over the nodes of the displacement error, at its worst sample,
-    /// relative to the largest reference displacement: small beside `displacement_error` when
-    /// one node (a contact node captured in one run and not the other) carries the error.
+    /// relative to the largest reference displacement: small beside `displacement_error` when a
+    /// few nodes carry the error (a contact node captured in one run only, a weakly attached
+    /// piece of the mesh).
     pub displacement_rms_error: f64,
     /// Where the displacement error is largest.
     pub worst_node: Option<WorstNode>,
