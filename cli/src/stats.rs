@@ -1,14 +1,8 @@
 //! Small statistics helpers for the benchmarks.
 
-/// Median of `v` (NaN for an empty slice).
+/// Median of `v` (NaN for an empty slice): the core's [`fissure::report::median_of`].
 pub fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+    fissure::report::median_of(v).unwrap_or(f64::NAN)
 }
 
 /// Memory bandwidth by a STREAM-like triad `a = b + s c` over arrays larger than the caches

@@ -408,6 +408,17 @@ struct Trace {
     describe: String,
 }
 
+/// Builds `spec` on `kind` (`what`: the run, for the error); a GPU that cannot be used is an
+/// error, never a silent CPU run.
+pub(crate) fn open(spec: SceneSpec, kind: BackendKind, what: &str) -> Result<ScenePipeline, ReportError> {
+    let (scene, fallback) =
+        ScenePipeline::new(spec, kind).map_err(|source| ReportError::Scene { what: what.into(), source })?;
+    match fallback {
+        Some(msg) => Err(ReportError::NoGpu(msg)),
+        None => Ok(scene),
+    }
+}
+
 /// Runs `spec` on `kind` for `steps` steps; `sample` gets the positions and report every
 /// `every` steps (the comparison with the reference happens there, so that no trajectory but the
 /// reference's is kept).
@@ -422,11 +433,7 @@ fn trace(
     mut sample: impl FnMut(&[f64], &SceneReport),
     what: &str,
 ) -> Result<Trace, ReportError> {
-    let (mut scene, fallback) =
-        ScenePipeline::new(spec, kind).map_err(|source| ReportError::Scene { what: what.into(), source })?;
-    if let Some(msg) = fallback {
-        return Err(ReportError::NoGpu(msg));
-    }
+    let mut scene = open(spec, kind, what)?;
     let mut t = Trace {
         failure: None,
         step_ms: Vec::with_capacity(steps),
@@ -495,8 +502,8 @@ pub fn run(
     }
     let started = std::time::Instant::now();
     let configs = sweep(&spec.settings, spec.model.num_nodes(), options);
-    let confirm = if options.confirm_rounds > 0 { CONFIRM_MAX * options.confirm_rounds } else { 0 };
-    let total = configs.len() + 1 + confirm;
+    // The re-timing rounds are counted once their candidates are known.
+    let mut total = configs.len() + 1;
     let groups = force_groups(spec);
     let rest = spec.model.rest_flat();
     let n = spec.model.num_nodes();
@@ -626,7 +633,8 @@ pub fn run(
     // Time the candidates again, interleaved, so that the recommendation is not one noisy
     // median's.
     let candidates = confirm_candidates(&runs);
-    let mut done = configs_done(&runs);
+    let mut done = total;
+    total += candidates.len() * options.confirm_rounds;
     for round in 0..options.confirm_rounds {
         for &i in &candidates {
             progress(Progress {
@@ -637,11 +645,12 @@ pub fn run(
             done += 1;
             let (per_sample, ref_per_step) = sample_ratio(spec.settings.dt_s, runs[i].config.settings.dt_s);
             let steps = options.steps * per_sample / ref_per_step;
+            // Timing only: no sample is compared (nor downloaded from a GPU).
             let t = trace(
                 SceneSpec { settings: runs[i].config.settings, ..spec.clone() },
                 runs[i].config.backend,
                 steps,
-                per_sample,
+                steps + 1,
                 &groups,
                 cancel,
                 |_, _| {},
@@ -681,10 +690,6 @@ pub fn run(
         time_s,
         wall_s: started.elapsed().as_secs_f64(),
     })
-}
-
-fn configs_done(runs: &[RunResult]) -> usize {
-    runs.len() + 1
 }
 
 /// The runs to time again: the scene's own, then the fastest within the budget whose median is
@@ -776,15 +781,20 @@ fn finish(
     }
 }
 
-/// The median of `v` (0 when empty).
-pub fn median(v: &[f64]) -> f64 {
+/// The median of `v` (`None` when empty); the command line's benchmarks use it too.
+pub fn median_of(v: &[f64]) -> Option<f64> {
     if v.is_empty() {
-        return 0.0;
+        return None;
     }
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     let m = s.len() / 2;
-    if s.len() % 2 == 1 { s[m] } else { 0.5 * (s[m - 1] + s[m]) }
+    Some(if s.len() % 2 == 1 { s[m] } else { 0.5 * (s[m - 1] + s[m]) })
+}
+
+/// The median of `v`, 0 when empty (a run that failed at its first step has no time).
+fn median(v: &[f64]) -> f64 {
+    median_of(v).unwrap_or(0.0)
 }
 
 /// Marks the runs that no completed run beats in both median time and worst error.

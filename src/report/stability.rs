@@ -17,13 +17,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Progress, ReportError, median};
+use super::{Progress, ReportError, median_of};
 use crate::backend::BackendKind;
 use crate::constraints::Motion;
 use crate::contact::{InstrumentMotion, Keyframe};
 use crate::material::Material;
 use crate::model::Model;
-use crate::pipeline::ScenePipeline;
 use crate::scene::SceneSpec;
 
 /// The energy may exceed `E_0 + W` by this fraction of the largest of `E_0 + W` over the run
@@ -334,14 +333,13 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
     };
     let gravity = spec.settings.gravity_m_per_s2;
     let dt = spec.settings.dt_s;
-    let (mut scene, fallback) =
-        ScenePipeline::new(spec, kind).map_err(|source| ReportError::Scene { what: name.clone(), source })?;
-    if let Some(msg) = fallback {
-        return Err(ReportError::NoGpu(msg));
-    }
-    let model = scene.backend().model().clone();
-    let mut mass = model.mass.clone();
-    let mut x0 = model.rest_flat();
+    let mut scene = super::open(spec, kind, &name)?;
+    let mut mass = scene.backend().model().mass.clone();
+    let mut x0 = scene.backend().model().rest_flat();
+    let mut x1 = vec![0.0; x0.len()];
+    let mut v = vec![0.0; x0.len()];
+    // The element mask, fetched again only when fracture removed elements.
+    let mut active = scene.active();
     let e0 = 0.0;
     let mut work = 0.0;
     let mut r = VariantResult::blank(name, change, steps);
@@ -365,8 +363,8 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
         r.unconverged_steps += usize::from(!rep.step.cg.converged);
         r.max_iterations = r.max_iterations.max(rep.step.cg.iterations);
         r.removed_elements = rep.removed_total;
-        let x1 = match scene.positions() {
-            Ok(x) => x.into_owned(),
+        match scene.positions() {
+            Ok(x) => x1.copy_from_slice(&x),
             Err(e) => {
                 r.finite = false;
                 r.first_failure = Some((rep.step.step, e.to_string()));
@@ -395,11 +393,14 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
                 .map(|(n, m)| m * (0..3).map(|a| g[a] * (x1[3 * n + a] - x0[3 * n + a])).sum::<f64>())
                 .sum::<f64>();
         }
-        let active = scene.active();
+        let model = backend.model();
         if rep.removed_elements > 0 {
+            active = scene.active();
             mass = model.active_mass(&active);
         }
-        let v: Vec<f64> = x1.iter().zip(&x0).map(|(a, b)| (a - b) / dt).collect();
+        for ((v, a), b) in v.iter_mut().zip(&x1).zip(&x0) {
+            *v = (a - b) / dt;
+        }
         let en = model.energy(&x1, &v, &active, &mass);
         let total = en.kinetic_j + en.elastic_j;
         if !total.is_finite() || !work.is_finite() {
@@ -409,9 +410,9 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
         }
         let bound = e0 + work;
         energies.push((rep.step.step, total, bound));
-        x0 = x1;
+        std::mem::swap(&mut x0, &mut x1);
     }
-    r.median_step_ms = median(&ms);
+    r.median_step_ms = median_of(&ms).unwrap_or(0.0);
     r.energy_j = energies.iter().map(|e| e.1).collect();
     r.work_j = energies.iter().map(|e| e.2).collect();
     let steps: Vec<u64> = energies.iter().map(|e| e.0).collect();
