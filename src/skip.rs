@@ -1,8 +1,9 @@
-//! What a test does when something it needs is missing here: a GPU adapter, or the team's
-//! shared meshes (`../shared`, present in the team's sessions and in CI, not in a user's clone).
+//! What a test does when something it needs is missing here: a GPU adapter, the team's shared
+//! meshes (`../shared`, present in the team's sessions and in CI, not in a user's clone), or the
+//! other languages' toolchains the C ABI's samples are built and run with.
 //!
-//! With the requirement's variable set (`FISSURE_REQUIRE_GPU=1`, `FISSURE_REQUIRE_SHARED=1`;
-//! `.ci/run` sets both) a missing requirement fails the test. Without it the test skips, and
+//! With the requirement's variable set (`FISSURE_REQUIRE_GPU=1`, `FISSURE_REQUIRE_SHARED=1`,
+//! `FISSURE_REQUIRE_TOOLCHAINS=1`; `.ci/run` sets all three) a missing requirement fails the test. Without it the test skips, and
 //! says so on the process's standard error directly, past the test harness's output capture,
 //! so that a skip is seen in every `cargo test` run and never passes unnoticed.
 
@@ -15,6 +16,9 @@ pub enum Requirement {
     GpuAdapter,
     /// The team's shared meshes beside the checkout (`../shared/meshes`).
     SharedData,
+    /// A toolchain of another language for the C ABI's samples: a C compiler (`cc`), Python 3
+    /// with numpy, Mono's C# compiler and runtime (`mcs`, `mono`).
+    Toolchain,
 }
 
 impl Requirement {
@@ -23,6 +27,7 @@ impl Requirement {
         match self {
             Requirement::GpuAdapter => "FISSURE_REQUIRE_GPU",
             Requirement::SharedData => "FISSURE_REQUIRE_SHARED",
+            Requirement::Toolchain => "FISSURE_REQUIRE_TOOLCHAINS",
         }
     }
 

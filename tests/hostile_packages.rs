@@ -46,6 +46,13 @@ impl Parts {
         self.arrays[i] = v.iter().flat_map(|x| x.to_le_bytes()).collect();
     }
 
+    /// Takes array `name` out of the table and the data (a package of an older schema).
+    fn drop_array(&mut self, name: &str) {
+        let i = self.index(name);
+        self.manifest["arrays"].as_array_mut().expect("arrays").remove(i);
+        self.arrays.remove(i);
+    }
+
     fn f64s(&mut self, name: &str) -> Vec<f64> {
         let i = self.index(name);
         self.arrays[i].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8"))).collect()
@@ -160,19 +167,53 @@ fn every_bit_flip_in_the_manifest_or_its_checksum_is_refused() {
 #[test]
 fn schema_1_packages_still_read_and_a_schema_1_header_must_be_clean() {
     let good = good();
-    let len = u64::from_le_bytes(good[16..24].try_into().expect("8")) as usize;
-    let mut old = good.clone();
+    // A package as schema 1 wrote it: no boundary arrays, no manifest checksum.
+    let mut p = Parts::of(&good);
+    assert_eq!(p.manifest["schema"], json!(package::SCHEMA_VERSION));
+    p.manifest["schema"] = json!(1);
+    p.drop_array("boundary.triangles");
+    p.drop_array("boundary.region");
+    let mut old = p.seal(&[]);
     old[8..12].copy_from_slice(&1u32.to_le_bytes());
     old[12..16].copy_from_slice(&0u32.to_le_bytes());
-    let text = String::from_utf8(old[24..24 + len].to_vec()).expect("utf-8");
-    let current = format!("{{\"schema\":{},", package::SCHEMA_VERSION);
-    assert!(text.starts_with(&current), "{}", &text[..20]);
-    old[24..24 + len].copy_from_slice(text.replacen(&current, "{\"schema\":1,", 1).as_bytes());
     let a = package::from_bytes(&old, "old.fsp").expect("schema 1 reads");
     assert_eq!(a.model.mesh, package::from_bytes(&good, "good").expect("good").model.mesh);
     let mut dirty = old.clone();
     dirty[13] = 7;
     refused("schema 1 with bytes in its reserved field", &dirty, "schema 1 has 0 there");
+}
+
+/// Schema 4's boundary triangles: checked against the elements (winding, order, region), and
+/// present exactly from schema 4 on.
+#[test]
+fn boundary_triangles_are_checked_against_the_elements() {
+    let good = good();
+    let mut p = Parts::of(&good);
+    let tris = p.u32s("boundary.triangles");
+    assert_eq!(tris.len() % 3, 0);
+    let mut flipped = tris.clone();
+    flipped.swap(3 * 7 + 1, 3 * 7 + 2);
+    p.set_u32s("boundary.triangles", &flipped);
+    refused("a triangle wound inwards", &p.seal(&[]), "boundary.triangles");
+    let mut p = Parts::of(&good);
+    package::from_bytes(&p.seal(&[]), "resealed").expect("the parts sealed again, unchanged, read");
+    let mut region = p.u32s("boundary.region");
+    region[3] += 1;
+    p.set_u32s("boundary.region", &region);
+    refused("a triangle of the wrong region", &p.seal(&[]), "boundary.region");
+    let mut p = Parts::of(&good);
+    p.drop_array("boundary.region");
+    refused("schema 4 without the boundary regions", &p.seal(&[]), "boundary.region");
+    let mut p = Parts::of(&good);
+    let short = p.u32s("boundary.triangles")[3..].to_vec();
+    p.set_u32s("boundary.triangles", &short);
+    refused("one triangle short", &p.seal(&[]), "boundary.triangles");
+    // Schema 3 had no boundary arrays: one there is an unknown array.
+    let mut p = Parts::of(&good);
+    p.manifest["schema"] = json!(3);
+    let mut three = p.seal(&[]);
+    three[8..12].copy_from_slice(&3u32.to_le_bytes());
+    refused("schema 3 with boundary arrays", &three, "not an array this package has");
 }
 
 /// One manifest edit, re-sealed.

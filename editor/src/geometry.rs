@@ -2,8 +2,6 @@
 //! tetrahedra on the kept side of the clipping plane (so a clipped view shows the inside, with
 //! its regions), surface edges, marker crosses; ray picking and the brush's selection.
 
-use std::collections::HashMap;
-
 use fissure::TetMesh;
 
 /// A plane that hides the tetrahedra whose centroid is on its positive side.
@@ -15,14 +13,8 @@ pub struct ClipPlane {
     pub offset: f64,
 }
 
-/// A boundary face of the shown tetrahedra.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Face {
-    /// The tetrahedron it belongs to (index in the tagged mesh).
-    pub tet: u32,
-    /// Its nodes.
-    pub nodes: [u32; 3],
-}
+/// A boundary face of the shown tetrahedra (the core's, outward).
+pub type Face = fissure::mesh::BoundaryFace;
 
 /// Centroid of a tetrahedron of `mesh` at positions `x` (flat, metres).
 pub fn centroid(x: &[f64], t: [u32; 4]) -> [f64; 3] {
@@ -37,20 +29,7 @@ pub fn centroid(x: &[f64], t: [u32; 4]) -> [f64; 3] {
 
 /// The faces that bound the shown tetrahedra: `shown[t]` says whether tet `t` is drawn.
 pub fn boundary_faces(tets: &[[u32; 4]], shown: &[bool]) -> Vec<Face> {
-    let mut seen: HashMap<[u32; 3], (u32, [u32; 3], u32)> = HashMap::with_capacity(tets.len() * 2);
-    for (t, nodes) in tets.iter().enumerate().filter(|(t, _)| shown[*t]) {
-        let [a, b, c, d] = *nodes;
-        for f in [[b, c, d], [a, d, c], [a, b, d], [a, c, b]] {
-            let mut key = f;
-            key.sort_unstable();
-            seen.entry(key).and_modify(|e| e.2 += 1).or_insert((t as u32, f, 1));
-        }
-    }
-    let mut faces: Vec<Face> =
-        seen.into_values().filter(|e| e.2 == 1).map(|(tet, nodes, _)| Face { tet, nodes }).collect();
-    // Hash order is random; a fixed order keeps picking and snapshots deterministic.
-    faces.sort_unstable_by_key(|f| (f.tet, f.nodes));
-    faces
+    fissure::mesh::boundary_faces(tets, |t| shown[t])
 }
 
 /// Which tetrahedra are drawn: active and, with a plane, on its kept side.

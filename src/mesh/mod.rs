@@ -228,12 +228,88 @@ impl TetMesh {
     }
 }
 
+/// A face on the boundary of a set of tetrahedra.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BoundaryFace {
+    /// The tetrahedron it belongs to.
+    pub tet: u32,
+    /// Its nodes, counter-clockwise seen from outside: the right-hand normal
+    /// `(x1 - x0) x (x2 - x0)` points out of the tetrahedron (which is positively oriented).
+    pub nodes: [u32; 3],
+}
+
+/// The faces used by exactly one of the tetrahedra `keep` selects (by index), outward, sorted by
+/// (tetrahedron, nodes) so the order does not depend on hashing. After fracture removes
+/// elements, the boundary of the active ones is this with `keep` = active: a removed element's
+/// faces that it shared with active ones appear, and its own boundary faces go.
+pub fn boundary_faces(tets: &[[NodeId; 4]], keep: impl Fn(usize) -> bool) -> Vec<BoundaryFace> {
+    let mut seen: std::collections::HashMap<[u32; 3], (u32, [u32; 3], u32)> =
+        std::collections::HashMap::with_capacity(tets.len() * 2);
+    for (t, nodes) in tets.iter().enumerate().filter(|(t, _)| keep(*t)) {
+        let [a, b, c, d] = *nodes;
+        // Opposite a, b, c, d in turn, each wound so its normal points away from that node.
+        for f in [[b, c, d], [a, d, c], [a, b, d], [a, c, b]] {
+            let mut key = f;
+            key.sort_unstable();
+            seen.entry(key).and_modify(|e| e.2 += 1).or_insert((t as u32, f, 1));
+        }
+    }
+    let mut faces: Vec<BoundaryFace> =
+        seen.into_values().filter(|e| e.2 == 1).map(|(tet, nodes, _)| BoundaryFace { tet, nodes }).collect();
+    faces.sort_unstable_by_key(|f| (f.tet, f.nodes));
+    faces
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn unit_tet() -> TetMesh {
         TetMesh::new(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], vec![[0, 1, 2, 3]])
+    }
+
+    /// The boundary of a box grid: outward faces covering the box's six sides, a closed surface;
+    /// removing an interior element opens a cavity of its four faces, facing into it.
+    #[test]
+    fn boundary_faces_are_outward_and_follow_removal() {
+        let m = generate::box_grid([4, 4, 4], [3.0, 3.0, 3.0]);
+        let p = |n: u32| m.rest[n as usize];
+        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let cross = |u: [f64; 3], v: [f64; 3]| {
+            [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+        };
+        let check = |faces: &[BoundaryFace]| {
+            let mut area_vector = [0.0; 3];
+            for f in faces {
+                let [a, b, c] = f.nodes.map(p);
+                let normal = cross(sub(b, a), sub(c, a));
+                let t = m.tets[f.tet as usize];
+                let centre: [f64; 3] = std::array::from_fn(|k| t.iter().map(|&n| p(n)[k]).sum::<f64>() / 4.0);
+                let out = sub(a, centre);
+                assert!(normal.iter().zip(&out).map(|(x, y)| x * y).sum::<f64>() > 0.0, "face {f:?} points inwards");
+                for k in 0..3 {
+                    area_vector[k] += 0.5 * normal[k];
+                }
+            }
+            // Closed: the area vectors sum to zero.
+            assert!(area_vector.iter().all(|v| v.abs() < 1e-12), "{area_vector:?}");
+        };
+        let all = boundary_faces(&m.tets, |_| true);
+        check(&all);
+        let area: f64 = all
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.nodes.map(p);
+                let n = cross(sub(b, a), sub(c, a));
+                0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+            })
+            .sum();
+        assert!((area - 6.0 * 9.0).abs() < 1e-9, "boundary area {area}, expected the box's 54");
+        // An element with no boundary face (all four of its faces are shared).
+        let inner = (0..m.num_tets()).find(|&t| all.iter().all(|f| f.tet as usize != t)).expect("an interior element");
+        let cut = boundary_faces(&m.tets, |t| t != inner);
+        assert_eq!(cut.len(), all.len() + 4);
+        check(&cut);
     }
 
     #[test]

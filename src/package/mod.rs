@@ -17,7 +17,9 @@
 //! mean (the precomputed values against the rest positions and materials, the lists against the
 //! elements: `Model::from_parts`), and the values of the scene ([`crate::scene::SceneSpec::check`],
 //! the same check `compile` makes). Schema 3 adds the optional report summary
-//! ([`ReportSummary`]); schemas 1 (no manifest checksum) and 2 are still read.
+//! ([`ReportSummary`]), schema 4 the tissue's boundary triangles with their region ids (for a
+//! training app to render; checked against the elements); schemas 1 (no manifest checksum) to 3
+//! are still read.
 
 use std::path::Path;
 
@@ -37,8 +39,11 @@ use crate::step::StepSettings;
 /// The file's first 8 bytes.
 pub const MAGIC: &[u8; 8] = b"FISSPKG\0";
 /// The schema version this build writes (it reads every one from [`OLDEST_SCHEMA`]). Schema 2
-/// added the manifest checksum, schema 3 the optional report summary.
-pub const SCHEMA_VERSION: u32 = 3;
+/// added the manifest checksum, schema 3 the optional report summary, schema 4 the boundary
+/// triangles (`boundary.triangles`, `boundary.region`).
+pub const SCHEMA_VERSION: u32 = 4;
+/// The first schema whose packages hold the boundary triangles.
+pub const BOUNDARY_SCHEMA: u32 = 4;
 /// The oldest schema this build reads: schema 1 has no manifest checksum (its header's bytes
 /// 12..16 are 0).
 pub const OLDEST_SCHEMA: u32 = 1;
@@ -235,6 +240,9 @@ pub fn to_bytes_with_report(spec: &SceneSpec, report: Option<&ReportSummary>) ->
     let group_nodes: Vec<Vec<u32>> = spec.groups.iter().map(|g| g.nodes.clone()).collect();
     let surface =
         stages.contact.then(|| crate::contact::surface_nodes(m.num_nodes(), &m.mesh.tets, &vec![1.0; m.num_tets()]));
+    let boundary = crate::mesh::boundary_faces(&m.mesh.tets, |_| true);
+    let boundary_tris: Vec<u32> = boundary.iter().flat_map(|f| f.nodes).collect();
+    let boundary_region: Vec<u32> = boundary.iter().map(|f| u32::from(m.mesh.region[f.tet as usize])).collect();
     let mut arrays: Vec<(String, Vec<u64>, Data)> = vec![
         ("rest_m".into(), vec![m.num_nodes() as u64, 3], Data::F64(&flat3)),
         ("tets".into(), vec![m.num_tets() as u64, 4], Data::U32(&tets)),
@@ -258,6 +266,8 @@ pub fn to_bytes_with_report(spec: &SceneSpec, report: Option<&ReportSummary>) ->
     if let Some(s) = &surface {
         arrays.push(("surface_nodes".into(), vec![s.len() as u64], Data::U32(s)));
     }
+    arrays.push(("boundary.triangles".into(), vec![boundary.len() as u64, 3], Data::U32(&boundary_tris)));
+    arrays.push(("boundary.region".into(), vec![boundary.len() as u64], Data::U32(&boundary_region)));
     // Lay out the arrays after a manifest whose size depends on their offsets: compute the
     // offsets relative to the data start, then fix them up once the manifest size is known.
     let mut entries = Vec::new();
@@ -519,16 +529,22 @@ impl Reader<'_> {
     }
 }
 
-/// The arrays a package of this manifest holds: the fixed ones, each group's node list and,
-/// with contact, the surface nodes.
+/// The arrays a package of this manifest holds: the fixed ones, each group's node list, with
+/// contact the surface nodes, and from schema 4 the boundary triangles.
 fn expected_arrays(m: &Manifest) -> Vec<String> {
     let mut names: Vec<String> = FIXED_ARRAYS.iter().map(|s| s.to_string()).collect();
     names.extend(m.groups.iter().map(|g| g.nodes_array.clone()));
     if m.stages.contact {
         names.push("surface_nodes".into());
     }
+    if m.schema >= BOUNDARY_SCHEMA {
+        names.extend(BOUNDARY_ARRAYS.map(String::from));
+    }
     names
 }
+
+/// The boundary arrays (schema 4 on).
+const BOUNDARY_ARRAYS: [&str; 2] = ["boundary.triangles", "boundary.region"];
 
 /// The arrays every package holds.
 const FIXED_ARRAYS: [&str; 15] = [
@@ -580,7 +596,11 @@ fn check_table(m: &Manifest, data_start: u64, path: &str) -> Result<(), PackageE
     }
     let mut names = std::collections::HashSet::new();
     for g in &m.groups {
-        if !names.insert(g.nodes_array.as_str()) || FIXED_ARRAYS.contains(&g.nodes_array.as_str()) {
+        if !names.insert(g.nodes_array.as_str())
+            || FIXED_ARRAYS.contains(&g.nodes_array.as_str())
+            || BOUNDARY_ARRAYS.contains(&g.nodes_array.as_str())
+            || g.nodes_array == "surface_nodes"
+        {
             return Err(err(&g.nodes_array, format!("group '{}' names an array another part uses", g.group.name)));
         }
     }
@@ -680,6 +700,13 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
     } else {
         None
     };
+    let boundary = if manifest.schema >= BOUNDARY_SCHEMA {
+        let tris = r.u32s("boundary.triangles", None)?;
+        let region = r.u32s("boundary.region", Some(tris.len() as u64 / 3))?;
+        Some((tris, region))
+    } else {
+        None
+    };
     let mesh = TetMesh {
         rest: rest.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         tets: tets.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect(),
@@ -700,6 +727,9 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
             })
             .collect(),
     };
+    if let Some((tris, region)) = &boundary {
+        check_boundary(&mesh, tris, region, path)?;
+    }
     let nnz = cols.len();
     let pattern = BlockCsr { nrows: n as usize, ncols: n as usize, row_ptr, cols, values: vec![[0.0; 9]; nnz] };
     let lists = ReductionLists {
@@ -732,4 +762,36 @@ pub fn from_bytes(bytes: &[u8], path: &str) -> Result<SceneSpec, PackageError> {
     };
     spec.check().map_err(|source| PackageError::Scene { path: path.into(), source })?;
     Ok(spec)
+}
+
+/// The stored boundary is the elements' ([`crate::mesh::boundary_faces`], in its order and
+/// winding) and each triangle's region that of its element: a reader may render it as stored.
+fn check_boundary(mesh: &TetMesh, tris: &[u32], region: &[u32], path: &str) -> Result<(), PackageError> {
+    let err = |array: &str, what: String| PackageError::Array { path: path.into(), array: array.into(), what };
+    let want = crate::mesh::boundary_faces(&mesh.tets, |_| true);
+    if !tris.len().is_multiple_of(3) || tris.len() / 3 != want.len() {
+        return Err(err(
+            "boundary.triangles",
+            format!("{} values, expected {} triangles of 3 (the boundary of the tetrahedra)", tris.len(), want.len()),
+        ));
+    }
+    for (i, (got, f)) in tris.chunks_exact(3).zip(&want).enumerate() {
+        if got != f.nodes {
+            return Err(err(
+                "boundary.triangles",
+                format!(
+                    "triangle {i} is {got:?}, expected {:?} (face of tetrahedron {}, wound outwards)",
+                    f.nodes, f.tet
+                ),
+            ));
+        }
+        let r = u32::from(mesh.region[f.tet as usize]);
+        if region[i] != r {
+            return Err(err(
+                "boundary.region",
+                format!("entry {i} = {}, expected {r} (its tetrahedron's region)", region[i]),
+            ));
+        }
+    }
+    Ok(())
 }
