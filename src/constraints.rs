@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 /// How a group's nodes move, as a function of time from the start of the simulation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Motion {
     /// Held at the rest position.
@@ -47,7 +47,7 @@ impl Motion {
 /// plane (a sliding contact node): the normal displacement is held up to `force / stiffness`,
 /// the tangential one is free. The spring goes into the step's matrix (implicit), so a stiff
 /// spring is stable.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SlidingNode {
     /// The node.
@@ -73,7 +73,7 @@ impl SlidingNode {
 }
 
 /// A named group of nodes with prescribed displacement on some axes.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintGroup {
     /// Name shown in reports ("base", "plate", "spatula-left").

@@ -334,3 +334,24 @@ fn every_scenario_source_round_trips_through_its_toml() {
         assert!(a == b, "{name}: the rewritten source compiles to a different package");
     }
 }
+
+/// `docs/package-manifest.schema.json` is the schema generated from the manifest's types now;
+/// `UPDATE_GOLDEN=1 cargo test --release -p fissure --test package` rewrites it. (It is
+/// validated against real manifests in `cli/tests/golden_package.rs`.)
+#[test]
+fn the_manifest_schema_in_docs_is_current() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/package-manifest.schema.json");
+    let now = package::manifest_schema();
+    if std::env::var_os("UPDATE_GOLDEN").is_some() {
+        std::fs::write(&path, &now).expect("write the schema");
+        return;
+    }
+    let checked_in = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        checked_in == now,
+        "{} is not the schema of the manifest's types: UPDATE_GOLDEN=1 cargo test --release -p fissure --test package, and commit it",
+        path.display()
+    );
+    let v: serde_json::Value = serde_json::from_str(&now).expect("JSON");
+    assert_eq!(v["additionalProperties"], serde_json::json!(false), "the manifest refuses unknown fields");
+}

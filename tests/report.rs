@@ -211,7 +211,7 @@ fn a_package_records_the_summary_and_refuses_a_wrong_one() {
     package::write_with_report(&spec, Some(&summary), &path).expect("write");
     let bytes = std::fs::read(&path).expect("read");
     let m = package::manifest(&bytes, "block.fsp").expect("manifest");
-    assert_eq!(m.schema, 3);
+    assert_eq!(m.schema, package::SCHEMA_VERSION);
     assert_eq!(m.report.as_ref(), Some(&summary));
     package::read(&path).expect("the package loads");
 
@@ -229,6 +229,11 @@ fn a_package_records_the_summary_and_refuses_a_wrong_one() {
         let mut v: serde_json::Value = serde_json::from_slice(&bytes[24..24 + len]).expect("json");
         edit(&mut v);
         v["schema"] = schema.into();
+        if schema < package::BOUNDARY_SCHEMA {
+            // Older schemas have no boundary arrays (their bytes stay, unlisted).
+            let arrays = v["arrays"].as_array_mut().expect("arrays");
+            arrays.retain(|a| !a["name"].as_str().is_some_and(|n| n.starts_with("boundary.")));
+        }
         let mut json = serde_json::to_vec(&v).expect("json");
         // Same length keeps the array offsets: pad with spaces (or fail the test if longer).
         assert!(json.len() <= len, "the edit grew the manifest");

@@ -1,7 +1,7 @@
 //! The samples in `capi/examples/` (C, Python with ctypes, C# on Mono) are built and run here
 //! on the blunt-dissection package for 100 steps (fracture starts at step 41), and must print
 //! the same instrument forces, contact nodes and removed elements as the runtime's own pipeline
-//! on that package (what `fissure run` runs; `cli/tests/capi_run.rs` checks the two agree) to
+//! on that package (what `fissure run` runs; `fissure_run.rs` checks the two agree) to
 //! 1e-12 of the run's peak force. A run with the blade pushed 1 mm deeper must differ: the
 //! samples really drive the instrument.
 //!
@@ -178,8 +178,15 @@ fn c_sample_gives_the_runtimes_forces() {
             .arg("-o")
             .arg(&exe),
     );
-    let zero = run("C sample", Command::new(&exe).arg(pkg).arg(STEPS.to_string()));
-    let pushed = run("C sample, 1 mm", Command::new(&exe).arg(pkg).arg(STEPS.to_string()).arg("1"));
+    // The loader's path first: cargo's own LD_LIBRARY_PATH for tests names target/<profile>,
+    // where a `cargo build` may have left an older copy, and it outranks the executable's rpath.
+    let c = |extra: &[&str]| {
+        let mut c = Command::new(&exe);
+        c.arg(pkg).arg(STEPS.to_string()).args(extra).env("LD_LIBRARY_PATH", &lib);
+        c
+    };
+    let zero = run("C sample", &mut c(&[]));
+    let pushed = run("C sample, 1 mm", &mut c(&["1"]));
     check_sample("C sample", &zero, &pushed);
 }
 

@@ -26,6 +26,25 @@ impl From<Backend> for BackendKind {
     }
 }
 
+/// `--vtu-units`: the length unit of written VTU files.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+pub enum VtuUnits {
+    /// Metres (SI, ParaView).
+    #[default]
+    M,
+    /// Millimetres (3D Slicer, image viewers).
+    Mm,
+}
+
+impl From<VtuUnits> for fissure::output::VtuUnit {
+    fn from(u: VtuUnits) -> Self {
+        match u {
+            VtuUnits::M => fissure::output::VtuUnit::Metres,
+            VtuUnits::Mm => fissure::output::VtuUnit::Millimetres,
+        }
+    }
+}
+
 /// `--preconditioner(s)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Preconditioner {

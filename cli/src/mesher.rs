@@ -95,6 +95,12 @@ pub struct MeshArgs {
     /// Write the tetrahedra here (.vtu).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The surface file's length unit (brain surfaces from FreeSurfer and most scanners: mm).
+    #[arg(long, value_enum, default_value_t = crate::args::VtuUnits::Mm)]
+    pub units: crate::args::VtuUnits,
+    /// Length unit of the VTU file (as `fissure run --vtu-units`; the unit is recorded in it).
+    #[arg(long, value_enum, default_value_t = crate::args::VtuUnits::M)]
+    pub vtu_units: crate::args::VtuUnits,
 }
 
 pub fn run(args: MeshArgs) -> Result<()> {
@@ -104,8 +110,10 @@ pub fn run(args: MeshArgs) -> Result<()> {
     println!("{}", m.text);
     println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
     if let Some(out) = args.out {
-        let x: Vec<f64> = m.mesh.nodes.iter().flatten().copied().collect();
-        fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[], "the surface file's unit")
+        // Metres, as the runtime's positions, then the file's unit.
+        let per_unit = 1.0 / fissure::output::VtuUnit::from(args.units).per_metre();
+        let x: Vec<f64> = m.mesh.nodes.iter().flatten().map(|v| v * per_unit).collect();
+        fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[], args.vtu_units.into())
             .with_context(|| format!("writing {}", out.display()))?;
         println!("wrote {}", out.display());
     }

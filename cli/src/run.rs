@@ -30,6 +30,9 @@ pub struct RunArgs {
     /// Write a VTU file every this many steps (0: none) and a .pvd collection.
     #[arg(long, default_value_t = 0)]
     pub vtu: usize,
+    /// Length unit of the VTU files' positions and displacements (the unit is recorded in each).
+    #[arg(long, value_enum, default_value_t = crate::args::VtuUnits::M)]
+    pub vtu_units: crate::args::VtuUnits,
     /// CG relative tolerance (default: the scene's).
     #[arg(long)]
     pub tol: Option<f64>,
@@ -179,24 +182,35 @@ pub fn run(args: RunArgs) -> Result<()> {
             let name = format!("frame_{:05}.vtu", k + 1);
             let x = scene.positions()?;
             let model = scene.backend().model();
-            let region: Vec<f64> = model.mesh.region.iter().map(|&r| f64::from(r)).collect();
+            let region: Vec<i32> = model.mesh.region.iter().map(|&r| i32::from(r)).collect();
             let ratios = scene.stress_ratios()?;
             let active = scene.active();
             let rest = model.rest_flat();
             let disp: Vec<f64> = x.iter().zip(&rest).map(|(a, b)| a - b).collect();
-            let element: Vec<f64> = (0..model.num_tets()).map(|e| e as f64).collect();
-            let mut cells: Vec<(&str, &[f64])> = vec![("region", &region), ("element", &element)];
-            if let Some(r) = &ratios {
-                cells.push(("max_principal_stress_over_threshold", r));
+            let element: Vec<i32> = (0..model.num_tets()).map(|e| e as i32).collect();
+            // The stress in pascals where a threshold makes the ratio meaningful; NaN (not
+            // computed) in regions that never break.
+            let stress_pa: Option<Vec<f64>> = ratios.as_ref().map(|r| {
+                r.iter()
+                    .zip(&model.mesh.region)
+                    .map(|(q, &g)| model.materials[g as usize].fracture_threshold_pa.map_or(f64::NAN, |t| q * t))
+                    .collect()
+            });
+            let mut cells: Vec<(&str, output::CellValues)> =
+                vec![("region", output::CellValues::I32(&region)), ("element", output::CellValues::I32(&element))];
+            if let (Some(r), Some(pa)) = (&ratios, &stress_pa) {
+                cells.push(("max_principal_stress_over_threshold", output::CellValues::F64(r)));
+                cells.push(("max_principal_stress_pa", output::CellValues::F64(pa)));
             }
+            let points = [output::PointArray { name: "displacement", values: &disp, components: 3, length: true }];
             output::write_vtu(
                 &args.out.join(&name),
                 &x,
                 &model.mesh.tets,
                 Some(&active),
                 &cells,
-                &[("displacement_m", &disp, 3)],
-                "m",
+                &points,
+                args.vtu_units.into(),
             )?;
             frames.push((r.step.time_s, name));
         }

@@ -97,3 +97,60 @@ fn the_numpy_reader_reads_the_golden_package_as_inspect_does() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("boundary.region") && err.contains("CRC-32"), "{}: {err}", o.status);
 }
+
+/// Real manifests (the golden package; blunt dissection, with fracture and two spatulas) validate
+/// against
+/// `docs/package-manifest.schema.json` with Python's jsonschema; an unknown or misspelt field
+/// does not, as the reader refuses it.
+#[test]
+fn manifests_validate_against_the_published_schema() {
+    let has = Command::new("python3").args(["-c", "import jsonschema"]).output().is_ok_and(|o| o.status.success());
+    if !has {
+        return missing(
+            Requirement::Toolchain,
+            "manifests_validate_against_the_published_schema",
+            "no python3 with jsonschema",
+        );
+    }
+    let dir = tempfile::tempdir().expect("dir");
+    let blunt = dir.path().join("blunt.fsp");
+    ok("compile", fissure(&["compile", "blunt-dissection", "-o", blunt.to_str().expect("utf-8")]));
+    let manifest = |path: &Path| -> serde_json::Value {
+        let b = std::fs::read(path).expect("package");
+        let len = u64::from_le_bytes(b[16..24].try_into().expect("8")) as usize;
+        serde_json::from_slice(&b[24..24 + len]).expect("manifest JSON")
+    };
+    let good = [manifest(&root().join(GOLDEN)), manifest(&blunt)];
+    let mut unknown = good[1].clone();
+    unknown["colour"] = serde_json::json!("red");
+    let mut misspelt = good[1].clone();
+    let m0 = misspelt["materials"][0].as_object_mut().expect("material");
+    let t = m0.remove("fracture_threshold_pa").expect("a threshold");
+    m0.insert("fracture_threshold_pz".into(), t);
+    let cases = [(&good[0], true), (&good[1], true), (&unknown, false), (&misspelt, false)];
+    for (i, (m, _)) in cases.iter().enumerate() {
+        std::fs::write(dir.path().join(format!("m{i}.json")), serde_json::to_vec(m).expect("json")).expect("write");
+    }
+    let script = r#"
+import json, sys, jsonschema
+schema = json.load(open(sys.argv[1]))
+jsonschema.Draft202012Validator.check_schema(schema)
+v = jsonschema.Draft202012Validator(schema)
+for p in sys.argv[2:]:
+    errors = list(v.iter_errors(json.load(open(p))))
+    print("valid" if not errors else "invalid: " + errors[0].message)
+"#;
+    let mut cmd = Command::new("python3");
+    cmd.arg("-c").arg(script).arg(root().join("docs/package-manifest.schema.json"));
+    for i in 0..cases.len() {
+        cmd.arg(dir.path().join(format!("m{i}.json")));
+    }
+    let out = cmd.output().expect("python3 runs");
+    let text = ok("jsonschema", out);
+    let verdicts: Vec<&str> = text.lines().collect();
+    assert_eq!(verdicts.len(), cases.len(), "{text}");
+    for ((_, valid), v) in cases.iter().zip(&verdicts) {
+        assert_eq!(v.starts_with("valid"), *valid, "{v}");
+    }
+    assert!(verdicts[2].contains("colour") && verdicts[3].contains("fracture_threshold_pz"), "{text}");
+}

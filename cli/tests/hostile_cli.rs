@@ -160,7 +160,10 @@ fn run_refuses_an_output_folder_it_did_not_write_unless_forced() {
     let again = fissure(&["run", "demo-block", "--steps", "1", "--out", &format!("{o}/run")]);
     assert!(again.status.success(), "{}", stderr(&again));
     let vtu = std::fs::read_to_string(out.join("run/frame_00001.vtu")).expect("frame");
-    assert!(vtu.contains("positions in m") && vtu.contains("metres_per_length_unit"), "the VTU says its unit");
+    assert!(
+        vtu.contains("positions and length arrays in m,") && vtu.contains("metres_per_length_unit"),
+        "the VTU says its unit"
+    );
 }
 
 #[test]

@@ -32,7 +32,7 @@ use parry3d_f64::shape::{Cuboid, RoundCuboid, RoundShape};
 use serde::{Deserialize, Serialize};
 
 /// A rigid pose: position (metres) and orientation (unit quaternion `w, x, y, z`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InstrumentPose {
     /// Position of the instrument's origin (the blade's centre), metres.
@@ -64,7 +64,7 @@ impl InstrumentPose {
 }
 
 /// A pose keyframe.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Keyframe {
     /// Time, seconds.
@@ -80,7 +80,7 @@ pub trait PoseSource: Send {
 }
 
 /// How an instrument moves.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum InstrumentMotion {
     /// Piecewise-linear position and spherical-linear orientation between keyframes (held
@@ -157,7 +157,7 @@ mod stage;
 pub use stage::{ContactCounts, ContactStage, InstrumentCounts, RELEASE_PULL_FRACTION, SLIDE_PENALTY};
 
 /// How contact nodes move along the blade's surface.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Friction {
     /// Contact nodes stay where they touched the blade (the paper's model: "the contact nodes
@@ -174,7 +174,7 @@ pub enum Friction {
 
 /// A rigid spatula: a blade of the given length (local x), width (local y) and thickness
 /// (local z), its edges and tip rounded with radius `thickness / 2`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Instrument {
     /// Name used for its constraint group and in reports.

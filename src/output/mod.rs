@@ -6,9 +6,9 @@
 //! reads a half-written file (the `.pvd` can be rewritten after every frame while ParaView has
 //! it open).
 //!
-//! Numbers are written in the shortest form that reads back to the same `f64`; non-finite values
-//! are written `nan`, `inf`, `-inf` in VTU and CSV (older VTK readers reject them) and `null` in
-//! JSON.
+//! VTU arrays are inline binary (base64 of the little-endian values, exact). In CSV, numbers are
+//! written in the shortest form that reads back to the same `f64` and non-finite values as `nan`,
+//! `inf`, `-inf`; in JSON non-finite values are `null`.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -48,63 +48,139 @@ fn xml_attr(s: &str) -> String {
     out
 }
 
-/// Appends one ASCII `DataArray` of `f64` tuples, one tuple per line.
-fn push_f64_array(out: &mut String, indent: &str, name: Option<&str>, components: usize, values: &[f64]) {
-    let _ = write!(out, "{indent}<DataArray type=\"Float64\"");
+/// The length unit a VTU file's positions and length-valued point arrays are written in
+/// (recorded in the file as `metres_per_length_unit` field data and in a comment).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum VtuUnit {
+    /// Metres (SI, as the core computes).
+    #[default]
+    Metres,
+    /// Millimetres (3D Slicer's and most image viewers' unit).
+    Millimetres,
+}
+
+impl VtuUnit {
+    /// Output units per metre.
+    pub fn per_metre(self) -> f64 {
+        match self {
+            VtuUnit::Metres => 1.0,
+            VtuUnit::Millimetres => 1e3,
+        }
+    }
+
+    /// The unit's symbol, appended to the names of length-valued arrays (`displacement_mm`).
+    pub fn symbol(self) -> &'static str {
+        match self {
+            VtuUnit::Metres => "m",
+            VtuUnit::Millimetres => "mm",
+        }
+    }
+}
+
+/// One cell (per element) array of a VTU file.
+#[derive(Clone, Copy, Debug)]
+pub enum CellValues<'a> {
+    /// Floating-point values (`Float64`).
+    F64(&'a [f64]),
+    /// Integer values (`Int32`): region ids, element ids.
+    I32(&'a [i32]),
+}
+
+impl CellValues<'_> {
+    fn len(&self) -> usize {
+        match self {
+            CellValues::F64(v) => v.len(),
+            CellValues::I32(v) => v.len(),
+        }
+    }
+}
+
+/// One point (per node) array of a VTU file.
+#[derive(Clone, Copy, Debug)]
+pub struct PointArray<'a> {
+    /// Name; a length-valued array gets the unit's symbol appended (`displacement` ->
+    /// `displacement_mm`).
+    pub name: &'a str,
+    /// `components` values per node, SI.
+    pub values: &'a [f64],
+    /// 1 scalar, 3 vector; 6 is shown by ParaView as a symmetric tensor in VTK's order
+    /// `xx, yy, zz, xy, yz, xz` (not the `xx, yy, zz, xy, xz, yz` of
+    /// [`ElementState::s`](crate::element::ElementState::s)).
+    pub components: usize,
+    /// A length (metres in `values`): written scaled to the file's unit.
+    pub length: bool,
+}
+
+/// Appends one binary `DataArray`: the base64 of a little-endian u64 byte count followed by
+/// the little-endian values (VTK XML's inline binary with `header_type="UInt64"`).
+fn push_binary_array(
+    out: &mut String,
+    indent: &str,
+    vtk_type: &str,
+    name: Option<&str>,
+    components: usize,
+    raw: &[u8],
+) {
+    use base64::Engine as _;
+    let _ = write!(out, "{indent}<DataArray type=\"{vtk_type}\"");
     if let Some(name) = name {
         let _ = write!(out, " Name=\"{}\"", xml_attr(name));
     }
-    let _ = writeln!(out, " NumberOfComponents=\"{components}\" format=\"ascii\">");
-    for tuple in values.chunks(components.max(1)) {
-        out.push_str(indent);
-        out.push_str("  ");
-        for (i, &v) in tuple.iter().enumerate() {
-            if i > 0 {
-                out.push(' ');
-            }
-            push_f64(out, v);
-        }
-        out.push('\n');
-    }
-    let _ = writeln!(out, "{indent}</DataArray>");
+    let _ = write!(out, " NumberOfComponents=\"{components}\" format=\"binary\">");
+    let mut block = Vec::with_capacity(8 + raw.len());
+    block.extend_from_slice(&(raw.len() as u64).to_le_bytes());
+    block.extend_from_slice(raw);
+    out.push_str(&base64::engine::general_purpose::STANDARD.encode(&block));
+    out.push_str("</DataArray>\n");
 }
 
-/// A VTK XML UnstructuredGrid (`.vtu`, ASCII) of linear tetrahedra (VTK cell type 10).
+fn f64_bytes(v: impl IntoIterator<Item = f64>) -> Vec<u8> {
+    v.into_iter().flat_map(f64::to_le_bytes).collect()
+}
+
+/// A VTK XML UnstructuredGrid (`.vtu`) of linear tetrahedra (VTK cell type 10), every array in
+/// inline binary (base64, little-endian; ParaView, VTK and 3D Slicer read it).
 ///
-/// - `positions`: node positions, flat, 3 per node (metres; the current or the rest
-///   configuration).
+/// - `positions_m`: node positions, flat, 3 per node, metres (the current or the rest
+///   configuration); written in `unit`.
 /// - `tets`: four node indices per element.
 /// - `active`: the element mask, one value per element; elements whose value is 0 are left out
 ///   of the cells (`None`: all are written). Nodes are always all written.
-/// - `cell_data`: named scalar arrays with one value per element of the mesh; only the values of
-///   the written elements are kept, in element order.
-/// - `point_data`: named arrays with `components` values per node (1 scalar, 3 vector). A
-///   6-component array is shown by ParaView as a symmetric tensor in VTK's order
-///   `xx, yy, zz, xy, yz, xz` (not the `xx, yy, zz, xy, xz, yz` of
-///   [`ElementState::s`](crate::element::ElementState::s)).
+/// - `cells`: named arrays with one value per element of the mesh; only the values of the
+///   written elements are kept, in element order.
+/// - `points`: named per-node arrays ([`PointArray`]).
+///
+/// The unit is recorded as the field data `metres_per_length_unit` and in a comment; other
+/// quantities are SI, their names giving the unit.
 ///
 /// # Panics
-/// If an array has the wrong length, `positions` is not a multiple of 3, or a tetrahedron names
-/// a node that does not exist: these are bugs in the caller.
+/// If an array has the wrong length, `positions_m` is not a multiple of 3, or a tetrahedron
+/// names a node that does not exist: these are bugs in the caller.
 pub fn vtu(
-    positions: &[f64],
+    positions_m: &[f64],
     tets: &[[u32; 4]],
     active: Option<&[f64]>,
-    cell_data: &[(&str, &[f64])],
-    point_data: &[(&str, &[f64], usize)],
-    length_unit: &str,
+    cells: &[(&str, CellValues)],
+    points: &[PointArray],
+    unit: VtuUnit,
 ) -> String {
-    assert!(positions.len().is_multiple_of(3), "vtu: {} position values is not 3 per node", positions.len());
-    let nodes = positions.len() / 3;
+    assert!(positions_m.len().is_multiple_of(3), "vtu: {} position values is not 3 per node", positions_m.len());
+    let nodes = positions_m.len() / 3;
     if let Some(mask) = active {
         assert_eq!(mask.len(), tets.len(), "vtu: element mask length (expected one value per element)");
     }
-    for (name, values) in cell_data {
+    for (name, values) in cells {
         assert_eq!(values.len(), tets.len(), "vtu: cell data '{name}' length (expected one value per element)");
     }
-    for (name, values, components) in point_data {
-        assert!(*components > 0, "vtu: point data '{name}' has zero components");
-        assert_eq!(values.len(), nodes * components, "vtu: point data '{name}' length ({components} per node)");
+    for p in points {
+        assert!(p.components > 0, "vtu: point data '{}' has zero components", p.name);
+        assert_eq!(
+            p.values.len(),
+            nodes * p.components,
+            "vtu: point data '{}' length ({} per node)",
+            p.name,
+            p.components
+        );
     }
     if let Some((e, t)) = tets.iter().enumerate().find(|(_, t)| t.iter().any(|&n| n as usize >= nodes)) {
         panic!("vtu: tetrahedron {e} {t:?} names a node out of range (mesh has {nodes} nodes)");
@@ -113,72 +189,65 @@ pub fn vtu(
         Some(mask) => (0..tets.len()).filter(|&e| mask[e] != 0.0).collect(),
         None => (0..tets.len()).collect(),
     };
-
-    // About 25 bytes a number.
-    let numbers = positions.len() * 2
-        + kept.len() * (6 + cell_data.len())
-        + point_data.iter().map(|(_, v, _)| v.len()).sum::<usize>();
-    let mut out = String::with_capacity(1024 + 25 * numbers);
+    let scale = unit.per_metre();
+    // Base64 of 8-byte values: about 11 characters a number.
+    let numbers =
+        positions_m.len() + kept.len() * (6 + cells.len()) + points.iter().map(|p| p.values.len()).sum::<usize>();
+    let mut out = String::with_capacity(1024 + 11 * numbers);
     out.push_str("<?xml version=\"1.0\"?>\n");
-    out.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
+    out.push_str(
+        "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n",
+    );
     let _ = writeln!(
         out,
-        "  <!-- Fissure: positions in {}, other quantities SI (their names give the unit) -->",
-        length_unit.replace("--", "- -")
+        "  <!-- Fissure: positions and length arrays in {}, other quantities SI (their names give the unit) -->",
+        unit.symbol()
     );
     out.push_str("  <UnstructuredGrid>\n");
     // The unit as data too (a reader may not keep comments): metres per length unit.
-    let metres = match length_unit {
-        "m" => Some(1.0),
-        "mm" => Some(1e-3),
-        _ => None,
-    };
-    if let Some(m) = metres {
-        out.push_str("    <FieldData>\n");
-        let _ = writeln!(
-            out,
-            "      <DataArray type=\"Float64\" Name=\"metres_per_length_unit\" NumberOfTuples=\"1\" format=\"ascii\">{m:e}</DataArray>"
-        );
-        out.push_str("    </FieldData>\n");
-    }
+    out.push_str("    <FieldData>\n");
+    push_binary_array(&mut out, "      ", "Float64", Some("metres_per_length_unit"), 1, &f64_bytes([1.0 / scale]));
+    out.push_str("    </FieldData>\n");
     let _ = writeln!(out, "    <Piece NumberOfPoints=\"{nodes}\" NumberOfCells=\"{}\">", kept.len());
 
     out.push_str("      <PointData>\n");
-    for (name, values, components) in point_data {
-        push_f64_array(&mut out, "        ", Some(name), *components, values);
+    for p in points {
+        let (name, factor) =
+            if p.length { (format!("{}_{}", p.name, unit.symbol()), scale) } else { (p.name.to_string(), 1.0) };
+        let raw = f64_bytes(p.values.iter().map(|v| v * factor));
+        push_binary_array(&mut out, "        ", "Float64", Some(&name), p.components, &raw);
     }
     out.push_str("      </PointData>\n");
 
     out.push_str("      <CellData>\n");
-    let mut buf = Vec::with_capacity(kept.len());
-    for (name, values) in cell_data {
-        buf.clear();
-        buf.extend(kept.iter().map(|&e| values[e]));
-        push_f64_array(&mut out, "        ", Some(name), 1, &buf);
+    for (name, values) in cells {
+        match values {
+            CellValues::F64(v) => push_binary_array(
+                &mut out,
+                "        ",
+                "Float64",
+                Some(name),
+                1,
+                &f64_bytes(kept.iter().map(|&e| v[e])),
+            ),
+            CellValues::I32(v) => {
+                let raw: Vec<u8> = kept.iter().flat_map(|&e| v[e].to_le_bytes()).collect();
+                push_binary_array(&mut out, "        ", "Int32", Some(name), 1, &raw);
+            }
+        }
     }
     out.push_str("      </CellData>\n");
 
     out.push_str("      <Points>\n");
-    push_f64_array(&mut out, "        ", None, 3, positions);
+    push_binary_array(&mut out, "        ", "Float64", None, 3, &f64_bytes(positions_m.iter().map(|v| v * scale)));
     out.push_str("      </Points>\n");
 
     out.push_str("      <Cells>\n");
-    out.push_str("        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">\n");
-    for &e in &kept {
-        let [a, b, c, d] = tets[e];
-        let _ = writeln!(out, "          {a} {b} {c} {d}");
-    }
-    out.push_str("        </DataArray>\n");
-    out.push_str("        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
-    for i in 1..=kept.len() {
-        let _ = writeln!(out, "          {}", 4 * i);
-    }
-    out.push_str("        </DataArray>\n");
-    out.push_str("        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">\n");
-    for _ in &kept {
-        out.push_str("          10\n");
-    }
-    out.push_str("        </DataArray>\n");
+    let conn: Vec<u8> = kept.iter().flat_map(|&e| tets[e]).flat_map(|n| i64::from(n).to_le_bytes()).collect();
+    push_binary_array(&mut out, "        ", "Int64", Some("connectivity"), 1, &conn);
+    let offsets: Vec<u8> = (1..=kept.len() as i64).flat_map(|i| (4 * i).to_le_bytes()).collect();
+    push_binary_array(&mut out, "        ", "Int64", Some("offsets"), 1, &offsets);
+    push_binary_array(&mut out, "        ", "UInt8", Some("types"), 1, &vec![10u8; kept.len()]);
     out.push_str("      </Cells>\n");
 
     out.push_str("    </Piece>\n");
@@ -190,14 +259,14 @@ pub fn vtu(
 /// Writes [`vtu`] of the arguments to `path` with [`write_atomic`].
 pub fn write_vtu(
     path: &Path,
-    positions: &[f64],
+    positions_m: &[f64],
     tets: &[[u32; 4]],
     active: Option<&[f64]>,
-    cell_data: &[(&str, &[f64])],
-    point_data: &[(&str, &[f64], usize)],
-    length_unit: &str,
+    cells: &[(&str, CellValues)],
+    points: &[PointArray],
+    unit: VtuUnit,
 ) -> Result<(), IoError> {
-    write_atomic(path, vtu(positions, tets, active, cell_data, point_data, length_unit).as_bytes())
+    write_atomic(path, vtu(positions_m, tets, active, cells, points, unit).as_bytes())
 }
 
 /// A ParaView time collection (`.pvd`): one `DataSet` per `(time in seconds, file name)` entry,
@@ -412,56 +481,77 @@ mod tests {
         &xml[start..start + len]
     }
 
-    /// The numbers in the `DataArray` whose opening tag contains `marker`.
+    /// The values of the binary `DataArray` whose opening tag contains `marker`, as f64, after
+    /// checking the block's byte count against its length.
     fn array(xml: &str, marker: &str) -> Vec<f64> {
+        use base64::Engine as _;
         let at = xml.find(marker).unwrap_or_else(|| panic!("no array {marker}"));
+        let open = &xml[xml[..at + marker.len()].rfind("<DataArray").expect("the array's tag")..];
         let start = at + xml[at..].find('>').expect("end of tag") + 1;
         let len = xml[start..].find("</DataArray>").expect("end of array");
-        xml[start..start + len].split_whitespace().map(|s| s.parse().expect("a number")).collect()
+        assert_eq!(attr(open, "format"), "binary");
+        let raw = base64::engine::general_purpose::STANDARD.decode(&xml[start..start + len]).expect("base64");
+        let count = u64::from_le_bytes(raw[..8].try_into().expect("header")) as usize;
+        let data = &raw[8..];
+        assert_eq!(count, data.len(), "{marker}: the header's byte count");
+        match attr(open, "type") {
+            "Float64" => data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8"))).collect(),
+            "Int64" => data.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8")) as f64).collect(),
+            "Int32" => data.chunks_exact(4).map(|c| f64::from(i32::from_le_bytes(c.try_into().expect("4")))).collect(),
+            "UInt8" => data.iter().map(|&b| f64::from(b)).collect(),
+            other => panic!("type {other}"),
+        }
     }
 
     #[test]
-    fn vtu_counts_and_mask() {
+    fn vtu_counts_mask_units_and_binary_values() {
         let mesh = box_grid([2, 2, 2], [1.0, 2.0, 3.0]);
         let positions: Vec<f64> = mesh.rest.iter().flatten().copied().collect();
         let (nodes, tets) = (mesh.num_nodes(), mesh.num_tets());
         assert_eq!((nodes, tets), (8, 5));
         let mut active = vec![1.0; tets];
         active[1] = 0.0;
-        let ids: Vec<f64> = (0..tets).map(|e| e as f64 * 1.5).collect();
-        let disp: Vec<f64> = (0..3 * nodes).map(|i| i as f64 * 1e-7).collect();
-        let xml = vtu(
-            &positions,
-            &mesh.tets,
-            Some(&active),
-            &[("element_id", &ids)],
-            &[("displacement_m", &disp, 3), ("a<&\"b", &vec![0.5; nodes], 1)],
-            "m",
-        );
-        assert!(xml.contains("positions in m,") && xml.contains("Name=\"metres_per_length_unit\""));
+        let ratio: Vec<f64> = (0..tets).map(|e| e as f64 * 1.5).collect();
+        let region: Vec<i32> = (0..tets as i32).map(|e| e % 2).collect();
+        let disp: Vec<f64> = (0..3 * nodes).map(|i| i as f64 * 1e-7 + 1e-9 / 3.0).collect();
+        let weights = vec![0.5; nodes];
+        let points = [
+            PointArray { name: "displacement", values: &disp, components: 3, length: true },
+            PointArray { name: "a<&\"b", values: &weights, components: 1, length: false },
+        ];
+        let cells = [("ratio", CellValues::F64(&ratio)), ("region", CellValues::I32(&region))];
+        let xml = vtu(&positions, &mesh.tets, Some(&active), &cells, &points, VtuUnit::Metres);
+        assert!(xml.contains("positions and length arrays in m,"));
+        assert_eq!(array(&xml, "Name=\"metres_per_length_unit\""), [1.0]);
         assert_tags_nest(&xml);
         assert_eq!(attr(&xml, "type"), "UnstructuredGrid");
         assert_eq!(attr(&xml, "NumberOfPoints"), "8");
         assert_eq!(attr(&xml, "NumberOfCells"), "4");
         assert!(xml.contains("Name=\"a&lt;&amp;&quot;b\""));
 
-        let points = array(&xml[xml.find("<Points>").expect("points")..], "<DataArray");
-        assert_eq!(points, positions);
+        let pts = &xml[xml.find("<Points>").expect("points")..];
+        assert_eq!(array(pts, "<DataArray"), positions);
         let conn = array(&xml, "Name=\"connectivity\"");
         assert_eq!(conn.len(), 16);
         let expected: Vec<f64> = [0, 2, 3, 4].iter().flat_map(|&e| mesh.tets[e]).map(f64::from).collect::<Vec<_>>();
         assert_eq!(conn, expected, "the masked element is left out, the rest kept in order");
         assert_eq!(array(&xml, "Name=\"offsets\""), [4.0, 8.0, 12.0, 16.0]);
         assert_eq!(array(&xml, "Name=\"types\""), [10.0; 4]);
-        assert_eq!(array(&xml, "Name=\"element_id\""), [0.0, 3.0, 4.5, 6.0]);
+        assert_eq!(array(&xml, "Name=\"ratio\""), [0.0, 3.0, 4.5, 6.0]);
+        assert!(xml.contains("type=\"Int32\" Name=\"region\""), "integer region ids");
+        assert_eq!(array(&xml, "Name=\"region\""), [0.0, 0.0, 1.0, 0.0]);
         assert_eq!(array(&xml, "Name=\"displacement_m\""), disp, "values read back exactly");
 
-        // No mask: every element.
-        let all = vtu(&positions, &mesh.tets, None, &[], &[], "the surface file's unit");
-        assert!(all.contains("positions in the surface file's unit") && !all.contains("<FieldData>"));
-        assert_tags_nest(&all);
-        assert_eq!(attr(&all, "NumberOfCells"), "5");
-        assert_eq!(array(&all, "Name=\"connectivity\"").len(), 20);
+        // Millimetres: positions and length arrays scaled, the unit recorded; others kept.
+        let mm = vtu(&positions, &mesh.tets, None, &cells, &points, VtuUnit::Millimetres);
+        assert_tags_nest(&mm);
+        assert_eq!(attr(&mm, "NumberOfCells"), "5");
+        assert_eq!(array(&mm, "Name=\"metres_per_length_unit\""), [1e-3]);
+        let pts = &mm[mm.find("<Points>").expect("points")..];
+        assert_eq!(array(pts, "<DataArray"), positions.iter().map(|p| p * 1e3).collect::<Vec<_>>());
+        assert_eq!(array(&mm, "Name=\"displacement_mm\""), disp.iter().map(|d| d * 1e3).collect::<Vec<_>>());
+        assert_eq!(array(&mm, "Name=\"a&lt;&amp;&quot;b\""), weights, "not a length: unscaled");
+        assert_eq!(array(&mm, "Name=\"connectivity\"").len(), 20);
     }
 
     #[test]

@@ -128,7 +128,7 @@ pub enum PackageError {
 }
 
 /// Element type of an array.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum DType {
     /// IEEE 754 binary64, little-endian.
@@ -138,7 +138,7 @@ pub enum DType {
 }
 
 /// One array's entry in the manifest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ArrayEntry {
     /// Name.
@@ -156,7 +156,7 @@ pub struct ArrayEntry {
 }
 
 /// Which stages the scene has (and so which data the package holds).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Stages {
     /// Implicit dynamics (always).
@@ -168,7 +168,7 @@ pub struct Stages {
 }
 
 /// A constraint group as stored: its nodes are the array `group.<index>.nodes`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct GroupManifest {
     /// The group with its node list emptied.
@@ -178,7 +178,7 @@ pub struct GroupManifest {
 }
 
 /// The JSON manifest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
     /// Schema version.
@@ -224,6 +224,24 @@ enum Data<'a> {
 /// Serialises a scene into package bytes.
 pub fn to_bytes(spec: &SceneSpec) -> Vec<u8> {
     to_bytes_with_report(spec, None)
+}
+
+/// The manifest's JSON Schema (draft 2020-12), generated from [`Manifest`] and the types in it,
+/// pretty-printed: what `docs/package-manifest.schema.json` holds. Records that refuse unknown
+/// fields say so (`additionalProperties: false`), as the reader does.
+pub fn manifest_schema() -> String {
+    let mut schema = serde_json::to_value(schemars::schema_for!(Manifest)).expect("a schema serialises");
+    if let Some(o) = schema.as_object_mut() {
+        o.insert(
+            "description".into(),
+            serde_json::Value::String(format!(
+                "The manifest of a Fissure scenario package (.fsp), schema {SCHEMA_VERSION}: docs/package-format.md"
+            )),
+        );
+    }
+    let mut text = serde_json::to_string_pretty(&schema).expect("a schema serialises");
+    text.push('\n');
+    text
 }
 
 /// Serialises a scene and a report's summary into package bytes.

@@ -38,7 +38,7 @@ pub const REFERENCE_MAX_ITER: usize = 20_000;
 pub const REAL_TIME_MS: [f64; 2] = [1000.0 / 60.0, 1000.0 / 30.0];
 
 /// The error a setting may have and still be recommended, relative.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Budget {
     /// Of the peak reference force of each instrument.

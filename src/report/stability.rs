@@ -34,7 +34,7 @@ pub const ENERGY_SLACK: f64 = 0.02;
 pub const ENERGY_UNSTABLE: f64 = 1.1;
 
 /// A stability verdict, ordered from the best.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Verdict {
     /// The variant does not apply to this scene.

@@ -9,7 +9,7 @@ use super::{Budget, Report};
 use crate::step::StepSettings;
 
 /// One stability variant as a package records it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VariantSummary {
     /// The variant ("stiffness x1000").
@@ -22,7 +22,7 @@ pub struct VariantSummary {
 }
 
 /// A report's summary, recorded in a package.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ReportSummary {
     /// What measured it (`fissure <version>`).

@@ -68,7 +68,7 @@ pub trait Preconditioner {
 }
 
 /// Which preconditioner PCG uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum PreconditionerKind {
     /// None (plain CG).

@@ -9,7 +9,7 @@ use crate::solve::amg::{AmgSettings, SmootherKind};
 use crate::solve::{CgSettings, PreconditionerKind};
 
 /// How constrained DOFs are taken out of the solve (METHOD 5-6). Both give the same answer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum BoundaryPath {
     /// Projected (filtered) PCG on the full matrix, constrained DOFs held fixed.
@@ -21,7 +21,7 @@ pub enum BoundaryPath {
 
 /// Solver and integrator settings. Serialised flat with SI names (`dt_s`, `rel_tol`, ...);
 /// missing fields take their defaults, unknown fields are refused.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct StepSettings {
     /// Time step, seconds.

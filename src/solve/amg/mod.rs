@@ -87,7 +87,7 @@ impl Smoother {
 }
 
 /// The smoother as a scene or the command line names it (the defaults of each kind).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum SmootherKind {
     /// [`Smoother::JACOBI`].

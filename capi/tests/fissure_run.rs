@@ -1,8 +1,11 @@
-//! The C ABI (`fissure-capi`) runs a package to the forces `fissure run` writes: the package is
-//! compiled and run by the command line, then stepped through the ABI's functions with each
-//! instrument driven live to its scripted pose (as the C, Python and C# samples do). The
-//! instrument forces agree to 1e-12 of the run's peak at every step; the samples are checked
-//! against the same pipeline in `capi/tests/samples.rs`.
+//! The C ABI runs a package to the forces `fissure run` writes: the package is compiled and run
+//! by the command line, then stepped through the ABI's functions with each instrument driven
+//! live to its scripted pose (as the C, Python and C# samples do). The instrument forces agree
+//! to 1e-12 of the run's peak at every step; the samples are checked against the same pipeline
+//! in `samples.rs`.
+//!
+//! The command line is the `fissure` binary cargo built beside this test (`cargo test
+//! --workspace` builds it for the command line's own tests); a missing one fails the test.
 
 use std::ffi::CString;
 use std::process::Command;
@@ -12,8 +15,21 @@ use fissure_capi::*;
 
 const STEPS: usize = 60;
 
+/// `target/<profile>/fissure`.
+fn fissure_binary() -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("the test's path");
+    let dir = exe.parent().and_then(std::path::Path::parent).expect("target/<profile>/deps/<test>");
+    let bin = dir.join(format!("fissure{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        bin.exists(),
+        "{} is missing: run the workspace's tests (cargo test --release --workspace), which build it",
+        bin.display()
+    );
+    bin
+}
+
 fn run(args: &[&str]) {
-    let o = Command::new(env!("CARGO_BIN_EXE_fissure")).args(args).output().expect("fissure runs");
+    let o = Command::new(fissure_binary()).args(args).output().expect("fissure runs");
     assert!(o.status.success(), "fissure {args:?}: {}\n{}", o.status, String::from_utf8_lossy(&o.stderr));
 }
 
