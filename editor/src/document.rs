@@ -14,6 +14,32 @@ use fissure::scenario::ScenarioSource;
 /// The scenario the editor opens first (the paper's blunt-dissection scene).
 pub const BUILT_IN_SOURCE: &str = include_str!("../../scenarios/blunt-dissection.toml");
 
+/// The project's example scenarios (`scenarios/` beside the editor's crate, as in a clone of the
+/// repository; none when the folder is not there): their titles and paths, the real brain first.
+/// The File menu's "Open example" lists them.
+pub fn examples() -> Vec<(String, PathBuf)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let Ok(entries) = std::fs::read_dir(&dir) else { return Vec::new() };
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    found.sort();
+    let title = |p: &Path| {
+        let stem = p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        match stem.as_str() {
+            "hemisphere-press" => "Real left hemisphere (pycortex S1 white surface), two spatulas".to_string(),
+            "blunt-dissection" => "Blunt dissection (the paper's block)".to_string(),
+            "brain-retraction" => "Brain retraction (the paper's two hemispheres)".to_string(),
+            "small-press" => "Small press (an 8 mm cube)".to_string(),
+            other => other.to_string(),
+        }
+    };
+    // The real surface first: it is the one to start from on a fresh clone.
+    found.sort_by_key(|p| p.file_stem().is_none_or(|s| s != "hemisphere-press"));
+    found.into_iter().map(|p| (title(&p), p)).collect()
+}
+
 /// How many recent files are kept.
 const RECENT_MAX: usize = 8;
 

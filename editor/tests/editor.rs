@@ -306,3 +306,29 @@ fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
         px.chunks(4).map(|p| [p[0] / 32, p[1] / 32, p[2] / 32]).collect();
     assert!(distinct.len() > 8, "only {} colours drawn", distinct.len());
 }
+
+/// File > Open example lists the project's scenarios, the real hemisphere first, and opens it.
+#[test]
+fn the_file_menu_opens_the_real_brain_example() {
+    if !adapter_available() {
+        return;
+    }
+    let examples = fissure_editor::document::examples();
+    assert!(examples.len() >= 4, "{examples:?}");
+    assert!(examples[0].1.ends_with("scenarios/hemisphere-press.toml"), "{examples:?}");
+    for (_, p) in &examples {
+        let text = std::fs::read_to_string(p).expect("readable");
+        fissure::scenario::ScenarioSource::parse(&text, &p.display().to_string()).expect("every example parses");
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    h.get_by_label("File").click();
+    h.run_ok();
+    h.get_by_label("Open example").click();
+    h.run_ok();
+    h.get_by_label_contains("Real left hemisphere").click();
+    h.run_ok();
+    assert_eq!(h.state().doc.source.name, "hemisphere-press", "{:?}", h.state().dialogs.messages);
+    assert!(h.state().doc.path.as_ref().is_some_and(|p| p.ends_with("hemisphere-press.toml")));
+}

@@ -39,6 +39,17 @@ impl EditorApp {
         if ui.button("Open...    Ctrl+O").clicked() {
             self.ask_open();
         }
+        ui.menu_button("Open example", |ui| {
+            let examples = crate::document::examples();
+            if examples.is_empty() {
+                ui.label("no scenarios/ folder beside the editor");
+            }
+            for (title, path) in examples {
+                if ui.button(title).on_hover_text(path.display().to_string()).clicked() {
+                    self.open(&path);
+                }
+            }
+        });
         ui.menu_button("Open recent", |ui| {
             for p in self.files.recent.clone() {
                 if ui.button(p.display().to_string()).clicked() {
