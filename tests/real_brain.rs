@@ -125,3 +125,34 @@ fn shipped_hemisphere_scenario_meshes_and_the_spatulas_press_it() {
         assert!(-f[0] < 1.55, "{}: {} N", g.name, f[0]);
     }
 }
+
+/// `scenarios/hemisphere-sylvian.toml`: two thin spatulas start in the lateral fissure of the
+/// shipped hemisphere (no warning that a blade starts inside the tissue) and open it: within 70
+/// steps (1.4 s, the blades 2.8 mm apart from where they started) the upper blade holds the
+/// frontal operculum and is pushed down, the lower holds the temporal bank and is pushed up.
+#[test]
+fn shipped_sylvian_scenario_opens_the_lateral_fissure() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/hemisphere-sylvian.toml");
+    let (spec, _) = scenario::load_with_tools(&path, fissure_preprocess::scenario::tools())
+        .unwrap_or_else(|e| panic!("the shipped scenario compiles: {e}"));
+    let warnings: Vec<String> = spec.warnings().iter().map(|w| w.to_string()).collect();
+    assert!(warnings.iter().all(|w| !w.contains("inside the tissue")), "{warnings:?}");
+    let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    let mut last = None;
+    for _ in 0..70 {
+        let r = pipeline.step().expect("step");
+        assert_eq!(r.step.inverted_elements, 0, "step {}", r.step.step);
+        if r.step.step == 1 {
+            assert_eq!(r.contact.contact_nodes, 0, "the blades start in the fissure's gap, touching nothing");
+        }
+        last = Some(r);
+    }
+    let last = last.expect("steps");
+    for (name, sign) in [("spatula-upper", -1.0), ("spatula-lower", 1.0)] {
+        let g = last.step.reactions.iter().find(|g| g.name == name).expect("a reaction per blade");
+        let f = g.force_n;
+        let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        assert!(sign * f[2] > 1e-4, "{name}: the bank it opens pushes it back: {f:?} N");
+        assert!(sign * f[2] >= 0.9 * norm, "{name}: along the opening (z): {f:?} N");
+    }
+}

@@ -28,15 +28,22 @@ pub fn examples() -> Vec<(String, PathBuf)> {
     let title = |p: &Path| {
         let stem = p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
         match stem.as_str() {
-            "hemisphere-press" => "Real left hemisphere (pycortex S1 white surface), two spatulas".to_string(),
+            "hemisphere-sylvian" => "Real left hemisphere: opening the lateral (Sylvian) fissure".to_string(),
+            "hemisphere-press" => "Real left hemisphere: two spatulas pressing the convexity".to_string(),
             "blunt-dissection" => "Blunt dissection (the paper's block)".to_string(),
             "brain-retraction" => "Brain retraction (the paper's two hemispheres)".to_string(),
             "small-press" => "Small press (an 8 mm cube)".to_string(),
             other => other.to_string(),
         }
     };
-    // The real surface first: it is the one to start from on a fresh clone.
-    found.sort_by_key(|p| p.file_stem().is_none_or(|s| s != "hemisphere-press"));
+    // The real surface first, its fissure retraction leading: the case to start from on a fresh
+    // clone.
+    let rank = |p: &PathBuf| match p.file_stem().and_then(|s| s.to_str()) {
+        Some("hemisphere-sylvian") => 0,
+        Some("hemisphere-press") => 1,
+        _ => 2,
+    };
+    found.sort_by_key(rank);
     found.into_iter().map(|p| (title(&p), p)).collect()
 }
 

@@ -307,7 +307,8 @@ fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
     assert!(distinct.len() > 8, "only {} colours drawn", distinct.len());
 }
 
-/// File > Open example lists the project's scenarios, the real hemisphere first, and opens it.
+/// File > Open example lists the project's scenarios, the real hemisphere's fissure retraction
+/// first, and opens it.
 #[test]
 fn the_file_menu_opens_the_real_brain_example() {
     if !adapter_available() {
@@ -315,7 +316,8 @@ fn the_file_menu_opens_the_real_brain_example() {
     }
     let examples = fissure_editor::document::examples();
     assert!(examples.len() >= 4, "{examples:?}");
-    assert!(examples[0].1.ends_with("scenarios/hemisphere-press.toml"), "{examples:?}");
+    assert!(examples[0].1.ends_with("scenarios/hemisphere-sylvian.toml"), "{examples:?}");
+    assert!(examples[1].1.ends_with("scenarios/hemisphere-press.toml"), "{examples:?}");
     for (_, p) in &examples {
         let text = std::fs::read_to_string(p).expect("readable");
         fissure::scenario::ScenarioSource::parse(&text, &p.display().to_string()).expect("every example parses");
@@ -327,8 +329,8 @@ fn the_file_menu_opens_the_real_brain_example() {
     h.run_ok();
     h.get_by_label("Open example").click();
     h.run_ok();
-    h.get_by_label_contains("Real left hemisphere").click();
+    h.get_by_label_contains("Sylvian").click();
     h.run_ok();
-    assert_eq!(h.state().doc.source.name, "hemisphere-press", "{:?}", h.state().dialogs.messages);
-    assert!(h.state().doc.path.as_ref().is_some_and(|p| p.ends_with("hemisphere-press.toml")));
+    assert_eq!(h.state().doc.source.name, "hemisphere-sylvian", "{:?}", h.state().dialogs.messages);
+    assert!(h.state().doc.path.as_ref().is_some_and(|p| p.ends_with("hemisphere-sylvian.toml")));
 }

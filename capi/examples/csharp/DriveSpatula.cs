@@ -15,7 +15,9 @@ static class DriveSpatula
         int steps = args.Length > 1 ? int.Parse(args[1], CultureInfo.InvariantCulture) : 100;
         double offset = args.Length > 2 ? double.Parse(args[2], CultureInfo.InvariantCulture) * 1e-3 : 0.0;
         using (var scene = new Fissure.Scene(args[0]))
+        using (var haptics = scene.StartHaptics(0, new Fissure.DeviceLimits { MaxForce = 3.3, MaxStiffness = 1000.0, MaxTorque = 0.0, MaxRotationalStiffness = 0.049 }))
         {
+            int removed = 0;
             var names = new string[scene.Info.NumInstruments];
             for (ulong i = 0; i < scene.Info.NumInstruments; i++) names[i] = scene.InstrumentName(i);
             Console.WriteLine("step,time_s,instrument,fx_n,fy_n,fz_n,contact_nodes,removed_total");
@@ -31,6 +33,7 @@ static class DriveSpatula
                 }
                 scene.SetInstrumentPose(0, pose);
                 var r = scene.Step();
+                removed += scene.RemovedElements().Length;
                 for (ulong i = 0; i < scene.Info.NumInstruments; i++)
                 {
                     var w = scene.InstrumentWrench(i);
@@ -38,6 +41,9 @@ static class DriveSpatula
                                       R(w.Force.Z) + "," + r.ContactNodes + "," + r.RemovedTotal);
                 }
             }
+            // The haptic force a device resting at the blade's pose would feel 5 ms after the last step.
+            var felt = haptics.Sample(scene.Info.Time + 0.005, scene.InstrumentPose(0));
+            Console.Error.WriteLine("removed " + removed + " elements; haptic force " + R(felt.Force.X) + " " + R(felt.Force.Y) + " " + R(felt.Force.Z) + " N");
             var b = scene.Boundary();
             Console.Error.WriteLine("boundary: " + b.regions.Length + " triangles (version " + b.version + ")");
         }

@@ -154,9 +154,51 @@ namespace Fissure
             return (tris, regions, v);
         }
 
+        /// <summary>Instrument i's pose now (where the last step left it).</summary>
+        public Pose InstrumentPose(ulong i)
+        {
+            Native.Check(Native.fissure_instrument_pose(handle, i, out Pose p), "fissure_instrument_pose");
+            return p;
+        }
+
+        /// <summary>The elements the last step removed (fracture).</summary>
+        public int[] RemovedElements()
+        {
+            Native.Check(Native.fissure_removed_elements(handle, out IntPtr ids, out ulong n), "fissure_removed_elements");
+            var a = new int[(int)n];
+            if (n > 0) Marshal.Copy(ids, a, 0, a.Length);
+            return a;
+        }
+
+        /// <summary>The 1 kHz haptic force of instrument i; sample it from the device's thread.</summary>
+        public Haptics StartHaptics(ulong i, DeviceLimits limits)
+        {
+            Native.Check(Native.fissure_haptics_start(handle, i, ref limits, out IntPtr h), "fissure_haptics_start");
+            return new Haptics(h);
+        }
+
         public void Dispose()
         {
             if (handle != IntPtr.Zero) { Native.fissure_free(handle); handle = IntPtr.Zero; }
+        }
+    }
+
+    /// <summary>An instrument's haptic force between physics steps; safe to sample from one other thread.</summary>
+    public sealed class Haptics : IDisposable
+    {
+        IntPtr handle;
+        internal Haptics(IntPtr h) { handle = h; }
+
+        /// <summary>The force and torque to render at simulated time t for the device at pose.</summary>
+        public Wrench Sample(double t, Pose pose)
+        {
+            Native.Check(Native.fissure_haptics_sample(handle, t, ref pose, out Wrench w), "fissure_haptics_sample");
+            return w;
+        }
+
+        public void Dispose()
+        {
+            if (handle != IntPtr.Zero) { Native.fissure_haptics_free(handle); handle = IntPtr.Zero; }
         }
     }
 
