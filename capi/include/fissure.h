@@ -284,15 +284,15 @@ enum FissureStatus fissure_mesh(const struct FissureScene *scene,
 
 // The boundary of the tissue now, to render it: `*count` triangles, `*triangles` their 3 x count
 // node indices (counter-clockwise seen from outside), `*region` the region id of each (that of
-// the tetrahedron it bounds). When fracture removes elements, the boundary of the remaining ones
-// is rebuilt (the faces a removed element shared appear, its own go) and `*version` grows; the
-// pointers are valid until a step that changes it (`boundary_changed` in the step report) or
-// `fissure_free`. `region` and `version` may be null.
+// the tetrahedron it bounds). When fracture removes elements, `*version` grows and the boundary
+// of the remaining ones (the faces a removed element shared appear, its own go) is rebuilt at
+// the next call; the pointers are valid until a step that changes it (`boundary_changed` in the
+// step report) or `fissure_free`. `region` and `version` may be null.
 //
 // # Safety
 // `scene` is a live scene; `triangles` and `count` are writable, `region` and `version` null or
 // writable.
-enum FissureStatus fissure_boundary(const struct FissureScene *scene,
+enum FissureStatus fissure_boundary(struct FissureScene *scene,
                                     const uint32_t **triangles,
                                     const uint32_t **region,
                                     uint64_t *count,

@@ -192,7 +192,11 @@ pub struct FissureScene {
     removed_last: Vec<u32>,
     boundary: Vec<u32>,
     boundary_region: Vec<u32>,
+    /// Grows with every step that removed elements.
     boundary_version: u64,
+    /// Elements were removed since `boundary` was built: rebuilt when next asked for (a scene
+    /// whose app never draws it from here never pays for it).
+    boundary_stale: bool,
     haptics: Option<HapticsLink>,
 }
 
@@ -323,7 +327,7 @@ impl FissureScene {
         let ne = mesh.num_tets();
         let (pipeline, fallback) =
             ScenePipeline::new(spec, kind).or_else(|e| fail(FissureStatus::FissureErrorLoad, e.to_string()))?;
-        let mut scene = Self {
+        Ok(Self {
             pending: vec![None; scripted.len()],
             scripted,
             names,
@@ -339,11 +343,10 @@ impl FissureScene {
             removed_last: Vec::new(),
             boundary: Vec::new(),
             boundary_region: Vec::new(),
-            boundary_version: 0,
+            boundary_version: 1,
+            boundary_stale: true,
             haptics: None,
-        };
-        scene.refresh_boundary();
-        Ok(scene)
+        })
     }
 
     fn refresh_boundary(&mut self) {
@@ -352,7 +355,7 @@ impl FissureScene {
         let faces = fissure::mesh::boundary_faces(&mesh.tets, |t| active.get(t).is_none_or(|&a| a != 0.0));
         self.boundary = faces.iter().flat_map(|f| f.nodes).collect();
         self.boundary_region = faces.iter().map(|f| self.region[f.tet as usize]).collect();
-        self.boundary_version += 1;
+        self.boundary_stale = false;
     }
 
     fn instrument(&self, i: u64) -> Result<usize, Failure> {
@@ -390,7 +393,8 @@ impl FissureScene {
             self.removed_last =
                 (0..now.len()).filter(|&e| now[e] == 0.0 && self.active[e] != 0.0).map(|e| e as u32).collect();
             self.active = now;
-            self.refresh_boundary();
+            self.boundary_stale = true;
+            self.boundary_version += 1;
             boundary_changed = 1;
         }
         if let Some(link) = &mut self.haptics {
@@ -833,17 +837,17 @@ pub unsafe extern "C" fn fissure_mesh(
 
 /// The boundary of the tissue now, to render it: `*count` triangles, `*triangles` their 3 x count
 /// node indices (counter-clockwise seen from outside), `*region` the region id of each (that of
-/// the tetrahedron it bounds). When fracture removes elements, the boundary of the remaining ones
-/// is rebuilt (the faces a removed element shared appear, its own go) and `*version` grows; the
-/// pointers are valid until a step that changes it (`boundary_changed` in the step report) or
-/// `fissure_free`. `region` and `version` may be null.
+/// the tetrahedron it bounds). When fracture removes elements, `*version` grows and the boundary
+/// of the remaining ones (the faces a removed element shared appear, its own go) is rebuilt at
+/// the next call; the pointers are valid until a step that changes it (`boundary_changed` in the
+/// step report) or `fissure_free`. `region` and `version` may be null.
 ///
 /// # Safety
 /// `scene` is a live scene; `triangles` and `count` are writable, `region` and `version` null or
 /// writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fissure_boundary(
-    scene: *const FissureScene,
+    scene: *mut FissureScene,
     triangles: *mut *const u32,
     region: *mut *const u32,
     count: *mut u64,
@@ -852,7 +856,10 @@ pub unsafe extern "C" fn fissure_boundary(
     guard("fissure_boundary", || {
         // SAFETY: the function's contract.
         let (scene, triangles, count) =
-            unsafe { (deref(scene, "scene")?, deref_mut(triangles, "triangles")?, deref_mut(count, "count")?) };
+            unsafe { (deref_mut(scene, "scene")?, deref_mut(triangles, "triangles")?, deref_mut(count, "count")?) };
+        if scene.boundary_stale {
+            scene.refresh_boundary();
+        }
         *triangles = scene.boundary.as_ptr();
         *count = scene.boundary_region.len() as u64;
         // SAFETY: the function's contract: null or writable.
