@@ -231,6 +231,8 @@ enum FissureStatus fissure_set_instrument_pose(struct FissureScene *scene,
 
 // One time step. `out` may be null. Invalidates the pointers from `fissure_positions`,
 // `fissure_removed_elements` and (when the report's `boundary_changed` is 1) `fissure_boundary`.
+// A failed step leaves the scene as it was; with a haptic handle, a haptic model that cannot
+// be built fails the call after the step was taken (the message says so, `*out` is filled).
 //
 // # Safety
 // `scene` is a live scene; `out` is null or writable.

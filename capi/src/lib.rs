@@ -520,6 +520,8 @@ pub unsafe extern "C" fn fissure_set_instrument_pose(
 
 /// One time step. `out` may be null. Invalidates the pointers from `fissure_positions`,
 /// `fissure_removed_elements` and (when the report's `boundary_changed` is 1) `fissure_boundary`.
+/// A failed step leaves the scene as it was; with a haptic handle, a haptic model that cannot
+/// be built fails the call after the step was taken (the message says so, `*out` is filled).
 ///
 /// # Safety
 /// `scene` is a live scene; `out` is null or writable.
@@ -528,12 +530,12 @@ pub unsafe extern "C" fn fissure_step(scene: *mut FissureScene, out: *mut Fissur
     guard("fissure_step", || {
         // SAFETY: the function's contract.
         let scene = unsafe { deref_mut(scene, "scene") }?;
-        let report = scene.step()?;
+        let (report, haptic_error) = scene.step()?;
         // SAFETY: the function's contract.
         if let Some(out) = unsafe { out.as_mut() } {
             *out = report;
         }
-        Ok(())
+        haptic_error.map_or(Ok(()), Err)
     })
 }
 

@@ -87,7 +87,9 @@ impl FissureScene {
         self.pipeline.contact.as_ref().map_or_else(|| self.scripted[i].pose(t), |c| c.instruments[i].motion.pose(t))
     }
 
-    pub(crate) fn step(&mut self) -> Result<FissureStepReport, Failure> {
+    /// The step's report, and the failure to build its haptic model if that failed (the step
+    /// itself was taken then).
+    pub(crate) fn step(&mut self) -> Result<(FissureStepReport, Option<Failure>), Failure> {
         let t_start = self.pipeline.time_s();
         let t_end = t_start + self.pipeline.backend().settings().dt_s;
         for i in 0..self.pending.len() {
@@ -113,18 +115,22 @@ impl FissureScene {
             self.boundary_version += 1;
             boundary_changed = 1;
         }
+        // A haptic model that cannot be built does not undo the step: the step's results are kept
+        // and the call fails saying so (the device keeps the last model).
+        let mut haptic_error = None;
         if let Some(link) = &mut self.haptics {
             match link.renderer.upgrade() {
                 Some(renderer) => {
                     let i = link.instrument;
                     let pose = self.pipeline.contact.as_ref().map(|c| c.instruments[i].motion.pose(t_end));
                     if let Some(pose) = pose {
-                        let (model, _, _) = link
-                            .builder
-                            .build(&mut self.pipeline, pose, t_start, &report)
-                            .or_else(|e| fail(FissureStatus::FissureErrorStep, format!("haptic model: {e}")))?;
-                        let mut r = renderer.lock().unwrap_or_else(|p| p.into_inner());
-                        r.set_model(model, t_end);
+                        match link.builder.build(&mut self.pipeline, pose, t_start, &report) {
+                            Ok((model, _, _)) => {
+                                let mut r = renderer.lock().unwrap_or_else(|p| p.into_inner());
+                                r.set_model(model, t_end);
+                            }
+                            Err(e) => haptic_error = Some(e),
+                        }
                     }
                 }
                 // The app freed its handle: stop building the model.
@@ -150,7 +156,13 @@ impl FissureScene {
             reserved: 0,
         };
         self.last = Some(report);
-        Ok(out)
+        let haptic_error = haptic_error.map(|e| {
+            Failure(
+                FissureStatus::FissureErrorStep,
+                format!("step {} was taken, but its haptic model could not be built: {e}", out.step),
+            )
+        });
+        Ok((out, haptic_error))
     }
 
     pub(crate) fn reaction(&self, name: &str) -> FissureWrench {
