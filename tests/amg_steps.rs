@@ -112,18 +112,21 @@ fn multigrid_on_the_rearranged_path_gives_the_projected_answer() {
     assert_eq!(rebuilds, [Setup, Kept, Refreshed, Kept, Refreshed]);
 }
 
+/// `auto` is block Jacobi on every size and backend: multigrid's default hierarchy leaves weakly
+/// attached pieces of the real hemisphere millimetres off at a converged residual
+/// ([`PreconditionerKind::for_cpu`]'s measurement); `amg` by name is still multigrid.
 #[test]
-fn auto_picks_multigrid_on_large_cpu_meshes_and_block_jacobi_elsewhere() {
-    use fissure::solve::AUTO_MULTIGRID_MIN_NODES as N;
+fn auto_picks_block_jacobi_and_multigrid_only_by_name() {
     let auto = PreconditionerKind::Auto;
     assert_eq!(StepSettings::default().preconditioner, auto, "auto is the default");
-    assert_eq!(auto.for_cpu(N), PreconditionerKind::Amg);
-    assert_eq!(auto.for_cpu(N - 1), PreconditionerKind::BlockJacobi);
+    for n in [1, 4_725, 9_356, 100_000] {
+        assert_eq!(auto.for_cpu(n), PreconditionerKind::BlockJacobi, "{n} nodes");
+    }
     assert_eq!(auto.for_gpu(), PreconditionerKind::BlockJacobi);
     for k in
         [PreconditionerKind::None, PreconditionerKind::Jacobi, PreconditionerKind::BlockJacobi, PreconditionerKind::Amg]
     {
-        assert_eq!((k.for_cpu(N), k.for_cpu(1), k.for_gpu()), (k, k, k), "{k:?} is itself");
+        assert_eq!((k.for_cpu(100_000), k.for_cpu(1), k.for_gpu()), (k, k, k), "{k:?} is itself");
     }
     // The 4,725-node scene runs block Jacobi under auto: nothing kept between steps.
     let reports = blunt_dissection(auto, 1e-6, 3);

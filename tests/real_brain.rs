@@ -104,9 +104,9 @@ fn shipped_hemisphere_scenario_meshes_and_the_spatulas_press_it() {
     let mut last = None;
     for k in 0..80 {
         let r = pipeline.step().expect("step");
-        // `auto` (the default) runs multigrid on a mesh of this size: set up at the first step.
+        // `auto` (the default) runs block Jacobi here too: no hierarchy is set up.
         if k == 0 {
-            assert_eq!(r.step.precond_rebuild, fissure::step::PrecondRebuild::Setup);
+            assert_eq!(r.step.precond_rebuild, fissure::step::PrecondRebuild::Kept);
         }
         assert!(r.step.cg.converged, "step {}: {:?}", r.step.step, r.step.cg);
         assert_eq!(r.step.inverted_elements, 0);

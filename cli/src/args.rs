@@ -56,7 +56,8 @@ pub enum Preconditioner {
     BlockJacobi,
     /// Smoothed-aggregation algebraic multigrid (CPU).
     Amg,
-    /// Multigrid on the CPU from 9,000 nodes, else block Jacobi.
+    /// Chosen by the backend: block Jacobi for now (multigrid is not accurate enough on real
+    /// anatomy at its default settings).
     Auto,
 }
 

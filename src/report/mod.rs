@@ -334,8 +334,8 @@ fn resolved(backend: BackendKind, s: &StepSettings, nodes: usize) -> StepSetting
 }
 
 /// The settings of the sweep on a scene of `nodes` nodes: the scene's own first, then one knob
-/// at a time from it; a setting that runs as one already listed (`auto` is block Jacobi below
-/// [`crate::solve::AUTO_MULTIGRID_MIN_NODES`] nodes) is left out.
+/// at a time from it; a setting that runs as one already listed (`auto` runs as block Jacobi:
+/// [`crate::solve::PreconditionerKind::for_cpu`]) is left out.
 pub fn sweep(scene: &StepSettings, nodes: usize, options: &ReportOptions) -> Vec<Config> {
     let mut out: Vec<Config> = Vec::new();
     let mut add = |knob: &str, backend: BackendKind, settings: StepSettings| {

@@ -84,20 +84,17 @@ pub enum PreconditionerKind {
     Auto,
 }
 
-/// `auto` picks multigrid on the CPU from this many nodes. Measured on 2 cores (the solver
-/// issue's note): at tol 1e-3 block Jacobi and multigrid are within noise of each other in the
-/// median on the 4,725-node blunt dissection and the 7,893-node retraction (multigrid with 3-6x
-/// less force error but a higher max, from its setup and refreshes), multigrid is 1.6x faster
-/// at equal force error on the 9,356-node real hemisphere and 1.2-1.4x per step on the 15,625-
-/// and 64,000-node cubes.
-pub const AUTO_MULTIGRID_MIN_NODES: usize = 9_000;
-
 impl PreconditionerKind {
     /// The preconditioner the CPU backend runs for `auto` on a mesh of `nodes` nodes (other
-    /// kinds are themselves).
-    pub fn for_cpu(self, nodes: usize) -> PreconditionerKind {
+    /// kinds are themselves): block Jacobi at every size for now. Multigrid is the faster
+    /// solve from about 9,000 nodes, but on the real 9,356-node hemisphere
+    /// (`scenarios/hemisphere-press.toml`, 100 steps against block Jacobi at tol 1e-10) its
+    /// default hierarchy, refreshed every 10 steps, converges the residual to 1e-6 while a few
+    /// weakly attached pieces of the mesh are 8.8 mm off (83% of the largest displacement);
+    /// block Jacobi at 1e-6 is 0.07 mm off and was 1.7x faster in the contact steps (70 against
+    /// 122 ms). `amg` stays available by name.
+    pub fn for_cpu(self, _nodes: usize) -> PreconditionerKind {
         match self {
-            PreconditionerKind::Auto if nodes >= AUTO_MULTIGRID_MIN_NODES => PreconditionerKind::Amg,
             PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,
             k => k,
         }
