@@ -295,7 +295,7 @@ select = { plane = { axis = 2, value = 0.0 } }
     // Without a loader: a clear error naming the selector.
     let err = scenario::compile_in(text, "inside.toml", dir.path(), None).err().map(|e| e.to_string());
     assert!(err.as_deref().is_some_and(|e| e.contains("inside-surface 'ball.obj'")), "{err:?}");
-    let tools = scenario::Tools { mesher: None, inside: Some(&fissure_preprocess::scenario::inside_loader) };
+    let tools = scenario::Tools { inside: Some(&fissure_preprocess::scenario::inside_loader), ..Default::default() };
     let (spec, _) = scenario::compile_with(text, "inside.toml", dir.path(), tools).unwrap_or_else(|e| panic!("{e}"));
     let m = &spec.model;
     let mut wrong = 0;

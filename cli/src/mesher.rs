@@ -84,12 +84,14 @@ impl Progress for Bars {
     }
 }
 
-/// `fissure mesh SURFACE`: check and mesh a surface, write the tetrahedra as VTU.
+/// `fissure mesh FILE`: check and mesh a surface, or check and repair a volume mesh; write the
+/// tetrahedra as VTU.
 #[derive(Args, Clone, Debug)]
 pub struct MeshArgs {
-    /// Surface file (OBJ, STL, PLY, GIfTI, optionally .gz).
+    /// A surface (OBJ, STL, PLY, GIfTI, FreeSurfer) to mesh, or a volume mesh (TetGen .node/.ele,
+    /// Gmsh .msh, VTU) to check; optionally .gz.
     pub surface: PathBuf,
-    /// Target node count.
+    /// Target node count (surfaces only).
     #[arg(long, default_value_t = 10_000)]
     pub nodes: usize,
     /// Write the tetrahedra here (.vtu).
@@ -105,6 +107,9 @@ pub struct MeshArgs {
 
 pub fn run(args: MeshArgs) -> Result<()> {
     let t = std::time::Instant::now();
+    if fissure_preprocess::import::is_volume_path(&args.surface) {
+        return run_volume(args, t);
+    }
     let req = SurfaceRequest { path: args.surface, resolution: MeshResolution::TargetNodes(args.nodes) };
     let m = mesh_request(&req, &Bars::new())?;
     println!("{}", m.text);
@@ -114,6 +119,32 @@ pub fn run(args: MeshArgs) -> Result<()> {
         let per_unit = 1.0 / fissure::output::VtuUnit::from(args.units).per_metre();
         let x: Vec<f64> = m.mesh.nodes.iter().flatten().map(|v| v * per_unit).collect();
         fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[], args.vtu_units.into())
+            .with_context(|| format!("writing {}", out.display()))?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// `fissure mesh` on a volume mesh: read, check, repair, report; the repaired mesh (with the
+/// file's region ids as the `region` cell array) to `--out`.
+fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
+    let r = fissure_preprocess::scenario::read_volume(&args.surface)?;
+    println!("{}", r.text);
+    println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
+    if let Some(out) = args.out {
+        let per_unit = 1.0 / fissure::output::VtuUnit::from(args.units).per_metre();
+        let m = &r.volume.mesh;
+        let x: Vec<f64> = m.nodes.iter().flatten().map(|v| v * per_unit).collect();
+        let ids: Option<Vec<i32>> = r
+            .volume
+            .regions
+            .as_ref()
+            .map(|ids| ids.iter().map(|&i| i32::try_from(i)).collect::<Result<_, _>>())
+            .transpose()
+            .context("a region id does not fit the VTU file's Int32 region array")?;
+        let cells: Vec<(&str, fissure::output::CellValues)> =
+            ids.iter().map(|ids| ("region", fissure::output::CellValues::I32(ids))).collect();
+        fissure::output::write_vtu(&out, &x, &m.tets, None, &cells, &[], args.vtu_units.into())
             .with_context(|| format!("writing {}", out.display()))?;
         println!("wrote {}", out.display());
     }

@@ -27,8 +27,11 @@ pub fn load_scene(source: &str, scale: f64) -> Result<fissure::scene::SceneSpec>
             let mesher = |req: &scenario::SurfaceRequest| -> Result<scenario::MeshedSurface, scenario::ToolError> {
                 Ok(fissure_preprocess::scenario::mesh_request(req, &crate::mesher::Bars::new())?.into())
             };
-            let tools =
-                scenario::Tools { mesher: Some(&mesher), inside: Some(&fissure_preprocess::scenario::inside_loader) };
+            let tools = scenario::Tools {
+                mesher: Some(&mesher),
+                volume: Some(&fissure_preprocess::scenario::volume_loader),
+                inside: Some(&fissure_preprocess::scenario::inside_loader),
+            };
             let (spec, report) = scenario::load_with_tools(path, tools)?;
             if let Some(r) = report {
                 println!("{r}");

@@ -224,8 +224,9 @@ fn bad_dropped_files_give_a_message_not_a_crash() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let mut h = harness(&tmp.path().join("state"));
     h.run_ok();
-    let cases: [(&str, &[u8]); 5] = [
+    let cases: [(&str, &[u8]); 6] = [
         ("empty.obj", b""),
+        ("flat.msh", b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n4\n1 0 0 0\n2 1 0 0\n3 0 1 0\n4 1 1 0\n$EndNodes\n$Elements\n1\n1 4 0 1 2 3 4\n$EndElements\n"),
         ("garbage.stl", b"solid x\nfacet normal nan\n"),
         ("broken.toml", b"schema = 1\nname = [\n"),
         ("newer.toml", b"schema = 99\nname = \"x\"\nunits = \"mm\"\n[mesh]\nkind = \"box\"\nnodes = [2,2,2]\nsize = [1,1,1]\n[[materials]]\nname = \"a\"\nyoung_modulus_pa = 1.0\npoisson_ratio = 0.3\ndensity_kg_per_m3 = 1.0\n"),
@@ -244,6 +245,57 @@ fn bad_dropped_files_give_a_message_not_a_crash() {
         assert_eq!(h.state().doc.source, doc_before, "{name}: the document is unchanged");
         assert!(!h.state().meshing());
     }
+}
+
+/// A two-region volume mesh as Gmsh 2.2: a 4 x 4 x 7 node grid of 20 x 20 x 30 mm, physical
+/// group 1 below z = 15 mm (by centroid), 2 above.
+fn two_region_msh(path: &Path) -> usize {
+    let grid = fissure::mesh::generate::box_grid([4, 4, 7], [20.0, 20.0, 30.0]);
+    let mut s = format!("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n{}\n", grid.rest.len());
+    for (i, p) in grid.rest.iter().enumerate() {
+        s += &format!("{} {} {} {}\n", i + 1, p[0], p[1], p[2]);
+    }
+    s += &format!("$EndNodes\n$Elements\n{}\n", grid.tets.len());
+    let mut lower = 0;
+    for (t, tet) in grid.tets.iter().enumerate() {
+        let z = tet.iter().map(|&n| grid.rest[n as usize][2]).sum::<f64>() / 4.0;
+        let g = if z < 15.0 { 1 } else { 2 };
+        lower += usize::from(g == 1);
+        s += &format!("{} 4 2 {g} 1 {} {} {} {}\n", t + 1, tet[0] + 1, tet[1] + 1, tet[2] + 1, tet[3] + 1);
+    }
+    std::fs::write(path, s + "$EndElements\n").expect("write the mesh");
+    lower
+}
+
+#[test]
+fn a_dropped_volume_mesh_is_shown_with_its_regions() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    let path = tmp.path().join("two.msh");
+    let lower = two_region_msh(&path);
+    drop_file(&mut h, &path);
+    h.run_ok();
+    assert!(!h.state().meshing(), "a volume mesh is read, not meshed");
+    let t = h.state().mesh.tagged.clone().unwrap_or_else(|| panic!("not shown: {:?}", h.state().mesh.tag_error));
+    assert_eq!(t.mesh.num_tets(), 270);
+    let names: Vec<String> = h.state().doc.source.materials.iter().map(|m| m.name.clone()).collect();
+    assert_eq!(names[1..], ["region 1".to_string(), "region 2".to_string()], "{names:?}");
+    let counts = h.state().region_counts();
+    assert_eq!(counts[1..], [lower, 270 - lower], "each file region in its own material");
+    // The reader's report is in the mesh panel.
+    h.get_by_label("Volume mesh report");
+    let report = h.state().mesh.volume_report.clone().unwrap_or_default();
+    assert!(report.contains("regions (from Gmsh physical groups)") && report.contains("frame: Gmsh"), "{report}");
+    // Saved and reopened: the same regions, read from the file again.
+    let scenario = tmp.path().join("two.toml");
+    assert!(h.state_mut().save_as(&scenario));
+    h.state_mut().open(&scenario);
+    h.run_ok();
+    assert_eq!(h.state().region_counts()[1..], [lower, 270 - lower]);
 }
 
 /// Mean and worst channel difference between two RGBA images, and the share of pixels off by

@@ -104,3 +104,16 @@ pub(crate) fn orient2d(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
     let p = |q: [f64; 2]| robust::Coord { x: q[0], y: q[1] };
     robust::orient2d(p(a), p(b), p(c))
 }
+
+/// Axis-aligned bounds `(min, max)` of `points` (infinite for none).
+pub(crate) fn bounds(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}

@@ -1,7 +1,8 @@
 //! Fissure's preprocessing: from a scanned surface to tetrahedra.
 //!
 //! Geometry: [`import`] reads surface and volume mesh files, [`check`] reports and repairs what
-//! is wrong with a surface, [`stuffing`] fills the inside of a surface with tetrahedra,
+//! is wrong with a surface, [`volume`] what is wrong with a volume mesh read from a file,
+//! [`stuffing`] fills the inside of a surface with tetrahedra,
 //! [`inside`] tells whether points are inside a surface, [`progress`] reports long steps. None of
 //! these knows the simulation core. [`scenario`] is the glue to it (the one module that uses the
 //! core, built without its GPU feature): it meshes what a scenario source asks for and loads its
@@ -17,6 +18,7 @@ pub mod progress;
 pub mod scenario;
 mod spatial;
 pub mod stuffing;
+pub mod volume;
 
 /// A triangle surface: vertices and triangles (indices into `vertices`, counter-clockwise seen
 /// from outside for a consistently oriented closed surface).
@@ -36,14 +38,6 @@ impl Surface {
 
     /// Axis-aligned bounds `(min, max)`.
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in &self.vertices {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-        (lo, hi)
+        geometry::bounds(&self.vertices)
     }
 }

@@ -8,12 +8,13 @@
 
 use std::path::{Path, PathBuf};
 
-use fissure::scenario::{self, MeshResolution, MeshedSurface, SurfaceRequest, ToolError, Tools};
+use fissure::scenario::{self, LoadedVolume, MeshResolution, MeshedSurface, SurfaceRequest, ToolError, Tools};
 
 use crate::check::SurfaceReport;
 use crate::import::{ImportError, read_surface};
 use crate::progress::{NoProgress, Progress};
 use crate::stuffing::{self, MeshReport, Resolution, StuffingError, TetMeshOut};
+use crate::volume::CheckedVolume;
 
 impl From<MeshResolution> for Resolution {
     fn from(r: MeshResolution) -> Self {
@@ -173,13 +174,57 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
         warnings.push(w);
     }
     let mut text = format!(
-        "{}\nbounding box {lo:?} to {hi:?} in the file's unit (diagonal {diagonal:.6e})\n{check}\n{report}",
-        path.display()
+        "{}\nframe: {}\nbounding box {lo:?} to {hi:?} in the file's unit (diagonal {diagonal:.6e})\n{check}\n{report}",
+        path.display(),
+        crate::import::assumed_frame(path)
     );
     for w in &warnings {
         text.push_str(&format!("\nwarning: {w}"));
     }
     Ok(MeshedRequest { request: req.clone(), mesh, check, report, text, warnings })
+}
+
+/// A volume mesh file read and checked ([`crate::volume::check_volume`]), with its text report:
+/// the file, the figures, then the warnings (each on a line starting `warning: `), including the
+/// extent warning the surface path gives.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadVolume {
+    /// The checked mesh.
+    pub volume: CheckedVolume,
+    /// The text report.
+    pub text: String,
+}
+
+/// Reads the volume mesh at `path` and checks it; see [`ReadVolume`].
+pub fn read_volume(path: &Path) -> Result<ReadVolume, ImportError> {
+    let mut volume = crate::volume::check_volume(path, crate::import::read_volume(path)?)?;
+    let (lo, hi) = volume.report.bounds;
+    let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+    if let Some(w) = extent_warning(diagonal) {
+        volume.warnings.push(w.replace("the surface is", "the mesh is"));
+    }
+    let unit = match volume.metres_per_unit {
+        Some(m) => format!("the file records its unit: {m} m"),
+        None => "the file records no unit: the scenario's `units` say what it is".into(),
+    };
+    let mut text =
+        format!("{}\nframe: {}; {unit}\n{}", path.display(), crate::import::assumed_frame(path), volume.report);
+    for w in &volume.warnings {
+        text.push_str(&format!("\nwarning: {w}"));
+    }
+    Ok(ReadVolume { volume, text })
+}
+
+/// [`read_volume`] as the core's [`scenario::VolumeLoader`] takes it.
+pub fn volume_loader(path: &Path) -> Result<LoadedVolume, ToolError> {
+    let r = read_volume(path)?;
+    Ok(LoadedVolume {
+        nodes: r.volume.mesh.nodes,
+        tets: r.volume.mesh.tets,
+        regions: r.volume.regions,
+        metres_per_unit: r.volume.metres_per_unit,
+        report: r.text,
+    })
 }
 
 /// The point-in-surface test of an `inside-surface` selector: reads the surface file and tests
@@ -200,7 +245,8 @@ pub fn inside_loader(path: &Path) -> Result<scenario::InsideTest, ToolError> {
     Ok(inside_test(path)?)
 }
 
-/// Both tools for scenario compilation, without progress: [`mesher`] and [`inside_loader`].
+/// The tools for scenario compilation, without progress: [`mesher`], [`volume_loader`] and
+/// [`inside_loader`].
 pub fn tools() -> Tools<'static> {
-    Tools { mesher: Some(&mesher), inside: Some(&inside_loader) }
+    Tools { mesher: Some(&mesher), volume: Some(&volume_loader), inside: Some(&inside_loader) }
 }

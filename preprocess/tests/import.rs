@@ -2,7 +2,7 @@
 //! file, the line and the element, never panics.
 
 use fissure_preprocess::check::check;
-use fissure_preprocess::import::{ImportError, VolumeMesh, read_surface, read_volume};
+use fissure_preprocess::import::{ImportError, read_surface, read_volume};
 
 mod common;
 use common::*;
@@ -64,7 +64,7 @@ fn stl_corners_are_merged_into_an_indexed_mesh() {
 fn tetgen_and_gmsh_import_to_the_same_tetrahedra() {
     let dir = tempfile::tempdir().expect("temp dir");
     let d = dir.path();
-    let expected = VolumeMesh { nodes: BOX_VERTICES.to_vec(), tets: BOX_TETS.to_vec() };
+    let expected = (BOX_VERTICES.to_vec(), BOX_TETS.to_vec());
     let (node1, ele1) = tetgen(1);
     let (node0, ele0) = tetgen(0);
     let node_one = write(d, "one.node", node1.as_bytes());
@@ -77,7 +77,12 @@ fn tetgen_and_gmsh_import_to_the_same_tetrahedra() {
     let msh41 = write(d, "box41.msh", gmsh41().as_bytes());
     for path in [node_one, ele_zero, ele_zipped, msh22, msh41] {
         let m = read_volume(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert_eq!(m, expected, "{}", path.display());
+        assert_eq!((m.nodes, m.tets), expected, "{}", path.display());
+        // Regions: the TetGen attribute (7), the 2.2 file's physical group (1), the 4.1 file's
+        // volume entity (1: it has no physical groups).
+        let regions = m.regions.unwrap_or_else(|| panic!("{}: no regions", path.display()));
+        let want = if path.extension().is_some_and(|e| e == "msh") { 1 } else { 7 };
+        assert_eq!(regions.ids, vec![want; BOX_TETS.len()], "{}: {}", path.display(), regions.source);
     }
 }
 
@@ -352,4 +357,56 @@ fn a_latin1_name_does_not_refuse_an_ascii_stl() {
     bad.insert(at, 0xE9);
     let err = read_surface(&write(dir.path(), "bad.stl", &bad)).expect_err("a number in Latin-1");
     assert!(err.to_string().contains("not UTF-8"), "{err}");
+}
+
+#[test]
+fn gifti_applies_its_transform_and_says_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let identity = "<MatrixData>1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1</MatrixData>";
+    // Surface RAS to scanner RAS: a shift and a swap of y and z (as an oblique scanner frame).
+    let shifted = "<MatrixData>1 0 0 10 0 0 1 -20 0 1 0 5 0 0 0 1</MatrixData>";
+    let text = gifti(Encoding::GzipBase64, false, "BigEndian", None)
+        .replace(identity, shifted)
+        .replacen("NIFTI_XFORM_UNKNOWN", "NIFTI_XFORM_UNKNOWN_SURFACE_RAS", 1)
+        .replacen("NIFTI_XFORM_UNKNOWN]", "NIFTI_XFORM_SCANNER_ANAT]", 1);
+    let path = write(dir.path(), "moved.gii", text.as_bytes());
+    let (s, notes) = fissure_preprocess::import::read_surface_noting(&path).expect("read");
+    for (p, q) in s.vertices.iter().zip(&BOX_VERTICES) {
+        assert_eq!(*p, [q[0] + 10.0, q[2] - 20.0, q[1] + 5.0]);
+    }
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.contains("(from NIFTI_XFORM_UNKNOWN_SURFACE_RAS to NIFTI_XFORM_SCANNER_ANAT) was applied")),
+        "{notes:?}"
+    );
+    // The identity: nothing applied, nothing said.
+    let path = write(dir.path(), "plain.gii", gifti(Encoding::Ascii, false, "LittleEndian", None).as_bytes());
+    let (s, notes) = fissure_preprocess::import::read_surface_noting(&path).expect("read");
+    assert_eq!(s.vertices, BOX_VERTICES.to_vec());
+    assert!(notes.is_empty(), "{notes:?}");
+    // Not an affine 4 x 4: refused, naming the array.
+    for (name, bad, want) in [
+        ("short.gii", "<MatrixData>1 0 0 0 0 1 0 0 0 0 1 0 0 0 0</MatrixData>", "15 values in <MatrixData>"),
+        ("projective.gii", "<MatrixData>1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 1</MatrixData>", "expected 0 0 0 1"),
+    ] {
+        let path = write(
+            dir.path(),
+            name,
+            gifti(Encoding::Ascii, false, "LittleEndian", None).replace(identity, bad).as_bytes(),
+        );
+        let err = read_surface(&path).expect_err(name).to_string();
+        assert!(err.contains(name) && err.contains("DataArray 0") && err.contains(want), "{err}");
+    }
+}
+
+#[test]
+fn every_format_says_what_frame_and_unit_it_assumes() {
+    use fissure_preprocess::import::assumed_frame;
+    for name in ["a.obj", "a.stl.gz", "a.ply", "a.gii", "lh.pial", "a.node", "a.ele", "a.msh", "a.vtu", "lh.something"]
+    {
+        let s = assumed_frame(std::path::Path::new(name));
+        assert!(s.contains("axes") || s.contains("RAS"), "{name}: {s}");
+    }
+    assert!(assumed_frame(std::path::Path::new("rh.white")).contains("FreeSurfer surface RAS"));
 }

@@ -104,8 +104,14 @@ fn a_request_meshes_as_stuffing_does_and_compiles_to_that_mesh() {
         );
         assert!(close(m.report.volume, report.volume), "{} {}", m.report.volume, report.volume);
         assert_eq!(m.request, req);
-        // The file, its bounding box, the check and the mesh report (no warning for a clean box).
-        assert!(m.text.starts_with(&format!("{}\nbounding box [0.0, 0.0, 0.0] to ", path.display())), "{}", m.text);
+        // The file, the frame assumed, its bounding box, the check and the mesh report (no
+        // warning for a clean box).
+        let head = format!(
+            "{}\nframe: {}\nbounding box [0.0, 0.0, 0.0] to ",
+            path.display(),
+            fissure_preprocess::import::assumed_frame(&path)
+        );
+        assert!(m.text.starts_with(&head), "{}", m.text);
         assert!(m.text.ends_with(&format!("\n{}\n{}", m.check, m.report)), "{}", m.text);
         assert!(m.warnings.is_empty(), "{:?}", m.warnings);
 
@@ -114,9 +120,10 @@ fn a_request_meshes_as_stuffing_does_and_compiles_to_that_mesh() {
             scenario::compile_with(&text, "glue.toml", dir.path(), tools()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(spec.model.num_tets(), mesh.tets.len(), "{resolution:?}");
         assert_eq!(spec.model.num_nodes(), mesh.nodes.len(), "{resolution:?}");
-        // The text the command line prints: the file, its bounding box, the check, the mesh report.
+        // The text the command line prints: the file, the frame, its bounding box, the check, the
+        // mesh report.
         let shown = shown.expect("a surface mesh has a report");
-        assert!(shown.starts_with(&format!("{}\nbounding box ", path.display())), "{shown}");
+        assert!(shown.starts_with(&head), "{shown}");
         assert!(shown.contains(&format!("\n{}\n", m.check)), "{shown}");
         assert!(shown.contains("isosurface stuffing"), "{shown}");
         assert!(spec.model.mesh.region.contains(&1), "the inside-surface region tags the core");

@@ -2,7 +2,7 @@
 //! carving, groups) its selectors give, and the scene with the model's precompute.
 
 use super::{
-    InstrumentSource, MeshSource, MotionSource, PoseSource, ScenarioError, ScenarioSource, SurfaceMesher, SurfaceTests,
+    InstrumentSource, MeshSource, MotionSource, PoseSource, ScenarioError, ScenarioSource, SurfaceTests, Tools,
     surface_request,
 };
 use crate::constraints::{ConstraintGroup, Motion};
@@ -12,12 +12,14 @@ use crate::mesh::generate::box_grid;
 use crate::model::Model;
 use crate::scene::SceneSpec;
 
-/// The untagged tetrahedra of the source's `[mesh]` (SI units), with the mesher's report.
+/// The untagged tetrahedra of the source's `[mesh]` (SI units), with the mesher's or the volume
+/// reader's report. A volume mesh's regions map (`mesh.regions`) sets the tetrahedra's starting
+/// regions; every other mesh starts in the first material.
 pub fn build_grid(
     src: &ScenarioSource,
     path: &str,
     base: &std::path::Path,
-    mesher: Option<SurfaceMesher>,
+    tools: &Tools,
 ) -> Result<(crate::mesh::TetMesh, Option<String>), ScenarioError> {
     let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
     let u = src.units.scale();
@@ -39,8 +41,44 @@ pub fn build_grid(
             }
             Ok((box_grid(*nodes, size.map(|s| s * u)), None))
         }
+        MeshSource::Volume { path: file, regions, expect_tets } => {
+            let Some(loader) = tools.volume else {
+                return Err(invalid(
+                    "mesh",
+                    "a volume mesh needs the preprocess reader (use the fissure command line)".into(),
+                ));
+            };
+            let v = loader(&base.join(file)).map_err(|source| ScenarioError::Tool {
+                path: path.into(),
+                field: "mesh.path".into(),
+                source,
+            })?;
+            if let Some(m) = v.metres_per_unit.filter(|m| (m / u - 1.0).abs() > 1e-9) {
+                return Err(invalid(
+                    "units",
+                    format!(
+                        "{file} records its lengths in units of {m} m, the source's `units` are {u} m: set `units` to match the file (or write the mesh in the source's unit)"
+                    ),
+                ));
+            }
+            if let Some(n) = expect_tets.filter(|&n| n != v.tets.len()) {
+                return Err(invalid(
+                    "mesh.expect_tets",
+                    format!(
+                        "the tags were painted on {n} tetrahedra but {file} has {}: re-paint in the editor",
+                        v.tets.len()
+                    ),
+                ));
+            }
+            let region = volume_regions(src, file, regions, v.regions.as_deref(), v.tets.len())
+                .map_err(|(field, what)| invalid(&field, what))?;
+            let mut t = crate::mesh::TetMesh::new(v.nodes.iter().map(|p| p.map(|x| x * u)).collect(), v.tets);
+            t.region = region;
+            t.fix_orientation();
+            Ok((t, Some(v.report)))
+        }
         MeshSource::Surface { path: file, target_nodes, spacing, expect_tets } => {
-            let Some(mesher) = mesher else {
+            let Some(mesher) = tools.mesher else {
                 return Err(invalid(
                     "mesh",
                     "a surface mesh needs the preprocess mesher (use the fissure command line)".into(),
@@ -66,6 +104,63 @@ pub fn build_grid(
             Ok((t, Some(m.report)))
         }
     }
+}
+
+/// The starting material of each tetrahedron of a volume mesh: `map` (file region id, as text,
+/// to material name) applied to the file's `ids`; all the first material when `map` is empty.
+/// Errors: (field, what), naming the ids with no material and how many tetrahedra they hold.
+fn volume_regions(
+    src: &ScenarioSource,
+    file: &str,
+    map: &std::collections::BTreeMap<String, String>,
+    ids: Option<&[i64]>,
+    tets: usize,
+) -> Result<Vec<u16>, (String, String)> {
+    if map.is_empty() {
+        return Ok(vec![0; tets]);
+    }
+    let Some(ids) = ids else {
+        return Err((
+            "mesh.regions".into(),
+            format!(
+                "{file} gives no region ids (physical groups, a TetGen attribute or a region cell array): remove `regions` or add them to the file"
+            ),
+        ));
+    };
+    let mut by_id = std::collections::HashMap::new();
+    for (key, material) in map {
+        let field = format!("mesh.regions.{key}");
+        let id: i64 =
+            key.trim().parse().map_err(|_| (field.clone(), format!("{key:?} is not a region id (a whole number)")))?;
+        let m = src
+            .materials
+            .iter()
+            .position(|m| &m.name == material)
+            .ok_or_else(|| (field, format!("'{material}' is not among the materials")))?;
+        by_id.insert(id, m as u16);
+    }
+    if ids.len() != tets {
+        return Err(("mesh.path".into(), format!("{file}: {} region ids for {tets} tetrahedra", ids.len())));
+    }
+    let mut region = Vec::with_capacity(ids.len());
+    let mut missing: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
+    for id in ids {
+        match by_id.get(id) {
+            Some(&m) => region.push(m),
+            None => {
+                *missing.entry(*id).or_default() += 1;
+                region.push(0);
+            }
+        }
+    }
+    if !missing.is_empty() {
+        let list: Vec<String> = missing.iter().map(|(id, n)| format!("{id} ({n} tetrahedra)")).collect();
+        return Err((
+            "mesh.regions".into(),
+            format!("{file} has region ids with no material: {}; map each to a material", list.join(", ")),
+        ));
+    }
+    Ok(region)
 }
 
 /// A source's mesh after regions and carving, with its node groups: everything the editor
@@ -137,7 +232,7 @@ pub fn tag(
         })
         .collect();
     let material_index = |name: &str| src.materials.iter().position(|m| m.name == name);
-    let mut region = vec![0u16; grid.num_tets()];
+    let mut region = grid.region.clone();
     for (i, rule) in src.regions.iter().enumerate() {
         let m = material_index(&rule.material).ok_or_else(|| {
             invalid(&format!("regions[{i}].material"), format!("'{}' is not among the materials", rule.material))

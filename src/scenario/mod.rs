@@ -99,7 +99,7 @@ pub fn load_with(
     path: &std::path::Path,
     mesher: Option<SurfaceMesher>,
 ) -> Result<(SceneSpec, Option<String>), ScenarioError> {
-    load_with_tools(path, Tools { mesher, inside: None })
+    load_with_tools(path, Tools { mesher, ..Tools::default() })
 }
 
 /// Reads and compiles a scenario source file with `tools`.
@@ -125,7 +125,7 @@ pub fn compile_in(
     base: &std::path::Path,
     mesher: Option<SurfaceMesher>,
 ) -> Result<(SceneSpec, Option<String>), ScenarioError> {
-    compile_with(text, path, base, Tools { mesher, inside: None })
+    compile_with(text, path, base, Tools { mesher, ..Tools::default() })
 }
 
 /// Compiles scenario source text with `tools`, resolving files against `base`.
@@ -143,7 +143,7 @@ pub fn compile_with(
         });
     }
     let src = ScenarioSource::parse(text, path)?;
-    let (grid, report) = build_grid(&src, path, base, tools.mesher)?;
+    let (grid, report) = build_grid(&src, path, base, &tools)?;
     let surfaces = SurfaceTests::load(&src, path, base, tools.inside)?;
     let tagged = tag(&src, &grid, path, &surfaces)?;
     Ok((finish(&src, tagged, path)?, report))

@@ -86,6 +86,21 @@ pub enum MeshSource {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         expect_tets: Option<usize>,
     },
+    /// A tetrahedral mesh file (TetGen `.node`/`.ele`, Gmsh `.msh`, VTU), read by the preprocess
+    /// reader and checked: unused nodes dropped, inverted tetrahedra flipped (both with a
+    /// warning in the report), degenerate ones refused.
+    Volume {
+        /// The mesh file, relative to the scenario file.
+        path: String,
+        /// The file's region ids (Gmsh physical groups, the TetGen attribute, a VTU cell array)
+        /// mapped to material names: `regions = { 1 = "brain", 2 = "arachnoid" }`. Empty: every
+        /// tetrahedron starts in the first material. The `[[regions]]` rules apply after it.
+        #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+        regions: std::collections::BTreeMap<String, String>,
+        /// The tetrahedron count the index lists were painted on (as for `surface`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        expect_tets: Option<usize>,
+    },
 }
 
 /// A material as written in the file.

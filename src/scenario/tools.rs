@@ -41,7 +41,7 @@ impl MeshSource {
     /// compiling meshes, and what the editor meshes.
     pub fn surface_request(&self, path: &str, base: &std::path::Path) -> Result<Option<SurfaceRequest>, ScenarioError> {
         match self {
-            MeshSource::Box { .. } => Ok(None),
+            MeshSource::Box { .. } | MeshSource::Volume { .. } => Ok(None),
             MeshSource::Surface { path: file, target_nodes, spacing, .. } => {
                 surface_request(file, *target_nodes, *spacing, path, base).map(Some)
             }
@@ -80,12 +80,34 @@ pub struct MeshedSurface {
 /// does not mesh surfaces itself).
 pub type SurfaceMesher<'a> = &'a dyn Fn(&SurfaceRequest) -> Result<MeshedSurface, ToolError>;
 
-/// What compiling a source may need beyond the core: a surface mesher and point-in-surface
-/// tests (both from the `preprocess` crate; the core does neither).
+/// A tetrahedral mesh read from a file and checked, in the file's unit, with the file's region
+/// ids and a report to show.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LoadedVolume {
+    /// Node positions (file unit); every node belongs to a tetrahedron.
+    pub nodes: Vec<[f64; 3]>,
+    /// Positively oriented tetrahedra, in file order.
+    pub tets: Vec<[u32; 4]>,
+    /// The file's region id of each tetrahedron, where it gives them.
+    pub regions: Option<Vec<i64>>,
+    /// The length unit the file records, in metres (`None`: the file records none, and the
+    /// scenario's `units` are taken).
+    pub metres_per_unit: Option<f64>,
+    /// A human-readable report: what was read, repaired and measured, then the warnings.
+    pub report: String,
+}
+
+/// Reads and checks a volume mesh file (the `preprocess` crate provides one).
+pub type VolumeLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<LoadedVolume, ToolError>;
+
+/// What compiling a source may need beyond the core: a surface mesher, a volume mesh reader and
+/// point-in-surface tests (all from the `preprocess` crate; the core does none of them).
 #[derive(Clone, Copy, Default)]
 pub struct Tools<'a> {
     /// Meshes `[mesh] kind = "surface"`.
     pub mesher: Option<SurfaceMesher<'a>>,
+    /// Reads `[mesh] kind = "volume"`.
+    pub volume: Option<VolumeLoader<'a>>,
     /// Loads the surfaces of `inside-surface` selectors.
     pub inside: Option<InsideLoader<'a>>,
 }

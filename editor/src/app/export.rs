@@ -190,7 +190,7 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
     }
 
     fn tagged(src: &ScenarioSource) -> Tagged {
-        let (grid, _) = scenario::build_grid(src, "test.toml", Path::new("."), None).unwrap();
+        let (grid, _) = scenario::build_grid(src, "test.toml", Path::new("."), &Default::default()).unwrap();
         scenario::tag(src, &grid, "test.toml", &SurfaceTests::default()).unwrap()
     }
 
@@ -267,7 +267,7 @@ motion = { velocity = { start = { position = [2.0, 2.0, 6.0], length_axis = [0.0
         // Tagging fails on such a rule: the warning comes without a mesh, with the tag error.
         let err = scenario::tag(
             &src,
-            &scenario::build_grid(&src, "test.toml", Path::new("."), None).unwrap().0,
+            &scenario::build_grid(&src, "test.toml", Path::new("."), &Default::default()).unwrap().0,
             "test.toml",
             &SurfaceTests::default(),
         )

@@ -20,7 +20,10 @@ pub struct Files {
 const SCENARIO_EXTENSIONS: &[&str] = &["toml"];
 
 /// Surface files the editor imports (the file dialog's filter; `.gz` is a gzipped one).
-const SURFACE_EXTENSIONS: &[&str] = &["obj", "stl", "ply", "gii", "gz"];
+const SURFACE_EXTENSIONS: &[&str] = &["obj", "stl", "ply", "gii", "pial", "white", "gz"];
+
+/// Volume mesh files the editor imports.
+const VOLUME_EXTENSIONS: &[&str] = &["node", "ele", "msh", "vtu", "gz"];
 
 impl EditorApp {
     /// Replaces the document (after open, new, recovery).
@@ -88,10 +91,16 @@ impl EditorApp {
         }
     }
 
-    /// Asks for a surface file and imports it.
+    /// Asks for a surface or volume mesh file and imports it.
     pub(crate) fn ask_import(&mut self) {
-        if let Some(p) = rfd::FileDialog::new().add_filter("surface", SURFACE_EXTENSIONS).pick_file() {
-            self.import_surface(&p);
+        let all: Vec<&str> = SURFACE_EXTENSIONS.iter().chain(VOLUME_EXTENSIONS).copied().collect();
+        if let Some(p) = rfd::FileDialog::new()
+            .add_filter("surface or volume mesh", &all)
+            .add_filter("surface", SURFACE_EXTENSIONS)
+            .add_filter("volume mesh (TetGen, Gmsh, VTU)", VOLUME_EXTENSIONS)
+            .pick_file()
+        {
+            self.import_mesh_file(&p);
         }
     }
 
@@ -116,17 +125,19 @@ impl EditorApp {
         self.dialogs.recovery.is_some()
     }
 
-    /// Handles files dropped on the window: scenarios open, surfaces import, others are
-    /// refused with a message.
+    /// Handles files dropped on the window: scenarios open, surfaces and volume meshes import,
+    /// others are refused with a message.
     pub fn drop_file(&mut self, path: &Path) {
         let name = path.file_name().map(|n| n.to_string_lossy().to_lowercase()).unwrap_or_default();
-        if name.ends_with(".toml") {
+        let name = name.strip_suffix(".gz").unwrap_or(&name);
+        let ext = name.rsplit_once('.').map_or("", |(_, e)| e);
+        if ext == "toml" {
             self.open(path);
-        } else if [".obj", ".stl", ".ply", ".gii", ".gz"].iter().any(|e| name.ends_with(e)) {
-            self.import_surface(path);
+        } else if SURFACE_EXTENSIONS.iter().chain(VOLUME_EXTENSIONS).any(|e| *e == ext && *e != "gz") {
+            self.import_mesh_file(path);
         } else {
             self.message(format!(
-                "cannot use {}: drop a scenario (.toml) or a surface (.obj, .stl, .ply, .gii, optionally .gz)",
+                "cannot use {}: drop a scenario (.toml), a surface (.obj, .stl, .ply, .gii, lh.pial) or a volume mesh (.node, .ele, .msh, .vtu), optionally .gz",
                 path.display()
             ));
         }

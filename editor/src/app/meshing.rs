@@ -17,6 +17,8 @@ pub struct MeshState {
     pub(crate) job: Option<MeshJob>,
     /// The mesh result of a surface scenario (report and quality).
     pub result: Option<MeshedRequest>,
+    /// The reader's report of a volume mesh scenario (what was read, repaired and measured).
+    pub volume_report: Option<String>,
     /// Target node count for meshing.
     pub target_nodes: usize,
     /// What `grid` was built from (the source's mesh, without `expect_tets`).
@@ -34,6 +36,7 @@ impl Default for MeshState {
         Self {
             job: None,
             result: None,
+            volume_report: None,
             target_nodes: 10_000,
             grid_key: None,
             grid: None,
@@ -46,7 +49,7 @@ impl Default for MeshState {
 /// What decides the grid: the source's mesh, without the tetrahedron count painted lists pin.
 pub(crate) fn mesh_key(src: &ScenarioSource) -> MeshSource {
     let mut m = src.mesh.clone();
-    if let MeshSource::Surface { expect_tets, .. } = &mut m {
+    if let MeshSource::Surface { expect_tets, .. } | MeshSource::Volume { expect_tets, .. } = &mut m {
         *expect_tets = None;
     }
     m
@@ -117,6 +120,64 @@ impl EditorApp {
             s.name = path.file_stem().map_or("surface".into(), |n| n.to_string_lossy().into_owned());
         });
         self.message(format!("importing {}", path.display()));
+    }
+
+    /// Imports a surface (meshed in the background) or a volume mesh (read at once) as the
+    /// scenario's mesh, by the file's extension.
+    pub fn import_mesh_file(&mut self, path: &Path) {
+        if fissure_preprocess::import::is_volume_path(path) {
+            self.import_volume(path);
+        } else {
+            self.import_surface(path);
+        }
+    }
+
+    /// Imports a volume mesh file (TetGen, Gmsh, VTU) as the scenario's mesh. A file with more
+    /// than one region id gets a material per region (copies of the first material, named
+    /// `region <id>`), mapped in `mesh.regions`, so that its regions show at once.
+    pub fn import_volume(&mut self, path: &Path) {
+        let read = match fissure_preprocess::scenario::read_volume(path) {
+            Ok(r) => r,
+            Err(e) => {
+                self.message(format!("could not import {}: {e}", path.display()));
+                return;
+            }
+        };
+        let ids: std::collections::BTreeSet<i64> = read.volume.regions.iter().flatten().copied().collect();
+        let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        let warnings = read.volume.warnings.len();
+        self.mesh.job = None;
+        self.mesh.result = None;
+        self.commit(|s| {
+            let mut regions = std::collections::BTreeMap::new();
+            if ids.len() > 1 {
+                let base = s.materials[0].clone();
+                s.materials.truncate(1);
+                for id in &ids {
+                    let name = format!("region {id}");
+                    s.materials.push(fissure::scenario::MaterialSource {
+                        name: name.clone(),
+                        colour: None,
+                        ..base.clone()
+                    });
+                    regions.insert(id.to_string(), name);
+                }
+            }
+            s.mesh = MeshSource::Volume { path: path.display().to_string(), regions, expect_tets: None };
+            s.regions.clear();
+            s.groups.clear();
+            s.carve.clear();
+            s.instruments.clear();
+            s.name = path.file_stem().map_or("volume".into(), |n| n.to_string_lossy().into_owned());
+        });
+        self.message(format!(
+            "imported {}: {} nodes, {} tetrahedra, {} regions, {warnings} warnings",
+            path.display(),
+            read.volume.report.nodes,
+            read.volume.report.tets,
+            ids.len()
+        ));
+        self.frame_all();
     }
 
     /// Re-meshes the current surface at the target node count.

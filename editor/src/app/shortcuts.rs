@@ -12,7 +12,7 @@ pub const SHORTCUTS: &[(&str, &str)] = &[
     ("Ctrl+N", "new scenario (the built-in case)"),
     ("Ctrl+O", "open a scenario"),
     ("Ctrl+S / Ctrl+Shift+S", "save / save as"),
-    ("Ctrl+I", "import a surface"),
+    ("Ctrl+I", "import a surface or volume mesh"),
     ("Ctrl+E", "export a package"),
     ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
     ("Space", "play / pause the preview"),

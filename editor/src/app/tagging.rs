@@ -2,12 +2,11 @@
 //! stroke, a finished stroke is one edit), assigning a box, pinning painted lists to the mesh,
 //! and what the tags give (tetrahedra per material, fixed nodes).
 
-use std::path::Path;
 use std::sync::Arc;
 
 use eframe::egui::{Pos2, Vec2};
 use fissure::scenario::{self, GroupSource, MeshSource, RegionRule, Selector, SurfaceTests, Tagged};
-use fissure_preprocess::scenario::inside_loader;
+use fissure_preprocess::scenario::{inside_loader, volume_loader};
 
 use crate::geometry;
 use crate::meshing::MeshJob;
@@ -52,11 +51,15 @@ impl EditorApp {
             mesh.grid = None;
             mesh.grid_key = None;
             match &key {
-                MeshSource::Box { .. } => {
-                    match scenario::build_grid(&self.doc.source, "scenario", Path::new("."), None) {
-                        Ok((g, _)) => {
+                MeshSource::Box { .. } | MeshSource::Volume { .. } => {
+                    // A box is generated, a volume mesh read (fast: no meshing), here and now.
+                    let tools = scenario::Tools { volume: Some(&volume_loader), ..Default::default() };
+                    mesh.volume_report = None;
+                    match scenario::build_grid(&self.doc.source, "scenario", &self.doc.base_dir(), &tools) {
+                        Ok((g, report)) => {
                             mesh.grid = Some(Arc::new(g));
                             mesh.grid_key = Some(key);
+                            mesh.volume_report = report;
                         }
                         Err(e) => {
                             mesh.tagged = None;
@@ -179,7 +182,9 @@ impl EditorApp {
     /// Records the tetrahedron count painted lists refer to (compiling checks it).
     fn pin_mesh(&mut self) {
         let Some(n) = self.mesh.grid.as_ref().map(|g| g.num_tets()) else { return };
-        if let MeshSource::Surface { expect_tets, .. } = &mut self.doc.source.mesh {
+        if let MeshSource::Surface { expect_tets, .. } | MeshSource::Volume { expect_tets, .. } =
+            &mut self.doc.source.mesh
+        {
             *expect_tets = Some(n);
         }
     }

@@ -64,7 +64,7 @@ impl EditorApp {
             self.ask_save_as();
         }
         ui.separator();
-        if ui.button("Import surface...    Ctrl+I").clicked() {
+        if ui.button("Import mesh...    Ctrl+I").clicked() {
             self.ask_import();
         }
         if ui.button("Export package...    Ctrl+E").clicked() {

@@ -18,12 +18,19 @@ impl EditorApp {
             MeshSource::Surface { path, .. } => {
                 ui.label(format!("surface: {path}"));
             }
+            MeshSource::Volume { path, regions, .. } => {
+                ui.label(format!("volume mesh: {path}"));
+                if !regions.is_empty() {
+                    let map: Vec<String> = regions.iter().map(|(id, m)| format!("{id} -> {m}")).collect();
+                    ui.label(format!("file regions: {}", map.join(", ")));
+                }
+            }
         }
         if let Some(t) = &self.mesh.tagged {
             ui.label(format!("{} nodes, {} tetrahedra", t.mesh.num_nodes(), t.mesh.num_tets()));
         }
         ui.horizontal(|ui| {
-            if ui.button("Import surface...").clicked() {
+            if ui.button("Import mesh...").clicked() {
                 self.ask_import();
             }
             ui.add(egui::DragValue::new(&mut self.mesh.target_nodes).range(100..=500_000).prefix("target nodes "));
@@ -43,6 +50,11 @@ impl EditorApp {
         }
         if let Some(r) = &self.mesh.result {
             mesh_quality_ui(ui, r);
+        }
+        if let (MeshSource::Volume { .. }, Some(text)) = (&self.doc.source.mesh, &self.mesh.volume_report) {
+            egui::CollapsingHeader::new("Volume mesh report").default_open(true).show(ui, |ui| {
+                ui.monospace(text);
+            });
         }
         if let Some(e) = &self.mesh.tag_error {
             ui.colored_label(Color32::from_rgb(240, 120, 100), e);

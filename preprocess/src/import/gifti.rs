@@ -13,7 +13,7 @@ use crate::Surface;
 const INTENT_POINTSET: &str = "NIFTI_INTENT_POINTSET";
 const INTENT_TRIANGLE: &str = "NIFTI_INTENT_TRIANGLE";
 
-pub(super) fn read_gifti(path: &Path, data: &[u8]) -> Result<Surface> {
+pub(super) fn read_gifti(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Result<Surface> {
     let text = std::str::from_utf8(data)
         .map_err(|e| invalid(path, format!("byte {}", e.valid_up_to()), "not UTF-8 text; expected GIfTI XML"))?;
     let options = roxmltree::ParsingOptions { allow_dtd: true, ..Default::default() };
@@ -25,10 +25,14 @@ pub(super) fn read_gifti(path: &Path, data: &[u8]) -> Result<Surface> {
     }
     let mut coords = None;
     let mut tris = None;
+    let mut transform = None;
     for (i, array) in root.children().filter(|n| n.has_tag_name("DataArray")).enumerate() {
         let at = format!("DataArray {i} (line {})", doc.text_pos_at(array.range().start).row);
         match array.attribute("Intent") {
-            Some(INTENT_POINTSET) if coords.is_none() => coords = Some(gifti_array(path, &at, array, false)?),
+            Some(INTENT_POINTSET) if coords.is_none() => {
+                coords = Some(gifti_array(path, &at, array, false)?);
+                transform = gifti_transform(path, &at, array)?;
+            }
             Some(INTENT_TRIANGLE) if tris.is_none() => tris = Some(gifti_array(path, &at, array, true)?),
             _ => {}
         }
@@ -39,7 +43,22 @@ pub(super) fn read_gifti(path: &Path, data: &[u8]) -> Result<Surface> {
     let Some((tris, tris_at)) = tris else {
         return Err(invalid(path, "GIFTI", format!("no DataArray with Intent {INTENT_TRIANGLE}; expected one")));
     };
-    let vertices: Vec<[f64; 3]> = coords.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let mut vertices: Vec<[f64; 3]> = coords.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    if let Some(t) = transform {
+        for p in &mut vertices {
+            let q = *p;
+            *p = std::array::from_fn(|r| {
+                t.matrix[r][0] * q[0] + t.matrix[r][1] * q[1] + t.matrix[r][2] * q[2] + t.matrix[r][3]
+            });
+        }
+        notes.push(format!(
+            "{}: the point set's CoordinateSystemTransformMatrix (from {} to {}) was applied: coordinates are in {}",
+            path.display(),
+            t.from,
+            t.to,
+            t.to
+        ));
+    }
     for (k, p) in vertices.iter().enumerate() {
         check_finite(path, *p, || format!("vertex {k} of {coords_at}"))?;
     }
@@ -61,6 +80,49 @@ pub(super) fn read_gifti(path: &Path, data: &[u8]) -> Result<Surface> {
         triangles.push(tri);
     }
     Ok(Surface { vertices, triangles })
+}
+
+/// A point set's coordinate transform that is not the identity.
+struct Transform {
+    /// Row-major 4 x 4 (the last row 0 0 0 1).
+    matrix: [[f64; 4]; 4],
+    /// `DataSpace`.
+    from: String,
+    /// `TransformedSpace`.
+    to: String,
+}
+
+/// The first `CoordinateSystemTransformMatrix` of `array`: `None` when there is none or it is
+/// the identity; refused when it is not an affine 4 x 4 of finite numbers.
+fn gifti_transform(path: &Path, at: &str, array: roxmltree::Node) -> Result<Option<Transform>> {
+    let Some(m) = array.children().find(|n| n.has_tag_name("CoordinateSystemTransformMatrix")) else {
+        return Ok(None);
+    };
+    let at = format!("{at}: CoordinateSystemTransformMatrix");
+    let text_of = |name: &str| {
+        m.children()
+            .find(|n| n.has_tag_name(name))
+            .map(|n| n.children().filter_map(|c| c.text()).collect::<String>().trim().to_owned())
+    };
+    let data = text_of("MatrixData").ok_or_else(|| invalid(path, &at, "no <MatrixData>; expected 16 numbers"))?;
+    let values: Vec<f64> = data
+        .split_ascii_whitespace()
+        .map(|w| w.parse::<f64>().map_err(|_| invalid(path, &at, format!("{w:?} in <MatrixData>; expected a number"))))
+        .collect::<Result<_>>()?;
+    if values.len() != 16 || values.iter().any(|v| !v.is_finite()) {
+        return Err(invalid(path, &at, format!("{} values in <MatrixData>; expected 16 finite numbers", values.len())));
+    }
+    let matrix: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| values[4 * r + c]));
+    if matrix[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(invalid(path, &at, format!("last row {:?}; expected 0 0 0 1 (an affine transform)", matrix[3])));
+    }
+    let identity = (0..3).all(|r| (0..4).all(|c| matrix[r][c] == if r == c { 1.0 } else { 0.0 }));
+    if identity {
+        return Ok(None);
+    }
+    let from = text_of("DataSpace").filter(|s| !s.is_empty()).unwrap_or_else(|| "an unnamed space".into());
+    let to = text_of("TransformedSpace").filter(|s| !s.is_empty()).unwrap_or_else(|| "an unnamed space".into());
+    Ok(Some(Transform { matrix, from, to }))
 }
 
 /// One N x 3 GIfTI array as row-major f64 values, and its description for messages.

@@ -1,12 +1,15 @@
-//! Gmsh `.msh`, format 2.2 or 4.1, ASCII: nodes, and the tetrahedra among the elements.
+//! Gmsh `.msh`, format 2.2 or 4.1, ASCII: nodes, and the tetrahedra among the elements, with
+//! their region: the physical group (format 2.2: an element's first tag; 4.1: the first physical
+//! tag of the volume entity its block belongs to, from `$Entities`), else the elementary (entity)
+//! tag when the file has no physical groups.
 
 use std::collections::HashMap;
 use std::path::Path;
 
-use super::VolumeMesh;
 use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line};
 use super::limits::check_count;
 use super::text::Lines;
+use super::{FileRegions, VolumeMesh};
 
 pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     let mut lines = Lines::new(data);
@@ -41,7 +44,9 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     }
     let mut tag_index: HashMap<u64, u32> = HashMap::new();
     let mut nodes: Vec<[f64; 3]> = Vec::new();
-    let mut elements: Vec<(u64, usize, [u64; 4])> = Vec::new(); // element tag, line, node tags
+    let mut elements: Vec<Element> = Vec::new();
+    // Format 4.1: the physical tags of each volume entity.
+    let mut volume_physical: HashMap<i64, Vec<i64>> = HashMap::new();
     let mut saw_nodes = false;
     while let Some(mut r) = lines.next_record(path, None)? {
         let Some(word) = r.word() else { continue };
@@ -69,6 +74,13 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
                     return Err(syntax(path, end.line, "$EndElements", "more data"));
                 }
             }
+            "$Entities" if v4 => {
+                gmsh4_entities(path, &mut lines, &mut volume_physical)?;
+                let mut end = lines.expect_record(path, None, "$EndEntities")?;
+                if end.word() != Some("$EndEntities") {
+                    return Err(syntax(path, end.line, "$EndEntities", "more data"));
+                }
+            }
             section if section.starts_with('$') && !section.starts_with("$End") => {
                 let end = format!("$End{}", &section[1..]);
                 loop {
@@ -84,10 +96,27 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     if !saw_nodes {
         return Err(invalid(path, "file", "no $Nodes section; expected one"));
     }
+    // Physical groups where the file has them, else the elementary (entity) tags.
+    for e in &mut elements {
+        if v4 {
+            e.physical = volume_physical.get(&e.entity).and_then(|p| p.first().copied()).unwrap_or(0);
+        }
+    }
+    let physical = elements.iter().any(|e| e.physical != 0);
+    let regions = if physical {
+        Some(FileRegions { ids: elements.iter().map(|e| e.physical).collect(), source: "Gmsh physical groups".into() })
+    } else if elements.iter().any(|e| e.entity != 0) {
+        Some(FileRegions {
+            ids: elements.iter().map(|e| e.entity).collect(),
+            source: "Gmsh elementary entities (the file has no physical groups)".into(),
+        })
+    } else {
+        None
+    };
     let mut tets = Vec::with_capacity(elements.len());
-    for (tag, line, corner_tags) in elements {
+    for Element { tag, line, corners, .. } in elements {
         let mut tet = [0u32; 4];
-        for (slot, node_tag) in tet.iter_mut().zip(corner_tags) {
+        for (slot, node_tag) in tet.iter_mut().zip(corners) {
             *slot = *tag_index.get(&node_tag).ok_or_else(|| ImportError::IndexOutOfRange {
                 path: path.to_owned(),
                 at: with_line(format!("element {tag}"), Some(line)),
@@ -100,7 +129,43 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     if tets.is_empty() {
         return Err(ImportError::Empty { path: path.to_owned(), what: "tetrahedra (element type 4 or 11)" });
     }
-    Ok(VolumeMesh { nodes, tets })
+    Ok(VolumeMesh { nodes, tets, regions, notes: Vec::new(), metres_per_unit: None })
+}
+
+/// A tetrahedron of the file: its tag, line, corner node tags, physical and elementary tags (0
+/// where the file gives none).
+struct Element {
+    tag: u64,
+    line: usize,
+    corners: [u64; 4],
+    physical: i64,
+    entity: i64,
+}
+
+/// Format 4.1 `$Entities`: the physical tags of each volume (points, curves and surfaces are
+/// skipped, one line each).
+fn gmsh4_entities<'a>(path: &'a Path, lines: &mut Lines<'a>, volumes: &mut HashMap<i64, Vec<i64>>) -> Result<()> {
+    let mut h = lines.expect_record(path, None, "numPoints numCurves numSurfaces numVolumes")?;
+    let counts =
+        [h.u64("a point count")?, h.u64("a curve count")?, h.u64("a surface count")?, h.u64("a volume count")?];
+    for &n in &counts {
+        check_count(path, || format!("$Entities (line {})", h.line), n, 8, lines.remaining())?;
+    }
+    for _ in 0..counts[0] + counts[1] + counts[2] {
+        lines.expect_record(path, None, "an entity line")?;
+    }
+    for _ in 0..counts[3] {
+        let mut r = lines.expect_record(path, None, "a volume: tag box numPhysicalTags tags... surfaces...")?;
+        let tag = r.i64("a volume tag")?;
+        for _ in 0..6 {
+            r.f64("a bounding box coordinate")?;
+        }
+        let n = r.u64("the number of physical tags")?;
+        check_count(path, || with_line(format!("volume {tag}"), Some(r.line)), n, 2, lines.remaining())?;
+        let tags = (0..n).map(|_| r.i64("a physical tag")).collect::<Result<Vec<_>>>()?;
+        volumes.insert(tag, tags);
+    }
+    Ok(())
 }
 
 fn gmsh_add_node(
@@ -183,7 +248,7 @@ fn gmsh_tet_type(ty: u64) -> bool {
     ty == 4 || ty == 11
 }
 
-fn gmsh2_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<(u64, usize, [u64; 4])>) -> Result<()> {
+fn gmsh2_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<Element>) -> Result<()> {
     let mut h = lines.expect_record(path, None, "the number of elements")?;
     let m = h.u64("the number of elements")?;
     check_count(path, || format!("$Elements (line {})", h.line), m, 8, lines.remaining())?;
@@ -195,16 +260,22 @@ fn gmsh2_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<
             continue;
         }
         let ntags = r.u64("the number of tags")?;
-        for _ in 0..ntags {
-            r.i64("a tag")?;
+        let (mut physical, mut entity) = (0, 0);
+        for k in 0..ntags {
+            let t = r.i64("a tag")?;
+            match k {
+                0 => physical = t,
+                1 => entity = t,
+                _ => {}
+            }
         }
         let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
-        elements.push((tag, r.line, corners));
+        elements.push(Element { tag, line: r.line, corners, physical, entity });
     }
     Ok(())
 }
 
-fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<(u64, usize, [u64; 4])>) -> Result<()> {
+fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<Element>) -> Result<()> {
     let mut h = lines.expect_record(path, None, "numEntityBlocks numElements minElementTag maxElementTag")?;
     let blocks = h.u64("the number of entity blocks")?;
     let m = h.u64("the number of elements")?;
@@ -213,7 +284,7 @@ fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<
     for _ in 0..blocks {
         let mut b = lines.expect_record(path, None, "entityDim entityTag elementType numElementsInBlock")?;
         let _dim = b.u64("an entity dimension")?;
-        let _entity = b.i64("an entity tag")?;
+        let entity = b.i64("an entity tag")?;
         let ty = b.u64("an element type")?;
         let k = b.u64("the number of elements in the block")?;
         check_count(path, || format!("element block (line {})", b.line), k, 4, lines.remaining())?;
@@ -224,7 +295,7 @@ fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<
             }
             let tag = r.u64("an element tag")?;
             let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
-            elements.push((tag, r.line, corners));
+            elements.push(Element { tag, line: r.line, corners, physical: 0, entity });
         }
     }
     Ok(())

@@ -1,12 +1,16 @@
 //! Reading surface and volume meshes from files.
 //!
 //! [`read_surface`] reads a triangle surface from Wavefront OBJ, STL (binary or ASCII), PLY
-//! (ASCII or binary), GIfTI or FreeSurfer's binary triangle format (`lh.pial`); [`read_volume`] reads a tetrahedral mesh from TetGen
-//! `.node`/`.ele` or Gmsh `.msh` (versions 2.2 and 4.1, ASCII). The format is chosen by the
+//! (ASCII or binary), GIfTI or FreeSurfer's binary triangle format (`lh.pial`); [`read_volume`]
+//! reads a tetrahedral mesh with its region ids from TetGen `.node`/`.ele`, Gmsh `.msh`
+//! (versions 2.2 and 4.1, ASCII) or VTU. The format is chosen by the
 //! extension; a trailing `.gz` (`brain.obj.gz`) is decompressed first.
 //!
 //! Numbers are returned as they are in the file: no unit conversion, no rounding (OBJ is read in
-//! f64; STL stores f32), and GIfTI's `CoordinateSystemTransformMatrix` is not applied.
+//! f64; STL stores f32), except GIfTI's: its point set's first `CoordinateSystemTransformMatrix`
+//! is applied (the format's rule: the matrix maps the stored coordinates into its
+//! `TransformedSpace`), with a note saying so. [`assumed_frame`] says, per format, what frame and
+//! unit the numbers are taken in.
 //! Polygons are split into triangles by ear clipping (a convex polygon into the fan from its first
 //! corner), so that a concave face is covered by triangles inside it; a polygon that crosses
 //! itself is refused, naming the face.
@@ -28,6 +32,7 @@ mod polygon;
 mod stl;
 mod tetgen;
 mod text;
+mod vtu;
 
 use std::path::Path;
 
@@ -35,8 +40,9 @@ use crate::Surface;
 pub use error::ImportError;
 use error::{Result, check_finite, invalid};
 pub use limits::{DECLARED_MULTIPLE, DECLARED_SLACK_BYTES, MAX_DECOMPRESSED_BYTES, max_decompressed_bytes};
+pub use vtu::REGION_ARRAYS;
 
-/// A tetrahedral mesh read from a file (TetGen or Gmsh).
+/// A tetrahedral mesh read from a file (TetGen, Gmsh or VTU).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct VolumeMesh {
     /// Node positions.
@@ -44,18 +50,39 @@ pub struct VolumeMesh {
     /// Tetrahedra: indices into `nodes` (the corner nodes only for 10-node tetrahedra), in the
     /// file's order and orientation.
     pub tets: Vec<[u32; 4]>,
+    /// The region id of each tetrahedron, where the file gives one.
+    pub regions: Option<FileRegions>,
+    /// What the reader left out of the file or had to choose: sentences for the caller to show.
+    pub notes: Vec<String>,
+    /// The length unit the file records, in metres (fissure's VTU files record it); `None`
+    /// where the format records none.
+    pub metres_per_unit: Option<f64>,
+}
+
+/// Region ids read from a volume mesh file, one per tetrahedron.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FileRegions {
+    /// The id of each tetrahedron, in file order.
+    pub ids: Vec<i64>,
+    /// Where in the file they came from ("Gmsh physical groups", "cell data `CellEntityIds`", ...).
+    pub source: String,
 }
 
 const SURFACE_FORMATS: &str =
     ".obj, .stl, .ply, .gii or a FreeSurfer surface (lh.pial, rh.white, ...; optionally followed by .gz)";
 
-/// A surface format's reader: the file's path (for messages) and its bytes.
-type SurfaceReader = fn(&Path, &[u8]) -> Result<Surface>;
+/// A surface format's reader: the file's path (for messages), its bytes, and notes to add to.
+type SurfaceReader = fn(&Path, &[u8], &mut Vec<String>) -> Result<Surface>;
 
 /// The names FreeSurfer gives its surfaces, after the hemisphere (`lh.pial`): read as its
 /// binary triangle format.
 const FREESURFER_NAMES: [&str; 8] = ["pial", "white", "orig", "smoothwm", "inflated", "sphere", "mid", "graymid"];
-const VOLUME_FORMATS: &str = ".node, .ele or .msh (optionally followed by .gz)";
+const VOLUME_FORMATS: &str = ".node, .ele, .msh or .vtu (optionally followed by .gz)";
+
+/// Whether `path` names a volume mesh format [`read_volume`] reads (by its extension).
+pub fn is_volume_path(path: &Path) -> bool {
+    matches!(extension(path).0.as_str(), "node" | "ele" | "msh" | "vtu")
+}
 
 /// Reads a triangle surface, choosing the format by the extension: `.obj` (Wavefront, through
 /// tobj), `.stl` (binary or ASCII, told apart by size and content; identical positions are
@@ -75,11 +102,11 @@ pub fn read_surface(path: &Path) -> Result<Surface> {
 pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let (ext, gz) = extension(path);
     let known: Option<SurfaceReader> = match ext.as_str() {
-        "obj" => Some(obj::read_obj),
-        "stl" => Some(stl::read_stl),
-        "ply" => Some(ply::read_ply),
+        "obj" => Some(|p, d, _| obj::read_obj(p, d)),
+        "stl" => Some(|p, d, _| stl::read_stl(p, d)),
+        "ply" => Some(|p, d, _| ply::read_ply(p, d)),
         "gii" => Some(gifti::read_gifti),
-        e if FREESURFER_NAMES.contains(&e) => Some(freesurfer::read_freesurfer),
+        e if FREESURFER_NAMES.contains(&e) => Some(read_freesurfer_noting),
         _ => None,
     };
     // FreeSurfer's surfaces have no extension of their own (`lh.pial`, `rh.white`): any other
@@ -87,7 +114,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let data = gz::read_bytes(path, gz, &ext)?;
     let reader = match known {
         Some(r) => r,
-        None if freesurfer::looks_like(&data) => freesurfer::read_freesurfer,
+        None if freesurfer::looks_like(&data) => read_freesurfer_noting,
         None => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
     };
     // A UTF-8 byte-order mark before a text format (not before a binary STL's free header).
@@ -96,9 +123,9 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
         Some(rest) if text => rest,
         _ => &data[..],
     };
-    let surface = reader(path, data)?;
-    validate_surface(path, &surface)?;
     let mut notes = Vec::new();
+    let surface = reader(path, data, &mut notes)?;
+    validate_surface(path, &surface)?;
     if ext == "obj" {
         let (mut lines, mut points) = (0usize, 0usize);
         for line in data.split(|&b| b == b'\n') {
@@ -121,16 +148,45 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
 /// Reads a tetrahedral mesh: TetGen (`.node` or `.ele`: the other file of the pair is found
 /// beside it; numbering from 0 or 1 as the `.node` file's first point says) or Gmsh `.msh`
 /// (format 2.2 or 4.1, ASCII; element types 4 and 11, the corners of 10-node tetrahedra; node
-/// tags are mapped to indices in the order of the `$Nodes` section). Other Gmsh elements
-/// (points, lines, triangles, ...) are skipped. A trailing `.gz` is decompressed first.
+/// tags are mapped to indices in the order of the `$Nodes` section; regions from the physical
+/// groups) or VTU (VTK's XML unstructured grid, any encoding VTK, meshio, ParaView or Slicer
+/// write; regions from a cell array named as in [`REGION_ARRAYS`]). Other elements (points,
+/// lines, triangles, ...) are skipped; the VTU reader notes how many. A trailing `.gz` is
+/// decompressed first.
 pub fn read_volume(path: &Path) -> Result<VolumeMesh> {
     let (ext, gz) = extension(path);
     let mesh = match ext.as_str() {
         "node" | "ele" => tetgen::read_pair(path, &ext, gz)?,
         "msh" => gmsh::read_gmsh(path, &gz::read_bytes(path, gz, "msh")?)?,
+        "vtu" => vtu::read_vtu(path, &gz::read_bytes(path, gz, "vtu")?)?,
         _ => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: VOLUME_FORMATS }),
     };
     Ok(mesh)
+}
+
+/// The coordinate frame and unit a file's numbers are taken in, by its format: the sentence the
+/// mesh reports print, so that nobody has to guess what the importer assumed.
+pub fn assumed_frame(path: &Path) -> &'static str {
+    match extension(path).0.as_str() {
+        "obj" | "stl" | "ply" => {
+            "the file's own axes (the format records neither frame nor unit; brain surfaces are usually millimetres in scanner RAS)"
+        }
+        "gii" => {
+            "GIfTI: the point set mapped by its first CoordinateSystemTransformMatrix into that matrix's TransformedSpace (usually scanner RAS); millimetres, as GIfTI specifies"
+        }
+        e if FREESURFER_NAMES.contains(&e) => {
+            "FreeSurfer surface RAS (tkregister), millimetres; scanner RAS is offset from it by the volume's c_ras, not applied"
+        }
+        "node" | "ele" => "TetGen: the file's own axes (the format records no frame or unit)",
+        "msh" => "Gmsh: the file's own axes (the format records no frame or unit)",
+        "vtu" => "VTU: the file's own axes (fissure's VTU files record their unit; other writers record none)",
+        _ => "FreeSurfer surface RAS (tkregister), millimetres (read as a FreeSurfer surface by its magic number)",
+    }
+}
+
+/// FreeSurfer's reader as a [`SurfaceReader`] (it has nothing to note).
+fn read_freesurfer_noting(path: &Path, data: &[u8], _: &mut Vec<String>) -> Result<Surface> {
+    freesurfer::read_freesurfer(path, data)
 }
 
 /// The lower-case extension before an optional `.gz`, and whether `.gz` was there.

@@ -9,7 +9,8 @@ use super::limits::check_count;
 use super::text::{Lines, Record};
 use crate::Surface;
 
-/// A PLY scalar type (GIfTI's array types are among them).
+/// A PLY scalar type (GIfTI's array types are among them; VTU's 64-bit integers are read with
+/// it too, though PLY has none).
 #[derive(Clone, Copy, Debug)]
 pub(super) enum PlyType {
     I8,
@@ -18,6 +19,8 @@ pub(super) enum PlyType {
     U16,
     I32,
     U32,
+    I64,
+    U64,
     F32,
     F64,
 }
@@ -37,12 +40,12 @@ impl PlyType {
         })
     }
 
-    fn size(self) -> usize {
+    pub(super) fn size(self) -> usize {
         match self {
             Self::I8 | Self::U8 => 1,
             Self::I16 | Self::U16 => 2,
             Self::I32 | Self::U32 | Self::F32 => 4,
-            Self::F64 => 8,
+            Self::I64 | Self::U64 | Self::F64 => 8,
         }
     }
 
@@ -62,6 +65,9 @@ impl PlyType {
             Self::U16 => f64::from(get!(u16, 2)),
             Self::I32 => f64::from(get!(i32, 4)),
             Self::U32 => f64::from(get!(u32, 4)),
+            // Exact below 2^53: indices and region ids, not the full 64-bit range.
+            Self::I64 => get!(i64, 8) as f64,
+            Self::U64 => get!(u64, 8) as f64,
             Self::F32 => f64::from(get!(f32, 4)),
             Self::F64 => get!(f64, 8),
         }

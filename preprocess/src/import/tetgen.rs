@@ -6,7 +6,7 @@ use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line
 use super::gz::read_bytes;
 use super::limits::check_count;
 use super::text::Lines;
-use super::{VolumeMesh, extension};
+use super::{FileRegions, VolumeMesh, extension};
 
 /// Reads the TetGen pair that `path` (with extension `ext`, `node` or `ele`, and `.gz` or not)
 /// belongs to: the other file is found beside it by [`tetgen_sibling`].
@@ -78,6 +78,10 @@ fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[
         .word()
         .map_or(Ok(4), |w| w.parse::<u64>())
         .map_err(|_| syntax(ele_path, h.line, "4 or 10 nodes per tetrahedron", "not a count"))?;
+    let ele_attributes = h
+        .word()
+        .map_or(Ok(0), |w| w.parse::<u64>())
+        .map_err(|_| syntax(ele_path, h.line, "the number of region attributes", "not a count"))?;
     if per != 4 && per != 10 {
         return Err(invalid(
             ele_path,
@@ -87,6 +91,7 @@ fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[
     }
     check_count(ele_path, || "the .ele header".into(), m, 2 * (1 + per), lines.remaining())?;
     let mut tets = Vec::with_capacity(m as usize);
+    let mut regions = Vec::with_capacity(if ele_attributes > 0 { m as usize } else { 0 });
     for _ in 0..m {
         let mut r = lines.expect_record(ele_path, Some(b'#'), "a tetrahedron line")?;
         let id = r.i64("a tetrahedron number")?;
@@ -104,10 +109,28 @@ fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[
             }
             *slot = i as u32;
         }
+        // The corners of a 10-node tetrahedron come first; its 6 edge nodes are not used.
+        for _ in 4..per {
+            r.i64("a point number")?;
+        }
+        if ele_attributes > 0 {
+            // TetGen's region attribute (`-A`) is a number; regions are whole numbers.
+            let a = r.f64("a region attribute")?;
+            if !(a.is_finite() && a.fract() == 0.0 && a.abs() < 2f64.powi(53)) {
+                return Err(invalid(
+                    ele_path,
+                    with_line(format!("tetrahedron {id}"), Some(r.line)),
+                    format!("region attribute {a}; expected a whole number"),
+                ));
+            }
+            regions.push(a as i64);
+        }
         tets.push(tet);
     }
     if tets.is_empty() {
         return Err(ImportError::Empty { path: ele_path.to_owned(), what: "tetrahedra" });
     }
-    Ok(VolumeMesh { nodes, tets })
+    let regions =
+        (ele_attributes > 0).then(|| FileRegions { ids: regions, source: "the .ele file's first attribute".into() });
+    Ok(VolumeMesh { nodes, tets, regions, notes: Vec::new(), metres_per_unit: None })
 }

@@ -57,6 +57,7 @@ use crate::inside::InsideTest;
 use crate::progress::Suffixed;
 pub use crate::progress::{NoProgress, Progress};
 use cutting::Stuffer;
+pub(crate) use report::sorted_faces;
 pub use report::{MeshReport, boundary_faces, dihedral_angles, radius_ratio};
 
 /// Warping threshold on long (axis-aligned) lattice edges, as a fraction of their length.

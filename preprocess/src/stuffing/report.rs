@@ -183,8 +183,13 @@ impl Stuffer<'_> {
 /// The boundary of `m`: the faces that belong to one tetrahedron only, each with its node ids
 /// ascending (so without orientation).
 pub fn boundary_faces(m: &TetMeshOut) -> Vec<[u32; 3]> {
-    let mut faces: Vec<[u32; 3]> = m
-        .tets
+    sorted_faces(&m.tets).chunk_by(|a, b| a == b).filter(|run| run.len() == 1).map(|run| run[0]).collect()
+}
+
+/// Every face of `tets` (four per tetrahedron) with its node ids ascending, sorted: a face shared
+/// by `k` tetrahedra is a run of `k` equal entries.
+pub(crate) fn sorted_faces(tets: &[[u32; 4]]) -> Vec<[u32; 3]> {
+    let mut faces: Vec<[u32; 3]> = tets
         .par_iter()
         .flat_map_iter(|t| {
             [[t[1], t[2], t[3]], [t[0], t[2], t[3]], [t[0], t[1], t[3]], [t[0], t[1], t[2]]].map(|mut f| {
@@ -194,19 +199,7 @@ pub fn boundary_faces(m: &TetMeshOut) -> Vec<[u32; 3]> {
         })
         .collect();
     faces.par_sort_unstable();
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < faces.len() {
-        let mut j = i + 1;
-        while j < faces.len() && faces[j] == faces[i] {
-            j += 1;
-        }
-        if j - i == 1 {
-            out.push(faces[i]);
-        }
-        i = j;
-    }
-    out
+    faces
 }
 
 /// Dihedral angles (degrees) of a tetrahedron at its 6 edges, in the order 01, 02, 03, 12, 13, 23.

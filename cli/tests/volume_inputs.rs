@@ -1,0 +1,147 @@
+//! Volume meshes as another tool writes them: meshio (Python) writes a two-region tetrahedral
+//! mesh as compressed VTU, Gmsh 2.2 (meshio keeps per-element physical groups only there) and
+//! TetGen; `fissure mesh` checks and reports each (the same nodes, tetrahedra and region volumes
+//! for all three), a scenario with `kind = "volume"` runs on each, and `fissure mesh --out`
+//! writes a VTU that reads back as the same mesh.
+
+use std::process::{Command, Output};
+
+use fissure::skip::{Requirement, missing};
+
+fn fissure(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fissure")).args(args).output().expect("fissure runs")
+}
+
+fn ok(what: &str, o: &Output) -> String {
+    assert!(o.status.success(), "{what}: {}\n{}", o.status, String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A 4 x 4 x 7 node grid of 20 x 20 x 30 mm, 5 tetrahedra per cell, one of them listed
+/// inverted, one unused node appended; region 1 below z = 15 mm, 2 above. Written by meshio as
+/// VTU (zlib), Gmsh 2.2 (ASCII) and TetGen.
+const WRITE: &str = r#"
+import sys, meshio, numpy as np
+n = (4, 4, 7); h = (20/3, 20/3, 30/6)
+idx = lambda i, j, k: i + n[0] * (j + n[1] * k)
+pts = np.array([(i*h[0], j*h[1], k*h[2]) for k in range(n[2]) for j in range(n[1]) for i in range(n[0])], float)
+tets = []
+for k in range(n[2]-1):
+    for j in range(n[1]-1):
+        for i in range(n[0]-1):
+            c = [idx(i+a, j+b, k+d) for d in (0, 1) for b in (0, 1) for a in (0, 1)]
+            if (i + j + k) % 2 == 0:
+                five = [(0,1,2,4),(1,3,2,7),(1,4,7,5),(2,7,4,6),(1,2,4,7)]
+            else:
+                five = [(0,1,3,5),(0,3,2,6),(0,5,6,4),(3,6,5,7),(0,3,5,6)]
+            tets += [[c[q] for q in t] for t in five]
+tets = np.array(tets)
+# Orient every tetrahedron positively, then invert the first one.
+p = pts[tets]
+vol = np.einsum('ij,ij->i', np.cross(p[:,1]-p[:,0], p[:,2]-p[:,0]), p[:,3]-p[:,0])
+tets[vol < 0] = tets[vol < 0][:, [0, 1, 3, 2]]
+tets[0] = tets[0][[1, 0, 2, 3]]
+pts = np.vstack([pts, [[100.0, 100.0, 100.0]]])
+z = pts[tets].mean(axis=1)[:, 2]
+region = np.where(z < 15.0, 1, 2).astype(np.int32)
+m = meshio.Mesh(pts, [("tetra", tets)], cell_data={"gmsh:physical": [region], "gmsh:geometrical": [region]})
+out = sys.argv[1]
+meshio.write(out + "/grid.vtu", m, compression="zlib")
+meshio.write(out + "/grid.msh", m, file_format="gmsh22", binary=False)
+mt = meshio.Mesh(pts, [("tetra", tets)], cell_data={"tetgen:ref": [region.astype(float)]})
+meshio.write(out + "/grid.node", mt, file_format="tetgen")
+print(len(tets), int((region == 1).sum()))
+"#;
+
+fn scenario(mesh: &str) -> String {
+    format!(
+        r#"schema = 1
+name = "volume from {mesh}"
+units = "mm"
+[mesh]
+kind = "volume"
+path = "{mesh}"
+regions = {{ 1 = "white", 2 = "grey" }}
+[[materials]]
+name = "white"
+young_modulus_pa = 3000.0
+poisson_ratio = 0.45
+density_kg_per_m3 = 1000.0
+[[materials]]
+name = "grey"
+young_modulus_pa = 1500.0
+poisson_ratio = 0.45
+density_kg_per_m3 = 1000.0
+[[groups]]
+name = "base"
+select = {{ plane = {{ axis = 2, value = 0.0 }} }}
+[[groups]]
+name = "press"
+select = {{ plane = {{ axis = 2, value = 30.0 }} }}
+velocity_per_s = [0.0, 0.0, -5.0]
+"#
+    )
+}
+
+/// The report's region lines (`  1: 135 tetrahedra, volume ...`), the node and tetrahedron
+/// counts, and the repairs.
+fn figures(report: &str) -> Vec<String> {
+    report
+        .lines()
+        .filter(|l| {
+            l.starts_with("volume mesh:")
+                || l.starts_with("repaired:")
+                || l.trim_start().starts_with(|c: char| c.is_ascii_digit()) && l.contains("tetrahedra, volume")
+        })
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn meshio_written_volume_meshes_check_compile_and_run() {
+    let has = Command::new("python3").args(["-c", "import meshio"]).output().is_ok_and(|o| o.status.success());
+    if !has {
+        return missing(
+            Requirement::Toolchain,
+            "meshio_written_volume_meshes_check_compile_and_run",
+            "no python3 with meshio",
+        );
+    }
+    let dir = tempfile::tempdir().expect("dir");
+    let d = |n: &str| dir.path().join(n).to_str().expect("utf-8").to_string();
+    let o = Command::new("python3").args(["-c", WRITE, &d("")]).output().expect("python runs");
+    let counts = ok("meshio writes", &o);
+    let counts: Vec<usize> = counts.split_whitespace().map(|w| w.parse().expect("count")).collect();
+    assert_eq!(counts, [270, 135]);
+    let mut seen = Vec::new();
+    for file in ["grid.vtu", "grid.msh", "grid.node"] {
+        let report = ok(file, &fissure(&["mesh", &d(file)]));
+        let f = figures(&report);
+        assert!(f.iter().any(|l| l == "volume mesh: 112 nodes, 270 tetrahedra"), "{file}: {report}");
+        assert!(
+            f.iter().any(|l| l == "repaired: 1 unused nodes dropped, 1 inverted tetrahedra flipped"),
+            "{file}: {report}"
+        );
+        assert!(f.iter().any(|l| l.starts_with("  1: 135 tetrahedra, volume 6.0000")), "{file}: {report}");
+        assert!(f.iter().any(|l| l.starts_with("  2: 135 tetrahedra, volume 6.0000")), "{file}: {report}");
+        assert!(report.contains("warning:") && report.contains("were inverted"), "{file}: {report}");
+        seen.push(f);
+        // A scenario on it compiles (regions mapped) and runs 20 steps.
+        std::fs::write(d("case.toml"), scenario(file)).expect("write scenario");
+        let run = ok(&format!("run on {file}"), &fissure(&["run", &d("case.toml"), "--steps", "20"]));
+        assert!(!run.contains("NaN"), "{file}: {run}");
+    }
+    assert!(seen.windows(2).all(|w| w[0] == w[1]), "the three files disagree: {seen:#?}");
+    // --out: the checked mesh with its regions, read back as the same figures (no repair left).
+    ok("mesh --out", &fissure(&["mesh", &d("grid.vtu"), "--out", &d("checked.vtu"), "--vtu-units", "mm"]));
+    let again = ok("re-read", &fissure(&["mesh", &d("checked.vtu")]));
+    assert!(again.contains("repaired: 0 unused nodes dropped, 0 inverted tetrahedra flipped"), "{again}");
+    assert!(again.contains("the file records its unit: 0.001 m"), "{again}");
+    assert_eq!(figures(&again)[2..], seen[0][2..], "{again}");
+    // The file's recorded unit is checked against the scenario's.
+    ok("mesh --out (m)", &fissure(&["mesh", &d("grid.vtu"), "--out", &d("metres.vtu")]));
+    std::fs::write(d("case.toml"), scenario("metres.vtu")).expect("write scenario");
+    let o = fissure(&["run", &d("case.toml"), "--steps", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("metres.vtu records its lengths in units of 1 m"), "{err}");
+}

@@ -1,0 +1,287 @@
+//! Checking a tetrahedral mesh read from a file before it is simulated: what the surface path's
+//! mesher guarantees by construction (every node used, every tetrahedron positive and not flat)
+//! is checked here, repaired where the repair is unambiguous, and reported.
+//!
+//! - Nodes no tetrahedron uses are dropped (they would have no mass and make the system
+//!   singular), with a warning giving the count.
+//! - Inverted tetrahedra (negative volume in the file's corner order) are flipped, with a
+//!   warning; a file whose every tetrahedron is inverted uses the other corner convention.
+//! - A tetrahedron with a repeated corner, or flat (volume at most [`FLAT_VOLUME`] times its
+//!   longest edge cubed), is refused: it has no stiffness to give, and dropping it would open a
+//!   hole. The error names the first one (file order) and counts them all.
+//! - Reported: dihedral angle range and how many tetrahedra have one under
+//!   [`SLIVER_DIHEDRAL_DEG`], the radius-ratio histogram, volume, connected pieces, boundary
+//!   faces, faces shared by more than two tetrahedra (overlaps), and the regions with their
+//!   tetrahedron counts and volumes.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use crate::geometry::{norm, sub, tet_signed_volume};
+use crate::import::{FileRegions, ImportError, VolumeMesh};
+use crate::stuffing::{TetMeshOut, dihedral_angles, radius_ratio, sorted_faces};
+
+/// A tetrahedron whose volume is at most this times its longest edge cubed is flat (a regular
+/// tetrahedron's is 0.118; TetGen's worst slivers seen here, 0.8 degrees, about 1e-3).
+pub const FLAT_VOLUME: f64 = 1e-12;
+
+/// Dihedral angles under this are counted as slivers in the report.
+pub const SLIVER_DIHEDRAL_DEG: f64 = 5.0;
+
+/// What checking a volume mesh found. Lengths are in the file's unit.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VolumeReport {
+    /// Nodes kept.
+    pub nodes: usize,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Nodes no tetrahedron used, dropped.
+    pub unused_nodes: usize,
+    /// Tetrahedra that were inverted, flipped.
+    pub inverted: usize,
+    /// Smallest dihedral angle, degrees.
+    pub min_dihedral_deg: f64,
+    /// Largest dihedral angle, degrees.
+    pub max_dihedral_deg: f64,
+    /// Tetrahedra with a dihedral angle under [`SLIVER_DIHEDRAL_DEG`].
+    pub slivers: usize,
+    /// Radius ratio histogram over [0, 1] in 10 bins.
+    pub radius_ratio_histogram: [usize; 10],
+    /// Total volume.
+    pub volume: f64,
+    /// Bounding box.
+    pub bounds: ([f64; 3], [f64; 3]),
+    /// Connected pieces (tetrahedra joined through shared nodes).
+    pub pieces: usize,
+    /// Faces on the boundary (in one tetrahedron).
+    pub boundary_faces: usize,
+    /// Faces in more than two tetrahedra (overlapping elements).
+    pub overlapping_faces: usize,
+    /// Where the region ids came from, if the file has them.
+    pub region_source: Option<String>,
+    /// Region id, tetrahedra, volume.
+    pub regions: Vec<(i64, usize, f64)>,
+}
+
+impl std::fmt::Display for VolumeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "volume mesh: {} nodes, {} tetrahedra", self.nodes, self.tets)?;
+        let (lo, hi) = self.bounds;
+        let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+        writeln!(f, "bounding box {lo:?} to {hi:?} in the file's unit (diagonal {diagonal:.6e})")?;
+        writeln!(
+            f,
+            "repaired: {} unused nodes dropped, {} inverted tetrahedra flipped",
+            self.unused_nodes, self.inverted
+        )?;
+        writeln!(
+            f,
+            "dihedral angles {:.1} .. {:.1} degrees; {} tetrahedra with one under {SLIVER_DIHEDRAL_DEG} degrees",
+            self.min_dihedral_deg, self.max_dihedral_deg, self.slivers
+        )?;
+        writeln!(f, "radius ratio histogram (0..1 in tenths): {:?}", self.radius_ratio_histogram)?;
+        write!(
+            f,
+            "volume {:.6e} in {} connected piece(s); {} boundary faces, {} faces shared by more than two tetrahedra",
+            self.volume, self.pieces, self.boundary_faces, self.overlapping_faces
+        )?;
+        match &self.region_source {
+            Some(source) => {
+                write!(f, "\nregions (from {source}):")?;
+                for (id, n, v) in &self.regions {
+                    write!(f, "\n  {id}: {n} tetrahedra, volume {v:.6e}")?;
+                }
+            }
+            None => write!(f, "\nregions: none in the file")?,
+        }
+        Ok(())
+    }
+}
+
+/// A checked volume mesh: positive tetrahedra over used nodes, the file's region ids, the
+/// report and the warnings to show.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckedVolume {
+    /// Nodes (file unit) and positively oriented tetrahedra, in file order.
+    pub mesh: TetMeshOut,
+    /// The file's region id of each tetrahedron.
+    pub regions: Option<Vec<i64>>,
+    /// The length unit the file records, in metres (`None`: not recorded).
+    pub metres_per_unit: Option<f64>,
+    /// The figures.
+    pub report: VolumeReport,
+    /// What was repaired or looks wrong, as sentences.
+    pub warnings: Vec<String>,
+}
+
+/// Checks and repairs `mesh`, read from `path` (named in errors and warnings); see the
+/// [module](self) docs.
+pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, ImportError> {
+    let VolumeMesh { nodes, mut tets, regions, notes, metres_per_unit } = mesh;
+    let mut warnings = notes;
+    let invalid = |at: String, problem: String| ImportError::Invalid { path: path.to_owned(), at, problem };
+    // Flat and repeated-corner tetrahedra: refused, the first named.
+    let flat: Vec<usize> = (0..tets.len())
+        .into_par_iter()
+        .filter(|&t| {
+            let c = tets[t];
+            let repeated = (0..4).any(|i| (i + 1..4).any(|j| c[i] == c[j]));
+            let p = c.map(|n| nodes[n as usize]);
+            let longest = (0..4)
+                .flat_map(|i| (i + 1..4).map(move |j| (i, j)))
+                .map(|(i, j)| norm(sub(p[i], p[j])))
+                .fold(0.0, f64::max);
+            repeated || tet_signed_volume(p).abs() <= FLAT_VOLUME * longest.powi(3)
+        })
+        .collect();
+    if let Some(&first) = flat.first() {
+        let c = tets[first];
+        let what = if (0..4).any(|i| (i + 1..4).any(|j| c[i] == c[j])) { "repeat a node" } else { "lie in one plane" };
+        return Err(invalid(
+            format!("tetrahedron {first} (file order)"),
+            format!(
+                "its corners {c:?} {what}: expected four distinct corners enclosing a volume above {FLAT_VOLUME:e} x the longest edge cubed; {} such tetrahedra in all (remove them or re-mesh)",
+                flat.len()
+            ),
+        ));
+    }
+    // Inverted: flipped (two corners swapped; the region id is the tetrahedron's, unchanged).
+    let mut inverted = 0;
+    for c in &mut tets {
+        if tet_signed_volume(c.map(|n| nodes[n as usize])) < 0.0 {
+            c.swap(2, 3);
+            inverted += 1;
+        }
+    }
+    if inverted == tets.len() {
+        warnings.push(format!(
+            "{}: every tetrahedron is inverted (the file orders corners the other way round): all {inverted} flipped",
+            path.display()
+        ));
+    } else if inverted > 0 {
+        warnings.push(format!(
+            "{}: {inverted} of {} tetrahedra were inverted (negative volume in the file's corner order) and were flipped; a mesh with some inverted elements may have been edited or tangled: check it",
+            path.display(),
+            tets.len()
+        ));
+    }
+    // Unused nodes: dropped, the rest renumbered in file order.
+    let mut used = vec![false; nodes.len()];
+    tets.iter().flatten().for_each(|&n| used[n as usize] = true);
+    let mut new_index = vec![u32::MAX; nodes.len()];
+    let mut kept = Vec::with_capacity(nodes.len());
+    for (i, p) in nodes.iter().enumerate() {
+        if used[i] {
+            new_index[i] = kept.len() as u32;
+            kept.push(*p);
+        }
+    }
+    let unused_nodes = nodes.len() - kept.len();
+    if unused_nodes > 0 {
+        warnings.push(format!(
+            "{}: {unused_nodes} nodes belong to no tetrahedron and were dropped (the nodes are renumbered: node lists painted on the file's numbering do not carry over)",
+            path.display()
+        ));
+        tets.iter_mut().flatten().for_each(|n| *n = new_index[*n as usize]);
+    }
+    let mesh = TetMeshOut { nodes: kept, tets };
+    let report = VolumeReport { inverted, unused_nodes, ..measure(&mesh, regions.as_ref()) };
+    if report.pieces > 1 {
+        warnings.push(format!(
+            "{}: the mesh is in {} separate pieces: each piece needs its own fixed nodes, or it floats",
+            path.display(),
+            report.pieces
+        ));
+    }
+    if report.overlapping_faces > 0 {
+        warnings.push(format!(
+            "{}: {} faces are shared by more than two tetrahedra: elements overlap there",
+            path.display(),
+            report.overlapping_faces
+        ));
+    }
+    if report.slivers > 0 {
+        warnings.push(format!(
+            "{}: {} tetrahedra have a dihedral angle under {SLIVER_DIHEDRAL_DEG} degrees (smallest {:.2}): slivers stiffen the system and slow the solver",
+            path.display(),
+            report.slivers,
+            report.min_dihedral_deg
+        ));
+    }
+    Ok(CheckedVolume { mesh, regions: regions.map(|r| r.ids), metres_per_unit, report, warnings })
+}
+
+/// The figures of a checked mesh.
+fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
+    let corners = |t: usize| mesh.tets[t].map(|n| mesh.nodes[n as usize]);
+    let per_tet: Vec<(f64, f64, f64, f64)> = (0..mesh.tets.len())
+        .into_par_iter()
+        .map(|t| {
+            let p = corners(t);
+            let d = dihedral_angles(p);
+            let (lo, hi) = d.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+            (lo, hi, radius_ratio(p), tet_signed_volume(p))
+        })
+        .collect();
+    let mut r = VolumeReport {
+        nodes: mesh.nodes.len(),
+        tets: mesh.tets.len(),
+        min_dihedral_deg: f64::INFINITY,
+        max_dihedral_deg: f64::NEG_INFINITY,
+        ..Default::default()
+    };
+    for &(lo, hi, rr, v) in &per_tet {
+        r.min_dihedral_deg = r.min_dihedral_deg.min(lo);
+        r.max_dihedral_deg = r.max_dihedral_deg.max(hi);
+        r.slivers += usize::from(lo < SLIVER_DIHEDRAL_DEG);
+        r.radius_ratio_histogram[((rr * 10.0) as usize).min(9)] += 1;
+        r.volume += v;
+    }
+    r.bounds = crate::geometry::bounds(&mesh.nodes);
+    // Faces: sorted corner triples, counted.
+    let faces = sorted_faces(&mesh.tets);
+    for run in faces.chunk_by(|a, b| a == b) {
+        match run.len() {
+            1 => r.boundary_faces += 1,
+            2 => {}
+            _ => r.overlapping_faces += 1,
+        }
+    }
+    r.pieces = pieces(mesh);
+    if let Some(regions) = regions {
+        let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
+        for (id, &(_, _, _, v)) in regions.ids.iter().zip(&per_tet) {
+            let e = by.entry(*id).or_default();
+            e.0 += 1;
+            e.1 += v;
+        }
+        r.region_source = Some(regions.source.clone());
+        r.regions = by.into_iter().map(|(id, (n, v))| (id, n, v)).collect();
+    }
+    r
+}
+
+/// Connected pieces: tetrahedra joined through shared nodes (union-find over nodes).
+fn pieces(mesh: &TetMeshOut) -> usize {
+    let mut parent: Vec<u32> = (0..mesh.nodes.len() as u32).collect();
+    fn root(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            let up = parent[parent[i as usize] as usize];
+            parent[i as usize] = up;
+            i = up;
+        }
+        i
+    }
+    for t in &mesh.tets {
+        let a = root(&mut parent, t[0]);
+        for &n in &t[1..] {
+            let b = root(&mut parent, n);
+            if a != b {
+                parent[b as usize] = a;
+            }
+        }
+    }
+    (0..mesh.nodes.len() as u32).filter(|&i| root(&mut parent, i) == i).count()
+}
