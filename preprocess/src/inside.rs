@@ -13,8 +13,15 @@
 //! corners in increasing vertex order, so that an edge shared by two triangles gives exactly
 //! opposite signs in both: a point is never counted twice, nor lost, on a shared edge.
 //! [`crate::stuffing`] classifies its lattice with this same code, column by column.
+//!
+//! An open surface (an edge used by one face: a scan with holes) has no integer winding number
+//! worth the name: a column through a hole counts one crossing too few, and everything above or
+//! below it would be inside. For such a surface every query is answered by the generalised
+//! winding number instead ([`crate::winding`]), thresholded at 1/2 in magnitude: the shape the
+//! surface nearly encloses, its holes closed smoothly.
 
 use crate::Surface;
+use crate::winding::{WindingTree, open_edges};
 
 /// Winding-number inside test for points against one surface; see the [module](self) docs.
 #[derive(Clone, Debug)]
@@ -27,6 +34,8 @@ pub struct InsideTest {
     items: Vec<Item>,
     tris: Vec<Projected>,
     jitter: [f64; 3],
+    /// For an open surface: the generalised winding number, which answers every query.
+    open: Option<WindingTree>,
 }
 
 /// A triangle in a bin, with its bounds (rounded outward) to reject it without reading it.
@@ -119,6 +128,7 @@ impl InsideTest {
                 items: Vec::new(),
                 tris,
                 jitter: [0.0; 3],
+                open: None,
             };
         }
         let size = [hi[0] - lo[0], hi[1] - lo[1]];
@@ -166,7 +176,36 @@ impl InsideTest {
             items[start[b] as usize..start[b + 1] as usize].sort_unstable_by(|a, b| a.z_min.total_cmp(&b.z_min));
         }
         let jitter = [diag * 3.141_592_653e-9, diag * 2.718_281_828e-9, diag * 1.414_213_562e-9];
-        Self { lo: [lo[0], lo[1]], bin, dims, start, items, tris, jitter }
+        let open = (!open_edges(&surface.triangles).is_empty()).then(|| {
+            WindingTree::new(
+                surface
+                    .triangles
+                    .iter()
+                    .filter(|t| t.iter().all(|&i| (i as usize) < v.len()))
+                    .map(|t| t.map(|i| v[i as usize]))
+                    .filter(|p| p.iter().flatten().all(|c| c.is_finite()))
+                    .collect(),
+            )
+        });
+        Self { lo: [lo[0], lo[1]], bin, dims, start, items, tris, jitter, open }
+    }
+
+    /// Whether the surface is open, so that queries use the generalised winding number.
+    pub fn is_open(&self) -> bool {
+        self.open.is_some()
+    }
+
+    /// The generalised winding number of an open surface at `p` (offset as every query is),
+    /// rounded to -1, 0 or 1 at the threshold 1/2.
+    fn open_winding(tree: &WindingTree, p: [f64; 3]) -> i32 {
+        let w = tree.at(p);
+        if w >= 0.5 {
+            1
+        } else if w <= -0.5 {
+            -1
+        } else {
+            0
+        }
     }
 
     /// Whether `p` is inside (non-zero winding number).
@@ -174,9 +213,13 @@ impl InsideTest {
         self.winding(p) != 0
     }
 
-    /// Winding number of the surface at `p` (the signed count of crossings below it).
+    /// Winding number of the surface at `p` (the signed count of crossings below it; for an open
+    /// surface the generalised winding number rounded at 1/2).
     pub fn winding(&self, p: [f64; 3]) -> i32 {
         let (x, y, z) = (p[0] + self.jitter[0], p[1] + self.jitter[1], p[2] + self.jitter[2]);
+        if let Some(tree) = &self.open {
+            return Self::open_winding(tree, [x, y, z]);
+        }
         let mut w = 0;
         for item in self.bin(x, y) {
             if item.z_min as f64 > z {
@@ -201,6 +244,12 @@ impl InsideTest {
     /// into `out` (as long as `zs`): the same numbers [`Self::winding`] gives at those points.
     pub(crate) fn column(&self, x: f64, y: f64, zs: &[f64], out: &mut [i32], crossings: &mut Vec<(f64, i32)>) {
         let (x, y) = (x + self.jitter[0], y + self.jitter[1]);
+        if let Some(tree) = &self.open {
+            for (o, &z) in out.iter_mut().zip(zs) {
+                *o = Self::open_winding(tree, [x, y, z + self.jitter[2]]);
+            }
+            return;
+        }
         crossings.clear();
         crossings.extend(
             self.bin(x, y)

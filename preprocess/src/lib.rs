@@ -3,7 +3,8 @@
 //! Geometry: [`import`] reads surface and volume mesh files, [`check`] reports and repairs what
 //! is wrong with a surface, [`volume`] what is wrong with a volume mesh read from a file,
 //! [`stuffing`] fills the inside of a surface with tetrahedra,
-//! [`inside`] tells whether points are inside a surface, [`progress`] reports long steps. None of
+//! [`inside`] tells whether points are inside a surface ([`winding`]: the generalised winding
+//! number it uses for open ones), [`progress`] reports long steps. None of
 //! these knows the simulation core. [`scenario`] is the glue to it (the one module that uses the
 //! core, built without its GPU feature): it meshes what a scenario source asks for and loads its
 //! `inside-surface` tests, for the command line, the editor and the tests alike. Units: the
@@ -19,6 +20,7 @@ pub mod scenario;
 mod spatial;
 pub mod stuffing;
 pub mod volume;
+pub mod winding;
 
 /// A triangle surface: vertices and triangles (indices into `vertices`, counter-clockwise seen
 /// from outside for a consistently oriented closed surface).

@@ -89,18 +89,12 @@ pub fn extent_warning(diagonal: f64) -> Option<String> {
 /// by far more (+34% to +68% in the cases this was measured on).
 pub const VOLUME_MISMATCH_WARN: f64 = 0.15;
 
-/// What is probably wrong with a surface that was meshed anyway: holes (the mesher's
-/// winding-number inside test closes them its own way), fins and other non-manifold edges,
+/// What is probably wrong with a surface that was meshed anyway (holes are [`open_warning`]'s):
+/// fins and other non-manifold edges,
 /// neighbours wound against each other, faces wound inward, self-intersections, and a meshed
 /// volume far from the surface's.
 pub fn surface_warnings(check: &SurfaceReport, report: &MeshReport) -> Vec<String> {
     let mut w = Vec::new();
-    if check.boundary_edges > 0 {
-        w.push(format!(
-            "the surface is open: {} boundary edges in {} holes; the mesh closes them as the winding number does, which may not be the anatomy (close the holes in the editor's repair or in the source)",
-            check.boundary_edges, check.holes
-        ));
-    }
     if check.non_manifold_edges > 0 || check.non_manifold_vertices > 0 {
         w.push(format!(
             "the surface is not manifold: {} edges with more than two faces (fins, T-junctions) and {} vertices joining separate fans",
@@ -124,7 +118,9 @@ pub fn surface_warnings(check: &SurfaceReport, report: &MeshReport) -> Vec<Strin
             if check.self_intersections_capped { "+ (search stopped)" } else { "" }
         ));
     }
-    if report.surface_volume > 0.0 {
+    // An open surface's own signed volume means nothing: the open warning compares with the
+    // surface with its holes filled instead.
+    if report.surface_volume > 0.0 && check.boundary_edges == 0 {
         let mismatch = report.volume / report.surface_volume - 1.0;
         if mismatch.abs() > VOLUME_MISMATCH_WARN {
             w.push(format!(
@@ -137,6 +133,34 @@ pub fn surface_warnings(check: &SurfaceReport, report: &MeshReport) -> Vec<Strin
         }
     }
     w
+}
+
+/// The warning for an open surface: its holes, the length of their boundary, and how far the
+/// mesh's volume (inside by the generalised winding number, which closes the holes smoothly) is
+/// from that of the surface with its holes filled by [`crate::check::repair_with`] (a fan per
+/// hole): what the designer should compare before trusting the mesh near a hole.
+pub fn open_warning(surface: &crate::Surface, check: &SurfaceReport, report: &MeshReport) -> String {
+    let v = &surface.vertices;
+    let length: f64 = crate::winding::open_edges(&surface.triangles)
+        .iter()
+        .filter(|e| e.iter().all(|&i| (i as usize) < v.len()))
+        .map(|e| (0..3).map(|k| (v[e[1] as usize][k] - v[e[0] as usize][k]).powi(2)).sum::<f64>().sqrt())
+        .sum();
+    let options = crate::check::RepairOptions { max_hole_edges: usize::MAX, ..Default::default() };
+    let filled = crate::check::repair_with(surface, &options).0.signed_volume().abs();
+    let against = if filled > 0.0 {
+        format!(
+            "the mesh's volume {:.4e} is {:+.2}% off the {filled:.4e} the surface encloses with its holes filled",
+            report.volume,
+            100.0 * (report.volume / filled - 1.0)
+        )
+    } else {
+        "the surface encloses no volume even with its holes filled".into()
+    };
+    format!(
+        "the surface is open: {} boundary edges in {} holes, {length:.4e} file units of boundary; inside is decided by the generalised winding number (at 1/2), which closes the holes smoothly: {against} (close the holes in the editor's repair or in the source if that matters)",
+        check.boundary_edges, check.holes
+    )
 }
 
 impl From<MeshedRequest> for MeshedSurface {
@@ -167,6 +191,9 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
         StuffingError::Cancelled => cancelled(),
         source => MeshRequestError::Mesh { path: path.clone(), source },
     })?;
+    if check.boundary_edges > 0 {
+        warnings.push(open_warning(&surface, &check, &report));
+    }
     warnings.extend(surface_warnings(&check, &report));
     let (lo, hi) = surface.bounds();
     let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();

@@ -174,3 +174,64 @@ fn a_surface_of_no_plausible_size_gets_a_warning_with_its_extent() {
     let m = meshed(&write(dir.path(), "mm.obj", scaled(10.0).as_bytes()));
     assert!(!m.warnings.iter().any(|w| w.contains("file units across")), "{:?}", m.warnings);
 }
+
+/// A UV sphere of radius 10 (32 rings, 64 segments, outward) as OBJ text, without the triangles
+/// `drop` picks (by their corners).
+fn sphere_obj(drop: impl Fn(&[[f64; 3]; 3]) -> bool) -> String {
+    let (r, rings, segments) = (10.0f64, 32usize, 64usize);
+    let mut points: Vec<[f64; 3]> = Vec::new();
+    let mut index = std::collections::HashMap::new();
+    let mut p = |i: usize, j: usize| -> usize {
+        let key = if i == 0 || i == rings { (i, 0) } else { (i, j % segments) };
+        *index.entry(key).or_insert_with(|| {
+            let (th, ph) = (
+                std::f64::consts::PI * key.0 as f64 / rings as f64,
+                std::f64::consts::TAU * key.1 as f64 / segments as f64,
+            );
+            points.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
+            points.len() - 1
+        })
+    };
+    let mut tris = Vec::new();
+    for i in 0..rings {
+        for j in 0..segments {
+            let (a, b, c, d) = (p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1));
+            if i > 0 {
+                tris.push([a, b, d]);
+            }
+            if i + 1 < rings {
+                tris.push([b, c, d]);
+            }
+        }
+    }
+    let mut s: String = points.iter().map(|q| format!("v {} {} {}\n", q[0], q[1], q[2])).collect();
+    for t in tris.iter().filter(|t| !drop(&t.map(|v| points[v]))) {
+        s += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    s
+}
+
+#[test]
+fn an_open_scan_meshes_as_the_shape_it_nearly_encloses() {
+    let dir = tempfile::tempdir().expect("dir");
+    let closed = meshed(&write(dir.path(), "sphere.obj", sphere_obj(|_| false).as_bytes()));
+    // A hole of radius 5.6 at the bottom (the cap below z = -8.3). Counting crossings below each
+    // point, a column through the hole misses the bottom and the whole column reads as outside:
+    // the landed code meshed this at 2,608 against 4,129 for the closed sphere (-37%).
+    let holey = meshed(&write(dir.path(), "holey.obj", sphere_obj(|t| t.iter().any(|p| p[2] <= -8.5)).as_bytes()));
+    let ratio = holey.report.volume / closed.report.volume;
+    println!(
+        "closed {:.1}, with a hole {:.1} ({:+.2}%)",
+        closed.report.volume,
+        holey.report.volume,
+        100.0 * (ratio - 1.0)
+    );
+    // The cap itself is 2.0% of the sphere: the mesh may leave out at most a little more.
+    assert!((0.96..=1.005).contains(&ratio), "{ratio}");
+    let w = holey.warnings.join("\n");
+    // 64 chords of the hole's rim: 64 x 2 x 5.556 sin(pi / 64) = 34.9.
+    assert!(w.contains("the surface is open: 64 boundary edges in 1 holes, 3.489"), "{w}");
+    assert!(w.contains("generalised winding number") && w.contains("with its holes filled"), "{w}");
+    // Every tetrahedron still within the stuffing bound.
+    assert!(holey.report.min_dihedral_deg >= fissure_preprocess::stuffing::MIN_DIHEDRAL_DEG, "{}", holey.report);
+}

@@ -469,7 +469,8 @@ fn inflate_blocks(ctx: &Ctx, head: &[u8], data: &[u8], at: &str) -> Result<Vec<u
             available: cap,
         });
     }
-    let mut out = Vec::with_capacity(total as usize);
+    // Reserved up to 64 MiB: a header may claim more than the data holds.
+    let mut out = Vec::with_capacity(total.min(1 << 26) as usize);
     let mut pos = 0usize;
     for (b, &size) in sizes[3..].iter().enumerate() {
         let end = pos.checked_add(size as usize).filter(|&e| e <= data.len());

@@ -8,13 +8,16 @@
 //!    changes by the sign of each triangle it crosses, so one sorted list of crossings classifies
 //!    all the points of the column. Points with a non-zero winding number are inside, so
 //!    self-touching and self-overlapping scans (a pial surface) mesh as the union of what they
-//!    enclose, and an inward-oriented surface meshes the same as an outward one.
+//!    enclose, and an inward-oriented surface meshes the same as an outward one. An open surface
+//!    (a scan with holes) is classified by its generalised winding number at 1/2 instead
+//!    ([`crate::winding`]), point by point: the shape it nearly encloses.
 //! 2. **Cut points.** The BCC edges are the 6 axis-aligned "long" edges from each lattice point
 //!    to its neighbours of the same kind (length `h`) and the 8 "short" diagonal edges between a
 //!    centre and the corners of its cell (length `h sqrt(3) / 2`). On each edge with an inside
 //!    and an outside end, the cut point is where the surface leaves the inside along the edge:
 //!    the first crossing (exact segment-triangle tests against triangles binned in a grid) at
-//!    which the winding number, followed from the inside end, reaches zero.
+//!    which the winding number, followed from the inside end, reaches zero (across a hole of an
+//!    open surface, where no triangle is crossed: bisection on the inside test).
 //! 3. **Warping.** A lattice point closer to a cut point on one of its edges than
 //!    [`ALPHA_LONG`] (long edges) or [`ALPHA_SHORT`] (short edges) times the edge length is
 //!    moved onto the nearest such cut point and marked "on the surface"; the cut points of its
