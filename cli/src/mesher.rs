@@ -88,8 +88,9 @@ impl Progress for Bars {
 /// tetrahedra as VTU.
 #[derive(Args, Clone, Debug)]
 pub struct MeshArgs {
-    /// A surface (OBJ, STL, PLY, GIfTI, FreeSurfer) to mesh, or a volume mesh (TetGen .node/.ele,
-    /// Gmsh .msh, VTU) to check; optionally .gz.
+    /// A surface (OBJ, STL, PLY, GIfTI, FreeSurfer) to mesh, a volume mesh (TetGen .node/.ele,
+    /// Gmsh .msh, VTU) to check, or a label volume (NIfTI .nii, MGH .mgh/.mgz) to report;
+    /// optionally .gz.
     pub surface: PathBuf,
     /// Target node count (surfaces only).
     #[arg(long, default_value_t = 10_000)]
@@ -109,6 +110,18 @@ pub fn run(args: MeshArgs) -> Result<()> {
     let t = std::time::Instant::now();
     if fissure_preprocess::import::is_volume_path(&args.surface) {
         return run_volume(args, t);
+    }
+    if fissure_preprocess::import::is_label_path(&args.surface) {
+        let v = fissure_preprocess::import::read_labels(&args.surface)?;
+        println!("{}\n{}", args.surface.display(), v.report());
+        for n in &v.notes {
+            println!("warning: {n}");
+        }
+        println!(
+            "note: a label map is read and checked here; meshing it into a multi-region mesh is not built yet (mesh a surface of it, or a volume mesh made from it)"
+        );
+        anyhow::ensure!(args.out.is_none(), "--out: nothing to write for a label map (it is not meshed)");
+        return Ok(());
     }
     let req = SurfaceRequest { path: args.surface, resolution: MeshResolution::TargetNodes(args.nodes) };
     let m = mesh_request(&req, &Bars::new())?;

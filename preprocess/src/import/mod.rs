@@ -25,6 +25,7 @@ mod freesurfer;
 mod gifti;
 mod gmsh;
 mod gz;
+mod labels;
 mod limits;
 mod obj;
 mod ply;
@@ -39,6 +40,7 @@ use std::path::Path;
 use crate::Surface;
 pub use error::ImportError;
 use error::{Result, check_finite, invalid};
+pub use labels::{LabelVolume, is_label_path, read_labels};
 pub use limits::{DECLARED_MULTIPLE, DECLARED_SLACK_BYTES, MAX_DECOMPRESSED_BYTES, max_decompressed_bytes};
 pub use vtu::REGION_ARRAYS;
 

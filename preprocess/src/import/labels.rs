@@ -1,0 +1,330 @@
+//! Label volumes: NIfTI-1 (`.nii`, `.nii.gz`; FreeSurfer, SynthSeg, 3D Slicer and FSL write it)
+//! and FreeSurfer's MGH (`.mgh`, `.mgz` = gzipped: `aseg.mgz`), read into a [`LabelVolume`]: the
+//! voxel grid, its voxel-to-world affine in millimetres (NIfTI: the sform where its code is set,
+//! else the qform, else the voxel sizes alone, as the standard orders them; MGH: its direction
+//! cosines, voxel sizes and centre), and one integer label per voxel.
+//!
+//! Refused, naming the file and the field: a truncated file, a wrong magic number or header
+//! size (NIfTI-2 says so), fewer or more than 3 spatial dimensions with data (a 4-D series beyond
+//! its first frame is refused), an unsupported data type, values that are not whole numbers (an
+//! intensity image, not a label map), and a volume whose every voxel is 0. Noted: anisotropic
+//! voxels and an oblique affine, which the report shows. A scaling slope other than 1 (or an
+//! intercept other than 0) is refused: labels are stored as they are.
+
+use std::path::Path;
+
+use super::error::{ImportError, Result, invalid};
+use super::ply::PlyType;
+
+/// A label volume: `dims` voxels, x fastest; the affine maps voxel indices `(i, j, k, 1)` to
+/// world millimetres.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelVolume {
+    /// Voxels along i, j, k.
+    pub dims: [usize; 3],
+    /// Voxel edge lengths, millimetres.
+    pub voxel_mm: [f64; 3],
+    /// Rows of the 3 x 4 voxel-to-world affine, millimetres.
+    pub affine: [[f64; 4]; 3],
+    /// Which frame the affine is in, as the file says ("NIfTI sform: scanner", "MGH RAS", ...).
+    pub frame: String,
+    /// The label of each voxel, i fastest, then j, then k.
+    pub labels: Vec<i64>,
+    /// What the reader noticed that the user should know: sentences.
+    pub notes: Vec<String>,
+}
+
+impl LabelVolume {
+    /// The labels present other than 0, ascending, with their voxel counts.
+    pub fn label_counts(&self) -> Vec<(i64, usize)> {
+        let mut m = std::collections::BTreeMap::new();
+        for &l in self.labels.iter().filter(|&&l| l != 0) {
+            *m.entry(l).or_insert(0usize) += 1;
+        }
+        m.into_iter().collect()
+    }
+
+    /// One voxel's volume, cubic millimetres.
+    pub fn voxel_volume_mm3(&self) -> f64 {
+        self.voxel_mm.iter().product()
+    }
+
+    /// A report: grid, voxel size, frame, affine, and each label's voxels and volume.
+    pub fn report(&self) -> String {
+        let mut s = format!(
+            "label volume: {} x {} x {} voxels of {:.4} x {:.4} x {:.4} mm\nframe: {}\naffine (voxel to mm): {:?}\nlabels (voxels, volume in mm^3):",
+            self.dims[0],
+            self.dims[1],
+            self.dims[2],
+            self.voxel_mm[0],
+            self.voxel_mm[1],
+            self.voxel_mm[2],
+            self.frame,
+            self.affine
+        );
+        for (l, n) in self.label_counts() {
+            s += &format!("\n  {l}: {n} voxels, {:.1} mm^3", n as f64 * self.voxel_volume_mm3());
+        }
+        s
+    }
+}
+
+/// Whether `path` names a label volume format (`.nii`, `.nii.gz`, `.mgh`, `.mgz`).
+pub fn is_label_path(path: &Path) -> bool {
+    let (ext, _) = super::extension(path);
+    matches!(ext.as_str(), "nii" | "mgh" | "mgz")
+}
+
+/// Reads a label volume; see the [module](self) docs.
+pub fn read_labels(path: &Path) -> Result<LabelVolume> {
+    let (ext, gz) = super::extension(path);
+    let mut v = match ext.as_str() {
+        "nii" => read_nifti(path, &super::gz::read_bytes(path, gz, "nii")?)?,
+        "mgh" => read_mgh(path, &super::gz::read_bytes(path, gz, "mgh")?)?,
+        "mgz" => read_mgh(path, &super::gz::read_bytes(path, true, "mgh")?)?,
+        _ => {
+            return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: ".nii, .nii.gz, .mgh or .mgz" });
+        }
+    };
+    if v.labels.iter().all(|&l| l == 0) {
+        return Err(invalid(
+            path,
+            "voxels",
+            "every voxel is 0: no labels; expected a label map (aseg, a segmentation)",
+        ));
+    }
+    let (lo, hi) = v.voxel_mm.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    if hi > 1.01 * lo {
+        v.notes.push(format!(
+            "{}: anisotropic voxels {:?} mm: interfaces are resolved to {hi:.3} mm along the coarsest axis",
+            path.display(),
+            v.voxel_mm
+        ));
+    }
+    let oblique = (0..3).any(|c| {
+        let col = [v.affine[0][c], v.affine[1][c], v.affine[2][c]];
+        let n = col.iter().map(|x| x * x).sum::<f64>().sqrt();
+        col.iter().filter(|x| x.abs() > 1e-3 * n).count() > 1
+    });
+    if oblique {
+        v.notes.push(format!(
+            "{}: the voxel axes are oblique to the world axes (the affine has off-axis terms): positions are mapped through it",
+            path.display()
+        ));
+    }
+    Ok(v)
+}
+
+/// The bytes `at..at + n` of `data`, or a truncation error naming `what`.
+fn take<'a>(path: &Path, data: &'a [u8], at: usize, n: usize, what: &str) -> Result<&'a [u8]> {
+    data.get(at..at.saturating_add(n)).ok_or_else(|| ImportError::Truncated {
+        path: path.to_owned(),
+        what: what.to_owned(),
+        needed: (at.saturating_add(n)) as u64,
+        available: data.len() as u64,
+    })
+}
+
+/// `count` voxel values of type `ty` from `bytes`, each a whole number.
+fn voxel_labels(path: &Path, bytes: &[u8], ty: PlyType, big: bool) -> Result<Vec<i64>> {
+    let mut out = Vec::with_capacity(bytes.len() / ty.size());
+    for (i, b) in bytes.chunks_exact(ty.size()).enumerate() {
+        let v = ty.decode(b, big);
+        if !(v.is_finite() && v.fract() == 0.0) {
+            return Err(invalid(
+                path,
+                format!("voxel {i}"),
+                format!(
+                    "value {v}; expected whole-number labels (is this an intensity image rather than a label map?)"
+                ),
+            ));
+        }
+        out.push(v as i64);
+    }
+    Ok(out)
+}
+
+fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
+    let head = take(path, data, 0, 348, "the NIfTI-1 header (348 bytes)")?;
+    let size_le = i32::from_le_bytes(head[0..4].try_into().unwrap_or_default());
+    let size_be = i32::from_be_bytes(head[0..4].try_into().unwrap_or_default());
+    let big = match (size_le, size_be) {
+        (348, _) => false,
+        (_, 348) => true,
+        (540, _) | (_, 540) => {
+            return Err(ImportError::Unsupported {
+                path: path.to_owned(),
+                what: "NIfTI-2".into(),
+                instead: "expected NIfTI-1 (convert with nibabel: nib.Nifti1Image(img.dataobj, img.affine))".into(),
+            });
+        }
+        _ => return Err(invalid(path, "sizeof_hdr", format!("{size_le}; expected 348 (a NIfTI-1 header)"))),
+    };
+    let magic = &head[344..348];
+    if magic != b"n+1\0" {
+        let what = if magic == b"ni1\0" {
+            "a header with its data in a separate .img file (magic ni1); expected a single .nii file (magic n+1)"
+                .to_owned()
+        } else {
+            format!("magic {magic:?}; expected \"n+1\"")
+        };
+        return Err(invalid(path, "magic", what));
+    }
+    let i16_at = |o: usize| {
+        let b = [head[o], head[o + 1]];
+        if big { i16::from_be_bytes(b) } else { i16::from_le_bytes(b) }
+    };
+    let f32_at = |o: usize| {
+        let b = [head[o], head[o + 1], head[o + 2], head[o + 3]];
+        f64::from(if big { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
+    };
+    let dim: Vec<i64> = (0..8).map(|k| i64::from(i16_at(40 + 2 * k))).collect();
+    let ndim = dim[0];
+    if !(3..=7).contains(&ndim) || dim[1..4].iter().any(|&d| d < 1) {
+        return Err(invalid(
+            path,
+            "dim",
+            format!("{:?}; expected 3 spatial dimensions of at least 1 voxel", &dim[..4]),
+        ));
+    }
+    if dim[4..=ndim as usize].iter().any(|&d| d > 1) {
+        return Err(invalid(
+            path,
+            "dim",
+            format!(
+                "{:?}: more than one volume (a time series); expected a single 3-D label map",
+                &dim[..=ndim as usize]
+            ),
+        ));
+    }
+    let ty = match i16_at(70) {
+        2 => PlyType::U8,
+        4 => PlyType::I16,
+        8 => PlyType::I32,
+        16 => PlyType::F32,
+        64 => PlyType::F64,
+        256 => PlyType::I8,
+        512 => PlyType::U16,
+        768 => PlyType::U32,
+        1024 => PlyType::I64,
+        1280 => PlyType::U64,
+        other => {
+            return Err(ImportError::Unsupported {
+                path: path.to_owned(),
+                what: format!("NIfTI datatype {other}"),
+                instead: "expected an integer or float type (uint8 .. uint64, float32, float64)".into(),
+            });
+        }
+    };
+    let (slope, inter) = (f32_at(112), f32_at(116));
+    if !(slope == 0.0 || slope == 1.0) || inter != 0.0 {
+        return Err(invalid(
+            path,
+            "scl_slope",
+            format!("scaling {slope} x + {inter}; expected labels stored as they are (slope 0 or 1, intercept 0)"),
+        ));
+    }
+    let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
+    let pix = [f32_at(80).abs(), f32_at(84).abs(), f32_at(88).abs()];
+    // Spatial units: mm (2), m (1), um (3); unknown (0) taken as mm.
+    let unit = match head[123] & 0x07 {
+        1 => 1000.0,
+        3 => 1e-3,
+        _ => 1.0,
+    };
+    let (qform, sform) = (i16_at(252), i16_at(254));
+    let code = |c: i16| match c {
+        1 => "scanner",
+        2 => "aligned",
+        3 => "Talairach",
+        4 => "MNI 152",
+        5 => "template",
+        _ => "unknown",
+    };
+    let (affine, frame) = if sform > 0 {
+        let row = |o: usize| [f32_at(o) * unit, f32_at(o + 4) * unit, f32_at(o + 8) * unit, f32_at(o + 12) * unit];
+        ([row(280), row(296), row(312)], format!("NIfTI sform ({}), millimetres", code(sform)))
+    } else if qform > 0 {
+        let (b, c, d) = (f32_at(256), f32_at(260), f32_at(264));
+        let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
+        let qfac = if f32_at(76) < 0.0 { -1.0 } else { 1.0 };
+        let r = [
+            [a * a + b * b - c * c - d * d, 2.0 * (b * c - a * d), 2.0 * (b * d + a * c)],
+            [2.0 * (b * c + a * d), a * a + c * c - b * b - d * d, 2.0 * (c * d - a * b)],
+            [2.0 * (b * d - a * c), 2.0 * (c * d + a * b), a * a + d * d - c * c - b * b],
+        ];
+        let s = [pix[0], pix[1], pix[2] * qfac];
+        let off = [f32_at(268), f32_at(272), f32_at(276)];
+        let rows: [[f64; 4]; 3] = std::array::from_fn(|i| {
+            [r[i][0] * s[0] * unit, r[i][1] * s[1] * unit, r[i][2] * s[2] * unit, off[i] * unit]
+        });
+        (rows, format!("NIfTI qform ({}), millimetres", code(qform)))
+    } else {
+        let rows = [[pix[0] * unit, 0.0, 0.0, 0.0], [0.0, pix[1] * unit, 0.0, 0.0], [0.0, 0.0, pix[2] * unit, 0.0]];
+        (rows, "voxel sizes only (the file sets neither sform nor qform): not a scanner frame".into())
+    };
+    let voxel_mm = std::array::from_fn(|c| (0..3).map(|r| affine[r][c] * affine[r][c]).sum::<f64>().sqrt());
+    let offset = f32_at(108);
+    if !(offset >= 348.0 && offset.fract() == 0.0) {
+        return Err(invalid(path, "vox_offset", format!("{offset}; expected a whole number of bytes >= 348")));
+    }
+    let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).unwrap_or(usize::MAX);
+    let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), "the voxel data")?;
+    let labels = voxel_labels(path, bytes, ty, big)?;
+    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes: Vec::new() })
+}
+
+fn read_mgh(path: &Path, data: &[u8]) -> Result<LabelVolume> {
+    let head = take(path, data, 0, 284, "the MGH header (284 bytes)")?;
+    let i32_at = |o: usize| i32::from_be_bytes([head[o], head[o + 1], head[o + 2], head[o + 3]]);
+    let f32_at = |o: usize| f64::from(f32::from_be_bytes([head[o], head[o + 1], head[o + 2], head[o + 3]]));
+    if i32_at(0) != 1 {
+        return Err(invalid(path, "version", format!("{}; expected 1 (an MGH volume, big-endian)", i32_at(0))));
+    }
+    let d = [i32_at(4), i32_at(8), i32_at(12), i32_at(16)];
+    if d.iter().any(|&x| x < 1) {
+        return Err(invalid(path, "dimensions", format!("{d:?}; expected width, height, depth, frames of at least 1")));
+    }
+    if d[3] > 1 {
+        return Err(invalid(path, "frames", format!("{}; expected a single 3-D label map", d[3])));
+    }
+    let ty = match i32_at(20) {
+        0 => PlyType::U8,
+        1 => PlyType::I32,
+        3 => PlyType::F32,
+        4 => PlyType::I16,
+        other => {
+            return Err(ImportError::Unsupported {
+                path: path.to_owned(),
+                what: format!("MGH type {other}"),
+                instead: "expected 0 (uchar), 1 (int), 3 (float) or 4 (short)".into(),
+            });
+        }
+    };
+    let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
+    let good_ras = i16::from_be_bytes([head[28], head[29]]) != 0;
+    let (affine, voxel_mm, frame) = if good_ras {
+        let size = [f32_at(30), f32_at(34), f32_at(38)];
+        // Direction cosines: x_r x_a x_s, y_r ..., z_r ... (columns of the rotation).
+        let mdc: [[f64; 3]; 3] = std::array::from_fn(|c| std::array::from_fn(|r| f32_at(42 + 12 * c + 4 * r)));
+        let c_ras = [f32_at(78), f32_at(82), f32_at(86)];
+        let m: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|c| mdc[c][r] * size[c]));
+        let half = [dims[0] as f64 / 2.0, dims[1] as f64 / 2.0, dims[2] as f64 / 2.0];
+        let rows: [[f64; 4]; 3] = std::array::from_fn(|r| {
+            let p0 = c_ras[r] - (0..3).map(|c| m[r][c] * half[c]).sum::<f64>();
+            [m[r][0], m[r][1], m[r][2], p0]
+        });
+        (rows, size, "MGH scanner RAS, millimetres".to_owned())
+    } else {
+        let rows = [
+            [-1.0, 0.0, 0.0, dims[0] as f64 / 2.0],
+            [0.0, 0.0, 1.0, -(dims[2] as f64) / 2.0],
+            [0.0, -1.0, 0.0, dims[1] as f64 / 2.0],
+        ];
+        (rows, [1.0; 3], "FreeSurfer's default (the file has no RAS: 1 mm coronal conformed), millimetres".to_owned())
+    };
+    let count = dims.iter().try_fold(1usize, |a, &x| a.checked_mul(x)).unwrap_or(usize::MAX);
+    let bytes = take(path, data, 284, count.saturating_mul(ty.size()), "the voxel data")?;
+    let labels = voxel_labels(path, bytes, ty, true)?;
+    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes: Vec::new() })
+}

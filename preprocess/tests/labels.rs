@@ -1,0 +1,189 @@
+//! Label volumes as clinicians have them: NIfTI-1 (little- and big-endian, gzipped, sform or
+//! qform) and FreeSurfer's MGH/MGZ, read with their affine and labels; bad files refused naming
+//! the file and the field; anisotropic voxels and oblique frames noted.
+
+mod common;
+
+use common::{gzip, write};
+use fissure_preprocess::import::{ImportError, read_labels};
+
+/// A 6 x 5 x 4 label map: 0 outside, 2 (white matter) in a core, 3 (cortex) around it, 41 in one
+/// corner voxel.
+fn labels() -> Vec<i16> {
+    let mut v = vec![0i16; 6 * 5 * 4];
+    for k in 0..4 {
+        for j in 0..5 {
+            for i in 0..6 {
+                let l = if (1..5).contains(&i) && (1..4).contains(&j) && (1..3).contains(&k) {
+                    if (2..4).contains(&i) && j == 2 { 2 } else { 3 }
+                } else {
+                    0
+                };
+                v[i + 6 * (j + 5 * k)] = l;
+            }
+        }
+    }
+    v[0] = 41;
+    v
+}
+
+/// A NIfTI-1 single file of `labels()` as int16, with voxel sizes 1 x 1 x 2.5 mm and either the
+/// sform (an oblique one: rotated 30 degrees about z, shifted) or only the qform (identity
+/// rotation, shifted).
+fn nifti(big: bool, sform: bool) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    let put_i32 = |h: &mut Vec<u8>, o: usize, v: i32| {
+        h[o..o + 4].copy_from_slice(&if big { v.to_be_bytes() } else { v.to_le_bytes() })
+    };
+    let put_i16 = |h: &mut Vec<u8>, o: usize, v: i16| {
+        h[o..o + 2].copy_from_slice(&if big { v.to_be_bytes() } else { v.to_le_bytes() })
+    };
+    let put_f32 = |h: &mut Vec<u8>, o: usize, v: f32| {
+        h[o..o + 4].copy_from_slice(&if big { v.to_be_bytes() } else { v.to_le_bytes() })
+    };
+    put_i32(&mut h, 0, 348);
+    for (k, d) in [3, 6, 5, 4, 1, 1, 1, 1].into_iter().enumerate() {
+        put_i16(&mut h, 40 + 2 * k, d);
+    }
+    put_i16(&mut h, 70, 4);
+    put_i16(&mut h, 72, 16);
+    for (k, p) in [1.0, 1.0, 1.0, 2.5].into_iter().enumerate() {
+        put_f32(&mut h, 76 + 4 * k, p);
+    }
+    put_f32(&mut h, 108, 352.0);
+    put_f32(&mut h, 112, 1.0);
+    h[123] = 2; // millimetres
+    put_i16(&mut h, 252, 1);
+    put_f32(&mut h, 268, -10.0);
+    put_f32(&mut h, 272, 20.0);
+    put_f32(&mut h, 276, -30.0);
+    if sform {
+        put_i16(&mut h, 254, 4);
+        let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
+        let rows = [[c, -s, 0.0, 5.0], [s, c, 0.0, 6.0], [0.0, 0.0, 2.5, 7.0]];
+        for (r, row) in rows.iter().enumerate() {
+            for (k, &x) in row.iter().enumerate() {
+                put_f32(&mut h, 280 + 16 * r + 4 * k, x);
+            }
+        }
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    for l in labels() {
+        h.extend(if big { l.to_be_bytes() } else { l.to_le_bytes() });
+    }
+    h
+}
+
+/// The same map as MGH (big-endian, int type), 1 mm voxels, identity directions, centre at
+/// (1, 2, 3).
+fn mgh() -> Vec<u8> {
+    let mut h = Vec::new();
+    for v in [1i32, 6, 5, 4, 1, 1, 0] {
+        h.extend(v.to_be_bytes());
+    }
+    h.extend(1i16.to_be_bytes());
+    for v in [1.0f32, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 2.0, 3.0] {
+        h.extend(v.to_be_bytes());
+    }
+    h.resize(284, 0);
+    for l in labels() {
+        h.extend(i32::from(l).to_be_bytes());
+    }
+    h
+}
+
+fn expected_counts() -> Vec<(i64, usize)> {
+    let v = labels();
+    let n = |l: i16| v.iter().filter(|&&x| x == l).count();
+    vec![(2, n(2)), (3, n(3)), (41, 1)]
+}
+
+#[test]
+fn nifti_and_mgh_label_maps_read_with_their_affine() {
+    let dir = tempfile::tempdir().expect("dir");
+    let want: Vec<i64> = labels().into_iter().map(i64::from).collect();
+    // The qform: identity rotation, the offset, the voxel sizes.
+    for (name, bytes) in
+        [("le.nii", nifti(false, false)), ("be.nii", nifti(true, false)), ("z.nii.gz", gzip(&nifti(false, false)))]
+    {
+        let v = read_labels(&write(dir.path(), name, &bytes)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(v.dims, [6, 5, 4], "{name}");
+        assert_eq!(v.labels, want, "{name}");
+        assert_eq!(v.affine, [[1.0, 0.0, 0.0, -10.0], [0.0, 1.0, 0.0, 20.0], [0.0, 0.0, 2.5, -30.0]], "{name}");
+        assert_eq!(v.label_counts(), expected_counts());
+        assert!(v.frame.contains("qform (scanner)"), "{}", v.frame);
+        assert!(v.notes.iter().any(|n| n.contains("anisotropic voxels")), "{:?}", v.notes);
+        assert!(!v.notes.iter().any(|n| n.contains("oblique")), "{:?}", v.notes);
+        let r = v.report();
+        assert!(
+            r.contains("6 x 5 x 4 voxels of 1.0000 x 1.0000 x 2.5000 mm") && r.contains("  41: 1 voxels, 2.5 mm^3"),
+            "{r}"
+        );
+    }
+    // The sform wins over the qform; an oblique one is noted.
+    let v = read_labels(&write(dir.path(), "oblique.nii", &nifti(false, true))).expect("read");
+    assert!(v.frame.contains("sform (MNI 152)"), "{}", v.frame);
+    assert!((v.affine[0][1] + 0.5).abs() < 1e-6 && (v.affine[1][0] - 0.5).abs() < 1e-6, "{:?}", v.affine);
+    assert!((v.voxel_mm[0] - 1.0).abs() < 1e-6 && (v.voxel_mm[2] - 2.5).abs() < 1e-6, "{:?}", v.voxel_mm);
+    assert!(v.notes.iter().any(|n| n.contains("oblique")), "{:?}", v.notes);
+    // MGH and MGZ: the centre of the grid at c_ras.
+    for (name, bytes) in [("aseg.mgh", mgh()), ("aseg.mgz", gzip(&mgh()))] {
+        let v = read_labels(&write(dir.path(), name, &bytes)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(v.labels, want, "{name}");
+        assert_eq!(v.affine, [[1.0, 0.0, 0.0, -2.0], [0.0, 1.0, 0.0, -0.5], [0.0, 0.0, 1.0, 1.0]], "{name}");
+        assert!(v.frame.contains("MGH scanner RAS"), "{}", v.frame);
+    }
+}
+
+#[test]
+fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
+    let dir = tempfile::tempdir().expect("dir");
+    let good = nifti(false, false);
+    let with = |o: usize, b: &[u8]| {
+        let mut v = good.clone();
+        v[o..o + b.len()].copy_from_slice(b);
+        v
+    };
+    let mut zeros = good.clone();
+    zeros[352..].fill(0);
+    let mut float = with(70, &16i16.to_le_bytes());
+    float.truncate(352);
+    float.extend(std::iter::repeat_n(0.5f32.to_le_bytes(), 120).flatten());
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("cut.nii", good[..400].to_vec(), "the file ends early: reading the voxel data"),
+        ("short.nii", good[..200].to_vec(), "the NIfTI-1 header"),
+        ("magic.nii", with(344, b"xyz\0"), "magic"),
+        ("pair.nii", with(344, b"ni1\0"), "separate .img file"),
+        ("nifti2.nii", with(0, &540i32.to_le_bytes()), "NIfTI-2"),
+        ("size.nii", with(0, &100i32.to_le_bytes()), "sizeof_hdr"),
+        ("zeros.nii", zeros, "every voxel is 0"),
+        ("float.nii", float, "voxel 0: value 0.5; expected whole-number labels"),
+        (
+            "series.nii",
+            {
+                let mut s = with(40, &4i16.to_le_bytes());
+                s[48..50].copy_from_slice(&3i16.to_le_bytes());
+                s
+            },
+            "time series",
+        ),
+        ("type.nii", with(70, &32i16.to_le_bytes()), "NIfTI datatype 32"),
+        ("scaled.nii", with(112, &2f32.to_le_bytes()), "scl_slope"),
+        (
+            "version.mgh",
+            {
+                let mut m = mgh();
+                m[3] = 2;
+                m
+            },
+            "version",
+        ),
+        ("cut.mgz", gzip(&mgh()[..300]), "the voxel data"),
+    ];
+    for (name, bytes, want) in cases {
+        let err = read_labels(&write(dir.path(), name, &bytes)).expect_err(name);
+        let msg = err.to_string();
+        assert!(msg.contains(name) && msg.contains(want), "{name}: {msg}");
+        assert!(!matches!(err, ImportError::Io { .. }), "{name}");
+    }
+}
