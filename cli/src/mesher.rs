@@ -89,8 +89,8 @@ impl Progress for Bars {
 #[derive(Args, Clone, Debug)]
 pub struct MeshArgs {
     /// A surface (OBJ, STL, PLY, GIfTI, FreeSurfer) to mesh, a volume mesh (TetGen .node/.ele,
-    /// Gmsh .msh, VTU) to check, or a label volume (NIfTI .nii, MGH .mgh/.mgz) to report;
-    /// optionally .gz.
+    /// Gmsh .msh, VTU) to check, or a label volume (NIfTI .nii, MGH .mgh/.mgz) to mesh with a
+    /// region per label; optionally .gz.
     pub surface: PathBuf,
     /// Target node count (surfaces only).
     #[arg(long, default_value_t = 10_000)]
@@ -112,16 +112,7 @@ pub fn run(args: MeshArgs) -> Result<()> {
         return run_volume(args, t);
     }
     if fissure_preprocess::import::is_label_path(&args.surface) {
-        let v = fissure_preprocess::import::read_labels(&args.surface)?;
-        println!("{}\n{}", args.surface.display(), v.report());
-        for n in &v.notes {
-            println!("warning: {n}");
-        }
-        println!(
-            "note: a label map is read and checked here; meshing it into a multi-region mesh is not built yet (mesh a surface of it, or a volume mesh made from it)"
-        );
-        anyhow::ensure!(args.out.is_none(), "--out: nothing to write for a label map (it is not meshed)");
-        return Ok(());
+        return run_labels(args, t);
     }
     let req = SurfaceRequest { path: args.surface, resolution: MeshResolution::TargetNodes(args.nodes) };
     let m = mesh_request(&req, &Bars::new())?;
@@ -158,6 +149,29 @@ fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
         let cells: Vec<(&str, fissure::output::CellValues)> =
             ids.iter().map(|ids| ("region", fissure::output::CellValues::I32(ids))).collect();
         fissure::output::write_vtu(&out, &x, &m.tets, None, &cells, &[], args.vtu_units.into())
+            .with_context(|| format!("writing {}", out.display()))?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// `fissure mesh` on a label volume: every label but 0 meshed, each tetrahedron with its label
+/// (the `region` cell array of `--out`).
+fn run_labels(args: MeshArgs, t: std::time::Instant) -> Result<()> {
+    let req = fissure::scenario::LabelRequest {
+        path: args.surface.clone(),
+        resolution: MeshResolution::TargetNodes(args.nodes),
+        include: Vec::new(),
+    };
+    let (m, text) = fissure_preprocess::scenario::label_request(&req, &Bars::new())?;
+    println!("{text}");
+    println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
+    if let Some(out) = args.out {
+        // Label volumes are in millimetres.
+        let x: Vec<f64> = m.mesh.nodes.iter().flatten().map(|v| v * 1e-3).collect();
+        let ids: Vec<i32> = m.labels.iter().map(|&l| i32::try_from(l)).collect::<Result<_, _>>()?;
+        let cells = [("region", fissure::output::CellValues::I32(&ids))];
+        fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &cells, &[], args.vtu_units.into())
             .with_context(|| format!("writing {}", out.display()))?;
         println!("wrote {}", out.display());
     }

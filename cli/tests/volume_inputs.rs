@@ -145,3 +145,55 @@ fn meshio_written_volume_meshes_check_compile_and_run() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("metres.vtu records its lengths in units of 1 m"), "{err}");
 }
+
+/// `fissure mesh` on a label volume: meshed with a region per label, written with `--out`, and
+/// read back as a volume mesh with those regions.
+#[test]
+fn a_label_volume_meshes_on_the_command_line() {
+    let dir = tempfile::tempdir().expect("dir");
+    let d = |n: &str| dir.path().join(n).to_str().expect("utf-8").to_string();
+    // 12^3 voxels of 2 mm: label 5 in the lower half of a ball of radius 10 mm, 7 in the upper.
+    let n = 12usize;
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    for (k, v) in [3i16, 12, 12, 12, 1, 1, 1, 1].into_iter().enumerate() {
+        h[40 + 2 * k..42 + 2 * k].copy_from_slice(&v.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&2i16.to_le_bytes());
+    for (k, p) in [1f32, 2.0, 2.0, 2.0].into_iter().enumerate() {
+        h[76 + 4 * k..80 + 4 * k].copy_from_slice(&p.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[123] = 2;
+    h[344..348].copy_from_slice(b"n+1\0");
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = [i, j, k].map(|x| 2.0 * (x as f64 - 5.5));
+                let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                h.push(if r >= 10.0 {
+                    0
+                } else if p[2] < 0.0 {
+                    5
+                } else {
+                    7
+                });
+            }
+        }
+    }
+    std::fs::write(d("ball.nii"), h).expect("write");
+    let report = ok(
+        "mesh labels",
+        &fissure(&["mesh", &d("ball.nii"), "--nodes", "800", "--out", &d("ball.vtu"), "--vtu-units", "mm"]),
+    );
+    assert!(report.contains("label volume: 12 x 12 x 12 voxels of 2.0000 x 2.0000 x 2.0000 mm"), "{report}");
+    assert!(report.contains("frame: voxel sizes only"), "{report}");
+    assert!(
+        report.contains("labels (voxel volume vs meshed volume")
+            && report.contains("\n  5: ")
+            && report.contains("\n  7: "),
+        "{report}"
+    );
+    let back = ok("re-read", &fissure(&["mesh", &d("ball.vtu")]));
+    assert!(back.contains("regions (from cell data `region`):\n  5: ") && back.contains("\n  7: "), "{back}");
+}

@@ -298,6 +298,60 @@ fn a_dropped_volume_mesh_is_shown_with_its_regions() {
     assert_eq!(h.state().region_counts()[1..], [lower, 270 - lower]);
 }
 
+/// A 16^3 NIfTI-1 label map of 1 mm voxels: label 2 within 4 mm of the centre, 3 out to 7 mm.
+fn balls_nii(path: &Path) {
+    let n = 16usize;
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    for (k, d) in [3i16, 16, 16, 16, 1, 1, 1, 1].into_iter().enumerate() {
+        h[40 + 2 * k..42 + 2 * k].copy_from_slice(&d.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&4i16.to_le_bytes());
+    for k in 0..4 {
+        h[76 + 4 * k..80 + 4 * k].copy_from_slice(&1f32.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[123] = 2;
+    h[344..348].copy_from_slice(b"n+1\0");
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let r = [i, j, k].map(|x| x as f64 - 7.5).iter().map(|x| x * x).sum::<f64>().sqrt();
+                let l: i16 = if r < 4.0 {
+                    2
+                } else if r < 7.0 {
+                    3
+                } else {
+                    0
+                };
+                h.extend(l.to_le_bytes());
+            }
+        }
+    }
+    std::fs::write(path, h).expect("write the label map");
+}
+
+#[test]
+fn a_dropped_label_map_is_meshed_with_a_material_per_label() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = harness(&tmp.path().join("state"));
+    h.run_ok();
+    h.state_mut().mesh.target_nodes = 1500;
+    let path = tmp.path().join("balls.nii");
+    balls_nii(&path);
+    drop_file(&mut h, &path);
+    h.run_ok();
+    let t = h.state().mesh.tagged.clone().unwrap_or_else(|| panic!("not shown: {:?}", h.state().mesh.tag_error));
+    let names: Vec<String> = h.state().doc.source.materials.iter().map(|m| m.name.clone()).collect();
+    assert_eq!(names[1..], ["label 2".to_string(), "label 3".to_string()], "{names:?}");
+    let counts = h.state().region_counts();
+    assert!(counts[1] > 0 && counts[2] > counts[1], "{counts:?} of {}", t.mesh.num_tets());
+    h.get_by_label("Volume mesh report");
+}
+
 /// Mean and worst channel difference between two RGBA images, and the share of pixels off by
 /// more than 24/255 in some channel.
 fn image_difference(a: &[u8], b: &[u8]) -> (f64, f64) {

@@ -2,7 +2,7 @@
 //!
 //! Geometry: [`import`] reads surface and volume mesh files, [`check`] reports and repairs what
 //! is wrong with a surface, [`volume`] what is wrong with a volume mesh read from a file,
-//! [`stuffing`] fills the inside of a surface with tetrahedra,
+//! [`stuffing`] fills the inside of a surface with tetrahedra, [`labelmesh`] a label volume,
 //! [`inside`] tells whether points are inside a surface ([`winding`]: the generalised winding
 //! number it uses for open ones), [`progress`] reports long steps. None of
 //! these knows the simulation core. [`scenario`] is the glue to it (the one module that uses the
@@ -15,6 +15,7 @@ pub mod check;
 mod geometry;
 pub mod import;
 pub mod inside;
+pub mod labelmesh;
 pub mod progress;
 pub mod scenario;
 mod spatial;

@@ -8,7 +8,9 @@
 
 use std::path::{Path, PathBuf};
 
-use fissure::scenario::{self, LoadedVolume, MeshResolution, MeshedSurface, SurfaceRequest, ToolError, Tools};
+use fissure::scenario::{
+    self, LabelRequest, LoadedVolume, MeshResolution, MeshedSurface, SurfaceRequest, ToolError, Tools,
+};
 
 use crate::check::SurfaceReport;
 use crate::import::{ImportError, read_surface};
@@ -242,6 +244,40 @@ pub fn read_volume(path: &Path) -> Result<ReadVolume, ImportError> {
     Ok(ReadVolume { volume, text })
 }
 
+/// Meshes the label volume `req` names ([`crate::labelmesh::mesh_labels`]), with the text
+/// report: the file, its frame, the labels, the mesh report, the voxel against the meshed volume
+/// of each label, then the reader's notes as warnings.
+pub fn label_request(
+    req: &LabelRequest,
+    progress: &dyn Progress,
+) -> Result<(crate::labelmesh::LabelMesh, String), MeshRequestError> {
+    let path = &req.path;
+    progress.begin("reading the label volume");
+    let v = crate::import::read_labels(path)?;
+    let m = crate::labelmesh::mesh_labels(&v, &req.include, req.resolution.into(), progress).map_err(|e| match e {
+        StuffingError::Cancelled => MeshRequestError::Cancelled { path: path.clone() },
+        source => MeshRequestError::Mesh { path: path.clone(), source },
+    })?;
+    let mut text = format!("{}\n{}\n{}\n{}", path.display(), v.report(), m.report, m.volume_lines());
+    for n in &v.notes {
+        text.push_str(&format!("\nwarning: {n}"));
+    }
+    Ok((m, text))
+}
+
+/// [`label_request`] without progress, as the core's [`scenario::LabelMesher`] takes it: region
+/// ids are the labels; lengths are millimetres.
+pub fn label_mesher(req: &LabelRequest) -> Result<LoadedVolume, ToolError> {
+    let (m, report) = label_request(req, &NoProgress)?;
+    Ok(LoadedVolume {
+        nodes: m.mesh.nodes,
+        tets: m.mesh.tets,
+        regions: Some(m.labels),
+        metres_per_unit: Some(1e-3),
+        report,
+    })
+}
+
 /// [`read_volume`] as the core's [`scenario::VolumeLoader`] takes it.
 pub fn volume_loader(path: &Path) -> Result<LoadedVolume, ToolError> {
     let r = read_volume(path)?;
@@ -272,8 +308,13 @@ pub fn inside_loader(path: &Path) -> Result<scenario::InsideTest, ToolError> {
     Ok(inside_test(path)?)
 }
 
-/// The tools for scenario compilation, without progress: [`mesher`], [`volume_loader`] and
-/// [`inside_loader`].
+/// The tools for scenario compilation, without progress: [`mesher`], [`volume_loader`],
+/// [`label_mesher`] and [`inside_loader`].
 pub fn tools() -> Tools<'static> {
-    Tools { mesher: Some(&mesher), volume: Some(&volume_loader), inside: Some(&inside_loader) }
+    Tools {
+        mesher: Some(&mesher),
+        volume: Some(&volume_loader),
+        labels: Some(&label_mesher),
+        inside: Some(&inside_loader),
+    }
 }

@@ -187,3 +187,106 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
         assert!(!matches!(err, ImportError::Io { .. }), "{name}");
     }
 }
+
+/// A little-endian NIfTI-1 of int16 `labels` on a `dims` grid of 1 mm voxels, its sform a shift
+/// by `offset` mm.
+fn nifti_of(dims: [usize; 3], labels: &[i16], offset: [f32; 3]) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    for (k, d) in [3, dims[0] as i16, dims[1] as i16, dims[2] as i16, 1, 1, 1, 1].into_iter().enumerate() {
+        h[40 + 2 * k..42 + 2 * k].copy_from_slice(&d.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&4i16.to_le_bytes());
+    for (k, p) in [1.0f32, 1.0, 1.0, 1.0].into_iter().enumerate() {
+        h[76 + 4 * k..80 + 4 * k].copy_from_slice(&p.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[123] = 2;
+    h[254..256].copy_from_slice(&1i16.to_le_bytes());
+    let rows = [[1.0f32, 0.0, 0.0, offset[0]], [0.0, 1.0, 0.0, offset[1]], [0.0, 0.0, 1.0, offset[2]]];
+    for (r, row) in rows.iter().enumerate() {
+        for (k, &x) in row.iter().enumerate() {
+            h[280 + 16 * r + 4 * k..284 + 16 * r + 4 * k].copy_from_slice(&x.to_le_bytes());
+        }
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    h.extend(labels.iter().flat_map(|l| l.to_le_bytes()));
+    h
+}
+
+/// Two concentric balls on a 26^3 grid of 1 mm voxels centred at the origin: label 2 within
+/// 6 mm, label 3 from 6 to 10 mm, label 24 (to be left out) from 10 to 11 mm.
+fn balls() -> Vec<u8> {
+    let n = 26;
+    let mut l = vec![0i16; n * n * n];
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = [i, j, k].map(|x| x as f64 - 12.5);
+                let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                l[i + n * (j + n * k)] = if r < 6.0 {
+                    2
+                } else if r < 10.0 {
+                    3
+                } else if r < 11.0 {
+                    24
+                } else {
+                    0
+                };
+            }
+        }
+    }
+    nifti_of([n, n, n], &l, [-12.5, -12.5, -12.5])
+}
+
+#[test]
+fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
+    use fissure_preprocess::labelmesh::mesh_labels;
+    use fissure_preprocess::stuffing::Resolution;
+    let dir = tempfile::tempdir().expect("dir");
+    let path = write(dir.path(), "balls.nii.gz", &gzip(&balls()));
+    let v = read_labels(&path).expect("read");
+    let m = mesh_labels(&v, &[2, 3], Resolution::TargetNodes(3000), &fissure_preprocess::progress::NoProgress)
+        .expect("mesh");
+    println!("{}\n{}", m.report, m.volume_lines());
+    // Each label's meshed volume near its voxel volume (the regions are whole tetrahedra of a
+    // ~1.3 mm lattice: within 15%), and near the analytic balls (voxels: within 5%).
+    let ball = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let want = [(2, ball(6.0)), (3, ball(10.0) - ball(6.0))];
+    assert_eq!(m.volumes.iter().map(|v| v.0).collect::<Vec<_>>(), vec![2, 3], "24 left out");
+    for ((l, voxels, meshed), (wl, analytic)) in m.volumes.iter().zip(want) {
+        assert_eq!(*l, wl);
+        assert!((voxels / analytic - 1.0).abs() < 0.05, "{l}: voxels {voxels} vs {analytic}");
+        assert!((meshed / voxels - 1.0).abs() < 0.15, "{l}: meshed {meshed} vs voxels {voxels}");
+    }
+    // Every tetrahedron's label is the voxel label at its centroid, apart from the boundary ones
+    // that borrowed a neighbour's: few of them.
+    assert!(m.labels.iter().all(|l| [2, 3].contains(l)));
+    assert!(m.borrowed * 10 < m.labels.len(), "{} of {}", m.borrowed, m.labels.len());
+    // Inner tetrahedra (centroid within 5 mm) are label 2, outer ones (beyond 7 mm) label 3.
+    for (t, &l) in m.mesh.tets.iter().zip(&m.labels) {
+        let c: [f64; 3] = std::array::from_fn(|k| t.iter().map(|&n| m.mesh.nodes[n as usize][k]).sum::<f64>() / 4.0);
+        let r = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        assert!((r >= 5.0 || l == 2) && (r <= 7.0 || l == 3), "tetrahedron at r = {r:.2}: label {l}");
+    }
+    // The scenario: labels mapped to materials, units millimetres.
+    let source = |units: &str, regions: &str| {
+        format!(
+            "schema = 1\nname = \"balls\"\nunits = \"{units}\"\n[mesh]\nkind = \"labels\"\npath = \"balls.nii.gz\"\ntarget_nodes = 3000\ninclude = [2, 3]\n{regions}\n[[materials]]\nname = \"white\"\nyoung_modulus_pa = 3000.0\npoisson_ratio = 0.45\ndensity_kg_per_m3 = 1000.0\n[[materials]]\nname = \"grey\"\nyoung_modulus_pa = 1500.0\npoisson_ratio = 0.45\ndensity_kg_per_m3 = 1000.0\n[[groups]]\nname = \"base\"\nselect = {{ half-space = {{ point = [0.0, 0.0, -8.0], normal = [0.0, 0.0, 1.0] }} }}\n"
+        )
+    };
+    let compile = |text: String| {
+        fissure::scenario::compile_with(&text, "balls.toml", dir.path(), fissure_preprocess::scenario::tools())
+    };
+    let (spec, report) =
+        compile(source("mm", "regions = { 2 = \"white\", 3 = \"grey\" }")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(spec.model.mesh.region, m.labels.iter().map(|&l| (l - 2) as u16).collect::<Vec<_>>());
+    assert!(report.is_some_and(|r| r.contains("labels (voxel volume vs meshed volume")));
+    let err = compile(source("m", "regions = { 2 = \"white\", 3 = \"grey\" }"))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("units") && err.contains("0.001 m"), "{err}");
+    let err = compile(source("mm", "regions = { 2 = \"white\" }")).err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(err.contains("mesh.regions") && err.contains("3 ("), "{err}");
+}

@@ -53,29 +53,24 @@ pub fn build_grid(
                 field: "mesh.path".into(),
                 source,
             })?;
-            if let Some(m) = v.metres_per_unit.filter(|m| (m / u - 1.0).abs() > 1e-9) {
+            loaded_grid(src, file, regions, *expect_tets, v).map_err(|(field, what)| invalid(&field, what))
+        }
+        MeshSource::Labels { path: file, target_nodes, spacing, include, regions, expect_tets } => {
+            let Some(mesher) = tools.labels else {
                 return Err(invalid(
-                    "units",
-                    format!(
-                        "{file} records its lengths in units of {m} m, the source's `units` are {u} m: set `units` to match the file (or write the mesh in the source's unit)"
-                    ),
+                    "mesh",
+                    "a label volume needs the preprocess mesher (use the fissure command line)".into(),
                 ));
-            }
-            if let Some(n) = expect_tets.filter(|&n| n != v.tets.len()) {
-                return Err(invalid(
-                    "mesh.expect_tets",
-                    format!(
-                        "the tags were painted on {n} tetrahedra but {file} has {}: re-paint in the editor",
-                        v.tets.len()
-                    ),
-                ));
-            }
-            let region = volume_regions(src, file, regions, v.regions.as_deref(), v.tets.len())
-                .map_err(|(field, what)| invalid(&field, what))?;
-            let mut t = crate::mesh::TetMesh::new(v.nodes.iter().map(|p| p.map(|x| x * u)).collect(), v.tets);
-            t.region = region;
-            t.fix_orientation();
-            Ok((t, Some(v.report)))
+            };
+            let resolution = super::MeshResolution::from_keys(*target_nodes, *spacing)
+                .ok_or_else(|| invalid("mesh", "give exactly one of target_nodes and spacing".into()))?;
+            let req = super::LabelRequest { path: base.join(file), resolution, include: include.clone() };
+            let v = mesher(&req).map_err(|source| ScenarioError::Tool {
+                path: path.into(),
+                field: "mesh.path".into(),
+                source,
+            })?;
+            loaded_grid(src, file, regions, *expect_tets, v).map_err(|(field, what)| invalid(&field, what))
         }
         MeshSource::Surface { path: file, target_nodes, spacing, expect_tets } => {
             let Some(mesher) = tools.mesher else {
@@ -104,6 +99,37 @@ pub fn build_grid(
             Ok((t, Some(m.report)))
         }
     }
+}
+
+/// The grid of a loaded volume or label mesh (file unit scaled to metres), its regions from
+/// `map`, after the unit and `expect_tets` checks. Errors: (field, what).
+fn loaded_grid(
+    src: &ScenarioSource,
+    file: &str,
+    map: &std::collections::BTreeMap<String, String>,
+    expect_tets: Option<usize>,
+    v: super::LoadedVolume,
+) -> Result<(crate::mesh::TetMesh, Option<String>), (String, String)> {
+    let u = src.units.scale();
+    if let Some(m) = v.metres_per_unit.filter(|m| (m / u - 1.0).abs() > 1e-9) {
+        return Err((
+            "units".into(),
+            format!(
+                "{file} records its lengths in units of {m} m, the source's `units` are {u} m: set `units` to match the file (or write the mesh in the source's unit)"
+            ),
+        ));
+    }
+    if let Some(n) = expect_tets.filter(|&n| n != v.tets.len()) {
+        return Err((
+            "mesh.expect_tets".into(),
+            format!("the tags were painted on {n} tetrahedra but {file} has {}: re-paint in the editor", v.tets.len()),
+        ));
+    }
+    let region = volume_regions(src, file, map, v.regions.as_deref(), v.tets.len())?;
+    let mut t = crate::mesh::TetMesh::new(v.nodes.iter().map(|p| p.map(|x| x * u)).collect(), v.tets);
+    t.region = region;
+    t.fix_orientation();
+    Ok((t, Some(v.report)))
 }
 
 /// The starting material of each tetrahedron of a volume mesh: `map` (file region id, as text,

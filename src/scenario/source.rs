@@ -101,6 +101,30 @@ pub enum MeshSource {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         expect_tets: Option<usize>,
     },
+    /// A label volume (NIfTI `.nii`/`.nii.gz`, FreeSurfer `.mgh`/`.mgz`: `aseg.mgz`, a SynthSeg
+    /// or Slicer segmentation) meshed by the preprocess mesher: the voxels whose label is in
+    /// `include` (default: every label but 0) are the tissue; each tetrahedron takes the label of
+    /// the voxel its centroid is in, mapped to a material by `regions`. Its affine is in
+    /// millimetres, so the source's `units` must be `"mm"`.
+    Labels {
+        /// The label volume, relative to the scenario file.
+        path: String,
+        /// About this many nodes...
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target_nodes: Option<usize>,
+        /// ...or this lattice spacing (mm).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        spacing: Option<f64>,
+        /// The labels that make the tissue (empty: every label but 0).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        include: Vec<i64>,
+        /// Labels mapped to material names, as for `volume`: `regions = { 2 = "white", 3 = "grey" }`.
+        #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+        regions: std::collections::BTreeMap<String, String>,
+        /// The tetrahedron count the index lists were painted on.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        expect_tets: Option<usize>,
+    },
 }
 
 /// A material as written in the file.

@@ -41,7 +41,7 @@ impl MeshSource {
     /// compiling meshes, and what the editor meshes.
     pub fn surface_request(&self, path: &str, base: &std::path::Path) -> Result<Option<SurfaceRequest>, ScenarioError> {
         match self {
-            MeshSource::Box { .. } | MeshSource::Volume { .. } => Ok(None),
+            MeshSource::Box { .. } | MeshSource::Volume { .. } | MeshSource::Labels { .. } => Ok(None),
             MeshSource::Surface { path: file, target_nodes, spacing, .. } => {
                 surface_request(file, *target_nodes, *spacing, path, base).map(Some)
             }
@@ -100,6 +100,21 @@ pub struct LoadedVolume {
 /// Reads and checks a volume mesh file (the `preprocess` crate provides one).
 pub type VolumeLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<LoadedVolume, ToolError>;
 
+/// What a scenario asks the label-map mesher for (`[mesh] kind = "labels"`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LabelRequest {
+    /// The label volume, resolved against the scenario file's folder.
+    pub path: std::path::PathBuf,
+    /// How finely to mesh it.
+    pub resolution: MeshResolution,
+    /// The labels that make the tissue (empty: every label but 0).
+    pub include: Vec<i64>,
+}
+
+/// Meshes a label volume: the tetrahedra in millimetres with each one's label as its region id
+/// (the `preprocess` crate provides one).
+pub type LabelMesher<'a> = &'a dyn Fn(&LabelRequest) -> Result<LoadedVolume, ToolError>;
+
 /// What compiling a source may need beyond the core: a surface mesher, a volume mesh reader and
 /// point-in-surface tests (all from the `preprocess` crate; the core does none of them).
 #[derive(Clone, Copy, Default)]
@@ -108,6 +123,8 @@ pub struct Tools<'a> {
     pub mesher: Option<SurfaceMesher<'a>>,
     /// Reads `[mesh] kind = "volume"`.
     pub volume: Option<VolumeLoader<'a>>,
+    /// Meshes `[mesh] kind = "labels"`.
+    pub labels: Option<LabelMesher<'a>>,
     /// Loads the surfaces of `inside-surface` selectors.
     pub inside: Option<InsideLoader<'a>>,
 }

@@ -22,8 +22,8 @@ const SCENARIO_EXTENSIONS: &[&str] = &["toml"];
 /// Surface files the editor imports (the file dialog's filter; `.gz` is a gzipped one).
 const SURFACE_EXTENSIONS: &[&str] = &["obj", "stl", "ply", "gii", "pial", "white", "gz"];
 
-/// Volume mesh files the editor imports.
-const VOLUME_EXTENSIONS: &[&str] = &["node", "ele", "msh", "vtu", "gz"];
+/// Volume mesh and label volume files the editor imports.
+const VOLUME_EXTENSIONS: &[&str] = &["node", "ele", "msh", "vtu", "nii", "mgh", "mgz", "gz"];
 
 impl EditorApp {
     /// Replaces the document (after open, new, recovery).
@@ -97,7 +97,7 @@ impl EditorApp {
         if let Some(p) = rfd::FileDialog::new()
             .add_filter("surface or volume mesh", &all)
             .add_filter("surface", SURFACE_EXTENSIONS)
-            .add_filter("volume mesh (TetGen, Gmsh, VTU)", VOLUME_EXTENSIONS)
+            .add_filter("volume mesh (TetGen, Gmsh, VTU) or label volume (NIfTI, MGZ)", VOLUME_EXTENSIONS)
             .pick_file()
         {
             self.import_mesh_file(&p);
@@ -137,7 +137,7 @@ impl EditorApp {
             self.import_mesh_file(path);
         } else {
             self.message(format!(
-                "cannot use {}: drop a scenario (.toml), a surface (.obj, .stl, .ply, .gii, lh.pial) or a volume mesh (.node, .ele, .msh, .vtu), optionally .gz",
+                "cannot use {}: drop a scenario (.toml), a surface (.obj, .stl, .ply, .gii, lh.pial), a volume mesh (.node, .ele, .msh, .vtu) or a label volume (.nii, .mgz), optionally .gz",
                 path.display()
             ));
         }

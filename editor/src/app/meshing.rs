@@ -49,7 +49,10 @@ impl Default for MeshState {
 /// What decides the grid: the source's mesh, without the tetrahedron count painted lists pin.
 pub(crate) fn mesh_key(src: &ScenarioSource) -> MeshSource {
     let mut m = src.mesh.clone();
-    if let MeshSource::Surface { expect_tets, .. } | MeshSource::Volume { expect_tets, .. } = &mut m {
+    if let MeshSource::Surface { expect_tets, .. }
+    | MeshSource::Volume { expect_tets, .. }
+    | MeshSource::Labels { expect_tets, .. } = &mut m
+    {
         *expect_tets = None;
     }
     m
@@ -127,6 +130,8 @@ impl EditorApp {
     pub fn import_mesh_file(&mut self, path: &Path) {
         if fissure_preprocess::import::is_volume_path(path) {
             self.import_volume(path);
+        } else if fissure_preprocess::import::is_label_path(path) {
+            self.import_labels(path);
         } else {
             self.import_surface(path);
         }
@@ -177,6 +182,54 @@ impl EditorApp {
             read.volume.report.tets,
             ids.len()
         ));
+        self.frame_all();
+    }
+
+    /// Imports a label volume (NIfTI, MGH/MGZ) as the scenario's mesh, meshed at the target node
+    /// count with every label but 0 as tissue and a material per label (copies of the first,
+    /// named `label <id>`), mapped in `mesh.regions`.
+    pub fn import_labels(&mut self, path: &Path) {
+        let volume = match fissure_preprocess::import::read_labels(path) {
+            Ok(v) => v,
+            Err(e) => {
+                self.message(format!("could not import {}: {e}", path.display()));
+                return;
+            }
+        };
+        let ids: Vec<i64> = volume.label_counts().into_iter().map(|(l, _)| l).collect();
+        let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        let target = self.mesh.target_nodes;
+        self.mesh.job = None;
+        self.mesh.result = None;
+        self.commit(|s| {
+            let base = s.materials[0].clone();
+            s.materials.truncate(1);
+            let mut regions = std::collections::BTreeMap::new();
+            for id in &ids {
+                let name = format!("label {id}");
+                s.materials.push(fissure::scenario::MaterialSource {
+                    name: name.clone(),
+                    colour: None,
+                    ..base.clone()
+                });
+                regions.insert(id.to_string(), name);
+            }
+            s.units = fissure::scenario::LengthUnit::Mm;
+            s.mesh = MeshSource::Labels {
+                path: path.display().to_string(),
+                target_nodes: Some(target),
+                spacing: None,
+                include: Vec::new(),
+                regions,
+                expect_tets: None,
+            };
+            s.regions.clear();
+            s.groups.clear();
+            s.carve.clear();
+            s.instruments.clear();
+            s.name = path.file_name().map_or("labels".into(), |n| n.to_string_lossy().into_owned());
+        });
+        self.message(format!("imported {}: {} labels", path.display(), ids.len()));
         self.frame_all();
     }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use eframe::egui::{Pos2, Vec2};
 use fissure::scenario::{self, GroupSource, MeshSource, RegionRule, Selector, SurfaceTests, Tagged};
-use fissure_preprocess::scenario::{inside_loader, volume_loader};
+use fissure_preprocess::scenario::{inside_loader, label_mesher, volume_loader};
 
 use crate::geometry;
 use crate::meshing::MeshJob;
@@ -51,9 +51,14 @@ impl EditorApp {
             mesh.grid = None;
             mesh.grid_key = None;
             match &key {
-                MeshSource::Box { .. } | MeshSource::Volume { .. } => {
-                    // A box is generated, a volume mesh read (fast: no meshing), here and now.
-                    let tools = scenario::Tools { volume: Some(&volume_loader), ..Default::default() };
+                MeshSource::Box { .. } | MeshSource::Volume { .. } | MeshSource::Labels { .. } => {
+                    // A box is generated, a volume mesh read (fast: no meshing), here and now; a
+                    // label volume is meshed here too (seconds: not yet in the background).
+                    let tools = scenario::Tools {
+                        volume: Some(&volume_loader),
+                        labels: Some(&label_mesher),
+                        ..Default::default()
+                    };
                     mesh.volume_report = None;
                     match scenario::build_grid(&self.doc.source, "scenario", &self.doc.base_dir(), &tools) {
                         Ok((g, report)) => {
@@ -182,8 +187,9 @@ impl EditorApp {
     /// Records the tetrahedron count painted lists refer to (compiling checks it).
     fn pin_mesh(&mut self) {
         let Some(n) = self.mesh.grid.as_ref().map(|g| g.num_tets()) else { return };
-        if let MeshSource::Surface { expect_tets, .. } | MeshSource::Volume { expect_tets, .. } =
-            &mut self.doc.source.mesh
+        if let MeshSource::Surface { expect_tets, .. }
+        | MeshSource::Volume { expect_tets, .. }
+        | MeshSource::Labels { expect_tets, .. } = &mut self.doc.source.mesh
         {
             *expect_tets = Some(n);
         }

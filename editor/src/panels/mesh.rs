@@ -18,8 +18,13 @@ impl EditorApp {
             MeshSource::Surface { path, .. } => {
                 ui.label(format!("surface: {path}"));
             }
-            MeshSource::Volume { path, regions, .. } => {
-                ui.label(format!("volume mesh: {path}"));
+            MeshSource::Volume { path, regions, .. } | MeshSource::Labels { path, regions, .. } => {
+                let kind = if matches!(self.doc.source.mesh, MeshSource::Labels { .. }) {
+                    "label volume"
+                } else {
+                    "volume mesh"
+                };
+                ui.label(format!("{kind}: {path}"));
                 if !regions.is_empty() {
                     let map: Vec<String> = regions.iter().map(|(id, m)| format!("{id} -> {m}")).collect();
                     ui.label(format!("file regions: {}", map.join(", ")));
@@ -51,7 +56,9 @@ impl EditorApp {
         if let Some(r) = &self.mesh.result {
             mesh_quality_ui(ui, r);
         }
-        if let (MeshSource::Volume { .. }, Some(text)) = (&self.doc.source.mesh, &self.mesh.volume_report) {
+        if let (MeshSource::Volume { .. } | MeshSource::Labels { .. }, Some(text)) =
+            (&self.doc.source.mesh, &self.mesh.volume_report)
+        {
             egui::CollapsingHeader::new("Volume mesh report").default_open(true).show(ui, |ui| {
                 ui.monospace(text);
             });

@@ -75,7 +75,11 @@ pub fn is_label_path(path: &Path) -> bool {
     matches!(ext.as_str(), "nii" | "mgh" | "mgz")
 }
 
-/// Reads a label volume; see the [module](self) docs.
+/// Reads a label volume by its extension: NIfTI-1 (`.nii`, `.nii.gz`; the sform where its code is
+/// set, else the qform, else the voxel sizes) or MGH (`.mgh`, `.mgz`; its direction cosines,
+/// voxel sizes and centre). Refuses truncated files, wrong magic numbers (NIfTI-2 named), 4-D
+/// series, scaled data, values that are not whole numbers and all-zero volumes, naming the file
+/// and the field; notes anisotropic voxels and oblique frames.
 pub fn read_labels(path: &Path) -> Result<LabelVolume> {
     let (ext, gz) = super::extension(path);
     let mut v = match ext.as_str() {

@@ -3,7 +3,8 @@
 //! [`read_surface`] reads a triangle surface from Wavefront OBJ, STL (binary or ASCII), PLY
 //! (ASCII or binary), GIfTI or FreeSurfer's binary triangle format (`lh.pial`); [`read_volume`]
 //! reads a tetrahedral mesh with its region ids from TetGen `.node`/`.ele`, Gmsh `.msh`
-//! (versions 2.2 and 4.1, ASCII) or VTU. The format is chosen by the
+//! (versions 2.2 and 4.1, ASCII) or VTU; [`read_labels`] reads a label volume (NIfTI-1, MGH/MGZ)
+//! with its affine. The format is chosen by the
 //! extension; a trailing `.gz` (`brain.obj.gz`) is decompressed first.
 //!
 //! Numbers are returned as they are in the file: no unit conversion, no rounding (OBJ is read in
