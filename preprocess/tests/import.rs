@@ -408,5 +408,33 @@ fn every_format_says_what_frame_and_unit_it_assumes() {
         let s = assumed_frame(std::path::Path::new(name));
         assert!(s.contains("axes") || s.contains("RAS"), "{name}: {s}");
     }
-    assert!(assumed_frame(std::path::Path::new("rh.white")).contains("FreeSurfer surface RAS"));
+    assert!(assumed_frame(std::path::Path::new("rh.white")).contains("FreeSurfer: scanner RAS"));
+}
+
+#[test]
+fn freesurfer_surfaces_move_to_scanner_ras_by_their_volume_geometry() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // The full tag mris_convert writes, with a centre.
+    let mut b = freesurfer_surface();
+    b.extend_from_slice(
+        b"filename = ../mri/filled-pretess255.mgz\nvolume = 256 256 256\nvoxelsize = 1.0 1.0 1.0\nxras = -1 0 0\nyras = 0 0 -1\nzras = 0 1 0\ncras = 1.5 -2.0 3.25\n",
+    );
+    let (s, notes) = fissure_preprocess::import::read_surface_noting(&write(dir.path(), "lh.white", &b)).expect("read");
+    for (p, q) in s.vertices.iter().zip(&BOX_VERTICES) {
+        assert_eq!(*p, [q[0] + 1.5, q[1] - 2.0, q[2] + 3.25]);
+    }
+    assert!(
+        notes.iter().any(|n| n.contains("c_ras [1.5, -2.0, 3.25] was added: coordinates are scanner RAS")),
+        "{notes:?}"
+    );
+    // The short form of the tag (20 alone), marked invalid: nothing added, and it says so.
+    let mut short = freesurfer_surface();
+    let cut = short.len() - b"valid = 1  # volume info valid\n".len() - 12;
+    short.truncate(cut);
+    short.extend_from_slice(&[0, 0, 0, 20]);
+    short.extend_from_slice(b"valid = 0\ncras = 9 9 9\n");
+    let (s, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "rh.pial", &short)).expect("read");
+    assert_eq!(s.vertices, BOX_VERTICES.to_vec());
+    assert!(notes.iter().any(|n| n.contains("no volume geometry") && n.contains("surface RAS")), "{notes:?}");
 }

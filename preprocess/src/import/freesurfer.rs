@@ -8,12 +8,14 @@
 //! 12 n       vertices: 3 float32 each, big-endian, millimetres in FreeSurfer's surface RAS
 //!            ("tkregister" coordinates)
 //! 12 f       faces: 3 int32 each, big-endian, indices from 0
-//! ...        optional tags (the volume geometry); not read
+//! ...        optional tags: the volume geometry (tag 20, then `valid = 1`, ..., `cras = x y z`)
 //! ```
 //!
-//! Coordinates are returned as stored: millimetres in surface RAS, without the volume geometry's
-//! shift to scanner RAS (the tags after the faces). The older quadrangle format (magic FF FF FF)
-//! is refused with a message saying how to convert it.
+//! Coordinates are millimetres in scanner RAS where the file has its volume geometry (the tag
+//! after the faces, whose `cras` is added to the stored surface RAS, so that the surface lines up
+//! with the volume's own affine, `aseg.mgz`'s), else as stored in surface RAS; a note says which.
+//! The older quadrangle format (magic FF FF FF) is refused with a message saying how to convert
+//! it.
 
 use std::path::Path;
 
@@ -31,7 +33,7 @@ pub(super) fn looks_like(data: &[u8]) -> bool {
     data.starts_with(&MAGIC) || data.starts_with(&QUAD_MAGIC)
 }
 
-pub(super) fn read_freesurfer(path: &Path, data: &[u8]) -> Result<Surface> {
+pub(super) fn read_freesurfer(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Result<Surface> {
     if data.starts_with(&QUAD_MAGIC) {
         return Err(ImportError::Unsupported {
             path: path.to_owned(),
@@ -88,5 +90,54 @@ pub(super) fn read_freesurfer(path: &Path, data: &[u8]) -> Result<Surface> {
         }
         triangles.push(tri);
     }
+    // The volume geometry after the faces: its centre (c_ras) moves surface RAS to scanner RAS.
+    let tail = data.get(body + 12 * (nv + nf) as usize..).unwrap_or_default();
+    match volume_centre(tail) {
+        Some(c) => {
+            if c != [0.0; 3] {
+                for p in &mut vertices {
+                    for k in 0..3 {
+                        p[k] += c[k];
+                    }
+                }
+            }
+            notes.push(format!(
+                "{}: the volume geometry's c_ras {c:?} was added: coordinates are scanner RAS (as the volume's affine, aseg.mgz's, gives them), not FreeSurfer's surface RAS",
+                path.display()
+            ));
+        }
+        None => notes.push(format!(
+            "{}: no volume geometry after the faces: coordinates are FreeSurfer's surface RAS (tkregister), offset from scanner RAS (aseg.mgz's) by the volume's c_ras, which the file does not give",
+            path.display()
+        )),
+    }
     Ok(Surface { vertices, triangles })
+}
+
+/// The `cras` of the volume-geometry tag FreeSurfer writes after the faces (tag 20, alone or as
+/// `2 0 20`, then `key = value` lines), when it is marked valid and holds three finite numbers.
+fn volume_centre(tail: &[u8]) -> Option<[f64; 3]> {
+    let text = if tail.starts_with(&[0, 0, 0, 20]) {
+        &tail[4..]
+    } else if tail.starts_with(&[0, 0, 0, 2, 0, 0, 0, 0, 0, 0, 0, 20]) {
+        &tail[12..]
+    } else {
+        return None;
+    };
+    let text = String::from_utf8_lossy(&text[..text.len().min(4096)]);
+    let mut valid = false;
+    let mut cras = None;
+    for line in text.lines() {
+        let Some((key, value)) = line.split_once('=') else { continue };
+        let value = value.split('#').next().unwrap_or_default().trim();
+        match key.trim() {
+            "valid" => valid = value == "1",
+            "cras" => {
+                let v: Vec<f64> = value.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+                cras = (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]]);
+            }
+            _ => {}
+        }
+    }
+    cras.filter(|_| valid)
 }

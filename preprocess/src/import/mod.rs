@@ -10,7 +10,8 @@
 //! Numbers are returned as they are in the file: no unit conversion, no rounding (OBJ is read in
 //! f64; STL stores f32), except GIfTI's: its point set's first `CoordinateSystemTransformMatrix`
 //! is applied (the format's rule: the matrix maps the stored coordinates into its
-//! `TransformedSpace`), with a note saying so. [`assumed_frame`] says, per format, what frame and
+//! `TransformedSpace`), and FreeSurfer's: the volume geometry's `c_ras` is added (scanner RAS, as
+//! the volume's affine), each with a note saying so. [`assumed_frame`] says, per format, what frame and
 //! unit the numbers are taken in.
 //! Polygons are split into triangles by ear clipping (a convex polygon into the fan from its first
 //! corner), so that a concave face is covered by triangles inside it; a polygon that crosses
@@ -109,7 +110,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
         "stl" => Some(|p, d, _| stl::read_stl(p, d)),
         "ply" => Some(|p, d, _| ply::read_ply(p, d)),
         "gii" => Some(gifti::read_gifti),
-        e if FREESURFER_NAMES.contains(&e) => Some(read_freesurfer_noting),
+        e if FREESURFER_NAMES.contains(&e) => Some(freesurfer::read_freesurfer),
         _ => None,
     };
     // FreeSurfer's surfaces have no extension of their own (`lh.pial`, `rh.white`): any other
@@ -117,7 +118,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let data = gz::read_bytes(path, gz, &ext)?;
     let reader = match known {
         Some(r) => r,
-        None if freesurfer::looks_like(&data) => read_freesurfer_noting,
+        None if freesurfer::looks_like(&data) => freesurfer::read_freesurfer,
         None => return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: SURFACE_FORMATS }),
     };
     // A UTF-8 byte-order mark before a text format (not before a binary STL's free header).
@@ -178,18 +179,15 @@ pub fn assumed_frame(path: &Path) -> &'static str {
             "GIfTI: the point set mapped by its first CoordinateSystemTransformMatrix into that matrix's TransformedSpace (usually scanner RAS); millimetres, as GIfTI specifies"
         }
         e if FREESURFER_NAMES.contains(&e) => {
-            "FreeSurfer surface RAS (tkregister), millimetres; scanner RAS is offset from it by the volume's c_ras, not applied"
+            "FreeSurfer: scanner RAS (the stored surface RAS plus the volume geometry's c_ras, where the file has it), millimetres"
         }
         "node" | "ele" => "TetGen: the file's own axes (the format records no frame or unit)",
         "msh" => "Gmsh: the file's own axes (the format records no frame or unit)",
         "vtu" => "VTU: the file's own axes (fissure's VTU files record their unit; other writers record none)",
-        _ => "FreeSurfer surface RAS (tkregister), millimetres (read as a FreeSurfer surface by its magic number)",
+        _ => {
+            "FreeSurfer (read by its magic number): scanner RAS where the file has its volume geometry, else surface RAS; millimetres"
+        }
     }
-}
-
-/// FreeSurfer's reader as a [`SurfaceReader`] (it has nothing to note).
-fn read_freesurfer_noting(path: &Path, data: &[u8], _: &mut Vec<String>) -> Result<Surface> {
-    freesurfer::read_freesurfer(path, data)
 }
 
 /// The lower-case extension before an optional `.gz`, and whether `.gz` was there.
