@@ -11,6 +11,7 @@
 use std::collections::HashMap;
 
 use crate::Surface;
+use crate::geometry::tet_signed_volume;
 use crate::import::LabelVolume;
 use crate::progress::Progress;
 use crate::stuffing::{self, MeshReport, Resolution, StuffingError, TetMeshOut};
@@ -113,9 +114,10 @@ pub fn voxel_surface(v: &LabelVolume, include: &dyn Fn(i64) -> bool) -> Surface 
     Surface { vertices, triangles }
 }
 
+/// The determinant of the affine's 3 x 3 part.
 fn det3(a: &[[f64; 4]; 3]) -> f64 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    let row = |r: usize| [a[r][0], a[r][1], a[r][2]];
+    crate::geometry::det3(row(0), row(1), row(2))
 }
 
 /// World millimetres to voxel coordinates: the affine's inverse.
@@ -177,13 +179,7 @@ pub fn mesh_labels(
         }
     }
     for (t, &l) in mesh.tets.iter().zip(&labels) {
-        let p = t.map(|n| mesh.nodes[n as usize]);
-        let e = |k: usize| [p[k][0] - p[0][0], p[k][1] - p[0][1], p[k][2] - p[0][2]];
-        let (a, b, c) = (e(1), e(2), e(3));
-        let vol = (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-            + a[2] * (b[0] * c[1] - b[1] * c[0]))
-            / 6.0;
-        volumes.entry(l).or_default().1 += vol;
+        volumes.entry(l).or_default().1 += tet_signed_volume(t.map(|n| mesh.nodes[n as usize]));
     }
     let volumes = volumes.into_iter().map(|(l, (a, b))| (l, a, b)).collect();
     Ok(LabelMesh { mesh, labels, report, volumes, borrowed })
