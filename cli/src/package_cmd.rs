@@ -27,15 +27,8 @@ pub fn load_scene(source: &str, scale: f64) -> Result<fissure::scene::SceneSpec>
             let mesher = |req: &scenario::SurfaceRequest| -> Result<scenario::MeshedSurface, scenario::ToolError> {
                 Ok(fissure_preprocess::scenario::mesh_request(req, &crate::mesher::Bars::new())?.into())
             };
-            let labels = |req: &scenario::LabelRequest| -> Result<scenario::LoadedVolume, scenario::ToolError> {
-                let (m, report) = fissure_preprocess::scenario::label_request(req, &crate::mesher::Bars::new())?;
-                Ok(scenario::LoadedVolume {
-                    nodes: m.mesh.nodes,
-                    tets: m.mesh.tets,
-                    regions: Some(m.labels),
-                    metres_per_unit: Some(1e-3),
-                    report,
-                })
+            let labels = |req: &scenario::LabelRequest| {
+                fissure_preprocess::scenario::label_mesher_with(req, &crate::mesher::Bars::new())
             };
             let tools = scenario::Tools {
                 mesher: Some(&mesher),

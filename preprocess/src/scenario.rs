@@ -268,7 +268,12 @@ pub fn label_request(
 /// [`label_request`] without progress, as the core's [`scenario::LabelMesher`] takes it: region
 /// ids are the labels; lengths are millimetres.
 pub fn label_mesher(req: &LabelRequest) -> Result<LoadedVolume, ToolError> {
-    let (m, report) = label_request(req, &NoProgress)?;
+    label_mesher_with(req, &NoProgress)
+}
+
+/// [`label_mesher`], reporting to `progress` (the command line's bars).
+pub fn label_mesher_with(req: &LabelRequest, progress: &dyn Progress) -> Result<LoadedVolume, ToolError> {
+    let (m, report) = label_request(req, progress)?;
     Ok(LoadedVolume {
         nodes: m.mesh.nodes,
         tets: m.mesh.tets,

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use crate::geometry::{norm, sub, tet_signed_volume};
 use crate::import::{FileRegions, ImportError, VolumeMesh};
-use crate::stuffing::{TetMeshOut, dihedral_angles, radius_ratio, sorted_faces};
+use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
 
 /// A tetrahedron whose volume is at most this times its longest edge cubed is flat (a regular
 /// tetrahedron's is 0.118; TetGen's worst slivers seen here, 0.8 degrees, about 1e-3).
@@ -215,30 +215,17 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
 
 /// The figures of a checked mesh.
 fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
-    let corners = |t: usize| mesh.tets[t].map(|n| mesh.nodes[n as usize]);
-    let per_tet: Vec<(f64, f64, f64, f64)> = (0..mesh.tets.len())
-        .into_par_iter()
-        .map(|t| {
-            let p = corners(t);
-            let d = dihedral_angles(p);
-            let (lo, hi) = d.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-            (lo, hi, radius_ratio(p), tet_signed_volume(p))
-        })
-        .collect();
+    let q: TetQuality = tet_quality(mesh, SLIVER_DIHEDRAL_DEG);
     let mut r = VolumeReport {
         nodes: mesh.nodes.len(),
         tets: mesh.tets.len(),
-        min_dihedral_deg: f64::INFINITY,
-        max_dihedral_deg: f64::NEG_INFINITY,
+        min_dihedral_deg: q.min_dihedral_deg,
+        max_dihedral_deg: q.max_dihedral_deg,
+        slivers: q.slivers,
+        radius_ratio_histogram: q.radius_ratio_histogram,
+        volume: q.volume,
         ..Default::default()
     };
-    for &(lo, hi, rr, v) in &per_tet {
-        r.min_dihedral_deg = r.min_dihedral_deg.min(lo);
-        r.max_dihedral_deg = r.max_dihedral_deg.max(hi);
-        r.slivers += usize::from(lo < SLIVER_DIHEDRAL_DEG);
-        r.radius_ratio_histogram[((rr * 10.0) as usize).min(9)] += 1;
-        r.volume += v;
-    }
     r.bounds = crate::geometry::bounds(&mesh.nodes);
     // Faces: sorted corner triples, counted.
     let faces = sorted_faces(&mesh.tets);
@@ -252,10 +239,10 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
     r.pieces = pieces(mesh);
     if let Some(regions) = regions {
         let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
-        for (id, &(_, _, _, v)) in regions.ids.iter().zip(&per_tet) {
+        for (id, t) in regions.ids.iter().zip(&mesh.tets) {
             let e = by.entry(*id).or_default();
             e.0 += 1;
-            e.1 += v;
+            e.1 += tet_signed_volume(t.map(|n| mesh.nodes[n as usize]));
         }
         r.region_source = Some(regions.source.clone());
         r.regions = by.into_iter().map(|(id, (n, v))| (id, n, v)).collect();

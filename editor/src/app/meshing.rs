@@ -58,6 +58,24 @@ pub(crate) fn mesh_key(src: &ScenarioSource) -> MeshSource {
     m
 }
 
+/// Keeps the source's first material and adds a copy of it per file id, named `<prefix> <id>`:
+/// the `mesh.regions` map from each id to its material.
+fn material_per_id(
+    s: &mut ScenarioSource,
+    ids: impl Iterator<Item = i64>,
+    prefix: &str,
+) -> std::collections::BTreeMap<String, String> {
+    let base = s.materials[0].clone();
+    s.materials.truncate(1);
+    let mut regions = std::collections::BTreeMap::new();
+    for id in ids {
+        let name = format!("{prefix} {id}");
+        s.materials.push(fissure::scenario::MaterialSource { name: name.clone(), colour: None, ..base.clone() });
+        regions.insert(id.to_string(), name);
+    }
+    regions
+}
+
 impl EditorApp {
     /// Collects a finished meshing job: the grid, then tags.
     pub(crate) fn poll_meshing(&mut self) {
@@ -154,20 +172,8 @@ impl EditorApp {
         self.mesh.job = None;
         self.mesh.result = None;
         self.commit(|s| {
-            let mut regions = std::collections::BTreeMap::new();
-            if ids.len() > 1 {
-                let base = s.materials[0].clone();
-                s.materials.truncate(1);
-                for id in &ids {
-                    let name = format!("region {id}");
-                    s.materials.push(fissure::scenario::MaterialSource {
-                        name: name.clone(),
-                        colour: None,
-                        ..base.clone()
-                    });
-                    regions.insert(id.to_string(), name);
-                }
-            }
+            let regions =
+                if ids.len() > 1 { material_per_id(s, ids.iter().copied(), "region") } else { Default::default() };
             s.mesh = MeshSource::Volume { path: path.display().to_string(), regions, expect_tets: None };
             s.regions.clear();
             s.groups.clear();
@@ -202,18 +208,7 @@ impl EditorApp {
         self.mesh.job = None;
         self.mesh.result = None;
         self.commit(|s| {
-            let base = s.materials[0].clone();
-            s.materials.truncate(1);
-            let mut regions = std::collections::BTreeMap::new();
-            for id in &ids {
-                let name = format!("label {id}");
-                s.materials.push(fissure::scenario::MaterialSource {
-                    name: name.clone(),
-                    colour: None,
-                    ..base.clone()
-                });
-                regions.insert(id.to_string(), name);
-            }
+            let regions = material_per_id(s, ids.iter().copied(), "label");
             s.units = fissure::scenario::LengthUnit::Mm;
             s.mesh = MeshSource::Labels {
                 path: path.display().to_string(),

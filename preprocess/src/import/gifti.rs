@@ -215,11 +215,7 @@ fn gifti_array(path: &Path, at: &str, array: roxmltree::Node, integer: bool) -> 
             } else if needed > max_decompressed_bytes() {
                 check_count(path, || format!("{at}: Dim0 x Dim1"), count, size, max_decompressed_bytes())?;
             }
-            let engine = base64::engine::GeneralPurpose::new(
-                &base64::alphabet::STANDARD,
-                base64::engine::GeneralPurposeConfig::new()
-                    .with_decode_padding_mode(base64::engine::DecodePaddingMode::Indifferent),
-            );
+            let engine = super::base64_engine();
             let raw =
                 base64::Engine::decode(&engine, &compact).map_err(|e| bad(format!("<Data> is not base64 ({e})")))?;
             let bytes = if encoding == "GZipBase64Binary" {

@@ -190,6 +190,15 @@ pub fn assumed_frame(path: &Path) -> &'static str {
     }
 }
 
+/// Standard base64 that accepts data with or without its padding (GIfTI and VTU writers differ).
+fn base64_engine() -> base64::engine::GeneralPurpose {
+    base64::engine::GeneralPurpose::new(
+        &base64::alphabet::STANDARD,
+        base64::engine::GeneralPurposeConfig::new()
+            .with_decode_padding_mode(base64::engine::DecodePaddingMode::Indifferent),
+    )
+}
+
 /// The lower-case extension before an optional `.gz`, and whether `.gz` was there.
 fn extension(path: &Path) -> (String, bool) {
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();

@@ -370,14 +370,6 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
     Ok(values)
 }
 
-fn base64_engine() -> base64::engine::GeneralPurpose {
-    base64::engine::GeneralPurpose::new(
-        &base64::alphabet::STANDARD,
-        base64::engine::GeneralPurposeConfig::new()
-            .with_decode_padding_mode(base64::engine::DecodePaddingMode::Indifferent),
-    )
-}
-
 /// The header integers at the start of `bytes`.
 fn header_values(enc: &Encoding, bytes: &[u8], n: usize) -> Option<Vec<u64>> {
     let s = enc.header.size();
@@ -389,7 +381,7 @@ fn header_values(enc: &Encoding, bytes: &[u8], n: usize) -> Option<Vec<u64>> {
 /// the file says so. `text` may run on past the block (appended data): only the block is read.
 fn decode_base64_block(ctx: &Ctx, text: &[u8], at: &str) -> Result<Vec<u8>> {
     let bad = |problem: String| invalid(ctx.path, at, problem);
-    let engine = base64_engine();
+    let engine = super::base64_engine();
     let decode = |t: &[u8]| base64::Engine::decode(&engine, t).map_err(|e| bad(format!("not base64 ({e})")));
     let short = || bad("shorter than its header".into());
     let s = ctx.enc.header.size();

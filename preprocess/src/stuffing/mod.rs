@@ -60,8 +60,8 @@ use crate::inside::InsideTest;
 use crate::progress::Suffixed;
 pub use crate::progress::{NoProgress, Progress};
 use cutting::Stuffer;
-pub(crate) use report::sorted_faces;
 pub use report::{MeshReport, boundary_faces, dihedral_angles, radius_ratio};
+pub(crate) use report::{TetQuality, sorted_faces, tet_quality};
 
 /// Warping threshold on long (axis-aligned) lattice edges, as a fraction of their length.
 pub const ALPHA_LONG: f64 = 0.24999;

@@ -92,23 +92,7 @@ impl Stuffer<'_> {
         progress: &dyn Progress,
     ) -> Result<MeshReport, StuffingError> {
         progress.update("quality", 0.0);
-        let quality = m
-            .tets
-            .par_iter()
-            .fold(
-                || (f64::INFINITY, f64::NEG_INFINITY, [0usize; 10], 0.0),
-                |(lo, hi, mut hist, vol), t| {
-                    let p = t.map(|v| m.nodes[v as usize]);
-                    let d = dihedral_angles(p);
-                    let (dl, dh) = d.iter().fold((lo, hi), |(l, h), &x| (l.min(x), h.max(x)));
-                    hist[((radius_ratio(p) * 10.0) as usize).min(9)] += 1;
-                    (dl, dh, hist, vol + tet_signed_volume(p))
-                },
-            )
-            .reduce(
-                || (f64::INFINITY, f64::NEG_INFINITY, [0usize; 10], 0.0),
-                |a, b| (a.0.min(b.0), a.1.max(b.1), std::array::from_fn(|i| a.2[i] + b.2[i]), a.3 + b.3),
-            );
+        let quality = tet_quality(m, 0.0);
         if progress.cancelled() {
             return Err(StuffingError::Cancelled);
         }
@@ -166,10 +150,10 @@ impl Stuffer<'_> {
             tets: m.tets.len(),
             cut_points: self.alive.iter().filter(|&&a| a).count(),
             warped: self.warped.len(),
-            min_dihedral_deg: quality.0,
-            max_dihedral_deg: quality.1,
-            radius_ratio_histogram: quality.2,
-            volume: quality.3,
+            min_dihedral_deg: quality.min_dihedral_deg,
+            max_dihedral_deg: quality.max_dihedral_deg,
+            radius_ratio_histogram: quality.radius_ratio_histogram,
+            volume: quality.volume,
             surface_volume,
             boundary_to_surface_max: b_max,
             boundary_to_surface_mean: b_mean,
@@ -178,6 +162,62 @@ impl Stuffer<'_> {
             surface_to_boundary_mean: s_mean,
         })
     }
+}
+
+/// The quality figures of a tetrahedral mesh, in one parallel pass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct TetQuality {
+    /// Smallest dihedral angle, degrees.
+    pub(crate) min_dihedral_deg: f64,
+    /// Largest dihedral angle, degrees.
+    pub(crate) max_dihedral_deg: f64,
+    /// Radius ratio histogram over [0, 1] in 10 bins.
+    pub(crate) radius_ratio_histogram: [usize; 10],
+    /// Total signed volume.
+    pub(crate) volume: f64,
+    /// Tetrahedra with a dihedral angle under the threshold given.
+    pub(crate) slivers: usize,
+}
+
+/// [`TetQuality`] of `m`, counting as slivers the tetrahedra with a dihedral angle under
+/// `sliver_deg`.
+pub(crate) fn tet_quality(m: &TetMeshOut, sliver_deg: f64) -> TetQuality {
+    let empty = TetQuality {
+        min_dihedral_deg: f64::INFINITY,
+        max_dihedral_deg: f64::NEG_INFINITY,
+        radius_ratio_histogram: [0; 10],
+        volume: 0.0,
+        slivers: 0,
+    };
+    m.tets
+        .par_iter()
+        .fold(
+            || empty,
+            |mut q, t| {
+                let p = t.map(|v| m.nodes[v as usize]);
+                let (lo, hi) = dihedral_angles(p)
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+                q.min_dihedral_deg = q.min_dihedral_deg.min(lo);
+                q.max_dihedral_deg = q.max_dihedral_deg.max(hi);
+                q.slivers += usize::from(lo < sliver_deg);
+                q.radius_ratio_histogram[((radius_ratio(p) * 10.0) as usize).min(9)] += 1;
+                q.volume += tet_signed_volume(p);
+                q
+            },
+        )
+        .reduce(
+            || empty,
+            |a, b| TetQuality {
+                min_dihedral_deg: a.min_dihedral_deg.min(b.min_dihedral_deg),
+                max_dihedral_deg: a.max_dihedral_deg.max(b.max_dihedral_deg),
+                radius_ratio_histogram: std::array::from_fn(|i| {
+                    a.radius_ratio_histogram[i] + b.radius_ratio_histogram[i]
+                }),
+                volume: a.volume + b.volume,
+                slivers: a.slivers + b.slivers,
+            },
+        )
 }
 
 /// The boundary of `m`: the faces that belong to one tetrahedron only, each with its node ids
