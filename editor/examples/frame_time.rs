@@ -3,7 +3,10 @@
 //! render and egui's render of the window into a texture, read back. Optionally writes a
 //! screenshot of the window.
 //!
-//! `cargo run --release -p fissure-editor --example frame_time -- [--frames N] [--idle] [--gpu] [--size 1400x900] [--screenshot docs/editor.png]`
+//! `cargo run --release -p fissure-editor --example frame_time -- [--frames N] [--idle] [--gpu] [--size 1400x900] [--scenario FILE] [--colour distance] [--screenshot docs/editor.png]`
+//!
+//! `--scenario` opens a scenario (a surface one is meshed first) instead of the built-in case;
+//! `--colour distance` shows the distance to the scan.
 
 use std::time::Instant;
 
@@ -28,6 +31,20 @@ fn main() {
         .wgpu_setup(fissure_editor::wgpu_setup(true))
         .build_eframe(move |cc| EditorApp::new(state, cc.wgpu_render_state.clone()));
     h.run_ok();
+    if let Some(path) = value("--scenario") {
+        h.state_mut().open(std::path::Path::new(&path));
+        h.state_mut().wait_meshing();
+        h.run_ok();
+        if h.state().mesh.tagged.is_none() {
+            eprintln!("{path} did not mesh: {:?}", h.state().dialogs.messages);
+            return;
+        }
+    }
+    if value("--colour").as_deref() == Some("distance") {
+        h.state_mut().view.colour_mode = fissure_editor::app::ColourMode::ScanDistance;
+        h.state_mut().retag();
+        h.run_ok();
+    }
     h.state_mut().preview.backend = if gpu { BackendKind::Gpu } else { BackendKind::Cpu };
     let idle = args.iter().any(|a| a == "--idle");
     if !idle {

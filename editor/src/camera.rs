@@ -81,6 +81,60 @@ impl OrbitCamera {
         self.distance = (radius / (self.fov_y / 2.0).sin() * 1.1).max(1e-4);
     }
 
+    /// Frames the box `lo..hi` facing its largest extent: the view looks along the box's
+    /// shortest axis (turned a little off it, so the view still reads as 3D), from the side
+    /// away from `centroid` (a hemisphere is seen from its convex, lateral side), at the
+    /// distance where the box's corners fill the view of `aspect` (width / height).
+    pub fn frame_facing(&mut self, lo: [f64; 3], hi: [f64; 3], centroid: [f64; 3], aspect: f32) {
+        let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+        let ext = [0, 1, 2].map(|k| hi[k] - lo[k]);
+        let k = (0..3).min_by(|&a, &b| ext[a].total_cmp(&ext[b])).unwrap_or(2);
+        // The eye is on the side of the centre away from the centroid (the negative side when
+        // they coincide).
+        let side = if centre[k] - centroid[k] > 1e-9 * ext[k].max(1e-300) { 1.0 } else { -1.0 };
+        const TILT: f64 = 0.3;
+        let (yaw, pitch) = match k {
+            0 => (if side > 0.0 { 0.0 } else { std::f64::consts::PI } - TILT, TILT),
+            1 => (side * std::f64::consts::FRAC_PI_2 - TILT, TILT),
+            // Seen from above or below, with +y up the screen.
+            _ => (-std::f64::consts::FRAC_PI_2, side * (std::f64::consts::FRAC_PI_2 - TILT)),
+        };
+        self.yaw = yaw;
+        self.pitch = pitch.clamp(-1.55, 1.55);
+        self.target = centre;
+        let (r, u, f) = self.basis();
+        let ty = (self.fov_y / 2.0).tan();
+        let tx = ty * f64::from(aspect.max(1e-3));
+        let corners: Vec<[f64; 3]> =
+            (0..8).map(|i| [0, 1, 2].map(|j| if i & (1 << j) == 0 { lo[j] } else { hi[j] })).collect();
+        // Perspective makes the near corners spread further than the far ones, so the box is
+        // not centred on screen about its centre: the target moves across the view to centre
+        // it, and the distance is fitted again (a few rounds settle it).
+        for _ in 0..4 {
+            let mut distance: f64 = 1e-4;
+            for &c in &corners {
+                let d = sub(c, self.target);
+                let (x, y, z) = (dot(d, r), dot(d, u), dot(d, f));
+                // The corner's depth from the eye is distance + z.
+                distance = distance.max(x.abs() / tx - z).max(y.abs() / ty - z);
+            }
+            self.distance = distance * 1.04;
+            let (mut lo_s, mut hi_s) = ([f64::MAX; 2], [f64::MIN; 2]);
+            for &c in &corners {
+                let d = sub(c, self.target);
+                let depth = self.distance + dot(d, f);
+                let s = [dot(d, r) / (depth * tx), dot(d, u) / (depth * ty)];
+                for k in 0..2 {
+                    lo_s[k] = lo_s[k].min(s[k]);
+                    hi_s[k] = hi_s[k].max(s[k]);
+                }
+            }
+            let shift =
+                [0.5 * (lo_s[0] + hi_s[0]) * tx * self.distance, 0.5 * (lo_s[1] + hi_s[1]) * ty * self.distance];
+            self.target = [0, 1, 2].map(|k| self.target[k] + shift[0] * r[k] + shift[1] * u[k]);
+        }
+    }
+
     fn near_far(&self) -> (f64, f64) {
         (self.distance * 0.01, self.distance * 10.0)
     }
@@ -160,5 +214,34 @@ mod tests {
         let (nx, ny) = (c[0] / c[3], c[1] / c[3]);
         assert!((((nx + 1.0) * 320.0) as f32 - x).abs() < 0.01 && (((1.0 - ny) * 240.0) as f32 - y).abs() < 0.01);
         assert!((0.0..=1.0).contains(&(c[2] / c[3])));
+    }
+}
+
+#[cfg(test)]
+mod framing_tests {
+    use super::*;
+
+    #[test]
+    fn framing_facing_fits_the_box_corners_to_the_view() {
+        for (lo, hi, aspect) in [
+            ([-0.04, -0.025, -0.03], [0.04, 0.025, 0.03], 1.6f32),
+            ([0.0, 0.0, 0.0], [0.07, 0.17, 0.11], 1.2),
+            ([0.0, 0.0, 0.0], [0.05, 0.05, 0.01], 0.8),
+        ] {
+            let mut cam = OrbitCamera::default();
+            cam.frame_facing(lo, hi, [0.0; 3], aspect);
+            let (w, h) = (1000.0 * aspect, 1000.0);
+            let (mut min, mut max) = ([f32::MAX; 2], [f32::MIN; 2]);
+            for i in 0..8 {
+                let c = [0, 1, 2].map(|j| if i & (1 << j) == 0 { lo[j] } else { hi[j] });
+                let [x, y] = cam.project(c, w, h).expect("in front");
+                min = [min[0].min(x), min[1].min(y)];
+                max = [max[0].max(x), max[1].max(y)];
+            }
+            // In view, and filling it in one direction but for the margin.
+            assert!(min[0] >= 0.0 && min[1] >= 0.0 && max[0] <= w && max[1] <= h, "{min:?}..{max:?} in {w} x {h}");
+            let fill = ((max[0] - min[0]) / w).max((max[1] - min[1]) / h);
+            assert!(fill > 0.9, "fills {fill} for {lo:?}..{hi:?}");
+        }
     }
 }

@@ -15,7 +15,7 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// `node` value of a vertex with an absolute position.
 pub const NO_NODE: u32 = u32::MAX;
 
-/// One vertex: a node (plus an offset) or an absolute position, and a colour.
+/// One vertex: a node (plus an offset) or an absolute position, a colour and a shading normal.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]
 pub struct Vertex {
@@ -23,22 +23,28 @@ pub struct Vertex {
     pub node: u32,
     /// Offset from the node (or the position), metres, f32.
     pub offset: [f32; 3],
-    /// Linear RGBA in 0..1 (shown as is).
+    /// Linear RGBA in 0..1 (shown as is; alpha blends only in the overlay pipeline).
     pub colour: [f32; 4],
+    /// Unit shading normal of a surface vertex; zero: the face's own (flat) normal.
+    pub normal: [f32; 3],
 }
 
 /// The vertex buffer layout of [`Vertex`] (`VertexIn` in `shaders/editor/view.wgsl`).
-const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 3] =
-    wgpu::vertex_attr_array![0 => Uint32, 1 => Float32x3, 2 => Float32x4];
+const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 4] =
+    wgpu::vertex_attr_array![0 => Uint32, 1 => Float32x3, 2 => Float32x4, 3 => Float32x3];
 
 impl Vertex {
-    /// A vertex at a node.
+    /// A vertex at a node (flat shaded).
     pub fn at_node(node: u32, colour: [f32; 4]) -> Self {
-        Self { node, offset: [0.0; 3], colour }
+        Self { node, offset: [0.0; 3], colour, normal: [0.0; 3] }
+    }
+    /// A vertex at a node with a smooth-shading normal.
+    pub fn at_node_shaded(node: u32, colour: [f32; 4], normal: [f32; 3]) -> Self {
+        Self { node, offset: [0.0; 3], colour, normal }
     }
     /// A vertex at an absolute position.
     pub fn at(p: [f64; 3], colour: [f32; 4]) -> Self {
-        Self { node: NO_NODE, offset: p.map(|x| x as f32), colour }
+        Self { node: NO_NODE, offset: p.map(|x| x as f32), colour, normal: [0.0; 3] }
     }
 }
 
@@ -108,6 +114,7 @@ pub enum Displacements {
 pub struct ViewRenderer {
     triangles: wgpu::RenderPipeline,
     lines: wgpu::RenderPipeline,
+    overlay: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     uniform: wgpu::Buffer,
     rest: wgpu::Buffer,
@@ -115,6 +122,7 @@ pub struct ViewRenderer {
     bind_group: wgpu::BindGroup,
     tri: Vertices,
     line: Vertices,
+    over: Vertices,
     target: Option<Target>,
     num_nodes: usize,
 }
@@ -158,7 +166,7 @@ impl ViewRenderer {
             immediate_size: 0,
         });
         let attributes = VERTEX_ATTRIBUTES;
-        let pipeline = |topology, fragment: &str, bias: i32| {
+        let pipeline = |topology, fragment: &str, bias: i32, blend: Option<wgpu::BlendState>| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some("editor view"),
                 layout: Some(&pipeline_layout),
@@ -175,7 +183,8 @@ impl ViewRenderer {
                 primitive: wgpu::PrimitiveState { topology, ..Default::default() },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
+                    // The translucent overlay is tested against the tissue but hides nothing.
+                    depth_write_enabled: Some(blend.is_none()),
                     depth_compare: Some(wgpu::CompareFunction::LessEqual),
                     stencil: Default::default(),
                     // Surfaces pushed back a little so lines on them stay visible.
@@ -188,7 +197,7 @@ impl ViewRenderer {
                     compilation_options: Default::default(),
                     targets: &[Some(wgpu::ColorTargetState {
                         format: COLOR_FORMAT,
-                        blend: None,
+                        blend,
                         write_mask: wgpu::ColorWrites::ALL,
                     })],
                 }),
@@ -196,8 +205,11 @@ impl ViewRenderer {
                 cache: None,
             })
         };
-        let triangles = pipeline(wgpu::PrimitiveTopology::TriangleList, "fs_lit", 2);
-        let lines = pipeline(wgpu::PrimitiveTopology::LineList, "fs_flat", 0);
+        let triangles = pipeline(wgpu::PrimitiveTopology::TriangleList, "fs_lit", 2, None);
+        let lines = pipeline(wgpu::PrimitiveTopology::LineList, "fs_flat", 0, None);
+        // One colour and alpha for every overlay fragment, so the blend needs no sorting.
+        let overlay =
+            pipeline(wgpu::PrimitiveTopology::TriangleList, "fs_flat", 0, Some(wgpu::BlendState::ALPHA_BLENDING));
         let uniform = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("editor view uniform"),
             size: std::mem::size_of::<ViewUniform>() as u64,
@@ -210,6 +222,7 @@ impl ViewRenderer {
         Self {
             triangles,
             lines,
+            overlay,
             layout,
             uniform,
             rest,
@@ -217,6 +230,7 @@ impl ViewRenderer {
             bind_group,
             tri: Vertices::new(device, "editor triangles"),
             line: Vertices::new(device, "editor lines"),
+            over: Vertices::new(device, "editor overlay"),
             target: None,
             num_nodes: 0,
         }
@@ -272,6 +286,11 @@ impl ViewRenderer {
         self.line.set(device, queue, "editor lines", lines);
     }
 
+    /// Replaces the translucent overlay (triangles at absolute positions, one colour).
+    pub fn set_overlay(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, tri: &[Vertex]) {
+        self.over.set(device, queue, "editor overlay", tri);
+    }
+
     /// Replaces only the lines (instruments and arrows move every frame).
     pub fn set_lines(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, lines: &[Vertex]) {
         self.line.set(device, queue, "editor lines", lines);
@@ -309,15 +328,18 @@ impl ViewRenderer {
         true
     }
 
-    /// Renders a frame of `size` pixels; `colour_by_displacement` colours the surface by
-    /// displacement magnitude, red at the given metres. Returns true when the target was (re)created, so the
-    /// caller re-registers [`Self::colour_view`] with egui.
+    /// Renders a frame of `size` pixels, lit from `light` (a world direction towards the
+    /// light); `colour_by_displacement` colours the surface by displacement magnitude, red at
+    /// the given metres. Returns true when the target was (re)created, so the caller
+    /// re-registers [`Self::colour_view`] with egui.
+    #[allow(clippy::too_many_arguments)]
     pub fn render(
         &mut self,
         device: &wgpu::Device,
         queue: &wgpu::Queue,
         size: [u32; 2],
         view_proj: [[f32; 4]; 4],
+        light: [f32; 3],
         displacement_scale: f32,
         colour_by_displacement: Option<f32>,
     ) -> bool {
@@ -325,7 +347,7 @@ impl ViewRenderer {
         let recreated = self.ensure_target(device, size);
         let u = ViewUniform {
             view_proj,
-            light: [0.3, -0.5, 0.8, 0.0],
+            light: [light[0], light[1], light[2], 0.0],
             params: [
                 displacement_scale,
                 colour_by_displacement.map_or(0.0, |_| 1.0),
@@ -365,6 +387,11 @@ impl ViewRenderer {
                 pass.set_pipeline(&self.lines);
                 pass.set_vertex_buffer(0, self.line.buffer.slice(..));
                 pass.draw(0..self.line.count, 0..1);
+            }
+            if self.over.count > 0 {
+                pass.set_pipeline(&self.overlay);
+                pass.set_vertex_buffer(0, self.over.buffer.slice(..));
+                pass.draw(0..self.over.count, 0..1);
             }
         }
         queue.submit([enc.finish()]);
@@ -457,11 +484,12 @@ mod tests {
             [
                 std::mem::offset_of!(Vertex, node),
                 std::mem::offset_of!(Vertex, offset),
-                std::mem::offset_of!(Vertex, colour)
+                std::mem::offset_of!(Vertex, colour),
+                std::mem::offset_of!(Vertex, normal)
             ]
             .map(|o| o as u64)
         );
         let (_, vin) = members("VertexIn");
-        assert_eq!(vin.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["node", "offset", "colour"]);
+        assert_eq!(vin.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["node", "offset", "colour", "normal"]);
     }
 }

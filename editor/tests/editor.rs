@@ -115,7 +115,9 @@ fn a_whole_case_from_surface_to_package_matches_the_runtime() {
     let t = h.state().mesh.tagged.clone().expect("tagged");
     assert!(fixed.iter().all(|&n| t.mesh.rest[n as usize][2] < mid_z), "fixed nodes painted from below lie below");
 
-    // A spatula with a keyframed motion.
+    // A spatula with a keyframed motion (the button is below the fold of the side panel).
+    h.get_by_label("Add spatula").scroll_to_me();
+    h.run_ok();
     h.get_by_label("Add spatula").click();
     h.run_ok();
     assert_eq!(h.state().doc.source.instruments.len(), 1);

@@ -43,4 +43,40 @@ impl Surface {
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
         geometry::bounds(&self.vertices)
     }
+
+    /// The distance from each of `points` to the nearest triangle (infinite for a surface with
+    /// none), in parallel over a grid of the triangles: what the editor's distance colour map
+    /// shows.
+    pub fn distances(&self, points: &[[f64; 3]]) -> Vec<f64> {
+        self.closest(points).into_iter().map(|(d, _)| d).collect()
+    }
+
+    /// For each of `points`, the distance to the nearest triangle and that triangle's index
+    /// (infinite and `u32::MAX` for a surface with none). Triangles with an index out of range
+    /// or a non-finite corner are left out, as the check leaves them out.
+    pub fn closest(&self, points: &[[f64; 3]]) -> Vec<(f64, u32)> {
+        use rayon::prelude::*;
+        let valid: Vec<u32> = (0..self.triangles.len() as u32)
+            .filter(|&t| {
+                self.triangles[t as usize]
+                    .iter()
+                    .all(|&i| self.vertices.get(i as usize).is_some_and(|p| p.iter().all(|x| x.is_finite())))
+            })
+            .collect();
+        let tris: Vec<[[f64; 3]; 3]> =
+            valid.iter().map(|&t| self.triangles[t as usize].map(|i| self.vertices[i as usize])).collect();
+        let edges: f64 = tris
+            .iter()
+            .map(|[a, b, c]| geometry::norm(geometry::sub(*a, *b)) + geometry::norm(geometry::sub(*b, *c)))
+            .sum();
+        let mean_edge = edges / (2 * tris.len()).max(1) as f64;
+        let grid = spatial::TriangleGrid::new(tris, (2.0 * mean_edge).max(f64::MIN_POSITIVE));
+        points
+            .par_iter()
+            .map(|&p| {
+                let (d, t) = grid.closest(p);
+                (d, valid.get(t as usize).copied().unwrap_or(u32::MAX))
+            })
+            .collect()
+    }
 }

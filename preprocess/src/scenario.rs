@@ -69,6 +69,8 @@ pub struct MeshedRequest {
     /// What is probably wrong with the surface or the mesh ([`surface_warnings`], and what the
     /// reader left out of the file).
     pub warnings: Vec<String>,
+    /// The surface as read (the file's unit): what the editor overlays on the mesh.
+    pub surface: crate::Surface,
 }
 
 /// A surface whose bounding-box diagonal (in the file's unit, which the file does not say) is
@@ -210,7 +212,7 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
     for w in &warnings {
         text.push_str(&format!("\nwarning: {w}"));
     }
-    Ok(MeshedRequest { request: req.clone(), mesh, check, report, text, warnings })
+    Ok(MeshedRequest { request: req.clone(), mesh, check, report, text, warnings, surface })
 }
 
 /// A volume mesh file read and checked ([`crate::volume::check_volume`]), with its text report:

@@ -173,24 +173,33 @@ impl TriangleGrid {
 
     /// Distance from `p` to the nearest triangle (infinite when there are none).
     pub fn distance(&self, p: [f64; 3]) -> f64 {
+        self.closest(p).0
+    }
+
+    /// Distance from `p` to the nearest triangle and that triangle's index (infinite and
+    /// `u32::MAX` when there are none).
+    pub fn closest(&self, p: [f64; 3]) -> (f64, u32) {
         if self.tris.is_empty() {
-            return f64::INFINITY;
+            return (f64::INFINITY, u32::MAX);
         }
         let c = self.cell(p).map(|x| x as i64);
         let dims = self.dims.map(|x| x as i64);
-        let mut best = f64::INFINITY;
-        let visit = |i: i64, j: i64, k: i64, best: &mut f64| {
+        let mut best = (f64::INFINITY, u32::MAX);
+        let visit = |i: i64, j: i64, k: i64, best: &mut (f64, u32)| {
             if i < 0 || j < 0 || k < 0 || i >= dims[0] || j >= dims[1] || k >= dims[2] {
                 return;
             }
             for &n in self.cell_items((i + dims[0] * (j + dims[1] * k)) as usize) {
                 let (c, r) = self.spheres[n as usize];
                 let to_centre = dot(sub(p, c), sub(p, c)).sqrt();
-                if to_centre > r && (to_centre - r).powi(2) >= *best {
+                if to_centre > r && (to_centre - r).powi(2) >= best.0 {
                     continue;
                 }
                 let q = closest_on_triangle(p, &self.tris[n as usize]);
-                *best = best.min(dot(sub(p, q), sub(p, q)));
+                let d2 = dot(sub(p, q), sub(p, q));
+                if d2 < best.0 {
+                    *best = (d2, n);
+                }
             }
         };
         let rings = dims.iter().copied().max().unwrap_or(1);
@@ -218,11 +227,11 @@ impl TriangleGrid {
                     (p[k] - low).min(high - p[k])
                 })
                 .fold(f64::INFINITY, f64::min);
-            if best.sqrt() <= slack.max(0.0) || (0..3).all(|k| c[k] - r <= 0 && c[k] + r >= dims[k] - 1) {
+            if best.0.sqrt() <= slack.max(0.0) || (0..3).all(|k| c[k] - r <= 0 && c[k] + r >= dims[k] - 1) {
                 break;
             }
         }
-        best.sqrt()
+        (best.0.sqrt(), best.1)
     }
 }
 

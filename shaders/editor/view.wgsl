@@ -1,4 +1,5 @@
-// The editor's viewport: tissue surface (flat shaded, per-face colours), lines (wireframe,
+// The editor's viewport: tissue surface (smooth shaded from the boundary's vertex normals,
+// flat where a vertex has none; per-face colours), a translucent overlay (the scan), lines (wireframe,
 // instruments, markers, force arrows). Positions come from storage buffers: the rest positions
 // and the displacements, which during a GPU preview are the simulator's own buffer (nothing is
 // copied back to the CPU). A vertex names a node (offset added: crosses at fixed nodes) or, with
@@ -6,7 +7,8 @@
 
 struct View {
     view_proj: mat4x4<f32>,
-    // Light direction (towards the light), world frame, w unused.
+    // Light direction (towards the light), world frame, w unused: a head light, from the
+    // camera's side.
     light: vec4<f32>,
     // x: displacement scale (0 at rest, 1 simulated); y: 1 colours by displacement magnitude
     // (the simulator's buffer, so the GPU preview needs no download for it); z: the magnitude
@@ -22,12 +24,14 @@ struct VertexIn {
     @location(0) node: u32,
     @location(1) offset: vec3<f32>,
     @location(2) colour: vec4<f32>,
+    @location(3) normal: vec3<f32>,
 }
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
     @location(0) world: vec3<f32>,
     @location(1) colour: vec4<f32>,
+    @location(2) normal: vec3<f32>,
 }
 
 @vertex
@@ -41,6 +45,7 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.clip = view.view_proj * vec4<f32>(p, 1.0);
     out.world = p;
     out.colour = v.colour;
+    out.normal = v.normal;
     if view.params.y > 0.5 && v.node != 0xffffffffu {
         let i = 3u * v.node;
         let d = vec3<f32>(disp[i], disp[i + 1u], disp[i + 2u]);
@@ -58,14 +63,20 @@ fn colour_map(t: f32) -> vec3<f32> {
     return vec3<f32>(r, g, b);
 }
 
-// Flat shading from the screen-space derivatives of the world position: no normals to keep in
-// step with the simulated positions. Two-sided, so clipped interiors light too.
+// Smooth shading from the interpolated vertex normal; flat, from the screen-space derivatives
+// of the world position, where the vertex has none. Two-sided, so clipped interiors light too;
+// a little specular highlight shows the curvature of the cortex.
 @fragment
 fn fs_lit(v: VertexOut) -> @location(0) vec4<f32> {
-    let n = normalize(cross(dpdx(v.world), dpdy(v.world)));
+    let flat_n = normalize(cross(dpdx(v.world), dpdy(v.world)));
+    var n = flat_n;
+    if dot(v.normal, v.normal) > 0.25 {
+        n = normalize(v.normal);
+    }
     let l = normalize(view.light.xyz);
     let diffuse = abs(dot(n, l));
-    return vec4<f32>(v.colour.rgb * (0.35 + 0.65 * diffuse), 1.0);
+    let specular = pow(diffuse, 32.0);
+    return vec4<f32>(v.colour.rgb * (0.3 + 0.7 * diffuse) + vec3<f32>(0.12 * specular), 1.0);
 }
 
 @fragment

@@ -27,6 +27,21 @@ fn mean_edge_length(mesh: &TetMesh) -> f64 {
 }
 
 impl EditorApp {
+    /// A new spatula's length, width and thickness for the mesh, in the file's unit: a brain
+    /// spatula's proportions (30 x 10 x 1.5 mm on a 150 mm hemisphere), but never thinner or
+    /// narrower than the mesh spacing (contact captures surface nodes inside the blade, and a
+    /// blade thinner than the node spacing slips between them).
+    pub(crate) fn spatula_size(&self) -> (f64, f64, f64) {
+        let u = self.doc.source.units.scale();
+        let (lo, hi) = self.bounds().unwrap_or(([0.0; 3], [0.05; 3]));
+        let size = (0..3).map(|k| (hi[k] - lo[k]) / u).fold(0.0, f64::max);
+        let spacing = self.mesh.tagged.as_ref().map_or(0.0, |t| mean_edge_length(&t.mesh)) / u;
+        let length = (size * 0.2).max(1e-3).max(2.0 * spacing);
+        let width = (length * 0.35).max(2.0 * spacing);
+        let thickness = (length * 0.05).max(spacing).max(1e-4);
+        (length, width, thickness)
+    }
+
     /// Adds a spatula above the mesh, pointing down.
     pub fn add_spatula(&mut self) {
         let u = self.doc.source.units.scale();
@@ -34,13 +49,7 @@ impl EditorApp {
         let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]) / u);
         let size = (0..3).map(|k| (hi[k] - lo[k]) / u).fold(0.0, f64::max);
         let tagged = self.mesh.tagged.as_ref();
-        // A brain spatula's proportions (30 x 10 x 1.5 mm on a 150 mm hemisphere), but never
-        // thinner or narrower than the mesh spacing: contact captures surface nodes inside the
-        // blade, and a blade thinner than the node spacing slips between them.
-        let spacing = tagged.map_or(0.0, |t| mean_edge_length(&t.mesh)) / u;
-        let length = (size * 0.2).max(1e-3).max(2.0 * spacing);
-        let width = (length * 0.35).max(2.0 * spacing);
-        let thickness = (length * 0.05).max(spacing).max(1e-4);
+        let (length, width, thickness) = self.spatula_size();
         // Above the highest surface node (contact captures surface nodes; nothing starts
         // inside the blade, and the first node it meets is on its axis).
         let apex = tagged.and_then(|t| {

@@ -29,6 +29,8 @@ pub struct MeshState {
     pub tagged: Option<Tagged>,
     /// Why tagging failed.
     pub tag_error: Option<String>,
+    /// Distances from the mesh boundary to the scan (computed when first shown).
+    pub(crate) scan_distances: Option<super::scan::ScanDistances>,
 }
 
 impl Default for MeshState {
@@ -42,6 +44,7 @@ impl Default for MeshState {
             grid: None,
             tagged: None,
             tag_error: None,
+            scan_distances: None,
         }
     }
 }
@@ -91,6 +94,7 @@ impl EditorApp {
                 self.mesh.grid = Some(Arc::new(t));
                 self.mesh.grid_key = Some(mesh_key(&self.doc.source));
                 self.mesh.result = Some(r);
+                self.mesh.scan_distances = None;
                 self.retag();
                 self.frame_all();
             }

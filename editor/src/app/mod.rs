@@ -11,6 +11,7 @@
 //! The modules here hold the sub-states and what acts on them; the panels that draw them are in
 //! `crate::panels`.
 
+pub mod authoring;
 pub mod edit;
 pub mod export;
 pub mod files;
@@ -18,7 +19,9 @@ pub mod instruments;
 pub mod meshing;
 pub mod playback;
 pub mod report;
+pub mod scan;
 pub mod shortcuts;
+pub mod summary;
 pub mod tagging;
 pub mod tools;
 pub mod undo;
@@ -39,7 +42,7 @@ pub use meshing::MeshState;
 pub use playback::PreviewState;
 pub use shortcuts::SHORTCUTS;
 pub use tagging::PAINTED_FIXED;
-pub use tools::{Tool, ToolState};
+pub use tools::{Handle, LassoTarget, Tool, ToolState, WidthAlong};
 pub use undo::UndoStack;
 pub use view::{ColourMode, ViewState};
 
@@ -116,6 +119,8 @@ pub struct EditorApp {
     pub report: report::ReportState,
     /// Warnings of the current document (recomputed after an edit, not every frame).
     warnings_cache: Option<Vec<String>>,
+    /// The case summary (computed again once an edit has settled).
+    summary: summary::SummaryCache,
     frame_times: FrameTimes,
     /// The wgpu device the viewport (and a GPU preview) use.
     gpu: Option<egui_wgpu::RenderState>,
@@ -138,6 +143,7 @@ impl EditorApp {
             dialogs: DialogState { recovery, ..Default::default() },
             report: report::ReportState::default(),
             warnings_cache: None,
+            summary: Default::default(),
             frame_times: FrameTimes::default(),
             gpu,
         };

@@ -18,10 +18,11 @@ pub const SHORTCUTS: &[(&str, &str)] = &[
     ("Space", "play / pause the preview"),
     ("Period", "one preview step"),
     ("R", "reset the preview"),
-    ("F", "frame all"),
+    ("F", "frame all (facing the model's largest extent)"),
     ("W", "wireframe on / off"),
     ("C", "clipping plane on / off"),
     ("1 / 2 / 3 / 4", "tool: orbit / paint region / paint fixed / drive"),
+    ("5 / 6 / 7 / 8", "tool: place an instrument / ruler / lasso / fill a connected piece"),
     ("Escape", "cancel meshing, leave the tool"),
     ("F1", "this help"),
     ("mouse", "left drag: tool (orbit); right or Shift+left drag: pan; wheel: zoom"),
@@ -88,6 +89,10 @@ impl EditorApp {
             (Key::Num2, Tool::PaintRegion),
             (Key::Num3, Tool::PaintFixed),
             (Key::Num4, Tool::Drive),
+            (Key::Num5, Tool::Place),
+            (Key::Num6, Tool::Ruler),
+            (Key::Num7, Tool::Lasso),
+            (Key::Num8, Tool::Fill),
         ] {
             if plain(k) {
                 self.tools.tool = t;

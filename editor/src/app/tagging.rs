@@ -13,7 +13,7 @@ use crate::meshing::MeshJob;
 
 use super::EditorApp;
 use super::meshing::mesh_key;
-use super::tools::Tool;
+use super::tools::{LassoTarget, Tool};
 
 /// Name of the group fixed-node strokes extend.
 pub const PAINTED_FIXED: &str = "painted-fixed";
@@ -150,29 +150,44 @@ impl EditorApp {
             return;
         }
         let stroke = std::mem::take(&mut self.tools.stroke);
+        let target = match self.tools.tool {
+            Tool::PaintRegion => LassoTarget::RegionTets,
+            Tool::PaintFixed => LassoTarget::FixedNodes,
+            _ => return,
+        };
+        self.apply_selection(target, stroke);
+    }
+
+    /// Applies a selection of the tagged mesh (a brush stroke, a lasso, a filled piece) as one
+    /// undo step: tetrahedra take the selected material (a rule listing them), or nodes join
+    /// the painted fixed group.
+    pub fn apply_selection(&mut self, target: LassoTarget, selection: Vec<u32>) {
+        if selection.is_empty() {
+            return;
+        }
         let Some(t) = &self.mesh.tagged else { return };
-        match self.tools.tool {
-            Tool::PaintRegion => {
+        match target {
+            LassoTarget::RegionTets => {
                 let Some(m) = self.doc.source.materials.get(self.tools.paint_material).map(|m| m.name.clone()) else {
                     return;
                 };
-                let grid: Vec<u32> = stroke.iter().map(|&i| t.grid_tet[i as usize]).collect();
+                let grid: Vec<u32> = selection.iter().map(|&i| t.grid_tet[i as usize]).collect();
                 let n = grid.len();
                 self.commit(|s| s.regions.push(RegionRule { material: m.clone(), select: Selector::List(grid) }));
                 self.pin_mesh();
                 self.message(format!("painted {n} tetrahedra {m}"));
             }
-            Tool::PaintFixed => {
-                let n = stroke.len();
+            LassoTarget::FixedNodes => {
+                let n = selection.len();
                 self.commit(|s| match s.groups.iter_mut().find(|g| g.name == PAINTED_FIXED) {
                     Some(GroupSource { select: Selector::List(ids), .. }) => {
-                        ids.extend(stroke);
+                        ids.extend(selection);
                         ids.sort_unstable();
                         ids.dedup();
                     }
                     _ => s.groups.push(GroupSource {
                         name: PAINTED_FIXED.into(),
-                        select: Selector::List(stroke),
+                        select: Selector::List(selection),
                         axes: [true; 3],
                         velocity_per_s: None,
                     }),
@@ -180,7 +195,6 @@ impl EditorApp {
                 self.pin_mesh();
                 self.message(format!("fixed {n} nodes"));
             }
-            _ => {}
         }
     }
 

@@ -21,6 +21,8 @@ pub enum ColourMode {
     Stress,
     /// Displacement magnitude.
     Displacement,
+    /// Distance from the mesh boundary to the scan it was meshed from (red at the largest).
+    ScanDistance,
 }
 
 /// A running viewport renderer and the egui texture that shows it.
@@ -43,12 +45,26 @@ pub struct ViewState {
     pub colour_mode: ColourMode,
     /// Boundary faces of the shown tetrahedra.
     pub(crate) faces: Vec<Face>,
+    /// Their corner normals (smooth shading, picking).
+    pub(crate) normals: Vec<[[f32; 3]; 3]>,
+    /// Draw the scan as a translucent overlay.
+    pub scan_overlay: bool,
+    /// Draw the scan's outline on the clipping plane.
+    pub scan_outline: bool,
+    /// Width / height of the viewport last drawn (framing fits the model to it).
+    pub(crate) aspect: f32,
+    /// Where the viewport was last drawn, screen points.
+    pub(crate) rect: Option<Rect>,
+    /// Smooth shading (vertex normals); off: flat faces.
+    pub smooth: bool,
+    /// The surface point under the pointer, for the pointer, camera and scene it was picked at.
+    pub(crate) hover_hit: Option<(Pos2, OrbitCamera, u64, Option<geometry::Hit>)>,
     /// Which tetrahedra are shown (not clipped, not removed).
     pub(crate) shown: Vec<bool>,
     /// The faces, colours or lines must be rebuilt.
     pub(crate) geometry_dirty: bool,
     /// The pointer over the viewport (relative to its corner).
-    hover: Option<Pos2>,
+    pub(crate) hover: Option<Pos2>,
     /// The GPU side (none until the first geometry upload, or without a GPU).
     pub(crate) target: Option<ViewTarget>,
     /// What the last viewport image showed; an unchanged view is not rendered again.
@@ -67,6 +83,13 @@ impl Default for ViewState {
             clip: (false, 0, 0.5),
             colour_mode: ColourMode::Region,
             faces: Vec::new(),
+            normals: Vec::new(),
+            scan_overlay: false,
+            scan_outline: true,
+            aspect: 1.5,
+            rect: None,
+            smooth: true,
+            hover_hit: None,
             shown: Vec::new(),
             geometry_dirty: true,
             hover: None,
@@ -93,6 +116,9 @@ pub(crate) fn colour_of(i: usize, m: &MaterialSource) -> [f32; 4] {
     let c = m.colour.unwrap_or(PALETTE[i % PALETTE.len()]);
     [f32::from(c[0]) / 255.0, f32::from(c[1]) / 255.0, f32::from(c[2]) / 255.0, 1.0]
 }
+
+/// Faces meeting at more than this angle keep a sharp edge in the smooth shading.
+const CREASE_DEG: f64 = 50.0;
 
 /// Blue - green - red for `t` in 0..1.
 fn colour_map(t: f32) -> [f32; 4] {
@@ -130,10 +156,15 @@ impl EditorApp {
         Some((lo, hi))
     }
 
-    /// Frames the mesh.
+    /// Frames the mesh: the camera faces its largest extent, from the side away from its
+    /// centroid, with the model filling the view.
     pub fn frame_all(&mut self) {
         if let Some((lo, hi)) = self.bounds() {
-            self.view.camera.frame(lo, hi);
+            let centroid = self.mesh.tagged.as_ref().map_or([0.0; 3], |t| {
+                let n = t.mesh.num_nodes().max(1) as f64;
+                [0, 1, 2].map(|k| t.mesh.rest.iter().map(|p| p[k]).sum::<f64>() / n)
+            });
+            self.view.camera.frame_facing(lo, hi, centroid, self.view.aspect);
             let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
             let brush = &mut self.tools.brush;
             if brush.radius_m <= 0.0 || brush.radius_m > size {
@@ -163,6 +194,12 @@ impl EditorApp {
         let active = self.preview.active.clone().unwrap_or_default();
         self.view.shown = geometry::shown_tets(&t.mesh, &active, self.clip_plane());
         self.view.faces = geometry::boundary_faces(&t.mesh.tets, &self.view.shown);
+        let x = self.positions().unwrap_or_default();
+        self.view.normals = geometry::corner_normals(&x, &self.view.faces, CREASE_DEG);
+        self.view.hover_hit = None;
+        if self.view.colour_mode == ColourMode::ScanDistance {
+            self.scan_distances();
+        }
     }
 
     fn face_colour(&self, f: &Face) -> [f32; 4] {
@@ -179,12 +216,29 @@ impl EditorApp {
         self.doc.source.materials.get(r).map_or([0.7; 4], |m| colour_of(r, m))
     }
 
-    /// Triangles of the shown faces, coloured.
+    /// Triangles of the shown faces, coloured (by node in the distance map), with their
+    /// smooth-shading normals.
     pub fn triangles(&self) -> Vec<Vertex> {
         let mut tri = Vec::with_capacity(self.view.faces.len() * 3);
-        for f in &self.view.faces {
+        let distance = (self.view.colour_mode == ColourMode::ScanDistance)
+            .then_some(self.mesh.scan_distances.as_ref())
+            .flatten()
+            .filter(|d| self.mesh.tagged.as_ref().is_some_and(|t| t.mesh.num_nodes() == d.nodes));
+        for (i, f) in self.view.faces.iter().enumerate() {
             let c = self.face_colour(f);
-            tri.extend(f.nodes.iter().map(|&n| Vertex::at_node(n, c)));
+            let normals = self.view.normals.get(i).copied().filter(|_| self.view.smooth).unwrap_or_default();
+            for (k, &n) in f.nodes.iter().enumerate() {
+                let c = match distance {
+                    // A node off the boundary (a clipped face's inside) is drawn grey.
+                    Some(d) => d
+                        .per_node_m
+                        .get(n as usize)
+                        .filter(|v| v.is_finite())
+                        .map_or([0.6, 0.6, 0.6, 1.0], |&v| colour_map(v / (d.max_m as f32).max(1e-12))),
+                    None => c,
+                };
+                tri.push(Vertex::at_node_shaded(n, c, normals[k]));
+            }
         }
         tri
     }
@@ -211,9 +265,9 @@ impl EditorApp {
             for k in 0..3 {
                 let mut o = [0.0f32; 3];
                 o[k] = arm;
-                lines.push(Vertex { node: n, offset: o, colour: c });
+                lines.push(Vertex { node: n, offset: o, colour: c, normal: [0.0; 3] });
                 o[k] = -arm;
-                lines.push(Vertex { node: n, offset: o, colour: c });
+                lines.push(Vertex { node: n, offset: o, colour: c, normal: [0.0; 3] });
             }
         };
         // Only those of drawn tetrahedra (a clipped half hides its crosses too).
@@ -234,23 +288,50 @@ impl EditorApp {
             }
         }
         lines.extend(self.instrument_lines());
+        if self.view.scan_outline {
+            lines.extend(self.scan_outline());
+        }
         lines
     }
 
     fn instrument_lines(&self) -> Vec<Vertex> {
         let mut lines = Vec::new();
         let preview = &self.preview;
-        let t_s = preview.last_step.as_ref().map_or(0.0, |s| s.time_s);
+        let t_s = self.timeline_time();
+        let edges = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)];
+        // Each keyframe's pose as a ghost blade, and the path between them.
+        for (i, (inst, src)) in self.instruments_si().into_iter().zip(&self.doc.source.instruments).enumerate() {
+            let times = super::authoring::key_times(src);
+            let selected = self.tools.selected_instrument == Some(i);
+            let ghost = if selected { [0.55, 0.5, 0.3, 1.0] } else { [0.4, 0.42, 0.5, 1.0] };
+            let mut path: Vec<[f64; 3]> = Vec::new();
+            for &t in &times {
+                let c = inst.corners(t);
+                for (a, b) in edges {
+                    lines.push(Vertex::at(c[a], ghost));
+                    lines.push(Vertex::at(c[b], ghost));
+                }
+                path.push([0, 1, 2].map(|k| (0..8).map(|j| c[j][k]).sum::<f64>() / 8.0));
+            }
+            for w in path.windows(2) {
+                lines.push(Vertex::at(w[0], [0.3, 0.85, 0.9, 1.0]));
+                lines.push(Vertex::at(w[1], [0.3, 0.85, 0.9, 1.0]));
+            }
+        }
         let poses = preview.last_step.as_ref().map(|s| s.instrument_poses.clone()).unwrap_or_default();
         for (i, mut inst) in self.instruments_si().into_iter().enumerate() {
             if let Some(p) = poses.get(i).copied().or(if preview.live == Some(i) { preview.live_pose } else { None }) {
                 inst.motion = fissure::contact::InstrumentMotion::Live(p);
             }
             let c = inst.corners(t_s);
-            let colour = if preview.live == Some(i) { [1.0, 0.5, 0.1, 1.0] } else { [0.9, 0.9, 0.95, 1.0] };
-            for (a, b) in
-                [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
-            {
+            let colour = if preview.live == Some(i) {
+                [1.0, 0.5, 0.1, 1.0]
+            } else if self.tools.selected_instrument == Some(i) {
+                [1.0, 0.85, 0.3, 1.0]
+            } else {
+                [0.9, 0.9, 0.95, 1.0]
+            };
+            for (a, b) in edges {
                 lines.push(Vertex::at(c[a], colour));
                 lines.push(Vertex::at(c[b], colour));
             }
@@ -275,6 +356,8 @@ impl EditorApp {
         let avail = ui.available_size();
         let (rect, response) = ui.allocate_exact_size(avail, Sense::click_and_drag());
         let ppp = ui.ctx().pixels_per_point();
+        self.view.aspect = rect.width() / rect.height().max(1.0);
+        self.view.rect = Some(rect);
         let size_px = [(rect.width() * ppp).round().max(1.0) as u32, (rect.height() * ppp).round().max(1.0) as u32];
         self.handle_viewport_input(ui, &response, rect);
         if self.view.geometry_dirty {
@@ -317,7 +400,10 @@ impl EditorApp {
                 })
             });
             let vp = view.camera.view_proj(rect.width() / rect.height().max(1.0));
-            v.renderer.render(&g.device, &g.queue, size_px, vp, 1.0, colour_disp)
+            // A head light: from behind the viewer's right shoulder.
+            let (r, u, f) = view.camera.basis();
+            let light = [0, 1, 2].map(|k| (-f[k] + 0.45 * u[k] + 0.3 * r[k]) as f32);
+            v.renderer.render(&g.device, &g.queue, size_px, vp, light, 1.0, colour_disp)
         } else {
             false
         };
@@ -348,6 +434,12 @@ impl EditorApp {
                 egui::Stroke::new(1.5, Color32::YELLOW),
             );
         }
+        let painter = ui.painter_at(rect);
+        self.ruler_ui(&painter, rect);
+        self.lasso_ui(&painter, rect);
+        if self.tools.tool == Tool::Place {
+            self.gizmo_ui(&painter, rect);
+        }
     }
 
     fn upload_geometry(&mut self) {
@@ -359,6 +451,7 @@ impl EditorApp {
         let tagged = self.mesh.tagged.as_ref();
         let n = tagged.map(|t| t.mesh.num_nodes());
         let (tri, lines) = (self.triangles(), self.lines());
+        let overlay = if self.view.scan_overlay { self.scan_overlay() } else { Vec::new() };
         let shared = self.preview.run.as_ref().and_then(|p| p.gpu_displacements.clone());
         let Some(v) = &mut self.view.target else { return };
         if v.nodes_for != n {
@@ -370,6 +463,27 @@ impl EditorApp {
             v.nodes_for = n;
         }
         v.renderer.set_geometry(&g.device, &g.queue, &tri, &lines);
+        v.renderer.set_overlay(&g.device, &g.queue, &overlay);
+    }
+
+    /// The surface point under the pointer (picked again only when the pointer, the camera or
+    /// the scene changed).
+    pub fn hover_point(&mut self, size: egui::Vec2) -> Option<geometry::Hit> {
+        let h = self.view.hover?;
+        let key = (h, self.view.camera, self.view.scene_version);
+        if let Some((p, c, v, hit)) = self.view.hover_hit
+            && (p, c, v) == key
+        {
+            return hit;
+        }
+        let hit = self.pick_at(h, size);
+        self.view.hover_hit = Some((key.0, key.1, key.2, hit));
+        hit
+    }
+
+    /// Where the viewport was last drawn (screen points), once it has been.
+    pub fn viewport_rect(&self) -> Option<Rect> {
+        self.view.rect
     }
 
     /// The viewport image as RGBA8 (tests, snapshots): width, height, pixels.
@@ -394,8 +508,14 @@ impl EditorApp {
             return;
         }
         let primary = response.dragged_by(egui::PointerButton::Primary) || response.clicked();
+        if response.hovered() {
+            self.hover_point(rect.size());
+        }
+        if self.authoring_input(response, rect) {
+            return;
+        }
         match self.tools.tool {
-            Tool::Orbit => {
+            Tool::Orbit | Tool::Place | Tool::Ruler | Tool::Fill => {
                 if response.dragged_by(egui::PointerButton::Primary) {
                     self.view.camera.orbit(delta.x, delta.y);
                 }
@@ -413,6 +533,7 @@ impl EditorApp {
                     self.drive(delta, rect.height());
                 }
             }
+            Tool::Lasso => {}
         }
     }
 }

@@ -10,16 +10,37 @@ use crate::app::{EditorApp, Tool};
 impl EditorApp {
     /// The instruments section.
     pub(crate) fn instruments_panel_ui(&mut self, ui: &mut egui::Ui) {
+        self.timeline_ui(ui);
+        let depths = self.keyframe_depths();
+        let u = self.doc.source.units.scale();
+        let unit = self.unit_name();
         let mut remove = None;
         for (i, inst) in self.doc.source.instruments.iter_mut().enumerate() {
             ui.push_id(("instrument", i), |ui| {
                 ui.horizontal(|ui| {
+                    let selected = self.tools.selected_instrument == Some(i);
+                    if ui
+                        .selectable_label(selected, "select")
+                        .on_hover_text("the place tool and the gizmo act on it")
+                        .clicked()
+                    {
+                        self.tools.selected_instrument = if selected { None } else { Some(i) };
+                        self.view.geometry_dirty = true;
+                    }
                     ui.text_edit_singleline(&mut inst.name);
                     if ui.small_button("x").on_hover_text("remove").clicked() {
                         remove = Some(i);
                     }
                 });
                 instrument_ui(ui, inst);
+                for k in depths.get(i).into_iter().flatten() {
+                    if let Some(d) = k.depth_m {
+                        ui.colored_label(
+                            egui::Color32::from_rgb(240, 190, 80),
+                            format!("at {:.2} s the blade is {:.2} {unit} inside the tissue", k.time_s, d / u),
+                        );
+                    }
+                }
                 let mut live = self.preview.live == Some(i);
                 if ui.checkbox(&mut live, "drive live with the mouse (tool 4)").changed() {
                     self.preview.live = live.then_some(i);
@@ -35,10 +56,36 @@ impl EditorApp {
         if let Some(i) = remove {
             self.doc.source.instruments.remove(i);
             self.preview.live = None;
+            self.tools.selected_instrument = None;
         }
         if ui.button("Add spatula").clicked() {
             self.add_spatula();
         }
+    }
+}
+
+impl EditorApp {
+    /// The timeline: the time instruments are drawn at (while no preview runs) and where placing
+    /// and the gizmo set the selected instrument's keyframe; a keyframe there, now.
+    fn timeline_ui(&mut self, ui: &mut egui::Ui) {
+        let end = self.doc.source.instruments.iter().flat_map(crate::app::authoring::key_times).fold(1.0f64, f64::max);
+        ui.horizontal(|ui| {
+            let slider = egui::Slider::new(&mut self.tools.timeline_s, 0.0..=end).text("s").max_decimals(2);
+            if ui.add(slider).on_hover_text("timeline: instruments are drawn at this time").changed() {
+                self.view.geometry_dirty = true;
+            }
+            let t_s = self.tools.timeline_s;
+            if let Some(i) = self.tools.selected_instrument
+                && i < self.doc.source.instruments.len()
+                && ui
+                    .button("Keyframe here, now")
+                    .on_hover_text("a keyframe of the selected instrument at this time, where it is")
+                    .clicked()
+            {
+                let pose = crate::app::authoring::pose_at(&self.doc.source, &self.doc.source.instruments[i], t_s);
+                self.commit(|s| crate::app::authoring::set_pose_at(&mut s.instruments[i], t_s, pose));
+            }
+        });
     }
 }
 

@@ -15,4 +15,5 @@ pub mod regions;
 pub mod report;
 pub mod side;
 pub mod status;
+pub mod summary;
 pub mod tools;

@@ -1,5 +1,5 @@
 //! The side panel: the scenario's name and units, then the mesh, regions, tools, instruments,
-//! solver and warnings sections. Widgets here edit the source in place; what they changed in a
+//! solver, warnings and summary sections. Widgets here edit the source in place; what they changed in a
 //! frame becomes an undo step (one per gesture).
 
 use eframe::egui::{self, Color32};
@@ -28,6 +28,7 @@ impl EditorApp {
             egui::CollapsingHeader::new("Warnings").default_open(true).show(ui, |ui| {
                 warnings_ui(ui, &self.cached_warnings());
             });
+            egui::CollapsingHeader::new("Summary").default_open(true).show(ui, |ui| self.summary_panel_ui(ui));
             // Widgets edit the source in place; one undo step per gesture (a drag, a typing
             // burst), closed when the pointer is released and no text field has focus.
             let gesture = ui.input(|i| i.pointer.any_down()) || ui.ctx().egui_wants_keyboard_input();

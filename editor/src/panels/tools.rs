@@ -3,7 +3,7 @@
 
 use eframe::egui;
 
-use crate::app::{ColourMode, EditorApp, Tool};
+use crate::app::{ColourMode, EditorApp, LassoTarget, Tool, WidthAlong};
 use crate::geometry::Brush;
 
 impl EditorApp {
@@ -15,17 +15,100 @@ impl EditorApp {
             ui.selectable_value(tool, Tool::PaintRegion, "Paint region (2)");
             ui.selectable_value(tool, Tool::PaintFixed, "Paint fixed (3)");
             ui.selectable_value(tool, Tool::Drive, "Drive (4)");
+            ui.selectable_value(tool, Tool::Place, "Place (5)")
+                .on_hover_text("click the surface: a spatula there, along the normal; drag the gizmo to adjust");
+            ui.selectable_value(tool, Tool::Ruler, "Ruler (6)");
+            ui.selectable_value(tool, Tool::Lasso, "Lasso (7)");
+            ui.selectable_value(tool, Tool::Fill, "Fill piece (8)").on_hover_text(
+                "click: the connected piece of the region under the pointer takes the selected material",
+            );
         });
-        brush_ui(ui, &mut self.tools.brush, self.doc.source.units.scale());
+        let u = self.doc.source.units.scale();
+        match self.tools.tool {
+            Tool::PaintRegion | Tool::PaintFixed => brush_ui(ui, &mut self.tools.brush, u),
+            Tool::Place => {
+                ui.horizontal(|ui| {
+                    ui.label("width along");
+                    let w = &mut self.tools.width_along;
+                    ui.selectable_value(w, WidthAlong::View, "view");
+                    for (k, name) in ["x", "y", "z"].iter().enumerate() {
+                        ui.selectable_value(w, WidthAlong::Axis(k), *name);
+                    }
+                });
+                let (length, _, _) = self.spatula_size();
+                let mut press = self.tools.press.unwrap_or(length / 3.0);
+                if ui
+                    .add(egui::DragValue::new(&mut press).range(0.0..=1e3).speed(0.1).prefix("press in by "))
+                    .on_hover_text("how far a new spatula presses in along the normal by its second keyframe (1 s)")
+                    .changed()
+                {
+                    self.tools.press = Some(press);
+                }
+            }
+            Tool::Ruler => {
+                let d = self
+                    .ruler_distance()
+                    .map_or("click two points".into(), |d| format!("{:.3} {}", d / u, self.unit_name()));
+                ui.horizontal(|ui| {
+                    ui.label(format!("distance: {d}"));
+                    if ui.small_button("clear").clicked() {
+                        self.tools.ruler.clear();
+                    }
+                });
+            }
+            Tool::Lasso => {
+                ui.horizontal(|ui| {
+                    let t = &mut self.tools.lasso_target;
+                    ui.selectable_value(t, LassoTarget::FixedNodes, "fix nodes");
+                    ui.selectable_value(t, LassoTarget::RegionTets, "paint tetrahedra");
+                    ui.checkbox(&mut self.tools.lasso_rect, "rectangle");
+                });
+                if self.tools.lasso_target == LassoTarget::FixedNodes {
+                    ui.checkbox(&mut self.tools.lasso_through, "through (hidden nodes too)");
+                }
+            }
+            _ => {}
+        }
         if clip_ui(ui, &mut self.view.clip) {
             self.view.geometry_dirty = true;
         }
         if self.view.clip.0 && ui.button("Assign region beyond the plane").clicked() {
             self.assign_beyond_clip();
         }
-        if colour_mode_ui(ui, &mut self.view.colour_mode) {
+        let has_scan = self.mesh.result.is_some();
+        if colour_mode_ui(ui, &mut self.view.colour_mode, has_scan) {
             self.view.geometry_dirty = true;
             self.send_want_stress();
+        }
+        if ui.checkbox(&mut self.view.smooth, "smooth shading").changed() {
+            self.view.geometry_dirty = true;
+        }
+        if has_scan {
+            ui.horizontal(|ui| {
+                let v = &mut self.view;
+                let mut changed = ui.checkbox(&mut v.scan_overlay, "scan overlay").changed();
+                changed |= ui.checkbox(&mut v.scan_outline, "scan outline on the clipping plane").changed();
+                if changed {
+                    v.geometry_dirty = true;
+                }
+            });
+        }
+        if self.view.colour_mode == ColourMode::ScanDistance {
+            let unit = self.unit_name();
+            match self.scan_distances() {
+                Some(d) => {
+                    ui.label(format!(
+                        "red: {:.3} {unit} apart (the largest); scan to mesh: max {:.3}, mean {:.3}; mesh to scan: max {:.3}",
+                        d.max_m / u,
+                        d.scan_to_boundary_max_m / u,
+                        d.scan_to_boundary_mean_m / u,
+                        d.boundary_to_scan_max_m / u
+                    ));
+                }
+                None => {
+                    ui.label("no scan: the mesh was not meshed from a surface here");
+                }
+            }
         }
     }
 }
@@ -61,13 +144,19 @@ fn clip_ui(ui: &mut egui::Ui, clip: &mut (bool, usize, f32)) -> bool {
     .inner
 }
 
-/// The colouring. Returns whether it changed.
-fn colour_mode_ui(ui: &mut egui::Ui, mode: &mut ColourMode) -> bool {
-    ui.horizontal(|ui| {
+/// The colouring (the distance to the scan only with a scan). Returns whether it changed.
+fn colour_mode_ui(ui: &mut egui::Ui, mode: &mut ColourMode, has_scan: bool) -> bool {
+    ui.horizontal_wrapped(|ui| {
         ui.label("Colour");
         let mut changed = ui.selectable_value(mode, ColourMode::Region, "regions").changed();
         changed |= ui.selectable_value(mode, ColourMode::Stress, "stress").changed();
         changed |= ui.selectable_value(mode, ColourMode::Displacement, "displacement").changed();
+        if has_scan {
+            changed |= ui
+                .selectable_value(mode, ColourMode::ScanDistance, "distance to scan")
+                .on_hover_text("distance from each node of the mesh boundary to the scanned surface")
+                .changed();
+        }
         changed
     })
     .inner

@@ -1,0 +1,164 @@
+//! The case at a glance: what the document's mesh, tags, instruments and package come to
+//! ([`CaseSummary`]), computed again only after an edit.
+
+use std::time::{Duration, Instant};
+
+use fissure::scenario::{MotionSource, ScenarioSource};
+
+use super::EditorApp;
+
+/// A region's share of the mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RegionSummary {
+    /// Material name.
+    pub material: String,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Volume, cubic file units.
+    pub volume: f64,
+    /// It breaks (has a fracture threshold).
+    pub breaks: bool,
+}
+
+/// An instrument's part in the case.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InstrumentSummary {
+    /// Name.
+    pub name: String,
+    /// How it moves, in words.
+    pub motion: String,
+    /// When its motion ends (the last keyframe), seconds; none for an open-ended motion.
+    pub until_s: Option<f64>,
+    /// Path length of its centre over its keyframes, file units.
+    pub travel: f64,
+}
+
+/// The package the document would export.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackageSummary {
+    /// Stages it holds (dynamics, contact, fracture).
+    pub stages: Vec<&'static str>,
+    /// Its size, bytes.
+    pub bytes: usize,
+}
+
+/// The case at a glance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CaseSummary {
+    /// Nodes and tetrahedra of the tagged mesh.
+    pub nodes: usize,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Bounding box size, file units.
+    pub size: [f64; 3],
+    /// Regions, by material.
+    pub regions: Vec<RegionSummary>,
+    /// Nodes held by a group (fixed or moved).
+    pub fixed_nodes: usize,
+    /// Groups (name, nodes).
+    pub groups: Vec<(String, usize)>,
+    /// Instruments.
+    pub instruments: Vec<InstrumentSummary>,
+    /// The package, or why it does not compile.
+    pub package: Result<PackageSummary, String>,
+}
+
+/// The summary and the source it is of; it waits this long after an edit before compiling the
+/// package again (a drag edits every frame).
+#[derive(Default)]
+pub(crate) struct SummaryCache {
+    of: Option<ScenarioSource>,
+    summary: Option<CaseSummary>,
+    changed_at: Option<Instant>,
+}
+
+const SETTLE: Duration = Duration::from_millis(400);
+
+fn motion_summary(i: &fissure::scenario::InstrumentSource) -> InstrumentSummary {
+    let (motion, until_s, centres) = match &i.motion {
+        MotionSource::Keyframes(k) => (
+            format!("{} keyframes", k.len()),
+            k.last().map(|k| k.time_s),
+            k.iter().map(|k| k.pose.position).collect::<Vec<_>>(),
+        ),
+        MotionSource::Velocity { velocity_per_s, .. } => {
+            let v = velocity_per_s.iter().map(|x| x * x).sum::<f64>().sqrt();
+            (format!("constant velocity {v:.3} /s"), None, Vec::new())
+        }
+        MotionSource::Pivot { .. } => ("turning about a pivot".to_string(), None, Vec::new()),
+    };
+    let travel = centres.windows(2).map(|w| (0..3).map(|k| (w[1][k] - w[0][k]).powi(2)).sum::<f64>().sqrt()).sum();
+    InstrumentSummary { name: i.name.clone(), motion, until_s, travel }
+}
+
+impl EditorApp {
+    /// The case summary, for the document as it is (computed again once an edit has settled).
+    pub fn case_summary(&mut self) -> Option<CaseSummary> {
+        let stale = self.summary.of.as_ref() != Some(&self.doc.source);
+        if stale {
+            let now = Instant::now();
+            let since = *self.summary.changed_at.get_or_insert(now);
+            if self.summary.summary.is_none() || now.duration_since(since) >= SETTLE {
+                self.summary.summary = self.compute_summary();
+                self.summary.of = Some(self.doc.source.clone());
+                self.summary.changed_at = None;
+            }
+        }
+        self.summary.summary.clone()
+    }
+
+    /// Computes the summary now (tests call it directly).
+    pub fn compute_summary(&self) -> Option<CaseSummary> {
+        let t = self.mesh.tagged.as_ref()?;
+        let src = &self.doc.source;
+        let u = src.units.scale();
+        let (lo, hi) = self.bounds()?;
+        let mut volume = vec![0.0; src.materials.len()];
+        let mut tets = vec![0usize; src.materials.len()];
+        for (k, n) in t.mesh.tets.iter().enumerate() {
+            let [a, b, c, d] = n.map(|i| t.mesh.rest[i as usize]);
+            let e = |p: [f64; 3]| [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+            let (x, y, z) = (e(b), e(c), e(d));
+            let v = (x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0])
+                + x[2] * (y[0] * z[1] - y[1] * z[0]))
+                .abs()
+                / 6.0;
+            if let Some(r) = volume.get_mut(t.mesh.region[k] as usize) {
+                *r += v / (u * u * u);
+                tets[t.mesh.region[k] as usize] += 1;
+            }
+        }
+        let regions = src
+            .materials
+            .iter()
+            .enumerate()
+            .map(|(i, m)| RegionSummary {
+                material: m.name.clone(),
+                tets: tets[i],
+                volume: volume[i],
+                breaks: m.fracture_threshold_pa.is_some(),
+            })
+            .collect();
+        let package = self.compile().map(|spec| {
+            let bytes = fissure::package::to_bytes(&spec).len();
+            let mut stages = vec!["dynamics"];
+            if !spec.instruments.is_empty() {
+                stages.push("contact");
+            }
+            if spec.has_fracture() {
+                stages.push("fracture");
+            }
+            PackageSummary { stages, bytes }
+        });
+        Some(CaseSummary {
+            nodes: t.mesh.num_nodes(),
+            tets: t.mesh.num_tets(),
+            size: [0, 1, 2].map(|k| (hi[k] - lo[k]) / u),
+            regions,
+            fixed_nodes: self.fixed_nodes().len(),
+            groups: t.groups.iter().map(|g| (g.name.clone(), g.nodes.len())).collect(),
+            instruments: src.instruments.iter().map(motion_summary).collect(),
+            package,
+        })
+    }
+}
