@@ -222,6 +222,19 @@ mod framing_tests {
     use super::*;
 
     #[test]
+    fn the_scale_bar_is_a_round_length_near_its_target() {
+        use crate::app::view::scale_bar;
+        // 3.7 points per mm: 120 points is 32.4 mm, so 20 mm (74 points).
+        let (l, px) = scale_bar(3.7, 120.0);
+        assert_eq!(l, 20.0);
+        assert!((px - 74.0).abs() < 1e-9);
+        // 1,000 points per m (a file in metres): 0.1 m.
+        assert_eq!(scale_bar(1000.0, 120.0).0, 0.1);
+        // 0.9 points per unit: 100 units.
+        assert_eq!(scale_bar(0.9, 120.0).0, 100.0);
+    }
+
+    #[test]
     fn framing_facing_fits_the_box_corners_to_the_view() {
         for (lo, hi, aspect) in [
             ([-0.04, -0.025, -0.03], [0.04, 0.025, 0.03], 1.6f32),

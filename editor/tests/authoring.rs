@@ -502,6 +502,8 @@ fn smooth_shading_is_smoother_than_flat_and_matches_its_snapshot() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let (mut h, _) = ellipsoid(tmp.path());
     h.state_mut().view.camera = OrbitCamera { target: [0.0; 3], yaw: -0.9, pitch: 0.45, distance: 0.16, fov_y: 0.8 };
+    // The surface alone (the box's lines would count as edges).
+    h.state_mut().view.bounds_and_scale = false;
     let (w, ht, smooth) = pixels(&mut h);
     h.state_mut().view.smooth = false;
     let (_, _, flat) = pixels(&mut h);

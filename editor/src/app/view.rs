@@ -57,6 +57,8 @@ pub struct ViewState {
     pub(crate) rect: Option<Rect>,
     /// Smooth shading (vertex normals); off: flat faces.
     pub smooth: bool,
+    /// Draw the mesh's bounding box (with its size) and a scale bar.
+    pub bounds_and_scale: bool,
     /// The surface point under the pointer, for the pointer, camera and scene it was picked at.
     pub(crate) hover_hit: Option<(Pos2, OrbitCamera, u64, Option<geometry::Hit>)>,
     /// Which tetrahedra are shown (not clipped, not removed).
@@ -89,6 +91,7 @@ impl Default for ViewState {
             aspect: 1.5,
             rect: None,
             smooth: true,
+            bounds_and_scale: true,
             hover_hit: None,
             shown: Vec::new(),
             geometry_dirty: true,
@@ -117,8 +120,23 @@ pub(crate) fn colour_of(i: usize, m: &MaterialSource) -> [f32; 4] {
     [f32::from(c[0]) / 255.0, f32::from(c[1]) / 255.0, f32::from(c[2]) / 255.0, 1.0]
 }
 
+/// The scale bar for `px_per_unit` points per file unit: the round length (1, 2 or 5 times a
+/// power of ten) nearest below `target_px` points, and its length in points.
+pub fn scale_bar(px_per_unit: f64, target_px: f64) -> (f64, f64) {
+    let raw = target_px / px_per_unit.max(1e-300);
+    let decade = 10f64.powf(raw.log10().floor());
+    let length = [5.0, 2.0, 1.0].into_iter().map(|m| m * decade).find(|&l| l <= raw).unwrap_or(decade);
+    (length, length * px_per_unit)
+}
+
+/// A length as written on the scale bar (no trailing zeros).
+fn fmt_length(l: f64) -> String {
+    let s = format!("{l:.6}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 /// Faces meeting at more than this angle keep a sharp edge in the smooth shading.
-const CREASE_DEG: f64 = 50.0;
+const CREASE_DEG: f64 = 80.0;
 
 /// Blue - green - red for `t` in 0..1.
 fn colour_map(t: f32) -> [f32; 4] {
@@ -288,6 +306,18 @@ impl EditorApp {
             }
         }
         lines.extend(self.instrument_lines());
+        if self.view.bounds_and_scale
+            && let Some((lo, hi)) = self.bounds()
+        {
+            let c: Vec<[f64; 3]> =
+                (0..8).map(|i| [0, 1, 2].map(|k| if i & (1 << k) == 0 { lo[k] } else { hi[k] })).collect();
+            for (a, b) in
+                [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
+            {
+                lines.push(Vertex::at(c[a], [0.35, 0.38, 0.42, 1.0]));
+                lines.push(Vertex::at(c[b], [0.35, 0.38, 0.42, 1.0]));
+            }
+        }
         if self.view.scan_outline {
             lines.extend(self.scan_outline());
         }
@@ -435,6 +465,9 @@ impl EditorApp {
             );
         }
         let painter = ui.painter_at(rect);
+        if self.view.bounds_and_scale {
+            self.scale_bar_ui(&painter, rect);
+        }
         self.ruler_ui(&painter, rect);
         self.lasso_ui(&painter, rect);
         if self.tools.tool == Tool::Place {
@@ -479,6 +512,38 @@ impl EditorApp {
         let hit = self.pick_at(h, size);
         self.view.hover_hit = Some((key.0, key.1, key.2, hit));
         hit
+    }
+
+    /// The scale bar (a round length in the file's unit at the depth of the orbit target) and
+    /// the bounding box's size, in the viewport's lower left corner.
+    fn scale_bar_ui(&self, painter: &egui::Painter, rect: Rect) {
+        let Some((lo, hi)) = self.bounds() else { return };
+        let u = self.doc.source.units.scale();
+        let cam = &self.view.camera;
+        let px_per_m = f64::from(rect.height()) / (2.0 * cam.distance * (cam.fov_y / 2.0).tan());
+        let (length, px) = scale_bar(px_per_m * u, 120.0);
+        let unit = self.unit_name();
+        let c = Color32::from_gray(210);
+        let a = rect.left_bottom() + egui::vec2(14.0, -16.0);
+        let b = a + egui::vec2(px as f32, 0.0);
+        painter.line_segment([a, b], egui::Stroke::new(2.0, c));
+        for p in [a, b] {
+            painter.line_segment([p - egui::vec2(0.0, 4.0), p + egui::vec2(0.0, 4.0)], egui::Stroke::new(2.0, c));
+        }
+        let size = [0, 1, 2].map(|k| (hi[k] - lo[k]) / u);
+        painter.text(
+            a + egui::vec2(0.0, -8.0),
+            egui::Align2::LEFT_BOTTOM,
+            format!(
+                "{} {unit} (at the orbit centre); box {:.1} x {:.1} x {:.1} {unit}",
+                fmt_length(length),
+                size[0],
+                size[1],
+                size[2]
+            ),
+            egui::FontId::proportional(13.0),
+            c,
+        );
     }
 
     /// Where the viewport was last drawn (screen points), once it has been.

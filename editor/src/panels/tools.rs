@@ -80,9 +80,13 @@ impl EditorApp {
             self.view.geometry_dirty = true;
             self.send_want_stress();
         }
-        if ui.checkbox(&mut self.view.smooth, "smooth shading").changed() {
-            self.view.geometry_dirty = true;
-        }
+        ui.horizontal(|ui| {
+            let mut changed = ui.checkbox(&mut self.view.smooth, "smooth shading").changed();
+            changed |= ui.checkbox(&mut self.view.bounds_and_scale, "bounding box and scale bar").changed();
+            if changed {
+                self.view.geometry_dirty = true;
+            }
+        });
         if has_scan {
             ui.horizontal(|ui| {
                 let v = &mut self.view;
