@@ -577,3 +577,19 @@ fn the_scan_overlay_and_outline_show_on_a_clipped_ellipsoid_like_their_snapshot(
     assert!(yellow > 50, "{yellow} outline pixels");
     snapshot("viewport-ellipsoid-scan-overlay.png", w, ht, &over);
 }
+
+/// An idle editor settles: no frame asks for another, so a window that nothing happens in is not
+/// painted again (a repaint requested every frame kept the software rasteriser busy at 100 ms a
+/// frame).
+#[test]
+fn an_idle_editor_stops_repainting() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = built_in(tmp.path());
+    let _ = h.try_run();
+    let steps = h.try_run().map_err(|e| e.to_string());
+    println!("an idle frame settles after {steps:?} steps");
+    assert!(steps.as_ref().is_ok_and(|&s| s <= 3), "the idle editor keeps repainting: {steps:?}");
+}

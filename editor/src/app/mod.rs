@@ -122,6 +122,8 @@ pub struct EditorApp {
     /// The case summary (computed again once an edit has settled).
     summary: summary::SummaryCache,
     frame_times: FrameTimes,
+    /// The window title last sent.
+    title_sent: Option<String>,
     /// The wgpu device the viewport (and a GPU preview) use.
     gpu: Option<egui_wgpu::RenderState>,
 }
@@ -145,6 +147,7 @@ impl EditorApp {
             warnings_cache: None,
             summary: Default::default(),
             frame_times: FrameTimes::default(),
+            title_sent: None,
             gpu,
         };
         app.tools.paint_material = app.doc.source.materials.len().saturating_sub(1);
@@ -200,7 +203,13 @@ impl EditorApp {
         {
             self.message(format!("autosave failed: {e:#}"));
         }
-        ctx.send_viewport_cmd(egui::ViewportCommand::Title(self.doc.title()));
+        // Sent only when it changes: a viewport command asks for another frame, and one every
+        // frame kept an idle editor repainting.
+        let title = self.doc.title();
+        if self.title_sent.as_ref() != Some(&title) {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Title(title.clone()));
+            self.title_sent = Some(title);
+        }
         egui::Panel::top("menu").show(ui, |ui| self.menu_bar_ui(ui));
         egui::Panel::bottom("status").show(ui, |ui| self.status_bar_ui(ui));
         egui::Panel::left("side").default_size(330.0).show(ui, |ui| self.side_panel_ui(ui));

@@ -27,7 +27,7 @@ impl EditorApp {
                         self.tools.selected_instrument = if selected { None } else { Some(i) };
                         self.view.geometry_dirty = true;
                     }
-                    ui.text_edit_singleline(&mut inst.name);
+                    ui.add(egui::TextEdit::singleline(&mut inst.name).hint_text("instrument name"));
                     if ui.small_button("x").on_hover_text("remove").clicked() {
                         remove = Some(i);
                     }
@@ -156,8 +156,8 @@ fn keyframes_ui(ui: &mut egui::Ui, keys: &mut Vec<KeyframeSource>) {
 fn vec_ui(ui: &mut egui::Ui, label: &str, v: &mut [f64; 3]) {
     ui.horizontal(|ui| {
         ui.label(label);
-        for x in v.iter_mut() {
-            ui.add(egui::DragValue::new(x).speed(0.1));
+        for (x, axis) in v.iter_mut().zip(["x ", "y ", "z "]) {
+            ui.add(egui::DragValue::new(x).speed(0.1).prefix(axis));
         }
     });
 }

@@ -19,9 +19,8 @@ impl EditorApp {
             if ui.button("Reset (R)").clicked() {
                 self.reset_preview();
             }
-            ui.label("speed");
             let mut s = self.preview.speed;
-            egui::ComboBox::from_id_salt("speed").selected_text(format!("{s}x")).show_ui(ui, |ui| {
+            egui::ComboBox::new("speed", "speed").selected_text(format!("{s}x")).show_ui(ui, |ui| {
                 for v in [0.1, 0.25, 0.5, 1.0, 2.0, 4.0] {
                     ui.selectable_value(&mut s, v, format!("{v}x"));
                 }

@@ -16,7 +16,7 @@ pub(crate) fn regions_ui(ui: &mut egui::Ui, src: &mut ScenarioSource, paint_mate
     for (i, m) in src.materials.iter_mut().enumerate() {
         ui.push_id(i, |ui| {
             ui.horizontal(|ui| {
-                ui.radio_value(paint_material, i, "");
+                ui.radio_value(paint_material, i, "").on_hover_text("the brush paints this region");
                 let mut c = m.colour.unwrap_or_else(|| {
                     let f = colour_of(i, m);
                     [(f[0] * 255.0) as u8, (f[1] * 255.0) as u8, (f[2] * 255.0) as u8]
@@ -25,7 +25,10 @@ pub(crate) fn regions_ui(ui: &mut egui::Ui, src: &mut ScenarioSource, paint_mate
                     m.colour = Some(c);
                 }
                 let old = m.name.clone();
-                if ui.add(egui::TextEdit::singleline(&mut m.name).desired_width(90.0)).changed() {
+                if ui
+                    .add(egui::TextEdit::singleline(&mut m.name).desired_width(90.0).hint_text("material name"))
+                    .changed()
+                {
                     rename = Some((old, m.name.clone()));
                 }
                 ui.label(format!("{} tets", counts.get(i).copied().unwrap_or(0)));

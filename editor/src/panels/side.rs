@@ -14,7 +14,7 @@ impl EditorApp {
             ui.heading("Scenario");
             ui.horizontal(|ui| {
                 ui.label("Name");
-                ui.text_edit_singleline(&mut self.doc.source.name);
+                ui.add(egui::TextEdit::singleline(&mut self.doc.source.name).hint_text("scenario name"));
             });
             ui.label(format!("Units: {:?} (lengths in the file)", self.doc.source.units).to_lowercase());
             egui::CollapsingHeader::new("Mesh").default_open(true).show(ui, |ui| self.mesh_panel_ui(ui));

@@ -133,7 +133,7 @@ fn brush_ui(ui: &mut egui::Ui, brush: &mut Brush, metres_per_unit: f64) {
 fn clip_ui(ui: &mut egui::Ui, clip: &mut (bool, usize, f32)) -> bool {
     ui.horizontal(|ui| {
         let mut changed = ui.checkbox(&mut clip.0, "Clip (C)").changed();
-        changed |= egui::ComboBox::from_id_salt("clip axis")
+        changed |= egui::ComboBox::new("clip axis", "axis")
             .selected_text(["x", "y", "z"][clip.1])
             .show_ui(ui, |ui| {
                 (0..3)
@@ -142,7 +142,10 @@ fn clip_ui(ui: &mut egui::Ui, clip: &mut (bool, usize, f32)) -> bool {
             })
             .inner
             .unwrap_or(false);
-        changed |= ui.add(egui::Slider::new(&mut clip.2, 0.0..=1.0).show_value(false)).changed();
+        changed |= ui
+            .add(egui::Slider::new(&mut clip.2, 0.0..=1.0).show_value(false))
+            .on_hover_text("where the plane cuts, across the mesh")
+            .changed();
         changed
     })
     .inner
