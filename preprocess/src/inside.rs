@@ -269,6 +269,55 @@ impl InsideTest {
         }
     }
 
+    /// Where the vertical line through `(x, y)` is inside, between heights `z0` and `z1`, as
+    /// intervals: between the surface's crossings (exact) for a closed surface, cells `h` high
+    /// (the generalised winding number at their middles) for an open one.
+    ///
+    /// A line through a shared edge can lose a crossing (a point exactly on the edge is inside
+    /// neither triangle); a closed surface's crossings then do not balance, and the line is moved
+    /// a thousandth of `h` and measured again.
+    fn inside_intervals(&self, x: f64, y: f64, z0: f64, z1: f64, h: f64, out: &mut Vec<(f64, f64)>) {
+        out.clear();
+        if self.open.is_some() {
+            let n = ((z1 - z0) / h).ceil().max(0.0) as usize;
+            let zs: Vec<f64> = (0..n).map(|k| z0 + (k as f64 + 0.5) * h).collect();
+            let mut w = vec![0; n];
+            self.column(x, y, &zs, &mut w, &mut Vec::new());
+            out.extend(zs.iter().zip(&w).filter(|(_, w)| **w != 0).map(|(&z, _)| (z - 0.5 * h, z + 0.5 * h)));
+            return;
+        }
+        for attempt in 0..4 {
+            let nudge = attempt as f64 * 1e-3 * h;
+            let (xj, yj) = (x + self.jitter[0] + nudge, y + self.jitter[1] + 0.618 * nudge);
+            let mut crossings: Vec<(f64, i32)> = self
+                .bin(xj, yj)
+                .iter()
+                .filter_map(|item| self.over(item, xj, yj))
+                .filter_map(|t| t.height(xj, yj).map(|z| (z, t.step)))
+                .collect();
+            crossings.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            out.clear();
+            let mut w = 0;
+            let mut start = None;
+            for (z, step) in crossings {
+                let was = w != 0;
+                w += step;
+                match (was, w != 0) {
+                    (false, true) => start = Some(z),
+                    (true, false) => {
+                        if let Some(s) = start.take() {
+                            out.push((s.max(z0), z.min(z1)));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if w == 0 {
+                return;
+            }
+        }
+    }
+
     /// The triangle of `item` if its bounds hold `(x, y)`.
     #[inline]
     fn over(&self, item: &Item, x: f64, y: f64) -> Option<&Projected> {
@@ -289,9 +338,75 @@ impl InsideTest {
     }
 }
 
+/// Per-thread scratch of [`volume_difference`]: the two columns' intervals and their ends.
+type Scratch = (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, usize, i32)>);
+
+/// The volume inside `a` but not `b`, and inside `b` but not `a`, over the box `lo..hi`: by
+/// vertical columns `h` apart (one per cell, across them), each measured exactly between the
+/// surfaces' crossings (an open surface is sampled every `h` along the column). The two tell apart
+/// what a net volume difference hides: a mesh whose boundary bridges a sulcus (volume outside
+/// the surface) and cuts a thin gyrus (tissue missing) can have the surface's volume.
+pub fn volume_difference(a: &InsideTest, b: &InsideTest, lo: [f64; 3], hi: [f64; 3], h: f64) -> (f64, f64) {
+    use rayon::prelude::*;
+    let h = h.max(f64::MIN_POSITIVE);
+    let n = [0, 1].map(|k| ((hi[k] - lo[k]) / h).ceil().max(1.0) as usize);
+    (0..n[0] * n[1])
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(ia, ib, events): &mut Scratch, c| {
+                // Off the cells' centres by fixed irrational shares, so that the columns do not
+                // run along a lattice's planes or diagonals.
+                let (x, y) = (
+                    lo[0] + ((c % n[0]) as f64 + (std::f64::consts::SQRT_2 - 1.0)) * h,
+                    lo[1] + ((c / n[0]) as f64 + std::f64::consts::FRAC_1_PI) * h,
+                );
+                a.inside_intervals(x, y, lo[2], hi[2], h, ia);
+                b.inside_intervals(x, y, lo[2], hi[2], h, ib);
+                events.clear();
+                for (which, iv) in [(0usize, &*ia), (1, &*ib)] {
+                    for &(s, e) in iv.iter().filter(|(s, e)| e > s) {
+                        events.push((s, which, 1));
+                        events.push((e, which, -1));
+                    }
+                }
+                events.sort_unstable_by(|p, q| p.0.total_cmp(&q.0));
+                let (mut depth, mut only) = ([0i32; 2], [0.0f64; 2]);
+                let mut last = f64::NEG_INFINITY;
+                for &(z, which, d) in events.iter() {
+                    if depth[0] > 0 && depth[1] == 0 {
+                        only[0] += z - last;
+                    } else if depth[1] > 0 && depth[0] == 0 {
+                        only[1] += z - last;
+                    }
+                    depth[which] += d;
+                    last = z;
+                }
+                (only[0] * h * h, only[1] * h * h)
+            },
+        )
+        .reduce(|| (0.0, 0.0), |p, q| (p.0 + q.0, p.1 + q.1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn two_offset_cubes_differ_by_the_slabs_between_them() {
+        let a = InsideTest::new(&cube(0.0, 1.0));
+        let shifted = {
+            let mut c = cube(0.0, 1.0);
+            c.vertices.iter_mut().for_each(|p| p[0] += 0.25);
+            c
+        };
+        let b = InsideTest::new(&shifted);
+        let (a_only, b_only) = volume_difference(&a, &b, [-0.5, -0.5, -0.5], [1.5, 1.5, 1.5], 0.05);
+        assert!((a_only - 0.25).abs() < 1e-9 && (b_only - 0.25).abs() < 1e-9, "{a_only}, {b_only}");
+        // Against itself: nothing.
+        let (x, y) = volume_difference(&a, &a, [-0.5, -0.5, -0.5], [1.5, 1.5, 1.5], 0.05);
+        assert!(x.abs() < 1e-12 && y.abs() < 1e-12, "{x}, {y}");
+    }
 
     fn cube(lo: f64, hi: f64) -> Surface {
         let vertices = (0..8)

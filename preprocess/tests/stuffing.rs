@@ -251,6 +251,16 @@ fn sphere_ellipsoid_torus_and_box_mesh_within_the_bound() {
             assert!(err < last || err < 0.05, "{name}: the volume error must fall with the spacing");
             last = err;
             assert!(r.surface_to_boundary_max < max_miss * h, "{name} at {h}: {r}");
+            // The net volume difference is what lies outside less what is missing (to the
+            // columns' midpoint rule, an eighth of the spacing apart), and neither is negative.
+            let net = r.volume - r.surface_volume;
+            let split = r.volume_outside - r.volume_missing;
+            assert!(r.volume_outside >= 0.0 && r.volume_missing >= 0.0, "{name} at {h}: {r}");
+            assert!(
+                (net - split).abs() <= 2e-3 * r.surface_volume,
+                "{name} at {h}: net {net:e}, outside - missing {split:e}"
+            );
+            assert!(r.volume_outside + r.volume_missing >= net.abs() - 2e-3 * r.surface_volume);
         }
     }
 }
@@ -334,6 +344,13 @@ fn real_surfaces_mesh_within_the_bound() {
             let err = volume_error(&r);
             println!("{name}: volume error {err:+.2}%, slab estimate {allowed:.2}%");
             assert!(err.abs() < allowed, "{name}: {r}");
+            // The net error split into what lies outside and what is missing: each at most the
+            // slab, and their difference the net error (to the columns' sampling).
+            let (outside, missing) =
+                (100.0 * r.volume_outside / r.surface_volume, 100.0 * r.volume_missing / r.surface_volume);
+            println!("{name}: outside {outside:.2}%, missing {missing:.2}%");
+            assert!(outside <= allowed && missing <= allowed, "{name}: {r}");
+            assert!((outside - missing - err).abs() < 0.2, "{name}: {outside} - {missing} against {err}");
             // Which way: bridged sulci add volume, cut gyral blades take it away; and less of
             // either at the finer spacing.
             if name.contains("pial") {

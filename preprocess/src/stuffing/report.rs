@@ -8,6 +8,7 @@ use super::cutting::Stuffer;
 use super::{MAX_DIHEDRAL_DEG, MIN_DIHEDRAL_DEG, StuffingError, TetMeshOut, cancelled};
 use crate::Surface;
 use crate::geometry::{cross, dot, norm, sub, tet_signed_volume};
+use crate::inside::InsideTest;
 use crate::progress::{Progress, Stage};
 use crate::spatial::TriangleGrid;
 
@@ -47,6 +48,11 @@ pub struct MeshReport {
     pub surface_to_boundary_max: f64,
     /// Mean distance from the vertices of the surface to the mesh boundary.
     pub surface_to_boundary_mean: f64,
+    /// Mesh volume outside the surface (where the boundary bridges a sulcus).
+    pub volume_outside: f64,
+    /// Volume inside the surface the mesh misses (a thin gyrus cut off). `volume -
+    /// surface_volume` is `volume_outside - volume_missing`, to the columns' sampling.
+    pub volume_missing: f64,
 }
 
 impl std::fmt::Display for MeshReport {
@@ -68,6 +74,14 @@ impl std::fmt::Display for MeshReport {
             self.volume,
             self.surface_volume,
             100.0 * (self.volume / self.surface_volume - 1.0)
+        )?;
+        writeln!(
+            f,
+            "mesh volume outside the surface {:.6e} ({:.2}% of the surface's), tissue missing {:.6e} ({:.2}%)",
+            self.volume_outside,
+            100.0 * self.volume_outside / self.surface_volume,
+            self.volume_missing,
+            100.0 * self.volume_missing / self.surface_volume
         )?;
         write!(
             f,
@@ -144,6 +158,21 @@ impl Stuffer<'_> {
         let boundary_grid = TriangleGrid::new(faces, self.lattice.h);
         let (s_max, s_mean) = distances(&surface_points, &boundary_grid)?;
         stage.finish().then_some(()).ok_or_else(cancelled)?;
+        // Outside and missing volume, by columns an eighth of the lattice spacing apart; an open
+        // surface, whose inside is the generalised winding number sampled point by point, at
+        // the lattice spacing (about as many queries as classifying the lattice took).
+        progress.update("volume outside and missing", 0.0);
+        let column = if self.inside.is_open() { self.lattice.h } else { self.lattice.h / 8.0 };
+        let mesh_inside =
+            InsideTest::new(&Surface { vertices: m.nodes.clone(), triangles: oriented_boundary_faces(m) });
+        let (lo_m, hi_m) = crate::geometry::bounds(&m.nodes);
+        let (lo_s, hi_s) = surface.bounds();
+        let (lo, hi) = ([0, 1, 2].map(|k| lo_m[k].min(lo_s[k])), [0, 1, 2].map(|k| hi_m[k].max(hi_s[k])));
+        let (volume_outside, volume_missing) =
+            crate::inside::volume_difference(&mesh_inside, self.inside, lo, hi, column);
+        if progress.cancelled() {
+            return Err(StuffingError::Cancelled);
+        }
         Ok(MeshReport {
             spacing: self.lattice.h,
             nodes: m.nodes.len(),
@@ -160,6 +189,8 @@ impl Stuffer<'_> {
             boundary_centroid_to_surface_max: c_max,
             surface_to_boundary_max: s_max,
             surface_to_boundary_mean: s_mean,
+            volume_outside,
+            volume_missing,
         })
     }
 }
@@ -224,6 +255,25 @@ pub(crate) fn tet_quality(m: &TetMeshOut, sliver_deg: f64) -> TetQuality {
 /// ascending (so without orientation).
 pub fn boundary_faces(m: &TetMeshOut) -> Vec<[u32; 3]> {
     sorted_faces(&m.tets).chunk_by(|a, b| a == b).filter(|run| run.len() == 1).map(|run| run[0]).collect()
+}
+
+/// The boundary of `m` oriented outward (its tetrahedra are positive): what an inside test of the
+/// mesh's own volume needs.
+pub(crate) fn oriented_boundary_faces(m: &TetMeshOut) -> Vec<[u32; 3]> {
+    let mut faces: Vec<([u32; 3], [u32; 3])> = m
+        .tets
+        .par_iter()
+        .flat_map_iter(|&[a, b, c, d]| {
+            // Opposite a, b, c, d in turn, each wound so its normal points away from that node.
+            [[b, c, d], [a, d, c], [a, b, d], [a, c, b]].map(|f| {
+                let mut key = f;
+                key.sort_unstable();
+                (key, f)
+            })
+        })
+        .collect();
+    faces.par_sort_unstable_by_key(|f| f.0);
+    faces.chunk_by(|a, b| a.0 == b.0).filter(|run| run.len() == 1).map(|run| run[0].1).collect()
 }
 
 /// Every face of `tets` (four per tetrahedron) with its node ids ascending, sorted: a face shared
