@@ -593,3 +593,59 @@ fn an_idle_editor_stops_repainting() {
     println!("an idle frame settles after {steps:?} steps");
     assert!(steps.as_ref().is_ok_and(|&s| s <= 3), "the idle editor keeps repainting: {steps:?}");
 }
+
+/// The summary of the built-in case against what its source says: a 48 mm block of 15 x 15 x 21
+/// nodes, its base fixed, two spatulas, every stage; the package size what compiling writes.
+/// Headless (no GPU needed).
+#[test]
+fn the_summary_gives_the_built_in_case_at_a_glance() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut app = EditorApp::new(fissure_editor::document::StateDir { dir: tmp.path().join("state") }, None);
+    let s = app.compute_summary().expect("a summary");
+    assert_eq!((s.nodes, s.tets), (4725, 19600));
+    assert!(s.size.iter().all(|&x| (x - 48.0).abs() < 1e-9), "{:?}", s.size);
+    let volume: f64 = s.regions.iter().map(|r| r.volume).sum();
+    assert!((volume - 48.0f64.powi(3)).abs() < 1e-6 * volume, "{volume}");
+    assert!(s.regions.iter().all(|r| r.breaks));
+    assert_eq!(s.fixed_nodes, 15 * 15, "the base plane");
+    assert_eq!(s.instruments.len(), 2);
+    assert!(s.instruments.iter().all(|i| i.motion.starts_with("constant velocity") && i.until_s.is_none()));
+    let p = s.package.clone().expect("compiles");
+    assert_eq!(p.stages, ["dynamics", "contact", "fracture"]);
+    let spec = app.compile().expect("compiles");
+    assert_eq!(p.bytes, fissure::package::to_bytes(&spec).len());
+    // The panel's summary: counts at once, the package from the background.
+    let first = app.case_summary().expect("a summary");
+    assert_eq!(first.nodes, 4725);
+    let started = std::time::Instant::now();
+    let package = loop {
+        let s = app.case_summary().expect("a summary");
+        if s.package.as_ref().err().is_none_or(|e| e != fissure_editor::app::summary::MEASURING) {
+            break s.package;
+        }
+        assert!(started.elapsed().as_secs() < 60, "the package was not measured");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert_eq!(package, Ok(p));
+    // Keyframe travel: a spatula placed by numbers moving 10 then 5 units.
+    app.commit(|s| {
+        s.instruments[0].motion = fissure::scenario::MotionSource::Keyframes(
+            [(0.0, 0.0), (1.0, 10.0), (3.0, 15.0)]
+                .map(|(t, x)| fissure::scenario::KeyframeSource {
+                    time_s: t,
+                    pose: fissure::scenario::PoseSource {
+                        position: [20.0 + x, 24.0, 60.0],
+                        length_axis: [0.0, 0.0, 1.0],
+                        thickness_axis: [1.0, 0.0, 0.0],
+                    },
+                })
+                .to_vec(),
+        )
+    });
+    let s = app.compute_summary().expect("a summary");
+    assert!(
+        (s.instruments[0].travel - 15.0).abs() < 1e-12 && s.instruments[0].until_s == Some(3.0),
+        "{:?}",
+        s.instruments[0]
+    );
+}

@@ -200,7 +200,8 @@ impl EditorApp {
         let i = self.tools.selected_instrument?;
         let inst = self.doc.source.instruments.get(i)?;
         let u = self.doc.source.units.scale();
-        let pose = pose_at(&self.doc.source, inst, self.timeline_time());
+        // The pose the gizmo edits: the one at the timeline's own time.
+        let pose = pose_at(&self.doc.source, inst, self.tools.timeline_s);
         let axes = pose_axes(&pose);
         let centre = pose.position.map(|c| c * u);
         let reach = 0.75 * inst.length.max(inst.width) * u;
@@ -320,7 +321,9 @@ impl EditorApp {
     /// the deepest of points spread over the blade (5 along, 3 across, both faces) below the
     /// mesh boundary. Computed again only when the instruments or the mesh change.
     pub fn keyframe_depths(&mut self) -> Vec<Vec<KeyDepth>> {
-        let key = (self.doc.source.instruments.clone(), self.mesh.tagged.as_ref().map(|t| t.mesh.num_tets()));
+        // The mesh by its grid's identity (a re-mesh to the same size is another mesh).
+        let key =
+            (self.doc.source.instruments.clone(), self.mesh.grid.as_ref().map(|g| std::sync::Arc::as_ptr(g) as usize));
         if let Some((k, d)) = &self.tools.depths
             && *k == key
         {

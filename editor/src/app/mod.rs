@@ -124,6 +124,8 @@ pub struct EditorApp {
     frame_times: FrameTimes,
     /// The window title last sent.
     title_sent: Option<String>,
+    /// A background result is awaited: ask for another frame shortly.
+    pub(crate) repaint_soon: bool,
     /// The wgpu device the viewport (and a GPU preview) use.
     gpu: Option<egui_wgpu::RenderState>,
 }
@@ -148,6 +150,7 @@ impl EditorApp {
             summary: Default::default(),
             frame_times: FrameTimes::default(),
             title_sent: None,
+            repaint_soon: false,
             gpu,
         };
         app.tools.paint_material = app.doc.source.materials.len().saturating_sub(1);
@@ -221,6 +224,9 @@ impl EditorApp {
         self.show_dialogs(&ctx);
         if self.preview.playing || self.mesh.job.is_some() || self.report.job.is_some() {
             ctx.request_repaint();
+        }
+        if std::mem::take(&mut self.repaint_soon) {
+            ctx.request_repaint_after(std::time::Duration::from_millis(50));
         }
     }
 }

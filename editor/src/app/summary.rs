@@ -1,6 +1,7 @@
 //! The case at a glance: what the document's mesh, tags, instruments and package come to
 //! ([`CaseSummary`]), computed again only after an edit.
 
+use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
 use fissure::scenario::{MotionSource, ScenarioSource};
@@ -63,16 +64,36 @@ pub struct CaseSummary {
     pub package: Result<PackageSummary, String>,
 }
 
-/// The summary and the source it is of; it waits this long after an edit before compiling the
-/// package again (a drag edits every frame).
+/// The summary and the source it is of, and the package measured for it in the background
+/// (compiling a large mesh takes long enough to stall a frame). The package is measured again
+/// once an edit has settled (a drag edits every frame).
 #[derive(Default)]
 pub(crate) struct SummaryCache {
     of: Option<ScenarioSource>,
     summary: Option<CaseSummary>,
     changed_at: Option<Instant>,
+    /// The package being measured, for the source it is of.
+    job: Option<(ScenarioSource, Receiver<Result<PackageSummary, String>>)>,
 }
 
 const SETTLE: Duration = Duration::from_millis(400);
+
+/// What `package` says while it is measured.
+pub const MEASURING: &str = "being measured";
+
+/// What the package of `src` tagged as `tagged` holds and weighs.
+fn package_summary(src: &ScenarioSource, tagged: fissure::scenario::Tagged) -> Result<PackageSummary, String> {
+    let spec = fissure::scenario::finish(src, tagged, &src.name).map_err(|e| e.to_string())?;
+    let bytes = fissure::package::to_bytes(&spec).len();
+    let mut stages = vec!["dynamics"];
+    if !spec.instruments.is_empty() {
+        stages.push("contact");
+    }
+    if spec.has_fracture() {
+        stages.push("fracture");
+    }
+    Ok(PackageSummary { stages, bytes })
+}
 
 fn motion_summary(i: &fissure::scenario::InstrumentSource) -> InstrumentSummary {
     let (motion, until_s, centres) = match &i.motion {
@@ -92,23 +113,54 @@ fn motion_summary(i: &fissure::scenario::InstrumentSource) -> InstrumentSummary 
 }
 
 impl EditorApp {
-    /// The case summary, for the document as it is (computed again once an edit has settled).
+    /// The case summary, for the document as it is; its package figures arrive from the
+    /// background (until then `package` says it is being measured).
     pub fn case_summary(&mut self) -> Option<CaseSummary> {
+        if let Some((of, rx)) = &self.summary.job
+            && let Ok(package) = rx.try_recv()
+        {
+            if let Some(s) = self.summary.summary.as_mut().filter(|_| Some(of) == self.summary.of.as_ref()) {
+                s.package = package;
+            }
+            self.summary.job = None;
+        }
         let stale = self.summary.of.as_ref() != Some(&self.doc.source);
         if stale {
             let now = Instant::now();
             let since = *self.summary.changed_at.get_or_insert(now);
             if self.summary.summary.is_none() || now.duration_since(since) >= SETTLE {
-                self.summary.summary = self.compute_summary();
+                let mut summary = self.summary_without_package()?;
+                summary.package = Err(MEASURING.into());
+                if let Some(t) = self.mesh.tagged.clone() {
+                    let src = self.doc.source.clone();
+                    let (tx, rx) = mpsc::channel();
+                    let of = src.clone();
+                    std::thread::spawn(move || {
+                        let _ = tx.send(package_summary(&src, t));
+                    });
+                    self.summary.job = Some((of, rx));
+                }
+                self.summary.summary = Some(summary);
                 self.summary.of = Some(self.doc.source.clone());
                 self.summary.changed_at = None;
             }
         }
+        if self.summary.job.is_some() {
+            // The package arrives without an input event.
+            self.repaint_soon = true;
+        }
         self.summary.summary.clone()
     }
 
-    /// Computes the summary now (tests call it directly).
+    /// Computes the summary now, the package too (tests, batch use).
     pub fn compute_summary(&self) -> Option<CaseSummary> {
+        let mut s = self.summary_without_package()?;
+        s.package = package_summary(&self.doc.source, self.mesh.tagged.clone()?);
+        Some(s)
+    }
+
+    /// The summary but for the package (cheap: counts and sums over the mesh).
+    fn summary_without_package(&self) -> Option<CaseSummary> {
         let t = self.mesh.tagged.as_ref()?;
         let src = &self.doc.source;
         let u = src.units.scale();
@@ -139,17 +191,6 @@ impl EditorApp {
                 breaks: m.fracture_threshold_pa.is_some(),
             })
             .collect();
-        let package = self.compile().map(|spec| {
-            let bytes = fissure::package::to_bytes(&spec).len();
-            let mut stages = vec!["dynamics"];
-            if !spec.instruments.is_empty() {
-                stages.push("contact");
-            }
-            if spec.has_fracture() {
-                stages.push("fracture");
-            }
-            PackageSummary { stages, bytes }
-        });
         Some(CaseSummary {
             nodes: t.mesh.num_nodes(),
             tets: t.mesh.num_tets(),
@@ -158,7 +199,7 @@ impl EditorApp {
             fixed_nodes: self.fixed_nodes().len(),
             groups: t.groups.iter().map(|g| (g.name.clone(), g.nodes.len())).collect(),
             instruments: src.instruments.iter().map(motion_summary).collect(),
-            package,
+            package: Err(MEASURING.into()),
         })
     }
 }

@@ -60,6 +60,9 @@ impl EditorApp {
                         ..Default::default()
                     };
                     mesh.volume_report = None;
+                    // A surface's meshing result (its report and scan) is not this mesh's.
+                    mesh.result = None;
+                    mesh.scan_distances = None;
                     match scenario::build_grid(&self.doc.source, "scenario", &self.doc.base_dir(), &tools) {
                         Ok((g, report)) => {
                             mesh.grid = Some(Arc::new(g));

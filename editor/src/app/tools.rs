@@ -69,7 +69,7 @@ pub(crate) struct GizmoDrag {
     pub(crate) from: [f32; 2],
 }
 
-/// The keyframe depths and the instruments and mesh (tetrahedron count) they were computed for.
+/// The keyframe depths and the instruments and mesh (its grid's address) they were computed for.
 pub(crate) type DepthCache =
     ((Vec<fissure::scenario::InstrumentSource>, Option<usize>), Vec<Vec<super::authoring::KeyDepth>>);
 

@@ -41,6 +41,7 @@ impl EditorApp {
         }
         match &s.package {
             Ok(p) => ui.label(format!("package: {} ({:.2} MB)", p.stages.join(" + "), p.bytes as f64 / 1e6)),
+            Err(e) if e == crate::app::summary::MEASURING => ui.label("package: being measured..."),
             Err(e) => ui.label(format!("package: does not compile: {e}")),
         };
         match self.report_summary() {
