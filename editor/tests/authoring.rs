@@ -545,6 +545,11 @@ fn the_scan_distance_map_agrees_with_the_mesh_report() {
     assert!(
         d.per_node_m.iter().any(|&v| close(f64::from(v), d.max_m) || (f64::from(v) - d.max_m).abs() < 1e-7 * d.max_m)
     );
+    // Per region: the one region's figures are the map's.
+    let by_region = h.state_mut().scan_distances_by_region().expect("a scan");
+    let (max, _) = by_region[0].expect("the body's boundary");
+    assert!(close(max, d.max_m), "{max} against {}", d.max_m);
+    assert!(by_region[1..].iter().all(Option::is_none), "{by_region:?}");
     // Interior nodes have none.
     let finite = d.per_node_m.iter().filter(|v| v.is_finite()).count();
     assert!(finite > 0 && finite < d.per_node_m.len());

@@ -290,3 +290,68 @@ fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
     let err = compile(source("mm", "regions = { 2 = \"white\" }")).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(err.contains("mesh.regions") && err.contains("3 ("), "{err}");
 }
+
+/// A fissure as a label map has it: two blocks of brain (labels 2 and 3) with a 4 mm band of CSF
+/// (label 24) between them, 1 mm voxels, 32 x 20 x 16 mm.
+fn fissure_labels() -> Vec<u8> {
+    let n = [32usize, 20, 16];
+    let mut l = vec![0i16; n[0] * n[1] * n[2]];
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                l[i + n[0] * (j + n[1] * k)] = match i {
+                    0..14 => 2,
+                    14..18 => 24,
+                    _ => 3,
+                };
+            }
+        }
+    }
+    nifti_of(n, &l, [0.0; 3])
+}
+
+/// The label map's CSF band becomes the breakable connective tissue: mapped to a material with a
+/// fracture threshold (the brain's has none), two spatulas inserted into the band and opening it
+/// break elements of the band only, as blunt dissection does.
+#[test]
+fn the_csf_band_of_a_label_map_is_the_tissue_that_breaks() {
+    use fissure::backend::BackendKind;
+    use fissure::pipeline::ScenePipeline;
+    let dir = tempfile::tempdir().expect("dir");
+    write(dir.path(), "fissure.nii", &fissure_labels());
+    let blade = |x: f64, v: f64| {
+        format!(
+            "[[instruments]]\nname = \"s{x}\"\nlength = 10.0\nwidth = 12.0\nthickness = 1.0\nfriction = \"sticking\"\nmotion = {{ velocity = {{ start = {{ position = [{x}, 10.0, 13.0], length_axis = [0.0, 0.0, 1.0], thickness_axis = [1.0, 0.0, 0.0] }}, velocity_per_s = [{v}, 0.0, 0.0] }} }}\n"
+        )
+    };
+    let text = format!(
+        "schema = 1\nname = \"label-fissure\"\nunits = \"mm\"\n[mesh]\nkind = \"labels\"\npath = \"fissure.nii\"\nspacing = 2.0\nregions = {{ 2 = \"brain\", 3 = \"brain\", 24 = \"csf\" }}\n\
+         [[materials]]\nname = \"brain\"\nyoung_modulus_pa = 1000.0\npoisson_ratio = 0.4\ndensity_kg_per_m3 = 1000.0\n\
+         [[materials]]\nname = \"csf\"\nyoung_modulus_pa = 100.0\npoisson_ratio = 0.4\ndensity_kg_per_m3 = 1000.0\nfracture_threshold_pa = 100.0\n\
+         [[groups]]\nname = \"base\"\nselect = {{ half-space = {{ point = [0.0, 0.0, 1.0], normal = [0.0, 0.0, 1.0] }} }}\n{}{}",
+        blade(15.3, -2.5),
+        blade(16.7, 2.5)
+    );
+    let (spec, _) =
+        fissure::scenario::compile_with(&text, "label-fissure.toml", dir.path(), fissure_preprocess::scenario::tools())
+            .unwrap_or_else(|e| panic!("{e}"));
+    let region = spec.model.mesh.region.clone();
+    let csf = region.iter().filter(|&&r| r == 1).count();
+    println!("{} tetrahedra, {csf} of them CSF", region.len());
+    assert!(csf > 0 && csf < region.len() / 2, "{csf}");
+    let (mut p, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("scene");
+    assert!(p.has_fracture());
+    for _ in 0..60 {
+        let r = p.step().expect("step");
+        assert_eq!(r.step.non_finite, 0);
+    }
+    let active = p.active();
+    let removed: Vec<usize> = (0..active.len()).filter(|&t| active[t] == 0.0).collect();
+    println!(
+        "after 60 steps: {} elements removed, regions {:?}",
+        removed.len(),
+        removed.iter().map(|&t| region[t]).collect::<std::collections::BTreeSet<_>>()
+    );
+    assert!(!removed.is_empty(), "nothing broke");
+    assert!(removed.iter().all(|&t| region[t] == 1), "a brain element broke");
+}

@@ -106,6 +106,33 @@ impl EditorApp {
         self.mesh.scan_distances.as_ref()
     }
 
+    /// Per material (by index): the largest and mean distance map value over the boundary nodes
+    /// of its tetrahedra, metres (none for a material with no boundary node). What the mesh
+    /// misses in the fissure band shows apart from the rest of the hemisphere.
+    pub fn scan_distances_by_region(&mut self) -> Option<Vec<Option<(f64, f64)>>> {
+        let materials = self.doc.source.materials.len();
+        let d = self.scan_distances()?.per_node_m.clone();
+        let t = self.mesh.tagged.as_ref()?;
+        let mut seen = vec![Vec::new(); materials];
+        for (k, tet) in t.mesh.tets.iter().enumerate() {
+            if let Some(s) = seen.get_mut(t.mesh.region[k] as usize) {
+                s.extend(tet.iter().copied().filter(|&n| d.get(n as usize).is_some_and(|v| v.is_finite())));
+            }
+        }
+        Some(
+            seen.into_iter()
+                .map(|mut nodes| {
+                    nodes.sort_unstable();
+                    nodes.dedup();
+                    (!nodes.is_empty()).then(|| {
+                        let v: Vec<f64> = nodes.iter().map(|&n| f64::from(d[n as usize])).collect();
+                        (v.iter().copied().fold(0.0, f64::max), v.iter().sum::<f64>() / v.len() as f64)
+                    })
+                })
+                .collect(),
+        )
+    }
+
     /// The scan's triangles (on the kept side of the clipping plane) for the overlay.
     pub(crate) fn scan_overlay(&self) -> Vec<Vertex> {
         let Some(scan) = self.scan() else { return Vec::new() };

@@ -113,6 +113,13 @@ impl EditorApp {
                     ui.label("no scan: the mesh was not meshed from a surface here");
                 }
             }
+            if let Some(by_region) = self.scan_distances_by_region().filter(|r| r.len() > 1) {
+                for (m, fig) in self.doc.source.materials.iter().zip(by_region) {
+                    if let Some((max, mean)) = fig {
+                        ui.label(format!("  {}: max {:.3}, mean {:.3} {unit}", m.name, max / u, mean / u));
+                    }
+                }
+            }
         }
     }
 }
