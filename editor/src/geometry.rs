@@ -196,7 +196,7 @@ pub fn inside_tets(x: &[f64], tets: &[[u32; 4]], keep: impl Fn(usize) -> bool, p
         if (0..3).any(|k| p[k] < lo[k] || p[k] > hi[k]) {
             return false;
         }
-        let vol = |a: [f64; 3], b: [f64; 3], c: [f64; 3], d: [f64; 3]| dot(sub(b, a), cross(sub(c, a), sub(d, a)));
+        let vol = fissure::mesh::signed_volume;
         let v = vol(a, b, c, d);
         let eps = -1e-12 * v.abs();
         let s = [vol(p, b, c, d), vol(a, p, c, d), vol(a, b, p, d), vol(a, b, c, p)];

@@ -465,29 +465,6 @@ fn roughness(w: u32, h: u32, px: &[u8]) -> f64 {
     sum / n.max(1) as f64
 }
 
-fn snapshot(name: &str, w: u32, h: u32, px: &[u8]) {
-    let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/snapshots").join(name);
-    let current = image::RgbaImage::from_raw(w, h, px.to_vec()).expect("image");
-    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() || !reference.exists() {
-        current.save(&reference).expect("write the snapshot");
-        assert!(std::env::var_os("UPDATE_SNAPSHOTS").is_some(), "no reference snapshot: wrote {}", reference.display());
-        return;
-    }
-    let want = image::open(&reference).expect("read the snapshot").to_rgba8();
-    assert_eq!((want.width(), want.height()), (w, h), "viewport size changed");
-    let (mut sum, mut bad) = (0u64, 0usize);
-    for (a, b) in want.as_raw().chunks(4).zip(px.chunks(4)) {
-        let d = a.iter().zip(b).take(3).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0);
-        sum += u64::from(d);
-        bad += usize::from(d > 24);
-    }
-    let n = (px.len() / 4).max(1) as f64;
-    let (mean, bad) = (sum as f64 / n, bad as f64 / n);
-    println!("{name}: mean channel difference {mean:.3}/255, {:.3}% of pixels off by > 24/255", 100.0 * bad);
-    // The viewport snapshot's tolerance: drivers move edges by a pixel.
-    assert!(mean < 2.0 && bad < 0.01, "{name} differs from its snapshot: mean {mean}, bad share {bad}");
-}
-
 fn pixels(h: &mut Harness<'_, EditorApp>) -> (u32, u32, Vec<u8>) {
     h.state_mut().retag();
     h.run_steps(3);
@@ -513,7 +490,7 @@ fn smooth_shading_is_smoother_than_flat_and_matches_its_snapshot() {
     if std::env::var_os("FISSURE_WRITE_FLAT").is_some() {
         image::RgbaImage::from_raw(w, ht, flat.clone()).expect("image").save("/tmp/flat.png").expect("write");
     }
-    snapshot("viewport-ellipsoid-smooth.png", w, ht, &smooth);
+    common::snapshot("viewport-ellipsoid-smooth.png", w, ht, &smooth);
 }
 
 #[test]
@@ -580,7 +557,7 @@ fn the_scan_overlay_and_outline_show_on_a_clipped_ellipsoid_like_their_snapshot(
     let yellow = over.chunks(4).filter(|p| p[0] > 230 && p[1] > 220 && p[2] < 90).count();
     println!("{yellow} outline pixels");
     assert!(yellow > 50, "{yellow} outline pixels");
-    snapshot("viewport-ellipsoid-scan-overlay.png", w, ht, &over);
+    common::snapshot("viewport-ellipsoid-scan-overlay.png", w, ht, &over);
 }
 
 /// An idle editor settles: no frame asks for another, so a window that nothing happens in is not

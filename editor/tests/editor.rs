@@ -354,22 +354,6 @@ fn a_dropped_label_map_is_meshed_with_a_material_per_label() {
     h.get_by_label("Volume mesh report");
 }
 
-/// Mean and worst channel difference between two RGBA images, and the share of pixels off by
-/// more than 24/255 in some channel.
-fn image_difference(a: &[u8], b: &[u8]) -> (f64, f64) {
-    let mut sum = 0u64;
-    let mut bad = 0usize;
-    for (pa, pb) in a.chunks(4).zip(b.chunks(4)) {
-        let d = pa.iter().zip(pb).take(3).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0);
-        sum += u64::from(d);
-        if d > 24 {
-            bad += 1;
-        }
-    }
-    let n = (a.len() / 4).max(1);
-    (sum as f64 / n as f64, bad as f64 / n as f64)
-}
-
 #[test]
 fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
     if !adapter_available() {
@@ -396,19 +380,7 @@ fn the_viewport_renders_the_built_in_case_like_its_snapshot() {
     h.state_mut().retag();
     h.run_steps(3);
     let (w, hgt, px) = h.state().viewport_pixels().expect("a rendered viewport");
-    let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/snapshots/viewport-blunt-dissection.png");
-    let current = image::RgbaImage::from_raw(w, hgt, px.clone()).expect("image");
-    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() || !reference.exists() {
-        current.save(&reference).expect("write the snapshot");
-        assert!(std::env::var_os("UPDATE_SNAPSHOTS").is_some(), "no reference snapshot: wrote {}", reference.display());
-        return;
-    }
-    let want = image::open(&reference).expect("read the snapshot").to_rgba8();
-    assert_eq!((want.width(), want.height()), (w, hgt), "viewport size changed");
-    let (mean, bad) = image_difference(want.as_raw(), &px);
-    println!("viewport snapshot: mean channel difference {mean:.3}/255, {:.3}% of pixels off by > 24/255", 100.0 * bad);
-    // Stated tolerance: rasterisation differences between drivers move edges by a pixel.
-    assert!(mean < 2.0 && bad < 0.01, "viewport differs from the snapshot: mean {mean}, bad share {bad}");
+    common::snapshot("viewport-blunt-dissection.png", w, hgt, &px);
     // The image is not blank: the case is drawn in several colours.
     let distinct: std::collections::HashSet<[u8; 3]> =
         px.chunks(4).map(|p| [p[0] / 32, p[1] / 32, p[2] / 32]).collect();

@@ -2,7 +2,7 @@
 //! drawn as a translucent overlay or as its outline on the clipping plane, and the distance from
 //! each node of the mesh boundary to it, for the distance colour map.
 
-use crate::geometry::ClipPlane;
+use crate::geometry::{ClipPlane, dot};
 use crate::render::Vertex;
 
 use super::EditorApp;
@@ -164,10 +164,6 @@ impl EditorApp {
         }
         out
     }
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// A triangle's corners, when its indices are in range and its corners finite.

@@ -167,14 +167,8 @@ impl EditorApp {
         let (lo, hi) = self.bounds()?;
         let mut volume = vec![0.0; src.materials.len()];
         let mut tets = vec![0usize; src.materials.len()];
-        for (k, n) in t.mesh.tets.iter().enumerate() {
-            let [a, b, c, d] = n.map(|i| t.mesh.rest[i as usize]);
-            let e = |p: [f64; 3]| [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
-            let (x, y, z) = (e(b), e(c), e(d));
-            let v = (x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0])
-                + x[2] * (y[0] * z[1] - y[1] * z[0]))
-                .abs()
-                / 6.0;
+        for k in 0..t.mesh.num_tets() {
+            let v = t.mesh.tet_volume(k).abs();
             if let Some(r) = volume.get_mut(t.mesh.region[k] as usize) {
                 *r += v / (u * u * u);
                 tets[t.mesh.region[k] as usize] += 1;

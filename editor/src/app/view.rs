@@ -135,6 +135,11 @@ fn fmt_length(l: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
+/// The 12 edges of a box whose 8 corners are numbered by bits (x 1, y 2, z 4), as
+/// [`fissure::contact::Instrument::corners`] numbers a blade's.
+const BOX_EDGES: [(usize, usize); 12] =
+    [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)];
+
 /// Faces meeting at more than this angle keep a sharp edge in the smooth shading.
 const CREASE_DEG: f64 = 80.0;
 
@@ -311,9 +316,7 @@ impl EditorApp {
         {
             let c: Vec<[f64; 3]> =
                 (0..8).map(|i| [0, 1, 2].map(|k| if i & (1 << k) == 0 { lo[k] } else { hi[k] })).collect();
-            for (a, b) in
-                [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
-            {
+            for (a, b) in BOX_EDGES {
                 lines.push(Vertex::at(c[a], [0.35, 0.38, 0.42, 1.0]));
                 lines.push(Vertex::at(c[b], [0.35, 0.38, 0.42, 1.0]));
             }
@@ -328,7 +331,6 @@ impl EditorApp {
         let mut lines = Vec::new();
         let preview = &self.preview;
         let t_s = self.timeline_time();
-        let edges = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)];
         // Each keyframe's pose as a ghost blade, and the path between them.
         for (i, (inst, src)) in self.instruments_si().into_iter().zip(&self.doc.source.instruments).enumerate() {
             let times = super::authoring::key_times(src);
@@ -337,7 +339,7 @@ impl EditorApp {
             let mut path: Vec<[f64; 3]> = Vec::new();
             for &t in &times {
                 let c = inst.corners(t);
-                for (a, b) in edges {
+                for (a, b) in BOX_EDGES {
                     lines.push(Vertex::at(c[a], ghost));
                     lines.push(Vertex::at(c[b], ghost));
                 }
@@ -361,7 +363,7 @@ impl EditorApp {
             } else {
                 [0.9, 0.9, 0.95, 1.0]
             };
-            for (a, b) in edges {
+            for (a, b) in BOX_EDGES {
                 lines.push(Vertex::at(c[a], colour));
                 lines.push(Vertex::at(c[b], colour));
             }
