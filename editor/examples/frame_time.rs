@@ -6,7 +6,8 @@
 //! `cargo run --release -p fissure-editor --example frame_time -- [--frames N] [--idle] [--gpu] [--size 1400x900] [--scenario FILE] [--colour distance] [--screenshot docs/editor.png]`
 //!
 //! `--scenario` opens a scenario (a surface one is meshed first) instead of the built-in case;
-//! `--colour distance` shows the distance to the scan.
+//! `--colour distance` shows the distance to the scan; `--orbit` turns the camera a little every
+//! frame (so the viewport is drawn again each frame, as while the user orbits).
 
 use std::time::Instant;
 
@@ -53,7 +54,11 @@ fn main() {
     let mut ms = Vec::with_capacity(frames);
     let (mut ui_ms, mut render_ms) = (Vec::new(), Vec::new());
     let start = Instant::now();
+    let orbit = args.iter().any(|a| a == "--orbit");
     for _ in 0..frames {
+        if orbit {
+            h.state_mut().view.camera.orbit(3.0, 0.0);
+        }
         let t = Instant::now();
         h.step();
         let t_ui = t.elapsed().as_secs_f64() * 1e3;
@@ -79,9 +84,10 @@ fn main() {
     );
     let q = |f: f64| ms[((ms.len() - 1) as f64 * f) as usize];
     println!(
-        "{} preview{}, {frames} frames: median {:.1} ms ({:.0} fps), p10 {:.1}, p90 {:.1}, max {:.1} ms",
+        "{} preview{}{}, {frames} frames: median {:.1} ms ({:.0} fps), p10 {:.1}, p90 {:.1}, max {:.1} ms",
         if gpu { "GPU" } else { "CPU" },
         if idle { " not running" } else { "" },
+        if orbit { ", camera orbiting" } else { "" },
         q(0.5),
         1e3 / q(0.5),
         q(0.1),
