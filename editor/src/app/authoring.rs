@@ -336,13 +336,12 @@ impl EditorApp {
 
     fn compute_depths(&self) -> Vec<Vec<KeyDepth>> {
         let src = &self.doc.source;
-        let Some(t) = &self.mesh.tagged else {
-            return src
-                .instruments
-                .iter()
-                .map(|i| key_times(i).into_iter().map(|time_s| KeyDepth { time_s, depth_m: None }).collect())
-                .collect();
-        };
+        let mut out: Vec<Vec<KeyDepth>> = src
+            .instruments
+            .iter()
+            .map(|i| key_times(i).into_iter().map(|time_s| KeyDepth { time_s, depth_m: None }).collect())
+            .collect();
+        let Some(t) = &self.mesh.tagged else { return out };
         let x: Vec<f64> = t.mesh.rest.iter().flatten().copied().collect();
         let faces = fissure::mesh::boundary_faces(&t.mesh.tets, |_| true);
         // Sample points of every keyframe's blade, and which are inside the tissue.
@@ -374,11 +373,6 @@ impl EditorApp {
             triangles: faces.iter().map(|f| f.nodes).collect(),
         };
         let dist = if points.is_empty() { Vec::new() } else { boundary.distances(&points) };
-        let mut out: Vec<Vec<KeyDepth>> = src
-            .instruments
-            .iter()
-            .map(|i| key_times(i).into_iter().map(|time_s| KeyDepth { time_s, depth_m: None }).collect())
-            .collect();
         let mut d = dist.into_iter();
         for (s, _) in samples.iter().zip(&inside).filter(|(_, i)| **i) {
             let depth = d.next().unwrap_or(0.0);

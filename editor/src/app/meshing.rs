@@ -61,6 +61,16 @@ pub(crate) fn mesh_key(src: &ScenarioSource) -> MeshSource {
     m
 }
 
+/// After an import set the source's mesh: the regions, groups, carving and instruments painted
+/// or placed on another mesh mean nothing on this one, and the scenario takes the file's `name`.
+fn replace_mesh(s: &mut ScenarioSource, name: String) {
+    s.regions.clear();
+    s.groups.clear();
+    s.carve.clear();
+    s.instruments.clear();
+    s.name = name;
+}
+
 /// Keeps the source's first material and adds a copy of it per file id, named `<prefix> <id>`:
 /// the `mesh.regions` map from each id to its material.
 fn material_per_id(
@@ -137,12 +147,7 @@ impl EditorApp {
                 spacing: None,
                 expect_tets: None,
             };
-            // Tags painted on another mesh mean nothing on this one.
-            s.regions.clear();
-            s.groups.clear();
-            s.carve.clear();
-            s.instruments.clear();
-            s.name = path.file_stem().map_or("surface".into(), |n| n.to_string_lossy().into_owned());
+            replace_mesh(s, path.file_stem().map_or("surface".into(), |n| n.to_string_lossy().into_owned()));
         });
         self.message(format!("importing {}", path.display()));
     }
@@ -179,11 +184,7 @@ impl EditorApp {
             let regions =
                 if ids.len() > 1 { material_per_id(s, ids.iter().copied(), "region") } else { Default::default() };
             s.mesh = MeshSource::Volume { path: path.display().to_string(), regions, expect_tets: None };
-            s.regions.clear();
-            s.groups.clear();
-            s.carve.clear();
-            s.instruments.clear();
-            s.name = path.file_stem().map_or("volume".into(), |n| n.to_string_lossy().into_owned());
+            replace_mesh(s, path.file_stem().map_or("volume".into(), |n| n.to_string_lossy().into_owned()));
         });
         self.message(format!(
             "imported {}: {} nodes, {} tetrahedra, {} regions, {warnings} warnings",
@@ -222,11 +223,7 @@ impl EditorApp {
                 regions,
                 expect_tets: None,
             };
-            s.regions.clear();
-            s.groups.clear();
-            s.carve.clear();
-            s.instruments.clear();
-            s.name = path.file_name().map_or("labels".into(), |n| n.to_string_lossy().into_owned());
+            replace_mesh(s, path.file_name().map_or("labels".into(), |n| n.to_string_lossy().into_owned()));
         });
         self.message(format!("imported {}: {} labels", path.display(), ids.len()));
         self.frame_all();
