@@ -3,7 +3,9 @@
 // Per iteration: q = P A p; pq = p.q (workgroup partial sums, then one reducing workgroup that
 // also forms alpha = rz / pq); x += alpha p, r -= alpha q; z = M^-1 r with r.z and r.r partials;
 // reduce: beta = rz_new / rz, iterations += 1, done when |r|^2 <= (tol |b|)^2 or at the cap.
-// Once done, alpha is 0 and nothing moves, so the host checks `done` only every k iterations.
+// Once done, alpha is 0 and nothing moves (the products, dots and updates return at once), so the
+// host checks `done` only now and then: first after as many iterations as the last solve took,
+// then as the convergence rate so far predicts, then every k.
 // P zeroes the constrained DOFs (dof_mask = 1); M^-1 is block-Jacobi (or Jacobi) with
 // constrained rows and columns removed.
 
@@ -26,6 +28,16 @@
 @group(0) @binding(16) var<storage, read_write> qvec: array<f32>;
 
 var<workgroup> red0: array<f32, 256>;
+var<workgroup> wg_done: u32;
+
+// Whether the solve is done, uniform over the workgroup (so that a workgroup that reduces can
+// return before its barriers). The host clears `done` before a solve's first kernel.
+fn solve_done(lid: u32) -> bool {
+    if (lid == 0u) {
+        wg_done = scalars.done;
+    }
+    return workgroupUniformLoad(&wg_done) != 0u;
+}
 
 // Sum of `value` over the 256 invocations of the workgroup (every invocation gets it). Must be
 // called in uniform control flow; `red0` is free again when it returns.
@@ -67,11 +79,12 @@ fn residual_masked(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_wo
     }
 }
 
-// q = P A p.
+// q = P A p; nothing once the solve is done (the batches the host submits past convergence
+// then cost little: the products, the bulk of an iteration, are skipped).
 @compute @workgroup_size(64)
 fn spmv_p(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = flat_index(id, nwg, 64u);
-    if (i >= params.n_nodes) {
+    if (i >= params.n_nodes || scalars.done != 0u) {
         return;
     }
     var acc = vec3<f32>(0.0, 0.0, 0.0);
@@ -141,6 +154,9 @@ fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
 @compute @workgroup_size(256)
 fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
+    if (solve_done(lid)) {
+        return;
+    }
     let i = flat_index(id, nwg, 256u);
     var rz = 0.0;
     var rr = 0.0;
@@ -171,6 +187,9 @@ fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
 @compute @workgroup_size(256)
 fn dot_pq(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
+    if (solve_done(lid)) {
+        return;
+    }
     let i = flat_index(id, nwg, 256u);
     var acc = 0.0;
     if (i < params.n_nodes) {
@@ -276,7 +295,7 @@ fn reduce_beta(@builtin(local_invocation_index) lid: u32) {
 @compute @workgroup_size(64)
 fn update_xr(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let d = flat_index(id, nwg, 64u);
-    if (d >= params.n_dofs) {
+    if (d >= params.n_dofs || scalars.done != 0u) {
         return;
     }
     let alpha = scalars.alpha;
@@ -288,7 +307,7 @@ fn update_xr(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
 @compute @workgroup_size(64)
 fn update_p(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let d = flat_index(id, nwg, 64u);
-    if (d >= params.n_dofs) {
+    if (d >= params.n_dofs || scalars.done != 0u) {
         return;
     }
     pvec[d] = zvec[d] + scalars.beta * pvec[d];

@@ -13,10 +13,10 @@ use serde::Serialize;
 
 use crate::backend::{self, Backend, BackendError, BackendKind, GpuDevice};
 use crate::constraints::{ConstraintGroup, Motion};
-use crate::contact::{ContactCounts, ContactStage};
+use crate::contact::{ContactCounts, ContactQuery, ContactStage, NodePositions};
 use crate::fracture;
 use crate::scene::{SceneError, SceneSpec};
-use crate::step::StepReport;
+use crate::step::{StepReport, Transfers};
 
 /// What one scene step did beyond the implicit step.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -36,6 +36,10 @@ pub struct SceneReport {
     pub removed_total: usize,
     /// Nodes with no element left (held where they are, out of the solve).
     pub orphan_nodes: usize,
+    /// What crossed between the host and the device in this step, its contact update,
+    /// re-solves and fracture read-back included (zero on the CPU, and then not serialised).
+    #[serde(skip_serializing_if = "Transfers::is_zero")]
+    pub transfers: Transfers,
 }
 
 /// The fracture stage's state.
@@ -164,27 +168,37 @@ impl ScenePipeline {
         let t_start = self.backend.clock().time_s;
         let t_end = t_start + self.backend.settings().dt_s;
         let mut report = SceneReport::default();
+        let traffic = self.backend.transfers();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
-            // Borrowed on the CPU: no copy of the positions per step.
+            let no_orphans = Vec::new();
+            let orphan_nodes = self.fracture.as_ref().map_or(&no_orphans, |f| &f.orphans);
+            // Where the positions live on a device, only those near the instruments, the held
+            // nodes' and the orphans' come back; on the CPU they are borrowed, not copied.
+            let query = match &self.contact {
+                Some(c) => c.query(t_start, t_end, orphan_nodes),
+                None => ContactQuery { always: orphan_nodes.clone(), ..ContactQuery::default() },
+            };
+            let gathered = self.backend.gather_positions(&query)?;
             let backend = self.backend.as_ref();
-            let x = backend.positions()?;
+            let all_x = if gathered.is_none() { Some(backend.positions()?) } else { None };
+            let x = match (&gathered, &all_x) {
+                (Some(g), _) => NodePositions::Gathered(g),
+                (None, Some(x)) => NodePositions::All(x),
+                (None, None) => unreachable!("positions are read when none were gathered"),
+            };
             let mut all = self.base_groups.clone();
-            if let Some(f) = self.fracture.as_ref().filter(|f| !f.orphans.is_empty()) {
-                let mut g = ConstraintGroup::new("detached", f.orphans.clone(), Motion::Fixed);
-                g.targets_m = f
-                    .orphans
-                    .iter()
-                    .map(|&n| [x[3 * n as usize], x[3 * n as usize + 1], x[3 * n as usize + 2]])
-                    .collect();
+            if !orphan_nodes.is_empty() {
+                let mut g = ConstraintGroup::new("detached", orphan_nodes.clone(), Motion::Fixed);
+                g.targets_m = orphan_nodes.iter().map(|&n| x.at(n)).collect();
                 all.push(g);
             }
             if let Some(contact) = &mut self.contact {
-                let (groups, counts) = contact.update(t_start, t_end, &x, |n| backend.constraint_force(n));
+                let (groups, counts) = contact.update(t_start, t_end, x, |n| backend.constraint_force(n));
                 report.contact = counts;
                 all.extend(groups);
             }
-            drop(x);
+            drop(all_x);
             self.backend.set_groups(all)?;
         }
         report.step = self.backend.step()?;
@@ -239,6 +253,7 @@ impl ScenePipeline {
             report.removed_total = f.removed_total;
             report.orphan_nodes = f.orphans.len();
         }
+        report.transfers = self.backend.transfers().since(traffic);
         Ok(report)
     }
 }

@@ -130,6 +130,30 @@ impl AmgArgs {
     }
 }
 
+/// The GPU backend's options `run` and `bench` share, applied over a scene's own `[solver]`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct GpuArgs {
+    /// GPU: check CG convergence every this many iterations after the first check (default:
+    /// the scene's).
+    #[arg(long)]
+    pub gpu_check_every: Option<u32>,
+    /// GPU: download every position for the contact update and check CG convergence every
+    /// `gpu_check_every` iterations from the first: what the step did before the device-side
+    /// broad phase and the predicted first batch (to measure them against).
+    #[arg(long)]
+    pub gpu_legacy_transfers: bool,
+}
+
+impl GpuArgs {
+    /// Writes the options given over `s`.
+    pub fn apply(&self, s: &mut StepSettings) {
+        if let Some(k) = self.gpu_check_every {
+            s.gpu_check_every = k;
+        }
+        s.gpu_legacy_transfers |= self.gpu_legacy_transfers;
+    }
+}
+
 /// `--paths`: how constrained DOFs leave the solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Path {

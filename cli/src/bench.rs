@@ -59,6 +59,9 @@ pub struct BenchArgs {
     /// Multigrid options (with `--preconditioner amg`).
     #[command(flatten)]
     pub amg: crate::args::AmgArgs,
+    /// GPU backend options over the scene's.
+    #[command(flatten)]
+    pub gpu: crate::args::GpuArgs,
     /// Start each CG from zero instead of the last velocity.
     #[arg(long)]
     pub cold: bool,
@@ -172,6 +175,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.preconditioner == crate::args::Preconditioner::Amg {
         let mut s = StepSettings::default();
         args.amg.apply(&mut s);
+        args.gpu.apply(&mut s);
         settings_line.push_str(&format!(
             ", multigrid: {:?} smoother, aggressive {}, f32 cycle {}, refresh every {} steps",
             s.amg_smoother, s.amg_aggressive, s.amg_single_precision, s.amg_refresh_every
@@ -305,6 +309,7 @@ fn run_one(args: &BenchArgs, nodes: [usize; 3], threads: usize, path: BoundaryPa
         ..StepSettings::default()
     };
     args.amg.apply(&mut settings);
+    args.gpu.apply(&mut settings);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
         let sim = problem.build(settings)?;

@@ -45,6 +45,9 @@ pub struct RunArgs {
     /// Multigrid options over the scene's.
     #[command(flatten)]
     pub amg: crate::args::AmgArgs,
+    /// GPU backend options over the scene's.
+    #[command(flatten)]
+    pub gpu: crate::args::GpuArgs,
     /// Print one line per step.
     #[arg(long)]
     pub verbose: bool,
@@ -119,6 +122,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         spec.settings.preconditioner = p.into();
     }
     args.amg.apply(&mut spec.settings);
+    args.gpu.apply(&mut spec.settings);
     // The command line's overrides get the check the scene's own values got.
     spec.settings.validate().context("the solver settings after the command line's options")?;
     let dt = spec.settings.dt_s;
@@ -255,6 +259,15 @@ pub fn run(args: RunArgs) -> Result<()> {
         ("removed_total".into(), column(&|r| r.removed_total)),
         ("orphan_nodes".into(), column(&|r| r.orphan_nodes)),
     ]);
+    if scene.backend().kind() == fissure::backend::BackendKind::Gpu {
+        let moved = |f: fn(&fissure::step::Transfers) -> u64| column(&|r| f(&r.transfers) as usize);
+        named.extend([
+            ("host_waits".into(), moved(|t| t.host_waits)),
+            ("submissions".into(), moved(|t| t.submissions)),
+            ("bytes_down".into(), moved(|t| t.bytes_down)),
+            ("bytes_up".into(), moved(|t| t.bytes_up)),
+        ]);
+    }
     let extra: Vec<(&str, Vec<f64>)> = named.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
     output::write_steps_csv(&args.out.join("steps.csv"), &steps, &extra)?;
     output::write_steps_json(&args.out.join("steps.json"), &steps, &extra)?;
@@ -304,6 +317,25 @@ pub fn run(args: RunArgs) -> Result<()> {
         rebuilds(fissure::step::PrecondRebuild::Setup),
         rebuilds(fissure::step::PrecondRebuild::Refreshed),
     );
+    if scene.backend().kind() == fissure::backend::BackendKind::Gpu {
+        let per_step = |f: fn(&fissure::step::Transfers) -> u64| {
+            let mut v: Vec<u64> = reports.iter().map(|r| f(&r.transfers)).collect();
+            v.sort_unstable();
+            (v[v.len() / 2], v[v.len() - 1])
+        };
+        let (waits, downs, ups) = (per_step(|t| t.host_waits), per_step(|t| t.bytes_down), per_step(|t| t.bytes_up));
+        println!(
+            "host and GPU per step (median / max): {} / {} host waits, {} / {} submissions, {} / {} bytes down, {} / {} bytes up",
+            waits.0,
+            waits.1,
+            per_step(|t| t.submissions).0,
+            per_step(|t| t.submissions).1,
+            downs.0,
+            downs.1,
+            ups.0,
+            ups.1
+        );
+    }
     for g in reports.last().map(|r| r.step.reactions.clone()).unwrap_or_default() {
         println!(
             "  final force on {}: ({:+.4e}, {:+.4e}, {:+.4e}) N",

@@ -14,10 +14,11 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::constraints::ConstraintGroup;
+use crate::contact::{ContactQuery, GatheredPositions};
 use crate::model::Model;
 use crate::solve::CgStats;
 use crate::sparse::BlockCsr;
-use crate::step::{Clock, StepError, StepReport, StepSettings};
+use crate::step::{Clock, StepError, StepReport, StepSettings, Transfers};
 
 pub use cpu::{CpuBackend, Simulator};
 
@@ -139,6 +140,18 @@ pub trait Backend: Send {
     #[cfg(feature = "gpu")]
     fn gpu_displacement(&self) -> Option<&wgpu::Buffer> {
         None
+    }
+    /// The positions a contact update needs ([`ContactQuery`]), gathered where they live;
+    /// `None` where every position is at hand without a copy (the CPU: read
+    /// [`Backend::positions`]). The answer holds at least the nodes the query names (see
+    /// [`crate::contact::BroadSphere`]).
+    fn gather_positions(&mut self, query: &ContactQuery<'_>) -> Result<Option<GatheredPositions>, BackendError> {
+        let _ = query;
+        Ok(None)
+    }
+    /// What the host and the device have exchanged so far (cumulative; zero on the CPU).
+    fn transfers(&self) -> Transfers {
+        Transfers::default()
     }
 }
 

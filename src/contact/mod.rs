@@ -152,8 +152,10 @@ impl InstrumentMotion {
     }
 }
 
+mod broad;
 mod stage;
 
+pub use broad::{BroadSphere, ContactQuery, GatheredPositions, NodePositions};
 pub use stage::{ContactCounts, ContactStage, InstrumentCounts, RELEASE_PULL_FRACTION, SLIDE_PENALTY};
 
 /// How contact nodes move along the blade's surface.

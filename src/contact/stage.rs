@@ -5,6 +5,7 @@ use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::RoundCuboid;
 use serde::Serialize;
 
+use super::broad::{BroadSphere, ContactQuery, NodePositions};
 use super::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use crate::constraints::{ConstraintGroup, Motion, SlidingNode};
 use crate::model::Model;
@@ -103,7 +104,10 @@ pub struct ContactStage {
     released_after_step: Vec<u32>,
     /// The positions (flat) at the last update, the step's start: where a released node is
     /// judged from, and the start of each node's own path over the step for the next update's
-    /// capture (tissue that moved through a blade). Empty before the first update.
+    /// capture (tissue that moved through a blade). Empty before the first update. From
+    /// gathered positions, only the gathered nodes' entries are set (the held nodes' among
+    /// them, which is all that release reads; a candidate's own path starts from the backend's
+    /// record instead).
     x_start: Vec<f64>,
     /// Each instrument's pose at the last update's start time (with `x_start`).
     pose_start: Vec<Pose>,
@@ -234,7 +238,7 @@ impl ContactStage {
         &mut self,
         t_start_s: f64,
         t_end_s: f64,
-        x: &[f64],
+        x: NodePositions<'_>,
         node_force: impl Fn(u32) -> [f64; 3],
     ) -> (Vec<ConstraintGroup>, ContactCounts) {
         let mut per = vec![InstrumentCounts::default(); self.instruments.len()];
@@ -258,8 +262,7 @@ impl ContactStage {
             let mut kept = Vec::with_capacity(self.attached[i].len());
             for ((a, f), n) in self.attached[i].iter().zip(&forces).zip(&normals) {
                 let pull = f.dot(*n);
-                let nu = 3 * a.node as usize;
-                let p = Vec3::new(x[nu], x[nu + 1], x[nu + 2]);
+                let p = x.vec(a.node);
                 // A pulling node is let go unless the blade, advancing, would be inside it again
                 // by the step's end: released, it would be caught at once (the period-two
                 // chatter of a node at the edge of an advancing blade's patch).
@@ -291,18 +294,28 @@ impl ContactStage {
             let (start, end) = (inst.motion.pose(t_start_s).to_parry(), inst.motion.pose(t_end_s).to_parry());
             let reach = inst.reach_m();
             // The last step: where each node was at its start, in the blade's frame then.
-            let last = (self.x_start.len() == x.len()).then(|| self.pose_start.get(i)).flatten();
-            for &node in &self.surface_nodes {
+            let (tested, last) = match x {
+                NodePositions::All(x) => {
+                    (&self.surface_nodes[..], (self.x_start.len() == x.len()).then(|| self.pose_start.get(i)).flatten())
+                }
+                NodePositions::Gathered(g) => (&g.candidates[..], self.pose_start.get(i)),
+            };
+            for &node in tested {
                 let nu = node as usize;
                 if self.excluded[nu] || self.busy[nu] {
                     continue;
                 }
-                let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
+                let p = x.vec(node);
                 // The node's path in the blade's frame over the step (a chord for a rotation).
                 let (l0, l1) = (start.inverse_transform_point(p), end.inverse_transform_point(p));
                 let before = last.filter(|_| self.free_start.get(nu).copied().unwrap_or(false)).map(|pose| {
-                    let q = &self.x_start[3 * nu..3 * nu + 3];
-                    pose.inverse_transform_point(Vec3::new(q[0], q[1], q[2]))
+                    let q = match x {
+                        NodePositions::All(_) => {
+                            Vec3::new(self.x_start[3 * nu], self.x_start[3 * nu + 1], self.x_start[3 * nu + 2])
+                        }
+                        NodePositions::Gathered(g) => Vec3::from_array(g.last_of(node)),
+                    };
+                    pose.inverse_transform_point(q)
                 });
                 let near = segment_distance_to_origin(l0, l1) <= reach
                     || before.is_some_and(|lp| segment_distance_to_origin(lp, l0) <= reach);
@@ -329,8 +342,18 @@ impl ContactStage {
         for n in released.iter().copied().chain(self.attached.iter().flatten().map(|a| a.node)) {
             self.busy[n as usize] = false;
         }
-        self.x_start.clear();
-        self.x_start.extend_from_slice(x);
+        match x {
+            NodePositions::All(x) => {
+                self.x_start.clear();
+                self.x_start.extend_from_slice(x);
+            }
+            NodePositions::Gathered(g) => {
+                self.x_start.resize(self.busy.len() * 3, f64::NAN);
+                for (&node, p) in g.nodes.iter().zip(&g.now) {
+                    self.x_start[3 * node as usize..3 * node as usize + 3].copy_from_slice(p);
+                }
+            }
+        }
         self.pose_start.clear();
         self.pose_start.extend(self.instruments.iter().map(|inst| inst.motion.pose(t_start_s).to_parry()));
         std::mem::swap(&mut self.free_start, &mut self.free_now);
@@ -346,6 +369,25 @@ impl ContactStage {
             per_instrument: per,
         };
         (groups, counts)
+    }
+
+    /// What the next [`ContactStage::update`] (from `t_start_s` to `t_end_s`) needs of the
+    /// positions: the held nodes, `also` (ascending), and the free surface nodes within each
+    /// instrument's spheres ([`BroadSphere`]).
+    pub fn query(&self, t_start_s: f64, t_end_s: f64, also: &[u32]) -> ContactQuery<'_> {
+        let mut always: Vec<u32> = self.attached.iter().flatten().map(|a| a.node).chain(also.iter().copied()).collect();
+        always.sort_unstable();
+        always.dedup();
+        let spheres = self
+            .instruments
+            .iter()
+            .enumerate()
+            .map(|(i, inst)| {
+                let (start, end) = (inst.motion.pose(t_start_s).to_parry(), inst.motion.pose(t_end_s).to_parry());
+                BroadSphere::new(inst.reach_m(), &start, &end, self.pose_start.get(i))
+            })
+            .collect();
+        ContactQuery { surface: &self.surface_nodes, always, spheres }
     }
 
     /// One constraint group per instrument for the step ending at `t_end_s`: its held nodes
@@ -560,7 +602,7 @@ mod tests {
         assert!(inst.contains(0.0, p), "and inside the blade");
         assert!((inst.reach_m() - ((0.015 - r).hypot(0.010 - r) + r)).abs() < 1e-15);
         let mut stage = ContactStage::new(vec![inst], vec![0], 1);
-        let (_, counts) = stage.update(0.0, 0.01, &p, |_| [0.0; 3]);
+        let (_, counts) = stage.update(0.0, 0.01, NodePositions::All(&p), |_| [0.0; 3]);
         assert_eq!(counts.captured, 1, "the corner node is caught");
         assert!(counts.per_instrument[0].capture_depth_m > 0.0);
     }
@@ -577,7 +619,7 @@ mod tests {
         let inst = Instrument { thickness_m: 0.0002, ..retraction_blade(motion, Friction::Sticking) };
         assert!(!inst.contains(0.0, [0.0; 3]) && !inst.contains(0.01, [0.0; 3]), "outside at both poses");
         let mut stage = ContactStage::new(vec![inst], vec![0], 1);
-        let (groups, counts) = stage.update(0.0, 0.01, &[0.0; 3], |_| [0.0; 3]);
+        let (groups, counts) = stage.update(0.0, 0.01, NodePositions::All(&[0.0; 3]), |_| [0.0; 3]);
         assert_eq!((counts.captured, counts.per_instrument[0].swept), (1, 1));
         // At the end pose the blade's centre is at z = -6 mm; its bottom (front) face at -6.1 mm.
         let z = groups[0].targets_m[0][2];
@@ -593,10 +635,10 @@ mod tests {
         let mut stage = ContactStage::new(vec![inst], vec![0, 1], 2);
         // Node 0 above the blade, node 1 beside it (beyond its 15 mm half-length).
         let before = [0.0, 0.0, 0.001, 0.020, 0.0, 0.001];
-        assert_eq!(stage.update(0.0, 0.01, &before, |_| [0.0; 3]).1.captured, 0);
+        assert_eq!(stage.update(0.0, 0.01, NodePositions::All(&before), |_| [0.0; 3]).1.captured, 0);
         // One step later both moved 2 mm down: node 0 through the blade, node 1 past its end.
         let after = [0.0, 0.0, -0.001, 0.020, 0.0, -0.001];
-        let (groups, c) = stage.update(0.01, 0.02, &after, |_| [0.0; 3]);
+        let (groups, c) = stage.update(0.01, 0.02, NodePositions::All(&after), |_| [0.0; 3]);
         assert_eq!((c.captured, c.per_instrument[0].swept), (1, 1), "only the node that crossed the blade");
         assert_eq!(groups[0].nodes, vec![0]);
         let z = groups[0].targets_m[0][2];
@@ -608,16 +650,16 @@ mod tests {
             vec![0],
             1,
         );
-        stage.update(0.0, 0.01, &[0.0, 0.0, 0.001], |_| [0.0; 3]);
-        assert_eq!(stage.update(0.01, 0.02, &[0.0, 0.0, 0.0002], |_| [0.0; 3]).1.captured, 0);
+        stage.update(0.0, 0.01, NodePositions::All(&[0.0, 0.0, 0.001]), |_| [0.0; 3]);
+        assert_eq!(stage.update(0.01, 0.02, NodePositions::All(&[0.0, 0.0, 0.0002]), |_| [0.0; 3]).1.captured, 0);
         // A node that was not a free surface node at the last update (here: interior then, on
         // the surface after a fracture) is not judged by its path: the blade was never tested
         // against it over that step.
         let thin = || Instrument { thickness_m: 0.0002, ..retraction_blade(held_at_origin(), Friction::Sticking) };
         let mut stage = ContactStage::new(vec![thin()], vec![], 1);
-        stage.update(0.0, 0.01, &[0.0, 0.0, 0.001], |_| [0.0; 3]);
+        stage.update(0.0, 0.01, NodePositions::All(&[0.0, 0.0, 0.001]), |_| [0.0; 3]);
         stage.surface_nodes = vec![0];
-        assert_eq!(stage.update(0.01, 0.02, &[0.0, 0.0, -0.001], |_| [0.0; 3]).1.captured, 0);
+        assert_eq!(stage.update(0.01, 0.02, NodePositions::All(&[0.0, 0.0, -0.001]), |_| [0.0; 3]).1.captured, 0);
     }
 
     #[test]
@@ -627,16 +669,16 @@ mod tests {
         // hysteresis allows.
         let x = [0.0, 0.0, 0.000924, 0.005, 0.0, 0.000924];
         let mut stage = ContactStage::new(vec![inst], vec![0, 1], 2);
-        let (_, c) = stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
+        let (_, c) = stage.update(0.0, 0.01, NodePositions::All(&x), |_| [0.0; 3]);
         assert_eq!(c.captured, 2);
         let force = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.5] };
-        let (_, c) = stage.update(0.01, 0.02, &x, force);
+        let (_, c) = stage.update(0.01, 0.02, NodePositions::All(&x), force);
         assert_eq!((c.released, c.captured, c.contact_nodes), (1, 0, 1), "released and not taken back");
         // A pull below the hysteresis keeps the node.
         let mut stage = ContactStage::new(vec![retraction_blade(held_at_origin(), Friction::Sticking)], vec![0, 1], 2);
-        stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
+        stage.update(0.0, 0.01, NodePositions::All(&x), |_| [0.0; 3]);
         let weak = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.01] };
-        let (_, c) = stage.update(0.01, 0.02, &x, weak);
+        let (_, c) = stage.update(0.01, 0.02, NodePositions::All(&x), weak);
         assert_eq!((c.released, c.contact_nodes), (0, 2));
     }
 
@@ -655,11 +697,109 @@ mod tests {
         let x = [0.0, 0.0, 0.000924, 0.005, 0.0, 0.000924];
         let pulls = |n: u32| if n == 0 { [0.0, 0.0, -1.0] } else { [0.0, 0.0, 0.5] };
         let mut stage = ContactStage::new(vec![retraction_blade(motion, Friction::Sticking)], vec![0, 1], 2);
-        assert_eq!(stage.update(0.0, 0.0, &x, |_| [0.0; 3]).1.captured, 2);
-        let (_, c) = stage.update(0.0, 0.01, &x, pulls);
+        assert_eq!(stage.update(0.0, 0.0, NodePositions::All(&x), |_| [0.0; 3]).1.captured, 2);
+        let (_, c) = stage.update(0.0, 0.01, NodePositions::All(&x), pulls);
         assert_eq!((c.released, c.contact_nodes), (0, 2), "kept: the blade advances into it");
         let mut stage = ContactStage::new(vec![retraction_blade(held_at_origin(), Friction::Sticking)], vec![0, 1], 2);
-        stage.update(0.0, 0.01, &x, |_| [0.0; 3]);
-        assert_eq!(stage.update(0.01, 0.02, &x, pulls).1.released, 1, "released by a blade at rest");
+        stage.update(0.0, 0.01, NodePositions::All(&x), |_| [0.0; 3]);
+        assert_eq!(
+            stage.update(0.01, 0.02, NodePositions::All(&x), pulls).1.released,
+            1,
+            "released by a blade at rest"
+        );
+    }
+
+    /// What a backend answers to a query, from every position (`x`, and `x_last` at the last
+    /// query): the held and `also` nodes, and the surface nodes inside some sphere.
+    fn gathered(q: &ContactQuery<'_>, x: &[f64], x_last: &[f64]) -> crate::contact::GatheredPositions {
+        let at = |v: &[f64], n: u32| [v[3 * n as usize], v[3 * n as usize + 1], v[3 * n as usize + 2]];
+        let candidates: Vec<u32> = q
+            .surface
+            .iter()
+            .copied()
+            .filter(|&n| q.spheres.iter().any(|s| s.may_reach(at(x, n), at(x_last, n))))
+            .collect();
+        let mut nodes: Vec<u32> = candidates.iter().chain(&q.always).copied().collect();
+        nodes.sort_unstable();
+        nodes.dedup();
+        crate::contact::GatheredPositions {
+            now: nodes.iter().map(|&n| at(x, n)).collect(),
+            last: nodes.iter().map(|&n| at(x_last, n)).collect(),
+            candidates,
+            nodes,
+        }
+    }
+
+    /// An update from the gathered positions decides as one from every position: two blades
+    /// (one turning, one sliding) sweeping a sheet of surface nodes that moves under them,
+    /// with pulls that release nodes, over 60 updates; the gathered set stays a small part of
+    /// the sheet.
+    #[test]
+    fn an_update_from_gathered_positions_decides_as_one_from_every_position() {
+        let (nx, ny) = (60usize, 40usize);
+        let n = nx * ny;
+        let mut x = vec![0.0; 3 * n];
+        for j in 0..ny {
+            for i in 0..nx {
+                let k = 3 * (j * nx + i);
+                x[k] = -0.03 + 0.001 * i as f64;
+                x[k + 1] = -0.02 + 0.001 * j as f64;
+                x[k + 2] = 0.0015;
+            }
+        }
+        let turning = InstrumentMotion::Velocity {
+            start: InstrumentPose::aligned([-0.01, 0.0, 0.004], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+            velocity_m_per_s: [0.0, 0.0, -0.01],
+            angular_velocity_rad_per_s: [0.0, 0.0, 2.0],
+        };
+        let sliding = InstrumentMotion::Velocity {
+            start: InstrumentPose::aligned([0.015, -0.01, 0.0025], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+            velocity_m_per_s: [0.0, 0.02, -0.002],
+            angular_velocity_rad_per_s: [0.0; 3],
+        };
+        let blades = || {
+            vec![
+                Instrument {
+                    name: "a".into(),
+                    length_m: 0.012,
+                    width_m: 0.006,
+                    ..retraction_blade(turning.clone(), Friction::Sticking)
+                },
+                Instrument {
+                    name: "b".into(),
+                    length_m: 0.010,
+                    width_m: 0.004,
+                    ..retraction_blade(sliding.clone(), Friction::Sticking)
+                },
+            ]
+        };
+        let surface: Vec<u32> = (0..n as u32).collect();
+        let mut all = ContactStage::new(blades(), surface.clone(), n);
+        let mut some = ContactStage::new(blades(), surface, n);
+        let mut x_last = x.clone();
+        let (dt, mut captured, mut released, mut largest) = (0.01, 0, 0, 0);
+        for step in 0..60 {
+            let (t0, t1) = (step as f64 * dt, (step + 1) as f64 * dt);
+            // The tissue drifts and ripples under the blades.
+            for (k, v) in x.iter_mut().enumerate() {
+                *v += 2e-5 * ((k as f64 * 0.37 + step as f64).sin());
+            }
+            // Nodes on the far side of each blade pull it (released), the rest push.
+            let force = |node: u32| if node.is_multiple_of(5) { [0.0, 0.0, 1.0] } else { [0.0, 0.0, -0.3] };
+            let q = some.query(t0, t1, &[]);
+            let g = gathered(&q, &x, &x_last);
+            largest = largest.max(g.nodes.len());
+            let (ga, ca) = all.update(t0, t1, NodePositions::All(&x), force);
+            let (gs, cs) = some.update(t0, t1, NodePositions::Gathered(&g), force);
+            assert_eq!(ca, cs, "update {step}: counts");
+            assert_eq!(ga, gs, "update {step}: groups");
+            let (ra, rs) = (all.release_pulling(t1, force), some.release_pulling(t1, force));
+            assert_eq!(ra, rs, "update {step}: released after the step");
+            captured += ca.captured;
+            released += ca.released + ra.iter().sum::<usize>();
+            x_last.clone_from(&x);
+        }
+        assert!(captured > 50 && released > 5, "the blades capture ({captured}) and release ({released})");
+        assert!(largest < n / 3, "the gathered set ({largest} of {n} nodes) stays near the blades");
     }
 }

@@ -16,7 +16,7 @@
 mod report;
 mod settings;
 
-pub use report::{Energy, PhaseTimes, PrecondRebuild, StepError, StepReport};
+pub use report::{Energy, PhaseTimes, PrecondRebuild, StepError, StepReport, Transfers};
 pub use settings::{BoundaryPath, SettingsError, StepSettings, SystemCoefficients};
 
 /// Simulated time and steps taken: one per running simulation, owned by its backend (in the

@@ -54,6 +54,38 @@ impl PrecondRebuild {
     }
 }
 
+/// What the host and the device exchanged: counts since the backend was made (cumulative;
+/// [`Transfers::since`] gives one step's share). Zero on the CPU, where nothing crosses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Transfers {
+    /// Times the host blocked until the device had finished submitted work (a read-back, or a
+    /// phase timed on the host).
+    pub host_waits: u64,
+    /// Command buffers submitted to the device's queue.
+    pub submissions: u64,
+    /// Bytes copied from the device to the host.
+    pub bytes_down: u64,
+    /// Bytes written from the host to the device's buffers.
+    pub bytes_up: u64,
+}
+
+impl Transfers {
+    /// Nothing was exchanged (a CPU step).
+    pub fn is_zero(&self) -> bool {
+        *self == Transfers::default()
+    }
+
+    /// What was exchanged between `earlier` and `self` (both cumulative).
+    pub fn since(self, earlier: Transfers) -> Transfers {
+        Transfers {
+            host_waits: self.host_waits - earlier.host_waits,
+            submissions: self.submissions - earlier.submissions,
+            bytes_down: self.bytes_down - earlier.bytes_down,
+            bytes_up: self.bytes_up - earlier.bytes_up,
+        }
+    }
+}
+
 /// What one step did.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct StepReport {

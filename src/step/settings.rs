@@ -65,6 +65,12 @@ pub struct StepSettings {
     /// contact scene pays each step; a benchmark knob, never stored).
     #[serde(skip)]
     pub rearrange_every_step: bool,
+    /// GPU backend: download every position for the contact update, and check CG convergence
+    /// every `gpu_check_every` iterations from the first, as the step did before the broad
+    /// phase on the device and the first batch sized from the last step's iterations (a
+    /// benchmark knob to measure them against, never stored).
+    #[serde(skip)]
+    pub gpu_legacy_transfers: bool,
 }
 
 impl Default for StepSettings {
@@ -86,6 +92,7 @@ impl Default for StepSettings {
             amg_refresh_every: 10,
             gpu_check_every: 8,
             rearrange_every_step: false,
+            gpu_legacy_transfers: false,
         }
     }
 }

@@ -54,11 +54,13 @@ pub(crate) enum Kernel {
     SlideAdd,
     /// `slide.wgsl` `slide_force`: the sliding nodes' forces on their instruments.
     SlideForce,
+    /// `contact.wgsl` `contact_broad`: the contact update's broad phase and gather.
+    ContactBroad,
 }
 
 impl Kernel {
     /// Every kernel, in pipeline order.
-    pub(crate) const ALL: [Kernel; 23] = [
+    pub(crate) const ALL: [Kernel; 24] = [
         Kernel::Element,
         Kernel::Matrix,
         Kernel::Rhs,
@@ -82,6 +84,7 @@ impl Kernel {
         Kernel::Fracture,
         Kernel::SlideAdd,
         Kernel::SlideForce,
+        Kernel::ContactBroad,
     ];
 
     /// The kernel file (in `shaders/`, without `.wgsl`), the entry point and the workgroup size.
@@ -110,6 +113,7 @@ impl Kernel {
             Kernel::Fracture => ("fracture", "fracture_check", 64),
             Kernel::SlideAdd => ("slide", "slide_add", 64),
             Kernel::SlideForce => ("slide", "slide_force", 64),
+            Kernel::ContactBroad => ("contact", "contact_broad", 64),
         }
     }
 }

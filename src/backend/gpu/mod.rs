@@ -14,6 +14,7 @@
 //! input)`, for the parity tests against the CPU reference in `tests/gpu_kernels.rs`).
 
 mod buffers;
+mod contact;
 pub mod context;
 mod kernels;
 pub mod layout;
@@ -176,5 +177,16 @@ impl Backend for GpuSimulator {
 
     fn gpu_displacement(&self) -> Option<&wgpu::Buffer> {
         Some(self.displacement_buffer())
+    }
+
+    fn gather_positions(
+        &mut self,
+        query: &crate::contact::ContactQuery<'_>,
+    ) -> Result<Option<crate::contact::GatheredPositions>, BackendError> {
+        Ok(GpuSimulator::gather_positions(self, query)?)
+    }
+
+    fn transfers(&self) -> crate::step::Transfers {
+        GpuSimulator::transfers(self)
     }
 }

@@ -119,12 +119,16 @@ impl PassSet {
             precond_apply: pass(
                 Kernel::PrecondApply,
                 Threads::Nodes,
-                &[(0, &b.params), (6, &b.minv), (8, &b.partials), (13, &b.res), (14, &b.z)],
+                &[(0, &b.params), (6, &b.minv), (7, &b.scalars), (8, &b.partials), (13, &b.res), (14, &b.z)],
             ),
             reduce_init: pass(Kernel::ReduceInit, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
             update_p: pass(Kernel::UpdateP, Threads::Dofs, &[(0, &b.params), (7, &b.scalars), (14, &b.z), (15, &b.p)]),
-            spmv: pass(Kernel::Spmv, Threads::Nodes, &with(&mat, &[(15, &b.p), (16, &b.q)])),
-            dot_pq: pass(Kernel::DotPq, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (15, &b.p), (16, &b.q)]),
+            spmv: pass(Kernel::Spmv, Threads::Nodes, &with(&mat, &[(7, &b.scalars), (15, &b.p), (16, &b.q)])),
+            dot_pq: pass(
+                Kernel::DotPq,
+                Threads::Nodes,
+                &[(0, &b.params), (7, &b.scalars), (8, &b.partials), (15, &b.p), (16, &b.q)],
+            ),
             reduce_alpha: pass(Kernel::ReduceAlpha, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
             update_xr: pass(
                 Kernel::UpdateXr,

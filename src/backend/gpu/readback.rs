@@ -1,8 +1,38 @@
 //! Getting results back from the GPU: waiting for the queue, copying buffers into a mappable
 //! one and reading it, and the timestamp queries that time each phase of a step.
 
+use std::cell::Cell;
+
 use super::GpuError;
 use super::context::GpuContext;
+use crate::step::Transfers;
+
+/// A simulator's count of what crosses between the host and the device ([`Transfers`]).
+#[derive(Debug, Default)]
+pub(crate) struct Traffic(Cell<Transfers>);
+
+impl Traffic {
+    /// The counts so far.
+    pub(crate) fn get(&self) -> Transfers {
+        self.0.get()
+    }
+
+    fn add(&self, f: impl FnOnce(&mut Transfers)) {
+        let mut t = self.0.get();
+        f(&mut t);
+        self.0.set(t);
+    }
+
+    /// Counts a submission.
+    pub(crate) fn submitted(&self) {
+        self.add(|t| t.submissions += 1);
+    }
+
+    /// Counts `bytes` written to the device.
+    pub(crate) fn uploaded(&self, bytes: usize) {
+        self.add(|t| t.bytes_up += bytes as u64);
+    }
+}
 
 /// Timestamp queries: begin and end of the element, assembly, boundary, solve and finish
 /// phases (indices 0..10).
@@ -36,9 +66,23 @@ impl Timer {
     }
 }
 
-/// Waits until the device has finished the work submitted to its queue.
-pub(crate) fn wait(device: &wgpu::Device) -> Result<(), GpuError> {
-    device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
+/// Waits until the device has finished the work submitted to its queue (or, with `index`, that
+/// submission and those before it; later ones go on running).
+pub(crate) fn wait_for(
+    device: &wgpu::Device,
+    traffic: &Traffic,
+    index: Option<wgpu::SubmissionIndex>,
+) -> Result<(), GpuError> {
+    traffic.add(|t| t.host_waits += 1);
+    device
+        .poll(wgpu::PollType::Wait { submission_index: index, timeout: None })
+        .map(|_| ())
+        .map_err(|e| GpuError::Readback(e.to_string()))
+}
+
+/// Waits until the device has finished all the work submitted to its queue.
+pub(crate) fn wait(device: &wgpu::Device, traffic: &Traffic) -> Result<(), GpuError> {
+    wait_for(device, traffic, None)
 }
 
 thread_local! {
@@ -61,16 +105,18 @@ pub fn staging_buffers_created() -> usize {
 pub(crate) fn read(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
+    traffic: &Traffic,
     readback: &wgpu::Buffer,
     sources: &[(&wgpu::Buffer, u64)],
 ) -> Result<Vec<u8>, GpuError> {
-    read_ranges(device, queue, readback, sources.iter().map(|&(b, len)| (b, 0, len)))
+    read_ranges(device, queue, traffic, readback, sources.iter().map(|&(b, len)| (b, 0, len)))
 }
 
 /// As [`read`], for (buffer, byte offset, length) ranges.
 pub(crate) fn read_ranges<'a>(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
+    traffic: &Traffic,
     readback: &wgpu::Buffer,
     sources: impl Iterator<Item = (&'a wgpu::Buffer, u64, u64)> + Clone,
 ) -> Result<Vec<u8>, GpuError> {
@@ -99,9 +145,11 @@ pub(crate) fn read_ranges<'a>(
         offset += len.next_multiple_of(4);
     }
     queue.submit([enc.finish()]);
+    traffic.submitted();
+    traffic.add(|t| t.bytes_down += offset);
     let slice = target.slice(..offset.max(4));
     slice.map_async(wgpu::MapMode::Read, |_| {});
-    wait(device)?;
+    wait(device, traffic)?;
     let data = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?.to_vec();
     target.unmap();
     Ok(data)

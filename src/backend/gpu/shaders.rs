@@ -10,7 +10,7 @@ pub const COMMON: &str = include_str!("../../../shaders/common/common.wgsl");
 const EDITOR_VIEW: &str = include_str!("../../../shaders/editor/view.wgsl");
 
 /// Kernel files: (name, source without the common prefix).
-pub const KERNELS: [(&str, &str); 7] = [
+pub const KERNELS: [(&str, &str); 8] = [
     ("element", include_str!("../../../shaders/element.wgsl")),
     ("assemble", include_str!("../../../shaders/assemble.wgsl")),
     ("rhs", include_str!("../../../shaders/rhs.wgsl")),
@@ -18,6 +18,7 @@ pub const KERNELS: [(&str, &str); 7] = [
     ("step", include_str!("../../../shaders/step.wgsl")),
     ("fracture", include_str!("../../../shaders/fracture.wgsl")),
     ("slide", include_str!("../../../shaders/slide.wgsl")),
+    ("contact", include_str!("../../../shaders/contact.wgsl")),
 ];
 
 /// The full source of kernel file `name` (common prefix included).

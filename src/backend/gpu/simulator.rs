@@ -1,20 +1,23 @@
 //! The simulation of one scene on the GPU: the implicit step as a sequence of compute passes,
 //! projected PCG with its scalars kept on the GPU and checked every `gpu_check_every` iterations.
 
+use std::cell::Cell;
 use std::time::Instant;
 
 use super::GpuError;
 use super::buffers::{Buffers, SLIDE_LEN, check_limits, f32s, slide_record};
+use super::contact::{self, ContactGather, RECORD_WORDS};
 use super::context::GpuContext;
 use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::passes::{FractureStage, PassSet};
-use super::readback::{self, TIMESTAMPS, Timer};
+use super::readback::{self, TIMESTAMPS, Timer, Traffic};
 use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
+use crate::contact::{ContactQuery, GatheredPositions};
 use crate::model::Model;
 use crate::solve::{CgStats, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
-use crate::step::{BoundaryPath, Clock, StepReport, StepSettings};
+use crate::step::{BoundaryPath, Clock, StepReport, StepSettings, Transfers};
 
 /// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
 /// host keeps only what it needs to set boundary conditions and to report.
@@ -50,15 +53,26 @@ pub struct GpuSimulator {
     slide_records: Vec<f32>,
     /// Copies of the state before the last step, when kept ([`GpuSimulator::keep_undo`]).
     undo: Option<UndoBuffers>,
+    /// What has crossed between the host and the device so far.
+    traffic: Traffic,
+    /// The contact broad phase, from the first query on.
+    gather: Option<ContactGather>,
+    /// CG iterations of the last step's solve (the first convergence check comes after as
+    /// many).
+    last_iterations: usize,
+    /// The fracture candidates' count of the last step's stresses, read with the step's end;
+    /// taken by [`GpuSimulator::fracture_candidates`], dropped when the state changes.
+    fracture_count: Cell<Option<u32>>,
 }
 
 /// Copies each `(from, to)` buffer pair whole, in one submission.
-fn copy_buffers(ctx: &GpuContext, pairs: [(&wgpu::Buffer, &wgpu::Buffer); 3]) {
+fn copy_buffers(ctx: &GpuContext, traffic: &Traffic, pairs: [(&wgpu::Buffer, &wgpu::Buffer); 3]) {
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     for (from, to) in pairs {
         enc.copy_buffer_to_buffer(from, 0, to, 0, from.size());
     }
     ctx.queue.submit([enc.finish()]);
+    traffic.submitted();
 }
 
 /// The state before a step: displacement, velocity, warm-start history, clock.
@@ -129,6 +143,10 @@ impl GpuSimulator {
             n_partials,
             slide_records: Vec::new(),
             undo: None,
+            traffic: Traffic::default(),
+            gather: None,
+            last_iterations: 0,
+            fracture_count: Cell::new(None),
         })
     }
 
@@ -162,15 +180,46 @@ impl GpuSimulator {
                 self.record(&mut cp, p);
             }
         }
-        self.ctx.queue.submit([enc.finish()]);
+        self.submit_encoder(enc);
+    }
+
+    /// Submits a recorded encoder (counted).
+    fn submit_encoder(&self, enc: wgpu::CommandEncoder) -> wgpu::SubmissionIndex {
+        self.traffic.submitted();
+        self.ctx.queue.submit([enc.finish()])
+    }
+
+    /// Writes `data` into `buffer` at `offset` (counted).
+    fn upload(&self, buffer: &wgpu::Buffer, offset: u64, data: &[u8]) {
+        self.traffic.uploaded(data.len());
+        self.ctx.queue.write_buffer(buffer, offset, data);
     }
 
     fn wait(&self) -> Result<(), GpuError> {
-        readback::wait(&self.ctx.device)
+        readback::wait(&self.ctx.device, &self.traffic)
     }
 
     fn read(&self, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<u8>, GpuError> {
-        readback::read(&self.ctx.device, &self.ctx.queue, &self.bufs.readback, sources)
+        readback::read(&self.ctx.device, &self.ctx.queue, &self.traffic, &self.bufs.readback, sources)
+    }
+
+    /// As [`Self::read`], for (buffer, offset, length) ranges.
+    fn read_ranges<'a>(
+        &self,
+        sources: impl Iterator<Item = (&'a wgpu::Buffer, u64, u64)> + Clone,
+    ) -> Result<Vec<u8>, GpuError> {
+        readback::read_ranges(&self.ctx.device, &self.ctx.queue, &self.traffic, &self.bufs.readback, sources)
+    }
+
+    /// Clears the CG scalars' `done` before a solve (the kernels of an iteration return at once
+    /// while it is set, and `precond_apply` starts a solve).
+    fn clear_done(&self) {
+        self.upload(&self.bufs.scalars, std::mem::offset_of!(GpuCgScalars, done) as u64, &[0u8; 4]);
+    }
+
+    /// What has crossed between the host and the device since the simulator was made.
+    pub fn transfers(&self) -> Transfers {
+        self.traffic.get()
     }
 
     /// Marks the DOFs prescribed at `t_s` and their target positions; uploads the mask and
@@ -178,7 +227,11 @@ impl GpuSimulator {
     fn upload_constraints(&mut self, t_s: f64) {
         let c = &mut self.marks;
         c.mark(&self.groups, &self.model.mesh.rest, t_s);
-        let q = &self.ctx.queue;
+        let (queue, traffic) = (&self.ctx.queue, &self.traffic);
+        let up = |buffer: &wgpu::Buffer, data: &[u8]| {
+            traffic.uploaded(data.len());
+            queue.write_buffer(buffer, 0, data);
+        };
         if c.list != self.fixed {
             for &d in &self.fixed {
                 self.mask[d as usize] = 0;
@@ -186,9 +239,9 @@ impl GpuSimulator {
             for &d in &c.list {
                 self.mask[d as usize] = 1;
             }
-            q.write_buffer(&self.bufs.dof_mask, 0, bytemuck::cast_slice(&self.mask));
+            up(&self.bufs.dof_mask, bytemuck::cast_slice(&self.mask));
             if !c.list.is_empty() {
-                q.write_buffer(&self.bufs.fixed_dofs, 0, bytemuck::cast_slice(&c.list));
+                up(&self.bufs.fixed_dofs, bytemuck::cast_slice(&c.list));
             }
             self.fixed.clone_from(&c.list);
         }
@@ -197,7 +250,7 @@ impl GpuSimulator {
         self.targets.clear();
         self.targets.extend(self.fixed.iter().map(|&d| c.target_m[d as usize] as f32));
         if !self.targets.is_empty() {
-            q.write_buffer(&self.bufs.targets, 0, bytemuck::cast_slice(&self.targets));
+            up(&self.bufs.targets, bytemuck::cast_slice(&self.targets));
         }
         if c.sliding.is_empty() {
             return;
@@ -207,7 +260,7 @@ impl GpuSimulator {
         for (_, s) in &c.sliding {
             self.slide_records.extend(slide_record(s, rest[s.node as usize]));
         }
-        q.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
+        up(&self.bufs.slides, bytemuck::cast_slice(&self.slide_records));
     }
 
     /// Makes room for `count` sliding nodes (outside the step: a new buffer, bound again).
@@ -237,9 +290,9 @@ impl GpuSimulator {
         self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
         self.params = self.params.with_step(&s, self.fixed.len() as u32, self.clock.step > 0, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
-        let q = &self.ctx.queue;
-        q.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
-        q.write_buffer(&self.bufs.counters, 0, &[0u8; 16]);
+        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.upload(&self.bufs.counters, 0, &[0u8; 16]);
+        self.clear_done();
         let p = &self.passes;
 
         // With timestamp queries the phases go in one submission and the GPU times them;
@@ -250,7 +303,7 @@ impl GpuSimulator {
         let mut enc = dev.create_command_encoder(&Default::default());
         self.encode(&mut enc, &[&p.element], Some(0), Some(1));
         if !timed {
-            self.ctx.queue.submit([enc.finish()]);
+            self.submit_encoder(enc);
             self.wait()?;
             report.phases.element_ms = ms(t);
             enc = dev.create_command_encoder(&Default::default());
@@ -258,35 +311,57 @@ impl GpuSimulator {
         let t = Instant::now();
         self.encode(&mut enc, &[&p.matrix, &p.rhs, &p.slide_add], Some(2), Some(3));
         if !timed {
-            self.ctx.queue.submit([enc.finish()]);
+            self.submit_encoder(enc);
             self.wait()?;
             report.phases.assembly_ms = ms(t);
             enc = dev.create_command_encoder(&Default::default());
         }
         let t = Instant::now();
         self.encode(&mut enc, &p.boundary_phase(), Some(4), Some(5));
-        self.ctx.queue.submit([enc.finish()]);
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
-        let mut sc: GpuCgScalars =
-            bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
-        if !timed {
-            report.phases.boundary_ms = ms(t);
-        }
+        let read_scalars = |sim: &Self| -> Result<GpuCgScalars, GpuError> {
+            let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len)])?;
+            Ok(bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]))
+        };
+        let check = s.gpu_check_every.max(1) as usize;
+        let legacy = s.gpu_legacy_transfers;
+        let mut batches = 0;
+        // The first check comes after as many iterations as the last solve took (the warm start
+        // keeps them close from step to step), submitted with the boundary phase when the GPU
+        // times the phases; the rest as the convergence rate so far predicts. The iterations
+        // past convergence cost little (the products, dots and updates return at once).
+        let first = self.last_iterations.min(s.max_iter);
+        let mut sc = if timed && !legacy && first > 0 {
+            self.encode(&mut enc, &p.cg_batch(first as u32), Some(6), Some(7));
+            self.submit_encoder(enc);
+            batches += 1;
+            read_scalars(self)?
+        } else {
+            self.submit_encoder(enc);
+            let sc = read_scalars(self)?;
+            if !timed {
+                report.phases.boundary_ms = ms(t);
+            }
+            sc
+        };
 
         let t = Instant::now();
-        let batch = p.cg_batch(self.settings.gpu_check_every);
-        let mut batches = 0;
         while sc.done == 0 && (sc.iterations as usize) < s.max_iter {
+            let k = match (legacy, batches) {
+                (true, _) => check,
+                (false, 0) => first.max(check),
+                (false, _) => remaining_iterations(&sc, &self.params).clamp(check, s.max_iter.max(check)),
+            };
             let mut enc = dev.create_command_encoder(&Default::default());
-            self.encode(&mut enc, &batch, (batches == 0).then_some(6), Some(7));
-            self.ctx.queue.submit([enc.finish()]);
-            sc =
-                bytemuck::pod_read_unaligned(&self.read(&[(&self.bufs.scalars, scalars_len)])?[..scalars_len as usize]);
+            self.encode(&mut enc, &p.cg_batch(k as u32), (batches == 0).then_some(6), Some(7));
+            self.submit_encoder(enc);
+            sc = read_scalars(self)?;
             batches += 1;
             if batches > s.max_iter + 1 {
                 break;
             }
         }
+        self.last_iterations = sc.iterations as usize;
         report.phases.solve_ms = ms(t);
         let bnorm = (sc.bnorm2 as f64).sqrt();
         let rel = |rr: f32| if bnorm == 0.0 { 0.0 } else { (rr as f64).sqrt() / bnorm };
@@ -300,10 +375,18 @@ impl GpuSimulator {
         let t = Instant::now();
         let mut enc = dev.create_command_encoder(&Default::default());
         self.encode(&mut enc, &p.finish_phase(), Some(8), Some(9));
+        // The fracture criterion on this step's stresses, its count read with the step's end
+        // (then `fracture_candidates` reads only a list that is not empty).
+        let fracture = self.fracture.as_ref().filter(|_| !legacy);
+        if let Some(f) = fracture {
+            self.upload(&f.candidates, 0, &[0u8; 4]);
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            self.record(&mut cp, &f.pass);
+        }
         if let Some(timer) = &self.timer {
             enc.resolve_query_set(&timer.set, 0..TIMESTAMPS, &timer.resolve, 0);
         }
-        self.ctx.queue.submit([enc.finish()]);
+        self.submit_encoder(enc);
         let nf = self.fixed.len() as u64;
         let ns = self.marks.sliding.len() as u64;
         let mut sources = vec![
@@ -312,10 +395,18 @@ impl GpuSimulator {
             (&self.bufs.react, 4 * (nf + 3 * ns)),
             (&self.bufs.partials, 8 * self.n_partials as u64),
         ];
+        if let Some(f) = fracture {
+            sources.push((&f.candidates, 4));
+        }
         if let Some(timer) = &self.timer {
             sources.push((&timer.resolve, 8 * TIMESTAMPS as u64));
         }
         let bytes = self.read(&sources)?;
+        let fracture_at = 16 + 4 * (nf + 3 * ns) as usize + 8 * self.n_partials as usize;
+        self.fracture_count.set(fracture.map(|_| {
+            let off = scalars_len as usize + fracture_at;
+            bytemuck::pod_read_unaligned::<u32>(&bytes[off..off + 4])
+        }));
         if let Some(timer) = &self.timer {
             let off = bytes.len() - 8 * TIMESTAMPS as usize;
             let ts: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes[off..off + 8 * TIMESTAMPS as usize]);
@@ -399,7 +490,7 @@ impl GpuSimulator {
         let tol = rel_tol.unwrap_or(self.settings.rel_tol);
         // No absolute floor: the stopping rule is relative to each right-hand side's own size.
         let params = GpuParams { rel_tol: tol as f32, abs_tol: 0.0, ..self.params };
-        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&params));
+        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
         let p = &self.passes;
         let start = [&p.bnorm, &p.reduce_bnorm, &p.r0, &p.precond_apply, &p.reduce_init, &p.update_p];
         let end = [&p.r0, &p.true_rr, &p.reduce_bnorm];
@@ -416,13 +507,12 @@ impl GpuSimulator {
                 out.push((vec![0.0; n3], CgStats { converged: true, ..CgStats::default() }));
                 continue;
             }
-            let q = &self.ctx.queue;
-            q.write_buffer(&self.bufs.b_red, 0, bytemuck::cast_slice(&b));
+            self.upload(&self.bufs.b_red, 0, bytemuck::cast_slice(&b));
             let x0 = match guess.and_then(|g| g.get(k)).filter(|g| g.len() == n3) {
                 Some(g) => masked(g),
                 None => vec![0.0; n3],
             };
-            q.write_buffer(&self.bufs.sol, 0, bytemuck::cast_slice(&x0));
+            self.upload(&self.bufs.sol, 0, bytemuck::cast_slice(&x0));
             let read_scalars = |sim: &Self, extra: u64| -> Result<(GpuCgScalars, Vec<u8>), GpuError> {
                 let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len), (&sim.bufs.sol, extra)])?;
                 Ok((bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]), bytes))
@@ -432,6 +522,7 @@ impl GpuSimulator {
             let mut stats = CgStats::default();
             let mut bytes;
             loop {
+                self.clear_done();
                 self.submit(&start);
                 let (mut sc, _) = read_scalars(self, 0)?;
                 let bnorm = f64::from(sc.bnorm2).sqrt();
@@ -469,7 +560,7 @@ impl GpuSimulator {
             let x = x.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { f64::from(v) }).collect();
             out.push((x, stats));
         }
-        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         Ok(out)
     }
 
@@ -493,10 +584,7 @@ impl GpuSimulator {
                 end += 1;
             }
             let values = &self.bufs.values;
-            let bytes = readback::read_ranges(
-                &self.ctx.device,
-                &self.ctx.queue,
-                &self.bufs.readback,
+            let bytes = self.read_ranges(
                 ranges[piece..end].iter().map(|&(lo, hi)| (values, 36 * lo as u64, 36 * (hi - lo) as u64)),
             )?;
             let v: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..36 * blocks]);
@@ -538,6 +626,54 @@ impl GpuSimulator {
         &self.bufs.disp
     }
 
+    /// Answers a contact update's query on the device (`contact.wgsl`): the nodes it always
+    /// needs and the surface nodes inside its spheres, with their positions now and at the last
+    /// query, in one read-back when their count is near the last one's; the displacements are
+    /// then kept on the device as the next query's "last". `None` for a query of more
+    /// instruments than the broad phase binds, or with `gpu_legacy_transfers` (then read every
+    /// position).
+    pub fn gather_positions(&mut self, q: &ContactQuery<'_>) -> Result<Option<GatheredPositions>, GpuError> {
+        if self.settings.gpu_legacy_transfers {
+            return Ok(None);
+        }
+        let n = self.model.num_nodes();
+        let mut g =
+            self.gather.take().unwrap_or_else(|| ContactGather::new(&self.ctx.device, &self.pipelines, &self.bufs, n));
+        let Some((uploads, threads)) = g.uploads(q) else {
+            self.gather = Some(g);
+            return Ok(None);
+        };
+        for (buffer, offset, bytes) in &uploads {
+            self.upload(buffer, *offset, bytes);
+        }
+        drop(uploads);
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut cp = enc.begin_compute_pass(&Default::default());
+            self.pipelines.record(&mut cp, &g.pass, threads);
+        }
+        enc.copy_buffer_to_buffer(&self.bufs.disp, 0, &g.disp_last, 0, 12 * n as u64);
+        self.submit_encoder(enc);
+        // The count and as many records as the last query had (and a quarter more) in one
+        // read-back; the rest, if more came, in pieces that fit the read-back buffer.
+        let record = 4 * RECORD_WORDS as u64;
+        let room = (self.bufs.readback.size() - 4) / record;
+        let want = (g.expect as u64).min(g.capacity as u64).min(room);
+        let bytes = self.read(&[(&g.records, 4 + record * want)])?;
+        let count = u64::from(bytemuck::pod_read_unaligned::<u32>(&bytes[..4])).min(g.capacity as u64);
+        let mut words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[4..4 + (record * count.min(want)) as usize]);
+        let mut done = count.min(want);
+        while done < count {
+            let len = room.min(count - done);
+            let more = self.read_ranges(std::iter::once((&g.records, 4 + record * done, record * len)))?;
+            words.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&more[..(record * len) as usize]));
+            done += len;
+        }
+        g.expect = (count as usize + count as usize / 4 + 16).min(g.capacity);
+        self.gather = Some(g);
+        Ok(Some(contact::decode(&words, &self.model.mesh.rest)))
+    }
+
     /// Downloads the current positions (metres, flat).
     pub fn positions(&self) -> Result<Vec<f64>, GpuError> {
         let n = self.model.num_nodes();
@@ -548,15 +684,16 @@ impl GpuSimulator {
 
     /// Sets external nodal forces (newtons, flat, 3 per node).
     pub fn set_external_force(&mut self, f: &[f64]) {
-        self.ctx.queue.write_buffer(&self.bufs.fext, 0, bytemuck::cast_slice(&f32s(f.iter().copied())));
+        self.upload(&self.bufs.fext, 0, bytemuck::cast_slice(&f32s(f.iter().copied())));
     }
 
     /// Sets the element mask (1 active, 0 removed) and the node masses of the active elements
     /// (removed tissue adds no inertia or weight); only they are uploaded.
     pub fn set_active(&mut self, active: &[f64]) {
-        self.ctx.queue.write_buffer(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
+        self.fracture_count.set(None);
+        self.upload(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
         let mass = self.model.active_mass(active);
-        self.ctx.queue.write_buffer(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));
+        self.upload(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));
     }
 
     /// Keeps copies of the state before each step (three buffers of the state's size, made
@@ -583,19 +720,20 @@ impl GpuSimulator {
     fn save_undo(&mut self) {
         let Some(u) = &mut self.undo else { return };
         let b = &self.bufs;
-        copy_buffers(&self.ctx, [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)]);
+        copy_buffers(&self.ctx, &self.traffic, [(&b.disp, &u.disp), (&b.vel, &u.vel), (&b.vel_prev, &u.vel_prev)]);
         u.clock = self.clock;
         u.valid = true;
     }
 
     /// Puts the state from before the last step back; false when none is kept.
     pub fn undo_step(&mut self) -> bool {
+        self.fracture_count.set(None);
         let Some(u) = &mut self.undo else { return false };
         if !u.valid {
             return false;
         }
         let b = &self.bufs;
-        copy_buffers(&self.ctx, [(&u.disp, &b.disp), (&u.vel, &b.vel), (&u.vel_prev, &b.vel_prev)]);
+        copy_buffers(&self.ctx, &self.traffic, [(&u.disp, &b.disp), (&u.vel, &b.vel), (&u.vel_prev, &b.vel_prev)]);
         self.clock = u.clock;
         u.valid = false;
         true
@@ -603,19 +741,21 @@ impl GpuSimulator {
 
     /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
     pub fn set_state(&mut self, x: &[f64], v: &[f64], time_s: f64) {
+        self.fracture_count.set(None);
         let rest = self.model.rest_flat();
         let u: Vec<f32> = x.iter().zip(&rest).map(|(x, r)| (x - r) as f32).collect();
-        self.ctx.queue.write_buffer(&self.bufs.disp, 0, bytemuck::cast_slice(&u));
-        self.ctx.queue.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
-        self.ctx.queue.write_buffer(&self.bufs.vel_prev, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
+        self.upload(&self.bufs.disp, 0, bytemuck::cast_slice(&u));
+        self.upload(&self.bufs.vel, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
+        self.upload(&self.bufs.vel_prev, 0, bytemuck::cast_slice(&f32s(v.iter().copied())));
         self.clock.time_s = time_s;
     }
 
     /// Runs only the element kernel at the current positions and returns, per element, the
     /// 20 floats it writes (`h_0..h_3`, `V R sigma R^T` as xx yy zz xy xz yz, mask, pad).
     pub fn element_data(&mut self) -> Result<Vec<f32>, GpuError> {
+        self.fracture_count.set(None);
         self.params.n_elems = self.model.num_tets() as u32;
-        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.submit(&[&self.passes.element]);
         let ne = self.model.num_tets() as u64;
         let bytes = self.read(&[(&self.bufs.elem_out, 80 * ne)])?;
@@ -627,23 +767,24 @@ impl GpuSimulator {
     /// fracture stage (then nothing is computed).
     pub fn fracture_candidates(&self) -> Result<Option<Vec<u32>>, GpuError> {
         let Some(f) = &self.fracture else { return Ok(None) };
-        self.ctx.queue.write_buffer(&f.candidates, 0, &[0u8; 4]);
-        self.submit(&[&f.pass]);
-        // The count first, then only the candidates, in pieces that fit the read-back buffer:
-        // no buffer is created inside the step.
-        let count = bytemuck::pod_read_unaligned::<u32>(&self.read(&[(&f.candidates, 4)])?[..4]) as u64;
+        // The count first (read with the step's end when the step ran the criterion), then
+        // only the candidates, in pieces that fit the read-back buffer: no buffer is created
+        // inside the step.
+        let count = match self.fracture_count.take() {
+            Some(count) => u64::from(count),
+            None => {
+                self.upload(&f.candidates, 0, &[0u8; 4]);
+                self.submit(&[&f.pass]);
+                bytemuck::pod_read_unaligned::<u32>(&self.read(&[(&f.candidates, 4)])?[..4]) as u64
+            }
+        };
         let count = count.min(self.model.num_tets() as u64);
         let chunk = (self.bufs.readback.size() / 4).max(1);
         let mut list: Vec<u32> = Vec::with_capacity(count as usize);
         let mut done = 0;
         while done < count {
             let len = chunk.min(count - done);
-            let bytes = readback::read_ranges(
-                &self.ctx.device,
-                &self.ctx.queue,
-                &self.bufs.readback,
-                std::iter::once((&f.candidates, 4 * (1 + done), 4 * len)),
-            )?;
+            let bytes = self.read_ranges(std::iter::once((&f.candidates, 4 * (1 + done), 4 * len)))?;
             list.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes[..4 * len as usize]));
             done += len;
         }
@@ -694,6 +835,21 @@ pub struct LastSolve {
     pub solution: Vec<f32>,
     /// Per DOF, 1 where it is prescribed.
     pub mask: Vec<u32>,
+}
+
+/// Iterations still to run, from the convergence rate so far: `|r|^2` fell from `rr0` to `rr`
+/// in `iterations` iterations, and has to reach `(tol |b|)^2` (or the absolute floor). 0 when
+/// the rate is not known yet (no iteration, or no fall): the caller raises it to its check
+/// interval.
+fn remaining_iterations(sc: &GpuCgScalars, params: &GpuParams) -> usize {
+    let target2 = f64::from(params.rel_tol).powi(2) * f64::from(sc.bnorm2);
+    let target2 = target2.max(f64::from(params.abs_tol).powi(2));
+    let (rr0, rr) = (f64::from(sc.rr0), f64::from(sc.rr));
+    if sc.iterations == 0 || !(rr < rr0 && rr > target2 && target2 > 0.0) {
+        return 0;
+    }
+    let per_iteration = (rr / rr0).ln() / f64::from(sc.iterations);
+    ((target2 / rr).ln() / per_iteration).ceil().max(1.0) as usize
 }
 
 fn ms(t: Instant) -> f64 {

@@ -33,6 +33,7 @@
 //! | [`run_reactions`] | `reactions` |
 //! | [`run_disp_max`] | `disp_max_partial` |
 //! | [`run_slides`] | `slide_add`, then `slide_force` |
+//! | [`run_contact_broad`] | `contact_broad` |
 //!
 //! Inputs are f32, as on the GPU: 3 per node (or per DOF) for vectors, one per element for
 //! masks, [`RECORD_LEN`] per element for element records, 9 per stored block of the model's
@@ -58,9 +59,9 @@ pub use solve::{
     run_dot_self, run_pcg, run_precond_apply, run_precond_setup, run_residual, run_spmv, run_update_p, run_update_xr,
 };
 pub use step::{
-    DispMaxInput, DispMaxOutput, FinishInput, FinishOutput, InitSolveInput, InitSolveOutput, PrescribeInput,
-    ReactionsInput, SlidesInput, SlidesOutput, run_disp_max, run_finish, run_init_solve, run_prescribe, run_reactions,
-    run_slides,
+    ContactBroadInput, DispMaxInput, DispMaxOutput, FinishInput, FinishOutput, InitSolveInput, InitSolveOutput,
+    PrescribeInput, ReactionsInput, SlidesInput, SlidesOutput, run_contact_broad, run_disp_max, run_finish,
+    run_init_solve, run_prescribe, run_reactions, run_slides,
 };
 
 use bytemuck::Pod;
@@ -70,13 +71,13 @@ use super::buffers::Buffers;
 use super::kernels::{Kernel, Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::passes::PassSet;
-use super::readback;
+use super::readback::{self, Traffic};
 use crate::model::Model;
 
 /// Each runner and the kernels it dispatches (the table of the module documentation). A runner
 /// that dispatches a kernel its row does not name panics, so the table cannot fall behind the
 /// code; a test checks that the rows together name every kernel.
-pub(crate) const RUNNERS: [(&str, &[Kernel]); 19] = [
+pub(crate) const RUNNERS: [(&str, &[Kernel]); 20] = [
     ("run_element", &[Kernel::Element]),
     ("run_assemble_matrix", &[Kernel::Matrix]),
     ("run_assemble_rhs", &[Kernel::Rhs]),
@@ -114,6 +115,7 @@ pub(crate) const RUNNERS: [(&str, &[Kernel]); 19] = [
     ("run_reactions", &[Kernel::Reactions]),
     ("run_disp_max", &[Kernel::DispMax]),
     ("run_slides", &[Kernel::SlideAdd, Kernel::SlideForce]),
+    ("run_contact_broad", &[Kernel::ContactBroad]),
 ];
 
 /// Panics unless `got == want`: an input of the wrong length is the caller's bug.
@@ -190,14 +192,21 @@ impl<'a> Rig<'a> {
     /// The first `count` values of `buf`.
     fn download<T: Pod>(&self, buf: &wgpu::Buffer, count: usize) -> Result<Vec<T>, GpuError> {
         let len = count * std::mem::size_of::<T>();
-        let bytes = readback::read(self.device, self.queue, &self.bufs.readback, &[(buf, len as u64)])?;
+        let bytes =
+            readback::read(self.device, self.queue, &Traffic::default(), &self.bufs.readback, &[(buf, len as u64)])?;
         Ok(bytemuck::pod_collect_to_vec(&bytes[..len]))
     }
 
     /// The CG scalars.
     fn scalars(&self) -> Result<GpuCgScalars, GpuError> {
         let len = std::mem::size_of::<GpuCgScalars>();
-        let bytes = readback::read(self.device, self.queue, &self.bufs.readback, &[(&self.bufs.scalars, len as u64)])?;
+        let bytes = readback::read(
+            self.device,
+            self.queue,
+            &Traffic::default(),
+            &self.bufs.readback,
+            &[(&self.bufs.scalars, len as u64)],
+        )?;
         Ok(bytemuck::pod_read_unaligned(&bytes[..len]))
     }
 }

@@ -4,7 +4,9 @@
 use super::{Rig, expect_len};
 use crate::backend::gpu::GpuError;
 use crate::backend::gpu::buffers::slide_record;
+use crate::backend::gpu::contact::{ContactGather, RECORD_WORDS, decode};
 use crate::backend::gpu::layout::GpuParams;
+use crate::contact::{ContactQuery, GatheredPositions};
 use crate::model::Model;
 
 /// Panics unless every DOF of `fixed` names a DOF of `n` nodes.
@@ -337,4 +339,54 @@ pub fn run_disp_max(
     let workgroup_max2: Vec<f32> = partials.iter().step_by(2).copied().collect();
     let max2 = workgroup_max2.iter().fold(0.0f32, |m, &v| m.max(v));
     Ok(DispMaxOutput { max_displacement_m: max2.sqrt(), workgroup_max2 })
+}
+
+/// Input of [`run_contact_broad`].
+#[derive(Clone, Debug)]
+pub struct ContactBroadInput<'a> {
+    /// The scene (its rest positions).
+    pub model: &'a Model,
+    /// Displacement from rest now, metres, 3 per node.
+    pub displacement: &'a [f32],
+    /// Displacement at the last query, 3 per node.
+    pub displacement_last: &'a [f32],
+    /// The query.
+    pub query: ContactQuery<'a>,
+}
+
+/// The contact broad phase (`contact.wgsl` `contact_broad`): the records of the query's
+/// always-needed nodes and of its surface nodes inside some sphere, decoded as the step does.
+///
+/// # Panics
+/// When a displacement does not have 3 values per node, or the query has more instruments
+/// than the broad phase binds.
+pub fn run_contact_broad(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    input: &ContactBroadInput<'_>,
+) -> Result<GatheredPositions, GpuError> {
+    const NAME: &str = "run_contact_broad";
+    let m = input.model;
+    let n = m.num_nodes();
+    expect_len(NAME, "displacement", input.displacement.len(), 3 * n);
+    expect_len(NAME, "displacement_last", input.displacement_last.len(), 3 * n);
+    let rig = Rig::new(NAME, device, queue, m, GpuParams::for_scene(m));
+    let mut gather = ContactGather::new(device, &rig.pipelines, &rig.bufs, n);
+    rig.upload(&rig.bufs.disp, input.displacement);
+    rig.upload(&gather.disp_last, input.displacement_last);
+    let (uploads, threads) = gather.uploads(&input.query).expect("at most the instruments the broad phase binds");
+    for (buffer, offset, bytes) in &uploads {
+        queue.write_buffer(buffer, *offset, bytes);
+    }
+    drop(uploads);
+    let mut enc = device.create_command_encoder(&Default::default());
+    {
+        let mut cp = enc.begin_compute_pass(&Default::default());
+        rig.pipelines.record(&mut cp, &gather.pass, threads);
+    }
+    queue.submit([enc.finish()]);
+    let count = rig.download::<u32>(&gather.records, 1)?[0] as usize;
+    let words: Vec<u32> = rig.download(&gather.records, 1 + RECORD_WORDS * count.min(gather.capacity))?;
+    gather.expect = count;
+    Ok(decode(&words[1..], &m.mesh.rest))
 }
