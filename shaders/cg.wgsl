@@ -3,9 +3,9 @@
 // Per iteration: q = P A p; pq = p.q (workgroup partial sums, then one reducing workgroup that
 // also forms alpha = rz / pq); x += alpha p, r -= alpha q; z = M^-1 r with r.z and r.r partials;
 // reduce: beta = rz_new / rz, iterations += 1, done when |r|^2 <= (tol |b|)^2 or at the cap.
-// Once done, alpha is 0 and nothing moves (the products, dots and updates return at once), so the
+// Once done, alpha is 0 and nothing moves (every kernel of an iteration returns at once), so the
 // host checks `done` only now and then: first after as many iterations as the last solve took,
-// then as the convergence rate so far predicts, then every k.
+// then as the convergence rate so far predicts, never fewer than k iterations apart.
 // P zeroes the constrained DOFs (dof_mask = 1); M^-1 is block-Jacobi (or Jacobi) with
 // constrained rows and columns removed.
 
@@ -256,6 +256,12 @@ fn reduce_init(@builtin(local_invocation_index) lid: u32) {
 
 @compute @workgroup_size(256)
 fn reduce_alpha(@builtin(local_invocation_index) lid: u32) {
+    if (solve_done(lid)) {
+        if (lid == 0u) {
+            scalars.alpha = 0.0;
+        }
+        return;
+    }
     let pq = reduce_partials(lid, 0u);
     if (lid == 0u) {
         scalars.pq = pq;
@@ -273,6 +279,12 @@ fn reduce_alpha(@builtin(local_invocation_index) lid: u32) {
 
 @compute @workgroup_size(256)
 fn reduce_beta(@builtin(local_invocation_index) lid: u32) {
+    if (solve_done(lid)) {
+        if (lid == 0u) {
+            scalars.beta = 0.0;
+        }
+        return;
+    }
     let rz = reduce_partials(lid, 0u);
     let rr = reduce_partials(lid, 1u);
     if (lid == 0u) {

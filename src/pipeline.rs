@@ -146,6 +146,23 @@ impl ScenePipeline {
         self.backend.positions()
     }
 
+    /// The free surface node nearest to instrument `i`'s blade at `pose`, within `range_m`
+    /// ([`ContactStage::nearest_surface`]; `None` without a contact stage). On a device only
+    /// the positions near the blade come back, and the next step's contact update is left as
+    /// it was.
+    pub fn nearest_surface(
+        &mut self,
+        i: usize,
+        pose: crate::contact::InstrumentPose,
+        range_m: f64,
+    ) -> Result<Option<(u32, f64, [f64; 3])>, BackendError> {
+        let Some(c) = &self.contact else { return Ok(None) };
+        Ok(match self.backend.gather_positions(&c.proxy_query(i, pose, range_m))? {
+            Some(g) => c.nearest_surface(i, pose, NodePositions::Gathered(&g), range_m),
+            None => c.nearest_surface(i, pose, NodePositions::All(&self.backend.positions()?), range_m),
+        })
+    }
+
     /// The element mask (all ones without a fracture stage).
     pub fn active(&self) -> Vec<f64> {
         match &self.fracture {
@@ -171,34 +188,37 @@ impl ScenePipeline {
         let traffic = self.backend.transfers();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
-            let no_orphans = Vec::new();
-            let orphan_nodes = self.fracture.as_ref().map_or(&no_orphans, |f| &f.orphans);
+            let orphan_nodes = self.fracture.as_ref().map_or(&[][..], |f| &f.orphans[..]);
             // Where the positions live on a device, only those near the instruments, the held
             // nodes' and the orphans' come back; on the CPU they are borrowed, not copied.
             let query = match &self.contact {
                 Some(c) => c.query(t_start, t_end, orphan_nodes),
-                None => ContactQuery { always: orphan_nodes.clone(), ..ContactQuery::default() },
+                None => ContactQuery { always: orphan_nodes.to_vec(), advance: true, ..ContactQuery::default() },
             };
             let gathered = self.backend.gather_positions(&query)?;
-            let backend = self.backend.as_ref();
-            let all_x = if gathered.is_none() { Some(backend.positions()?) } else { None };
-            let x = match (&gathered, &all_x) {
-                (Some(g), _) => NodePositions::Gathered(g),
-                (None, Some(x)) => NodePositions::All(x),
-                (None, None) => unreachable!("positions are read when none were gathered"),
+            let all = {
+                let backend = self.backend.as_ref();
+                let all_x;
+                let x = match &gathered {
+                    Some(g) => NodePositions::Gathered(g),
+                    None => {
+                        all_x = backend.positions()?;
+                        NodePositions::All(&all_x)
+                    }
+                };
+                let mut all = self.base_groups.clone();
+                if !orphan_nodes.is_empty() {
+                    let mut g = ConstraintGroup::new("detached", orphan_nodes.to_vec(), Motion::Fixed);
+                    g.targets_m = orphan_nodes.iter().map(|&n| x.at(n)).collect();
+                    all.push(g);
+                }
+                if let Some(contact) = &mut self.contact {
+                    let (groups, counts) = contact.update(t_start, t_end, x, |n| backend.constraint_force(n));
+                    report.contact = counts;
+                    all.extend(groups);
+                }
+                all
             };
-            let mut all = self.base_groups.clone();
-            if !orphan_nodes.is_empty() {
-                let mut g = ConstraintGroup::new("detached", orphan_nodes.clone(), Motion::Fixed);
-                g.targets_m = orphan_nodes.iter().map(|&n| x.at(n)).collect();
-                all.push(g);
-            }
-            if let Some(contact) = &mut self.contact {
-                let (groups, counts) = contact.update(t_start, t_end, x, |n| backend.constraint_force(n));
-                report.contact = counts;
-                all.extend(groups);
-            }
-            drop(all_x);
             self.backend.set_groups(all)?;
         }
         report.step = self.backend.step()?;

@@ -133,8 +133,8 @@ impl AmgArgs {
 /// The GPU backend's options `run` and `bench` share, applied over a scene's own `[solver]`.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct GpuArgs {
-    /// GPU: check CG convergence every this many iterations after the first check (default:
-    /// the scene's).
+    /// GPU: check CG convergence at least this many iterations apart after the first check
+    /// (every this many with `--gpu-legacy-transfers`; default: the scene's).
     #[arg(long)]
     pub gpu_check_every: Option<u32>,
     /// GPU: download every position for the contact update and check CG convergence every

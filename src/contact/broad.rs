@@ -77,6 +77,9 @@ pub struct ContactQuery<'a> {
     pub always: Vec<u32>,
     /// One entry per instrument.
     pub spheres: Vec<BroadSphere>,
+    /// Whether the positions now become the next query's `last`: the contact update's query
+    /// does; a look between two updates (the haptics proxy's) does not.
+    pub advance: bool,
 }
 
 /// A backend's answer to a [`ContactQuery`]: positions of some nodes, metres.

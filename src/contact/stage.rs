@@ -90,7 +90,8 @@ pub struct ContactStage {
     /// The instruments.
     pub instruments: Vec<Instrument>,
     attached: Vec<Vec<Attached>>,
-    /// The tissue's surface nodes (where contact is tested); refreshed when elements are removed.
+    /// The tissue's surface nodes (where contact is tested; ascending, no repeats); refreshed
+    /// when elements are removed.
     pub surface_nodes: Vec<u32>,
     /// Nodes other groups already constrain (fixed base): never captured.
     pub excluded: Vec<bool>,
@@ -123,8 +124,11 @@ impl ContactStage {
     /// A contact stage for `instruments` on a tissue with the given surface nodes. A
     /// non-sticking instrument's nodes stick until [`ContactStage::set_node_stiffness`] gives
     /// their springs a stiffness (the pipeline does).
-    pub fn new(instruments: Vec<Instrument>, surface_nodes: Vec<u32>, num_nodes: usize) -> Self {
+    pub fn new(instruments: Vec<Instrument>, mut surface_nodes: Vec<u32>, num_nodes: usize) -> Self {
         let attached = vec![Vec::new(); instruments.len()];
+        // Tested in this order, on the host and on a device alike.
+        surface_nodes.sort_unstable();
+        surface_nodes.dedup();
         Self {
             instruments,
             attached,
@@ -188,15 +192,15 @@ impl ContactStage {
         ]);
     }
 
-    /// The free surface node nearest to instrument `i`'s blade at `pose` (positions `x`, flat):
-    /// the node, its distance to the blade (metres, 0 inside) and the unit vector from it to
-    /// the blade's nearest point; `None` without a free surface node within `range_m` of the
-    /// blade.
+    /// The free surface node nearest to instrument `i`'s blade at `pose` (positions `x`: all,
+    /// or those [`ContactStage::proxy_query`] gathered): the node, its distance to the blade
+    /// (metres, 0 inside) and the unit vector from it to the blade's nearest point; `None`
+    /// without a free surface node within `range_m` of the blade.
     pub fn nearest_surface(
         &self,
         i: usize,
         pose: InstrumentPose,
-        x: &[f64],
+        x: NodePositions<'_>,
         range_m: f64,
     ) -> Option<(u32, f64, [f64; 3])> {
         let inst = &self.instruments[i];
@@ -204,13 +208,15 @@ impl ContactStage {
         let pose = pose.to_parry();
         let reach = inst.reach_m() + range_m;
         let mut best: Option<(u32, f64, Vec3)> = None;
-        for &node in &self.surface_nodes {
-            let nu = node as usize;
-            if self.excluded[nu] {
+        let nodes = match &x {
+            NodePositions::All(_) => &self.surface_nodes[..],
+            NodePositions::Gathered(g) => &g.candidates[..],
+        };
+        for &node in nodes {
+            if self.excluded[node as usize] {
                 continue;
             }
-            let p = Vec3::new(x[3 * nu], x[3 * nu + 1], x[3 * nu + 2]);
-            let local = pose.inverse_transform_point(p);
+            let local = pose.inverse_transform_point(x.vec(node));
             if local.length() > reach {
                 continue;
             }
@@ -387,7 +393,16 @@ impl ContactStage {
                 BroadSphere::new(inst.reach_m(), &start, &end, self.pose_start.get(i))
             })
             .collect();
-        ContactQuery { surface: &self.surface_nodes, always, spheres }
+        ContactQuery { surface: &self.surface_nodes, always, spheres, advance: true }
+    }
+
+    /// What [`ContactStage::nearest_surface`] needs of the positions for instrument `i` at
+    /// `pose`: the free surface nodes within its reach and `range_m` (a look between two
+    /// updates, which leaves the next update's last positions as they are).
+    pub fn proxy_query(&self, i: usize, pose: InstrumentPose, range_m: f64) -> ContactQuery<'_> {
+        let pose = pose.to_parry();
+        let sphere = BroadSphere::new(self.instruments[i].reach_m() + range_m, &pose, &pose, None);
+        ContactQuery { surface: &self.surface_nodes, always: Vec::new(), spheres: vec![sphere], advance: false }
     }
 
     /// One constraint group per instrument for the step ending at `t_end_s`: its held nodes

@@ -243,17 +243,12 @@ impl ModelBuilder {
             let same = nodes > 0 && nodes == *prev_nodes && sliding == *prev_sliding && !had_event(report, i);
             model.set_drift(prev, same);
         }
-        if nodes == 0 {
-            let near = {
-                let x = scene.backend().positions()?;
-                scene.contact.as_ref().and_then(|c| c.nearest_surface(i, pose, &x, PROXY_RANGE_M))
-            };
-            if let Some((node, gap, normal)) = near
-                && let Some((k, _)) = point_stiffness(scene.backend_mut(), node, normal, self.rel_tol)?
-            {
-                let k = k.min(self.limits.max_stiffness_n_per_m);
-                model.proxy = Some(Proxy { normal, gap_m: gap, stiffness_n_per_m: k });
-            }
+        if nodes == 0
+            && let Some((node, gap, normal)) = scene.nearest_surface(i, pose, PROXY_RANGE_M)?
+            && let Some((k, _)) = point_stiffness(scene.backend_mut(), node, normal, self.rel_tol)?
+        {
+            let k = k.min(self.limits.max_stiffness_n_per_m);
+            model.proxy = Some(Proxy { normal, gap_m: gap, stiffness_n_per_m: k });
         }
         let stiffness_ms = t.elapsed().as_secs_f64() * 1e3;
         self.previous = Some((model, nodes, sliding));

@@ -58,8 +58,8 @@ pub struct StepSettings {
     /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
     /// released). Between refreshes the last hierarchy preconditions the rotated matrix.
     pub amg_refresh_every: u32,
-    /// GPU backend: check CG convergence every this many iterations (one read-back of the CG
-    /// scalars each; more iterations may run past convergence between two checks).
+    /// GPU backend: check CG convergence at least this many iterations apart (one read-back of
+    /// the CG scalars each; more iterations may run past convergence between two checks).
     pub gpu_check_every: u32,
     /// Rebuild the rearrangement every step even if the constrained set did not change (what a
     /// contact scene pays each step; a benchmark knob, never stored).

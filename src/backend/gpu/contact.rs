@@ -61,11 +61,18 @@ impl ContactGather {
         Self { query, spheres, nodes, disp_last, records, pass, capacity, surface: Vec::new(), expect: 64 }
     }
 
+    /// Records the broad phase over `threads` query nodes (after [`ContactGather::uploads`]).
+    pub(crate) fn record(&self, enc: &mut wgpu::CommandEncoder, k: &Pipelines, threads: u32) {
+        let mut cp = enc.begin_compute_pass(&Default::default());
+        k.record(&mut cp, &self.pass, threads);
+    }
+
     /// The uploads of `q` as (buffer, offset, bytes), and the thread count: the surface list
     /// only when it changed, then the always-needed nodes, the spheres and the counts. `None`
-    /// when the query has more instruments than the sphere buffer holds.
+    /// when the query has more instruments than the sphere buffer holds, or more nodes than
+    /// the node buffer.
     pub(crate) fn uploads(&mut self, q: &ContactQuery<'_>) -> Option<(Uploads<'_>, u32)> {
-        if q.spheres.len() > SPHERES {
+        if q.spheres.len() > SPHERES || q.surface.len() + q.always.len() > self.capacity {
             return None;
         }
         let mut out = Vec::new();

@@ -66,23 +66,10 @@ impl Timer {
     }
 }
 
-/// Waits until the device has finished the work submitted to its queue (or, with `index`, that
-/// submission and those before it; later ones go on running).
-pub(crate) fn wait_for(
-    device: &wgpu::Device,
-    traffic: &Traffic,
-    index: Option<wgpu::SubmissionIndex>,
-) -> Result<(), GpuError> {
-    traffic.add(|t| t.host_waits += 1);
-    device
-        .poll(wgpu::PollType::Wait { submission_index: index, timeout: None })
-        .map(|_| ())
-        .map_err(|e| GpuError::Readback(e.to_string()))
-}
-
-/// Waits until the device has finished all the work submitted to its queue.
+/// Waits until the device has finished all the work submitted to its queue (counted).
 pub(crate) fn wait(device: &wgpu::Device, traffic: &Traffic) -> Result<(), GpuError> {
-    wait_for(device, traffic, None)
+    traffic.add(|t| t.host_waits += 1);
+    device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
 }
 
 thread_local! {

@@ -60,6 +60,8 @@ pub struct GpuSimulator {
     /// CG iterations of the last step's solve (the first convergence check comes after as
     /// many).
     last_iterations: usize,
+    /// Iterations of each right-hand side of the last [`Self::solve_many`] (its first checks).
+    many_iterations: Vec<usize>,
     /// The fracture candidates' count of the last step's stresses, read with the step's end;
     /// taken by [`GpuSimulator::fracture_candidates`], dropped when the state changes.
     fracture_count: Cell<Option<u32>>,
@@ -146,6 +148,7 @@ impl GpuSimulator {
             traffic: Traffic::default(),
             gather: None,
             last_iterations: 0,
+            many_iterations: Vec::new(),
             fracture_count: Cell::new(None),
         })
     }
@@ -184,9 +187,9 @@ impl GpuSimulator {
     }
 
     /// Submits a recorded encoder (counted).
-    fn submit_encoder(&self, enc: wgpu::CommandEncoder) -> wgpu::SubmissionIndex {
+    fn submit_encoder(&self, enc: wgpu::CommandEncoder) {
         self.traffic.submitted();
-        self.ctx.queue.submit([enc.finish()])
+        self.ctx.queue.submit([enc.finish()]);
     }
 
     /// Writes `data` into `buffer` at `offset` (counted).
@@ -328,8 +331,10 @@ impl GpuSimulator {
         let mut batches = 0;
         // The first check comes after as many iterations as the last solve took (the warm start
         // keeps them close from step to step), submitted with the boundary phase when the GPU
-        // times the phases; the rest as the convergence rate so far predicts. The iterations
-        // past convergence cost little (the products, dots and updates return at once).
+        // times the phases (without timestamp queries the boundary phase is read on its own, to
+        // time it); the rest as the convergence rate so far predicts, never fewer than `check`.
+        // The iterations past convergence cost little (every kernel of an iteration returns at
+        // once).
         let first = self.last_iterations.min(s.max_iter);
         let mut sc = if timed && !legacy && first > 0 {
             self.encode(&mut enc, &p.cg_batch(first as u32), Some(6), Some(7));
@@ -350,7 +355,12 @@ impl GpuSimulator {
             let k = match (legacy, batches) {
                 (true, _) => check,
                 (false, 0) => first.max(check),
-                (false, _) => remaining_iterations(&sc, &self.params).clamp(check, s.max_iter.max(check)),
+                // At least `check`, at most what is left of the cap, and at most as many again
+                // as have run (a slow start predicts far more than the solve will take).
+                (false, _) => remaining_iterations(&sc, &self.params)
+                    .min(sc.iterations as usize)
+                    .min(s.max_iter - sc.iterations as usize)
+                    .max(check),
             };
             let mut enc = dev.create_command_encoder(&Default::default());
             self.encode(&mut enc, &p.cg_batch(k as u32), (batches == 0).then_some(6), Some(7));
@@ -494,7 +504,9 @@ impl GpuSimulator {
         let p = &self.passes;
         let start = [&p.bnorm, &p.reduce_bnorm, &p.r0, &p.precond_apply, &p.reduce_init, &p.update_p];
         let end = [&p.r0, &p.true_rr, &p.reduce_bnorm];
-        let batch = p.cg_batch(self.settings.gpu_check_every);
+        let (check, max_iter) = (self.settings.gpu_check_every.max(1) as usize, self.settings.max_iter);
+        let legacy = self.settings.gpu_legacy_transfers;
+        let mut iterations = Vec::with_capacity(rhs.len());
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
         let masked = |v: &[f64]| -> Vec<f32> {
             v.iter().zip(&self.mask).map(|(&x, &m)| if m != 0 { 0.0 } else { x as f32 }).collect()
@@ -505,6 +517,7 @@ impl GpuSimulator {
             if b.iter().all(|&v| v == 0.0) {
                 // `A x = 0`: zero, whatever the guess.
                 out.push((vec![0.0; n3], CgStats { converged: true, ..CgStats::default() }));
+                iterations.push(0);
                 continue;
             }
             self.upload(&self.bufs.b_red, 0, bytemuck::cast_slice(&b));
@@ -521,20 +534,34 @@ impl GpuSimulator {
             // when the recursive residual ran below the tolerance without the true one.
             let mut stats = CgStats::default();
             let mut bytes;
+            // As in the step: the first check with the start, after as many iterations as this
+            // right-hand side took last time (the haptics solve the same columns every step),
+            // then as the convergence rate predicts.
+            let first = if legacy { 0 } else { self.many_iterations.get(k).copied().unwrap_or(0).min(max_iter) };
             loop {
                 self.clear_done();
-                self.submit(&start);
+                let mut passes = start.to_vec();
+                if stats.restarts == 0 && first > 0 {
+                    passes.extend(p.cg_batch(first as u32));
+                }
+                self.submit(&passes);
                 let (mut sc, _) = read_scalars(self, 0)?;
                 let bnorm = f64::from(sc.bnorm2).sqrt();
                 if stats.restarts == 0 {
                     stats.initial_rel_residual = if bnorm == 0.0 { 0.0 } else { f64::from(sc.rr0).sqrt() / bnorm };
                 }
                 let mut batches = 0;
-                while sc.done == 0 && stats.iterations + (sc.iterations as usize) < self.settings.max_iter {
-                    self.submit(&batch);
+                while sc.done == 0 && stats.iterations + (sc.iterations as usize) < max_iter {
+                    let ran = stats.iterations + sc.iterations as usize;
+                    let next = if legacy {
+                        check
+                    } else {
+                        remaining_iterations(&sc, &params).min(sc.iterations as usize).min(max_iter - ran).max(check)
+                    };
+                    self.submit(&p.cg_batch(next as u32));
                     sc = read_scalars(self, 0)?.0;
                     batches += 1;
-                    if batches > self.settings.max_iter {
+                    if batches > max_iter {
                         break;
                     }
                 }
@@ -558,9 +585,11 @@ impl GpuSimulator {
             }
             let x: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[scalars_len as usize..scalars_len as usize + 4 * n3]);
             let x = x.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { f64::from(v) }).collect();
+            iterations.push(stats.iterations);
             out.push((x, stats));
         }
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.many_iterations = iterations;
         Ok(out)
     }
 
@@ -648,11 +677,10 @@ impl GpuSimulator {
         }
         drop(uploads);
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut cp = enc.begin_compute_pass(&Default::default());
-            self.pipelines.record(&mut cp, &g.pass, threads);
+        g.record(&mut enc, &self.pipelines, threads);
+        if q.advance {
+            enc.copy_buffer_to_buffer(&self.bufs.disp, 0, &g.disp_last, 0, 12 * n as u64);
         }
-        enc.copy_buffer_to_buffer(&self.bufs.disp, 0, &g.disp_last, 0, 12 * n as u64);
         self.submit_encoder(enc);
         // The count and as many records as the last query had (and a quarter more) in one
         // read-back; the rest, if more came, in pieces that fit the read-back buffer.
@@ -662,16 +690,25 @@ impl GpuSimulator {
         let bytes = self.read(&[(&g.records, 4 + record * want)])?;
         let count = u64::from(bytemuck::pod_read_unaligned::<u32>(&bytes[..4])).min(g.capacity as u64);
         let mut words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[4..4 + (record * count.min(want)) as usize]);
-        let mut done = count.min(want);
-        while done < count {
-            let len = room.min(count - done);
-            let more = self.read_ranges(std::iter::once((&g.records, 4 + record * done, record * len)))?;
-            words.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&more[..(record * len) as usize]));
-            done += len;
-        }
+        self.read_records(&g.records, record, count, &mut words)?;
         g.expect = (count as usize + count as usize / 4 + 16).min(g.capacity);
         self.gather = Some(g);
         Ok(Some(contact::decode(&words, &self.model.mesh.rest)))
+    }
+
+    /// Reads the records of `stride` bytes that follow the leading `u32` count of a counted
+    /// list in `buf`, from the first not yet in `words` to the `count`-th, in pieces that fit
+    /// the read-back buffer, appended to `words`.
+    fn read_records(&self, buf: &wgpu::Buffer, stride: u64, count: u64, words: &mut Vec<u32>) -> Result<(), GpuError> {
+        let room = (self.bufs.readback.size() / stride).max(1);
+        let mut done = 4 * words.len() as u64 / stride;
+        while done < count {
+            let len = room.min(count - done);
+            let bytes = self.read_ranges(std::iter::once((buf, 4 + stride * done, stride * len)))?;
+            words.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes[..(stride * len) as usize]));
+            done += len;
+        }
+        Ok(())
     }
 
     /// Downloads the current positions (metres, flat).
@@ -779,21 +816,14 @@ impl GpuSimulator {
             }
         };
         let count = count.min(self.model.num_tets() as u64);
-        let chunk = (self.bufs.readback.size() / 4).max(1);
         let mut list: Vec<u32> = Vec::with_capacity(count as usize);
-        let mut done = 0;
-        while done < count {
-            let len = chunk.min(count - done);
-            let bytes = self.read_ranges(std::iter::once((&f.candidates, 4 * (1 + done), 4 * len)))?;
-            list.extend(bytemuck::pod_collect_to_vec::<u8, u32>(&bytes[..4 * len as usize]));
-            done += len;
-        }
+        self.read_records(&f.candidates, 4, count, &mut list)?;
         list.sort_unstable();
         Ok(Some(list))
     }
 
-    /// `max |s_i| / s_max` per element from the last [`Self::fracture_candidates`] call (the
-    /// stress colouring of the paper's Fig. 14); `None` without a fracture stage.
+    /// `max |s_i| / s_max` per element as the last step's fracture check wrote them (the stress
+    /// colouring of the paper's Fig. 14); `None` without a fracture stage.
     pub fn fracture_ratios(&self) -> Result<Option<Vec<f32>>, GpuError> {
         let Some(f) = &self.fracture else { return Ok(None) };
         let ne = self.model.num_tets() as u64;

@@ -380,10 +380,7 @@ pub fn run_contact_broad(
     }
     drop(uploads);
     let mut enc = device.create_command_encoder(&Default::default());
-    {
-        let mut cp = enc.begin_compute_pass(&Default::default());
-        rig.pipelines.record(&mut cp, &gather.pass, threads);
-    }
+    gather.record(&mut enc, &rig.pipelines, threads);
     queue.submit([enc.finish()]);
     let count = rig.download::<u32>(&gather.records, 1)?[0] as usize;
     let words: Vec<u32> = rig.download(&gather.records, 1 + RECORD_WORDS * count.min(gather.capacity))?;
