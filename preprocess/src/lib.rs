@@ -12,6 +12,7 @@
 //! works in whatever unit it is given.
 
 pub mod check;
+pub mod distance;
 mod geometry;
 pub mod import;
 pub mod inside;

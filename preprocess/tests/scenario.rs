@@ -201,3 +201,59 @@ fn cancelling_stops_with_an_error_naming_the_file() {
     assert!(matches!(&err, MeshRequestError::Cancelled { path: p } if *p == path), "{err}");
     assert_eq!(err.to_string(), format!("{}: meshing was cancelled", path.display()));
 }
+
+/// A 20 x 16 x 12 mm block with a fin 10 mm long and 0.4 mm thick on its +x side (thinner than
+/// the lattice, so the mesh leaves it out), as OBJ text: the extruded outline, its caps
+/// triangulated.
+fn finned_block_obj() -> String {
+    let outline =
+        [[0.0, 0.0], [20.0, 0.0], [20.0, 7.8], [30.0, 7.8], [30.0, 8.2], [20.0, 8.2], [20.0, 16.0], [0.0, 16.0]];
+    let mut s = String::new();
+    for z in [0.0, 12.0] {
+        for [x, y] in outline {
+            s += &format!("v {x} {y} {z}\n");
+        }
+    }
+    let n = outline.len();
+    // Caps: the block's part fanned from its first corner, the fin's two triangles; the bottom
+    // faces -z, the top +z.
+    let cap = [[0, 1, 2], [0, 2, 5], [0, 5, 6], [0, 6, 7], [2, 3, 4], [2, 4, 5]];
+    for [a, b, c] in cap {
+        s += &format!("f {} {} {}\n", a + 1, c + 1, b + 1);
+        s += &format!("f {} {} {}\n", n + a + 1, n + b + 1, n + c + 1);
+    }
+    for i in 0..n {
+        let j = (i + 1) % n;
+        s += &format!("f {} {} {} {}\n", i + 1, j + 1, n + j + 1, n + i + 1);
+    }
+    s
+}
+
+/// The compile report gives the distances between the surface and the mesh boundary per
+/// material: the fin the mesh leaves out shows in the material on its side only, and the
+/// largest figure is the mesh report's (measured there by another grid) to the printed digit.
+#[test]
+fn the_compile_report_gives_the_surface_distances_by_material() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write(dir.path(), "fin.obj", &finned_block_obj());
+    let text = scenario_text("fin.obj", "spacing = 3.0", "fin.obj").replace(
+        r#"select = { inside-surface = { path = "fin.obj" } }"#,
+        r#"select = { half-space = { point = [10.0, 0.0, 0.0], normal = [-1.0, 0.0, 0.0] } }"#,
+    );
+    let (_, shown) = scenario::compile_with(&text, "fin.toml", dir.path(), tools()).unwrap_or_else(|e| panic!("{e}"));
+    let shown = shown.expect("a report");
+    let line = shown
+        .lines()
+        .find(|l| l.starts_with("surface and boundary apart, by material"))
+        .unwrap_or_else(|| panic!("{shown}"));
+    let figure = |name: &str| -> f64 {
+        let at = line.find(&format!("{name} max ")).unwrap_or_else(|| panic!("{name} in {line}"));
+        line[at + name.len() + 5..].split_whitespace().next().and_then(|v| v.parse().ok()).expect("a number")
+    };
+    let (body, core) = (figure("body"), figure("core"));
+    assert!(core > 6.0 && body < 0.5 * core, "the fin is on the core's side: {line}");
+    let req = SurfaceRequest { path: dir.path().join("fin.obj"), resolution: MeshResolution::Spacing(3.0) };
+    let r = mesh_request(&req, &NoProgress).expect("meshes").report;
+    let largest = r.surface_to_boundary_max.max(r.boundary_to_surface_max);
+    assert!((core.max(body) - largest).abs() <= 1.5e-3, "{line}\n{r}");
+}

@@ -260,6 +260,35 @@ pub fn boundary_faces(tets: &[[NodeId; 4]], keep: impl Fn(usize) -> bool) -> Vec
     faces
 }
 
+/// Per region `0..regions` (the region of each tetrahedron in `region`), the largest and the
+/// mean of a per-node field over the nodes of its tetrahedra where the field is finite, and
+/// their count; `None` for a region with no such node. (The distance to the scanned surface,
+/// which is NaN off the boundary, by material.)
+pub fn node_field_by_region(
+    field: &[f32],
+    tets: &[[NodeId; 4]],
+    region: &[u16],
+    regions: usize,
+) -> Vec<Option<(f64, f64, usize)>> {
+    let mut seen = vec![Vec::new(); regions];
+    for (tet, &r) in tets.iter().zip(region) {
+        if let Some(s) = seen.get_mut(usize::from(r)) {
+            s.extend(tet.iter().copied().filter(|&n| field.get(n as usize).is_some_and(|v| v.is_finite())));
+        }
+    }
+    seen.into_iter()
+        .map(|mut nodes| {
+            nodes.sort_unstable();
+            nodes.dedup();
+            (!nodes.is_empty()).then(|| {
+                let v = nodes.iter().map(|&n| f64::from(field[n as usize]));
+                let max = v.clone().fold(0.0, f64::max);
+                (max, v.sum::<f64>() / nodes.len() as f64, nodes.len())
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,6 +21,18 @@ pub fn build_grid(
     base: &std::path::Path,
     tools: &Tools,
 ) -> Result<(crate::mesh::TetMesh, Option<String>), ScenarioError> {
+    build_grid_measured(src, path, base, tools).map(|(grid, report, _)| (grid, report))
+}
+
+/// [`build_grid`], with each grid node's distance between the boundary and the surface a
+/// surface mesh was meshed from (metres, NaN off the boundary; empty for other meshes, or when
+/// the mesher did not measure it: [`super::MeshedSurface::boundary_distance`]).
+pub fn build_grid_measured(
+    src: &ScenarioSource,
+    path: &str,
+    base: &std::path::Path,
+    tools: &Tools,
+) -> Result<(crate::mesh::TetMesh, Option<String>, Vec<f32>), ScenarioError> {
     let invalid = |field: &str, what: String| ScenarioError::Invalid { path: path.into(), field: field.into(), what };
     let u = src.units.scale();
     match &src.mesh {
@@ -39,7 +51,7 @@ pub fn build_grid(
                     ),
                 ));
             }
-            Ok((box_grid(*nodes, size.map(|s| s * u)), None))
+            Ok((box_grid(*nodes, size.map(|s| s * u)), None, Vec::new()))
         }
         MeshSource::Volume { path: file, regions, expect_tets } => {
             let Some(loader) = tools.volume else {
@@ -53,7 +65,9 @@ pub fn build_grid(
                 field: "mesh.path".into(),
                 source,
             })?;
-            loaded_grid(src, file, regions, *expect_tets, v).map_err(|(field, what)| invalid(&field, what))
+            loaded_grid(src, file, regions, *expect_tets, v)
+                .map(|(grid, report)| (grid, report, Vec::new()))
+                .map_err(|(field, what)| invalid(&field, what))
         }
         MeshSource::Labels { path: file, target_nodes, spacing, include, regions, expect_tets } => {
             let Some(mesher) = tools.labels else {
@@ -70,7 +84,9 @@ pub fn build_grid(
                 field: "mesh.path".into(),
                 source,
             })?;
-            loaded_grid(src, file, regions, *expect_tets, v).map_err(|(field, what)| invalid(&field, what))
+            loaded_grid(src, file, regions, *expect_tets, v)
+                .map(|(grid, report)| (grid, report, Vec::new()))
+                .map_err(|(field, what)| invalid(&field, what))
         }
         MeshSource::Surface { path: file, target_nodes, spacing, expect_tets } => {
             let Some(mesher) = tools.mesher else {
@@ -96,7 +112,12 @@ pub fn build_grid(
             }
             let mut t = crate::mesh::TetMesh::new(m.nodes.iter().map(|p| p.map(|x| x * u)).collect(), m.tets);
             t.fix_orientation();
-            Ok((t, Some(m.report)))
+            let distance = if m.boundary_distance.len() == t.num_nodes() {
+                m.boundary_distance.iter().map(|&d| (f64::from(d) * u) as f32).collect()
+            } else {
+                Vec::new()
+            };
+            Ok((t, Some(m.report), distance))
         }
     }
 }

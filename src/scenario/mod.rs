@@ -143,8 +143,40 @@ pub fn compile_with(
         });
     }
     let src = ScenarioSource::parse(text, path)?;
-    let (grid, report) = build_grid(&src, path, base, &tools)?;
+    let (grid, report, distance) = build_grid_measured(&src, path, base, &tools)?;
     let surfaces = SurfaceTests::load(&src, path, base, tools.inside)?;
     let tagged = tag(&src, &grid, path, &surfaces)?;
+    let report = match report {
+        Some(r) if !distance.is_empty() => {
+            Some(format!("{r}\n{}", distances_by_material(&src, &grid, &tagged, &distance)))
+        }
+        r => r,
+    };
     Ok((finish(&src, tagged, path)?, report))
+}
+
+/// The compile report's line of the distances between the surface and the mesh boundary by
+/// material: the largest and mean over the boundary nodes (of the mesh as meshed) of each
+/// material's tetrahedra, millimetres. A feature the mesh misses in the fissure band shows
+/// there apart from the rest of the hemisphere.
+fn distances_by_material(
+    src: &ScenarioSource,
+    grid: &crate::mesh::TetMesh,
+    tagged: &Tagged,
+    distance_m: &[f32],
+) -> String {
+    let tets: Vec<[u32; 4]> = tagged.grid_tet.iter().map(|&g| grid.tets[g as usize]).collect();
+    let per = crate::mesh::node_field_by_region(distance_m, &tets, &tagged.mesh.region, src.materials.len());
+    let parts: Vec<String> = src
+        .materials
+        .iter()
+        .zip(per)
+        .filter_map(|(m, d)| {
+            d.map(|(max, mean, n)| format!("{} max {:.3} mean {:.3} ({n} nodes)", m.name, 1e3 * max, 1e3 * mean))
+        })
+        .collect();
+    format!(
+        "surface and boundary apart, by material (mm, both ways, at the boundary nodes of its tetrahedra): {}",
+        if parts.is_empty() { "no material has a boundary node".to_string() } else { parts.join("; ") }
+    )
 }

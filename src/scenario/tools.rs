@@ -74,6 +74,10 @@ pub struct MeshedSurface {
     pub tets: Vec<[u32; 4]>,
     /// A human-readable quality report.
     pub report: String,
+    /// Per node, how far the boundary and the surface are apart there (file unit, both ways:
+    /// the node's distance to the surface, and that of the surface vertices nearest it); NaN
+    /// off the boundary. Empty when the mesher did not measure it.
+    pub boundary_distance: Vec<f32>,
 }
 
 /// Turns a surface request into tetrahedra (the `preprocess` crate provides one; the core

@@ -13,10 +13,7 @@ const OVERLAY_COLOUR: [f32; 4] = [0.85, 0.9, 1.0, 0.28];
 const OUTLINE_COLOUR: [f32; 4] = [1.0, 0.95, 0.2, 1.0];
 
 /// How far the mesh boundary and the scan are apart, per boundary node, for the mesh they were
-/// computed for. Both ways: a boundary node's own distance to the scan, and the distance of each
-/// scan vertex to the boundary, given to the nearest corner of the boundary face nearest it. The
-/// second is what shows a feature the mesh misses (a sulcus bridged, a thin gyrus cut), where the
-/// boundary's own vertices all lie on the scan.
+/// computed for ([`fissure_preprocess::distance::boundary_distances`], both ways).
 #[derive(Clone, Debug, Default)]
 pub struct ScanDistances {
     /// Node count of the tagged mesh measured.
@@ -48,59 +45,14 @@ impl EditorApp {
         if self.mesh.scan_distances.as_ref().is_none_or(|d| d.nodes != nodes) {
             let scan = self.scan()?;
             let t = self.mesh.tagged.as_ref()?;
-            let faces = fissure::mesh::boundary_faces(&t.mesh.tets, |_| true);
-            let boundary = fissure_preprocess::Surface {
-                vertices: t.mesh.rest.clone(),
-                triangles: faces.iter().map(|f| f.nodes).collect(),
-            };
-            let mut on_boundary = vec![false; nodes];
-            faces.iter().flat_map(|f| f.nodes).for_each(|n| on_boundary[n as usize] = true);
-            let boundary_nodes: Vec<u32> = (0..nodes as u32).filter(|&n| on_boundary[n as usize]).collect();
-            let points: Vec<[f64; 3]> = boundary_nodes.iter().map(|&n| t.mesh.rest[n as usize]).collect();
-            let own = scan.distances(&points);
-            let mut per_node = vec![f64::NAN; nodes];
-            for (&n, &d) in boundary_nodes.iter().zip(&own) {
-                per_node[n as usize] = d;
-            }
-            // Scan vertices used by a triangle, to the boundary; each given to the nearest corner
-            // of its nearest face.
-            let mut used = vec![false; scan.vertices.len()];
-            scan.triangles.iter().flatten().for_each(|&i| {
-                if let Some(u) = used.get_mut(i as usize) {
-                    *u = true;
-                }
-            });
-            let scan_points: Vec<[f64; 3]> = scan
-                .vertices
-                .iter()
-                .zip(&used)
-                .filter(|(p, u)| **u && p.iter().all(|x| x.is_finite()))
-                .map(|(p, _)| *p)
-                .collect();
-            let back = boundary.closest(&scan_points);
-            let (mut back_max, mut back_sum) = (0.0f64, 0.0);
-            for (p, &(d, f)) in scan_points.iter().zip(&back) {
-                let Some(face) = faces.get(f as usize) else { continue };
-                back_max = back_max.max(d);
-                back_sum += d;
-                let near = face.nodes.into_iter().min_by(|&a, &b| {
-                    let da: f64 = (0..3).map(|k| (t.mesh.rest[a as usize][k] - p[k]).powi(2)).sum();
-                    let db: f64 = (0..3).map(|k| (t.mesh.rest[b as usize][k] - p[k]).powi(2)).sum();
-                    da.total_cmp(&db)
-                });
-                if let Some(n) = near {
-                    let e = &mut per_node[n as usize];
-                    *e = e.max(d);
-                }
-            }
-            let own_max = own.iter().copied().fold(0.0, f64::max);
+            let d = fissure_preprocess::distance::boundary_distances(&scan, &t.mesh.rest, &t.mesh.tets);
             self.mesh.scan_distances = Some(ScanDistances {
                 nodes,
-                per_node_m: per_node.iter().map(|&d| d as f32).collect(),
-                max_m: own_max.max(back_max),
-                boundary_to_scan_max_m: own_max,
-                scan_to_boundary_max_m: back_max,
-                scan_to_boundary_mean_m: back_sum / back.len().max(1) as f64,
+                max_m: d.boundary_to_surface_max.max(d.surface_to_boundary_max),
+                boundary_to_scan_max_m: d.boundary_to_surface_max,
+                scan_to_boundary_max_m: d.surface_to_boundary_max,
+                scan_to_boundary_mean_m: d.surface_to_boundary_mean,
+                per_node_m: d.per_node,
             });
         }
         self.mesh.scan_distances.as_ref()
@@ -113,24 +65,8 @@ impl EditorApp {
         let materials = self.doc.source.materials.len();
         let d = self.scan_distances()?.per_node_m.clone();
         let t = self.mesh.tagged.as_ref()?;
-        let mut seen = vec![Vec::new(); materials];
-        for (k, tet) in t.mesh.tets.iter().enumerate() {
-            if let Some(s) = seen.get_mut(t.mesh.region[k] as usize) {
-                s.extend(tet.iter().copied().filter(|&n| d.get(n as usize).is_some_and(|v| v.is_finite())));
-            }
-        }
-        Some(
-            seen.into_iter()
-                .map(|mut nodes| {
-                    nodes.sort_unstable();
-                    nodes.dedup();
-                    (!nodes.is_empty()).then(|| {
-                        let v: Vec<f64> = nodes.iter().map(|&n| f64::from(d[n as usize])).collect();
-                        (v.iter().copied().fold(0.0, f64::max), v.iter().sum::<f64>() / v.len() as f64)
-                    })
-                })
-                .collect(),
-        )
+        let per = fissure::mesh::node_field_by_region(&d, &t.mesh.tets, &t.mesh.region, materials);
+        Some(per.into_iter().map(|r| r.map(|(max, mean, _)| (max, mean))).collect())
     }
 
     /// The scan's triangles (on the kept side of the clipping plane) for the overlay.
