@@ -17,6 +17,8 @@ pub struct BoundaryDistances {
     pub per_node: Vec<f32>,
     /// Largest distance from a boundary node to the surface.
     pub boundary_to_surface_max: f64,
+    /// Mean distance from a boundary node to the surface.
+    pub boundary_to_surface_mean: f64,
     /// Largest distance from a surface vertex (one a triangle uses) to the boundary.
     pub surface_to_boundary_max: f64,
     /// Mean distance from a surface vertex to the boundary.
@@ -69,6 +71,7 @@ pub fn boundary_distances(surface: &Surface, nodes: &[[f64; 3]], tets: &[[u32; 4
     BoundaryDistances {
         per_node,
         boundary_to_surface_max: own.iter().copied().fold(0.0, f64::max),
+        boundary_to_surface_mean: own.iter().sum::<f64>() / own.len().max(1) as f64,
         surface_to_boundary_max: back_max,
         surface_to_boundary_mean: back_sum / back.len().max(1) as f64,
     }

@@ -168,12 +168,15 @@ pub fn open_warning(surface: &crate::Surface, check: &SurfaceReport, report: &Me
 }
 
 impl From<MeshedRequest> for MeshedSurface {
-    /// The mesh and its report, with each boundary node's distance to the surface (both ways,
-    /// [`crate::distance::boundary_distances`]) measured for the compile report's figures per
-    /// material.
+    /// The mesh and its report, with each boundary node's distance to the surface (both ways:
+    /// [`MeshReport::boundary_distance`]) for the compile report's figures per material.
     fn from(m: MeshedRequest) -> Self {
-        let distances = crate::distance::boundary_distances(&m.surface, &m.mesh.nodes, &m.mesh.tets);
-        MeshedSurface { nodes: m.mesh.nodes, tets: m.mesh.tets, report: m.text, boundary_distance: distances.per_node }
+        MeshedSurface {
+            nodes: m.mesh.nodes,
+            tets: m.mesh.tets,
+            report: m.text,
+            boundary_distance: m.report.boundary_distance,
+        }
     }
 }
 

@@ -230,8 +230,9 @@ fn finned_block_obj() -> String {
 }
 
 /// The compile report gives the distances between the surface and the mesh boundary per
-/// material: the fin the mesh leaves out shows in the material on its side only, and the
-/// largest figure is the mesh report's (measured there by another grid) to the printed digit.
+/// material: the fin the mesh leaves out shows in the material on its side only, as the
+/// distance from its tip to the block (10 mm, and at most half a cell more where the block's
+/// edge is rounded); the largest figure is the mesh report's to the printed digit.
 #[test]
 fn the_compile_report_gives_the_surface_distances_by_material() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -251,7 +252,8 @@ fn the_compile_report_gives_the_surface_distances_by_material() {
         line[at + name.len() + 5..].split_whitespace().next().and_then(|v| v.parse().ok()).expect("a number")
     };
     let (body, core) = (figure("body"), figure("core"));
-    assert!(core > 6.0 && body < 0.5 * core, "the fin is on the core's side: {line}");
+    assert!((10.0..=11.5).contains(&core), "the fin's tip is 10 mm from the block: {line}");
+    assert!(body < 1.5, "the block's side without the fin is meshed to within half a cell: {line}");
     let req = SurfaceRequest { path: dir.path().join("fin.obj"), resolution: MeshResolution::Spacing(3.0) };
     let r = mesh_request(&req, &NoProgress).expect("meshes").report;
     let largest = r.surface_to_boundary_max.max(r.boundary_to_surface_max);

@@ -53,6 +53,9 @@ pub struct MeshReport {
     /// Volume inside the surface the mesh misses (a thin gyrus cut off). `volume -
     /// surface_volume` is `volume_outside - volume_missing`, to the columns' sampling.
     pub volume_missing: f64,
+    /// Per mesh node, how far the boundary and the surface are apart there, both ways
+    /// ([`crate::distance::BoundaryDistances::per_node`]); NaN off the boundary.
+    pub boundary_distance: Vec<f32>,
 }
 
 impl std::fmt::Display for MeshReport {
@@ -110,22 +113,14 @@ impl Stuffer<'_> {
         if progress.cancelled() {
             return Err(StuffingError::Cancelled);
         }
+        // Both ways, per boundary node (what the compile report gives per material).
+        progress.update("boundary distance", 0.0);
+        let apart = crate::distance::boundary_distances(surface, &m.nodes, &m.tets);
+        if progress.cancelled() {
+            return Err(StuffingError::Cancelled);
+        }
         let boundary = boundary_faces(m);
-        let mut vertices: Vec<u32> = boundary.iter().flatten().copied().collect();
-        vertices.par_sort_unstable();
-        vertices.dedup();
-        let used = {
-            let mut used = vec![false; surface.vertices.len()];
-            for t in &surface.triangles {
-                for &i in t {
-                    used[i as usize] = true;
-                }
-            }
-            used
-        };
-        let surface_points: Vec<[f64; 3]> =
-            surface.vertices.iter().zip(&used).filter(|(_, u)| **u).map(|(p, _)| *p).collect();
-        let stage = Stage::new(progress, "boundary distance", vertices.len() + boundary.len() + surface_points.len());
+        let stage = Stage::new(progress, "boundary face distance", boundary.len());
         const CHUNK: usize = 4096;
         let distances = |points: &[[f64; 3]], grid: &TriangleGrid| -> Result<(f64, f64), StuffingError> {
             let (max, sum) = points
@@ -149,14 +144,10 @@ impl Stuffer<'_> {
         let mean_edge = edges / (3 * surface.triangles.len()).max(1) as f64;
         let tris = surface.triangles.iter().map(|t| t.map(|i| surface.vertices[i as usize])).collect();
         let surface_grid = TriangleGrid::new(tris, (2.0 * mean_edge).max(self.lattice.h / 8.0));
-        let vertex_points: Vec<[f64; 3]> = vertices.iter().map(|&v| m.nodes[v as usize]).collect();
-        let (b_max, b_mean) = distances(&vertex_points, &surface_grid)?;
         let faces: Vec<[[f64; 3]; 3]> = boundary.iter().map(|f| f.map(|v| m.nodes[v as usize])).collect();
         let centroids: Vec<[f64; 3]> =
             faces.iter().map(|f| [0, 1, 2].map(|k| (f[0][k] + f[1][k] + f[2][k]) / 3.0)).collect();
         let (c_max, _) = distances(&centroids, &surface_grid)?;
-        let boundary_grid = TriangleGrid::new(faces, self.lattice.h);
-        let (s_max, s_mean) = distances(&surface_points, &boundary_grid)?;
         stage.finish().then_some(()).ok_or_else(cancelled)?;
         // Outside and missing volume, by columns an eighth of the lattice spacing apart; an open
         // surface, whose inside is the generalised winding number sampled point by point, at
@@ -184,11 +175,12 @@ impl Stuffer<'_> {
             radius_ratio_histogram: quality.radius_ratio_histogram,
             volume: quality.volume,
             surface_volume,
-            boundary_to_surface_max: b_max,
-            boundary_to_surface_mean: b_mean,
+            boundary_to_surface_max: apart.boundary_to_surface_max,
+            boundary_to_surface_mean: apart.boundary_to_surface_mean,
             boundary_centroid_to_surface_max: c_max,
-            surface_to_boundary_max: s_max,
-            surface_to_boundary_mean: s_mean,
+            surface_to_boundary_max: apart.surface_to_boundary_max,
+            surface_to_boundary_mean: apart.surface_to_boundary_mean,
+            boundary_distance: apart.per_node,
             volume_outside,
             volume_missing,
         })
