@@ -130,7 +130,8 @@ impl AmgArgs {
     }
 }
 
-/// The GPU backend's options `run` and `bench` share, applied over a scene's own `[solver]`.
+/// The GPU backend's options `run`, `bench` and `haptics` share, applied over a scene's own
+/// `[solver]`.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct GpuArgs {
     /// GPU: check CG convergence at least this many iterations apart after the first check

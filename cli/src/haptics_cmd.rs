@@ -84,6 +84,9 @@ pub struct HapticsArgs {
     /// Physics threads (default: all cores but the loop's).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// The GPU backend's options.
+    #[command(flatten)]
+    pub gpu: crate::args::GpuArgs,
     /// CG relative tolerance (default: the scene's).
     #[arg(long)]
     pub tol: Option<f64>,
@@ -128,6 +131,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
     if let Some(tol) = args.tol {
         spec.settings.rel_tol = tol;
     }
+    args.gpu.apply(&mut spec.settings);
     if spec.instruments.is_empty() {
         bail!("{}: the scene has no instrument for a haptic device to drive", args.scene);
     }
@@ -194,6 +198,7 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
         scene.backend().describe(),
         args.steps
     );
+    let traffic = scene.backend().transfers();
     let (run, clock) = if let Some(port) = args.device.strip_prefix("udp:") {
         let port: u16 =
             port.parse().with_context(|| format!("--device {}: expected udp:PORT (0-65535)", args.device))?;
@@ -219,6 +224,17 @@ fn run_in_pool(args: HapticsArgs, threads: usize) -> Result<()> {
             }
         }
     };
+    let moved = scene.backend().transfers().since(traffic);
+    if !moved.is_zero() {
+        let per = |v: u64| v as f64 / run.physics.len().max(1) as f64;
+        println!(
+            "host and GPU per physics step (mean, with the condensed stiffness and the proxy): {:.1} host waits, {:.1} submissions, {:.0} bytes down, {:.0} bytes up",
+            per(moved.host_waits),
+            per(moved.submissions),
+            per(moved.bytes_down),
+            per(moved.bytes_up)
+        );
+    }
     let held = held_force(&run);
     let lp = lowpass_1hz(&run, &held);
     let summary = summarise(&run, clock, &lp);
