@@ -249,6 +249,69 @@ proptest! {
     }
 }
 
+/// A box mesh with a random subset of its tetrahedra taken out without singularity avoidance (a
+/// mesher's output with pinches); `close_mesh_singularities` on what is left.
+fn close_pinched(nodes: [usize; 3], taken: &[u32]) -> (TetMesh, Vec<f64>, Removal) {
+    let mesh = box_grid(nodes, [1.0; 3]);
+    let ne = mesh.num_tets();
+    let mut active = vec![1.0; ne];
+    for &t in taken {
+        active[t as usize % ne] = 0.0;
+    }
+    let inc = Incidence::new(mesh.num_nodes(), &mesh.tets);
+    let r = fracture::close_mesh_singularities(&mesh.tets, &inc, &active, &fracture::SideRule::default());
+    (mesh, active, r)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 64,
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
+        ..ProptestConfig::default()
+    })]
+
+    /// Whatever pinches a mesh starts with, closing them leaves no singular vertex or edge, takes
+    /// only active tetrahedra, and removes nothing from a mesh that has none.
+    #[test]
+    fn closing_a_meshs_pinches_leaves_no_singular_vertex_or_edge(
+        nodes in prop_oneof![Just([4, 4, 4]), Just([5, 3, 4])],
+        taken in prop::collection::vec(0u32..10_000, 0..60),
+    ) {
+        let (mesh, mut active, r) = close_pinched(nodes, &taken);
+        let (v, e) = singularities(&mesh.tets, &active);
+        prop_assert!(r.removed.iter().all(|&t| active[t as usize] > 0.0));
+        prop_assert_eq!(r.extra, r.removed.len());
+        if v.is_empty() && e.is_empty() {
+            prop_assert!(r.removed.is_empty(), "nothing to close, removed {:?}", r.removed);
+        }
+        fracture::apply(&mut active, &r);
+        assert_no_singularity(&mesh.tets, &active);
+        // Closed once, closed for good.
+        let inc = Incidence::new(mesh.num_nodes(), &mesh.tets);
+        let again = fracture::close_mesh_singularities(&mesh.tets, &inc, &active, &fracture::SideRule::default());
+        prop_assert!(again.removed.is_empty());
+    }
+}
+
+/// The pinches a hand-built strip of cones has once its middle goes (the two ends touch at the
+/// apex only): the smaller side around the apex goes.
+#[test]
+fn a_mesh_whose_parts_touch_at_a_vertex_loses_the_smaller_side() {
+    let mesh = vertex_strip(9);
+    let inc = Incidence::new(mesh.num_nodes(), &mesh.tets);
+    let mut active = vec![1.0; mesh.num_tets()];
+    // Tetrahedra 0-1 and 5-8 remain: they share the apex only.
+    for t in 2..5 {
+        active[t] = 0.0;
+    }
+    let (v, _) = singularities(&mesh.tets, &active);
+    assert_eq!(v, vec![0], "the apex is pinched");
+    let r = fracture::close_mesh_singularities(&mesh.tets, &inc, &active, &fracture::SideRule::default());
+    assert_eq!(r.removed, vec![0, 1], "the smaller side by count");
+    fracture::apply(&mut active, &r);
+    assert_no_singularity(&mesh.tets, &active);
+}
+
 /// Figures for the report: seeded random batches on a larger box, scattered and clustered (an
 /// element and its face neighbours, like a crack front), all checked by the brute-force finder.
 #[test]

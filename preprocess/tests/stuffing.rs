@@ -203,8 +203,21 @@ fn check_mesh(name: &str, m: &TetMeshOut, r: &MeshReport) -> usize {
         assert!((l - k) % 2 == 0, "{name}: boundary edge {:?} in {} faces", edges[k], l - k);
         k = l;
     }
-    // And it lies on the surface: its vertices are cut points and warped lattice points.
-    assert!(r.boundary_to_surface_max < 1e-9 * r.spacing.max(1.0) * 1e3, "{name}: {r}");
+    // No pinches: no parts of the volume touching at a vertex or along an edge only.
+    let incidence = fissure::fracture::Incidence::new(m.nodes.len(), &m.tets);
+    let active = vec![1.0; m.tets.len()];
+    let rule = fissure::fracture::SideRule::default();
+    let pinched = fissure::fracture::close_mesh_singularities(&m.tets, &incidence, &active, &rule);
+    assert!(pinched.removed.is_empty(), "{name}: pinched, {} tetrahedra would go", pinched.removed.len());
+    // And no fragments: every detached piece holds at least 1% of the volume.
+    let (_, fragments) = fissure_preprocess::stuffing::drop_fragments(m.clone());
+    assert_eq!(fragments.pieces, 0, "{name}: {fragments:?}");
+    // And it lies on the surface: its vertices are cut points and warped lattice points, but
+    // where pinches were closed, which exposes lattice points within a spacing of it.
+    let on_surface = 1e-9 * r.spacing.max(1.0) * 1e3;
+    let allowed = if r.pinch_tets > 0 { r.spacing } else { on_surface };
+    assert!(r.boundary_to_surface_max < allowed, "{name}: {r}");
+    assert!(r.boundary_to_surface_mean < 0.01 * r.spacing, "{name}: {r}");
     assert_eq!((r.nodes, r.tets), (m.nodes.len(), m.tets.len()));
     boundary.len()
 }

@@ -222,32 +222,89 @@ pub fn close_singularities_by(
     assert_eq!(active.len(), tets.len(), "one mask value per tetrahedron");
     assert_eq!(incidence.num_incidences(), 4 * tets.len(), "incidence built for another mesh");
     let mut rm: HashSet<u32> = HashSet::with_capacity(2 * candidates.len());
-    let mut frontier: Vec<u32> =
-        candidates.iter().copied().filter(|&t| active[t as usize] > 0.0 && rm.insert(t)).collect();
+    let frontier: Vec<u32> = candidates.iter().copied().filter(|&t| active[t as usize] > 0.0 && rm.insert(t)).collect();
     let initial = frontier.len();
+    close_from(tets, incidence, active, rule, rm, frontier, initial, None)
+}
+
+/// The singularities a mesh has before anything is removed (a mesher's pinches: two parts of
+/// the volume that touch at a vertex or along an edge only), closed by the rule of
+/// [`close_singularities_by`]: every vertex and every edge of the active elements is checked
+/// once, then the vertices and edges of what that removed, until a pass adds nothing.
+/// [`Removal::extra`] is the number removed (there are no candidates). `O(nodes + tets)` work
+/// for the first pass.
+///
+/// Fracture keeps a mesh free of singularities only if it starts free of them (see
+/// [`close_singularities`]); a piece held by a vertex or an edge alone turns about it at no
+/// elastic cost, a near-mechanism that only the mass term holds, which slows every solver and
+/// lets an iterative one stop far from the answer.
+pub fn close_mesh_singularities(
+    tets: &[[u32; 4]],
+    incidence: &Incidence,
+    active: &[f64],
+    rule: &SideRule<'_>,
+) -> Removal {
+    assert_eq!(active.len(), tets.len(), "one mask value per tetrahedron");
+    assert_eq!(incidence.num_incidences(), 4 * tets.len(), "incidence built for another mesh");
+    let live = || tets.iter().zip(active).filter(|(_, a)| **a > 0.0).map(|(t, _)| t);
+    let mut verts: Vec<u32> = live().flatten().copied().collect();
+    verts.sort_unstable();
+    verts.dedup();
+    let mut edges: Vec<(u32, u32)> = live().flat_map(tet_edges).collect();
+    edges.par_sort_unstable();
+    edges.dedup();
+    close_from(tets, incidence, active, rule, HashSet::new(), Vec::new(), 0, Some(ToCheck { verts, edges }))
+}
+
+/// The six edges of a tetrahedron, each as (lower, higher) node.
+fn tet_edges(n: &[u32; 4]) -> impl Iterator<Item = (u32, u32)> + '_ {
+    (0..4).flat_map(move |i| (i + 1..4).map(move |j| (n[i].min(n[j]), n[i].max(n[j]))))
+}
+
+/// Vertices and edges (lower, higher node) a pass checks.
+struct ToCheck {
+    verts: Vec<u32>,
+    edges: Vec<(u32, u32)>,
+}
+
+/// The passes of [`close_singularities_by`] from `T_rm = rm`: the first checks `first` (the
+/// vertices and edges to check) or else those of `frontier`; each later pass those of the
+/// elements the pass before added.
+#[allow(clippy::too_many_arguments)]
+fn close_from(
+    tets: &[[u32; 4]],
+    incidence: &Incidence,
+    active: &[f64],
+    rule: &SideRule<'_>,
+    mut rm: HashSet<u32>,
+    mut frontier: Vec<u32>,
+    initial: usize,
+    mut first: Option<ToCheck>,
+) -> Removal {
     let mut iterations = 0;
     let mut scratch = Scratch::default();
     let mut verts: Vec<u32> = Vec::new();
     let mut edges: Vec<(u32, u32)> = Vec::new();
     let mut next: Vec<u32> = Vec::new();
     let mut protected = 0;
-    while !frontier.is_empty() {
+    while !frontier.is_empty() || first.is_some() {
         iterations += 1;
-        verts.clear();
-        edges.clear();
-        for &t in &frontier {
-            let n = tets[t as usize];
-            verts.extend_from_slice(&n);
-            for i in 0..4 {
-                for j in i + 1..4 {
-                    edges.push((n[i].min(n[j]), n[i].max(n[j])));
-                }
+        if let Some(c) = first.take() {
+            verts = c.verts;
+            edges = c.edges;
+        } else {
+            verts.clear();
+            edges.clear();
+            for &t in &frontier {
+                let n = &tets[t as usize];
+                verts.extend_from_slice(n);
+                edges.extend(tet_edges(n));
             }
+            verts.sort_unstable();
+            verts.dedup();
+            edges.sort_unstable();
+            edges.dedup();
         }
-        verts.sort_unstable();
-        verts.dedup();
-        edges.sort_unstable();
-        edges.dedup();
         next.clear();
         for &v in &verts {
             loop {

@@ -7,7 +7,8 @@ mod warnings;
 
 pub use check::{MAX_SCENE_MULTIPLE, QUATERNION_NORM_TOL, SpecError};
 pub use warnings::{
-    Components, MOST_NODES_FRACTION, PLAUSIBLE_SIZE_M, REACH_HORIZON_S, SceneWarning, components, scene_warnings,
+    Components, MOST_NODES_FRACTION, PLAUSIBLE_SIZE_M, REACH_HORIZON_S, SceneWarning, components, components_of,
+    scene_warnings,
 };
 
 use crate::constraints::{ConstraintGroup, GroupNodeError};

@@ -239,7 +239,11 @@ pub struct Components {
 
 /// The connected components of `mesh`'s tetrahedra (union-find over their nodes).
 pub fn components(mesh: &TetMesh) -> Components {
-    let n = mesh.num_nodes();
+    components_of(mesh.num_nodes(), &mesh.tets)
+}
+
+/// [`components`] of the tetrahedra `tets` over `n` nodes.
+pub fn components_of(n: usize, tets: &[[u32; 4]]) -> Components {
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(p: &mut [u32], mut x: u32) -> u32 {
         while p[x as usize] != x {
@@ -248,7 +252,7 @@ pub fn components(mesh: &TetMesh) -> Components {
         }
         x
     }
-    for t in &mesh.tets {
+    for t in tets {
         for k in 1..4 {
             let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
             if a != b {
@@ -257,7 +261,7 @@ pub fn components(mesh: &TetMesh) -> Components {
         }
     }
     let mut used = vec![false; n];
-    mesh.tets.iter().flatten().for_each(|&i| used[i as usize] = true);
+    tets.iter().flatten().for_each(|&i| used[i as usize] = true);
     let mut label = vec![u32::MAX; n];
     let mut count = 0;
     let mut of_node = vec![u32::MAX; n];

@@ -36,13 +36,20 @@
 //!    the long edge so that the two such faces of one lattice tetrahedron with two + and two -
 //!    vertices are split from opposite ends, as the paper's stencil requires. The mesh is
 //!    conforming: every face is shared by two tetrahedra or lies on the boundary.
+//! 5. **Pinches and fragments.** Where the lattice joins two parts of the volume at a vertex or
+//!    along an edge only (gyral blades a sulcus apart), the smaller side of each pinch goes
+//!    ([`close_pinches`]), and detached pieces under [`FRAGMENT_VOLUME_FRACTION`] of the volume
+//!    are dropped ([`drop_fragments`]); the report counts both. Measured at 10,000 nodes: 271
+//!    tetrahedra (0.6% of the volume) and 6 fragments on the S1 white surface, 109 (0.2%) on
+//!    its pial surface, none on the head and inner-skull surfaces.
 //!
 //! **Quality.** With the paper's parameters for the uniform lattice, `ALPHA_LONG = 0.24999` and
 //! `ALPHA_SHORT = 0.41189`, the paper proves every dihedral angle of the output lies between
 //! [`MIN_DIHEDRAL_DEG`] = 10.7 and [`MAX_DIHEDRAL_DEG`] = 164.8 degrees, whatever the surface
 //! (the tests check it on analytic and real surfaces). Tetrahedra inside, away from the
 //! boundary, are the lattice's own: 60 and 90 degrees. The mesh boundary interpolates the
-//! surface: its vertices lie on the surface; features thinner than the lattice spacing (sulci)
+//! surface: its vertices lie on the surface (but where a pinch was closed, which exposes
+//! lattice points within a spacing of it); features thinner than the lattice spacing (sulci)
 //! are bridged or cut off, which [`MeshReport`] measures. Measured volume errors at 10,000
 //! nodes: 0.1-0.3% on smooth surfaces (sphere, torus, the head, inner skull and MNI152 brain),
 //! +5% on a pial surface (sulci narrower than the 5 mm spacing are filled), -9% on a white
@@ -256,8 +263,130 @@ pub fn mesh_with(
         let thinnest = (0..3).map(|k| hi[k] - lo[k]).fold(f64::INFINITY, f64::min);
         return Err(StuffingError::NothingInside { spacing: h, thinnest });
     }
-    let report = stuffer.report(&out, surface, volume, progress)?;
+    progress.update("closing pinches", 0.0);
+    let (out, pinch) = close_pinches(out);
+    let (out, fragments) = drop_fragments(out);
+    if out.tets.is_empty() {
+        let (lo, hi) = surface.bounds();
+        let thinnest = (0..3).map(|k| hi[k] - lo[k]).fold(f64::INFINITY, f64::min);
+        return Err(StuffingError::NothingInside { spacing: h, thinnest });
+    }
+    let mut report = stuffer.report(&out, surface, volume, progress)?;
+    report.pinch_tets = pinch.tets;
+    report.pinch_volume = pinch.volume;
+    report.fragments = fragments;
     Ok((out, report))
+}
+
+/// What [`close_pinches`] removed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pinches {
+    /// Tetrahedra removed.
+    pub tets: usize,
+    /// Their volume, in the mesh's unit cubed.
+    pub volume: f64,
+    /// Nodes no tetrahedron used after that, dropped.
+    pub nodes: usize,
+}
+
+/// Removes the mesh's pinches: where parts of the volume touch at a vertex or along an edge
+/// only (two gyral blades a sulcus apart that the lattice joins at one corner, a tetrahedron
+/// hanging by an edge), the smaller side by volume of each goes, by the fracture stage's own
+/// rule ([`fissure::fracture::close_mesh_singularities`]), and the nodes left unused are
+/// dropped (the rest keep their order). Such a part turns about its pinch at no elastic cost:
+/// only its mass holds it, which slows every solver, lets an iterative one stop far from the
+/// answer, and breaks the fracture stage's assumption that the mesh starts without
+/// singularities.
+pub fn close_pinches(mut mesh: TetMeshOut) -> (TetMeshOut, Pinches) {
+    use fissure::fracture::{Incidence, SideRule, close_mesh_singularities};
+    let volumes: Vec<f64> =
+        mesh.tets.iter().map(|t| crate::geometry::tet_signed_volume(t.map(|n| mesh.nodes[n as usize])).abs()).collect();
+    let incidence = Incidence::new(mesh.nodes.len(), &mesh.tets);
+    let active = vec![1.0; mesh.tets.len()];
+    let removal =
+        close_mesh_singularities(&mesh.tets, &incidence, &active, &SideRule { volume: &volumes, protected: &[] });
+    if removal.removed.is_empty() {
+        return (mesh, Pinches::default());
+    }
+    let volume = removal.removed.iter().map(|&t| volumes[t as usize]).sum();
+    let mut gone = vec![false; mesh.tets.len()];
+    for &t in &removal.removed {
+        gone[t as usize] = true;
+    }
+    let nodes = remove_tets(&mut mesh, &gone);
+    (mesh, Pinches { tets: removal.removed.len(), volume, nodes })
+}
+
+/// Removes the tetrahedra marked `gone` and the nodes no tetrahedron uses after that (the rest
+/// keep their order); returns how many nodes were dropped.
+fn remove_tets(mesh: &mut TetMeshOut, gone: &[bool]) -> usize {
+    let mut keep = gone.iter().map(|g| !g);
+    mesh.tets.retain(|_| keep.next().unwrap_or(true));
+    let mut index = vec![u32::MAX; mesh.nodes.len()];
+    for t in &mesh.tets {
+        for &n in t {
+            index[n as usize] = 0;
+        }
+    }
+    let mut next = 0u32;
+    for i in index.iter_mut().filter(|i| **i == 0) {
+        *i = next;
+        next += 1;
+    }
+    let dropped = mesh.nodes.len() - next as usize;
+    let mut k = 0;
+    mesh.nodes.retain(|_| {
+        k += 1;
+        index[k - 1] != u32::MAX
+    });
+    for t in &mut mesh.tets {
+        *t = t.map(|n| index[n as usize]);
+    }
+    dropped
+}
+
+/// A detached piece whose volume is under this fraction of the mesh's is a fragment (see
+/// [`drop_fragments`]).
+pub const FRAGMENT_VOLUME_FRACTION: f64 = 0.01;
+
+/// What [`drop_fragments`] removed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Fragments {
+    /// Pieces dropped.
+    pub pieces: usize,
+    /// Their tetrahedra.
+    pub tets: usize,
+    /// Their volume, in the mesh's unit cubed.
+    pub volume: f64,
+}
+
+/// Drops the detached pieces (connected through shared nodes) each holding less than
+/// [`FRAGMENT_VOLUME_FRACTION`] of the mesh volume: the tips of features thinner than the
+/// lattice spacing, cut off from the body (a white-matter surface's gyral blades). Nothing
+/// holds such a piece but its own mass, so it floats, unattached, wherever the tissue moves.
+/// Pieces of a comparable size (two hemispheres in one file) are all kept.
+pub fn drop_fragments(mut mesh: TetMeshOut) -> (TetMeshOut, Fragments) {
+    let pieces = fissure::scene::components_of(mesh.nodes.len(), &mesh.tets);
+    let volumes: Vec<f64> =
+        mesh.tets.iter().map(|t| crate::geometry::tet_signed_volume(t.map(|n| mesh.nodes[n as usize])).abs()).collect();
+    let piece: Vec<usize> = mesh.tets.iter().map(|t| pieces.of_node[t[0] as usize] as usize).collect();
+    let mut piece_volume = vec![0.0; pieces.count];
+    for (&p, v) in piece.iter().zip(&volumes) {
+        piece_volume[p] += v;
+    }
+    let total: f64 = volumes.iter().sum();
+    let small: Vec<bool> = piece_volume.iter().map(|&v| v < FRAGMENT_VOLUME_FRACTION * total).collect();
+    let gone: Vec<bool> = piece.iter().map(|&p| small[p]).collect();
+    if !gone.iter().any(|&g| g) {
+        return (mesh, Fragments::default());
+    }
+    let fragments = Fragments {
+        pieces: small.iter().filter(|&&s| s).count(),
+        tets: gone.iter().filter(|&&g| g).count(),
+        volume: gone.iter().zip(&volumes).filter(|(g, _)| **g).map(|(_, v)| v).sum(),
+    };
+    remove_tets(&mut mesh, &gone);
+    (mesh, fragments)
 }
 
 /// The error of a stage the caller stopped (for `ok_or_else`).
@@ -297,6 +426,50 @@ mod tests {
             }
         }
         Surface { vertices, triangles }
+    }
+
+    /// A 3 x 3 x 3 node box grid of side 2 (node 26 is the corner (2, 2, 2), node 25 is
+    /// (1, 2, 2)), with `extra` nodes and tetrahedra (indices from 27) added.
+    fn box_with(extra_nodes: &[[f64; 3]], extra_tets: &[[u32; 4]]) -> TetMeshOut {
+        let b = fissure::mesh::generate::box_grid([3, 3, 3], [2.0; 3]);
+        let mut m = TetMeshOut { nodes: b.rest, tets: b.tets };
+        m.nodes.extend_from_slice(extra_nodes);
+        m.tets.extend_from_slice(extra_tets);
+        m
+    }
+
+    #[test]
+    fn pinches_at_a_vertex_and_along_an_edge_lose_the_small_side() {
+        let clean = box_with(&[], &[]);
+        let (same, none) = close_pinches(clean.clone());
+        assert_eq!((same, none), (clean.clone(), Pinches::default()));
+        // A tetrahedron on the corner vertex only, and one on the edge 25-26 only.
+        let at_vertex = box_with(&[[3.0, 2.0, 2.0], [2.0, 3.0, 2.0], [2.0, 2.0, 3.0]], &[[26, 27, 28, 29]]);
+        let along_edge = box_with(&[[1.5, 2.8, 2.2], [1.5, 2.2, 2.8]], &[[25, 26, 27, 28]]);
+        for (name, m, nodes) in [("vertex", at_vertex, 3), ("edge", along_edge, 2)] {
+            let (out, p) = close_pinches(m.clone());
+            assert_eq!((p.tets, p.nodes), (1, nodes), "{name}: {p:?}");
+            let hanging = m.tets.last().expect("added").map(|n| m.nodes[n as usize]);
+            assert!((p.volume - tet_signed_volume(hanging).abs()).abs() < 1e-12, "{name}: {p:?}");
+            assert_eq!(out, clean, "{name}: the box is left as it was, its nodes in their order");
+        }
+    }
+
+    #[test]
+    fn detached_fragments_go_and_pieces_of_a_size_stay() {
+        let clean = box_with(&[], &[]);
+        let far = [[10.0, 0.0, 0.0], [10.5, 0.0, 0.0], [10.0, 0.5, 0.0], [10.0, 0.0, 0.5]];
+        let (out, f) = drop_fragments(box_with(&far, &[[27, 28, 29, 30]]));
+        assert_eq!((f.pieces, f.tets), (1, 1), "{f:?}");
+        assert!((f.volume - 0.5f64.powi(3) / 6.0).abs() < 1e-12);
+        assert_eq!(out, clean);
+        // Two boxes of the same size, apart: both stay.
+        let mut two = clean.clone();
+        let n = two.nodes.len() as u32;
+        two.nodes.extend(clean.nodes.iter().map(|p| [p[0] + 5.0, p[1], p[2]]));
+        two.tets.extend(clean.tets.iter().map(|t| t.map(|i| i + n)));
+        let (kept, none) = drop_fragments(two.clone());
+        assert_eq!((kept, none), (two, Fragments::default()));
     }
 
     #[test]

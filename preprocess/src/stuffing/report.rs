@@ -56,6 +56,12 @@ pub struct MeshReport {
     /// Per mesh node, how far the boundary and the surface are apart there, both ways
     /// ([`crate::distance::BoundaryDistances::per_node`]); NaN off the boundary.
     pub boundary_distance: Vec<f32>,
+    /// Tetrahedra removed to close pinches ([`super::close_pinches`]).
+    pub pinch_tets: usize,
+    /// Their volume.
+    pub pinch_volume: f64,
+    /// The detached fragments dropped ([`super::drop_fragments`]).
+    pub fragments: super::Fragments,
 }
 
 impl std::fmt::Display for MeshReport {
@@ -86,6 +92,29 @@ impl std::fmt::Display for MeshReport {
             self.volume_missing,
             100.0 * self.volume_missing / self.surface_volume
         )?;
+        if self.pinch_tets > 0 {
+            writeln!(
+                f,
+                "pinches closed: {} tetrahedra removed ({:.3e}, {:.3}% of the mesh volume) where parts of the volume touched at a vertex or along an edge only",
+                self.pinch_tets,
+                self.pinch_volume,
+                100.0 * self.pinch_volume / (self.volume + self.pinch_volume)
+            )?;
+        } else {
+            writeln!(f, "pinches: none (no parts of the volume touch at a vertex or along an edge only)")?;
+        }
+        let g = &self.fragments;
+        if g.pieces > 0 {
+            let whole = self.volume + self.pinch_volume + g.volume;
+            writeln!(
+                f,
+                "fragments dropped: {} detached pieces under {}% of the volume each ({} tetrahedra, {:.3}% of the volume): tips of features thinner than the spacing, cut off from the body (a finer spacing keeps more of them attached)",
+                g.pieces,
+                100.0 * super::FRAGMENT_VOLUME_FRACTION,
+                g.tets,
+                100.0 * g.volume / whole
+            )?;
+        }
         write!(
             f,
             "boundary vertices to surface: max {:.3e}, mean {:.3e} (face centroids: max {:.3e}); \
@@ -183,6 +212,9 @@ impl Stuffer<'_> {
             boundary_distance: apart.per_node,
             volume_outside,
             volume_missing,
+            pinch_tets: 0,
+            pinch_volume: 0.0,
+            fragments: super::Fragments::default(),
         })
     }
 }
