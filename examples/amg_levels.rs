@@ -1,9 +1,10 @@
-//! The multigrid hierarchy of the blunt-dissection system at step 20: per level the unknowns,
+//! The multigrid hierarchy of a scene's system (the blunt dissection's at step 20 unless named:
+//! a built-in scene or a scenario source, and a step): per level the unknowns,
 //! stored blocks of the operator and of the prolongator, and the time of one product with
 //! each, against the finest matrix's product (what a V-cycle's cost is made of), with the cycle
 //! in f64 and in f32.
 //!
-//! `cargo run --release -p fissure --example amg_levels`
+//! `cargo run --release -p fissure --example amg_levels [SCENE [STEP]]`
 
 use std::time::Instant;
 
@@ -12,10 +13,21 @@ use fissure::pipeline::ScenePipeline;
 use fissure::solve::amg::{Amg, AmgSettings};
 
 fn main() {
-    let spec = fissure::scenes::built_in("blunt-dissection", 1.0).expect("built-in").expect("scene builds");
+    let scene = std::env::args().nth(1).unwrap_or_else(|| "blunt-dissection".into());
+    let steps: usize = std::env::args().nth(2).map_or(20, |s| s.parse().expect("a step number"));
+    let spec = if scene.ends_with(".toml") {
+        let mesher = |req: &fissure::scenario::SurfaceRequest| {
+            Ok(fissure_preprocess::scenario::mesh_request(req, &fissure_preprocess::progress::NoProgress)?.into())
+        };
+        let tools = fissure::scenario::Tools { mesher: Some(&mesher), ..Default::default() };
+        fissure::scenario::load_with_tools(std::path::Path::new(&scene), tools).expect("scenario loads").0
+    } else {
+        fissure::scenes::built_in(&scene, 1.0).expect("built-in").expect("scene builds")
+    };
     let rest = spec.model.mesh.rest.clone();
     let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
-    for _ in 0..20 {
+    println!("{scene} at step {steps}");
+    for _ in 0..steps {
         pipeline.step().expect("step");
     }
     let (a, mask) = pipeline.backend().system_matrix().expect("CPU");

@@ -173,6 +173,11 @@ impl Model {
         self.mesh.num_nodes()
     }
 
+    /// Whether any region can fracture (has a threshold): the scene's fracture stage exists.
+    pub fn can_fracture(&self) -> bool {
+        self.materials.iter().any(|m| m.fracture_threshold_pa.is_some())
+    }
+
     /// Number of tetrahedra.
     pub fn num_tets(&self) -> usize {
         self.mesh.num_tets()
@@ -180,7 +185,8 @@ impl Model {
 
     /// The CG residual floor for a system `c_k K + c_m M` whose unknown is a displacement
     /// (`per_time_s = 1`) or a velocity (`per_time_s = dt`): the residual of an error of
-    /// `relative * size_m` in every DOF. The CPU uses `relative = 1e-14`, the GPU (f32) `1e-10`.
+    /// `relative * size_m` in every DOF. The CPU uses `relative = max(1e-4 tol, 1e-14)` for a
+    /// solve to `tol` ([`crate::backend::cpu::FLOOR_PER_TOL`]), the GPU (f32) `1e-10`.
     pub fn residual_floor(&self, c_k: f64, c_m: f64, per_time_s: f64, relative: f64) -> f64 {
         let max_mass = self.mass.iter().fold(0.0f64, |m, &v| m.max(v));
         let n = (3 * self.num_nodes()) as f64;

@@ -112,23 +112,67 @@ fn multigrid_on_the_rearranged_path_gives_the_projected_answer() {
     assert_eq!(rebuilds, [Setup, Kept, Refreshed, Kept, Refreshed]);
 }
 
-/// `auto` is block Jacobi on every size and backend: multigrid's default hierarchy leaves weakly
-/// attached pieces of the real hemisphere millimetres off at a converged residual
-/// ([`PreconditionerKind::for_cpu`]'s measurement); `amg` by name is still multigrid.
+/// `auto` is multigrid on the CPU where the tissue can break (at the same tolerance block
+/// Jacobi's error changes which elements break: [`PreconditionerKind::for_cpu`]'s measurement)
+/// and block Jacobi elsewhere and on the GPU; a kind named is itself.
 #[test]
-fn auto_picks_block_jacobi_and_multigrid_only_by_name() {
+fn auto_picks_multigrid_where_the_tissue_breaks_and_block_jacobi_elsewhere() {
     let auto = PreconditionerKind::Auto;
     assert_eq!(StepSettings::default().preconditioner, auto, "auto is the default");
     for n in [1, 4_725, 9_356, 100_000] {
-        assert_eq!(auto.for_cpu(n), PreconditionerKind::BlockJacobi, "{n} nodes");
+        assert_eq!(auto.for_cpu(n, false), PreconditionerKind::BlockJacobi, "{n} nodes");
+        assert_eq!(auto.for_cpu(n, true), PreconditionerKind::Amg, "{n} nodes, fracture");
     }
     assert_eq!(auto.for_gpu(), PreconditionerKind::BlockJacobi);
     for k in
         [PreconditionerKind::None, PreconditionerKind::Jacobi, PreconditionerKind::BlockJacobi, PreconditionerKind::Amg]
     {
-        assert_eq!((k.for_cpu(100_000), k.for_cpu(1), k.for_gpu()), (k, k, k), "{k:?} is itself");
+        for fracture in [false, true] {
+            assert_eq!((k.for_cpu(100_000, fracture), k.for_cpu(1, fracture), k.for_gpu()), (k, k, k), "{k:?}");
+        }
     }
-    // The 4,725-node scene runs block Jacobi under auto: nothing kept between steps.
+    // The blunt dissection (it breaks) runs multigrid under auto: set up once, then kept.
     let reports = blunt_dissection(auto, 1e-6, 3);
-    assert!(reports.iter().all(|r| r.step.precond_rebuild == PrecondRebuild::Kept));
+    let rebuilds: Vec<PrecondRebuild> = reports.iter().map(|r| r.step.precond_rebuild).collect();
+    assert_eq!(rebuilds, [PrecondRebuild::Setup, PrecondRebuild::Kept, PrecondRebuild::Kept]);
+    // The same block without fracture thresholds runs block Jacobi: nothing kept between steps.
+    let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+    for m in &mut spec.model.materials {
+        m.fracture_threshold_pa = None;
+    }
+    let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    for _ in 0..3 {
+        assert_eq!(pipeline.step().expect("step").step.precond_rebuild, PrecondRebuild::Kept);
+    }
+}
+
+/// Solves for other right-hand sides between steps (the haptics' condensed stiffness through
+/// `solve_many`) leave the multigrid steps as they were, bit for bit: only a step's own solve
+/// ages the kept hierarchy and refreshes it on the schedule or after a fracture. 60 steps of the
+/// blunt dissection at a refresh every 4 steps, extra solves after every step from step 30.
+#[test]
+fn solves_between_steps_leave_the_multigrid_steps_as_they_were() {
+    let build = || {
+        let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+        spec.settings.preconditioner = PreconditionerKind::Amg;
+        spec.settings.amg_refresh_every = 4;
+        ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline").0
+    };
+    let (mut with, mut without) = (build(), build());
+    let n3 = 3 * with.backend().model().num_nodes();
+    let mut rng = fissure::mesh::generate::SplitMix64(5);
+    let mut solved = 0;
+    for k in 0..60 {
+        let (a, b) = (with.step().expect("step"), without.step().expect("step"));
+        assert_eq!(a.step.precond_rebuild, b.step.precond_rebuild, "step {}: rebuild", k + 1);
+        assert_eq!(a.step.cg, b.step.cg, "step {}: solve", k + 1);
+        if k >= 30 {
+            let rhs: Vec<Vec<f64>> = (0..3).map(|_| (0..n3).map(|_| rng.next_f64() - 0.5).collect()).collect();
+            let out = with.backend_mut().solve_many(&rhs, Some(1e-6), None).expect("solve_many");
+            assert!(out.iter().all(|o| o.cg.converged), "{:?}", out.iter().map(|o| &o.cg).collect::<Vec<_>>());
+            solved += out.len();
+        }
+    }
+    assert_eq!(solved, 90);
+    assert_eq!(with.positions().expect("x"), without.positions().expect("x"), "the same state");
 }

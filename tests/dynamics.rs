@@ -11,6 +11,10 @@ use fissure::mesh::generate::cube;
 use fissure::step::StepError;
 use fissure::{ConstraintGroup, Model, Motion, Simulator, State, StepReport};
 
+/// A step the CPU's residual floor stopped above the tolerance is at most this fraction of its
+/// largest node motion off a tol-1e-12 solve of the same step.
+const FLOOR_STEP_TOL: f64 = 1e-3;
+
 fn all_finite(state: &State) -> bool {
     state.x.iter().chain(&state.v).all(|v| v.is_finite()) && state.clock.time_s.is_finite()
 }
@@ -134,6 +138,9 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
     let steps = 20;
     let mut total_unconverged = 0;
     let mut worst_ratio = 0.0f64;
+    // Steps the residual floor stopped above the tolerance, and their worst distance from a
+    // tol-1e-12 solve relative to the step's largest motion.
+    let (mut floor_steps, mut floor_worst) = (0, 0.0f64);
     println!("E [Pa]    nu     dt [ms] | unconverged  max CG its  worst rel_residual | final energy / work");
     for e_pa in [10.0, 1e3, 1e6] {
         for nu in [0.3, 0.45, 0.49, 0.499] {
@@ -146,19 +153,45 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
                     settings(dt, tol, cap),
                 );
                 let mut state = sim.rest_state();
+                let mut exact = pushed_box(
+                    [n; 3],
+                    [side; 3],
+                    material(e_pa, nu),
+                    Motion::Translate { velocity_m_per_s: [0.0, 0.0, -speed] },
+                    settings(dt, 1e-12, 20_000),
+                );
                 let (mut unconverged, mut max_its, mut worst_res) = (0, 0, 0.0f64);
                 let mut work = 0.0;
                 let mut ratio: f64 = 0.0;
                 for i in 0..steps {
+                    let before = state.clone();
                     let r = sim.step(&mut state).unwrap_or_else(|e| panic!("E {e_pa} nu {nu} dt {dt} step {i}: {e}"));
                     assert!(all_finite(&state) && report_finite(&r), "E {e_pa} nu {nu} dt {dt} step {i}: not finite");
-                    // The report's convergence flag is honest.
+                    // The report's convergence flag is honest: above the tolerance only where
+                    // the residual floor stopped the solve, which says so; and such a step is
+                    // where a tol-1e-12 solve of it is.
                     if r.cg.rel_residual > tol {
-                        assert!(!r.cg.converged, "step {i}: {:?} flagged converged", r.cg);
+                        assert!(!r.cg.converged || r.cg.floor_limited, "step {i}: {:?} flagged converged", r.cg);
                     }
-                    if r.cg.converged {
+                    if r.cg.floor_limited {
+                        // The same step from the same state by a tol-1e-12 simulator of the
+                        // same scene (its own warm start: only the answer counts at 1e-12).
+                        let mut reference = before;
+                        let start = reference.x.clone();
+                        exact.step(&mut reference).expect("the tol-1e-12 step");
+                        let apart =
+                            |a: &[f64], b: &[f64]| a.iter().zip(b).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+                        let (moved, off) = (apart(&reference.x, &start), apart(&state.x, &reference.x));
+                        floor_worst = floor_worst.max(off / moved.max(1e-300));
+                        floor_steps += 1;
+                        assert!(
+                            off <= FLOOR_STEP_TOL * moved,
+                            "E {e_pa} nu {nu} dt {dt} step {i}: the floor stopped the solve {off:e} m off a tol-1e-12 solve of the step (which moves {moved:e} m)"
+                        );
+                    }
+                    if r.cg.converged && !r.cg.floor_limited {
                         assert!(r.cg.rel_residual <= tol, "{:?}", r.cg);
-                    } else {
+                    } else if !r.cg.converged {
                         assert!(
                             r.cg.iterations == cap || r.cg.breakdown,
                             "stopped early without converging: {:?}",
@@ -203,6 +236,9 @@ fn stiff_and_extreme_parameters_stay_finite_with_bounded_energy() {
     // 75 free nodes, 225 DOFs: CG meets the tolerance within the cap (above the DOF count) in
     // every case, nu = 0.499 included.
     assert_eq!(total_unconverged, 0, "unconverged steps with a cap above the number of free DOFs");
+    println!(
+        "{floor_steps} steps stopped by the residual floor above the tolerance, at most {floor_worst:.3e} of their motion off a tol-1e-12 solve"
+    );
 
     // With a cap too small for the stiffest case, unconverged steps must be reported as such
     // (and still be finite): the flag is checked where it matters.

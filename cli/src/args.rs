@@ -56,8 +56,8 @@ pub enum Preconditioner {
     BlockJacobi,
     /// Smoothed-aggregation algebraic multigrid (CPU).
     Amg,
-    /// Chosen by the backend: block Jacobi for now (multigrid is not accurate enough on real
-    /// anatomy at its default settings).
+    /// Chosen by the backend: multigrid on the CPU where the tissue can break, block Jacobi
+    /// elsewhere and on the GPU.
     Auto,
 }
 

@@ -310,7 +310,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         {
             let (b, kind) = (scene.backend(), scene.backend().settings().preconditioner);
             match b.kind() {
-                fissure::backend::BackendKind::Cpu => kind.for_cpu(b.model().num_nodes()),
+                fissure::backend::BackendKind::Cpu => kind.for_cpu(b.model().num_nodes(), b.model().can_fracture()),
                 fissure::backend::BackendKind::Gpu => kind.for_gpu(),
             }
         },

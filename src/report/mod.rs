@@ -324,23 +324,25 @@ pub fn label(backend: BackendKind, s: &StepSettings) -> String {
     )
 }
 
-/// The settings as the backend runs them on `nodes` nodes (`auto` resolved).
-fn resolved(backend: BackendKind, s: &StepSettings, nodes: usize) -> StepSettings {
+/// The settings as the backend runs them on `nodes` nodes that can or cannot `fracture`
+/// (`auto` resolved).
+fn resolved(backend: BackendKind, s: &StepSettings, nodes: usize, fracture: bool) -> StepSettings {
     let preconditioner = match backend {
-        BackendKind::Cpu => s.preconditioner.for_cpu(nodes),
+        BackendKind::Cpu => s.preconditioner.for_cpu(nodes, fracture),
         BackendKind::Gpu => s.preconditioner.for_gpu(),
     };
     StepSettings { preconditioner, ..*s }
 }
 
-/// The settings of the sweep on a scene of `nodes` nodes: the scene's own first, then one knob
-/// at a time from it; a setting that runs as one already listed (`auto` runs as block Jacobi:
-/// [`crate::solve::PreconditionerKind::for_cpu`]) is left out.
-pub fn sweep(scene: &StepSettings, nodes: usize, options: &ReportOptions) -> Vec<Config> {
+/// The settings of the sweep on a scene of `nodes` nodes that can or cannot `fracture`: the
+/// scene's own first, then one knob at a time from it; a setting that runs as one already
+/// listed (`auto` runs as multigrid or block Jacobi: [`crate::solve::PreconditionerKind::for_cpu`])
+/// is left out.
+pub fn sweep(scene: &StepSettings, nodes: usize, fracture: bool, options: &ReportOptions) -> Vec<Config> {
     let mut out: Vec<Config> = Vec::new();
     let mut add = |knob: &str, backend: BackendKind, settings: StepSettings| {
-        let runs_as = resolved(backend, &settings, nodes);
-        if out.iter().any(|c| c.backend == backend && resolved(c.backend, &c.settings, nodes) == runs_as) {
+        let runs_as = resolved(backend, &settings, nodes, fracture);
+        if out.iter().any(|c| c.backend == backend && resolved(c.backend, &c.settings, nodes, fracture) == runs_as) {
             return;
         }
         let mut label = label(backend, &settings);
@@ -355,7 +357,7 @@ pub fn sweep(scene: &StepSettings, nodes: usize, options: &ReportOptions) -> Vec
     for &rel_tol in tols {
         add("tolerance", cpu, StepSettings { rel_tol, ..*scene });
     }
-    let pre_tols: &[f64] = if options.quick { &[1e-3] } else { &[1e-3, 1e-4, 1e-6] };
+    let pre_tols: &[f64] = if options.quick { &[1e-3] } else { &[1e-3, 1e-4, 1e-6, 1e-8] };
     for p in [PreconditionerKind::Jacobi, PreconditionerKind::BlockJacobi, PreconditionerKind::Amg] {
         for &rel_tol in pre_tols {
             add("preconditioner", cpu, StepSettings { preconditioner: p, rel_tol, ..*scene });
@@ -501,7 +503,7 @@ pub fn run(
         return Err(ReportError::Options("steps 0: nothing to measure (expected at least 1 step)".into()));
     }
     let started = std::time::Instant::now();
-    let configs = sweep(&spec.settings, spec.model.num_nodes(), options);
+    let configs = sweep(&spec.settings, spec.model.num_nodes(), spec.has_fracture(), options);
     // The re-timing rounds are counted once their candidates are known.
     let mut total = configs.len() + 1;
     let groups = force_groups(spec);
@@ -830,7 +832,7 @@ mod tests {
     fn the_sweep_starts_with_the_scene_and_has_no_duplicates() {
         let scene = StepSettings::default();
         for quick in [true, false] {
-            let s = sweep(&scene, 1000, &ReportOptions { quick, ..ReportOptions::default() });
+            let s = sweep(&scene, 1000, false, &ReportOptions { quick, ..ReportOptions::default() });
             assert_eq!(s[0].settings, scene);
             // `auto` is block Jacobi at 1,000 nodes: no block-Jacobi row at the scene's tolerance.
             assert!(

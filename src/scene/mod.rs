@@ -62,7 +62,7 @@ pub struct SceneSpec {
 impl SceneSpec {
     /// Whether any region can fracture (the fracture stage exists only then).
     pub fn has_fracture(&self) -> bool {
-        self.model.materials.iter().any(|m| m.fracture_threshold_pa.is_some())
+        self.model.can_fracture()
     }
 
     /// What is probably a mistake in the scene ([`scene_warnings`]: the editor, `compile`,

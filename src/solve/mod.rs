@@ -80,21 +80,31 @@ pub enum PreconditionerKind {
     /// Smoothed-aggregation algebraic multigrid ([`amg::Amg`], one V-cycle per application;
     /// CPU only).
     Amg,
-    /// Chosen per backend and size ([`PreconditionerKind::for_cpu`], [`PreconditionerKind::for_gpu`]).
+    /// Chosen per backend and scene ([`PreconditionerKind::for_cpu`]: multigrid on the CPU where
+    /// the tissue can break, block Jacobi elsewhere; [`PreconditionerKind::for_gpu`]).
     Auto,
 }
 
 impl PreconditionerKind {
-    /// The preconditioner the CPU backend runs for `auto` on a mesh of `nodes` nodes (other
-    /// kinds are themselves): block Jacobi at every size for now. Multigrid is the faster
-    /// solve from about 9,000 nodes, but on the real 9,356-node hemisphere
-    /// (`scenarios/hemisphere-press.toml`, 100 steps against block Jacobi at tol 1e-10) its
-    /// default hierarchy, refreshed every 10 steps, converges the residual to 1e-6 while a few
-    /// weakly attached pieces of the mesh are 8.8 mm off (83% of the largest displacement);
-    /// block Jacobi at 1e-6 is 0.07 mm off and was 1.7x faster in the contact steps (70 against
-    /// 122 ms). `amg` stays available by name.
-    pub fn for_cpu(self, _nodes: usize) -> PreconditionerKind {
+    /// The preconditioner the CPU backend runs for `auto` on a mesh of `nodes` nodes whose
+    /// scene can (`fracture`) or cannot fracture (other kinds are themselves): multigrid where
+    /// the tissue breaks, block Jacobi elsewhere, from `fissure report` on the shipped scenes
+    /// (CPU, 2 threads, against the tol-1e-12 reference; the meshes without pinches):
+    /// - blunt dissection (4,725 nodes, 300 steps), at the scene's tol 1e-6: block Jacobi 12.6
+    ///   ms per step with the instrument force 5.2% and the displacement 11% off (other
+    ///   elements break, at other steps), multigrid 14.0 ms with 0.06% and 0.04%; block Jacobi
+    ///   needs tol 1e-8 (23.0 ms) for that; at scale 0.8 (2,652 nodes) both are within 0.02% at
+    ///   1e-6 and multigrid takes 7.0 ms against 9.4;
+    /// - without fracture the errors at a tolerance are alike and block Jacobi is as fast or
+    ///   faster: brain retraction (7,893 nodes, 250 steps) at 1e-6 13.9 against 15.0 ms; the
+    ///   hemisphere press (9,263 nodes, 250 steps) 60 against 70 ms (a V-cycle costs about 7
+    ///   products with the matrix there, and both run to the residual floor while the blades
+    ///   hold).
+    ///
+    /// The size does not enter the choice so far (the scenes measured are 2,652-9,263 nodes).
+    pub fn for_cpu(self, _nodes: usize, fracture: bool) -> PreconditionerKind {
         match self {
+            PreconditionerKind::Auto if fracture => PreconditionerKind::Amg,
             PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,
             k => k,
         }

@@ -5,7 +5,7 @@ mod precond;
 mod simulator;
 mod solve;
 
-pub use simulator::Simulator;
+pub use simulator::{FLOOR_PER_TOL, Simulator};
 
 use std::borrow::Cow;
 

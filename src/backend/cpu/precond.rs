@@ -48,6 +48,12 @@ pub(super) struct PrecondRequest<'a> {
     pub rest: &'a [[f64; 3]],
     /// Nodes whose diagonal block carries a sliding contact spring this step.
     pub stiffened: &'a [u32],
+    /// A step's own solve (`true`) or another with the same step's matrix (`false`: the
+    /// haptics' condensed stiffness through `solve_many`): only a step's solve ages a kept
+    /// hierarchy and refreshes it on the schedule, after a fracture or for captured DOFs, so
+    /// that extra solves between steps leave the simulation's results as they were. A DOF
+    /// released since the hierarchy was built refreshes it either way (`P V P` needs it).
+    pub advance: bool,
 }
 
 /// The rows of the sliding nodes: each node's inverse diagonal block and its row of blocks.
@@ -152,10 +158,13 @@ impl StepPreconditioner {
                     }
                     None => released = k.mask.iter().any(|&m| m),
                 }
-                k.age += 1;
+                if req.advance {
+                    k.age += 1;
+                }
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
                 let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
-                if released || stale || scheduled || k.removed != req.removed_elements {
+                let due = stale || scheduled || k.removed != req.removed_elements;
+                if released || (req.advance && due) {
                     k.amg.refresh(a, constrained);
                     k.mask.clear();
                     k.mask.extend_from_slice(constrained.unwrap_or(&[]));

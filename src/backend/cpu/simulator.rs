@@ -336,7 +336,7 @@ impl Simulator {
             self.ws.sol.fill(0.0);
         }
         let marking = ms(t);
-        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-14);
+        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, floor_relative(self.settings.rel_tol));
         let out = self.solve_constrained(floor);
         let cg = out.cg;
         report.cg = cg;
@@ -387,7 +387,8 @@ impl Simulator {
         guess: Option<&[Vec<f64>]>,
     ) -> Vec<(Vec<f64>, CgStats)> {
         let c = self.settings.system_coefficients();
-        let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, 1e-14);
+        let tol = rel_tol.unwrap_or(self.settings.rel_tol);
+        let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, floor_relative(tol));
         let ws = &mut self.ws;
         let mut opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
         if let Some(tol) = rel_tol {
@@ -495,6 +496,26 @@ impl Simulator {
     }
 }
 
+/// The CPU's CG residual floor, as [`Model::residual_floor`]'s `relative`, for a solve to
+/// `rel_tol`: the residual of an error of [`FLOOR_PER_TOL`] `rel_tol` of the scene's size in
+/// every DOF, and never under f64 rounding (1e-14).
+fn floor_relative(rel_tol: f64) -> f64 {
+    (FLOOR_PER_TOL * rel_tol).max(1e-14)
+}
+
+/// The CG residual floor of a solve to `tol` is the residual of an error of this times `tol`
+/// of the scene's size in every DOF, and never under f64 rounding (1e-14).
+///
+/// While the blades hold still the right-hand side shrinks as the tissue settles, `tol |b|`
+/// with it, and the solve ran to f64 rounding (a floor of 1e-14) for nothing: on the shipped
+/// hemisphere press (250 steps, block Jacobi at tol 1e-6, against a tol-1e-12 run) 87 steps
+/// stopped at that floor, with 128 iterations median and 51.8 ms per step; with this floor
+/// (1e-10 of the size there) 35 iterations mean and 22.1 ms, the instrument force 8.5e-4 of
+/// its peak off the reference against 8.4e-4 before. 1e-2 (17 iterations) was 3.6e-3 off.
+/// Blunt dissection and brain retraction: the force error 6.3e-4 and 2.7e-4 of the peak,
+/// against 6.2e-4 and 2.2e-4 with the old floor; retraction 12.6 iterations mean against 23.7.
+pub const FLOOR_PER_TOL: f64 = 1e-4;
+
 /// What the constrained solve needs of the settings and the scene.
 fn solve_options<'a>(
     s: &StepSettings,
@@ -503,7 +524,7 @@ fn solve_options<'a>(
     floor: f64,
     stiffened: &'a [u32],
 ) -> SolveOptions<'a> {
-    let preconditioner = s.preconditioner.for_cpu(model.num_nodes());
+    let preconditioner = s.preconditioner.for_cpu(model.num_nodes(), model.can_fracture());
     let multigrid = preconditioner == crate::solve::PreconditionerKind::Amg;
     SolveOptions {
         boundary: s.boundary,

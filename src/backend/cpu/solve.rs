@@ -212,7 +212,9 @@ impl ConstrainedSolve {
         for &d in &marks.list {
             x[d as usize] = 0.0;
         }
-        self.pre.prepare(a, Some(&marks.fixed), opt.request(opt.rest, false));
+        // Another solve with this step's matrix: the step's hierarchy as it is, not aged.
+        let req = PrecondRequest { advance: false, ..opt.request(opt.rest, false) };
+        self.pre.prepare(a, Some(&marks.fixed), req);
         let op = Projected { a, constrained: &marks.fixed };
         pcg(&op, &mut self.pre, &self.b_red, x, opt.cg, opt.floor, &mut self.cg)
     }
@@ -251,6 +253,7 @@ impl<'a> SolveOptions<'a> {
             new_pattern,
             rest,
             stiffened: self.stiffened,
+            advance: true,
         }
     }
 }
