@@ -93,13 +93,15 @@ impl PreconditionerKind {
     /// - blunt dissection (4,725 nodes, 300 steps), at the scene's tol 1e-6: block Jacobi 12.6
     ///   ms per step with the instrument force 5.2% and the displacement 11% off (other
     ///   elements break, at other steps), multigrid 14.0 ms with 0.06% and 0.04%; block Jacobi
-    ///   needs tol 1e-8 (23.0 ms) for that; at scale 0.8 (2,652 nodes) both are within 0.02% at
-    ///   1e-6 and multigrid takes 7.0 ms against 9.4;
+    ///   needs tol 1e-8 (23.0 ms) for that (paired runs, `farm-bench`: the whole 300-step run
+    ///   with multigrid at 1e-6 takes 0.81 of block Jacobi's at 1e-8, and 1.26 of its at 1e-6);
+    ///   at scale 0.8 (2,652 nodes) both are within 0.02% at 1e-6, in about the same time
+    ///   (6.6 and 6.2 ms in one report, 7.0 and 9.4 in another);
     /// - without fracture the errors at a tolerance are alike and block Jacobi is as fast or
-    ///   faster: brain retraction (7,893 nodes, 250 steps) at 1e-6 13.9 against 15.0 ms; the
-    ///   hemisphere press (9,263 nodes, 250 steps) 60 against 70 ms (a V-cycle costs about 7
-    ///   products with the matrix there, and both run to the residual floor while the blades
-    ///   hold).
+    ///   faster: brain retraction (7,893 nodes, 250 steps) at 1e-6 10.5 against 11.7 ms median
+    ///   (13.4 against 15.7 mean: the refreshes); on the hemisphere press (9,263 nodes, 250
+    ///   steps) 27.2 against 23.7 ms median but 28.4 against 29.9 mean (a V-cycle costs about 7
+    ///   products with the matrix there).
     ///
     /// The size does not enter the choice so far (the scenes measured are 2,652-9,263 nodes).
     pub fn for_cpu(self, _nodes: usize, fracture: bool) -> PreconditionerKind {
