@@ -128,7 +128,8 @@ fn meshio_written_volume_meshes_check_compile_and_run() {
         seen.push(f);
         // A scenario on it compiles (regions mapped) and runs 20 steps.
         std::fs::write(d("case.toml"), scenario(file)).expect("write scenario");
-        let run = ok(&format!("run on {file}"), &fissure(&["run", &d("case.toml"), "--steps", "20"]));
+        let run =
+            ok(&format!("run on {file}"), &fissure(&["run", &d("case.toml"), "--steps", "20", "--out", &d("out")]));
         assert!(!run.contains("NaN"), "{file}: {run}");
     }
     assert!(seen.windows(2).all(|w| w[0] == w[1]), "the three files disagree: {seen:#?}");
