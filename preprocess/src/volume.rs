@@ -27,19 +27,6 @@ use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
 /// tetrahedron's is 0.118; TetGen's worst slivers seen here, 0.8 degrees, about 1e-3).
 pub const FLAT_VOLUME: f64 = 1e-12;
 
-/// How many tetrahedra closing the mesh's pinches would remove
-/// ([`fissure::fracture::close_mesh_singularities`], the smaller side by volume); 0 without.
-fn pinched_tets(mesh: &TetMeshOut) -> usize {
-    use fissure::fracture::{Incidence, SideRule, close_mesh_singularities};
-    let volumes: Vec<f64> =
-        mesh.tets.iter().map(|t| tet_signed_volume(t.map(|n| mesh.nodes[n as usize])).abs()).collect();
-    let incidence = Incidence::new(mesh.nodes.len(), &mesh.tets);
-    let active = vec![1.0; mesh.tets.len()];
-    close_mesh_singularities(&mesh.tets, &incidence, &active, &SideRule { volume: &volumes, protected: &[] })
-        .removed
-        .len()
-}
-
 /// Dihedral angles under this are counted as slivers in the report.
 pub const SLIVER_DIHEDRAL_DEG: f64 = 5.0;
 
@@ -208,7 +195,7 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
             report.pieces
         ));
     }
-    let pinched = pinched_tets(&mesh);
+    let pinched = crate::stuffing::pinch_removal(&mesh).0.removed.len();
     if pinched > 0 {
         warnings.push(format!(
             "{}: parts of the mesh touch at a vertex or along an edge only (pinches): closing them would remove {pinched} tetrahedra; a part held by a vertex or an edge alone turns about it at no elastic cost, slows the solver and lets it stop far from the answer (the surface mesher closes its own; fix this one in the tool that made the file)",

@@ -298,13 +298,7 @@ pub struct Pinches {
 /// answer, and breaks the fracture stage's assumption that the mesh starts without
 /// singularities.
 pub fn close_pinches(mut mesh: TetMeshOut) -> (TetMeshOut, Pinches) {
-    use fissure::fracture::{Incidence, SideRule, close_mesh_singularities};
-    let volumes: Vec<f64> =
-        mesh.tets.iter().map(|t| crate::geometry::tet_signed_volume(t.map(|n| mesh.nodes[n as usize])).abs()).collect();
-    let incidence = Incidence::new(mesh.nodes.len(), &mesh.tets);
-    let active = vec![1.0; mesh.tets.len()];
-    let removal =
-        close_mesh_singularities(&mesh.tets, &incidence, &active, &SideRule { volume: &volumes, protected: &[] });
+    let (removal, volumes) = pinch_removal(&mesh);
     if removal.removed.is_empty() {
         return (mesh, Pinches::default());
     }
@@ -315,6 +309,20 @@ pub fn close_pinches(mut mesh: TetMeshOut) -> (TetMeshOut, Pinches) {
     }
     let nodes = remove_tets(&mut mesh, &gone);
     (mesh, Pinches { tets: removal.removed.len(), volume, nodes })
+}
+
+/// The tetrahedra closing `mesh`'s pinches would remove
+/// ([`fissure::fracture::close_mesh_singularities`], the smaller side by volume), and every
+/// tetrahedron's volume.
+pub(crate) fn pinch_removal(mesh: &TetMeshOut) -> (fissure::fracture::Removal, Vec<f64>) {
+    use fissure::fracture::{Incidence, SideRule, close_mesh_singularities};
+    let volumes: Vec<f64> =
+        mesh.tets.iter().map(|t| crate::geometry::tet_signed_volume(t.map(|n| mesh.nodes[n as usize])).abs()).collect();
+    let incidence = Incidence::new(mesh.nodes.len(), &mesh.tets);
+    let active = vec![1.0; mesh.tets.len()];
+    let removal =
+        close_mesh_singularities(&mesh.tets, &incidence, &active, &SideRule { volume: &volumes, protected: &[] });
+    (removal, volumes)
 }
 
 /// Removes the tetrahedra marked `gone` and the nodes no tetrahedron uses after that (the rest
