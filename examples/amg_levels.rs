@@ -62,5 +62,32 @@ fn main() {
         t_v.sort_by(f64::total_cmp);
         t_a.sort_by(f64::total_cmp);
         println!("  V-cycle {:.3} ms, finest SpMV {:.3} ms (medians of 50)", t_v[25], t_a[25]);
+        println!("  setup: {}", phases(&amg.setup_times()));
+        let mut t_r = Vec::new();
+        let mut last = amg.setup_times();
+        for _ in 0..9 {
+            let t = Instant::now();
+            amg.refresh(a, Some(mask));
+            t_r.push(t.elapsed().as_secs_f64() * 1e3);
+            last = amg.setup_times();
+        }
+        t_r.sort_by(f64::total_cmp);
+        println!("  refresh {:.2} ms (median of 9); the last: {}", t_r[4], phases(&last));
     }
+}
+
+/// A setup's or refresh's phases, ms.
+fn phases(t: &fissure::solve::amg::SetupTimes) -> String {
+    format!(
+        "copy {:.2}, aggregation {:.2}, tentative {:.2}, symbolic {:.2}, smoother {:.2}, galerkin {:.2}, coarse {:.2}, rounding {:.2} (total {:.2} ms)",
+        t.copy_ms,
+        t.aggregation_ms,
+        t.tentative_ms,
+        t.symbolic_ms,
+        t.smoother_ms,
+        t.galerkin_ms,
+        t.coarse_ms,
+        t.rounding_ms,
+        t.total_ms()
+    )
 }

@@ -1,7 +1,8 @@
 //! Dynamics: a released block oscillates and comes to rest with energy never growing; a stiff
 //! and extreme matrix (E, nu, dt) stays finite with bounded energy and honest convergence
 //! flags; large compression, a half twist and inverted starting elements stay finite (and the
-//! inversion recovers); a NaN is refused without touching the state.
+//! inversion recovers); a NaN is refused without touching the state; CG capped far below
+//! convergence does not feed its error back through the extrapolated warm start.
 
 mod common;
 
@@ -485,4 +486,44 @@ fn nan_position_is_refused_and_state_kept() {
     println!("after recovery: max position difference to an untouched run {diff:.3e} (max displacement {scale:.3e})");
     assert!(diff <= 1e-8 * scale, "diverged from the reference: {diff:e}");
     assert!(max_abs(&state.v).is_finite());
+}
+
+#[test]
+fn capped_solves_with_the_extrapolated_start_do_not_feed_back() {
+    // A compressed block released under the scenes' time step, damped, with CG capped far below
+    // convergence: the warm start extrapolates from the last two velocities, so whatever a
+    // capped solve leaves of the error the next start carries forward. The energy must stay
+    // bounded by the released energy (implicit Euler dissipates; a capped solve may add a
+    // little, not feed on itself) and the block must come to rest.
+    let (w, h) = (0.02, 0.03);
+    let mat = material(1000.0, 0.45);
+    let make =
+        |s| pushed_box([5, 5, 8], [w, w, h], mat, Motion::Translate { velocity_m_per_s: [0.0, 0.0, -0.05 * h] }, s);
+    let mut sim = make(settings(20e-3, 1e-12, 5000));
+    let mut compressed = sim.rest_state();
+    compressed.clock.time_s = 1.0;
+    sim.solve_static(&mut compressed, 30, 1e-12).expect("static compression");
+    compressed.clock.time_s = 0.0;
+    sim.groups.retain(|g| g.name != "top");
+    let e0 = sim.energy(&compressed).elastic_j;
+    println!("cap | unconverged | largest energy / released | final kinetic / released");
+    for cap in [1, 2, 3, 5, 10] {
+        let mut s = settings(20e-3, 1e-6, cap);
+        s.preconditioner = fissure::solve::PreconditionerKind::BlockJacobi;
+        sim.settings = s;
+        let mut state = compressed.clone();
+        let (mut worst, mut unconverged) = (0.0f64, 0);
+        let steps = 400;
+        for i in 0..steps {
+            let r = sim.step(&mut state).unwrap_or_else(|e| panic!("cap {cap} step {i}: {e}"));
+            assert!(all_finite(&state) && report_finite(&r), "cap {cap} step {i}: not finite");
+            unconverged += usize::from(!r.cg.converged);
+            let e = sim.energy(&state);
+            worst = worst.max((e.kinetic_j + e.elastic_j) / e0);
+        }
+        let ke = sim.energy(&state).kinetic_j / e0;
+        println!("{cap:>3} | {unconverged:>5}/{steps} | {worst:.4} | {ke:.3e}");
+        assert!(worst <= 1.05, "cap {cap}: the energy reached {worst:.3e} of the released energy");
+        assert!(ke < 1e-6, "cap {cap}: still moving after {steps} steps (kinetic {ke:e} of the released energy)");
+    }
 }

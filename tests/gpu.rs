@@ -690,3 +690,58 @@ fn a_retracting_blade_on_the_gpu_never_pulls_the_tissue() {
     println!("undo and solve again: {diff:.3e} m apart (motion {scale:.3e} m)");
     assert!(scale > 0.0 && diff <= 1e-5 * scale, "{diff} vs {scale}");
 }
+
+/// The GPU's extrapolated warm start under an iteration cap far below convergence: a compressed
+/// block released, damped, at the scenes' time step, with CG capped at 1 and 2 iterations.
+/// `2 v_i - v_(i-1)` after a capped solve carries its error forward, doubled along the last
+/// change, and the steps feed on it (on the CPU the same loop blew the energy up to 1e147 of
+/// the released energy at cap 1, and to a non-finite value by step 236 at cap 2): the GPU
+/// extrapolates only from a step that converged. The block must stay within its released
+/// displacement and relax towards rest.
+#[test]
+fn capped_gpu_solves_do_not_feed_back_through_the_extrapolated_start() {
+    let Some(ctx) = context() else { return };
+    let (w, h) = (0.02, 0.03);
+    let mut cpu = common::pushed_box(
+        [5, 5, 8],
+        [w, w, h],
+        common::material(1000.0, 0.45),
+        Motion::Translate { velocity_m_per_s: [0.0, 0.0, -0.05 * h] },
+        common::settings(20e-3, 1e-12, 5000),
+    );
+    let mut compressed = cpu.rest_state();
+    compressed.clock.time_s = 1.0;
+    cpu.solve_static(&mut compressed, 30, 1e-12).expect("static compression");
+    cpu.groups.retain(|g| g.name != "top");
+    let rest: Vec<f64> = cpu.model.mesh.rest.iter().flatten().copied().collect();
+    // The largest node displacement (as the step report measures it).
+    let largest = |x: &[f64]| {
+        x.chunks_exact(3)
+            .zip(rest.chunks_exact(3))
+            .fold(0.0f64, |m, (p, q)| m.max(common::norm3([p[0] - q[0], p[1] - q[1], p[2] - q[2]])))
+    };
+    let released = largest(&compressed.x);
+    for cap in [1, 2, 5] {
+        let settings =
+            StepSettings { preconditioner: PreconditionerKind::BlockJacobi, ..common::settings(20e-3, 1e-6, cap) };
+        let mut g = GpuSimulator::new(ctx.clone(), cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu scene");
+        g.set_state(&compressed.x, &compressed.v, 0.0);
+        let (mut worst, mut unconverged, steps) = (0.0f64, 0, 300);
+        for i in 0..steps {
+            let r = g.step().unwrap_or_else(|e| panic!("cap {cap} step {i}: {e}"));
+            unconverged += usize::from(!r.cg.converged);
+            worst = worst.max(r.max_displacement_m);
+        }
+        let last = largest(&g.positions().expect("positions"));
+        println!(
+            "GPU, cap {cap}: {unconverged}/{steps} unconverged, largest displacement {:.3} of the released, last {:.3e}",
+            worst / released,
+            last / released
+        );
+        assert!(worst <= 1.05 * released, "cap {cap}: displacement {worst:e} m, released from {released:e} m");
+        // From the last velocity alone one iteration a step relaxes the block slowly (0.45 of
+        // the released displacement left after 300 steps at cap 1, 7e-4 at cap 2, 3e-6 at cap 5
+        // on lavapipe); it must not grow.
+        assert!(last <= 0.5 * released, "cap {cap}: still {last:e} m off rest after {steps} steps");
+    }
+}

@@ -57,7 +57,8 @@ impl CgWorkspace {
     }
 }
 
-/// Solves `A x = b` by PCG from the initial guess in `x` (a warm start, or zeros), until
+/// Solves `A x = b` by PCG from the initial guess in `x` (a warm start, or zeros; zeros where
+/// the guess is further from the solution in the energy norm), until
 /// `|r| <= max(rel_tol |b|, abs_floor)`. The floor keeps CG from polishing rounding noise
 /// when `b` is itself at rounding level; callers set it far below any error that matters.
 ///
@@ -92,6 +93,14 @@ pub fn pcg(
     a.apply(x, r);
     for (ri, bi) in r.iter_mut().zip(b) {
         *ri = bi - *ri;
+    }
+    // A start further from the solution than zero in the energy norm CG minimises
+    // (`phi(x) = x.A x / 2 - b.x = -x.(b + r) / 2 > phi(0) = 0`, two dot products) is dropped
+    // for zero: a warm start never makes a capped solve worse than a cold one.
+    let phi = -0.5 * (dot_with(x, b, partials) + dot_with(x, r, partials));
+    if phi > 0.0 {
+        x.fill(0.0);
+        r.copy_from_slice(b);
     }
     let mut rr = dot_with(r, r, partials);
     let initial = rr.sqrt() / bnorm;
@@ -212,5 +221,39 @@ mod tests {
         let st =
             pcg(&a, &mut pre, &b, &mut x, CgSettings { rel_tol: 1e-12, max_iter: 3 }, 0.0, &mut CgWorkspace::default());
         assert!(!st.converged && st.iterations == 3 && st.rel_residual > 1e-12);
+    }
+
+    #[test]
+    fn a_start_worse_than_zero_is_dropped_for_zero() {
+        let a = spd_on_cube();
+        let n = 3 * a.nrows;
+        let x_true: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
+        let mut b = vec![0.0; n];
+        a.spmv(&x_true, &mut b);
+        let mut pre = BlockDiagonal::default();
+        pre.update(PreconditionerKind::BlockJacobi, a.diagonal_blocks().into_iter(), None);
+        // Energy error |x - x*|_A.
+        let energy = |x: &[f64]| {
+            let e: Vec<f64> = x.iter().zip(&x_true).map(|(p, q)| p - q).collect();
+            let mut ae = vec![0.0; n];
+            a.spmv(&e, &mut ae);
+            crate::solve::dot(&e, &ae).sqrt()
+        };
+        let zero = energy(&vec![0.0; n]);
+        let no_iteration = CgSettings { rel_tol: 1e-12, max_iter: 0 };
+        // -x* (three times as far as zero) and 2.5 x* (1.5 times): dropped; 1.5 x* and a
+        // wobble about x*: kept.
+        let wobble: Vec<f64> = x_true.iter().enumerate().map(|(i, x)| x + ((i * 31) % 17) as f64 / 8.0 - 1.0).collect();
+        for (scale, kept) in [(-1.0, false), (2.5, false), (1.5, true), (f64::NAN, true)] {
+            let start: Vec<f64> =
+                if scale.is_nan() { wobble.clone() } else { x_true.iter().map(|x| scale * x).collect() };
+            let mut x = start.clone();
+            let st = pcg(&a, &mut pre, &b, &mut x, no_iteration, 0.0, &mut CgWorkspace::default());
+            assert_eq!(x == start, kept, "scale {scale}: start {} kept", if kept { "not" } else { "" });
+            assert!(energy(&x) <= zero * (1.0 + 1e-12), "scale {scale}: {:e} against zero's {zero:e}", energy(&x));
+            if !kept {
+                assert!((st.initial_rel_residual - 1.0).abs() < 1e-12, "from zero: {st:?}");
+            }
+        }
     }
 }

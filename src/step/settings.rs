@@ -42,7 +42,9 @@ pub struct StepSettings {
     /// Start CG from the last step's velocity (else from zero).
     pub warm_start: bool,
     /// With `warm_start`, start from the linear extrapolation `2 v_i - v_(i-1)` of the last two
-    /// velocities instead (about 40% fewer iterations in the blunt-dissection scene).
+    /// velocities instead where the last step's solve converged (about 40% fewer iterations in
+    /// the blunt-dissection scene); after an unconverged one from `v_i`, so that a capped
+    /// solve's error is not doubled into the next start.
     pub extrapolate: bool,
     /// How constrained DOFs are handled.
     pub boundary: BoundaryPath,

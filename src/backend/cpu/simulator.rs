@@ -276,8 +276,9 @@ impl Simulator {
         out
     }
 
-    /// The velocity the warm start extrapolates from (the one before the last step's start);
-    /// saved and put back with the state when a step is undone.
+    /// The velocity the warm start extrapolates from (the one before the last step's start;
+    /// empty after an unconverged solve, when the next step starts from the last velocity
+    /// alone); saved and put back with the state when a step is undone.
     pub(crate) fn warm_start_history(&mut self) -> &mut Vec<f64> {
         &mut self.ws.v_prev
     }
@@ -339,6 +340,11 @@ impl Simulator {
         let floor = self.model.residual_floor(c.stiffness, c.mass, dt, floor_relative(self.settings.rel_tol));
         let out = self.solve_constrained(floor);
         let cg = out.cg;
+        if !cg.converged {
+            // The next step does not extrapolate from this velocity: `2 v_i - v_(i-1)` would
+            // double what the capped solve left of its error, and the steps would feed on it.
+            self.ws.v_prev.clear();
+        }
         report.cg = cg;
         report.phases.boundary_ms = marking + out.boundary_ms;
         report.phases.solve_ms = out.solve_ms;

@@ -96,9 +96,10 @@ impl GpuParams {
     }
 
     /// The step's fields from the settings: the system coefficients, gravity, the CG rule and
-    /// preconditioner, the warm start (extrapolated only once a previous velocity exists) and
-    /// the absolute residual floor; `n_fixed` constrained DOFs.
-    pub fn with_step(self, s: &StepSettings, n_fixed: u32, has_previous: bool, abs_floor: f64) -> Self {
+    /// preconditioner, the warm start (extrapolated only with `extrapolate_from`: a previous
+    /// velocity exists and its solve converged) and the absolute residual floor; `n_fixed`
+    /// constrained DOFs.
+    pub fn with_step(self, s: &StepSettings, n_fixed: u32, extrapolate_from: bool, abs_floor: f64) -> Self {
         let g = s.gravity_m_per_s2.unwrap_or([0.0; 3]);
         let c = s.system_coefficients();
         Self {
@@ -113,7 +114,7 @@ impl GpuParams {
             max_iter: s.max_iter as u32,
             rel_tol: s.rel_tol as f32,
             precond_kind: preconditioner_code(s.preconditioner),
-            warm_start: match (s.warm_start, s.extrapolate && has_previous) {
+            warm_start: match (s.warm_start, s.extrapolate && extrapolate_from) {
                 (false, _) => 0,
                 (true, false) => 1,
                 (true, true) => 2,

@@ -60,6 +60,10 @@ pub struct GpuSimulator {
     /// CG iterations of the last step's solve (the first convergence check comes after as
     /// many).
     last_iterations: usize,
+    /// Whether the last step's solve converged: only then does the next step extrapolate its
+    /// warm start (`2 v_i - v_(i-1)` after a capped solve doubles what it left of the error
+    /// along the last change, and the steps feed on it), as on the CPU.
+    last_converged: bool,
     /// Iterations of each right-hand side of the last [`Self::solve_many`] (its first checks).
     many_iterations: Vec<usize>,
     /// The fracture candidates' count of the last step's stresses, read with the step's end;
@@ -148,6 +152,7 @@ impl GpuSimulator {
             traffic: Traffic::default(),
             gather: None,
             last_iterations: 0,
+            last_converged: true,
             many_iterations: Vec::new(),
             fracture_count: Cell::new(None),
         })
@@ -291,7 +296,8 @@ impl GpuSimulator {
         // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
         // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
         self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
-        self.params = self.params.with_step(&s, self.fixed.len() as u32, self.clock.step > 0, self.abs_floor);
+        let extrapolate_from = self.clock.step > 0 && self.last_converged;
+        self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
@@ -438,6 +444,7 @@ impl GpuSimulator {
         let met = report.cg.rel_residual <= s.rel_tol;
         report.cg.converged = !report.cg.breakdown && (met || true_abs <= self.abs_floor);
         report.cg.floor_limited = report.cg.converged && !met;
+        self.last_converged = report.cg.converged;
         let counters: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes[..16]);
         let nr = 4 * (nf + 3 * ns) as usize;
         let all_react: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[16..16 + nr]);
