@@ -9,7 +9,10 @@
 //!   hierarchy's identity row there would mis-scale it),
 //! - more than [`CAPTURED_FRACTION`] of the DOFs were captured since (constrained now, free in
 //!   the hierarchy), or
-//! - `amg_refresh_every` steps have passed (0: never on a schedule).
+//! - `amg_refresh_every` steps have passed (0: never on a schedule), or
+//! - a step's solve with the kept hierarchy stalls: past [`STALL_FACTOR`] times the iterations
+//!   of the first solve after the last refresh (at least [`STALL_MIN_ITERATIONS`]) it is
+//!   refreshed from the step's matrix and the solve goes on from its iterate.
 //!
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
 //! the DOFs constrained now): `V` is symmetric positive definite on all DOFs, so `P V P` is on
@@ -33,6 +36,15 @@ use crate::step::PrecondRebuild;
 /// them. A safeguard for a blade that captures a large patch at once: on the measured scenes
 /// (blunt dissection, the hemisphere press) it never triggers; the schedule and fracture do.
 const CAPTURED_FRACTION: f64 = 0.01;
+
+/// A step's solve with a kept hierarchy that has run this many times the iterations of the
+/// first solve after the hierarchy's last setup or refresh, and at least
+/// [`STALL_MIN_ITERATIONS`], refreshes it from the step's matrix and goes on from where it is
+/// (see [`StepPreconditioner::stall_budget`]).
+pub(super) const STALL_FACTOR: usize = 4;
+
+/// The least budget of a solve with a kept hierarchy before it counts as stalled.
+pub(super) const STALL_MIN_ITERATIONS: usize = 20;
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]
@@ -108,6 +120,9 @@ struct Kept {
     mask: Vec<bool>,
     removed: usize,
     age: u32,
+    /// Iterations of the first step's solve after the last setup or refresh (`None` until one
+    /// ran).
+    baseline: Option<usize>,
 }
 
 /// Block inverses or a multigrid hierarchy, and the mask of this step's solve.
@@ -122,6 +137,9 @@ pub(super) struct StepPreconditioner {
     patch: SlidePatch,
     /// Time spent in `apply` since the last [`Self::prepare`], ms.
     apply_ms: f64,
+    /// What [`Self::prepare`] did for this step (a refresh of a stalled solve makes it
+    /// `Refreshed`).
+    rebuild: PrecondRebuild,
 }
 
 impl StepPreconditioner {
@@ -136,6 +154,7 @@ impl StepPreconditioner {
         let t0 = Instant::now();
         self.apply_ms = 0.0;
         self.use_multigrid = req.kind == PreconditionerKind::Amg;
+        self.rebuild = PrecondRebuild::Kept;
         if !self.use_multigrid {
             self.multigrid = None;
             self.block.update(req.kind, diagonal_blocks(a), constrained);
@@ -171,6 +190,7 @@ impl StepPreconditioner {
                     k.mask.resize(3 * a.nrows, false);
                     k.removed = req.removed_elements;
                     k.age = 0;
+                    k.baseline = None;
                     PrecondRebuild::Refreshed
                 } else {
                     PrecondRebuild::Kept
@@ -185,11 +205,63 @@ impl StepPreconditioner {
                     mask,
                     removed: req.removed_elements,
                     age: 0,
+                    baseline: None,
                 });
                 PrecondRebuild::Setup
             }
         };
+        if req.advance {
+            self.rebuild = rebuild;
+        }
         (rebuild, ms(t0))
+    }
+
+    /// The iterations a step's solve may run with a hierarchy kept from an earlier step before
+    /// it counts as stalled: [`STALL_FACTOR`] times the first solve's after the hierarchy's
+    /// last setup or refresh, at least [`STALL_MIN_ITERATIONS`]; `None` where nothing is kept
+    /// (block inverses, a hierarchy set up or refreshed for this step, no solve since) or the
+    /// budget is not below `cap`.
+    ///
+    /// A kept hierarchy is a stale preconditioner: on the 100k-node hemisphere press, when the
+    /// blades stop and 40 sliding nodes let go, a kept one took 82-301 iterations per step
+    /// (5-6.7 s) where a fresh one takes about 10. Such a solve is refreshed from the step's
+    /// matrix and goes on from where it is ([`Self::refresh_stalled`]).
+    pub(super) fn stall_budget(&self, cap: usize) -> Option<usize> {
+        let k = self.multigrid.as_ref().filter(|_| self.use_multigrid)?;
+        if self.rebuild != PrecondRebuild::Kept {
+            return None;
+        }
+        let budget = (STALL_FACTOR * k.baseline?).max(STALL_MIN_ITERATIONS);
+        (budget < cap).then_some(budget)
+    }
+
+    /// Refreshes the kept hierarchy from `a` (this step's matrix, its mask `constrained`) for a
+    /// stalled solve; returns the time, ms.
+    pub(super) fn refresh_stalled(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) -> f64 {
+        let t0 = Instant::now();
+        if let Some(k) = self.multigrid.as_mut() {
+            k.amg.refresh(a, constrained);
+            k.mask.clear();
+            k.mask.extend_from_slice(constrained.unwrap_or(&[]));
+            k.mask.resize(3 * a.nrows, false);
+            k.age = 0;
+            k.baseline = None;
+            self.rebuild = PrecondRebuild::Refreshed;
+        }
+        ms(t0)
+    }
+
+    /// What this step did to the preconditioner, a stalled solve's refresh included.
+    pub(super) fn rebuild(&self) -> PrecondRebuild {
+        self.rebuild
+    }
+
+    /// Records the iterations of a step's solve (those after the refresh, for a stalled one):
+    /// the first after a setup or refresh is the hierarchy's baseline.
+    pub(super) fn record(&mut self, iterations: usize) {
+        if let Some(k) = self.multigrid.as_mut() {
+            k.baseline.get_or_insert(iterations);
+        }
     }
 
     /// Time spent applying since the last [`Self::prepare`], ms.

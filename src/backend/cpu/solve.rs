@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::precond::{PrecondRequest, StepPreconditioner};
 use crate::constraints::DofMarks;
 use crate::solve::amg::AmgSettings;
-use crate::solve::{CgSettings, CgStats, CgWorkspace, PreconditionerKind, Projected, pcg};
+use crate::solve::{CgSettings, CgStats, CgWorkspace, LinearOperator, PreconditionerKind, Projected, pcg};
 use crate::sparse::{BlockCsr, Rearrangement};
 use crate::step::{BoundaryPath, PrecondRebuild};
 
@@ -118,11 +118,13 @@ impl ConstrainedSolve {
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let op = Projected { a, constrained: &marks.fixed };
-                let st = pcg(&op, &mut self.pre, &self.b_red, sol, opt.cg, opt.floor, &mut self.cg);
+                let refit = Some(marks.fixed.as_slice());
+                let (st, stall_ms) =
+                    step_pcg(&mut self.pre, &mut self.cg, &op, a, refit, &self.b_red, sol, opt.cg, opt.floor);
                 for &d in &marks.list {
                     sol[d as usize] = value[d as usize];
                 }
-                self.outcome(st, t_bc, ms(t1), rebuild, setup)
+                self.outcome(st, t_bc + stall_ms, ms(t1) - stall_ms, rebuild, setup + stall_ms)
             }
             BoundaryPath::Rearranged => {
                 let new_pattern =
@@ -165,8 +167,18 @@ impl ConstrainedSolve {
                 let (rebuild, setup) = self.pre.prepare(&r.ff, None, req);
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
-                let st = pcg(&r.ff, &mut self.pre, &self.bf, &mut self.xf, opt.cg, opt.floor, &mut self.cg);
-                let t_solve = ms(t1);
+                let (st, stall_ms) = step_pcg(
+                    &mut self.pre,
+                    &mut self.cg,
+                    &r.ff,
+                    &r.ff,
+                    None,
+                    &self.bf,
+                    &mut self.xf,
+                    opt.cg,
+                    opt.floor,
+                );
+                let t_solve = ms(t1) - stall_ms;
                 for (new, &old) in r.old_index.iter().enumerate() {
                     let old = old as usize;
                     for k in 0..3 {
@@ -176,7 +188,7 @@ impl ConstrainedSolve {
                 // Constraint rows (METHOD 3): y_d = A_df x_f + A_dd x_d, kept for the reactions.
                 r.df.spmv(&self.xf, &mut self.yd);
                 r.dd.spmv_add(&self.vd, &mut self.yd);
-                self.outcome(st, t_bc, t_solve, rebuild, setup)
+                self.outcome(st, t_bc + stall_ms, t_solve, rebuild, setup + stall_ms)
             }
         }
     }
@@ -233,7 +245,8 @@ impl ConstrainedSolve {
             cg,
             boundary_ms,
             solve_ms,
-            rebuild,
+            // A stalled solve's refresh counts as this step's.
+            rebuild: if rebuild == PrecondRebuild::Kept { self.pre.rebuild() } else { rebuild },
             precond_setup_ms: setup,
             precond_apply_ms: self.pre.apply_ms(),
         }
@@ -258,6 +271,129 @@ impl<'a> SolveOptions<'a> {
     }
 }
 
+/// A step's PCG with the step's preconditioner: a solve with a kept multigrid hierarchy that
+/// runs past its budget ([`StepPreconditioner::stall_budget`]) refreshes the hierarchy from
+/// `a` (mask `constrained`) and goes on from its iterate with the rest of the cap. Returns
+/// the statistics of the whole solve and the refresh's time, ms (0 without one).
+#[allow(clippy::too_many_arguments)]
+fn step_pcg(
+    pre: &mut StepPreconditioner,
+    ws: &mut CgWorkspace,
+    op: &impl LinearOperator,
+    a: &BlockCsr,
+    constrained: Option<&[bool]>,
+    b: &[f64],
+    x: &mut [f64],
+    cg: CgSettings,
+    floor: f64,
+) -> (CgStats, f64) {
+    let Some(budget) = pre.stall_budget(cg.max_iter) else {
+        let st = pcg(op, pre, b, x, cg, floor, ws);
+        pre.record(st.iterations);
+        return (st, 0.0);
+    };
+    let first = pcg(op, pre, b, x, CgSettings { max_iter: budget, ..cg }, floor, ws);
+    if first.converged || first.breakdown || first.iterations < budget {
+        return (first, 0.0);
+    }
+    let refresh_ms = pre.refresh_stalled(a, constrained);
+    let rest = pcg(op, pre, b, x, CgSettings { max_iter: cg.max_iter - first.iterations, ..cg }, floor, ws);
+    pre.record(rest.iterations);
+    let st = CgStats {
+        iterations: first.iterations + rest.iterations,
+        initial_rel_residual: first.initial_rel_residual,
+        restarts: first.restarts + rest.restarts,
+        ..rest
+    };
+    (st, refresh_ms)
+}
+
 pub(super) fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
+    use super::*;
+    use crate::mesh::generate::cube;
+    use crate::sparse::ReductionLists;
+
+    /// A Laplacian-like SPD block matrix on a cube mesh's pattern (blocks of nodes with
+    /// `x > stiff_from` times `scale`), and the mesh's rest positions.
+    fn system(scale: f64, stiff_from: f64) -> (BlockCsr, Vec<[f64; 3]>) {
+        let m = cube(8, 1.0);
+        let (mut a, _) = ReductionLists::build(m.num_nodes(), &m.tets);
+        for i in 0..a.nrows {
+            let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
+            let deg = (e - s) as f64;
+            for k in s..e {
+                let j = a.cols[k] as usize;
+                let f = if m.rest[i][0] > stiff_from && m.rest[j][0] > stiff_from { scale } else { 1.0 };
+                a.values[k] = if i == j {
+                    [f * deg + 0.01, 0.0, 0.0, 0.0, f * deg + 0.01, 0.0, 0.0, 0.0, f * deg + 0.01]
+                } else {
+                    [-f, 0.0, 0.0, 0.0, -f, 0.0, 0.0, 0.0, -f]
+                };
+            }
+        }
+        (a, m.rest)
+    }
+
+    fn request(rest: &[[f64; 3]]) -> PrecondRequest<'_> {
+        PrecondRequest {
+            kind: PreconditionerKind::Amg,
+            amg: AmgSettings::default(),
+            refresh_every: 0,
+            removed_elements: 0,
+            new_pattern: false,
+            rest,
+            stiffened: &[],
+            advance: true,
+        }
+    }
+
+    /// A kept hierarchy that no longer fits the step's matrix (a region 1e4 times stiffer than
+    /// when it was set up, nothing in the policy's triggers) stalls; past its budget the solve
+    /// refreshes it and goes on, in fewer iterations than the kept one takes, to the same
+    /// tolerance, and the step counts the refresh.
+    #[test]
+    fn a_solve_stalled_on_a_kept_hierarchy_refreshes_it_and_goes_on() {
+        let (a1, rest) = system(1.0, 2.0);
+        let (a2, _) = system(1e4, 0.5);
+        let n = 3 * a1.nrows;
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
+        let cg = CgSettings { rel_tol: 1e-8, max_iter: 500 };
+        let mut pre = StepPreconditioner::default();
+        let mut ws = CgWorkspace::default();
+        assert_eq!(pre.prepare(&a1, None, request(&rest)).0, PrecondRebuild::Setup);
+        let mut x = vec![0.0; n];
+        let (first, _) = step_pcg(&mut pre, &mut ws, &a1, &a1, None, &b, &mut x, cg, 0.0);
+        assert!(first.converged, "{first:?}");
+        let budget = (STALL_FACTOR * first.iterations).max(STALL_MIN_ITERATIONS);
+
+        assert_eq!(pre.prepare(&a2, None, request(&rest)).0, PrecondRebuild::Kept);
+        assert_eq!(pre.stall_budget(cg.max_iter), Some(budget));
+        // The kept hierarchy as it is, without the budget.
+        let mut kept = pre.clone();
+        let mut x_kept = vec![0.0; n];
+        let stale = pcg(&a2, &mut kept, &b, &mut x_kept, cg, 0.0, &mut CgWorkspace::default());
+        assert!(stale.iterations > budget, "the stale hierarchy did not stall: {stale:?}, budget {budget}");
+
+        let mut x = vec![0.0; n];
+        let (st, refresh_ms) = step_pcg(&mut pre, &mut ws, &a2, &a2, None, &b, &mut x, cg, 0.0);
+        println!(
+            "first solve {} iterations; stale hierarchy {} iterations; with the stall refresh after {budget}: {} ({refresh_ms:.2} ms refresh)",
+            first.iterations, stale.iterations, st.iterations
+        );
+        assert!(st.converged && st.rel_residual <= cg.rel_tol, "{st:?}");
+        assert!(st.iterations < stale.iterations, "{} against {}", st.iterations, stale.iterations);
+        assert_eq!(pre.rebuild(), PrecondRebuild::Refreshed);
+        assert!(refresh_ms > 0.0);
+        // The refreshed hierarchy's next solve has its own budget again.
+        assert_eq!(pre.prepare(&a2, None, request(&rest)).0, PrecondRebuild::Kept);
+        let mut x = vec![0.0; n];
+        let (again, refresh_again) = step_pcg(&mut pre, &mut ws, &a2, &a2, None, &b, &mut x, cg, 0.0);
+        assert!(again.converged && refresh_again == 0.0 && again.iterations <= budget, "{again:?}");
+    }
 }
