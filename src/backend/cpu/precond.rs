@@ -223,9 +223,10 @@ impl StepPreconditioner {
     /// budget is not below `cap`.
     ///
     /// A kept hierarchy is a stale preconditioner: on the 100k-node hemisphere press, when the
-    /// blades stop and 40 sliding nodes let go, a kept one took 82-301 iterations per step
-    /// (5-6.7 s) where a fresh one takes about 10. Such a solve is refreshed from the step's
-    /// matrix and goes on from where it is ([`Self::refresh_stalled`]).
+    /// blades stop and the contact nodes fall from 217 to 175, a kept one took 82-301
+    /// iterations per step (up to 6.7 s), against about 10 before the stop; with the budget at
+    /// most 83. Such a solve is refreshed from the step's matrix and goes on from where it is
+    /// ([`Self::refresh_stalled`]).
     pub(super) fn stall_budget(&self, cap: usize) -> Option<usize> {
         let k = self.multigrid.as_ref().filter(|_| self.use_multigrid)?;
         if self.rebuild != PrecondRebuild::Kept {

@@ -118,9 +118,9 @@ impl ConstrainedSolve {
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
                 let op = Projected { a, constrained: &marks.fixed };
-                let refit = Some(marks.fixed.as_slice());
+                let mask = Some(marks.fixed.as_slice());
                 let (st, stall_ms) =
-                    step_pcg(&mut self.pre, &mut self.cg, &op, a, refit, &self.b_red, sol, opt.cg, opt.floor);
+                    step_pcg(&mut self.pre, &mut self.cg, &op, a, mask, &self.b_red, sol, opt.cg, opt.floor);
                 for &d in &marks.list {
                     sol[d as usize] = value[d as usize];
                 }
