@@ -2,7 +2,8 @@
 //! a built-in scene or a scenario source, and a step): per level the unknowns,
 //! stored blocks of the operator and of the prolongator, and the time of one product with
 //! each, against the finest matrix's product (what a V-cycle's cost is made of), with the cycle
-//! in f64 and in f32.
+//! in f64 and in f32; the setup's and a refresh's phases; and the strength threshold against
+//! the iterations and time of a PCG solve to 1e-6 from zero.
 //!
 //! `cargo run --release -p fissure --example amg_levels [SCENE [STEP]]`
 
@@ -31,6 +32,30 @@ fn main() {
         pipeline.step().expect("step");
     }
     let (a, mask) = pipeline.backend().system_matrix().expect("CPU");
+    // The strength threshold against the cost of a solve: PCG from zero to 1e-6 of a fixed
+    // right-hand side on the step's system. (0.2 is left out: on the blunt dissection at step
+    // 150 its first coarse level held 520,088 blocks, operator complexity 10.2, a 60 s setup.)
+    let n = 3 * a.nrows;
+    let rhs: Vec<f64> =
+        (0..n).map(|i| if mask[i] { 0.0 } else { ((i * 104_729) % 2000) as f64 / 1000.0 - 1.0 }).collect();
+    let op = fissure::solve::Projected { a, constrained: mask };
+    for theta in [0.0, 0.02, 0.05, 0.1] {
+        let settings = AmgSettings { strength_threshold: theta, ..Default::default() };
+        let mut amg = Amg::new(a, &rest, Some(mask), settings);
+        let mut x = vec![0.0; n];
+        let cg = fissure::solve::CgSettings { rel_tol: 1e-6, max_iter: 500 };
+        let t = Instant::now();
+        let st = fissure::solve::pcg(&op, &mut amg, &rhs, &mut x, cg, 0.0, &mut fissure::solve::CgWorkspace::default());
+        let solve_ms = t.elapsed().as_secs_f64() * 1e3;
+        let levels: Vec<String> = amg.levels().iter().map(|l| format!("{}/{}", l.dofs, l.blocks)).collect();
+        println!(
+            "theta {theta}: operator complexity {:.2}, levels (dofs/blocks) {}, setup {:.1} ms, PCG to 1e-6 from zero {} iterations in {solve_ms:.1} ms",
+            amg.operator_complexity(),
+            levels.join(" "),
+            amg.setup_times().total_ms(),
+            st.iterations
+        );
+    }
     for (aggressive, single) in [(0, false), (0, true), (1, false), (1, true)] {
         let settings = AmgSettings { aggressive_levels: aggressive, single_precision: single, ..Default::default() };
         let mut amg = Amg::new(a, &rest, Some(mask), settings);
