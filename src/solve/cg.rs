@@ -167,36 +167,34 @@ const MAX_RESTARTS: usize = 3;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::generate::cube;
     use crate::solve::{BlockDiagonal, PreconditionerKind};
-    use crate::sparse::ReductionLists;
 
     /// A Laplacian-like SPD block matrix on a mesh pattern.
     fn spd_on_cube() -> crate::sparse::BlockCsr {
-        let m = cube(6, 1.0);
-        let (mut a, _) = ReductionLists::build(m.num_nodes(), &m.tets);
-        for i in 0..a.nrows {
-            let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
-            let deg = (e - s) as f64;
-            for k in s..e {
-                let j = a.cols[k] as usize;
-                a.values[k] = if i == j {
-                    [deg + 1.0 + i as f64 * 0.01, 0.3, 0.0, 0.3, deg + 1.0, 0.1, 0.0, 0.1, deg + 2.0]
-                } else {
-                    [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
-                };
+        crate::sparse::on_cube_pattern(6, |_, i, j, deg| {
+            if i == j {
+                [deg + 1.0 + i as f64 * 0.01, 0.3, 0.0, 0.3, deg + 1.0, 0.1, 0.0, 0.1, deg + 2.0]
+            } else {
+                [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
             }
-        }
-        a
+        })
+        .0
     }
 
-    #[test]
-    fn converges_with_each_preconditioner_and_reports_residual() {
+    /// [`spd_on_cube`], a known solution and its right-hand side.
+    fn problem() -> (crate::sparse::BlockCsr, Vec<f64>, Vec<f64>) {
         let a = spd_on_cube();
         let n = 3 * a.nrows;
         let x_true: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
         let mut b = vec![0.0; n];
         a.spmv(&x_true, &mut b);
+        (a, x_true, b)
+    }
+
+    #[test]
+    fn converges_with_each_preconditioner_and_reports_residual() {
+        let (a, x_true, b) = problem();
+        let n = 3 * a.nrows;
         for kind in [PreconditionerKind::None, PreconditionerKind::Jacobi, PreconditionerKind::BlockJacobi] {
             let mut pre = BlockDiagonal::default();
             pre.update(kind, a.diagonal_blocks().into_iter(), None);
@@ -225,11 +223,8 @@ mod tests {
 
     #[test]
     fn a_start_worse_than_zero_is_dropped_for_zero() {
-        let a = spd_on_cube();
+        let (a, x_true, b) = problem();
         let n = 3 * a.nrows;
-        let x_true: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
-        let mut b = vec![0.0; n];
-        a.spmv(&x_true, &mut b);
         let mut pre = BlockDiagonal::default();
         pre.update(PreconditionerKind::BlockJacobi, a.diagonal_blocks().into_iter(), None);
         // Energy error |x - x*|_A.

@@ -32,3 +32,22 @@ impl<T> DisjointWrites<T> {
         unsafe { self.0.add(index).write(value) }
     }
 }
+
+/// A test matrix: the block pattern of an `n`^3 node cube mesh (side 1 m) with block
+/// `(i, j)` set to `block(rest, i, j, degree of row i)`, and the mesh's rest positions.
+#[cfg(test)]
+pub(crate) fn on_cube_pattern(
+    n: usize,
+    block: impl Fn(&[[f64; 3]], usize, usize, f64) -> Block,
+) -> (BlockCsr, Vec<[f64; 3]>) {
+    let m = crate::mesh::generate::cube(n, 1.0);
+    let (mut a, _) = ReductionLists::build(m.num_nodes(), &m.tets);
+    for i in 0..a.nrows {
+        let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
+        let deg = (e - s) as f64;
+        for k in s..e {
+            a.values[k] = block(&m.rest, i, a.cols[k] as usize, deg);
+        }
+    }
+    (a, m.rest)
+}

@@ -316,28 +316,15 @@ pub(super) fn ms(t: Instant) -> f64 {
 mod tests {
     use super::super::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
     use super::*;
-    use crate::mesh::generate::cube;
-    use crate::sparse::ReductionLists;
 
     /// A Laplacian-like SPD block matrix on a cube mesh's pattern (blocks of nodes with
     /// `x > stiff_from` times `scale`), and the mesh's rest positions.
     fn system(scale: f64, stiff_from: f64) -> (BlockCsr, Vec<[f64; 3]>) {
-        let m = cube(8, 1.0);
-        let (mut a, _) = ReductionLists::build(m.num_nodes(), &m.tets);
-        for i in 0..a.nrows {
-            let (s, e) = (a.row_ptr[i] as usize, a.row_ptr[i + 1] as usize);
-            let deg = (e - s) as f64;
-            for k in s..e {
-                let j = a.cols[k] as usize;
-                let f = if m.rest[i][0] > stiff_from && m.rest[j][0] > stiff_from { scale } else { 1.0 };
-                a.values[k] = if i == j {
-                    [f * deg + 0.01, 0.0, 0.0, 0.0, f * deg + 0.01, 0.0, 0.0, 0.0, f * deg + 0.01]
-                } else {
-                    [-f, 0.0, 0.0, 0.0, -f, 0.0, 0.0, 0.0, -f]
-                };
-            }
-        }
-        (a, m.rest)
+        crate::sparse::on_cube_pattern(8, |rest, i, j, deg| {
+            let f = if rest[i][0] > stiff_from && rest[j][0] > stiff_from { scale } else { 1.0 };
+            let d = if i == j { f * deg + 0.01 } else { -f };
+            [d, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, d]
+        })
     }
 
     fn request(rest: &[[f64; 3]]) -> PrecondRequest<'_> {
