@@ -344,10 +344,14 @@ fn contact_and_fracture_scene_matches_cpu() {
     // k. Summed over the nodes, from the tight CPU run's state: the worst step's, in newtons.
     let u32 = f64::from(f32::EPSILON) / 2.0;
     let mut f32_force: f64 = 0.0;
+    // The run's stability check (`fissure run`'s) on both backends.
+    use fissure::report::stability::{RunCheck, Verdict};
+    let (mut cpu_check, mut gpu_check) = (RunCheck::new(&cpu, 10), RunCheck::new(&gpu, 10));
     for _ in 0..120 {
         let rc = cpu.step().expect("cpu");
         let rg = gpu.step().expect("gpu");
         let rt = tight.step().expect("tight cpu");
+        assert!(cpu_check.record(&cpu, &rc) && gpu_check.record(&gpu, &rg), "the checks rate every step");
         {
             let b = tight.backend();
             let (x, rest) = (b.positions().expect("positions"), &b.model().mesh.rest);
@@ -391,6 +395,28 @@ fn contact_and_fracture_scene_matches_cpu() {
         }
     }
     assert_eq!(cpu.active(), gpu.active(), "same removed set");
+    // The energy of the GPU's f32 state against the CPU's, at the steps the check rates: the
+    // forces' error bound below leaves the states about 1e-3 apart, so 1% of the energy.
+    let (ce, ge) = (cpu_check.energies().to_vec(), gpu_check.energies().to_vec());
+    assert_eq!(ce.len(), 12);
+    let worst = ce
+        .iter()
+        .zip(&ge)
+        .filter(|(c, _)| c.1 > 0.0)
+        .map(|(c, g)| {
+            assert_eq!(c.0, g.0);
+            f64::max((g.1 - c.1).abs() / c.1, (g.2 - c.2).abs() / c.2.abs().max(c.1))
+        })
+        .fold(0.0, f64::max);
+    println!("stability check: GPU energy and work within {worst:.2e} of the CPU's over {} rated steps", ce.len());
+    assert!(worst < 1e-2, "GPU energy or work {worst:e} off the CPU's");
+    // Both within the work done; the f32 solves may leave a step short of the tolerance (a
+    // warning, counted), which the force bound below accounts for.
+    for (what, check) in [("CPU", cpu_check), ("GPU", gpu_check)] {
+        let r = check.finish(what.into(), String::new(), 120);
+        println!("{what}: {} {:?}, energy at most {:.3} of the work", r.verdict, r.reasons, r.max_energy_ratio);
+        assert!(r.finite && r.energy_bounded && r.verdict != Verdict::Unstable, "{what}: {:?}", r.reasons);
+    }
     let removed = cpu.active().iter().filter(|&&a| a == 0.0).count();
     let (gpu_err, cpu_err) = (gpu_err / peak, cpu_err / peak);
     println!(

@@ -8,6 +8,7 @@ use clap::Args;
 
 use fissure::output;
 use fissure::pipeline::{ScenePipeline, SceneReport};
+use fissure::report::stability::{RunCheck, Verdict};
 
 /// Which scene and what to write.
 #[derive(Args, Clone, Debug)]
@@ -59,6 +60,13 @@ pub struct RunArgs {
     /// values) or a non-finite force always ends the run with an error.
     #[arg(long)]
     pub strict: bool,
+    /// Evaluate the tissue's energy every this many steps (and at the last) against the work
+    /// the supports and instruments did on it, for the run's stability verdict (0: no check).
+    /// An energy past the work done ends the run with an error, after writing the outputs.
+    /// The work is summed every step from the positions (downloaded on the GPU, outside the
+    /// step's timings).
+    #[arg(long, default_value_t = 10)]
+    pub energy_every: usize,
 }
 
 /// Whether `name` is a file `run` writes (so a folder holding only such files is an earlier run's).
@@ -144,12 +152,16 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut reports: Vec<SceneReport> = Vec::with_capacity(args.steps);
     let mut frames: Vec<(f64, String)> = Vec::new();
     let mut first_removal = None;
+    let mut check = (args.energy_every > 0).then(|| RunCheck::new(&scene, args.energy_every));
     // A step that fails ends the loop; what the run has is written first, then the error.
     let mut failure: Option<anyhow::Error> = None;
     for k in 0..args.steps {
         let r = match scene.step() {
             Ok(r) => r,
             Err(e) => {
+                if let Some(c) = check.as_mut() {
+                    c.fail_next(e.to_string());
+                }
                 failure = Some(anyhow::Error::new(e).context(format!("{} step {}", scene.name, k + 1)));
                 break;
             }
@@ -157,6 +169,13 @@ pub fn run(args: RunArgs) -> Result<()> {
         let bad = non_finite_forces(&r);
         if !bad.is_empty() {
             failure = Some(anyhow::anyhow!("{} step {}: non-finite force on {}", scene.name, k + 1, bad.join(", ")));
+        }
+        if let Some(c) = check.as_mut()
+            && !c.record(&scene, &r)
+            && failure.is_none()
+        {
+            let why = c.first_failure().map_or("non-finite values", |f| f.1.as_str());
+            failure = Some(anyhow::anyhow!("{} step {}: {why}", scene.name, k + 1));
         }
         if r.removed_elements > 0 && first_removal.is_none() {
             first_removal = Some(r.step.step);
@@ -268,6 +287,19 @@ pub fn run(args: RunArgs) -> Result<()> {
             ("bytes_up".into(), moved(|t| t.bytes_up)),
         ]);
     }
+    let stability = check.map(|mut c| {
+        c.evaluate_last(&scene);
+        // Per step: the energy and its bound where they were evaluated (NaN elsewhere).
+        let (mut energy, mut bound) = (vec![f64::NAN; reports.len()], vec![f64::NAN; reports.len()]);
+        for &(step, e, w) in c.energies() {
+            if let Some(k) = reports.iter().position(|r| r.step.step == step) {
+                (energy[k], bound[k]) = (e, w);
+            }
+        }
+        named.push(("energy_j".into(), energy));
+        named.push(("energy_bound_j".into(), bound));
+        c.finish(scene.name.clone(), "as it is".into(), args.steps)
+    });
     let extra: Vec<(&str, Vec<f64>)> = named.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
     output::write_steps_csv(&args.out.join("steps.csv"), &steps, &extra)?;
     output::write_steps_json(&args.out.join("steps.json"), &steps, &extra)?;
@@ -336,6 +368,22 @@ pub fn run(args: RunArgs) -> Result<()> {
             ups.1
         );
     }
+    if let Some(st) = &stability {
+        let ratio = if st.max_energy_ratio == f64::MAX {
+            "energy with no positive work done to bound it".to_string()
+        } else if !st.work_j.iter().any(|&w| w > 0.0) {
+            let top = st.energy_j.iter().copied().fold(0.0, f64::max);
+            format!("no work done on the tissue, energy at most {top:.3e} J")
+        } else {
+            format!("energy at most {:.3} of the work done on the tissue", st.max_energy_ratio)
+        };
+        println!(
+            "stability: {}{} ({ratio}, evaluated at {} steps)",
+            st.verdict,
+            if st.reasons.is_empty() { String::new() } else { format!(": {}", st.reasons.join("; ")) },
+            st.energy_j.len(),
+        );
+    }
     for g in reports.last().map(|r| r.step.reactions.clone()).unwrap_or_default() {
         println!(
             "  final force on {}: ({:+.4e}, {:+.4e}, {:+.4e}) N",
@@ -349,6 +397,15 @@ pub fn run(args: RunArgs) -> Result<()> {
             reports.len(),
             args.steps
         )));
+    }
+    if let Some(st) = &stability
+        && st.verdict == Verdict::Unstable
+    {
+        let (step, why) = st.first_failure.clone().unwrap_or((0, st.reasons.join("; ")));
+        anyhow::bail!(
+            "{}: unstable by step {step}: {why} (outputs written; energy and its bound in steps.csv as energy_j and energy_bound_j)",
+            scene.name
+        );
     }
     if args.strict && unconverged > 0 {
         anyhow::bail!(

@@ -1,6 +1,7 @@
 //! The command line under misuse: nothing panics, every refusal exits non-zero with a message
 //! that says what was expected, a run that fails writes what it has and then fails, and
-//! `--strict` turns unconverged steps into a failing exit status.
+//! `--strict` turns unconverged steps into a failing exit status; a run whose energy grows past
+//! the work done on the tissue fails too.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -186,4 +187,66 @@ fn a_run_whose_step_fails_writes_what_it_has_and_exits_non_zero() {
     let rows = csv.lines().count() - 1;
     assert!((1..60).contains(&rows), "{rows} rows");
     println!("{err}");
+}
+
+/// The small press with `[solver]` lines added and the Poisson ratio `nu`.
+fn press_source(dir: &Path, solver: &str, nu: &str) -> std::path::PathBuf {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/small-press.toml");
+    let text = std::fs::read_to_string(base).expect("read");
+    assert!(text.contains("rel_tol = 1e-6") && text.contains("poisson_ratio = 0.4"));
+    let text = text
+        .replace("rel_tol = 1e-6", &format!("rel_tol = 1e-6\n{solver}"))
+        .replace("poisson_ratio = 0.4", &format!("poisson_ratio = {nu}"));
+    let path = dir.join("press.toml");
+    std::fs::write(&path, text).expect("write");
+    path
+}
+
+/// The energy column of a run's `steps.csv`: `(step, energy, bound)` where it was evaluated.
+fn energies(csv: &str) -> Vec<(u64, f64, f64)> {
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name} column"));
+    let (e, w) = (col("energy_j"), col("energy_bound_j"));
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[e] != "nan")
+        .map(|f| (f[0].parse().expect("step"), f[e].parse().expect("energy"), f[w].parse().expect("bound")))
+        .collect()
+}
+
+#[test]
+fn a_run_whose_energy_grows_past_the_work_done_fails_after_writing_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("out");
+    let o = out.to_str().expect("utf-8");
+    // As shipped: within the work done (a warning only for the elements the blade's three
+    // nodes invert), the energy rated every 10 steps and at the last.
+    let src = press_source(dir.path(), "", "0.4");
+    let run = fissure(&["run", src.to_str().expect("utf-8"), "--steps", "45", "--out", o]);
+    let text = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(text.contains("stability: ") && text.contains("(energy at most 0."), "{text}");
+    assert!(!text.contains("UNSTABLE"), "{text}");
+    let e = energies(&std::fs::read_to_string(out.join("steps.csv")).expect("csv"));
+    assert_eq!(e.iter().map(|e| e.0).collect::<Vec<_>>(), [10, 20, 30, 40, 45]);
+    assert!(e.iter().all(|&(_, en, w)| en > 0.0 && en <= w), "{e:?}");
+    // Nearly incompressible, plain CG capped at 3 iterations: every step is left unconverged, and
+    // the energy grows past what the spatula put in (about 3 times it by step 140).
+    let src = press_source(dir.path(), "max_iter = 3\npreconditioner = \"none\"", "0.499");
+    let run = fissure(&["run", src.to_str().expect("utf-8"), "--steps", "200", "--out", o]);
+    let (text, err) = (String::from_utf8_lossy(&run.stdout).into_owned(), stderr(&run));
+    assert!(!run.status.success(), "an unstable run exited 0: {text}");
+    assert!(text.contains("stability: UNSTABLE: energy grew past the work done (max E / W "), "{text}");
+    assert!(err.contains("small-press: unstable by step ") && err.contains("exceeds the work done"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let e = energies(&std::fs::read_to_string(out.join("steps.csv")).expect("the outputs are written first"));
+    assert!(e.iter().any(|&(_, en, w)| en > 1.1 * w), "{e:?}");
+    // Without the check the same run ends as before: counted unconverged, not judged.
+    let run = fissure(&["run", src.to_str().expect("utf-8"), "--steps", "200", "--out", o, "--energy-every", "0"]);
+    let text = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(text.contains("200 unconverged") && !text.contains("stability:"), "{text}");
+    let csv = std::fs::read_to_string(out.join("steps.csv")).expect("csv");
+    assert!(!csv.lines().next().expect("header").contains("energy_j"), "no energy column without the check");
 }

@@ -23,6 +23,7 @@ use crate::constraints::Motion;
 use crate::contact::{InstrumentMotion, Keyframe};
 use crate::material::Material;
 use crate::model::Model;
+use crate::pipeline::{ScenePipeline, SceneReport};
 use crate::scene::SceneSpec;
 
 /// The energy may exceed `E_0 + W` by this fraction of the largest of `E_0 + W` over the run
@@ -331,51 +332,108 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
             return Ok(r);
         }
     };
-    let gravity = spec.settings.gravity_m_per_s2;
-    let dt = spec.settings.dt_s;
     let mut scene = super::open(spec, kind, &name)?;
-    let mut mass = scene.backend().model().mass.clone();
-    let mut x0 = scene.backend().model().rest_flat();
-    let mut x1 = vec![0.0; x0.len()];
-    let mut v = vec![0.0; x0.len()];
-    // The element mask, fetched again only when fracture removed elements.
-    let mut active = scene.active();
-    let e0 = 0.0;
-    let mut work = 0.0;
-    let mut r = VariantResult::blank(name, change, steps);
-    let mut ms = Vec::with_capacity(steps);
-    let mut energies = Vec::with_capacity(steps);
-    for i in 0..steps {
+    let mut check = RunCheck::new(&scene, 1);
+    for _ in 0..steps {
         if cancel.load(Ordering::Relaxed) {
             return Err(ReportError::Cancelled);
         }
         let rep = match scene.step() {
             Ok(rep) => rep,
             Err(e) => {
-                r.finite = false;
-                r.first_failure = Some((i as u64 + 1, e.to_string()));
+                check.fail_next(e.to_string());
                 break;
             }
         };
+        if !check.record(&scene, &rep) {
+            break;
+        }
+    }
+    Ok(check.finish(name, change, steps))
+}
+
+/// The checks of a run, step by step: every value finite, the energy within the work done on
+/// the tissue (module docs), the solves converged, no inverted element. [`check_variant`] runs
+/// it on every step; `fissure run` on a scene's own run, with the energy evaluated every few
+/// steps (the work is summed every step: it needs only the held nodes and the displacement).
+pub struct RunCheck {
+    dt: f64,
+    gravity: Option<[f64; 3]>,
+    /// The energy is evaluated every this many steps, and at the last ([`RunCheck::finish`]).
+    every: usize,
+    mass: Vec<f64>,
+    /// The element mask, fetched again only when fracture removed elements.
+    active: Vec<f64>,
+    /// Positions after the last step recorded, and the step's (swapped each step).
+    x0: Vec<f64>,
+    x1: Vec<f64>,
+    v: Vec<f64>,
+    work_j: f64,
+    /// The last step recorded and whether its energy was evaluated.
+    last: Option<(u64, bool)>,
+    result: VariantResult,
+    ms: Vec<f64>,
+    /// `(step, E_t, E_0 + W_t)` where the energy was evaluated.
+    energies: Vec<(u64, f64, f64)>,
+}
+
+impl RunCheck {
+    /// Starts at the rest state of `scene` (no step run yet), evaluating the energy every
+    /// `every` steps (at least 1).
+    pub fn new(scene: &ScenePipeline, every: usize) -> Self {
+        let model = scene.backend().model();
+        let x0 = model.rest_flat();
+        Self {
+            dt: scene.backend().settings().dt_s,
+            gravity: scene.backend().settings().gravity_m_per_s2,
+            every: every.max(1),
+            mass: model.mass.clone(),
+            active: scene.active(),
+            x1: vec![0.0; x0.len()],
+            v: vec![0.0; x0.len()],
+            x0,
+            work_j: 0.0,
+            last: None,
+            result: VariantResult::blank(String::new(), String::new(), 0),
+            ms: Vec::new(),
+            energies: Vec::new(),
+        }
+    }
+
+    /// Records that the step after the last recorded failed (`why`): the run is not finite.
+    pub fn fail_next(&mut self, why: String) {
+        let step = self.last.map_or(0, |l| l.0) + 1;
+        self.fail(step, why);
+    }
+
+    fn fail(&mut self, step: u64, why: String) {
+        self.result.finite = false;
+        self.result.first_failure.get_or_insert((step, why));
+    }
+
+    /// Records the step `rep` that `scene` just took. False when the run cannot go on (a
+    /// non-finite position, energy or work: recorded as the first failure).
+    pub fn record(&mut self, scene: &ScenePipeline, rep: &SceneReport) -> bool {
+        let r = &mut self.result;
+        let step = rep.step.step;
         r.steps_run += 1;
-        ms.push(rep.step.phases.total_ms);
+        self.ms.push(rep.step.phases.total_ms);
         r.max_inverted = r.max_inverted.max(rep.step.inverted_elements);
         r.unconverged_steps += usize::from(!rep.step.cg.converged);
         r.max_iterations = r.max_iterations.max(rep.step.cg.iterations);
         r.removed_elements = rep.removed_total;
         match scene.positions() {
-            Ok(x) => x1.copy_from_slice(&x),
+            Ok(x) => self.x1.copy_from_slice(&x),
             Err(e) => {
-                r.finite = false;
-                r.first_failure = Some((rep.step.step, e.to_string()));
-                break;
+                self.fail(step, e.to_string());
+                return false;
             }
-        };
-        if !x1.iter().all(|v| v.is_finite()) {
-            r.finite = false;
-            r.first_failure = Some((rep.step.step, "non-finite positions".into()));
-            break;
         }
+        if !self.x1.iter().all(|v| v.is_finite()) {
+            self.fail(step, "non-finite positions".into());
+            return false;
+        }
+        let (x0, x1) = (&self.x0, &self.x1);
         // Work on the tissue this step: the supports' forces on their nodes' displacement, and
         // gravity on every node's (masses before any removal this step).
         let backend = scene.backend();
@@ -383,11 +441,12 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
             for node in g.nodes.iter().copied().chain(g.sliding.iter().map(|s| s.node)) {
                 let f = backend.constraint_force(node);
                 let k = 3 * node as usize;
-                work -= (0..3).map(|a| f[a] * (x1[k + a] - x0[k + a])).sum::<f64>();
+                self.work_j -= (0..3).map(|a| f[a] * (x1[k + a] - x0[k + a])).sum::<f64>();
             }
         }
-        if let Some(g) = gravity {
-            work += mass
+        if let Some(g) = self.gravity {
+            self.work_j += self
+                .mass
                 .iter()
                 .enumerate()
                 .map(|(n, m)| m * (0..3).map(|a| g[a] * (x1[3 * n + a] - x0[3 * n + a])).sum::<f64>())
@@ -395,29 +454,70 @@ pub fn check_variant(v: Variant, kind: BackendKind, cancel: &AtomicBool) -> Resu
         }
         let model = backend.model();
         if rep.removed_elements > 0 {
-            active = scene.active();
-            mass = model.active_mass(&active);
+            self.active = scene.active();
+            self.mass = model.active_mass(&self.active);
         }
-        for ((v, a), b) in v.iter_mut().zip(&x1).zip(&x0) {
-            *v = (a - b) / dt;
+        let evaluate = self.result.steps_run.is_multiple_of(self.every);
+        self.last = Some((step, evaluate));
+        if evaluate && !self.evaluate(model, step) {
+            return false;
         }
-        let en = model.energy(&x1, &v, &active, &mass);
-        let total = en.kinetic_j + en.elastic_j;
-        if !total.is_finite() || !work.is_finite() {
-            r.finite = false;
-            r.first_failure = Some((rep.step.step, format!("non-finite energy {total:e} J or work {work:e} J")));
-            break;
-        }
-        let bound = e0 + work;
-        energies.push((rep.step.step, total, bound));
-        std::mem::swap(&mut x0, &mut x1);
+        std::mem::swap(&mut self.x0, &mut self.x1);
+        true
     }
-    r.median_step_ms = median_of(&ms).unwrap_or(0.0);
-    r.energy_j = energies.iter().map(|e| e.1).collect();
-    r.work_j = energies.iter().map(|e| e.2).collect();
-    let steps: Vec<u64> = energies.iter().map(|e| e.0).collect();
-    judge(&mut r, &steps);
-    Ok(r)
+
+    /// The energy at `step` from `x1` (and the velocity from `x0`), against the work so far.
+    fn evaluate(&mut self, model: &Model, step: u64) -> bool {
+        for ((v, a), b) in self.v.iter_mut().zip(&self.x1).zip(&self.x0) {
+            *v = (a - b) / self.dt;
+        }
+        let en = model.energy(&self.x1, &self.v, &self.active, &self.mass);
+        let (total, work) = (en.kinetic_j + en.elastic_j, self.work_j);
+        if !total.is_finite() || !work.is_finite() {
+            self.fail(step, format!("non-finite energy {total:e} J or work {work:e} J"));
+            return false;
+        }
+        self.energies.push((step, total, work));
+        true
+    }
+
+    /// Evaluates the energy at the last step recorded if the schedule left it out (`scene` is
+    /// the one recorded, still at that step).
+    pub fn evaluate_last(&mut self, scene: &ScenePipeline) {
+        if let Some((step, false)) = self.last
+            && self.result.finite
+        {
+            // `record` swapped the last step's positions into `x0` and kept the step before's.
+            std::mem::swap(&mut self.x0, &mut self.x1);
+            self.evaluate(scene.backend().model(), step);
+            std::mem::swap(&mut self.x0, &mut self.x1);
+            self.last = Some((step, true));
+        }
+    }
+
+    /// The first step that failed or could not be rated (non-finite values), with why.
+    pub fn first_failure(&self) -> Option<&(u64, String)> {
+        self.result.first_failure.as_ref()
+    }
+
+    /// `(step, E_t, E_0 + W_t)` at the steps where the energy was evaluated.
+    pub fn energies(&self) -> &[(u64, f64, f64)] {
+        &self.energies
+    }
+
+    /// The result of the steps recorded, judged ([`Verdict`]).
+    pub fn finish(self, name: String, change: String, steps: usize) -> VariantResult {
+        let mut r = self.result;
+        r.name = name;
+        r.change = change;
+        r.steps = steps;
+        r.median_step_ms = median_of(&self.ms).unwrap_or(0.0);
+        r.energy_j = self.energies.iter().map(|e| e.1).collect();
+        r.work_j = self.energies.iter().map(|e| e.2).collect();
+        let steps: Vec<u64> = self.energies.iter().map(|e| e.0).collect();
+        judge(&mut r, &steps);
+        r
+    }
 }
 
 /// The largest `E_t / (E_0 + W_t)` over the steps with positive work (`f64::MAX` where energy
@@ -464,7 +564,11 @@ fn judge(r: &mut VariantResult, steps: &[u64]) {
     if !r.energy_bounded {
         if r.max_energy_ratio > ENERGY_UNSTABLE {
             r.verdict = Verdict::Unstable;
-            r.reasons.push(format!("energy grew past the work done (max E / W {:.3})", r.max_energy_ratio));
+            r.reasons.push(if r.max_energy_ratio == f64::MAX {
+                "energy with no positive work done on the tissue to bound it".into()
+            } else {
+                format!("energy grew past the work done (max E / W {:.3})", r.max_energy_ratio)
+            });
         } else {
             r.verdict = r.verdict.max(Verdict::Warning);
             r.reasons.push(format!(
@@ -540,6 +644,38 @@ mod tests {
         judge(&mut r, &[1]);
         assert_eq!(r.verdict, Verdict::Unstable);
         assert_eq!(r.reasons.len(), 2, "every reason is given: {:?}", r.reasons);
+    }
+
+    /// The energy evaluated every 20 steps and at the last is the every-step check's at those
+    /// steps, and the work is summed the same way in between.
+    #[test]
+    fn a_check_every_few_steps_rates_the_same_energies_at_its_steps() {
+        let spec = crate::scenes::built_in("blunt-dissection", 0.5).expect("built-in").expect("scene builds");
+        let run = |every: usize| {
+            let mut scene = crate::report::open(spec.clone(), BackendKind::Cpu, "t").expect("scene");
+            let mut check = RunCheck::new(&scene, every);
+            // The blades reach the tissue at about step 40.
+            for _ in 0..55 {
+                let rep = scene.step().expect("step");
+                assert!(check.record(&scene, &rep));
+            }
+            check.evaluate_last(&scene);
+            check.evaluate_last(&scene);
+            let energies = check.energies().to_vec();
+            (energies, check.finish("t".into(), String::new(), 55))
+        };
+        let (all, r_all) = run(1);
+        let (few, r_few) = run(20);
+        assert_eq!(all.len(), 55);
+        assert_eq!(few.iter().map(|e| e.0).collect::<Vec<_>>(), [20, 40, 55], "the schedule and the last step, once");
+        for e in &few {
+            let same = all.iter().find(|a| a.0 == e.0).expect("the step is in the every-step check");
+            assert_eq!(same, e, "step {}", e.0);
+        }
+        assert!(few.iter().any(|e| e.1 > 0.0 && e.2 > 0.0), "something moved: {few:?}");
+        assert_eq!(r_all.verdict, Verdict::Stable, "{:?}", r_all.reasons);
+        assert_eq!(r_few.verdict, Verdict::Stable, "{:?}", r_few.reasons);
+        assert!(r_few.max_energy_ratio <= r_all.max_energy_ratio);
     }
 
     #[test]
