@@ -25,7 +25,7 @@ fn median(mut v: Vec<usize>) -> usize {
 }
 
 #[test]
-fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fracture() {
+fn blunt_dissection_with_multigrid_matches_block_jacobi_and_takes_fracture_into_the_hierarchy() {
     // 70 steps: the spatulas are in contact from about step 10, elements break from about 43.
     let steps = 70;
     // 1e-10: the blades' contact nodes slide, held by stiff normal springs (1000 times their own
@@ -64,20 +64,22 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_refreshes_on_fractur
         median(bj.iter().map(|r| r.step.cg.iterations).collect()),
     );
     assert!(4 * it_amg < it_bj, "median iterations: multigrid {it_amg}, block Jacobi {it_bj}");
-    // Set up once, at the first step; refreshed after every step that removed elements.
+    // Set up once, at the first step; after every step that removed elements the hierarchy
+    // takes them out (updated) or is refreshed (on its schedule); updated only then.
     let setups: Vec<u64> =
         amg.iter().filter(|r| r.step.precond_rebuild == PrecondRebuild::Setup).map(|r| r.step.step).collect();
     assert_eq!(setups, [1]);
+    let mut updates = 0;
     for w in amg.windows(2) {
+        let rebuild = w[1].step.precond_rebuild;
         if w[0].removed_elements > 0 {
-            assert_ne!(
-                w[1].step.precond_rebuild,
-                PrecondRebuild::Kept,
-                "step {}: refreshed after fracture",
-                w[1].step.step
-            );
+            assert_ne!(rebuild, PrecondRebuild::Kept, "step {}: the removal reaches the hierarchy", w[1].step.step);
+        } else {
+            assert_ne!(rebuild, PrecondRebuild::Updated, "step {}: updated with nothing removed", w[1].step.step);
         }
+        updates += usize::from(rebuild == PrecondRebuild::Updated);
     }
+    assert!(updates > 0, "removals between the scheduled refreshes are taken out of the hierarchy");
     // Block Jacobi keeps nothing between steps.
     assert!(bj.iter().all(|r| r.step.precond_rebuild == PrecondRebuild::Kept));
 }

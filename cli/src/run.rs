@@ -330,7 +330,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     let rebuilds = |k: fissure::step::PrecondRebuild| steps.iter().filter(|s| s.precond_rebuild == k).count();
     println!(
-        "phases (median ms): element {:.2}, assembly {:.2}, boundary {:.2} (preconditioner setup {:.2}), solve {:.2} (preconditioner apply {:.2}); CG iterations median {} max {}; {:?} preconditioner: {} set up, {} refreshed",
+        "phases (median ms): element {:.2}, assembly {:.2}, boundary {:.2} (preconditioner setup {:.2}), solve {:.2} (preconditioner apply {:.2}); CG iterations median {} max {}; {:?} preconditioner: {} set up, {} refreshed, {} updated for removed elements",
         median(&|s| s.phases.element_ms),
         median(&|s| s.phases.assembly_ms),
         median(&|s| s.phases.boundary_ms),
@@ -348,6 +348,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         },
         rebuilds(fissure::step::PrecondRebuild::Setup),
         rebuilds(fissure::step::PrecondRebuild::Refreshed),
+        rebuilds(fissure::step::PrecondRebuild::Updated),
     );
     if scene.backend().kind() == fissure::backend::BackendKind::Gpu {
         let per_step = |f: fn(&fissure::step::Transfers) -> u64| {

@@ -307,7 +307,7 @@ fn check_extra(reports: &[StepReport], extra: &[(&str, Vec<f64>)]) {
 /// phase times (`element_ms`, `assembly_ms`, `boundary_ms`, `solve_ms`, `precond_setup_ms`,
 /// `precond_apply_ms`, `rest_ms`, `total_ms`), `cg_iterations`, `rel_residual` (the true one),
 /// `converged` (0/1), `max_displacement_m`, `inverted_elements`, `non_finite`,
-/// `constrained_dofs`, `sliding_nodes`, `precond_rebuild` (0 kept, 1 refreshed, 2 set up); then, for each reaction group of the
+/// `constrained_dofs`, `sliding_nodes`, `precond_rebuild` (0 kept, 1 refreshed, 2 set up, 3 updated); then, for each reaction group of the
 /// first report, `<group>_fx_n`, `_fy_n`, `_fz_n` (force, newtons) and `<group>_tx_n_m`,
 /// `_ty_n_m`, `_tz_n_m` (torque, N m), looked up by name in each report (an empty field where a
 /// report lacks the group); then the `extra` columns (one value per report, such as

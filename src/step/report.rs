@@ -41,15 +41,19 @@ pub enum PrecondRebuild {
     Refreshed,
     /// Full setup.
     Setup,
+    /// A kept multigrid hierarchy with the contribution of the elements removed since its last
+    /// refresh taken out (its prolongators kept, its coarse operators their Galerkin products).
+    Updated,
 }
 
 impl PrecondRebuild {
-    /// 0 kept, 1 refreshed, 2 set up (the CSV column).
+    /// 0 kept, 1 refreshed, 2 set up, 3 updated (the CSV column).
     pub fn code(self) -> u8 {
         match self {
             PrecondRebuild::Kept => 0,
             PrecondRebuild::Refreshed => 1,
             PrecondRebuild::Setup => 2,
+            PrecondRebuild::Updated => 3,
         }
     }
 }

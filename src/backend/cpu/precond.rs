@@ -3,8 +3,14 @@
 //! `examples/amg_iterations.rs`).
 //!
 //! A hierarchy is set up once for the matrix pattern (again when the pattern changes: a new
-//! rearrangement) and refreshed numerically from the current matrix when
-//! - elements were removed since the last refresh (their blocks went to zero),
+//! rearrangement). Elements removed since the last step, with nothing else due, are taken out of
+//! it ([`Amg::subtract`]: their contribution at the rotations of the hierarchy's last refresh,
+//! kept as a [`Snapshot`], carried down its kept prolongators; the step reports
+//! [`PrecondRebuild::Updated`]). On the blunt dissection that is 0.3 ms median against a 10 ms
+//! refresh, at 5.8 against 5.6 mean iterations, the same elements removed and the same force
+//! error (6.0e-4 against 6.2e-4 of the peak, against a tol-1e-9 run). Without the elements at
+//! hand (the rearranged path) removals refresh. It is refreshed numerically from the current
+//! matrix when
 //! - a DOF the hierarchy holds as constrained is free now (a released contact node: the
 //!   hierarchy's identity row there would mis-scale it),
 //! - more than [`CAPTURED_FRACTION`] of the DOFs were captured since (constrained now, free in
@@ -26,6 +32,8 @@
 
 use std::time::Instant;
 
+use crate::element::ElementState;
+use crate::model::Model;
 use crate::solve::amg::{Amg, AmgSettings};
 use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
@@ -66,6 +74,71 @@ pub(super) struct PrecondRequest<'a> {
     /// that extra solves between steps leave the simulation's results as they were. A DOF
     /// released since the hierarchy was built refreshes it either way (`P V P` needs it).
     pub advance: bool,
+    /// The elements behind the matrix, where a kept hierarchy may take removed elements out
+    /// of itself instead of a refresh (`None`: a refresh; the rearranged path numbers its
+    /// nodes otherwise).
+    pub elements: Option<ElementView<'a>>,
+}
+
+/// The elements of this step's matrix `A = c_k K + c_m M`: what a kept hierarchy needs to
+/// subtract the contribution of elements removed since its last refresh
+/// ([`StepPreconditioner::prepare`]).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ElementView<'a> {
+    pub model: &'a Model,
+    /// This step's element records (their rotated gradients are the hierarchy's snapshot at a
+    /// refresh).
+    pub states: &'a [ElementState],
+    pub active: &'a [f64],
+    pub c_k: f64,
+    pub c_m: f64,
+}
+
+/// What a hierarchy's finest operator was made of at its last setup or refresh: each
+/// element's rotated gradients and mask value.
+#[derive(Clone, Debug)]
+struct Snapshot {
+    h: Vec<[[f64; 3]; 4]>,
+    active: Vec<f64>,
+}
+
+impl Snapshot {
+    fn of(view: &ElementView<'_>) -> Self {
+        Self { h: view.states.iter().map(|s| s.h).collect(), active: view.active.to_vec() }
+    }
+
+    /// The contribution to the snapshot's operator of the elements active in it and removed
+    /// in `view`: `c_k K_e` at the snapshot's rotations, and `c_m` times each node's share of
+    /// the element's lumped mass. Appends to `out`; returns how many elements.
+    fn removed(&self, view: &ElementView<'_>, out: &mut Vec<(u32, u32, Block)>) -> usize {
+        let (model, c_k, c_m) = (view.model, view.c_k, view.c_m);
+        let el = &model.elements;
+        let mut count = 0;
+        for (e, (&was, &now)) in self.active.iter().zip(view.active).enumerate() {
+            if was == 0.0 || now != 0.0 {
+                continue;
+            }
+            count += 1;
+            let (nodes, k, h) = (&model.mesh.tets[e], &el.coef[e], &self.h[e]);
+            let s = c_k * was;
+            for a in 0..4 {
+                for b in 0..4 {
+                    let g = k.gg[crate::element::pair_index(a, b)];
+                    out.push((
+                        nodes[a],
+                        nodes[b],
+                        crate::element::stiffness_block(&h[a], &h[b], s * k.vl, s * k.vm, s * g),
+                    ));
+                }
+            }
+            let density = model.materials[model.mesh.region[e] as usize].density_kg_per_m3;
+            let m = c_m * 0.25 * density * el.volume[e] * was;
+            for &n in nodes {
+                out.push((n, n, [m, 0.0, 0.0, 0.0, m, 0.0, 0.0, 0.0, m]));
+            }
+        }
+        count
+    }
 }
 
 /// The rows of the sliding nodes: each node's inverse diagonal block and its row of blocks.
@@ -123,6 +196,8 @@ struct Kept {
     /// Iterations of the first step's solve after the last setup or refresh (`None` until one
     /// ran).
     baseline: Option<usize>,
+    /// The elements at the last setup or refresh (`None`: not known, removals refresh).
+    snapshot: Option<Snapshot>,
 }
 
 /// Block inverses or a multigrid hierarchy, and the mask of this step's solve.
@@ -182,8 +257,25 @@ impl StepPreconditioner {
                 }
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
                 let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
-                let due = stale || scheduled || k.removed != req.removed_elements;
-                if released || (req.advance && due) {
+                let removed = k.removed != req.removed_elements;
+                let due = stale || scheduled || removed;
+                // Only elements removed: their contribution taken out of the kept hierarchy.
+                let update = match (&k.snapshot, &req.elements) {
+                    (Some(snap), Some(view)) if req.advance && removed && !stale && !scheduled && !released => {
+                        let mut delta = Vec::new();
+                        snap.removed(view, &mut delta);
+                        Some((delta, view.active))
+                    }
+                    _ => None,
+                };
+                if let Some((delta, active)) = update {
+                    k.amg.subtract(&delta);
+                    if let Some(snap) = k.snapshot.as_mut() {
+                        snap.active.copy_from_slice(active);
+                    }
+                    k.removed = req.removed_elements;
+                    PrecondRebuild::Updated
+                } else if released || (req.advance && due) {
                     k.amg.refresh(a, constrained);
                     k.mask.clear();
                     k.mask.extend_from_slice(constrained.unwrap_or(&[]));
@@ -191,6 +283,7 @@ impl StepPreconditioner {
                     k.removed = req.removed_elements;
                     k.age = 0;
                     k.baseline = None;
+                    k.snapshot = req.elements.as_ref().map(Snapshot::of);
                     PrecondRebuild::Refreshed
                 } else {
                     PrecondRebuild::Kept
@@ -206,6 +299,7 @@ impl StepPreconditioner {
                     removed: req.removed_elements,
                     age: 0,
                     baseline: None,
+                    snapshot: req.elements.as_ref().map(Snapshot::of),
                 });
                 PrecondRebuild::Setup
             }
@@ -247,6 +341,8 @@ impl StepPreconditioner {
             k.mask.resize(3 * a.nrows, false);
             k.age = 0;
             k.baseline = None;
+            // The step's elements are not at hand here: the next removal refreshes.
+            k.snapshot = None;
             self.rebuild = PrecondRebuild::Refreshed;
         }
         ms(t0)

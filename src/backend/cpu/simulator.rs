@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use super::precond::ElementView;
 use super::solve::{ConstrainedSolve, SolveOptions, SolveOutcome, ms};
 use crate::constraints::{ConstraintGroup, DofMarks, GroupReaction, check_group_nodes, empty_reactions};
 use crate::element::{self, ElementState};
@@ -41,6 +42,8 @@ struct Workspace {
     v_prev: Vec<f64>,
     /// The marking's sliding nodes, in its order (the multigrid's correction around them).
     slide_nodes: Vec<u32>,
+    /// `(c_k, c_m)` of the last assembly of `a`.
+    coefficients: (f64, f64),
 }
 
 /// A scene being simulated on the CPU: the model, its boundary conditions and solver settings,
@@ -150,6 +153,7 @@ impl Simulator {
         let m = &self.model;
         let el = &m.elements;
         let elems = &self.ws.elems;
+        self.ws.coefficients = (c_k, c_m);
         let masses = if self.active_mass.is_empty() { &m.mass } else { &self.active_mass };
         for (d, mass) in self.ws.diag.iter_mut().zip(masses) {
             *d = c_m * mass;
@@ -244,7 +248,8 @@ impl Simulator {
     /// Solves the marked system; the initial guess is in `sol`.
     fn solve_constrained(&mut self, floor: f64) -> SolveOutcome {
         let ws = &mut self.ws;
-        let opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
+        let elements = (&ws.elems[..], ws.coefficients);
+        let opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes, elements);
         ws.solve.solve(&ws.a, &ws.b, &ws.marks, &ws.dof_value, &mut ws.sol, opt)
     }
 
@@ -396,7 +401,8 @@ impl Simulator {
         let tol = rel_tol.unwrap_or(self.settings.rel_tol);
         let floor = self.model.residual_floor(c.stiffness, c.mass, self.settings.dt_s, floor_relative(tol));
         let ws = &mut self.ws;
-        let mut opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes);
+        let elements = (&ws.elems[..], ws.coefficients);
+        let mut opt = solve_options(&self.settings, &self.model, &self.active, floor, &ws.slide_nodes, elements);
         if let Some(tol) = rel_tol {
             opt.cg.rel_tol = tol;
         }
@@ -523,15 +529,25 @@ fn floor_relative(rel_tol: f64) -> f64 {
 pub const FLOOR_PER_TOL: f64 = 1e-4;
 
 /// What the constrained solve needs of the settings and the scene.
+/// `elements` are this step's element records and the coefficients `(c_k, c_m)` the matrix was
+/// assembled with.
 fn solve_options<'a>(
     s: &StepSettings,
     model: &'a Model,
-    active: &[f64],
+    active: &'a [f64],
     floor: f64,
     stiffened: &'a [u32],
+    (states, (c_k, c_m)): (&'a [ElementState], (f64, f64)),
 ) -> SolveOptions<'a> {
     let preconditioner = s.preconditioner.for_cpu(model.num_nodes(), model.can_fracture());
     let multigrid = preconditioner == crate::solve::PreconditionerKind::Amg;
+    let elements = (multigrid && model.can_fracture() && states.len() == model.num_tets()).then_some(ElementView {
+        model,
+        states,
+        active,
+        c_k,
+        c_m,
+    });
     SolveOptions {
         boundary: s.boundary,
         preconditioner,
@@ -543,5 +559,6 @@ fn solve_options<'a>(
         rearrange_every_step: s.rearrange_every_step,
         floor,
         stiffened,
+        elements,
     }
 }

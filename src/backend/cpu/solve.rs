@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use super::precond::{PrecondRequest, StepPreconditioner};
+use super::precond::{ElementView, PrecondRequest, StepPreconditioner};
 use crate::constraints::DofMarks;
 use crate::solve::amg::AmgSettings;
 use crate::solve::{CgSettings, CgStats, CgWorkspace, LinearOperator, PreconditionerKind, Projected, pcg};
@@ -62,6 +62,9 @@ pub(super) struct SolveOptions<'a> {
     pub floor: f64,
     /// Nodes carrying a sliding contact spring (the multigrid correction around them).
     pub stiffened: &'a [u32],
+    /// The matrix's elements, where a kept hierarchy takes removed elements out of itself
+    /// (multigrid on a scene that can break; `None` elsewhere).
+    pub elements: Option<ElementView<'a>>,
 }
 
 impl ConstrainedSolve {
@@ -163,7 +166,7 @@ impl ConstrainedSolve {
                     *bi -= ti;
                 }
                 // The rearranged matrix numbers its nodes differently: no sliding-node correction there.
-                let req = PrecondRequest { stiffened: &[], ..opt.request(&self.rest_ff, new_pattern) };
+                let req = PrecondRequest { stiffened: &[], elements: None, ..opt.request(&self.rest_ff, new_pattern) };
                 let (rebuild, setup) = self.pre.prepare(&r.ff, None, req);
                 let t_bc = ms(t0);
                 let t1 = Instant::now();
@@ -267,6 +270,7 @@ impl<'a> SolveOptions<'a> {
             rest,
             stiffened: self.stiffened,
             advance: true,
+            elements: self.elements,
         }
     }
 }
@@ -337,6 +341,7 @@ mod tests {
             rest,
             stiffened: &[],
             advance: true,
+            elements: None,
         }
     }
 

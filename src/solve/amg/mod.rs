@@ -38,6 +38,7 @@ mod product;
 mod smoother;
 mod tentative;
 
+use std::collections::HashMap;
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -358,6 +359,26 @@ fn apply_mask(start: usize, end: usize, row_ptr: &[u32], cols: &[u32], mask: &[b
     }
 }
 
+/// `b` with the rows of `mask`ed DOFs of node `i` and the columns of those of node `j` zeroed
+/// (a change to an operator whose masked DOFs are identity rows and columns).
+fn mask_block(b: &mut Block, mask: &[bool], i: usize, j: usize) {
+    for r in 0..3 {
+        for c in 0..3 {
+            if mask[3 * i + r] || mask[3 * j + c] {
+                b[3 * r + c] = 0.0;
+            }
+        }
+    }
+}
+
+fn norm(b: &Block) -> f64 {
+    b.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+fn transpose(b: &Block) -> Block {
+    [b[0], b[3], b[6], b[1], b[4], b[7], b[2], b[5], b[8]]
+}
+
 /// `P = (I - w D^-1 A) T` into `tr.p` (whose values hold `A T` on entry).
 fn smooth_prolongator(dinv: &[Block], w: f64, tr: &mut Transfer) {
     let BlockCsr { row_ptr, values, .. } = &mut tr.p;
@@ -515,6 +536,84 @@ impl Amg {
         times.coarse_ms = ms(t0);
         self.times = times;
         self.round();
+    }
+
+    /// Takes `delta` out of the hierarchy without a refresh: `delta` holds finest-level blocks
+    /// `(row, column, block)` to subtract, symmetric as a whole (a removed element's
+    /// contribution to `A`, each pair of nodes both ways, each diagonal block once; repeats are
+    /// summed). The hierarchy's constraint mask applies to it. The change is carried down
+    /// through the kept prolongators, `A_{l+1} -= P_l^T dA_l P_l`, so every coarse operator is
+    /// still the Galerkin operator of the kept `P_l` (exact, and positive semi-definite where
+    /// `A_0 - dA_0` is: a sum of the remaining elements' contributions). The block inverses of
+    /// the rows whose diagonal changed are recomputed; a diagonal block left at under 1e-9 of
+    /// its norm (a node whose elements were all removed) gets a zero inverse, so the smoother
+    /// leaves it. The prolongators, spectral estimates and the coarsest level's factor are kept
+    /// (its operator is updated; see the body for why the cycle stays positive definite with
+    /// the old factor). Returns the coarse blocks changed on each level below the finest.
+    pub fn subtract(&mut self, delta: &[(u32, u32, Block)]) -> Vec<usize> {
+        let t0 = Instant::now();
+        let mut changed = Vec::new();
+        let mut d: HashMap<(u32, u32), Block> = HashMap::new();
+        for &(i, j, b) in delta {
+            let e = d.entry((i, j)).or_insert([0.0; 9]);
+            for (e, b) in e.iter_mut().zip(&b) {
+                *e += b;
+            }
+        }
+        for (l, lev) in self.levels.iter_mut().enumerate() {
+            let mut list: Vec<((u32, u32), Block)> = d.drain().collect();
+            list.sort_unstable_by_key(|e| e.0);
+            for ((i, j), b) in &mut list {
+                mask_block(b, &lev.mask, *i as usize, *j as usize);
+            }
+            if l > 0 {
+                changed.push(list.len());
+            }
+            for &((i, j), b) in &list {
+                let k = lev.a.find(i as usize, j as usize).expect("a change within the operator's pattern");
+                let before = (i == j).then(|| norm(&lev.a.values[k]));
+                for (v, b) in lev.a.values[k].iter_mut().zip(&b) {
+                    *v -= b;
+                }
+                if let Some(before) = before {
+                    let diag = &lev.a.values[k];
+                    lev.dinv[i as usize] = if norm(diag) <= 1e-9 * before {
+                        [0.0; 9]
+                    } else {
+                        crate::sparse::invert_block(diag).unwrap_or([0.0; 9])
+                    };
+                }
+            }
+            if let Some(s) = lev.single.as_mut() {
+                for &((i, j), _) in &list {
+                    let k = lev.a.find(i as usize, j as usize).expect("found above");
+                    s.a[k] = lev.a.values[k].map(|v| v as f32);
+                    if i == j {
+                        s.dinv[i as usize] = lev.dinv[i as usize].map(|v| v as f32);
+                    }
+                }
+            }
+            let Some(tr) = lev.down.as_ref() else { break };
+            let p = &tr.p;
+            for &((i, j), b) in &list {
+                let (i, j) = (i as usize, j as usize);
+                for q in p.row_ptr[j] as usize..p.row_ptr[j + 1] as usize {
+                    let bp = product::mul(&b, &p.values[q]);
+                    for k in p.row_ptr[i] as usize..p.row_ptr[i + 1] as usize {
+                        let pt = transpose(&p.values[k]);
+                        let e = d.entry((p.cols[k], p.cols[q])).or_insert([0.0; 9]);
+                        product::mul_add(e, &pt, &bp);
+                    }
+                }
+            }
+        }
+        // The coarsest level keeps its factor: the removal only lowered the operator
+        // (`A_c' = A_c - dA_c`, `dA_c` positive semi-definite), so the old inverse satisfies
+        // `0 < eig(A_c^-1 A_c') <= 1`. The coarse correction then under-corrects and the cycle
+        // stays symmetric positive definite; refactoring (a dense Cholesky, 4-6 ms at 396
+        // unknowns) would cost the update about 20 times over.
+        self.times = SetupTimes { galerkin_ms: ms(t0), ..SetupTimes::default() };
+        changed
     }
 
     /// Prepares the cycle's storage for the precision of the settings (after a setup or a
@@ -694,4 +793,119 @@ fn cycle<P: CyclePrecision>(levels: &mut [Level], coarse: &mut CoarseSolve, sm: 
     let next = P::view(&mut rest[0]).bufs;
     (next.b, next.x) = (nb, nx);
     smooth(&mut v, sm, b, x, false);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::SplitMix64;
+    use crate::solve::vec::dot;
+    use crate::solve::{CgSettings, CgWorkspace, Projected, pcg};
+
+    /// A graph Laplacian with a shift on the 8^3 cube's pattern, times the 3x3 identity: `w`
+    /// per edge and 0.01 on the diagonal.
+    fn laplacian() -> (BlockCsr, Vec<[f64; 3]>) {
+        crate::sparse::on_cube_pattern(8, |_, i, j, deg| {
+            let d = if i == j { deg - 1.0 + 0.01 } else { -1.0 };
+            [d, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, d]
+        })
+    }
+
+    fn scaled_identity(v: f64) -> Block {
+        [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+    }
+
+    /// The edges `(i, j)` of `a` with `i < j` and a row in `rows`, each as its Laplacian
+    /// contribution (both diagonal blocks and both couplings).
+    fn edge_terms(a: &BlockCsr, rows: &[usize], out: &mut Vec<(u32, u32, Block)>) {
+        for &i in rows {
+            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+                let j = a.cols[k] as usize;
+                if j == i || (rows.contains(&j) && j < i) {
+                    continue;
+                }
+                let (i, j) = (i as u32, j as u32);
+                out.extend([(i, i, scaled_identity(1.0)), (j, j, scaled_identity(1.0))]);
+                out.extend([(i, j, scaled_identity(-1.0)), (j, i, scaled_identity(-1.0))]);
+            }
+        }
+    }
+
+    /// Taking a sum of positive semi-definite terms out of a hierarchy leaves every coarse
+    /// operator the Galerkin product of the kept prolongator and the level above, the block
+    /// inverses those of the new diagonals (zero for a node left with nothing), and the cycle a
+    /// symmetric positive definite preconditioner that PCG converges with on the new matrix.
+    #[test]
+    fn subtracting_terms_keeps_the_galerkin_chain_and_a_positive_cycle() {
+        let (a, rest) = laplacian();
+        let n = 3 * a.nrows;
+        // The base fixed (a mask for the hierarchy), the cycle in f32 and in f64.
+        let mask: Vec<bool> = (0..n).map(|d| rest[d / 3][2] == 0.0).collect();
+        for single in [false, true] {
+            let settings = AmgSettings { max_coarse_dofs: 60, single_precision: single, ..Default::default() };
+            let mut amg = Amg::new(&a, &rest, Some(&mask), settings);
+            assert!(amg.levels.len() >= 3, "{:?}", amg.levels());
+            // Node `orphan` loses every edge and its shift; nodes around the centre lose theirs.
+            let orphan = 4 * 64 + 4 * 8 + 4;
+            let mut delta = Vec::new();
+            edge_terms(&a, &[orphan, orphan + 1, orphan + 8, orphan + 64], &mut delta);
+            delta.push((orphan as u32, orphan as u32, scaled_identity(0.01)));
+            let changed = amg.subtract(&delta);
+            assert!(changed.iter().all(|&c| c > 0), "{changed:?}");
+            // The finest operator is A minus the terms, masked.
+            let mut want = a.clone();
+            for &(i, j, b) in &delta {
+                let k = want.find(i as usize, j as usize).expect("pattern");
+                for (v, b) in want.values[k].iter_mut().zip(&b) {
+                    *v -= b;
+                }
+            }
+            let mut masked = want.clone();
+            copy_masked(&want, &mask, &mut masked);
+            let worst = |x: &[Block], y: &[Block]| {
+                let scale = y.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+                x.iter().flatten().zip(y.iter().flatten()).fold(0.0f64, |m, (p, q)| m.max((p - q).abs())) / scale
+            };
+            assert!(worst(&amg.levels[0].a.values, &masked.values) < 1e-14);
+            // Each coarse operator is R A P of the level above with the kept P.
+            for l in 0..amg.levels.len() - 1 {
+                let (fine, next) = (&amg.levels[l], &amg.levels[l + 1]);
+                let tr = fine.down.as_ref().expect("a transfer");
+                let (mut ap, mut c) = (tr.ap.clone(), next.a.clone());
+                product::numeric(&fine.a, &tr.p, &mut ap);
+                product::numeric(&tr.r, &ap, &mut c);
+                apply_mask(0, c.nrows, &c.row_ptr, &c.cols, &next.mask, &mut c.values);
+                let w = worst(&next.a.values, &c.values);
+                assert!(w < 1e-12, "level {}: {w:e} off its Galerkin product", l + 1);
+            }
+            // Block inverses of the rows changed; the orphan's is zero.
+            let fine = &amg.levels[0];
+            assert_eq!(fine.dinv[orphan], [0.0; 9]);
+            let i = orphan + 1;
+            let d = fine.a.values[fine.a.find(i, i).expect("diagonal")];
+            let inv = crate::sparse::invert_block(&d).expect("invertible");
+            assert!(fine.dinv[i].iter().zip(&inv).all(|(p, q)| (p - q).abs() <= 1e-14 * q.abs().max(1.0)));
+            // Symmetric and positive on vectors that vanish where the new matrix has nothing.
+            let mut held = mask.clone();
+            held[3 * orphan..3 * orphan + 3].fill(true);
+            let mut rng = SplitMix64(5);
+            let mut random =
+                || -> Vec<f64> { (0..n).map(|d| if held[d] { 0.0 } else { rng.next_f64() - 0.5 }).collect() };
+            let (u, v) = (random(), random());
+            let (mut mu, mut mv) = (vec![0.0; n], vec![0.0; n]);
+            amg.vcycle(&u, &mut mu);
+            amg.vcycle(&v, &mut mv);
+            let tol = if single { 1e-5 } else { 1e-12 };
+            let (p, q) = (dot(&mu, &v), dot(&u, &mv));
+            assert!((p - q).abs() <= tol * crate::solve::norm(&mu) * crate::solve::norm(&v), "{p:e} vs {q:e}");
+            assert!(dot(&mu, &u) > 0.0);
+            // PCG on the new matrix, the orphan held, with the updated hierarchy.
+            let b = random();
+            let mut x = vec![0.0; n];
+            let op = Projected { a: &want, constrained: &held };
+            let cg = CgSettings { rel_tol: 1e-8, max_iter: 200 };
+            let st = pcg(&op, &mut amg, &b, &mut x, cg, 0.0, &mut CgWorkspace::default());
+            assert!(st.converged && st.iterations < 40, "{st:?}");
+        }
+    }
 }
