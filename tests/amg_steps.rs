@@ -84,6 +84,31 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_takes_fracture_into_
     assert!(bj.iter().all(|r| r.step.precond_rebuild == PrecondRebuild::Kept));
 }
 
+/// Heavy fracture (the stability check's variant: every threshold divided by 10) removes
+/// thousands of elements and orphans hundreds of nodes; the hierarchy that takes them out of
+/// itself stays a positive definite preconditioner: every step converges. (Before the
+/// pseudo-inverse of the diagonal blocks rounding left of removed stiffness, 13 of these 100
+/// steps broke down.)
+#[test]
+fn multigrid_takes_heavy_fracture_out_of_its_hierarchy_and_every_step_converges() {
+    let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+    for m in &mut spec.model.materials {
+        m.fracture_threshold_pa = m.fracture_threshold_pa.map(|t| t / 10.0);
+    }
+    spec.settings.preconditioner = PreconditionerKind::Amg;
+    let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+    let (mut updated, mut orphans, mut removed) = (0, 0, 0);
+    for _ in 0..100 {
+        let r = pipeline.step().expect("step");
+        assert!(r.step.cg.converged && !r.step.cg.breakdown, "step {}: {:?}", r.step.step, r.step.cg);
+        updated += usize::from(r.step.precond_rebuild == PrecondRebuild::Updated);
+        orphans = r.orphan_nodes;
+        removed = r.removed_total;
+    }
+    println!("heavy fracture: {removed} elements removed, {orphans} orphan nodes, {updated} updates");
+    assert!(removed > 2000 && orphans > 100 && updated > 30, "{removed} removed, {orphans} orphans, {updated} updates");
+}
+
 #[test]
 fn multigrid_on_the_rearranged_path_gives_the_projected_answer() {
     let problem = CubeProblem { nodes: [7; 3], ..Default::default() };

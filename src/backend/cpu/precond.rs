@@ -314,7 +314,7 @@ impl StepPreconditioner {
     /// it counts as stalled: [`STALL_FACTOR`] times the first solve's after the hierarchy's
     /// last setup or refresh, at least [`STALL_MIN_ITERATIONS`]; `None` where nothing is kept
     /// (block inverses, a hierarchy set up or refreshed for this step, no solve since) or the
-    /// budget is not below `cap`.
+    /// budget is not below `cap`. A hierarchy updated for removed elements is a kept one.
     ///
     /// A kept hierarchy is a stale preconditioner: on the 100k-node hemisphere press, when the
     /// blades stop and the contact nodes fall from 217 to 175, a kept one took 82-301
@@ -323,7 +323,7 @@ impl StepPreconditioner {
     /// ([`Self::refresh_stalled`]).
     pub(super) fn stall_budget(&self, cap: usize) -> Option<usize> {
         let k = self.multigrid.as_ref().filter(|_| self.use_multigrid)?;
-        if self.rebuild != PrecondRebuild::Kept {
+        if !matches!(self.rebuild, PrecondRebuild::Kept | PrecondRebuild::Updated) {
             return None;
         }
         let budget = (STALL_FACTOR * k.baseline?).max(STALL_MIN_ITERATIONS);

@@ -371,6 +371,26 @@ fn mask_block(b: &mut Block, mask: &[bool], i: usize, j: usize) {
     }
 }
 
+/// A diagonal block's eigenvalues under this fraction of the block's norm before a
+/// [`Amg::subtract`] are taken as gone (what is left of stiffness removed, up to rounding).
+const RETAINED: f64 = 1e-6;
+
+/// The pseudo-inverse of the symmetric block `b` over its eigenvalues above `floor` (zero
+/// elsewhere): positive semi-definite, whatever rounding left in the directions below.
+fn pseudo_inverse(b: &Block, floor: f64) -> Block {
+    let m = nalgebra::Matrix3::from_row_slice(b);
+    let e = ((m + m.transpose()) * 0.5).symmetric_eigen();
+    let mut out = nalgebra::Matrix3::zeros();
+    for k in 0..3 {
+        let mu = e.eigenvalues[k];
+        if mu > floor {
+            let v = e.eigenvectors.column(k);
+            out += v * v.transpose() / mu;
+        }
+    }
+    std::array::from_fn(|k| out[(k / 3, k % 3)])
+}
+
 fn norm(b: &Block) -> f64 {
     b.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
@@ -545,9 +565,12 @@ impl Amg {
     /// through the kept prolongators, `A_{l+1} -= P_l^T dA_l P_l`, so every coarse operator is
     /// still the Galerkin operator of the kept `P_l` (exact, and positive semi-definite where
     /// `A_0 - dA_0` is: a sum of the remaining elements' contributions). The block inverses of
-    /// the rows whose diagonal changed are recomputed; a diagonal block left at under 1e-9 of
-    /// its norm (a node whose elements were all removed) gets a zero inverse, so the smoother
-    /// leaves it. The prolongators, spectral estimates and the coarsest level's factor are kept
+    /// the rows whose diagonal changed are recomputed as pseudo-inverses over the eigenvalues
+    /// above [`RETAINED`] of the block's norm before: what rounding leaves of a direction whose
+    /// stiffness was all removed (a node whose elements all broke, an aggregate of such nodes)
+    /// is not inverted, so the smoother leaves it. (Inverted as it was, such a residue gave
+    /// huge indefinite blocks, and PCG broke down on 13 of 100 steps of the blunt dissection
+    /// with its fracture thresholds divided by 10.) The prolongators, spectral estimates and the coarsest level's factor are kept
     /// (its operator is updated; see the body for why the cycle stays positive definite with
     /// the old factor). Returns the coarse blocks changed on each level below the finest.
     pub fn subtract(&mut self, delta: &[(u32, u32, Block)]) -> Vec<usize> {
@@ -576,12 +599,7 @@ impl Amg {
                     *v -= b;
                 }
                 if let Some(before) = before {
-                    let diag = &lev.a.values[k];
-                    lev.dinv[i as usize] = if norm(diag) <= 1e-9 * before {
-                        [0.0; 9]
-                    } else {
-                        crate::sparse::invert_block(diag).unwrap_or([0.0; 9])
-                    };
+                    lev.dinv[i as usize] = pseudo_inverse(&lev.a.values[k], RETAINED * before);
                 }
             }
             if let Some(s) = lev.single.as_mut() {
@@ -885,6 +903,20 @@ mod tests {
             let d = fine.a.values[fine.a.find(i, i).expect("diagonal")];
             let inv = crate::sparse::invert_block(&d).expect("invertible");
             assert!(fine.dinv[i].iter().zip(&inv).all(|(p, q)| (p - q).abs() <= 1e-14 * q.abs().max(1.0)));
+            // A diagonal left with a rounding residue that is not positive definite (stiffness
+            // removed up to rounding): its inverse is no larger than the floor allows, and
+            // positive semi-definite.
+            let j = orphan + 2;
+            let kj = amg.levels[0].a.find(j, j).expect("diagonal");
+            let dj = amg.levels[0].a.values[kj];
+            let residue = [1e-13, 0.0, 0.0, 0.0, -1e-13, 0.0, 0.0, 0.0, 0.5 * dj[8]];
+            let gone: Block = std::array::from_fn(|c| dj[c] - residue[c]);
+            amg.subtract(&[(j as u32, j as u32, gone)]);
+            let inv = nalgebra::Matrix3::from_row_slice(&amg.levels[0].dinv[j]);
+            let e = inv.symmetric_eigen().eigenvalues;
+            assert!(e.min() >= -1e-12 * e.max().abs(), "positive semi-definite: {e:?}");
+            assert!((e.max() - 1.0 / residue[8]).abs() <= 1e-9 * e.max(), "the kept direction inverted: {e:?}");
+            assert!(e.iter().filter(|&&v| v.abs() > 1e-9 * e.max()).count() == 1, "the rest dropped: {e:?}");
             // Symmetric and positive on vectors that vanish where the new matrix has nothing.
             let mut held = mask.clone();
             held[3 * orphan..3 * orphan + 3].fill(true);
