@@ -566,7 +566,7 @@ impl Amg {
     /// still the Galerkin operator of the kept `P_l` (exact, and positive semi-definite where
     /// `A_0 - dA_0` is: a sum of the remaining elements' contributions). The block inverses of
     /// the rows whose diagonal changed are recomputed as pseudo-inverses over the eigenvalues
-    /// above [`RETAINED`] of the block's norm before: what rounding leaves of a direction whose
+    /// above 1e-6 of the block's norm before: what rounding leaves of a direction whose
     /// stiffness was all removed (a node whose elements all broke, an aggregate of such nodes)
     /// is not inverted, so the smoother leaves it. (Inverted as it was, such a residue gave
     /// huge indefinite blocks, and PCG broke down on 13 of 100 steps of the blunt dissection
