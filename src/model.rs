@@ -206,23 +206,34 @@ impl Model {
     pub fn energy(&self, x: &[f64], v: &[f64], active: &[f64], mass: &[f64]) -> Energy {
         use rayon::prelude::*;
         let el = &self.elements;
-        let elastic = self
+        // Summed in fixed chunks, then the chunks in order: the same total on any thread count
+        // and in any run.
+        const CHUNK: usize = 1024;
+        let partials: Vec<f64> = self
             .mesh
             .tets
-            .par_iter()
+            .par_chunks(CHUNK)
             .enumerate()
-            .filter(|&(e, _)| active[e] != 0.0)
-            .map(|(e, nodes)| {
-                let xe = nodes.map(|n| {
-                    let k = 3 * n as usize;
-                    [x[k], x[k + 1], x[k + 2]]
-                });
-                let f = element::deformation_gradient(&xe, &el.grads[e]);
-                let (r, _) = element::rotation(&f, &mut nalgebra::Matrix3::identity());
-                let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
-                active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu)
+            .map(|(c, tets)| {
+                let mut sum = 0.0;
+                for (k, nodes) in tets.iter().enumerate() {
+                    let e = c * CHUNK + k;
+                    if active[e] == 0.0 {
+                        continue;
+                    }
+                    let xe = nodes.map(|n| {
+                        let k = 3 * n as usize;
+                        [x[k], x[k + 1], x[k + 2]]
+                    });
+                    let f = element::deformation_gradient(&xe, &el.grads[e]);
+                    let (r, _) = element::rotation(&f, &mut nalgebra::Matrix3::identity());
+                    let (lambda, mu) = (el.coef[e].vl / el.volume[e], el.coef[e].vm / el.volume[e]);
+                    sum += active[e] * element::corotated_energy(&f, &r, el.volume[e], lambda, mu);
+                }
+                sum
             })
-            .sum();
+            .collect();
+        let elastic = partials.iter().sum();
         let kinetic =
             v.chunks_exact(3).zip(mass).map(|(v, m)| 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])).sum();
         Energy { kinetic_j: kinetic, elastic_j: elastic }
