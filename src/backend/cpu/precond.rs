@@ -3,12 +3,12 @@
 //! `examples/amg_iterations.rs`).
 //!
 //! A hierarchy is set up once for the matrix pattern (again when the pattern changes: a new
-//! rearrangement). Elements removed since the last step, with nothing else due, are taken out of
-//! it ([`Amg::subtract`]: their contribution at the rotations of the hierarchy's last refresh,
-//! kept as a [`Snapshot`], carried down its kept prolongators; the step reports
-//! [`PrecondRebuild::Updated`]). On the blunt dissection that is 0.3 ms median against a 10 ms
-//! refresh, at 5.8 against 5.6 mean iterations, the same elements removed and the same force
-//! error (6.0e-4 against 6.2e-4 of the peak, against a tol-1e-9 run). Without the elements at
+//! rearrangement). Elements removed since the hierarchy last saw the mask, with nothing else
+//! due, are taken out of it ([`Amg::subtract`]: their contribution at the rotations of the
+//! hierarchy's last refresh, kept as a [`Snapshot`], carried down its kept prolongators; the
+//! step reports [`PrecondRebuild::Updated`]). On the blunt dissection that is 0.3-0.4 ms median
+//! against a 10 ms refresh, at 5.8 against 5.6 mean iterations, the same elements removed and
+//! the same force error (6.0e-4 against 6.2e-4 of the peak, against a tol-1e-9 run). Without the elements at
 //! hand (the rearranged path) removals refresh. It is refreshed numerically from the current
 //! matrix when
 //! - a DOF the hierarchy holds as constrained is free now (a released contact node: the
@@ -109,16 +109,14 @@ impl Snapshot {
 
     /// The contribution to the snapshot's operator of the elements active in it and removed
     /// in `view`: `c_k K_e` at the snapshot's rotations, and `c_m` times each node's share of
-    /// the element's lumped mass. Appends to `out`; returns how many elements.
-    fn removed(&self, view: &ElementView<'_>, out: &mut Vec<(u32, u32, Block)>) -> usize {
+    /// the element's lumped mass. Appends to `out`.
+    fn removed(&self, view: &ElementView<'_>, out: &mut Vec<(u32, u32, Block)>) {
         let (model, c_k, c_m) = (view.model, view.c_k, view.c_m);
         let el = &model.elements;
-        let mut count = 0;
         for (e, (&was, &now)) in self.active.iter().zip(view.active).enumerate() {
             if was == 0.0 || now != 0.0 {
                 continue;
             }
-            count += 1;
             let (nodes, k, h) = (&model.mesh.tets[e], &el.coef[e], &self.h[e]);
             let s = c_k * was;
             for a in 0..4 {
@@ -137,7 +135,6 @@ impl Snapshot {
                 out.push((n, n, [m, 0.0, 0.0, 0.0, m, 0.0, 0.0, 0.0, m]));
             }
         }
-        count
     }
 }
 
