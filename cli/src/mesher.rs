@@ -84,6 +84,16 @@ impl Progress for Bars {
     }
 }
 
+/// `--interfaces` (a scenario's `[mesh] interfaces`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LabelInterfacesArg {
+    /// The lattice cut by the label interfaces: regions conform to the label map.
+    Cut,
+    /// Each tetrahedron labelled at its centroid (a staircase; keeps labels thinner than the
+    /// lattice).
+    Centroid,
+}
+
 /// `fissure mesh FILE`: check and mesh a surface, or check and repair a volume mesh; write the
 /// tetrahedra as VTU.
 #[derive(Args, Clone, Debug)]
@@ -100,6 +110,9 @@ pub struct MeshArgs {
     /// factor = 4 }'`.
     #[arg(long)]
     pub refine: Option<String>,
+    /// How a label volume's regions follow the interfaces between labels.
+    #[arg(long, value_enum, default_value_t = LabelInterfacesArg::Cut)]
+    pub interfaces: LabelInterfacesArg,
     /// Write the tetrahedra here (.vtu).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -190,6 +203,10 @@ fn run_labels(args: MeshArgs, t: std::time::Instant) -> Result<()> {
         resolution: MeshResolution::TargetNodes(args.nodes),
         include: Vec::new(),
         refine: args.refine.as_deref().map(parse_refine).transpose()?,
+        interfaces: match args.interfaces {
+            LabelInterfacesArg::Cut => fissure::scenario::LabelInterfaces::Cut,
+            LabelInterfacesArg::Centroid => fissure::scenario::LabelInterfaces::Centroid,
+        },
     };
     let (m, text) = fissure_preprocess::scenario::label_request(&req, &Bars::new())?;
     println!("{text}");

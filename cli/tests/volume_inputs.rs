@@ -195,6 +195,11 @@ fn a_label_volume_meshes_on_the_command_line() {
             && report.contains("\n  7: "),
         "{report}"
     );
+    assert!(report.contains("label interfaces (the lattice cut by them"), "{report}");
     let back = ok("re-read", &fissure(&["mesh", &d("ball.vtu")]));
     assert!(back.contains("regions (from cell data `region`):\n  5: ") && back.contains("\n  7: "), "{back}");
+    // The staircase of centroid labels on request.
+    let staircase =
+        ok("mesh labels, centroid", &fissure(&["mesh", &d("ball.nii"), "--nodes", "800", "--interfaces", "centroid"]));
+    assert!(staircase.contains("label interfaces not cut"), "{staircase}");
 }

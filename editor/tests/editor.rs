@@ -352,6 +352,26 @@ fn a_dropped_label_map_is_meshed_with_a_material_per_label() {
     let counts = h.state().region_counts();
     assert!(counts[1] > 0 && counts[2] > counts[1], "{counts:?} of {}", t.mesh.num_tets());
     h.get_by_label("Volume mesh report");
+    // Cut by the label interfaces by default; the staircase of centroid labels on a click, the
+    // label volume meshed again uncut (fewer tetrahedra: no cut pieces).
+    assert!(h.state().mesh.volume_report.as_deref().is_some_and(|r| r.contains("the lattice cut by them")));
+    h.get_by_label("centroid (staircase)").click();
+    h.run_ok();
+    let staircase =
+        h.state().mesh.tagged.clone().unwrap_or_else(|| panic!("not shown: {:?}", h.state().mesh.tag_error));
+    assert!(
+        matches!(
+            h.state().doc.source.mesh,
+            fissure::scenario::MeshSource::Labels {
+                interfaces: Some(fissure::scenario::LabelInterfaces::Centroid),
+                ..
+            }
+        ),
+        "{:?}",
+        h.state().doc.source.mesh
+    );
+    assert!(staircase.mesh.num_tets() < t.mesh.num_tets(), "{} vs {}", staircase.mesh.num_tets(), t.mesh.num_tets());
+    assert!(h.state().mesh.volume_report.as_deref().is_some_and(|r| r.contains("label interfaces not cut")));
 }
 
 #[test]

@@ -276,11 +276,18 @@ pub fn label_request(
     let none = fissure::scenario::SurfaceTests::default();
     let region = |p: [f64; 3]| req.refine.as_ref().is_some_and(|r| r.select.selects(0, p, &none));
     let grading = req.refine.as_ref().map(|r| stuffing::Grading { factor: r.factor, region: &region });
-    let m = crate::labelmesh::mesh_labels(&v, &req.include, req.resolution.into(), grading.as_ref(), progress)
-        .map_err(|e| match e {
-            StuffingError::Cancelled => MeshRequestError::Cancelled { path: path.clone() },
-            source => MeshRequestError::Mesh { path: path.clone(), source },
-        })?;
+    let m = crate::labelmesh::mesh_labels(
+        &v,
+        &req.include,
+        req.resolution.into(),
+        grading.as_ref(),
+        req.interfaces,
+        progress,
+    )
+    .map_err(|e| match e {
+        StuffingError::Cancelled => MeshRequestError::Cancelled { path: path.clone() },
+        source => MeshRequestError::Mesh { path: path.clone(), source },
+    })?;
     let mut text = format!("{}\n{}\n{}\n{}", path.display(), v.report(), m.report, m.volume_lines());
     for n in &v.notes {
         text.push_str(&format!("\nwarning: {n}"));

@@ -241,13 +241,20 @@ fn balls() -> Vec<u8> {
 
 #[test]
 fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
-    use fissure_preprocess::labelmesh::mesh_labels;
+    use fissure_preprocess::labelmesh::{LabelInterfaces, mesh_labels};
     use fissure_preprocess::stuffing::Resolution;
     let dir = tempfile::tempdir().expect("dir");
     let path = write(dir.path(), "balls.nii.gz", &gzip(&balls()));
     let v = read_labels(&path).expect("read");
-    let m = mesh_labels(&v, &[2, 3], Resolution::TargetNodes(3000), None, &fissure_preprocess::progress::NoProgress)
-        .expect("mesh");
+    let m = mesh_labels(
+        &v,
+        &[2, 3],
+        Resolution::TargetNodes(3000),
+        None,
+        LabelInterfaces::Cut,
+        &fissure_preprocess::progress::NoProgress,
+    )
+    .expect("mesh");
     println!("{}\n{}", m.report, m.volume_lines());
     // Each label's meshed volume near its voxel volume (the regions are whole tetrahedra of a
     // ~1.3 mm lattice: within 15%), and near the analytic balls (voxels: within 5%).
@@ -259,6 +266,25 @@ fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
         assert!((voxels / analytic - 1.0).abs() < 0.05, "{l}: voxels {voxels} vs {analytic}");
         assert!((meshed / voxels - 1.0).abs() < 0.15, "{l}: meshed {meshed} vs voxels {voxels}");
     }
+    // The lattice cut by the interface: the faces between the labels have their nodes on the
+    // voxel interface (to the cut's bisection), near the sphere the voxels sample, each label's
+    // volume closer to its voxels' than the centroid labels left it, nothing added or lost.
+    let f = &m.interfaces;
+    assert_eq!(f.pairs.len(), 1);
+    let (before, after) = (f.pairs[0].before, f.pairs[0].after);
+    let c = f.counts.expect("cut");
+    assert!(c.split > 0 && c.coned == 0, "{c:?}");
+    assert!(after.vertex_mean < 0.5 * before.vertex_mean, "{before:?} -> {after:?}");
+    let radii: Vec<f64> =
+        interface_vertices(&m, 2, 3).iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()).collect();
+    let off = radii.iter().map(|r| (r - 6.0).abs()).fold(0.0, f64::max);
+    let mean_off = radii.iter().map(|r| (r - 6.0).abs()).sum::<f64>() / radii.len() as f64;
+    println!("2|3 interface vertices to the r = 6 sphere: max {off:.3}, mean {mean_off:.3} mm");
+    assert!(off < 0.5 && mean_off < 0.2, "{off} {mean_off}");
+    let ball2 = ball(6.0);
+    let (meshed2, before2) = (m.volumes[0].2, m.volumes_before[0]);
+    assert!((meshed2 - ball2).abs() < (before2 - ball2).abs(), "{meshed2} vs {ball2}, before {before2}");
+    assert_label_mesh(&m, None);
     // Every tetrahedron's label is the voxel label at its centroid, apart from the boundary ones
     // that borrowed a neighbour's: few of them.
     assert!(m.labels.iter().all(|l| [2, 3].contains(l)));
@@ -289,6 +315,187 @@ fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
     assert!(err.contains("units") && err.contains("0.001 m"), "{err}");
     let err = compile(source("mm", "regions = { 2 = \"white\" }")).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(err.contains("mesh.regions") && err.contains("3 ("), "{err}");
+    // `interfaces = "centroid"`: the uncut mesh, labelled at centroids; an unknown mode refused.
+    let (spec, report) = compile(source("mm", "interfaces = \"centroid\"\nregions = { 2 = \"white\", 3 = \"grey\" }"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(spec.model.num_tets() < m.mesh.tets.len());
+    assert!(report.is_some_and(|r| r.contains("label interfaces not cut")));
+    let err = compile(source("mm", "interfaces = \"smooth\"\nregions = { 2 = \"white\", 3 = \"grey\" }"))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.starts_with("balls.toml") && err.contains("[mesh]") && err.contains("`cut` or `centroid`"), "{err}");
+}
+
+/// The vertices of the faces between a tetrahedron labelled `a` and one labelled `b`.
+fn interface_vertices(m: &fissure_preprocess::labelmesh::LabelMesh, a: i64, b: i64) -> Vec<[f64; 3]> {
+    let mut faces: Vec<([u32; 3], i64)> = Vec::new();
+    for (t, &l) in m.mesh.tets.iter().zip(&m.labels) {
+        for skip in 0..4 {
+            let mut f = [0u32; 3];
+            let mut k = 0;
+            for (i, &n) in t.iter().enumerate() {
+                if i != skip {
+                    f[k] = n;
+                    k += 1;
+                }
+            }
+            f.sort_unstable();
+            faces.push((f, l));
+        }
+    }
+    faces.sort_unstable();
+    let mut nodes: Vec<u32> = faces
+        .chunk_by(|x, y| x.0 == y.0)
+        .filter(|run| run.len() == 2 && [run[0].1.min(run[1].1), run[0].1.max(run[1].1)] == [a.min(b), a.max(b)])
+        .flat_map(|run| run[0].0)
+        .collect();
+    nodes.sort_unstable();
+    nodes.dedup();
+    nodes.into_iter().map(|n| m.mesh.nodes[n as usize]).collect()
+}
+
+/// Three labels in a 30 x 24 x 20 block of 1 mm voxels: 2 and 3 on either side of a plane
+/// oblique to every axis (normal `PLANE_NORMAL`, through `PLANE_POINT`), and 4 above z = 13.3
+/// (a plane the lattice does not hold either): two interfaces oblique to the lattice and a line
+/// where the three labels meet.
+const PLANE_NORMAL: [f64; 3] = [0.8, 0.5, 0.33];
+const PLANE_POINT: [f64; 3] = [15.0, 12.0, 10.0];
+
+fn oblique_labels() -> Vec<u8> {
+    let n = [30usize, 24, 20];
+    let len = PLANE_NORMAL.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let mut l = vec![0i16; n[0] * n[1] * n[2]];
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                let p = [i as f64, j as f64, k as f64];
+                let s: f64 = (0..3).map(|c| (p[c] - PLANE_POINT[c]) * PLANE_NORMAL[c] / len).sum();
+                l[i + n[0] * (j + n[1] * k)] = if p[2] > 13.3 {
+                    4
+                } else if s < 0.0 {
+                    2
+                } else {
+                    3
+                };
+            }
+        }
+    }
+    nifti_of(n, &l, [0.0; 3])
+}
+
+/// Total volume and boundary area of a tetrahedral mesh, and whether every face is shared by at
+/// most two tetrahedra.
+fn volume_area(m: &fissure_preprocess::stuffing::TetMeshOut) -> (f64, f64, bool) {
+    let p = |n: u32| m.nodes[n as usize];
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross =
+        |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let mut volume = 0.0;
+    let mut faces = Vec::new();
+    for t in &m.tets {
+        let (a, b, c, d) = (p(t[0]), p(t[1]), p(t[2]), p(t[3]));
+        let n = cross(sub(b, a), sub(c, a));
+        let e = sub(d, a);
+        volume += (n[0] * e[0] + n[1] * e[1] + n[2] * e[2]) / 6.0;
+        for f in [[t[1], t[2], t[3]], [t[0], t[2], t[3]], [t[0], t[1], t[3]], [t[0], t[1], t[2]]] {
+            let mut f = f;
+            f.sort_unstable();
+            faces.push(f);
+        }
+    }
+    faces.sort_unstable();
+    let mut area = 0.0;
+    let mut manifold = true;
+    for run in faces.chunk_by(|a, b| a == b) {
+        manifold &= run.len() <= 2;
+        if run.len() == 1 {
+            let f = run[0];
+            let n = cross(sub(p(f[1]), p(f[0])), sub(p(f[2]), p(f[0])));
+            area += 0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        }
+    }
+    (volume, area, manifold)
+}
+
+/// The cut mesh conforms: every tetrahedron positive, no face shared by more than two, the
+/// volume the mesher's (`volume`), and (where given) the boundary area: a piece not matched by
+/// its neighbour would leave a crack, whose two sides add area.
+fn assert_label_mesh(m: &fissure_preprocess::labelmesh::LabelMesh, area: Option<f64>) {
+    use fissure_preprocess::stuffing::{MAX_DIHEDRAL_DEG, MIN_DIHEDRAL_DEG};
+    assert_conforming(&m.mesh, m.report.volume, area);
+    // The mesher's bound kept (or its own range, where its output is outside the rounded
+    // bound); the report's figures of the cut mesh.
+    let r = &m.report;
+    let (lo, hi) = m.interfaces.uncut_dihedral_deg;
+    assert!(r.min_dihedral_deg >= lo.min(MIN_DIHEDRAL_DEG) && r.max_dihedral_deg <= hi.max(MAX_DIHEDRAL_DEG), "{r}");
+    assert_eq!((r.nodes, r.tets), (m.mesh.nodes.len(), m.mesh.tets.len()));
+    assert_eq!(r.boundary_distance.len(), m.mesh.nodes.len());
+    assert_eq!(m.labels.len(), m.mesh.tets.len());
+}
+
+fn assert_conforming(m: &fissure_preprocess::stuffing::TetMeshOut, volume: f64, area: Option<f64>) {
+    let (v, a, manifold) = volume_area(m);
+    println!("cut mesh: volume {v:.6} (mesher's {volume:.6}), boundary area {a:.6}");
+    assert!(manifold, "a face shared by three tetrahedra");
+    assert!((v / volume - 1.0).abs() < 1e-9, "volume {v} against {volume}");
+    if let Some(want) = area {
+        assert!((a / want - 1.0).abs() < 1e-6, "boundary area {a} against {want}: a crack");
+    }
+    for t in &m.tets {
+        let p = t.map(|n| m.nodes[n as usize]);
+        let e = |k: usize| [0, 1, 2].map(|c| p[k][c] - p[0][c]);
+        let (a, b, c) = (e(1), e(2), e(3));
+        let det = a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+            + a[2] * (b[0] * c[1] - b[1] * c[0]);
+        assert!(det > 0.0, "a tetrahedron not positive: {t:?}");
+    }
+}
+
+/// Region boundaries follow label interfaces the lattice does not hold: the lattice cut by
+/// them puts the faces between labels 2 and 3 (away from where the three labels meet) on the
+/// voxel staircase of the oblique plane, each label's volume within 1% of its voxels' (against
+/// up to 4.8% labelled at centroids), and the mesh conforms (no crack: the block's boundary
+/// area is its 3,600 mm^2).
+#[test]
+fn the_lattice_cut_by_label_interfaces_oblique_to_it_conforms_to_them() {
+    use fissure_preprocess::labelmesh::{CUT_ALPHA, LabelInterfaces, mesh_labels};
+    use fissure_preprocess::progress::NoProgress;
+    use fissure_preprocess::stuffing::Resolution;
+    let dir = tempfile::tempdir().expect("dir");
+    let path = write(dir.path(), "oblique.nii", &oblique_labels());
+    let v = read_labels(&path).expect("read");
+    let m = mesh_labels(&v, &[], Resolution::Spacing(2.0), None, LabelInterfaces::Cut, &NoProgress).expect("mesh");
+    println!("{}\n{}", m.report, m.volume_lines());
+    assert_label_mesh(&m, Some(2.0 * (30.0 * 24.0 + 30.0 * 20.0 + 24.0 * 20.0)));
+    let f = &m.interfaces;
+    assert_eq!(f.pairs.iter().map(|p| p.labels).collect::<Vec<_>>(), vec![[2, 3], [2, 4], [3, 4]]);
+    let c = f.counts.expect("cut");
+    assert!(c.split > 0 && c.cut_points > 0, "{c:?}");
+    for p in &f.pairs {
+        assert!(p.after.faces > 0 && p.after.vertex_mean < 0.5 * p.before.vertex_mean, "{p:?}");
+    }
+    // Against the plane itself, below where the three labels meet: inside the block within a
+    // voxel half-diagonal (the smoothed label map's interface is within that of the plane); on
+    // the block's faces, where a node the interface crowds may not leave its place on the
+    // surface, within CUT_ALPHA of an edge (2.83 mm here) more.
+    let len = PLANE_NORMAL.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let to_plane = |p: &[f64; 3]| (0..3).map(|c| (p[c] - PLANE_POINT[c]) * PLANE_NORMAL[c] / len).sum::<f64>().abs();
+    let on_face =
+        |p: &[f64; 3]| (0..3).any(|c| (p[c] + 0.5).abs() < 1e-6 || (p[c] - [29.5, 23.5, 19.5][c]).abs() < 1e-6);
+    let below: Vec<[f64; 3]> = interface_vertices(&m, 2, 3).into_iter().filter(|p| p[2] < 12.0).collect();
+    let stats =
+        |d: Vec<f64>| (d.len(), d.iter().copied().fold(0.0, f64::max), d.iter().sum::<f64>() / d.len().max(1) as f64);
+    let inner = stats(below.iter().filter(|p| !on_face(p)).map(to_plane).collect());
+    let face = stats(below.iter().filter(|p| on_face(p)).map(to_plane).collect());
+    println!(
+        "2|3 interface vertices below z = 12 to the plane (count, max, mean mm): inside {inner:?}, on the block's faces {face:?}"
+    );
+    assert!(inner.0 > 20 && inner.1 < 0.87 && inner.2 < 0.3, "{inner:?}");
+    assert!(face.1 < 0.87 + CUT_ALPHA * 2.0 * 2f64.sqrt(), "{face:?}");
+    for ((l, voxels, meshed), before) in m.volumes.iter().zip(&m.volumes_before) {
+        assert!((meshed / voxels - 1.0).abs() < 0.01, "{l}: {meshed} vs {voxels} (before {before})");
+    }
 }
 
 /// A fissure as a label map has it: two blocks of brain (labels 2 and 3) with a 4 mm band of CSF
@@ -377,16 +584,18 @@ fn mean_edge_of(m: &fissure_preprocess::labelmesh::LabelMesh, pick: impl Fn(i64,
 /// reaching the label mesher.
 #[test]
 fn a_label_map_graded_toward_its_csf_band_meshes_the_band_finer() {
-    use fissure_preprocess::labelmesh::mesh_labels;
+    use fissure_preprocess::labelmesh::{LabelInterfaces, mesh_labels};
     use fissure_preprocess::progress::NoProgress;
     use fissure_preprocess::stuffing::{Grading, Resolution};
     let dir = tempfile::tempdir().expect("dir");
     let path = write(dir.path(), "fissure.nii", &fissure_labels());
     let v = read_labels(&path).expect("read");
     let band = |p: [f64; 3]| (12.0..=20.0).contains(&p[0]);
-    let uniform = mesh_labels(&v, &[], Resolution::Spacing(2.0), None, &NoProgress).expect("uniform");
+    let uniform =
+        mesh_labels(&v, &[], Resolution::Spacing(2.0), None, LabelInterfaces::Cut, &NoProgress).expect("uniform");
     let grading = Grading { factor: 4, region: &band };
-    let graded = mesh_labels(&v, &[], Resolution::Spacing(2.0), Some(&grading), &NoProgress).expect("graded");
+    let graded = mesh_labels(&v, &[], Resolution::Spacing(2.0), Some(&grading), LabelInterfaces::Cut, &NoProgress)
+        .expect("graded");
     println!("uniform:\n{}\ngraded:\n{}\n{}", uniform.report, graded.report, graded.volume_lines());
     let csf = |l: i64, _: [f64; 3]| l == 24;
     let far = |_: i64, c: [f64; 3]| c[0] < 6.0;
@@ -411,4 +620,48 @@ fn a_label_map_graded_toward_its_csf_band_meshes_the_band_finer() {
         .map(|e| e.to_string())
         .unwrap_or_default();
     assert!(err.starts_with("graded.toml: mesh.refine: factor = 5"), "{err}");
+}
+
+/// A two-label map made from the hemisphere the project ships (`meshes/S1_lh_white_100k.obj`,
+/// BSD-2) on 2 mm voxels: label 2 deeper than 3 mm below the surface, label 3 the shell above
+/// it, an interface that follows the gyri at an offset. Meshed at about 10,000 nodes and cut by
+/// the interface: conforming, within the mesher's bound, the region boundary's vertices four
+/// times nearer the label interface than the centroid labels left them; and `centroid` leaves
+/// the mesh uncut, with the volumes the cut's report gives as before cutting.
+#[test]
+fn a_label_map_made_from_the_shipped_hemisphere_is_cut_by_its_folded_interface() {
+    use fissure_preprocess::import::read_surface;
+    use fissure_preprocess::labelmesh::{LabelInterfaces, layered_labels, mesh_labels};
+    use fissure_preprocess::progress::NoProgress;
+    use fissure_preprocess::stuffing::Resolution;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../meshes/S1_lh_white_100k.obj");
+    let surface = read_surface(&path).expect("the shipped hemisphere");
+    let v = layered_labels(&surface, 2.0, &[(3.0, 2)], 3);
+    let m =
+        mesh_labels(&v, &[], Resolution::TargetNodes(10_000), None, LabelInterfaces::Cut, &NoProgress).expect("mesh");
+    println!("{}\n{}", m.report, m.volume_lines());
+    assert_label_mesh(&m, None);
+    let f = &m.interfaces;
+    assert_eq!(f.pairs.len(), 1);
+    let c = f.counts.expect("cut");
+    assert!(c.split > 100, "{c:?}");
+    let (before, after) = (f.pairs[0].before, f.pairs[0].after);
+    assert!(after.vertex_mean < 0.25 * before.vertex_mean, "{before:?} -> {after:?}");
+    // At a 4.5 mm lattice the 3 mm shell and the core's thin parts fall between lattice points:
+    // the cut drops them (measured 7.7% of the core), where centroid labels keep a staircase
+    // whose volumes follow them on average. Both are in the report; `centroid` keeps the
+    // staircase.
+    for (l, voxels, meshed) in &m.volumes {
+        assert!((meshed / voxels - 1.0).abs() < 0.15, "{l}: {meshed} vs {voxels}");
+    }
+    let staircase = mesh_labels(&v, &[], Resolution::TargetNodes(10_000), None, LabelInterfaces::Centroid, &NoProgress)
+        .expect("mesh");
+    let lines = staircase.volume_lines();
+    println!("{lines}");
+    assert!(staircase.interfaces.counts.is_none() && lines.contains("not cut"));
+    assert_eq!(staircase.volumes.iter().map(|v| v.2).collect::<Vec<_>>(), m.volumes_before);
+    assert!(staircase.mesh.tets.len() < m.mesh.tets.len());
+    let (v_cut, _, _) = volume_area(&m.mesh);
+    let (v_stair, _, _) = volume_area(&staircase.mesh);
+    assert!((v_cut / v_stair - 1.0).abs() < 1e-9, "{v_cut} vs {v_stair}");
 }

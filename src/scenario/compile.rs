@@ -69,7 +69,7 @@ pub fn build_grid_measured(
                 .map(|(grid, report)| (grid, report, Vec::new()))
                 .map_err(|(field, what)| invalid(&field, what))
         }
-        MeshSource::Labels { path: file, target_nodes, spacing, include, refine, regions, expect_tets } => {
+        MeshSource::Labels { path: file, target_nodes, spacing, include, refine, interfaces, regions, expect_tets } => {
             let Some(mesher) = tools.labels else {
                 return Err(invalid(
                     "mesh",
@@ -86,6 +86,7 @@ pub fn build_grid_measured(
                 resolution,
                 include: include.clone(),
                 refine: refine.clone(),
+                interfaces: interfaces.unwrap_or_default(),
             };
             let v = mesher(&req).map_err(|source| ScenarioError::Tool {
                 path: path.into(),

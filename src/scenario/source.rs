@@ -135,9 +135,10 @@ pub enum MeshSource {
     },
     /// A label volume (NIfTI `.nii`/`.nii.gz`, FreeSurfer `.mgh`/`.mgz`: `aseg.mgz`, a SynthSeg
     /// or Slicer segmentation) meshed by the preprocess mesher: the voxels whose label is in
-    /// `include` (default: every label but 0) are the tissue; each tetrahedron takes the label of
-    /// the voxel its centroid is in, mapped to a material by `regions`. Its affine is in
-    /// millimetres, so the source's `units` must be `"mm"`.
+    /// `include` (default: every label but 0) are the tissue; the lattice is cut by the
+    /// interfaces between labels (`interfaces = "cut"`, the default) or each tetrahedron takes
+    /// the label at its centroid (`"centroid"`), each label mapped to a material by `regions`.
+    /// Its affine is in millimetres, so the source's `units` must be `"mm"`.
     Labels {
         /// The label volume, relative to the scenario file.
         path: String,
@@ -153,6 +154,9 @@ pub enum MeshSource {
         /// A finer lattice in a region, as for `surface`.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         refine: Option<Refine>,
+        /// How the regions follow the label interfaces (default `"cut"`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        interfaces: Option<super::LabelInterfaces>,
         /// Labels mapped to material names, as for `volume`: `regions = { 2 = "white", 3 = "grey" }`.
         #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
         regions: std::collections::BTreeMap<String, String>,

@@ -110,6 +110,20 @@ pub struct LoadedVolume {
 /// Reads and checks a volume mesh file (the `preprocess` crate provides one).
 pub type VolumeLoader<'a> = &'a dyn Fn(&std::path::Path) -> Result<LoadedVolume, ToolError>;
 
+/// How a label volume's mesh follows the interfaces between its labels (`[mesh] interfaces`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LabelInterfaces {
+    /// The lattice cut by the interfaces (the default): the regions conform to the label map.
+    /// A label thinner than the lattice spacing between two lattice points is missed, so its
+    /// volume can come out low (the mesher's report gives each label's volume both ways).
+    #[default]
+    Cut,
+    /// Each tetrahedron takes the label at its centroid: a staircase of whole tetrahedra within
+    /// about one tetrahedron of the interface, whose volumes follow thin labels on average.
+    Centroid,
+}
+
 /// What a scenario asks the label-map mesher for (`[mesh] kind = "labels"`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LabelRequest {
@@ -121,6 +135,8 @@ pub struct LabelRequest {
     pub include: Vec<i64>,
     /// A region meshed on a finer lattice, checked ([`super::Refine::check`]).
     pub refine: Option<super::Refine>,
+    /// How the regions follow the label interfaces.
+    pub interfaces: LabelInterfaces,
 }
 
 /// Meshes a label volume: the tetrahedra in millimetres with each one's label as its region id

@@ -222,6 +222,7 @@ impl EditorApp {
                 spacing: None,
                 include: Vec::new(),
                 refine: None,
+                interfaces: None,
                 regions,
                 expect_tets: None,
             };

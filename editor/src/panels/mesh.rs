@@ -3,7 +3,7 @@
 
 use eframe::egui::{self, Color32};
 use egui_plot::{Bar, BarChart, Plot};
-use fissure::scenario::MeshSource;
+use fissure::scenario::{LabelInterfaces, MeshSource};
 
 use crate::app::EditorApp;
 use crate::meshing::MeshedRequest;
@@ -29,6 +29,28 @@ impl EditorApp {
                     let map: Vec<String> = regions.iter().map(|(id, m)| format!("{id} -> {m}")).collect();
                     ui.label(format!("file regions: {}", map.join(", ")));
                 }
+            }
+        }
+        if let MeshSource::Labels { interfaces, .. } = &self.doc.source.mesh {
+            // Re-meshes the label volume: painted lists (pinned to the tetrahedron count) are
+            // refused by the compile until repainted, as after a re-mesh.
+            let now = interfaces.unwrap_or_default();
+            let mut chosen = now;
+            ui.horizontal(|ui| {
+                ui.label("label interfaces");
+                ui.radio_value(&mut chosen, LabelInterfaces::Cut, "cut (conforming)").on_hover_text(
+                    "the lattice cut by the interfaces between labels: the regions follow the label map",
+                );
+                ui.radio_value(&mut chosen, LabelInterfaces::Centroid, "centroid (staircase)").on_hover_text(
+                    "each tetrahedron labelled at its centroid: keeps labels thinner than the lattice, as a staircase",
+                );
+            });
+            if chosen != now {
+                self.commit(|s| {
+                    if let MeshSource::Labels { interfaces, .. } = &mut s.mesh {
+                        *interfaces = Some(chosen);
+                    }
+                });
             }
         }
         if let Some(t) = &self.mesh.tagged {
