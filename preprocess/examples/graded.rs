@@ -2,7 +2,8 @@
 //! quality, time, and the surface's distance to the mesh boundary in the region.
 //!
 //! `cargo run --release -p fissure-preprocess --example graded -- SURFACE NODES FACTOR REGION`
-//! where REGION is `ball:x,y,z,r` or `band:x,y,z;x,y,z;...:r` (the surface's unit).
+//! where REGION is `ball:x,y,z,r`, `band:x,y,z;x,y,z;...:r` or `box:x,y,z;x,y,z` (min; max; the
+//! surface's unit).
 
 use std::time::Instant;
 
@@ -17,7 +18,7 @@ fn parse_point(s: &str) -> [f64; 3] {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [path, nodes, factor, region] = &args[..] else {
-        eprintln!("usage: graded SURFACE NODES FACTOR ball:x,y,z,r|band:x,y,z;x,y,z:r");
+        eprintln!("usage: graded SURFACE NODES FACTOR ball:x,y,z,r|band:x,y,z;x,y,z:r|box:x,y,z;x,y,z");
         std::process::exit(2);
     };
     let surface = read_surface(std::path::Path::new(path)).expect("a surface");
@@ -44,7 +45,12 @@ fn main() {
                 })
             })
         }
-        _ => panic!("ball or band"),
+        "box" => {
+            let (a, b) = spec.split_once(';').expect("min;max");
+            let (lo, hi) = (parse_point(a), parse_point(b));
+            Box::new(move |p: [f64; 3]| (0..3).all(|k| lo[k] <= p[k] && p[k] <= hi[k]))
+        }
+        _ => panic!("ball, band or box"),
     };
     let t0 = Instant::now();
     let (u, ur) = mesh(&surface, Resolution::TargetNodes(nodes)).expect("uniform");

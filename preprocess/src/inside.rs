@@ -347,6 +347,33 @@ type Scratch = (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, usize, i32)>);
 /// what a net volume difference hides: a mesh whose boundary bridges a sulcus (volume outside
 /// the surface) and cuts a thin gyrus (tissue missing) can have the surface's volume.
 pub fn volume_difference(a: &InsideTest, b: &InsideTest, lo: [f64; 3], hi: [f64; 3], h: f64) -> (f64, f64) {
+    let v = volume_difference_within(a, b, lo, hi, h, None);
+    (v.a_only, v.b_only)
+}
+
+/// The volumes [`volume_difference_within`] measures.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VolumeDifference {
+    /// Inside `a`, not `b`.
+    pub a_only: f64,
+    /// Inside `b`, not `a`.
+    pub b_only: f64,
+    /// Within the region: inside `a` not `b`, inside `b` not `a`, and inside `b` (zeros without
+    /// a region).
+    pub in_region: [f64; 3],
+}
+
+/// [`volume_difference`], and the same within `region` (tested at points `h` apart along each
+/// column, so to the columns' sampling) with the volume of `b` there: what a graded mesh's finer
+/// region adds to and misses of the surface, against the surface's own volume there.
+pub fn volume_difference_within(
+    a: &InsideTest,
+    b: &InsideTest,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    h: f64,
+    region: Option<&(dyn Fn([f64; 3]) -> bool + Sync)>,
+) -> VolumeDifference {
     use rayon::prelude::*;
     let h = h.max(f64::MIN_POSITIVE);
     let n = [0, 1].map(|k| ((hi[k] - lo[k]) / h).ceil().max(1.0) as usize);
@@ -371,21 +398,47 @@ pub fn volume_difference(a: &InsideTest, b: &InsideTest, lo: [f64; 3], hi: [f64;
                     }
                 }
                 events.sort_unstable_by(|p, q| p.0.total_cmp(&q.0));
-                let (mut depth, mut only) = ([0i32; 2], [0.0f64; 2]);
+                let (mut depth, mut only, mut within) = ([0i32; 2], [0.0f64; 2], [0.0f64; 3]);
                 let mut last = f64::NEG_INFINITY;
                 for &(z, which, d) in events.iter() {
-                    if depth[0] > 0 && depth[1] == 0 {
-                        only[0] += z - last;
+                    let class = if depth[0] > 0 && depth[1] == 0 {
+                        Some(0)
                     } else if depth[1] > 0 && depth[0] == 0 {
-                        only[1] += z - last;
+                        Some(1)
+                    } else {
+                        None
+                    };
+                    if let Some(k) = class {
+                        only[k] += z - last;
+                    }
+                    if let Some(inside) = region.filter(|_| class.is_some() || depth[1] > 0) {
+                        // The segment in steps of about h, each taken whole where its middle is
+                        // in the region.
+                        let steps = ((z - last) / h).ceil().max(1.0);
+                        let dz = (z - last) / steps;
+                        for s in 0..steps as usize {
+                            if inside([x, y, last + (s as f64 + 0.5) * dz]) {
+                                if let Some(k) = class {
+                                    within[k] += dz;
+                                }
+                                if depth[1] > 0 {
+                                    within[2] += dz;
+                                }
+                            }
+                        }
                     }
                     depth[which] += d;
                     last = z;
                 }
-                (only[0] * h * h, only[1] * h * h)
+                let area = h * h;
+                VolumeDifference { a_only: only[0] * area, b_only: only[1] * area, in_region: within.map(|v| v * area) }
             },
         )
-        .reduce(|| (0.0, 0.0), |p, q| (p.0 + q.0, p.1 + q.1))
+        .reduce(VolumeDifference::default, |p, q| VolumeDifference {
+            a_only: p.a_only + q.a_only,
+            b_only: p.b_only + q.b_only,
+            in_region: std::array::from_fn(|k| p.in_region[k] + q.in_region[k]),
+        })
 }
 
 #[cfg(test)]
@@ -406,6 +459,19 @@ mod tests {
         // Against itself: nothing.
         let (x, y) = volume_difference(&a, &a, [-0.5, -0.5, -0.5], [1.5, 1.5, 1.5], 0.05);
         assert!(x.abs() < 1e-12 && y.abs() < 1e-12, "{x}, {y}");
+        // Within x < 0.5: the slab a adds (x in 0..0.25), none of the one b adds (x in
+        // 1..1.25), and b's quarter there (x in 0.25..0.5); within z < 0.5 (tested along the
+        // columns): half of each slab and half of b.
+        let lo_x = |p: [f64; 3]| p[0] < 0.5;
+        let v = volume_difference_within(&a, &b, [-0.5, -0.5, -0.5], [1.5, 1.5, 1.5], 0.05, Some(&lo_x));
+        assert!((v.a_only - 0.25).abs() < 1e-9 && (v.b_only - 0.25).abs() < 1e-9, "{v:?}");
+        let [ra, rb, rv] = v.in_region;
+        assert!((ra - 0.25).abs() < 1e-9 && rb.abs() < 1e-12 && (rv - 0.25).abs() < 1e-9, "{v:?}");
+        let lo_z = |p: [f64; 3]| p[2] < 0.5;
+        let v = volume_difference_within(&a, &b, [-0.5, -0.5, -0.5], [1.5, 1.5, 1.5], 0.05, Some(&lo_z));
+        let [ra, rb, rv] = v.in_region;
+        assert!((ra - 0.125).abs() < 1e-3 && (rb - 0.125).abs() < 1e-3 && (rv - 0.5).abs() < 2e-3, "{v:?}");
+        assert_eq!(volume_difference_within(&a, &b, [-0.5; 3], [1.5; 3], 0.05, None).in_region, [0.0; 3]);
     }
 
     fn cube(lo: f64, hi: f64) -> Surface {

@@ -309,10 +309,21 @@ pub fn mesh_graded(
     }
     let stuffer = GradedStuffer::new(surface, &inside, graded, winding, position, h / f as f64, progress)?;
     let out = stuffer.stencils(progress)?;
-    let stuffed =
-        Stuffed { inside: &inside, spacing: h, cut_points: stuffer.live_cuts(), warped: stuffer.warped.len() };
+    let stuffed = Stuffed {
+        inside: &inside,
+        spacing: h,
+        cut_points: stuffer.live_cuts(),
+        warped: stuffer.warped.len(),
+        region: Some(grading.region),
+    };
     let (out, mut report) = super::finish(out, surface, volume, &stuffed, progress)?;
-    report.graded = Some(region_report(&out, surface, grading, h));
+    let volumes = report.graded.take().unwrap_or_default();
+    report.graded = Some(GradedReport {
+        region_volume: volumes.region_volume,
+        region_volume_outside: volumes.region_volume_outside,
+        region_volume_missing: volumes.region_volume_missing,
+        ..region_report(&out, surface, grading, h)
+    });
     Ok((out, report))
 }
 
@@ -339,6 +350,7 @@ fn region_report(m: &TetMeshOut, surface: &Surface, grading: &Grading, h: f64) -
         region_surface_vertices: points.len(),
         region_surface_to_boundary_max: d.iter().fold(0.0f64, |a, &b| a.max(b)),
         region_surface_to_boundary_mean: d.iter().sum::<f64>() / d.len().max(1) as f64,
+        ..Default::default()
     }
 }
 
@@ -687,6 +699,19 @@ mod tests {
             assert!(
                 g.region_surface_to_boundary_max < ur.surface_to_boundary_max / factor as f64,
                 "{g:?} against {ur}"
+            );
+            // The region's volume figures: the cap x > 0.5 of the unit ball (5 pi / 24), what
+            // the mesh adds and misses there a part of the whole mesh's, and less of the cap's
+            // volume than the whole mesh's of the ball.
+            let cap = 5.0 * std::f64::consts::PI / 24.0;
+            assert!((g.region_volume / cap - 1.0).abs() < 0.01, "{g:?}");
+            assert!(
+                g.region_volume_outside <= r.volume_outside && g.region_volume_missing <= r.volume_missing,
+                "{g:?}"
+            );
+            assert!(
+                g.region_volume_missing / g.region_volume < r.volume_missing / r.surface_volume,
+                "{g:?} against {r}"
             );
             assert!(m.nodes.len() > uniform.nodes.len());
         }

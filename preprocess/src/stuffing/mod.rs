@@ -243,6 +243,7 @@ pub fn mesh_with(
         spacing: h,
         cut_points: stuffer.alive.iter().filter(|&&a| a).count(),
         warped: stuffer.warped.len(),
+        region: None,
     };
     finish(out, surface, volume, &stuffed, progress)
 }

@@ -84,6 +84,12 @@ pub struct GradedReport {
     pub region_surface_to_boundary_max: f64,
     /// Mean distance from the surface vertices in the region to the mesh boundary.
     pub region_surface_to_boundary_mean: f64,
+    /// The volume the surface encloses within the region.
+    pub region_volume: f64,
+    /// Mesh volume outside the surface within the region ([`MeshReport::volume_outside`] there).
+    pub region_volume_outside: f64,
+    /// Tissue inside the surface the mesh misses within the region.
+    pub region_volume_missing: f64,
 }
 
 impl std::fmt::Display for MeshReport {
@@ -103,6 +109,16 @@ impl std::fmt::Display for MeshReport {
                 g.region_surface_vertices,
                 g.region_surface_to_boundary_max,
                 g.region_surface_to_boundary_mean
+            )?;
+            let pct = |v: f64| if g.region_volume > 0.0 { 100.0 * v / g.region_volume } else { f64::NAN };
+            writeln!(
+                f,
+                "in the region: the surface encloses {:.6e}; mesh volume outside it {:.6e} ({:.2}%), tissue missing {:.6e} ({:.2}%)",
+                g.region_volume,
+                g.region_volume_outside,
+                pct(g.region_volume_outside),
+                g.region_volume_missing,
+                pct(g.region_volume_missing)
             )?;
             writeln!(
                 f,
@@ -178,6 +194,8 @@ pub(super) struct Stuffed<'a> {
     pub(super) cut_points: usize,
     /// Lattice points warped onto the surface.
     pub(super) warped: usize,
+    /// The graded region, whose volume figures are measured on their own (`None`: uniform).
+    pub(super) region: Option<&'a (dyn Fn([f64; 3]) -> bool + Sync)>,
 }
 
 /// The quality and fidelity figures of `m`, the mesh of `surface` (enclosing `surface_volume`)
@@ -241,8 +259,19 @@ pub(super) fn measure(
         let (lo_m, hi_m) = crate::geometry::bounds(&m.nodes);
         let (lo_s, hi_s) = surface.bounds();
         let (lo, hi) = ([0, 1, 2].map(|k| lo_m[k].min(lo_s[k])), [0, 1, 2].map(|k| hi_m[k].max(hi_s[k])));
-        let (volume_outside, volume_missing) =
-            crate::inside::volume_difference(&mesh_inside, stuffed.inside, lo, hi, column);
+        let difference =
+            crate::inside::volume_difference_within(&mesh_inside, stuffed.inside, lo, hi, column, stuffed.region);
+        let (volume_outside, volume_missing) = (difference.a_only, difference.b_only);
+        // The region's volumes, for the graded report the graded mesher completes.
+        let graded = stuffed.region.map(|_| {
+            let [outside, missing, volume] = difference.in_region;
+            GradedReport {
+                region_volume: volume,
+                region_volume_outside: outside,
+                region_volume_missing: missing,
+                ..Default::default()
+            }
+        });
         if progress.cancelled() {
             return Err(StuffingError::Cancelled);
         }
@@ -268,7 +297,7 @@ pub(super) fn measure(
             pinch_tets: 0,
             pinch_volume: 0.0,
             fragments: super::Fragments::default(),
-            graded: None,
+            graded,
         })
     }
 }
