@@ -631,3 +631,48 @@ fn the_summary_gives_the_built_in_case_at_a_glance() {
         s.instruments[0]
     );
 }
+
+/// The mesh panel's finer region: ticked, it fills in a ball around the mesh's middle; a re-mesh
+/// writes it as the source's `refine` and meshes a graded lattice (more tetrahedra, the report's
+/// region figures); unticked, a re-mesh meshes the uniform lattice again.
+#[test]
+fn the_mesh_panel_re_meshes_a_ball_finer() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let (mut h, _) = ellipsoid(tmp.path());
+    let uniform = h.state().mesh.tagged.as_ref().map(|t| t.mesh.num_tets()).expect("meshed");
+    h.get_by_label("finer region (graded lattice)").click();
+    h.run_ok();
+    let d = h.state().mesh.refine.clone();
+    assert!(d.on && d.factor == 4 && d.radius > 0.0, "{d:?}");
+    h.get_by_label("Re-mesh").click();
+    h.run_ok();
+    h.state_mut().wait_meshing();
+    h.run_ok();
+    match &h.state().doc.source.mesh {
+        fissure::scenario::MeshSource::Surface { refine: Some(r), .. } => {
+            assert_eq!(r.factor, 4);
+            assert!(
+                matches!(r.select, fissure::scenario::Selector::Sphere { centre, radius } if centre == d.centre && radius == d.radius),
+                "{r:?}"
+            );
+        }
+        m => panic!("no refine: {m:?}"),
+    }
+    let graded = h.state().mesh.tagged.as_ref().map(|t| t.mesh.num_tets()).expect("meshed again");
+    let report = &h.state().mesh.result.as_ref().expect("a mesh result").report;
+    let g = report.graded.as_ref().expect("graded figures");
+    println!("{uniform} tetrahedra uniform, {graded} graded\n{report}");
+    assert!(graded > uniform && g.factor == 4 && g.region_tets > 0 && g.region_volume > 0.0, "{report}");
+    // Off again: the uniform lattice.
+    h.get_by_label("finer region (graded lattice)").click();
+    h.run_ok();
+    h.get_by_label("Re-mesh").click();
+    h.run_ok();
+    h.state_mut().wait_meshing();
+    h.run_ok();
+    assert!(matches!(h.state().doc.source.mesh, fissure::scenario::MeshSource::Surface { refine: None, .. }));
+    assert_eq!(h.state().mesh.tagged.as_ref().map(|t| t.mesh.num_tets()), Some(uniform));
+}

@@ -31,6 +31,66 @@ pub struct MeshState {
     pub tag_error: Option<String>,
     /// Distances from the mesh boundary to the scan (computed when first shown).
     pub(crate) scan_distances: Option<super::scan::ScanDistances>,
+    /// The finer region the next re-mesh asks for (the mesh panel's fields).
+    pub refine: RefineDraft,
+}
+
+/// The mesh panel's finer region: a ball meshed `factor` times finer on a graded lattice, in the
+/// scenario's units. Applied by a re-mesh (as the source's `refine`). A scenario's own finer
+/// region of another shape (a box, a band) is kept as it is unless a ball replaces it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefineDraft {
+    /// Whether the re-mesh grades the lattice toward the ball.
+    pub on: bool,
+    /// 2, 4, 8 or 16.
+    pub factor: u32,
+    /// The ball's centre (scenario units).
+    pub centre: [f64; 3],
+    /// Its radius (scenario units).
+    pub radius: f64,
+    /// The surface the fields were set for, from its source's `refine` or around its mesh
+    /// (once per surface: after that they are the user's).
+    pub(crate) filled_for: Option<String>,
+    /// The source's finer region where it is not a ball: kept by a re-mesh with `on` off.
+    pub kept: Option<fissure::scenario::Refine>,
+}
+
+impl Default for RefineDraft {
+    fn default() -> Self {
+        Self { on: false, factor: 4, centre: [0.0; 3], radius: 10.0, filled_for: None, kept: None }
+    }
+}
+
+impl RefineDraft {
+    /// Sets the fields for the surface at `path` once: from `refine` where it is a ball, else
+    /// off (another shape kept), around the middle of the mesh (`lo..hi`, scenario units) with a
+    /// radius of a tenth of its diagonal.
+    pub(crate) fn fill(&mut self, path: &str, refine: Option<&fissure::scenario::Refine>, lo: [f64; 3], hi: [f64; 3]) {
+        if self.filled_for.as_deref() == Some(path) {
+            return;
+        }
+        self.filled_for = Some(path.to_string());
+        self.kept = None;
+        if let Some(fissure::scenario::Refine { select: Selector::Sphere { centre, radius }, factor }) = refine {
+            (self.on, self.factor, self.centre, self.radius) = (true, *factor, *centre, *radius);
+            return;
+        }
+        self.on = false;
+        self.kept = refine.cloned();
+        self.centre = std::array::from_fn(|k| 0.5 * (lo[k] + hi[k]));
+        self.radius = 0.1 * (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+    }
+
+    /// The source's `refine` this draft asks for.
+    pub fn refine(&self) -> Option<fissure::scenario::Refine> {
+        if !self.on {
+            return self.kept.clone();
+        }
+        Some(fissure::scenario::Refine {
+            select: Selector::Sphere { centre: self.centre, radius: self.radius },
+            factor: self.factor,
+        })
+    }
 }
 
 impl Default for MeshState {
@@ -45,6 +105,7 @@ impl Default for MeshState {
             tagged: None,
             tag_error: None,
             scan_distances: None,
+            refine: RefineDraft::default(),
         }
     }
 }
@@ -232,16 +293,23 @@ impl EditorApp {
         self.frame_all();
     }
 
-    /// Re-meshes the current surface at the target node count.
+    /// Re-meshes the current surface at the target node count, with the mesh panel's finer region
+    /// (none when it is off). Painted lists refer to the old mesh and are dropped.
     pub fn remesh(&mut self) {
         let target = self.mesh.target_nodes;
+        let graded = self.mesh.refine.refine();
+        if let Some(Err(why)) = graded.as_ref().map(fissure::scenario::Refine::check) {
+            self.message(format!("cannot re-mesh with this finer region: {why}"));
+            return;
+        }
         if let MeshSource::Surface { .. } = self.doc.source.mesh {
             self.mesh.job = None;
             self.commit(|s| {
-                if let MeshSource::Surface { target_nodes, spacing, expect_tets, .. } = &mut s.mesh {
+                if let MeshSource::Surface { target_nodes, spacing, expect_tets, refine, .. } = &mut s.mesh {
                     *target_nodes = Some(target);
                     *spacing = None;
                     *expect_tets = None;
+                    *refine = graded;
                 }
                 // Lists refer to the old mesh.
                 s.regions.retain(|r| !matches!(r.select, Selector::List(_)));

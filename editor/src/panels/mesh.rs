@@ -62,8 +62,17 @@ impl EditorApp {
             }
             ui.add(egui::DragValue::new(&mut self.mesh.target_nodes).range(100..=500_000).prefix("target nodes "));
         });
-        if matches!(self.doc.source.mesh, MeshSource::Surface { .. }) && ui.button("Re-mesh").clicked() {
-            self.remesh();
+        if let MeshSource::Surface { path, refine, .. } = &self.doc.source.mesh {
+            let scale = self.doc.source.units.scale();
+            if let Some(grid) = &self.mesh.grid {
+                let (lo, hi) = grid.bounds();
+                let (lo, hi) = (lo.map(|x| x / scale), hi.map(|x| x / scale));
+                self.mesh.refine.fill(path, refine.as_ref(), lo, hi);
+            }
+            refine_ui(ui, &mut self.mesh.refine, &self.doc.source.units);
+            if ui.button("Re-mesh").on_hover_text("mesh the surface again (painted lists are dropped)").clicked() {
+                self.remesh();
+            }
         }
         if let Some(job) = &self.mesh.job {
             let (stage, f) = job.progress();
@@ -89,6 +98,36 @@ impl EditorApp {
             ui.colored_label(Color32::from_rgb(240, 120, 100), e);
         }
     }
+}
+
+/// The finer region's fields: on or off, the factor, the ball (scenario units).
+fn refine_ui(ui: &mut egui::Ui, d: &mut crate::app::meshing::RefineDraft, units: &fissure::scenario::LengthUnit) {
+    let unit = match units {
+        fissure::scenario::LengthUnit::Mm => "mm",
+        fissure::scenario::LengthUnit::M => "m",
+    };
+    if let Some(k) = &d.kept {
+        ui.label(format!("finer region from the scenario: {}x finer, kept by a re-mesh", k.factor));
+    }
+    let what = if d.kept.is_some() { "replace it by a finer ball" } else { "finer region (graded lattice)" };
+    ui.checkbox(&mut d.on, what)
+        .on_hover_text("mesh a ball around the fissure or an instrument's path finer, the rest at the target count");
+    if !d.on {
+        return;
+    }
+    ui.horizontal(|ui| {
+        ui.label("factor");
+        for f in [2, 4, 8, 16] {
+            ui.radio_value(&mut d.factor, f, format!("{f}x"));
+        }
+    });
+    ui.horizontal(|ui| {
+        ui.label(format!("centre ({unit})"));
+        for (c, axis) in d.centre.iter_mut().zip(["x ", "y ", "z "]) {
+            ui.add(egui::DragValue::new(c).speed(0.5).prefix(axis));
+        }
+    });
+    ui.add(egui::DragValue::new(&mut d.radius).speed(0.5).range(0.0..=f64::MAX).prefix(format!("radius ({unit}) ")));
 }
 
 /// The dihedral angles, the radius-ratio histogram and the mesher's report.
