@@ -676,3 +676,33 @@ fn the_mesh_panel_re_meshes_a_ball_finer() {
     assert!(matches!(h.state().doc.source.mesh, fissure::scenario::MeshSource::Surface { refine: None, .. }));
     assert_eq!(h.state().mesh.tagged.as_ref().map(|t| t.mesh.num_tets()), Some(uniform));
 }
+
+/// A scenario's own finer region of another shape (the Sylvian box) survives re-meshes: one
+/// asked before the panel was filled from the source (its mesh not shown yet), and one after,
+/// with the panel showing it as kept.
+#[test]
+fn a_scenario_s_box_refinement_is_kept_by_a_re_mesh() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut h = built_in(tmp.path());
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/hemisphere-sylvian-graded.toml");
+    h.state_mut().open(&path);
+    let boxed = |h: &Harness<'_, EditorApp>| match &h.state().doc.source.mesh {
+        fissure::scenario::MeshSource::Surface { refine: Some(r), .. } => {
+            r.factor == 4 && matches!(r.select, fissure::scenario::Selector::Box { .. })
+        }
+        _ => false,
+    };
+    assert!(boxed(&h), "{:?}", h.state().doc.source.mesh);
+    h.state_mut().remesh();
+    assert!(boxed(&h), "a re-mesh before the panel was filled: {:?}", h.state().doc.source.mesh);
+    h.state_mut().wait_meshing();
+    h.run_ok();
+    assert!(h.state().mesh.refine.kept.is_some(), "{:?}", h.state().mesh.refine);
+    h.get_by_label("finer region from the scenario: 4x finer, kept by a re-mesh");
+    h.get_by_label("Re-mesh").click();
+    h.run_ok();
+    assert!(boxed(&h), "a re-mesh after: {:?}", h.state().doc.source.mesh);
+}

@@ -320,6 +320,17 @@ fn a_label_map_meshes_with_a_region_per_label_and_compiles_in_a_scenario() {
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(spec.model.num_tets() < m.mesh.tets.len());
     assert!(report.is_some_and(|r| r.contains("label interfaces not cut")));
+    // A source from before cutting existed, its lists pinned to the centroid-labelled mesh
+    // (`expect_tets`, no `interfaces`), keeps that mesh; the cut one would not match its lists.
+    let pinned = |extra: &str| {
+        compile(source(
+            "mm",
+            &format!("{extra}expect_tets = {}\nregions = {{ 2 = \"white\", 3 = \"grey\" }}", spec.model.num_tets()),
+        ))
+    };
+    assert_eq!(pinned("").unwrap_or_else(|e| panic!("{e}")).0.model.num_tets(), spec.model.num_tets());
+    let err = pinned("interfaces = \"cut\"\n").err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(err.contains("expect_tets") || err.contains("painted"), "{err}");
     let err = compile(source("mm", "interfaces = \"smooth\"\nregions = { 2 = \"white\", 3 = \"grey\" }"))
         .err()
         .map(|e| e.to_string())
@@ -664,4 +675,46 @@ fn a_label_map_made_from_the_shipped_hemisphere_is_cut_by_its_folded_interface()
     let (v_cut, _, _) = volume_area(&m.mesh);
     let (v_stair, _, _) = volume_area(&staircase.mesh);
     assert!((v_cut / v_stair - 1.0).abs() < 1e-9, "{v_cut} vs {v_stair}");
+}
+
+/// A label thinner than the lattice (a 0.25 mm sheet of label 5 between labels 2 and 3, at a
+/// 2 mm lattice): each way of labelling keeps a different share of it (centroid labels none
+/// here, the cut's coned pieces some), and the report lists it with both figures, each against
+/// its own label, and says that no voxel face lies between 2 and 3.
+#[test]
+fn a_label_thinner_than_the_lattice_is_listed_with_both_volumes() {
+    use fissure_preprocess::import::LabelVolume;
+    use fissure_preprocess::labelmesh::{LabelInterfaces, mesh_labels};
+    use fissure_preprocess::progress::NoProgress;
+    use fissure_preprocess::stuffing::Resolution;
+    let (n, h) = ([64usize, 32, 32], 0.25);
+    let labels = (0..n[0] * n[1] * n[2])
+        .map(|i| match i % n[0] {
+            0..31 => 2,
+            31 => 5,
+            _ => 3,
+        })
+        .collect();
+    let v = LabelVolume {
+        dims: n,
+        voxel_mm: [h; 3],
+        affine: [[h, 0.0, 0.0, 0.0], [0.0, h, 0.0, 0.0], [0.0, 0.0, h, 0.0]],
+        frame: "test".into(),
+        labels,
+        notes: Vec::new(),
+    };
+    let m = mesh_labels(&v, &[], Resolution::Spacing(2.0), None, LabelInterfaces::Cut, &NoProgress).expect("mesh");
+    let lines = m.volume_lines();
+    println!("{lines}");
+    assert_eq!(m.volumes.iter().map(|v| v.0).collect::<Vec<_>>(), vec![2, 3, 5]);
+    assert_eq!(m.volumes_before.len(), m.volumes.len());
+    let staircase =
+        mesh_labels(&v, &[], Resolution::Spacing(2.0), None, LabelInterfaces::Centroid, &NoProgress).expect("mesh");
+    for (k, (l, voxels, meshed)) in m.volumes.iter().enumerate() {
+        let before = staircase.volumes.iter().find(|v| v.0 == *l).map_or(0.0, |v| v.2);
+        assert_eq!(m.volumes_before[k], before, "label {l}");
+        assert!(*meshed < 2.0 * voxels, "label {l}: {meshed} vs {voxels}");
+    }
+    assert!(lines.contains("\n  5: 16.0 vs "), "{lines}");
+    assert!(lines.contains("2|3: ") && lines.contains("no voxel face between them"), "{lines}");
 }

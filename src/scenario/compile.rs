@@ -86,7 +86,7 @@ pub fn build_grid_measured(
                 resolution,
                 include: include.clone(),
                 refine: refine.clone(),
-                interfaces: interfaces.unwrap_or_default(),
+                interfaces: super::LabelInterfaces::resolve(*interfaces, *expect_tets),
             };
             let v = mesher(&req).map_err(|source| ScenarioError::Tool {
                 path: path.into(),

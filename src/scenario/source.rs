@@ -154,7 +154,9 @@ pub enum MeshSource {
         /// A finer lattice in a region, as for `surface`.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         refine: Option<Refine>,
-        /// How the regions follow the label interfaces (default `"cut"`).
+        /// How the regions follow the label interfaces (default `"cut"`; `"centroid"` for a
+        /// source without the key whose lists are pinned by `expect_tets`, saved before cutting
+        /// existed: [`super::LabelInterfaces::resolve`]).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         interfaces: Option<super::LabelInterfaces>,
         /// Labels mapped to material names, as for `volume`: `regions = { 2 = "white", 3 = "grey" }`.

@@ -124,6 +124,20 @@ pub enum LabelInterfaces {
     Centroid,
 }
 
+impl LabelInterfaces {
+    /// The mode a source's `[mesh]` asks for: its `interfaces`, or, where it has none, `Cut`,
+    /// except for a source whose painted lists are pinned to a tetrahedron count
+    /// (`expect_tets`): one saved before cutting existed, whose lists were painted on the
+    /// centroid-labelled mesh, keeps that mesh. (The editor writes the mode when it pins.)
+    pub fn resolve(interfaces: Option<LabelInterfaces>, expect_tets: Option<usize>) -> LabelInterfaces {
+        match (interfaces, expect_tets) {
+            (Some(mode), _) => mode,
+            (None, Some(_)) => LabelInterfaces::Centroid,
+            (None, None) => LabelInterfaces::Cut,
+        }
+    }
+}
+
 /// What a scenario asks the label-map mesher for (`[mesh] kind = "labels"`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LabelRequest {

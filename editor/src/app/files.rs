@@ -29,6 +29,8 @@ impl EditorApp {
     /// Replaces the document (after open, new, recovery).
     pub fn set_document(&mut self, doc: Document) {
         self.doc = doc;
+        // The finer region's fields are filled again from this document's source.
+        self.mesh.refine = super::meshing::RefineDraft::default();
         self.history.clear();
         self.reset_preview();
         self.tools.paint_material = self.doc.source.materials.len().saturating_sub(1);

@@ -283,7 +283,7 @@ impl EditorApp {
                 spacing: None,
                 include: Vec::new(),
                 refine: None,
-                interfaces: None,
+                interfaces: Some(fissure::scenario::LabelInterfaces::Cut),
                 regions,
                 expect_tets: None,
             };
@@ -297,7 +297,14 @@ impl EditorApp {
     /// (none when it is off). Painted lists refer to the old mesh and are dropped.
     pub fn remesh(&mut self) {
         let target = self.mesh.target_nodes;
-        let graded = self.mesh.refine.refine();
+        let MeshSource::Surface { path, refine: current, .. } = &self.doc.source.mesh else { return };
+        // The panel's fields stand for this surface only once they were filled from it (its
+        // mesh shown); before that the source's own finer region stays as it is.
+        let graded = if self.mesh.refine.filled_for.as_deref() == Some(path.as_str()) {
+            self.mesh.refine.refine()
+        } else {
+            current.clone()
+        };
         if let Some(Err(why)) = graded.as_ref().map(fissure::scenario::Refine::check) {
             self.message(format!("cannot re-mesh with this finer region: {why}"));
             return;

@@ -204,6 +204,11 @@ impl EditorApp {
     /// Records the tetrahedron count painted lists refer to (compiling checks it).
     fn pin_mesh(&mut self) {
         let Some(n) = self.mesh.grid.as_ref().map(|g| g.num_tets()) else { return };
+        if let MeshSource::Labels { interfaces, expect_tets, .. } = &mut self.doc.source.mesh {
+            // The mode the mesh shown was made with, written out: pinned lists without it
+            // would read as a file from before cutting existed.
+            *interfaces = Some(fissure::scenario::LabelInterfaces::resolve(*interfaces, *expect_tets));
+        }
         if let MeshSource::Surface { expect_tets, .. }
         | MeshSource::Volume { expect_tets, .. }
         | MeshSource::Labels { expect_tets, .. } = &mut self.doc.source.mesh

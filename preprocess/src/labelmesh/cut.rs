@@ -8,7 +8,8 @@
 //!    warps onto such a cut, nearest first, where the warp keeps every tetrahedron around it
 //!    positive and within its allowed angles, and a boundary node on its flat patch of the
 //!    boundary (stuffing warps the lattice points its cuts crowd in the same way); where it
-//!    cannot, it stays and the interface passes through it (at most `CUT_ALPHA` of an edge off).
+//!    cannot, it stays and the interface passes through it (less than `CUT_ALPHA` of an edge
+//!    off).
 //!    Either way its edges are no longer cut, so no cut is that close to a node;
 //! 3. each face is triangulated along its cuts (the same rule from either side: a corner
 //!    triangle and a quadrilateral split at its lowest node id); a tetrahedron whose labelled
@@ -18,15 +19,15 @@
 //!    a junction edge, is coned from its centroid over its face triangles, each piece labelled
 //!    at its centroid (the one place the interfaces stay a staircase);
 //! 4. a tetrahedron whose pieces would leave its allowed angles has the labelled node nearest
-//!    one of its cuts taken onto the interface where it is, and the pieces are made again, until
-//!    none does.
+//!    one of its cuts taken onto the interface where it is (at most half an edge off it), and
+//!    the pieces are made again, until none does.
 //!
 //! A tetrahedron's allowed angles are the mesher's bound, or its own range where the mesher
 //! left it outside the bound: the cut mesh keeps the bound the mesher states. It conforms:
 //! neighbours triangulate their shared face alike, every tetrahedron is split into pieces that
 //! fill it (the volume is unchanged), and the faces between two labels away from junctions have
-//! their nodes on those labels' interface, or within `CUT_ALPHA` of an edge of it where a node
-//! stayed. A label thinner than the lattice between two nodes is not seen by either, and is
+//! their nodes on those labels' interface, or within half an edge of it where a node stayed
+//! (within `CUT_ALPHA` of one unless step 4 took it). A label thinner than the lattice between two nodes is not seen by either, and is
 //! lost (the caller's report gives each label's volume before and after cutting).
 
 use std::collections::HashMap;

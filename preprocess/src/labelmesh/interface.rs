@@ -57,7 +57,7 @@ impl InterfaceReport {
     pub fn lines(&self) -> String {
         let Some(c) = &self.counts else {
             let mut s = "label interfaces not cut (interfaces = \"centroid\": each tetrahedron labelled at its centroid); region boundary to the voxel faces between the two labels:".to_string();
-            for p in &self.pairs {
+            for p in self.pairs.iter().filter(|p| p.voxel_faces > 0) {
                 let b = &p.before;
                 s += &format!(
                     "\n  {}|{}: {} mesh faces ({} voxel faces); vertices max {:.3}, mean {:.3}; face centroids max {:.3}",
@@ -79,6 +79,13 @@ impl InterfaceReport {
         );
         for p in &self.pairs {
             let (b, a) = (&p.before, &p.after);
+            if p.voxel_faces == 0 {
+                s += &format!(
+                    "\n  {}|{}: {} mesh faces before, {} after; no voxel face between them (a label between the two, or one excluded)",
+                    p.labels[0], p.labels[1], b.faces, a.faces
+                );
+                continue;
+            }
             s += &format!(
                 "\n  {}|{}: {} mesh faces ({} voxel faces); vertices max {:.3} -> {:.3}, mean {:.3} -> {:.3}; face centroids max {:.3} -> {:.3}",
                 p.labels[0],

@@ -224,7 +224,10 @@ pub fn mesh_labels(
         votes.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         votes
     };
-    let smooth_label = |p: [f64; 3]| smooth_votes(p)[0].0;
+    // Where an excluded voxel outweighs the included ones (near a convex edge of the union,
+    // inside the mesh), the included label with the largest weight: the interfaces keep their
+    // place up to the surface. `None` only where all 8 voxels are excluded.
+    let smooth_included = |p: [f64; 3]| smooth_votes(p).iter().find_map(|v| v.0);
     // Outside the included voxels (a boundary node), the included label with the largest
     // weight, else the nearest.
     let smooth_any = |p: [f64; 3]| smooth_votes(p).iter().find_map(|v| v.0).unwrap_or_else(|| near_label(p));
@@ -242,10 +245,10 @@ pub fn mesh_labels(
         for (t, &l) in mesh.tets.iter().zip(labels) {
             volumes.entry(l).or_default().1 += tet_signed_volume(t.map(|n| mesh.nodes[n as usize]));
         }
-        volumes.into_iter().map(|(l, (a, b))| (l, a, b)).collect::<Vec<_>>()
+        volumes
     };
     let first_labels: Vec<i64> = mesh.tets.iter().map(|t| any_label(centroid(&mesh, t))).collect();
-    let volumes_before: Vec<f64> = volumes_of(&mesh, &first_labels).into_iter().map(|(_, _, b)| b).collect();
+    let before_volumes = volumes_of(&mesh, &first_labels);
     progress.begin("cutting the lattice by the label interfaces");
     let voxel_size = (0..3).map(|c| (0..3).map(|r| v.affine[r][c].powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
     let grids = interface::pair_grids(interface::voxel_interfaces(v, &included), voxel_size);
@@ -261,7 +264,7 @@ pub fn mesh_labels(
         let input = cut::CutInput {
             mesh: &mesh,
             node_labels: &node_labels,
-            label_at: &smooth_label,
+            label_at: &smooth_included,
             centroid_label: &smooth_any,
             boundary: &boundary,
             bound,
@@ -276,17 +279,16 @@ pub fn mesh_labels(
     let interfaces = interface::report(before, after, &grids, counts, uncut);
     let borrowed = mesh.tets.iter().filter(|t| point_label(centroid(&mesh, t)).is_none()).count();
     // Cut and warped: the tetrahedra changed, their total volume and the boundary's shape did
-    // not (boundary nodes warp only within a flat patch of it; cuts subdivide its faces). The
-    // new nodes' boundary distances: a cut on the boundary its own, interior ones none.
+    // not (boundary nodes warp only within a flat patch of it; cuts subdivide its faces), but
+    // its nodes did: their distances to the voxel surface are measured again.
     let quality = stuffing::tet_quality(&mesh, 0.0);
-    let old_nodes = report.boundary_distance.len();
-    let mut on_boundary = vec![false; mesh.nodes.len()];
-    stuffing::boundary_faces(&mesh).iter().flatten().for_each(|&n| on_boundary[n as usize] = true);
-    let new_boundary: Vec<usize> = (old_nodes..mesh.nodes.len()).filter(|&n| on_boundary[n]).collect();
-    let points: Vec<[f64; 3]> = new_boundary.iter().map(|&n| mesh.nodes[n]).collect();
-    report.boundary_distance.resize(mesh.nodes.len(), f32::NAN);
-    for (&n, d) in new_boundary.iter().zip(surface.distances(&points)) {
-        report.boundary_distance[n] = d as f32;
+    if interfaces.counts.is_some() {
+        let apart = crate::distance::boundary_distances(&surface, &mesh.nodes, &mesh.tets);
+        report.boundary_distance = apart.per_node;
+        report.boundary_to_surface_max = apart.boundary_to_surface_max;
+        report.boundary_to_surface_mean = apart.boundary_to_surface_mean;
+        report.surface_to_boundary_max = apart.surface_to_boundary_max;
+        report.surface_to_boundary_mean = apart.surface_to_boundary_mean;
     }
     if let (Some(g), Some(r)) = (grading, report.graded.as_mut()) {
         r.region_tets = mesh.tets.iter().filter(|t| (g.region)(centroid(&mesh, t))).count();
@@ -296,7 +298,13 @@ pub fn mesh_labels(
     report.min_dihedral_deg = quality.min_dihedral_deg;
     report.max_dihedral_deg = quality.max_dihedral_deg;
     report.radius_ratio_histogram = quality.radius_ratio_histogram;
-    let volumes = volumes_of(&mesh, &labels);
+    // Both volume columns over the labels of either (a label the cut lost is still listed).
+    let mut after_volumes = volumes_of(&mesh, &labels);
+    for (&l, &(voxels, _)) in &before_volumes {
+        after_volumes.entry(l).or_insert((voxels, 0.0));
+    }
+    let volumes: Vec<(i64, f64, f64)> = after_volumes.into_iter().map(|(l, (a, b))| (l, a, b)).collect();
+    let volumes_before = volumes.iter().map(|(l, _, _)| before_volumes.get(l).map_or(0.0, |v| v.1)).collect();
     Ok(LabelMesh { mesh, labels, report, volumes, volumes_before, interfaces, borrowed })
 }
 
