@@ -372,6 +372,31 @@ fn a_dropped_label_map_is_meshed_with_a_material_per_label() {
     );
     assert!(staircase.mesh.num_tets() < t.mesh.num_tets(), "{} vs {}", staircase.mesh.num_tets(), t.mesh.num_tets());
     assert!(h.state().mesh.volume_report.as_deref().is_some_and(|r| r.contains("label interfaces not cut")));
+    // The finer region re-meshes the label volume on a graded lattice (the staircase mode kept).
+    h.get_by_label("finer region (graded lattice)").click();
+    h.run_ok();
+    h.get_by_label("Re-mesh").click();
+    h.run_ok();
+    let graded = h.state().mesh.tagged.clone().unwrap_or_else(|| panic!("not shown: {:?}", h.state().mesh.tag_error));
+    assert!(
+        matches!(
+            &h.state().doc.source.mesh,
+            fissure::scenario::MeshSource::Labels {
+                refine: Some(r),
+                interfaces: Some(fissure::scenario::LabelInterfaces::Centroid),
+                ..
+            } if r.factor == 4
+        ),
+        "{:?}",
+        h.state().doc.source.mesh
+    );
+    assert!(
+        graded.mesh.num_tets() > staircase.mesh.num_tets(),
+        "{} vs {}",
+        graded.mesh.num_tets(),
+        staircase.mesh.num_tets()
+    );
+    assert!(h.state().mesh.volume_report.as_deref().is_some_and(|r| r.contains("graded: 4x finer")));
 }
 
 #[test]

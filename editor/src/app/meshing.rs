@@ -293,11 +293,16 @@ impl EditorApp {
         self.frame_all();
     }
 
-    /// Re-meshes the current surface at the target node count, with the mesh panel's finer region
-    /// (none when it is off). Painted lists refer to the old mesh and are dropped.
+    /// Re-meshes the current surface or label volume at the target node count, with the mesh
+    /// panel's finer region (none when it is off). Painted lists refer to the old mesh and are
+    /// dropped.
     pub fn remesh(&mut self) {
         let target = self.mesh.target_nodes;
-        let MeshSource::Surface { path, refine: current, .. } = &self.doc.source.mesh else { return };
+        let (MeshSource::Surface { path, refine: current, .. } | MeshSource::Labels { path, refine: current, .. }) =
+            &self.doc.source.mesh
+        else {
+            return;
+        };
         // The panel's fields stand for this surface only once they were filled from it (its
         // mesh shown); before that the source's own finer region stays as it is.
         let graded = if self.mesh.refine.filled_for.as_deref() == Some(path.as_str()) {
@@ -309,20 +314,24 @@ impl EditorApp {
             self.message(format!("cannot re-mesh with this finer region: {why}"));
             return;
         }
-        if let MeshSource::Surface { .. } = self.doc.source.mesh {
-            self.mesh.job = None;
-            self.commit(|s| {
-                if let MeshSource::Surface { target_nodes, spacing, expect_tets, refine, .. } = &mut s.mesh {
-                    *target_nodes = Some(target);
-                    *spacing = None;
-                    *expect_tets = None;
-                    *refine = graded;
-                }
-                // Lists refer to the old mesh.
-                s.regions.retain(|r| !matches!(r.select, Selector::List(_)));
-                s.groups.retain(|g| !matches!(g.select, Selector::List(_)));
-            });
-        }
+        self.mesh.job = None;
+        self.commit(|s| {
+            if let MeshSource::Labels { interfaces, expect_tets, .. } = &mut s.mesh {
+                // The mode the mesh was made with, before the pin that decides it goes.
+                *interfaces = Some(fissure::scenario::LabelInterfaces::resolve(*interfaces, *expect_tets));
+            }
+            if let MeshSource::Surface { target_nodes, spacing, expect_tets, refine, .. }
+            | MeshSource::Labels { target_nodes, spacing, expect_tets, refine, .. } = &mut s.mesh
+            {
+                *target_nodes = Some(target);
+                *spacing = None;
+                *expect_tets = None;
+                *refine = graded;
+            }
+            // Lists refer to the old mesh.
+            s.regions.retain(|r| !matches!(r.select, Selector::List(_)));
+            s.groups.retain(|g| !matches!(g.select, Selector::List(_)));
+        });
     }
 
     /// Cancels a running meshing job (it reports "cancelled" when it stops).

@@ -62,7 +62,9 @@ impl EditorApp {
             }
             ui.add(egui::DragValue::new(&mut self.mesh.target_nodes).range(100..=500_000).prefix("target nodes "));
         });
-        if let MeshSource::Surface { path, refine, .. } = &self.doc.source.mesh {
+        if let MeshSource::Surface { path, refine, .. } | MeshSource::Labels { path, refine, .. } =
+            &self.doc.source.mesh
+        {
             let scale = self.doc.source.units.scale();
             if let Some(grid) = &self.mesh.grid {
                 let (lo, hi) = grid.bounds();
