@@ -32,7 +32,7 @@
 
 use std::collections::HashMap;
 
-use crate::geometry::{dot, sub, tet_signed_volume};
+use crate::geometry::{cross, dot, lerp, norm, sub, tet_signed_volume};
 use crate::stuffing::{TetMeshOut, dihedral_angles};
 
 /// A node warps onto a cut on one of its edges closer than this fraction of the edge's length.
@@ -99,12 +99,8 @@ fn key(a: u32, b: u32) -> (u32, u32) {
     (a.min(b), a.max(b))
 }
 
-fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
-    std::array::from_fn(|k| a[k] + t * (b[k] - a[k]))
-}
-
 fn length(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    norm(sub(a, b))
 }
 
 const TET_EDGES: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
@@ -342,9 +338,8 @@ pub(super) fn cut(input: &CutInput<'_>) -> (TetMeshOut, Vec<i64>, CutCounts) {
     let mut planes = vec![Patch::Inside; n];
     for f in input.boundary {
         let p = f.map(|v| mesh.nodes[v as usize]);
-        let (u, w) = (sub(p[1], p[0]), sub(p[2], p[0]));
-        let c = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
-        let len = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        let c = cross(sub(p[1], p[0]), sub(p[2], p[0]));
+        let len = norm(c);
         let normal = c.map(|x| x / len);
         for &v in f {
             let slot = &mut planes[v as usize];
