@@ -203,34 +203,37 @@ pub fn mesh_labels(
             .unwrap_or(first)
     };
     let any_label = |p: [f64; 3]| point_label(p).unwrap_or_else(|| near_label(p));
-    // The label map smoothed: the label with the largest trilinear weight among the 8 voxel
-    // centres around a point (excluded voxels vote for none), so that an interface is the
+    // The label map smoothed: the included label with the largest trilinear weight among the
+    // 8 voxel centres around a point (ties to the smaller label), so that an interface is the
     // half-way contour between voxel centres, as marching cubes draws it, rather than the
-    // staircase of voxel faces. At a voxel centre it is that voxel's label.
-    let smooth_votes = |p: [f64; 3]| -> Vec<(Option<i64>, f64)> {
+    // staircase of voxel faces; at a voxel centre, that voxel's label. Excluded voxels do not
+    // vote: where one outweighs the included ones (near a convex edge of the union, inside the
+    // mesh), the interfaces keep their place up to the surface. `None` only where all 8 voxels
+    // are excluded.
+    let smooth_included = |p: [f64; 3]| -> Option<i64> {
         let q = voxel(p);
         let base = q.map(|x| x.floor() as isize);
         let f: [f64; 3] = std::array::from_fn(|k| q[k] - base[k] as f64);
-        let mut votes: Vec<(Option<i64>, f64)> = Vec::with_capacity(8);
+        let mut votes = [(0i64, 0.0f64); 8];
+        let mut n = 0;
         for c in 0..8 {
             let d = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
             let w: f64 = (0..3).map(|k| if d[k] == 1 { f[k] } else { 1.0 - f[k] }).product();
-            let l = label_at(base[0] + d[0] as isize, base[1] + d[1] as isize, base[2] + d[2] as isize);
-            match votes.iter_mut().find(|v| v.0 == l) {
+            let Some(l) = label_at(base[0] + d[0] as isize, base[1] + d[1] as isize, base[2] + d[2] as isize) else {
+                continue;
+            };
+            match votes[..n].iter_mut().find(|v| v.0 == l) {
                 Some(v) => v.1 += w,
-                None => votes.push((l, w)),
+                None => {
+                    votes[n] = (l, w);
+                    n += 1;
+                }
             }
         }
-        votes.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-        votes
+        votes[..n].iter().max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0))).map(|v| v.0)
     };
-    // Where an excluded voxel outweighs the included ones (near a convex edge of the union,
-    // inside the mesh), the included label with the largest weight: the interfaces keep their
-    // place up to the surface. `None` only where all 8 voxels are excluded.
-    let smooth_included = |p: [f64; 3]| smooth_votes(p).iter().find_map(|v| v.0);
-    // Outside the included voxels (a boundary node), the included label with the largest
-    // weight, else the nearest.
-    let smooth_any = |p: [f64; 3]| smooth_votes(p).iter().find_map(|v| v.0).unwrap_or_else(|| near_label(p));
+    // Outside the included voxels (a boundary node), else the nearest included label.
+    let smooth_any = |p: [f64; 3]| smooth_included(p).unwrap_or_else(|| near_label(p));
     let centroid = |mesh: &TetMeshOut, t: &[u32; 4]| -> [f64; 3] {
         std::array::from_fn(|k| t.iter().map(|&n| mesh.nodes[n as usize][k]).sum::<f64>() / 4.0)
     };
