@@ -105,11 +105,12 @@ fn spmv_p(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
 }
 
 // Inverse of each node's diagonal block with constrained rows/columns replaced by identity,
-// then zeroed there. params.precond_kind selects the kind: 0 none, 1 Jacobi, 2 block-Jacobi.
+// then zeroed there. params.precond_kind selects the kind: 0 none, 1 Jacobi, 2 block-Jacobi;
+// 3 multigrid, which has its own block inverses (nothing to do here).
 @compute @workgroup_size(64)
 fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = flat_index(id, nwg, 64u);
-    if (i >= params.n_nodes) {
+    if (i >= params.n_nodes || params.precond_kind == 3u) {
         return;
     }
     let o = 9u * diag_pos[i];
@@ -150,7 +151,9 @@ fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
     }
 }
 
-// z = M^-1 r per node; partials of r.z and r.r (two per workgroup of 256 nodes' DOFs).
+// z = M^-1 r per node; partials of r.z and r.r (two per workgroup of 256 nodes' DOFs). After a
+// multigrid cycle (precond_kind 3, multigrid.wgsl), which wrote z itself: z zeroed on the DOFs
+// constrained now (the hierarchy may not have held them constrained when it was built).
 @compute @workgroup_size(256)
 fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
@@ -163,11 +166,18 @@ fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
     if (i < params.n_nodes) {
         let r = vec3<f32>(res[3u * i], res[3u * i + 1u], res[3u * i + 2u]);
         let o = 9u * i;
-        let z = vec3<f32>(
-            minv[o] * r.x + minv[o + 1u] * r.y + minv[o + 2u] * r.z,
-            minv[o + 3u] * r.x + minv[o + 4u] * r.y + minv[o + 5u] * r.z,
-            minv[o + 6u] * r.x + minv[o + 7u] * r.y + minv[o + 8u] * r.z,
-        );
+        var z: vec3<f32>;
+        if (params.precond_kind == 3u) {
+            for (var c = 0u; c < 3u; c++) {
+                z[c] = select(zvec[3u * i + c], 0.0, dof_mask[3u * i + c] != 0u);
+            }
+        } else {
+            z = vec3<f32>(
+                minv[o] * r.x + minv[o + 1u] * r.y + minv[o + 2u] * r.z,
+                minv[o + 3u] * r.x + minv[o + 4u] * r.y + minv[o + 5u] * r.z,
+                minv[o + 6u] * r.x + minv[o + 7u] * r.y + minv[o + 8u] * r.z,
+            );
+        }
         zvec[3u * i] = z.x;
         zvec[3u * i + 1u] = z.y;
         zvec[3u * i + 2u] = z.z;

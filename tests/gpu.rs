@@ -16,16 +16,7 @@ use fissure::step::{BoundaryPath, StepSettings};
 use fissure::{ConstraintGroup, Material, Model, Motion};
 
 fn context() -> Option<GpuContext> {
-    match GpuContext::new() {
-        Ok(c) => {
-            println!("GPU adapter: {}", c.describe());
-            Some(c)
-        }
-        Err(e) => {
-            fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU test", &format!("no adapter ({e})"));
-            None
-        }
-    }
+    common::gpu_context()
 }
 
 fn small_cube(settings: StepSettings) -> Simulator {
@@ -317,6 +308,19 @@ fn fracture_criterion_matches_cpu_and_is_absent_without_thresholds() {
 
 #[test]
 fn contact_and_fracture_scene_matches_cpu() {
+    dissection_matches_cpu(PreconditionerKind::Auto);
+}
+
+/// As above with the GPU's multigrid (the CPU's `auto` there is multigrid too): the same
+/// elements removed at every step, the forces within the same bound.
+#[test]
+fn contact_and_fracture_scene_with_gpu_multigrid_matches_cpu() {
+    dissection_matches_cpu(PreconditionerKind::Amg);
+}
+
+/// The blunt dissection at scale 0.5 for 120 steps on both backends (the GPU with
+/// `gpu_preconditioner`), against a tight CPU reference.
+fn dissection_matches_cpu(gpu_preconditioner: PreconditionerKind) {
     let Some(ctx) = context() else { return };
     drop(ctx);
     use fissure::pipeline::ScenePipeline;
@@ -324,6 +328,9 @@ fn contact_and_fracture_scene_matches_cpu() {
         let mut spec = fissure::scenes::blunt_dissection(0.5).expect("scene");
         if let Some(t) = rel_tol {
             spec.settings.rel_tol = t;
+        }
+        if kind == BackendKind::Gpu {
+            spec.settings.preconditioner = gpu_preconditioner;
         }
         let (p, fallback) = ScenePipeline::new(spec, kind).expect("pipeline");
         assert!(fallback.is_none(), "{fallback:?}");
@@ -334,6 +341,7 @@ fn contact_and_fracture_scene_matches_cpu() {
     // The reference: the CPU solved far tighter; the loose CPU run's distance to it is what
     // stopping CG at the scene's tolerance costs.
     let mut tight = make(BackendKind::Cpu, Some(1e-10));
+    let (mut its, mut rebuilds) = (0, [0usize; 4]);
     let (mut gpu_err, mut cpu_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
     let (mut gpu_res, mut cpu_res) = (0.0f64, 0.0f64);
     let mut first = None;
@@ -351,6 +359,8 @@ fn contact_and_fracture_scene_matches_cpu() {
         let rc = cpu.step().expect("cpu");
         let rg = gpu.step().expect("gpu");
         let rt = tight.step().expect("tight cpu");
+        its += rg.step.cg.iterations;
+        rebuilds[usize::from(rg.step.precond_rebuild.code())] += 1;
         assert!(cpu_check.record(&cpu, &rc) && gpu_check.record(&gpu, &rg), "the checks rate every step");
         {
             let b = tight.backend();
@@ -418,6 +428,9 @@ fn contact_and_fracture_scene_matches_cpu() {
         assert!(r.finite && r.energy_bounded && r.verdict != Verdict::Unstable, "{what}: {:?}", r.reasons);
     }
     let removed = cpu.active().iter().filter(|&&a| a == 0.0).count();
+    println!(
+        "GPU ({gpu_preconditioner:?}): {its} CG iterations over 120 steps; preconditioner kept / refreshed / set up / updated on {rebuilds:?} steps"
+    );
     let (gpu_err, cpu_err) = (gpu_err / peak, cpu_err / peak);
     println!(
         "dissection at scale 0.5, 120 steps: {removed} elements removed on both (first at step {first:?}); spatula forces against a CPU run at 1e-10: GPU {gpu_err:.2e} (worst true residual {gpu_res:.2e}), CPU at the scene's tolerance {tol:e} {cpu_err:.2e} (worst {cpu_res:.2e}), of the peak force {peak:.3e} N"
@@ -434,13 +447,18 @@ fn contact_and_fracture_scene_matches_cpu() {
 }
 
 #[test]
-fn gpu_refuses_the_multigrid_preconditioner_and_says_why() {
+fn gpu_refuses_the_gauss_seidel_multigrid_smoother_and_says_why() {
     let Some(ctx) = context() else { return };
-    let cpu = small_cube(StepSettings { preconditioner: PreconditionerKind::Amg, ..Default::default() });
+    let settings = StepSettings {
+        preconditioner: PreconditionerKind::Amg,
+        amg_smoother: fissure::solve::amg::SmootherKind::GaussSeidel,
+        ..Default::default()
+    };
+    let cpu = small_cube(settings);
     let err = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings)
         .err()
-        .expect("the GPU has no multigrid");
-    assert!(err.to_string().contains("multigrid"), "{err}");
+        .expect("the GPU's cycle has no Gauss-Seidel");
+    assert!(err.to_string().contains("Gauss-Seidel"), "{err}");
 }
 
 /// The sliding-node kernels (`slide.wgsl`, through `run::run_slides`) against the f64 formulas

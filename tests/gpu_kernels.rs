@@ -17,6 +17,8 @@
 #![cfg(feature = "gpu")]
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use fissure::backend::gpu::GpuContext;
 use fissure::backend::gpu::run::{self, RECORD_LEN, SystemInput};
 use fissure::element::{ElementState, element_record, node_force, pair_index, rotated_block, stiffness_block};
@@ -27,16 +29,7 @@ use fissure::step::StepSettings;
 use fissure::{Material, Model};
 
 fn context() -> Option<GpuContext> {
-    match GpuContext::new() {
-        Ok(c) => {
-            println!("GPU adapter: {}", c.describe());
-            Some(c)
-        }
-        Err(e) => {
-            fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU test", &format!("no adapter ({e})"));
-            None
-        }
-    }
+    common::gpu_context()
 }
 
 /// A 24 mm cube of 9^3 = 729 nodes (3 workgroups of the 256-wide reductions) and 2,560

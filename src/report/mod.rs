@@ -379,12 +379,7 @@ pub fn sweep(scene: &StepSettings, nodes: usize, fracture: bool, options: &Repor
     if options.gpu {
         let gpu_tols: &[f64] = if options.quick { &[1e-3, 1e-4] } else { &[1e-3, 1e-4, 1e-5] };
         for &rel_tol in gpu_tols {
-            // The GPU has no multigrid: its `auto` is block Jacobi.
-            let preconditioner = match scene.preconditioner {
-                PreconditionerKind::Amg => PreconditionerKind::BlockJacobi,
-                p => p,
-            };
-            add("backend", BackendKind::Gpu, StepSettings { rel_tol, preconditioner, ..*scene });
+            add("backend", BackendKind::Gpu, StepSettings { rel_tol, ..*scene });
         }
     }
     out

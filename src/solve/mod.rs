@@ -77,8 +77,9 @@ pub enum PreconditionerKind {
     Jacobi,
     /// Inverse of each node's 3x3 diagonal block.
     BlockJacobi,
-    /// Smoothed-aggregation algebraic multigrid ([`amg::Amg`], one V-cycle per application;
-    /// CPU only).
+    /// Smoothed-aggregation algebraic multigrid ([`amg::Amg`], one V-cycle per application; on
+    /// the GPU the host's hierarchy in f32 with the cycle in WGSL, the Jacobi and Chebyshev
+    /// smoothers only).
     Amg,
     /// Chosen per backend and scene ([`PreconditionerKind::for_cpu`]: multigrid on the CPU where
     /// the tissue can break, block Jacobi elsewhere; [`PreconditionerKind::for_gpu`]).
@@ -112,7 +113,10 @@ impl PreconditionerKind {
         }
     }
 
-    /// The preconditioner the GPU backend runs for `auto`: block Jacobi (it has no multigrid).
+    /// The preconditioner the GPU backend runs for `auto`: block Jacobi. Its multigrid runs
+    /// when named: it takes a fifth of the iterations on lavapipe (the blunt dissection: 8.1
+    /// against 34.3 mean), but what an iteration of each costs is a real GPU's to say, and no
+    /// such figure has been measured yet.
     pub fn for_gpu(self) -> PreconditionerKind {
         match self {
             PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,

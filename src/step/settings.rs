@@ -48,17 +48,21 @@ pub struct StepSettings {
     pub extrapolate: bool,
     /// How constrained DOFs are handled.
     pub boundary: BoundaryPath,
-    /// Multigrid (`preconditioner = "amg"`): the V-cycle's smoother.
+    /// Multigrid (`preconditioner = "amg"`): the V-cycle's smoother (the GPU's cycle has
+    /// Jacobi and Chebyshev).
     pub amg_smoother: SmootherKind,
     /// Multigrid: aggregate the finest level on the distance-2 graph (a sparser, cheaper
     /// hierarchy that needs more iterations).
     pub amg_aggressive: bool,
     /// Multigrid: run the V-cycle in f32 on a rounded copy of the hierarchy (less memory
-    /// traffic; PCG, the hierarchy's setup and the answer stay in f64).
+    /// traffic; PCG, the hierarchy's setup and the answer stay in f64). CPU only: the GPU's
+    /// cycle is f32 whatever this says.
     pub amg_single_precision: bool,
     /// Multigrid: recompute the hierarchy's operators from the current matrix every this many
     /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
-    /// released). Between refreshes the last hierarchy preconditions the rotated matrix.
+    /// released). Between refreshes the last hierarchy preconditions the rotated matrix. On
+    /// the GPU a refresh (one download of the matrix) comes on this schedule and after a
+    /// stalled solve, not after removals.
     pub amg_refresh_every: u32,
     /// GPU backend: check CG convergence at least this many iterations apart (one read-back of
     /// the CG scalars each; more iterations may run past convergence between two checks).

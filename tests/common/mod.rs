@@ -125,3 +125,19 @@ pub fn run_tug(scene: &mut fissure::pipeline::ScenePipeline) -> (f64, f64, usize
     }
     (peak, worst, resolves, released)
 }
+
+/// The default GPU adapter, or `None` with the reason on standard error (a failure with
+/// `FISSURE_REQUIRE_GPU=1`, as in `.ci/run`: `fissure::skip`).
+#[cfg(feature = "gpu")]
+pub fn gpu_context() -> Option<fissure::backend::gpu::GpuContext> {
+    match fissure::backend::gpu::GpuContext::new() {
+        Ok(c) => {
+            println!("GPU adapter: {}", c.describe());
+            Some(c)
+        }
+        Err(e) => {
+            fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU test", &format!("no adapter ({e})"));
+            None
+        }
+    }
+}

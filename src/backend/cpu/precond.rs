@@ -49,10 +49,10 @@ const CAPTURED_FRACTION: f64 = 0.01;
 /// first solve after the hierarchy's last setup or refresh, and at least
 /// [`STALL_MIN_ITERATIONS`], refreshes it from the step's matrix and goes on from where it is
 /// (see [`StepPreconditioner::stall_budget`]).
-pub(super) const STALL_FACTOR: usize = 4;
+pub(crate) const STALL_FACTOR: usize = 4;
 
 /// The least budget of a solve with a kept hierarchy before it counts as stalled.
-pub(super) const STALL_MIN_ITERATIONS: usize = 20;
+pub(crate) const STALL_MIN_ITERATIONS: usize = 20;
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]

@@ -20,7 +20,8 @@ pub(crate) enum Kernel {
     Spmv,
     /// `cg.wgsl` `precond_setup`: (block-)Jacobi inverse.
     PrecondSetup,
-    /// `cg.wgsl` `precond_apply`: `z = M^-1 r`, partial `r . z`.
+    /// `cg.wgsl` `precond_apply`: `z = M^-1 r` (after a multigrid cycle: `z` masked), partial
+    /// `r . z`.
     PrecondApply,
     /// `cg.wgsl` `dot_pq`: partial `p . q`.
     DotPq,
@@ -56,11 +57,18 @@ pub(crate) enum Kernel {
     SlideForce,
     /// `contact.wgsl` `contact_broad`: the contact update's broad phase and gather.
     ContactBroad,
+    /// `multigrid.wgsl` `mg_product`: a level's products (residual, restriction,
+    /// prolongation, `r -= A d`).
+    MgProduct,
+    /// `multigrid.wgsl` `mg_update`: a smoother's update of `d` and `x`.
+    MgUpdate,
+    /// `multigrid.wgsl` `mg_coarse`: the coarsest level's dense inverse.
+    MgCoarse,
 }
 
 impl Kernel {
     /// Every kernel, in pipeline order.
-    pub(crate) const ALL: [Kernel; 24] = [
+    pub(crate) const ALL: [Kernel; 27] = [
         Kernel::Element,
         Kernel::Matrix,
         Kernel::Rhs,
@@ -85,6 +93,9 @@ impl Kernel {
         Kernel::SlideAdd,
         Kernel::SlideForce,
         Kernel::ContactBroad,
+        Kernel::MgProduct,
+        Kernel::MgUpdate,
+        Kernel::MgCoarse,
     ];
 
     /// The kernel file (in `shaders/`, without `.wgsl`), the entry point and the workgroup size.
@@ -114,6 +125,9 @@ impl Kernel {
             Kernel::SlideAdd => ("slide", "slide_add", 64),
             Kernel::SlideForce => ("slide", "slide_force", 64),
             Kernel::ContactBroad => ("contact", "contact_broad", 64),
+            Kernel::MgProduct => ("multigrid", "mg_product", 64),
+            Kernel::MgUpdate => ("multigrid", "mg_update", 64),
+            Kernel::MgCoarse => ("multigrid", "mg_coarse", 64),
         }
     }
 }
@@ -128,6 +142,8 @@ pub(crate) enum Threads {
     Fixed,
     Slides,
     One,
+    /// A fixed count (a multigrid level's rows).
+    Count(u32),
 }
 
 impl Threads {
@@ -141,6 +157,7 @@ impl Threads {
             Threads::Fixed => p.n_fixed,
             Threads::Slides => p.n_slides,
             Threads::One => 1,
+            Threads::Count(n) => n,
         }
     }
 }

@@ -125,8 +125,13 @@ impl GpuParams {
     }
 }
 
-/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`auto` on the GPU;
-/// `GpuSimulator::new` refuses multigrid, which has no GPU kernels yet).
+/// `Params::precond_kind` of a multigrid solve: `precond_setup` does nothing (the hierarchy has
+/// its own block inverses).
+pub(crate) const PRECOND_MULTIGRID: u32 = 3;
+
+/// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`auto` on the GPU, and
+/// multigrid in the single-kernel rigs of `run`, which have no hierarchy; the simulator sets
+/// [`PRECOND_MULTIGRID`] itself).
 pub(crate) fn preconditioner_code(kind: PreconditionerKind) -> u32 {
     match kind.for_gpu() {
         PreconditionerKind::None => 0,

@@ -18,6 +18,7 @@ mod contact;
 pub mod context;
 mod kernels;
 pub mod layout;
+mod multigrid;
 mod passes;
 mod readback;
 pub mod run;

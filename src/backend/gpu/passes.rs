@@ -119,7 +119,15 @@ impl PassSet {
             precond_apply: pass(
                 Kernel::PrecondApply,
                 Threads::Nodes,
-                &[(0, &b.params), (6, &b.minv), (7, &b.scalars), (8, &b.partials), (13, &b.res), (14, &b.z)],
+                &[
+                    (0, &b.params),
+                    (4, &b.dof_mask),
+                    (6, &b.minv),
+                    (7, &b.scalars),
+                    (8, &b.partials),
+                    (13, &b.res),
+                    (14, &b.z),
+                ],
             ),
             reduce_init: pass(Kernel::ReduceInit, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
             update_p: pass(Kernel::UpdateP, Threads::Dofs, &[(0, &b.params), (7, &b.scalars), (14, &b.z), (15, &b.p)]),
@@ -194,39 +202,29 @@ fn slide_force(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Pass {
 
 impl PassSet {
     /// The boundary phase of a step, in order: the warm start, the prescribed velocities, the
-    /// reduced right-hand side and its norm, the preconditioner, the first residual and `r . z`,
-    /// and the first search direction.
-    pub(crate) fn boundary_phase(&self) -> [&Pass; 10] {
-        [
-            &self.init_solve,
-            &self.prescribe,
-            &self.b_red,
-            &self.bnorm,
-            &self.reduce_bnorm,
-            &self.precond_setup,
-            &self.r0,
-            &self.precond_apply,
-            &self.reduce_init,
-            &self.update_p,
-        ]
+    /// reduced right-hand side and its norm, the block inverses, the first residual, the
+    /// preconditioner `precond` (`z = M^-1 r` with the partials of `r . z`: `precond_apply`, or
+    /// a multigrid cycle) and the first `r . z`, and the first search direction.
+    pub(crate) fn boundary_phase<'a>(&'a self, precond: &[&'a Pass]) -> Vec<&'a Pass> {
+        let mut out =
+            vec![&self.init_solve, &self.prescribe, &self.b_red, &self.bnorm, &self.reduce_bnorm, &self.precond_setup];
+        out.push(&self.r0);
+        out.extend(precond);
+        out.extend([&self.reduce_init, &self.update_p]);
+        out
     }
 
-    /// One PCG iteration, in order (see `cg.wgsl`).
-    pub(crate) fn cg_iteration(&self) -> [&Pass; 7] {
-        [
-            &self.spmv,
-            &self.dot_pq,
-            &self.reduce_alpha,
-            &self.update_xr,
-            &self.precond_apply,
-            &self.reduce_beta,
-            &self.update_p,
-        ]
+    /// One PCG iteration, in order (see `cg.wgsl`), with the preconditioner `precond`.
+    pub(crate) fn cg_iteration<'a>(&'a self, precond: &[&'a Pass]) -> Vec<&'a Pass> {
+        let mut out = vec![&self.spmv, &self.dot_pq, &self.reduce_alpha, &self.update_xr];
+        out.extend(precond);
+        out.extend([&self.reduce_beta, &self.update_p]);
+        out
     }
 
     /// `check_every` (at least one) iterations, submitted between two reads of the scalars.
-    pub(crate) fn cg_batch(&self, check_every: u32) -> Vec<&Pass> {
-        let it = self.cg_iteration();
+    pub(crate) fn cg_batch<'a>(&'a self, precond: &[&'a Pass], check_every: u32) -> Vec<&'a Pass> {
+        let it = self.cg_iteration(precond);
         it.iter().cycle().take(it.len() * check_every.max(1) as usize).copied().collect()
     }
 

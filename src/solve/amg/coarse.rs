@@ -5,6 +5,7 @@
 //! positive semi-definite, so PCG stays valid).
 
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use rayon::prelude::*;
 
 use super::smoother::Real;
 use crate::sparse::BlockCsr;
@@ -51,6 +52,32 @@ impl CoarseSolve {
     /// Whether the Cholesky factor exists (false: the pseudo-inverse is used).
     pub(super) fn is_cholesky(&self) -> bool {
         matches!(self, CoarseSolve::Cholesky(..))
+    }
+
+    /// The inverse (or the pseudo-inverse), dense and row-major, with its order.
+    pub(super) fn dense_inverse(&self) -> (usize, Vec<f64>) {
+        match self {
+            CoarseSolve::Cholesky(l, buf) => {
+                // Column k solves A x = e_k (in parallel: 23 ms serial at 396 unknowns, the
+                // blunt dissection's coarsest level); the inverse is symmetric, so the columns
+                // are its rows.
+                let n = buf.len();
+                let cols: Vec<DVector<f64>> = (0..n)
+                    .into_par_iter()
+                    .map(|k| {
+                        let mut e = DVector::zeros(n);
+                        e[k] = 1.0;
+                        l.solve_mut(&mut e);
+                        e
+                    })
+                    .collect();
+                (n, cols.iter().flat_map(|c| c.iter().copied()).collect())
+            }
+            CoarseSolve::PseudoInverse(p, ..) => {
+                let n = p.nrows();
+                (n, (0..n * n).map(|k| p[(k / n, k % n)]).collect())
+            }
+        }
     }
 
     /// `x = A_c^-1 b`, in f64 whatever the cycle's scalar.

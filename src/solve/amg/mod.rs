@@ -34,6 +34,7 @@
 
 mod aggregate;
 mod coarse;
+mod export;
 mod product;
 mod smoother;
 mod tentative;
@@ -42,6 +43,8 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 use rayon::prelude::*;
+
+pub use self::export::{LevelData, SweepStep, sweep_steps};
 
 use self::coarse::CoarseSolve;
 use self::smoother::{LevelOp, MatRef, Real, Scratch};
@@ -85,6 +88,11 @@ impl Smoother {
     pub const CHEBYSHEV: Smoother = Smoother::Chebyshev { degree: 2, lower: 0.1, upper: 1.1 };
     /// One symmetric block Gauss-Seidel sweep.
     pub const GAUSS_SEIDEL: Smoother = Smoother::SymmetricGaussSeidel { sweeps: 1 };
+
+    /// Whether the sweep is sequential (Gauss-Seidel), not a polynomial in `D^-1 A`.
+    pub fn is_sequential(&self) -> bool {
+        matches!(self, Smoother::SymmetricGaussSeidel { .. })
+    }
 }
 
 /// The smoother as a scene or the command line names it (the defaults of each kind).

@@ -280,16 +280,14 @@ pub(super) fn chebyshev<T: Real>(
     s: Scratch<'_, T>,
 ) {
     let LevelOp { a, dinv } = op;
-    let (theta, delta) = ((hi + lo) / 2.0, (hi - lo) / 2.0);
-    let sigma = theta / delta;
-    let mut rho = 1.0 / sigma;
+    let (first, next) = chebyshev_coefficients((lo, hi), degree);
     let Scratch { r, d } = s;
     if zero {
         r.copy_from_slice(b);
     } else {
         residual(a, b, x, r);
     }
-    scaled_dinv(dinv, T::of(1.0 / theta), r, d);
+    scaled_dinv(dinv, T::of(first), r, d);
     for k in 0..degree.max(1) {
         x.par_iter_mut().zip(d.par_iter()).with_min_len(4096).for_each(|(x, d)| *x += *d);
         if k + 1 == degree.max(1) {
@@ -301,16 +299,33 @@ pub(super) fn chebyshev<T: Real>(
                 ri[c] -= ad[c];
             }
         });
-        let rho_new = 1.0 / (2.0 * sigma - rho);
-        let (c1, c2) = (T::of(rho_new * rho), T::of(2.0 * rho_new / delta));
+        let (c1, c2) = (T::of(next[k].0), T::of(next[k].1));
         d.par_chunks_mut(3).zip(r.par_chunks(3)).zip(dinv.par_iter()).with_min_len(512).for_each(|((d, r), m)| {
             let v = block_apply(m, r);
             for c in 0..3 {
                 d[c] = c1 * d[c] + c2 * v[c];
             }
         });
-        rho = rho_new;
     }
+}
+
+/// The coefficients of a Chebyshev sweep of `degree` on `[lo, hi]` (see the module doc): the
+/// first update's scale `1 / theta` (`d_0 = D^-1 r / theta`) and, for each later update `k`,
+/// `(rho_k rho_(k-1), 2 rho_k / delta)` (`d_k = c1 d_(k-1) + c2 D^-1 r`). The CPU sweep and
+/// the GPU's (`shaders/multigrid.wgsl`) both take them from here.
+pub(super) fn chebyshev_coefficients((lo, hi): (f64, f64), degree: usize) -> (f64, Vec<(f64, f64)>) {
+    let (theta, delta) = ((hi + lo) / 2.0, (hi - lo) / 2.0);
+    let sigma = theta / delta;
+    let mut rho = 1.0 / sigma;
+    let next = (1..degree.max(1))
+        .map(|_| {
+            let rho_new = 1.0 / (2.0 * sigma - rho);
+            let c = (rho_new * rho, 2.0 * rho_new / delta);
+            rho = rho_new;
+            c
+        })
+        .collect();
+    (1.0 / theta, next)
 }
 
 /// One block Gauss-Seidel sweep, forward (`i = 0..n`) or backward (the adjoint).

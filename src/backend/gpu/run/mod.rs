@@ -35,6 +35,11 @@
 //! | [`run_slides`] | `slide_add`, then `slide_force` |
 //! | [`run_contact_broad`] | `contact_broad` |
 //!
+//! The multigrid cycle's kernels (`in_cycle`) have no runner of their own: a level's
+//! step means nothing without the hierarchy's buffers, so they are checked together, as the
+//! whole cycle against the host hierarchy's ([`GpuSimulator::apply_preconditioner`](super::GpuSimulator::apply_preconditioner) in
+//! `tests/gpu_multigrid.rs`).
+//!
 //! Inputs are f32, as on the GPU: 3 per node (or per DOF) for vectors, one per element for
 //! masks, [`RECORD_LEN`] per element for element records, 9 per stored block of the model's
 //! pattern (row-major, the order of `model.pattern`) for matrices, and 1 per constrained DOF
@@ -117,6 +122,12 @@ pub(crate) const RUNNERS: [(&str, &[Kernel]); 20] = [
     ("run_slides", &[Kernel::SlideAdd, Kernel::SlideForce]),
     ("run_contact_broad", &[Kernel::ContactBroad]),
 ];
+
+/// Whether `k` is a kernel of the multigrid cycle (`multigrid.wgsl`), checked as one cycle instead of by a runner (see the module doc).
+#[cfg(test)]
+fn in_cycle(k: Kernel) -> bool {
+    matches!(k, Kernel::MgProduct | Kernel::MgUpdate | Kernel::MgCoarse)
+}
 
 /// Panics unless `got == want`: an input of the wrong length is the caller's bug.
 fn expect_len(runner: &str, what: &str, got: usize, want: usize) {
@@ -218,7 +229,8 @@ mod tests {
     #[test]
     fn the_runners_dispatch_every_kernel_and_name_real_functions() {
         for k in Kernel::ALL {
-            assert!(RUNNERS.iter().any(|(_, ks)| ks.contains(&k)), "no runner dispatches {k:?}");
+            let run = RUNNERS.iter().any(|(_, ks)| ks.contains(&k));
+            assert!(run != in_cycle(k), "{k:?}: a runner, or checked with the cycle (not both)");
         }
         let sources = [include_str!("element.rs"), include_str!("solve.rs"), include_str!("step.rs")];
         for (name, _) in RUNNERS {

@@ -404,10 +404,10 @@ pub fn run_pcg(device: &wgpu::Device, queue: &wgpu::Queue, input: &PcgInput<'_>)
     s.upload(&rig);
     rig.upload(&b.rhs, input.b);
     rig.upload(&b.vel, input.x0);
-    rig.dispatch(&p.boundary_phase());
+    rig.dispatch(&p.boundary_phase(&[&p.precond_apply]));
     let mut sc = rig.scalars()?;
     // The simulator's loop (`GpuSimulator::step`).
-    let batch = p.cg_batch(input.check_every);
+    let batch = p.cg_batch(&[&p.precond_apply], input.check_every);
     let mut batches = 0;
     while sc.done == 0 && sc.iterations < input.max_iter {
         rig.dispatch(&batch);

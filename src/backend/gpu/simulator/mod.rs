@@ -1,6 +1,8 @@
 //! The simulation of one scene on the GPU: the implicit step as a sequence of compute passes,
 //! projected PCG with its scalars kept on the GPU and checked every `gpu_check_every` iterations.
 
+mod many;
+
 use std::cell::Cell;
 use std::time::Instant;
 
@@ -9,15 +11,17 @@ use super::buffers::{Buffers, SLIDE_LEN, check_limits, f32s, slide_record};
 use super::contact::{self, ContactGather, RECORD_WORDS};
 use super::context::GpuContext;
 use super::kernels::{Pass, Pipelines};
-use super::layout::{GpuCgScalars, GpuParams};
+use super::layout::{GpuCgScalars, GpuParams, PRECOND_MULTIGRID};
+use super::multigrid::GpuMultigrid;
 use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer, Traffic};
 use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
 use crate::contact::{ContactQuery, GatheredPositions};
 use crate::model::Model;
+use crate::solve::amg::{Amg, AmgSettings};
 use crate::solve::{CgStats, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
-use crate::step::{BoundaryPath, Clock, StepReport, StepSettings, Transfers};
+use crate::step::{BoundaryPath, Clock, PrecondRebuild, StepReport, StepSettings, Transfers};
 
 /// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
 /// host keeps only what it needs to set boundary conditions and to report.
@@ -69,6 +73,8 @@ pub struct GpuSimulator {
     /// The fracture candidates' count of the last step's stresses, read with the step's end;
     /// taken by [`GpuSimulator::fracture_candidates`], dropped when the state changes.
     fracture_count: Cell<Option<u32>>,
+    /// The multigrid hierarchy (`preconditioner = "amg"`), from the first step on.
+    multigrid: Option<GpuMultigrid>,
 }
 
 /// Copies each `(from, to)` buffer pair whole, in one submission.
@@ -103,9 +109,9 @@ impl GpuSimulator {
                 "the rearranged boundary path (it is CPU-only; the GPU uses projection)",
             ));
         }
-        if settings.preconditioner == PreconditionerKind::Amg {
+        if settings.preconditioner == PreconditionerKind::Amg && settings.amg().smoother.is_sequential() {
             return Err(GpuError::Unsupported(
-                "the multigrid preconditioner (it is CPU-only so far; the GPU has none, jacobi and block-jacobi)",
+                "the Gauss-Seidel multigrid smoother (sequential; the GPU's cycle has jacobi and chebyshev)",
             ));
         }
         let n = model.num_nodes();
@@ -155,7 +161,77 @@ impl GpuSimulator {
             last_converged: true,
             many_iterations: Vec::new(),
             fracture_count: Cell::new(None),
+            multigrid: None,
         })
+    }
+
+    /// The preconditioner's passes: `z = M^-1 res` with the partials of `r . z` and `r . r`.
+    fn precond(&self) -> Vec<&Pass> {
+        let cycle = self.multigrid.iter().flat_map(GpuMultigrid::passes);
+        cycle.chain([&self.passes.precond_apply]).collect()
+    }
+
+    /// With multigrid, sets up or refreshes the hierarchy from this step's matrix (assembled
+    /// and submitted: one download) when it has none or its policy says so
+    /// ([`GpuMultigrid::due`]).
+    fn prepare_multigrid(&mut self) -> Result<PrecondRebuild, GpuError> {
+        let s = &self.settings;
+        if s.preconditioner != PreconditionerKind::Amg {
+            return Ok(PrecondRebuild::Kept);
+        }
+        if self.multigrid.as_ref().is_some_and(|m| !m.due(s.amg_refresh_every, self.last_iterations)) {
+            return Ok(PrecondRebuild::Kept);
+        }
+        let values = self.matrix_values()?;
+        let mut a = self.model.pattern.clone();
+        for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
+            *v = std::array::from_fn(|k| f64::from(c[k]));
+        }
+        let mask: Vec<bool> = self.mask.iter().map(|&m| m != 0).collect();
+        if let Some(m) = &mut self.multigrid {
+            let (queue, traffic) = (&self.ctx.queue, &self.traffic);
+            m.refresh(&a, &mask, |buffer, data| {
+                traffic.uploaded(data.len());
+                queue.write_buffer(buffer, 0, data);
+            });
+            return Ok(PrecondRebuild::Refreshed);
+        }
+        // The host's copy runs no cycle of its own: no f32 copy of it.
+        let settings = AmgSettings { single_precision: false, ..s.amg() };
+        let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
+        let dev = &self.ctx.device;
+        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
+        let made = GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg);
+        let invalid = pollster::block_on(validation.pop());
+        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
+            return Err(GpuError::Creation(e.to_string()));
+        }
+        self.multigrid = Some(made?);
+        Ok(PrecondRebuild::Setup)
+    }
+
+    /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid or
+    /// before the first step).
+    pub fn multigrid(&self) -> Option<&Amg> {
+        self.multigrid.as_ref().map(GpuMultigrid::hierarchy)
+    }
+
+    /// `z = M^-1 r` with the preconditioner the last step left on the device (its block
+    /// inverses, or the multigrid cycle), `r` taken as zero on the constrained DOFs; `z` is
+    /// zero there. For tests and diagnostics: one upload, one submission, one download.
+    pub fn apply_preconditioner(&mut self, r: &[f64]) -> Result<Vec<f64>, GpuError> {
+        let n3 = 3 * self.model.num_nodes();
+        if r.len() != n3 {
+            return Err(GpuError::Readback(format!("a residual of {} values for {n3} DOFs", r.len())));
+        }
+        let r: Vec<f32> = r.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { v as f32 }).collect();
+        self.upload(&self.bufs.res, 0, bytemuck::cast_slice(&r));
+        self.clear_done();
+        self.submit(&self.precond());
+        let bytes = self.read(&[(&self.bufs.z, 4 * n3 as u64)])?;
+        let z: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..4 * n3]);
+        Ok(z.into_iter().map(f64::from).collect())
     }
 
     /// The adapter this runs on.
@@ -302,7 +378,6 @@ impl GpuSimulator {
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
         self.clear_done();
-        let p = &self.passes;
 
         // With timestamp queries the phases go in one submission and the GPU times them;
         // without, each phase is submitted and waited for, and timed on the host.
@@ -310,7 +385,7 @@ impl GpuSimulator {
         let dev = &self.ctx.device;
         let t = Instant::now();
         let mut enc = dev.create_command_encoder(&Default::default());
-        self.encode(&mut enc, &[&p.element], Some(0), Some(1));
+        self.encode(&mut enc, &[&self.passes.element], Some(0), Some(1));
         if !timed {
             self.submit_encoder(enc);
             self.wait()?;
@@ -318,6 +393,7 @@ impl GpuSimulator {
             enc = dev.create_command_encoder(&Default::default());
         }
         let t = Instant::now();
+        let p = &self.passes;
         self.encode(&mut enc, &[&p.matrix, &p.rhs, &p.slide_add], Some(2), Some(3));
         if !timed {
             self.submit_encoder(enc);
@@ -326,7 +402,19 @@ impl GpuSimulator {
             enc = dev.create_command_encoder(&Default::default());
         }
         let t = Instant::now();
-        self.encode(&mut enc, &p.boundary_phase(), Some(4), Some(5));
+        if s.preconditioner == PreconditionerKind::Amg {
+            // The hierarchy from this step's matrix, when due: the assembly is submitted and
+            // the matrix read back (a host wait, on those steps only).
+            self.submit_encoder(enc);
+            report.precond_rebuild = self.prepare_multigrid()?;
+            report.phases.precond_setup_ms = ms(t);
+            self.params.precond_kind = PRECOND_MULTIGRID;
+            self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+            enc = self.ctx.device.create_command_encoder(&Default::default());
+        }
+        let (dev, p) = (&self.ctx.device, &self.passes);
+        let precond = self.precond();
+        self.encode(&mut enc, &p.boundary_phase(&precond), Some(4), Some(5));
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
         let read_scalars = |sim: &Self| -> Result<GpuCgScalars, GpuError> {
             let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len)])?;
@@ -343,7 +431,7 @@ impl GpuSimulator {
         // once).
         let first = self.last_iterations.min(s.max_iter);
         let mut sc = if timed && !legacy && first > 0 {
-            self.encode(&mut enc, &p.cg_batch(first as u32), Some(6), Some(7));
+            self.encode(&mut enc, &p.cg_batch(&precond, first as u32), Some(6), Some(7));
             self.submit_encoder(enc);
             batches += 1;
             read_scalars(self)?
@@ -369,7 +457,7 @@ impl GpuSimulator {
                     .max(check),
             };
             let mut enc = dev.create_command_encoder(&Default::default());
-            self.encode(&mut enc, &p.cg_batch(k as u32), (batches == 0).then_some(6), Some(7));
+            self.encode(&mut enc, &p.cg_batch(&precond, k as u32), (batches == 0).then_some(6), Some(7));
             self.submit_encoder(enc);
             sc = read_scalars(self)?;
             batches += 1;
@@ -378,6 +466,9 @@ impl GpuSimulator {
             }
         }
         self.last_iterations = sc.iterations as usize;
+        if let Some(m) = &mut self.multigrid {
+            m.record(self.last_iterations);
+        }
         report.phases.solve_ms = ms(t);
         let bnorm = (sc.bnorm2 as f64).sqrt();
         let rel = |rr: f32| if bnorm == 0.0 { 0.0 } else { (rr as f64).sqrt() / bnorm };
@@ -485,119 +576,6 @@ impl GpuSimulator {
         }
         self.clock.tick(dt);
         Ok(report)
-    }
-
-    /// Solves the last step's system `A x = b` for each right-hand side of `rhs` (flat, `3 n`
-    /// each), with the matrix, constraint mask and preconditioner the step left on the device:
-    /// the answer is `A_ff^-1 b_f` on the free DOFs, zero on the prescribed ones, from `guess`
-    /// (one per right-hand side; zero without), to `rel_tol` (`None`: the step's) in the true
-    /// residual `|P (b - A x)| / |P b|`, recomputed after the loop as the step's is. What the
-    /// instruments' condensed stiffnesses need (`haptics::condensed_stiffness`). The step's
-    /// scratch vectors are reused (its answer was already applied): nothing is created.
-    pub fn solve_many(
-        &mut self,
-        rhs: &[Vec<f64>],
-        rel_tol: Option<f64>,
-        guess: Option<&[Vec<f64>]>,
-    ) -> Result<Vec<(Vec<f64>, CgStats)>, GpuError> {
-        let n3 = 3 * self.model.num_nodes();
-        if let Some(b) = rhs.iter().find(|b| b.len() != n3) {
-            return Err(GpuError::Readback(format!("a right-hand side of {} values for {n3} DOFs", b.len())));
-        }
-        let tol = rel_tol.unwrap_or(self.settings.rel_tol);
-        // No absolute floor: the stopping rule is relative to each right-hand side's own size.
-        let params = GpuParams { rel_tol: tol as f32, abs_tol: 0.0, ..self.params };
-        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
-        let p = &self.passes;
-        let start = [&p.bnorm, &p.reduce_bnorm, &p.r0, &p.precond_apply, &p.reduce_init, &p.update_p];
-        let end = [&p.r0, &p.true_rr, &p.reduce_bnorm];
-        let (check, max_iter) = (self.settings.gpu_check_every.max(1) as usize, self.settings.max_iter);
-        let legacy = self.settings.gpu_legacy_transfers;
-        let mut iterations = Vec::with_capacity(rhs.len());
-        let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
-        let masked = |v: &[f64]| -> Vec<f32> {
-            v.iter().zip(&self.mask).map(|(&x, &m)| if m != 0 { 0.0 } else { x as f32 }).collect()
-        };
-        let mut out = Vec::with_capacity(rhs.len());
-        for (k, b) in rhs.iter().enumerate() {
-            let b = masked(b);
-            if b.iter().all(|&v| v == 0.0) {
-                // `A x = 0`: zero, whatever the guess.
-                out.push((vec![0.0; n3], CgStats { converged: true, ..CgStats::default() }));
-                iterations.push(0);
-                continue;
-            }
-            self.upload(&self.bufs.b_red, 0, bytemuck::cast_slice(&b));
-            let x0 = match guess.and_then(|g| g.get(k)).filter(|g| g.len() == n3) {
-                Some(g) => masked(g),
-                None => vec![0.0; n3],
-            };
-            self.upload(&self.bufs.sol, 0, bytemuck::cast_slice(&x0));
-            let read_scalars = |sim: &Self, extra: u64| -> Result<(GpuCgScalars, Vec<u8>), GpuError> {
-                let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len), (&sim.bufs.sol, extra)])?;
-                Ok((bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]), bytes))
-            };
-            // PCG, then the true residual; restarted from it (at most MAX_SOLVE_RESTARTS times)
-            // when the recursive residual ran below the tolerance without the true one.
-            let mut stats = CgStats::default();
-            let mut bytes;
-            // As in the step: the first check with the start, after as many iterations as this
-            // right-hand side took last time (the haptics solve the same columns every step),
-            // then as the convergence rate predicts.
-            let first = if legacy { 0 } else { self.many_iterations.get(k).copied().unwrap_or(0).min(max_iter) };
-            loop {
-                self.clear_done();
-                let mut passes = start.to_vec();
-                if stats.restarts == 0 && first > 0 {
-                    passes.extend(p.cg_batch(first as u32));
-                }
-                self.submit(&passes);
-                let (mut sc, _) = read_scalars(self, 0)?;
-                let bnorm = f64::from(sc.bnorm2).sqrt();
-                if stats.restarts == 0 {
-                    stats.initial_rel_residual = if bnorm == 0.0 { 0.0 } else { f64::from(sc.rr0).sqrt() / bnorm };
-                }
-                let mut batches = 0;
-                while sc.done == 0 && stats.iterations + (sc.iterations as usize) < max_iter {
-                    let ran = stats.iterations + sc.iterations as usize;
-                    let next = if legacy {
-                        check
-                    } else {
-                        remaining_iterations(&sc, &params).min(sc.iterations as usize).min(max_iter - ran).max(check)
-                    };
-                    self.submit(&p.cg_batch(next as u32));
-                    sc = read_scalars(self, 0)?.0;
-                    batches += 1;
-                    if batches > max_iter {
-                        break;
-                    }
-                }
-                stats.iterations += sc.iterations as usize;
-                stats.breakdown |= sc.breakdown != 0;
-                self.submit(&end);
-                let after;
-                (after, bytes) = read_scalars(self, 4 * n3 as u64)?;
-                let true_abs = f64::from(after.bnorm2).sqrt();
-                stats.rel_residual = if bnorm == 0.0 && true_abs.is_finite() { 0.0 } else { true_abs / bnorm };
-                stats.converged = !stats.breakdown && stats.rel_residual <= tol;
-                let again = !stats.converged
-                    && !stats.breakdown
-                    && stats.rel_residual.is_finite()
-                    && stats.iterations < self.settings.max_iter
-                    && stats.restarts < MAX_SOLVE_RESTARTS;
-                if !again {
-                    break;
-                }
-                stats.restarts += 1;
-            }
-            let x: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[scalars_len as usize..scalars_len as usize + 4 * n3]);
-            let x = x.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { f64::from(v) }).collect();
-            iterations.push(stats.iterations);
-            out.push((x, stats));
-        }
-        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
-        self.many_iterations = iterations;
-        Ok(out)
     }
 
     /// The last step's system matrix on the block rows of `nodes` (in that order), in f64 from
@@ -858,10 +836,6 @@ impl GpuSimulator {
         Ok(bytemuck::pod_collect_to_vec(&bytes[..36 * nnz as usize]))
     }
 }
-
-/// Restarts of a [`GpuSimulator::solve_many`] solve from its true residual when the recursive
-/// one ran below the tolerance without it (f32 drift; the CPU's PCG does the same).
-const MAX_SOLVE_RESTARTS: usize = 3;
 
 /// A GPU step's linear solve as the device held it ([`GpuSimulator::last_solve`]).
 #[derive(Clone, Debug)]

@@ -1,0 +1,375 @@
+//! Multigrid on the GPU: the smoothed-aggregation hierarchy ([`Amg`]) is built and refreshed
+//! on the host from the device's system matrix (one download), uploaded in f32, and its
+//! V-cycle runs on the device as a list of passes (`shaders/multigrid.wgsl`, the steps of
+//! [`Amg::level_data`]) before `precond_apply` in the CG, which then only masks its output
+//! and forms `r . z` (`precond_kind` 3).
+//!
+//! Between refreshes the cycle is the hierarchy's own, the finest level included (its operator
+//! is the matrix of the last refresh): a fixed symmetric positive definite operator whatever the
+//! step's matrix is now, so the CG stays valid; the DOFs constrained now are zeroed after it.
+//! When it is refreshed: see [`GpuMultigrid::due`].
+
+use bytemuck::{Pod, Zeroable};
+use wgpu::util::DeviceExt;
+
+use super::GpuError;
+use super::buffers::{Buffers, STORAGE, f32s, zeros};
+use super::kernels::{Kernel, Pass, Pipelines, Threads};
+use crate::backend::cpu::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
+use crate::solve::amg::{Amg, LevelData, SweepStep};
+use crate::sparse::{Block, BlockCsr};
+
+/// The constants of one multigrid pass; mirrors `MgParams` in `shaders/multigrid.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct MgParams {
+    /// Block rows of the product (DOFs, for the coarse solve).
+    pub rows: u32,
+    /// Bit 0: the update sets `x = d`.
+    pub flags: u32,
+    /// `d = c1 d + c2 D^-1 src`.
+    pub c1: f32,
+    /// See `c1`.
+    pub c2: f32,
+}
+
+/// Which matrix a pass multiplies by.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mat {
+    A(usize),
+    Restrict(usize),
+    Prolong(usize),
+    Coarse,
+}
+
+/// Which level vector a pass reads or writes (`B(0)` is the CG's residual, `X(0)` its `z`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Vector {
+    B(usize),
+    X(usize),
+    R(usize),
+    D(usize),
+}
+
+/// One pass of the cycle.
+#[derive(Clone, Copy, Debug)]
+struct Op {
+    kernel: Kernel,
+    mat: Option<Mat>,
+    /// The block inverses of this level (updates).
+    dinv: Option<usize>,
+    src: Vector,
+    rhs: Option<Vector>,
+    dst: Vector,
+    upd: Option<Vector>,
+    params: MgParams,
+}
+
+/// `mg_product`'s flags: what the product does to `dst` (`shaders/multigrid.wgsl`).
+const SET: u32 = 0;
+const RESIDUAL: u32 = 2;
+const ADD: u32 = 4;
+const SUBTRACT: u32 = 8;
+
+impl Op {
+    fn product(mat: Mat, src: Vector, dst: Vector, rows: usize, flags: u32) -> Self {
+        let params = MgParams { rows: rows as u32, flags, ..MgParams::default() };
+        Op { kernel: Kernel::MgProduct, mat: Some(mat), dinv: None, src, rhs: None, dst, upd: None, params }
+    }
+
+    /// `r = b - A x` on level `l`.
+    fn residual(l: usize, rows: usize) -> Self {
+        Op { rhs: Some(Vector::B(l)), ..Op::product(Mat::A(l), Vector::X(l), Vector::R(l), rows, RESIDUAL) }
+    }
+
+    fn update(l: usize, src: Vector, rows: usize, c1: f64, c2: f64, set: bool) -> Self {
+        let params = MgParams { rows: rows as u32, flags: u32::from(set), c1: c1 as f32, c2: c2 as f32 };
+        Op {
+            kernel: Kernel::MgUpdate,
+            mat: None,
+            dinv: Some(l),
+            src,
+            rhs: None,
+            dst: Vector::X(l),
+            upd: Some(Vector::D(l)),
+            params,
+        }
+    }
+}
+
+/// The cycle's passes below level `l` (the steps of `levels`, the coarsest solved with its
+/// dense inverse of order `nc`).
+fn plan(levels: &[LevelData<'_>], l: usize, nc: usize, ops: &mut Vec<Op>) {
+    use Vector::{B, D, R, X};
+    let lev = &levels[l];
+    let n = lev.a.nrows;
+    let Some((restrict, _)) = lev.down else {
+        let coarse = Op::product(Mat::Coarse, B(l), X(l), nc, SET);
+        ops.push(Op { kernel: Kernel::MgCoarse, ..coarse });
+        return;
+    };
+    let sweep = |steps: &[SweepStep], ops: &mut Vec<Op>| {
+        for s in steps {
+            ops.push(match *s {
+                SweepStep::FromRhs { scale } => Op::update(l, B(l), n, 0.0, scale, true),
+                SweepStep::Residual => Op::residual(l, n),
+                SweepStep::Correct { scale } => Op::update(l, R(l), n, 0.0, scale, false),
+                SweepStep::SubtractAd => Op::product(Mat::A(l), D(l), R(l), n, SUBTRACT),
+                SweepStep::Next { c1, c2 } => Op::update(l, R(l), n, c1, c2, false),
+            });
+        }
+    };
+    sweep(&lev.pre, ops);
+    ops.push(Op::residual(l, n));
+    ops.push(Op::product(Mat::Restrict(l), R(l), B(l + 1), restrict.nrows, SET));
+    plan(levels, l + 1, nc, ops);
+    ops.push(Op::product(Mat::Prolong(l), X(l + 1), X(l), n, ADD));
+    sweep(&lev.post, ops);
+}
+
+/// A block matrix on the device (the finest operator's pattern is the scene's).
+struct DeviceMatrix {
+    pattern: Option<(wgpu::Buffer, wgpu::Buffer)>,
+    values: wgpu::Buffer,
+}
+
+/// A level's matrices and vectors on the device.
+struct DeviceLevel {
+    a: DeviceMatrix,
+    dinv: wgpu::Buffer,
+    /// Restriction and prolongation (not on the coarsest level).
+    down: Option<(DeviceMatrix, DeviceMatrix)>,
+    /// Right-hand side and iterate (unused on the finest level: the CG's residual and `z`).
+    b: wgpu::Buffer,
+    x: wgpu::Buffer,
+    r: wgpu::Buffer,
+    d: wgpu::Buffer,
+}
+
+fn blocks_f32(v: &[Block]) -> Vec<f32> {
+    f32s(v.iter().flatten().copied())
+}
+
+/// Every buffer's content of a hierarchy: per level, the operator's, block inverses',
+/// restriction's and prolongation's values, then the coarse inverse.
+fn contents(amg: &Amg, levels: &[LevelData<'_>]) -> Vec<Vec<f32>> {
+    let mut out = Vec::new();
+    for lev in levels {
+        out.push(blocks_f32(&lev.a.values));
+        out.push(blocks_f32(lev.dinv));
+        if let Some((r, p)) = lev.down {
+            out.push(blocks_f32(&r.values));
+            out.push(blocks_f32(&p.values));
+        }
+    }
+    out.push(f32s(amg.coarse_inverse().1));
+    out
+}
+
+/// The GPU's multigrid: the host hierarchy, its f32 copy on the device, the cycle's passes and
+/// the refresh policy's state.
+pub(crate) struct GpuMultigrid {
+    amg: Amg,
+    levels: Vec<DeviceLevel>,
+    coarse: wgpu::Buffer,
+    /// The cycle's passes with their constants' buffers.
+    passes: Vec<Pass>,
+    uniforms: Vec<wgpu::Buffer>,
+    /// Steps since the last setup or refresh.
+    pub(crate) age: u32,
+    /// Iterations of the first solve after it.
+    baseline: Option<usize>,
+}
+
+impl GpuMultigrid {
+    /// Uploads `amg` and binds its cycle to the scene's buffers; fails for a smoother with no
+    /// GPU form (Gauss-Seidel) or a hierarchy over the device's limits.
+    pub(crate) fn new(dev: &wgpu::Device, k: &Pipelines, b: &Buffers, amg: Amg) -> Result<Self, GpuError> {
+        let levels = amg.level_data().ok_or(GpuError::Unsupported(
+            "the Gauss-Seidel multigrid smoother (sequential; the GPU cycle has jacobi and chebyshev)",
+        ))?;
+        let data = contents(&amg, &levels);
+        let limit = dev.limits().max_storage_buffer_binding_size;
+        if let Some(big) = data.iter().map(|v| 4 * v.len() as u64).max().filter(|&s| s > limit) {
+            return Err(GpuError::TooLarge {
+                buffer: "multigrid hierarchy",
+                bytes: big,
+                limit_name: "max_storage_buffer_binding_size",
+                limit,
+            });
+        }
+        let mut data = data.into_iter();
+        let mut values = |label: &str| {
+            let v = data.next().expect("one content per buffer");
+            let mut bytes = bytemuck::cast_slice::<f32, u8>(&v).to_vec();
+            bytes.resize(bytes.len().max(16), 0);
+            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: &bytes,
+                usage: STORAGE,
+            })
+        };
+        let pattern = |m: &BlockCsr| {
+            let ptr = super::buffers::init(dev, "mg ptr", bytemuck::cast_slice(&m.row_ptr));
+            Some((ptr, super::buffers::init(dev, "mg cols", bytemuck::cast_slice(&m.cols))))
+        };
+        let mut dev_levels = Vec::with_capacity(levels.len());
+        for (l, lev) in levels.iter().enumerate() {
+            let a = DeviceMatrix { pattern: if l == 0 { None } else { pattern(lev.a) }, values: values("mg a") };
+            let dinv = values("mg dinv");
+            let down = lev.down.map(|(r, p)| {
+                let r = DeviceMatrix { pattern: pattern(r), values: values("mg r") };
+                (r, DeviceMatrix { pattern: pattern(p), values: values("mg p") })
+            });
+            let n = 12 * lev.a.nrows;
+            let cycle = if l == 0 { 0 } else { n };
+            dev_levels.push(DeviceLevel {
+                a,
+                dinv,
+                down,
+                b: zeros(dev, "mg b", cycle),
+                x: zeros(dev, "mg x", cycle),
+                r: zeros(dev, "mg r", n),
+                d: zeros(dev, "mg d", n),
+            });
+        }
+        let coarse = values("mg coarse inverse");
+        let mut mg =
+            Self { amg, levels: dev_levels, coarse, passes: Vec::new(), uniforms: Vec::new(), age: 0, baseline: None };
+        mg.bind(dev, k, b);
+        Ok(mg)
+    }
+
+    /// The cycle's ops for the hierarchy now.
+    fn ops(&self) -> Vec<Op> {
+        let levels = self.amg.level_data().expect("a polynomial smoother (checked at setup)");
+        let mut ops = Vec::new();
+        let nc = 3 * levels.last().expect("a level").a.nrows;
+        plan(&levels, 0, nc, &mut ops);
+        ops
+    }
+
+    /// The block matrix `m` names (`None`: the coarse inverse, dense).
+    fn matrix(&self, m: Mat) -> Option<&DeviceMatrix> {
+        match m {
+            Mat::A(l) => Some(&self.levels[l].a),
+            Mat::Restrict(l) => self.levels[l].down.as_ref().map(|d| &d.0),
+            Mat::Prolong(l) => self.levels[l].down.as_ref().map(|d| &d.1),
+            Mat::Coarse => None,
+        }
+    }
+
+    /// Makes the passes (and their constants' buffers).
+    fn bind(&mut self, dev: &wgpu::Device, k: &Pipelines, b: &Buffers) {
+        let ops = self.ops();
+        let (mut passes, mut uniforms) = (Vec::with_capacity(ops.len()), Vec::with_capacity(ops.len()));
+        for op in &ops {
+            let u = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("mg params"),
+                contents: bytemuck::bytes_of(&op.params),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            });
+            let vector = |v: Vector| -> &wgpu::Buffer {
+                match v {
+                    Vector::B(0) => &b.res,
+                    Vector::X(0) => &b.z,
+                    Vector::B(l) => &self.levels[l].b,
+                    Vector::X(l) => &self.levels[l].x,
+                    Vector::R(l) => &self.levels[l].r,
+                    Vector::D(l) => &self.levels[l].d,
+                }
+            };
+            let mut entries: Vec<(u32, &wgpu::Buffer)> = vec![(0, &u), (5, vector(op.src)), (7, vector(op.dst))];
+            entries.push((9, &b.scalars));
+            match op.mat.map(|m| (m, self.matrix(m))) {
+                Some((_, Some(mat))) => {
+                    let (ptr, cols) = match &mat.pattern {
+                        Some((p, c)) => (p, c),
+                        None => (&b.row_ptr, &b.cols),
+                    };
+                    entries.extend([(1, ptr), (2, cols), (3, &mat.values)]);
+                }
+                Some((_, None)) => entries.push((3, &self.coarse)),
+                None => {}
+            }
+            if let Some(l) = op.dinv {
+                entries.push((4, &self.levels[l].dinv));
+            }
+            if op.kernel == Kernel::MgProduct {
+                // Read only for a residual; bound to `src` otherwise (both read-only).
+                entries.push((6, vector(op.rhs.unwrap_or(op.src))));
+            }
+            if let Some(v) = op.upd {
+                entries.push((8, vector(v)));
+            }
+            passes.push(k.pass(dev, op.kernel, Threads::Count(op.params.rows), &entries));
+            uniforms.push(u);
+        }
+        self.passes = passes;
+        self.uniforms = uniforms;
+    }
+
+    /// The cycle's passes (`z = V res`; `precond_apply` then masks `z` and forms `r . z`).
+    pub(crate) fn passes(&self) -> impl Iterator<Item = &Pass> {
+        self.passes.iter()
+    }
+
+    /// The host hierarchy (what the device's copy was made from).
+    pub(crate) fn hierarchy(&self) -> &Amg {
+        &self.amg
+    }
+
+    /// Refreshes the hierarchy from `a` (the step's matrix) and `mask` (the DOFs constrained
+    /// now) and writes the new values and constants through `upload` (the patterns, level
+    /// count and passes are kept: a numeric refresh keeps the aggregates).
+    pub(crate) fn refresh(&mut self, a: &BlockCsr, mask: &[bool], upload: impl Fn(&wgpu::Buffer, &[u8])) {
+        self.amg.refresh(a, Some(mask));
+        let levels = self.amg.level_data().expect("a polynomial smoother (checked at setup)");
+        let mut data = contents(&self.amg, &levels).into_iter();
+        let mut put = |buf: &wgpu::Buffer| upload(buf, bytemuck::cast_slice(&data.next().expect("one per buffer")));
+        for lev in &self.levels {
+            put(&lev.a.values);
+            put(&lev.dinv);
+            if let Some((r, p)) = &lev.down {
+                put(&r.values);
+                put(&p.values);
+            }
+        }
+        put(&self.coarse);
+        for (u, op) in self.uniforms.iter().zip(self.ops()) {
+            upload(u, bytemuck::bytes_of(&op.params));
+        }
+        self.restart();
+    }
+
+    /// A setup or refresh happened: the policy's counters start again.
+    fn restart(&mut self) {
+        self.age = 0;
+        self.baseline = None;
+    }
+
+    /// Whether the next step refreshes the hierarchy before its solve: `refresh_every` steps
+    /// have passed (0: never on a schedule), or the last solve stalled: it took more than
+    /// [`STALL_FACTOR`] times the first solve's iterations after the last refresh, and more
+    /// than [`STALL_MIN_ITERATIONS`] (the CPU's rule, applied at the next step: the GPU's solve
+    /// is not interrupted).
+    ///
+    /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
+    /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).
+    /// Measured on the blunt dissection (4,725 nodes, 300 steps, 1,488 elements removed,
+    /// lavapipe, tol 1e-6): refreshing after every step that removed elements gave 107
+    /// refreshes and 6.9 mean iterations; the schedule alone 31 refreshes and 8.1 (2.8, 9.4,
+    /// 8.8, 8.8 in steps 1-40, 40-100, 100-200, 200-300). A refresh is a download of the
+    /// matrix, the host's refresh and an upload of the hierarchy, about 36 ms here against
+    /// one more V-cycle per step.
+    pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize) -> bool {
+        let stalled = self.baseline.is_some_and(|b| last_iterations > (STALL_FACTOR * b).max(STALL_MIN_ITERATIONS));
+        (refresh_every > 0 && self.age >= refresh_every) || stalled
+    }
+
+    /// Records a step's solve (the first after a refresh is the baseline).
+    pub(crate) fn record(&mut self, iterations: usize) {
+        self.age += 1;
+        self.baseline.get_or_insert(iterations);
+    }
+}

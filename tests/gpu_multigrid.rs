@@ -1,0 +1,108 @@
+//! The GPU's multigrid (`shaders/multigrid.wgsl`) against the CPU's, on whatever adapter wgpu
+//! finds (lavapipe in CI). Without an adapter these tests print why they skip, except with
+//! `FISSURE_REQUIRE_GPU=1` (`.ci/run`), where a missing adapter is a failure.
+#![cfg(feature = "gpu")]
+
+mod common;
+
+use fissure::Simulator;
+use fissure::backend::gpu::{GpuContext, GpuSimulator};
+use fissure::mesh::generate::SplitMix64;
+use fissure::scenes::CubeProblem;
+use fissure::solve::PreconditionerKind;
+use fissure::step::{PrecondRebuild, StepSettings};
+
+fn context() -> Option<GpuContext> {
+    common::gpu_context()
+}
+
+fn cube(nodes: [usize; 3], settings: StepSettings) -> Simulator {
+    CubeProblem { nodes, ..CubeProblem::default() }.build(settings).expect("scene")
+}
+
+fn multigrid(rel_tol: f64) -> StepSettings {
+    StepSettings { preconditioner: PreconditionerKind::Amg, rel_tol, max_iter: 500, ..StepSettings::default() }
+}
+
+/// The device's V-cycle is the host hierarchy's [`Amg::vcycle`](fissure::solve::amg::Amg::vcycle)
+/// in f32: on a hierarchy of at least three levels, a random residual (zero on the constrained
+/// DOFs) gives the same `z` within 1e-5 of its largest entry, and `z` is zero on the
+/// constrained DOFs. The cycle is a few dozen products and updates, each rounding to f32's
+/// 6e-8 of its terms (measured: 1.6e-7 to 2.6e-7 on lavapipe); a wrong step (a smoother
+/// coefficient, a transfer) moves `z` by far more than 1e-5.
+#[test]
+fn the_device_cycle_is_the_host_hierarchys() {
+    let Some(ctx) = context() else { return };
+    // Standard aggregation on the benchmark cube: three levels.
+    let cpu = cube([15, 15, 21], StepSettings { amg_aggressive: false, ..multigrid(1e-6) });
+    let mut gpu = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings).expect("gpu scene");
+    assert!(gpu.multigrid().is_none(), "the hierarchy comes with the first step's matrix");
+    for _ in 0..3 {
+        assert!(gpu.step().expect("gpu step").cg.converged);
+    }
+    let mut amg = gpu.multigrid().expect("a hierarchy after a step").clone();
+    let levels = amg.levels();
+    println!("levels (dofs): {:?}", levels.iter().map(|l| l.dofs).collect::<Vec<_>>());
+    assert!(levels.len() >= 3, "{levels:?}");
+    let mask = gpu.constrained_mask();
+    assert!(mask.iter().any(|&m| m));
+    let mut rng = SplitMix64(11);
+    for trial in 0..3 {
+        let r: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+        let mut want = vec![0.0; r.len()];
+        amg.vcycle(&r, &mut want);
+        let got = gpu.apply_preconditioner(&r).expect("cycle");
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        println!("trial {trial}: max |z_gpu - z_cpu| = {:.2e} of max |z| {scale:.3e}", err / scale);
+        assert!(scale > 0.0);
+        assert!(err <= 1e-5 * scale, "the cycles differ by {:e} of max |z|", err / scale);
+        assert!(got.iter().zip(&mask).all(|(z, &m)| !m || *z == 0.0), "z is zero where constrained");
+    }
+}
+
+/// Steps with the GPU's multigrid follow the CPU's multigrid steps as closely as the
+/// block-Jacobi steps follow theirs (`tests/gpu.rs`: 1e-4 of the displacement scale over 20
+/// steps at 1e-6), take fewer iterations than the GPU's block Jacobi, and set the hierarchy up
+/// at the first step and refresh it on the schedule (every 10 steps by default).
+#[test]
+fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
+    let Some(ctx) = context() else { return };
+    let settings = multigrid(1e-6);
+    let mut cpu = cube([6, 6, 7], settings);
+    let mut gpu = GpuSimulator::new(ctx.clone(), cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu");
+    let bj = StepSettings { preconditioner: PreconditionerKind::BlockJacobi, ..settings };
+    let mut gpu_bj = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), bj).expect("gpu");
+    let mut state = cpu.rest_state();
+    let (mut worst, mut its_mg, mut its_bj) = (0.0f64, 0, 0);
+    let mut rebuilds = Vec::new();
+    for step in 0..20 {
+        let rc = cpu.step(&mut state).expect("cpu step");
+        let rg = gpu.step().expect("gpu step");
+        let rb = gpu_bj.step().expect("gpu block-Jacobi step");
+        assert!(rg.cg.converged, "step {}: {:?}", step + 1, rg.cg);
+        let xg = gpu.positions().expect("positions");
+        let dx = state.x.iter().zip(&xg).fold(0.0f64, |m, (c, g)| m.max((c - g).abs()));
+        worst = worst.max(dx / rc.max_displacement_m);
+        its_mg += rg.cg.iterations;
+        its_bj += rb.cg.iterations;
+        rebuilds.push(rg.precond_rebuild);
+        println!(
+            "step {:>2}: CPU multigrid {:>2} it, GPU multigrid {:>2} it ({:?}, {:.2} ms), GPU block Jacobi {:>2} it; positions {:.2e}",
+            step + 1,
+            rc.cg.iterations,
+            rg.cg.iterations,
+            rg.precond_rebuild,
+            rg.phases.precond_setup_ms,
+            rb.cg.iterations,
+            dx / rc.max_displacement_m
+        );
+    }
+    println!("20 steps: GPU multigrid {its_mg} iterations, block Jacobi {its_bj}; positions within {worst:.2e}");
+    assert!(worst <= 1e-4, "positions differ by {worst:e} of the displacement scale");
+    assert!(2 * its_mg <= its_bj, "multigrid {its_mg} iterations against block Jacobi's {its_bj}");
+    assert_eq!(rebuilds[0], PrecondRebuild::Setup);
+    assert_eq!(rebuilds[10], PrecondRebuild::Refreshed, "{rebuilds:?}");
+    let kept = rebuilds.iter().filter(|&&r| r == PrecondRebuild::Kept).count();
+    assert!(kept >= 16, "{rebuilds:?}");
+}
