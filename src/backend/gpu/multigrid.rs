@@ -7,7 +7,12 @@
 //! Between refreshes the cycle is the hierarchy's own, the finest level included (its operator
 //! is the matrix of the last refresh): a fixed symmetric positive definite operator whatever the
 //! step's matrix is now, so the CG stays valid; the DOFs constrained now are zeroed after it.
-//! When it is refreshed: see [`GpuMultigrid::due`].
+//! When it is refreshed: see [`GpuMultigrid::due`]. A refresh runs on a worker thread from a
+//! step's matrix (downloaded after that step) while the steps go on with the cycle they have,
+//! and lands, uploaded, at the first step after the worker is done (at the latest
+//! `amg_refresh_every` steps after it was asked for, when the step waits for it): the cycle a
+//! step uses is from an earlier step's matrix, as in Courtecuisse et al.'s asynchronous
+//! preconditioners. Only the setup, from the first step's matrix, is on a step's path.
 
 use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
@@ -127,6 +132,38 @@ fn plan(levels: &[LevelData<'_>], l: usize, nc: usize, ops: &mut Vec<Op>) {
     sweep(&lev.post, ops);
 }
 
+/// The cycle's ops for `amg`.
+fn cycle_ops(amg: &Amg) -> Vec<Op> {
+    let levels = amg.level_data().expect("a polynomial smoother (checked at setup)");
+    let mut ops = Vec::new();
+    let nc = 3 * levels.last().expect("a level").a.nrows;
+    plan(&levels, 0, nc, &mut ops);
+    ops
+}
+
+/// A hierarchy refreshed on the worker thread, ready to upload.
+struct Refreshed {
+    amg: Amg,
+    /// Every buffer's content ([`contents`]) and every pass's constants.
+    data: Vec<Vec<f32>>,
+    params: Vec<MgParams>,
+}
+
+/// Refreshes `amg` from `a` and `mask` and makes what the device needs of it.
+fn refreshed(mut amg: Amg, a: &BlockCsr, mask: &[bool]) -> Refreshed {
+    amg.refresh(a, Some(mask));
+    let levels = amg.level_data().expect("a polynomial smoother (checked at setup)");
+    let data = contents(&amg, &levels);
+    let params = cycle_ops(&amg).iter().map(|op| op.params).collect();
+    Refreshed { amg, data, params }
+}
+
+/// A refresh running on a worker thread, and the steps since it was asked for.
+struct Pending {
+    worker: std::thread::JoinHandle<Refreshed>,
+    steps: u32,
+}
+
 /// A block matrix on the device (the finest operator's pattern is the scene's).
 struct DeviceMatrix {
     pattern: Option<(wgpu::Buffer, wgpu::Buffer)>,
@@ -179,6 +216,10 @@ pub(crate) struct GpuMultigrid {
     pub(crate) age: u32,
     /// Iterations of the first solve after it.
     baseline: Option<usize>,
+    /// The refresh on the worker thread, when one was asked for.
+    pending: Option<Pending>,
+    /// The worker's copy of the hierarchy between refreshes (the last one the device used).
+    spare: Option<Amg>,
 }
 
 impl GpuMultigrid {
@@ -234,19 +275,19 @@ impl GpuMultigrid {
             });
         }
         let coarse = values("mg coarse inverse");
-        let mut mg =
-            Self { amg, levels: dev_levels, coarse, passes: Vec::new(), uniforms: Vec::new(), age: 0, baseline: None };
+        let mut mg = Self {
+            amg,
+            levels: dev_levels,
+            coarse,
+            passes: Vec::new(),
+            uniforms: Vec::new(),
+            age: 0,
+            baseline: None,
+            pending: None,
+            spare: None,
+        };
         mg.bind(dev, k, b);
         Ok(mg)
-    }
-
-    /// The cycle's ops for the hierarchy now.
-    fn ops(&self) -> Vec<Op> {
-        let levels = self.amg.level_data().expect("a polynomial smoother (checked at setup)");
-        let mut ops = Vec::new();
-        let nc = 3 * levels.last().expect("a level").a.nrows;
-        plan(&levels, 0, nc, &mut ops);
-        ops
     }
 
     /// The block matrix `m` names (`None`: the coarse inverse, dense).
@@ -261,7 +302,7 @@ impl GpuMultigrid {
 
     /// Makes the passes (and their constants' buffers).
     fn bind(&mut self, dev: &wgpu::Device, k: &Pipelines, b: &Buffers) {
-        let ops = self.ops();
+        let ops = cycle_ops(&self.amg);
         let (mut passes, mut uniforms) = (Vec::with_capacity(ops.len()), Vec::with_capacity(ops.len()));
         for op in &ops {
             let u = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -319,13 +360,34 @@ impl GpuMultigrid {
         &self.amg
     }
 
-    /// Refreshes the hierarchy from `a` (the step's matrix) and `mask` (the DOFs constrained
-    /// now) and writes the new values and constants through `upload` (the patterns, level
-    /// count and passes are kept: a numeric refresh keeps the aggregates).
-    pub(crate) fn refresh(&mut self, a: &BlockCsr, mask: &[bool], upload: impl Fn(&wgpu::Buffer, &[u8])) {
-        self.amg.refresh(a, Some(mask));
-        let levels = self.amg.level_data().expect("a polynomial smoother (checked at setup)");
-        let mut data = contents(&self.amg, &levels).into_iter();
+    /// Starts refreshing the hierarchy from `a` (a step's matrix) and `mask` (its constrained
+    /// DOFs) on a worker thread; the device keeps the cycle it has until [`Self::land`] uploads
+    /// the new one. Nothing when a refresh is running already.
+    pub(crate) fn request(&mut self, a: BlockCsr, mask: Vec<bool>) {
+        if self.pending.is_some() {
+            return;
+        }
+        let amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
+        let worker = std::thread::spawn(move || refreshed(amg, &a, &mask));
+        self.pending = Some(Pending { worker, steps: 0 });
+    }
+
+    /// Uploads the refreshed hierarchy through `upload` (its values and the passes' constants;
+    /// the patterns, level count and passes are kept: a numeric refresh keeps the
+    /// aggregates) once the worker has it, or waits for it when it was asked for `max_lag`
+    /// steps ago or more. Whether it landed; an error when the worker panicked (the device
+    /// keeps the cycle it had, and the next refresh starts from a copy of it).
+    pub(crate) fn land(&mut self, max_lag: u32, upload: impl Fn(&wgpu::Buffer, &[u8])) -> Result<bool, GpuError> {
+        let Some(p) = self.pending.as_mut() else { return Ok(false) };
+        p.steps += 1;
+        if !p.worker.is_finished() && p.steps <= max_lag {
+            return Ok(false);
+        }
+        let p = self.pending.take().expect("checked above");
+        let Ok(Refreshed { amg, data, params }) = p.worker.join() else {
+            return Err(GpuError::Creation("the multigrid refresh on its worker thread panicked".into()));
+        };
+        let mut data = data.into_iter();
         let mut put = |buf: &wgpu::Buffer| upload(buf, bytemuck::cast_slice(&data.next().expect("one per buffer")));
         for lev in &self.levels {
             put(&lev.a.values);
@@ -336,10 +398,12 @@ impl GpuMultigrid {
             }
         }
         put(&self.coarse);
-        for (u, op) in self.uniforms.iter().zip(self.ops()) {
-            upload(u, bytemuck::bytes_of(&op.params));
+        for (u, p) in self.uniforms.iter().zip(&params) {
+            upload(u, bytemuck::bytes_of(p));
         }
+        self.spare = Some(std::mem::replace(&mut self.amg, amg));
         self.restart();
+        Ok(true)
     }
 
     /// A setup or refresh happened: the policy's counters start again.
@@ -348,11 +412,11 @@ impl GpuMultigrid {
         self.baseline = None;
     }
 
-    /// Whether the next step refreshes the hierarchy before its solve: `refresh_every` steps
-    /// have passed (0: never on a schedule), or the last solve stalled: it took more than
-    /// [`STALL_FACTOR`] times the first solve's iterations after the last refresh, and more
-    /// than [`STALL_MIN_ITERATIONS`] (the CPU's rule, applied at the next step: the GPU's solve
-    /// is not interrupted).
+    /// Whether a refresh is asked for after this step (none is running): `refresh_every` steps
+    /// have passed since the last one landed (0: never on a schedule), or the last solve
+    /// stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations after
+    /// the last refresh, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule; the GPU's
+    /// solve is not interrupted for it).
     ///
     /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
     /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).
@@ -364,7 +428,7 @@ impl GpuMultigrid {
     /// one more V-cycle per step.
     pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize) -> bool {
         let stalled = self.baseline.is_some_and(|b| last_iterations > (STALL_FACTOR * b).max(STALL_MIN_ITERATIONS));
-        (refresh_every > 0 && self.age >= refresh_every) || stalled
+        self.pending.is_none() && ((refresh_every > 0 && self.age >= refresh_every) || stalled)
     }
 
     /// Records a step's solve (the first after a refresh is the baseline).

@@ -171,33 +171,36 @@ impl GpuSimulator {
         cycle.chain([&self.passes.precond_apply]).collect()
     }
 
-    /// With multigrid, sets up or refreshes the hierarchy from this step's matrix (assembled
-    /// and submitted: one download) when it has none or its policy says so
-    /// ([`GpuMultigrid::due`]).
-    fn prepare_multigrid(&mut self) -> Result<PrecondRebuild, GpuError> {
-        let s = &self.settings;
-        if s.preconditioner != PreconditionerKind::Amg {
-            return Ok(PrecondRebuild::Kept);
-        }
-        if self.multigrid.as_ref().is_some_and(|m| !m.due(s.amg_refresh_every, self.last_iterations)) {
-            return Ok(PrecondRebuild::Kept);
-        }
+    /// The system matrix of the last step's assembly, in f64 (one download).
+    fn system_matrix(&self) -> Result<BlockCsr, GpuError> {
         let values = self.matrix_values()?;
         let mut a = self.model.pattern.clone();
         for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
             *v = std::array::from_fn(|k| f64::from(c[k]));
         }
-        let mask: Vec<bool> = self.mask.iter().map(|&m| m != 0).collect();
+        Ok(a)
+    }
+
+    /// With multigrid, before a step's solve: sets the hierarchy up from this step's matrix
+    /// (assembled and submitted: one download, the first step only), or uploads a refreshed
+    /// one that the worker has finished ([`GpuMultigrid::land`]).
+    fn prepare_multigrid(&mut self) -> Result<PrecondRebuild, GpuError> {
+        let s = &self.settings;
+        if s.preconditioner != PreconditionerKind::Amg {
+            return Ok(PrecondRebuild::Kept);
+        }
         if let Some(m) = &mut self.multigrid {
             let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-            m.refresh(&a, &mask, |buffer, data| {
+            let landed = m.land(s.amg_refresh_every.max(1), |buffer, data| {
                 traffic.uploaded(data.len());
                 queue.write_buffer(buffer, 0, data);
-            });
-            return Ok(PrecondRebuild::Refreshed);
+            })?;
+            return Ok(if landed { PrecondRebuild::Refreshed } else { PrecondRebuild::Kept });
         }
+        let a = self.system_matrix()?;
+        let mask: Vec<bool> = self.mask.iter().map(|&m| m != 0).collect();
         // The host's copy runs no cycle of its own: no f32 copy of it.
-        let settings = AmgSettings { single_precision: false, ..s.amg() };
+        let settings = AmgSettings { single_precision: false, ..self.settings.amg() };
         let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
         let dev = &self.ctx.device;
         let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -209,6 +212,21 @@ impl GpuSimulator {
         }
         self.multigrid = Some(made?);
         Ok(PrecondRebuild::Setup)
+    }
+
+    /// With multigrid, after a step: asks the worker for a refresh from this step's matrix
+    /// when the policy says so (one download). Returns the time it took, ms.
+    fn request_multigrid_refresh(&mut self) -> Result<f64, GpuError> {
+        let t = Instant::now();
+        let due = self.multigrid.as_ref().is_some_and(|m| m.due(self.settings.amg_refresh_every, self.last_iterations));
+        if due {
+            let a = self.system_matrix()?;
+            let mask = self.mask.iter().map(|&m| m != 0).collect();
+            if let Some(m) = &mut self.multigrid {
+                m.request(a, mask);
+            }
+        }
+        Ok(ms(t))
     }
 
     /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid or
@@ -403,8 +421,8 @@ impl GpuSimulator {
         }
         let t = Instant::now();
         if s.preconditioner == PreconditionerKind::Amg {
-            // The hierarchy from this step's matrix, when due: the assembly is submitted and
-            // the matrix read back (a host wait, on those steps only).
+            // The first step's hierarchy from its matrix (the assembly submitted and the matrix
+            // read back), or a refreshed one uploaded.
             self.submit_encoder(enc);
             report.precond_rebuild = self.prepare_multigrid()?;
             report.phases.precond_setup_ms = ms(t);
@@ -574,6 +592,7 @@ impl GpuSimulator {
         if report.non_finite > 0 {
             return Err(GpuError::NonFinite { step: report.step, count: report.non_finite as u32 });
         }
+        report.phases.precond_setup_ms += self.request_multigrid_refresh()?;
         self.clock.tick(dt);
         Ok(report)
     }
