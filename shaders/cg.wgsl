@@ -26,6 +26,9 @@
 @group(0) @binding(14) var<storage, read_write> zvec: array<f32>;
 @group(0) @binding(15) var<storage, read_write> pvec: array<f32>;
 @group(0) @binding(16) var<storage, read_write> qvec: array<f32>;
+// Per DOF, 1 where the multigrid hierarchy held it constrained when it was built (its finest
+// mask); bound to dof_mask without a hierarchy.
+@group(0) @binding(17) var<storage, read> held: array<u32>;
 
 var<workgroup> red0: array<f32, 256>;
 var<workgroup> wg_done: u32;
@@ -53,6 +56,14 @@ fn tree_sum(lid: u32, value: f32) -> f32 {
     let total = red0[0];
     workgroupBarrier();
     return total;
+}
+
+// The workgroup's sum of `value` into its partial (uniform control flow).
+fn write_partial(lid: u32, wid: vec3<u32>, nwg: vec3<u32>, value: f32) {
+    let total = tree_sum(lid, value);
+    if (lid == 0u) {
+        partials[2u * (wid.x + wid.y * nwg.x)] = total;
+    }
 }
 
 // out = P (vec_b - A vec_a), one invocation per block row.
@@ -153,7 +164,9 @@ fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
 
 // z = M^-1 r per node; partials of r.z and r.r (two per workgroup of 256 nodes' DOFs). After a
 // multigrid cycle (precond_kind 3, multigrid.wgsl), which wrote z itself: z zeroed on the DOFs
-// constrained now (the hierarchy may not have held them constrained when it was built).
+// constrained now, and z_d = r_d / A_dd on those free now that the hierarchy held constrained
+// (it decoupled them as identity rows: its z there is r_d times the smoother's scale, not the
+// DOF's own; the diagonal keeps M^-1 symmetric positive definite, a block of its own).
 @compute @workgroup_size(256)
 fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
@@ -169,7 +182,13 @@ fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
         var z: vec3<f32>;
         if (params.precond_kind == 3u) {
             for (var c = 0u; c < 3u; c++) {
-                z[c] = select(zvec[3u * i + c], 0.0, dof_mask[3u * i + c] != 0u);
+                let d = 3u * i + c;
+                var v = zvec[d];
+                if (held[d] != 0u) {
+                    let a = values[9u * diag_pos[i] + 4u * c];
+                    v = select(0.0, r[c] / a, a > 0.0);
+                }
+                z[c] = select(v, 0.0, dof_mask[d] != 0u);
             }
         } else {
             z = vec3<f32>(
@@ -207,10 +226,7 @@ fn dot_pq(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
             acc += pvec[3u * i + c] * qvec[3u * i + c];
         }
     }
-    let total = tree_sum(lid, acc);
-    if (lid == 0u) {
-        partials[2u * (wid.x + wid.y * nwg.x)] = total;
-    }
+    write_partial(lid, wid, nwg, acc);
 }
 
 // Partials of a.a (for |b|).
@@ -224,10 +240,7 @@ fn dot_self(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
             acc += vec_a[3u * i + c] * vec_a[3u * i + c];
         }
     }
-    let total = tree_sum(lid, acc);
-    if (lid == 0u) {
-        partials[2u * (wid.x + wid.y * nwg.x)] = total;
-    }
+    write_partial(lid, wid, nwg, acc);
 }
 
 // Sums partials[2 k + which] over k = 0..n_partials into red0[0] (one workgroup).
@@ -237,6 +250,44 @@ fn reduce_partials(lid: u32, which: u32) -> f32 {
         acc += partials[2u * k + which];
     }
     return tree_sum(lid, acc);
+}
+
+// The warm start's test: partials of sol.(b + r), b = vec_a and r its residual (reduce_start).
+@compute @workgroup_size(256)
+fn dot_start(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
+    let i = flat_index(id, nwg, 256u);
+    var acc = 0.0;
+    if (i < params.n_nodes) {
+        for (var c = 0u; c < 3u; c++) {
+            let d = 3u * i + c;
+            acc += sol[d] * (vec_a[d] + res[d]);
+        }
+    }
+    write_partial(lid, wid, nwg, acc);
+}
+
+// phi(x) = x.A x / 2 - b.x = -x.(b + r) / 2: a start with phi > 0 = phi(0) is further from the
+// solution than zero in the energy norm CG minimises; it is flagged, and drop_start replaces
+// it by zero (as the CPU's pcg does: a warm start never makes a capped solve worse than a cold
+// one).
+@compute @workgroup_size(256)
+fn reduce_start(@builtin(local_invocation_index) lid: u32) {
+    let s = reduce_partials(lid, 0u);
+    if (lid == 0u) {
+        scalars.zero_start = select(0u, 1u, s < 0.0);
+    }
+}
+
+// sol = 0 and r = b (vec_a) where reduce_start flagged the start.
+@compute @workgroup_size(64)
+fn drop_start(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let d = flat_index(id, nwg, 64u);
+    if (d >= params.n_dofs || scalars.zero_start == 0u) {
+        return;
+    }
+    sol[d] = 0.0;
+    res[d] = vec_a[d];
 }
 
 @compute @workgroup_size(256)

@@ -446,6 +446,48 @@ fn dissection_matches_cpu(gpu_preconditioner: PreconditionerKind) {
     assert!(gpu_err <= bound, "GPU {gpu_err:e} against the bound {bound:e} (CPU {cpu_err:e})");
 }
 
+/// A warm start further from the solution than zero in the energy norm (velocities a thousand
+/// times the step's, in random directions) is dropped for zero on the GPU as on the CPU: both
+/// solves start from `r = b` (an initial relative residual of 1) and, capped at 5 iterations,
+/// end where the CPU's does within 1e-3 of the step's displacement (from the wild start the
+/// capped solve would leave the wild velocities in, thousands of times that). The last step's
+/// velocity, a good start, is kept (an initial residual below 1).
+#[test]
+fn a_warm_start_worse_than_zero_is_dropped_on_the_gpu_as_on_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let settings = StepSettings { max_iter: 5, extrapolate: false, ..StepSettings::default() };
+    let mut cpu = small_cube(settings);
+    let mut gpu = gpu_twin(ctx, &cpu);
+    let mut state = cpu.rest_state();
+    for _ in 0..4 {
+        let rc = cpu.step(&mut state).expect("cpu step");
+        let rg = gpu.step().expect("gpu step");
+        if state.clock.step > 1 {
+            assert!(rc.cg.initial_rel_residual < 0.5 && rg.cg.initial_rel_residual < 0.5, "{rc:?} {rg:?}");
+        }
+    }
+    let vmax = state.v.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(vmax > 0.0);
+    let mut rng = SplitMix64(5);
+    let wild: Vec<f64> = state.v.iter().map(|v| v + 1e3 * vmax * (rng.next_f64() - 0.5)).collect();
+    state.v.clone_from(&wild);
+    gpu.set_state(&state.x, &wild, state.clock.time_s);
+    let before = state.x.clone();
+    let rc = cpu.step(&mut state).expect("cpu step");
+    let rg = gpu.step().expect("gpu step");
+    println!(
+        "wild start: initial residual CPU {:.6} GPU {:.6}",
+        rc.cg.initial_rel_residual, rg.cg.initial_rel_residual
+    );
+    assert!((rc.cg.initial_rel_residual - 1.0).abs() <= 1e-12);
+    assert!((rg.cg.initial_rel_residual - 1.0).abs() <= 1e-5);
+    let xg = gpu.positions().expect("positions");
+    let step = state.x.iter().zip(&before).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    let dx = state.x.iter().zip(&xg).fold(0.0f64, |m, (c, g)| m.max((c - g).abs()));
+    println!("positions after the capped solve: {:.2e} of the step's displacement", dx / step);
+    assert!(dx <= 1e-3 * step, "GPU and CPU differ by {dx:e} m, the step moved {step:e} m");
+}
+
 #[test]
 fn gpu_refuses_the_gauss_seidel_multigrid_smoother_and_says_why() {
     let Some(ctx) = context() else { return };

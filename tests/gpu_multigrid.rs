@@ -33,12 +33,18 @@ fn multigrid(rel_tol: f64) -> StepSettings {
 #[test]
 fn the_device_cycle_is_the_host_hierarchys() {
     let Some(ctx) = context() else { return };
-    // Standard aggregation on the benchmark cube: three levels.
-    let cpu = cube([15, 15, 21], StepSettings { amg_aggressive: false, ..multigrid(1e-6) });
+    // Standard aggregation on the benchmark cube: three levels. Refreshed every step and landed
+    // at the next, so that the cycle compared is one that landed from the worker (the third
+    // step's, from the second step's matrix), not only the setup's.
+    let settings = StepSettings { amg_aggressive: false, amg_refresh_every: 1, amg_refresh_lag: 1, ..multigrid(1e-6) };
+    let cpu = cube([15, 15, 21], settings);
     let mut gpu = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings).expect("gpu scene");
     assert!(gpu.multigrid().is_none(), "the hierarchy comes with the first step's matrix");
-    for _ in 0..3 {
-        assert!(gpu.step().expect("gpu step").cg.converged);
+    for step in 0..3 {
+        let r = gpu.step().expect("gpu step");
+        assert!(r.cg.converged);
+        let want = if step == 0 { PrecondRebuild::Setup } else { PrecondRebuild::Refreshed };
+        assert_eq!(r.precond_rebuild, want);
     }
     let mut amg = gpu.multigrid().expect("a hierarchy after a step").clone();
     let levels = amg.levels();
@@ -107,9 +113,61 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
     assert!(short <= 2, "{short} steps short of the tolerance");
     assert!(worst <= 1e-4, "positions differ by {worst:e} of the displacement scale");
     assert!(2 * its_mg <= its_bj, "multigrid {its_mg} iterations against block Jacobi's {its_bj}");
-    // Set up at the first step; the refresh asked for after step 10 lands by step 20 (the
-    // worker's, as soon as it is done).
+    // Set up at the first step; the refresh asked for after step 10 (10 steps after the setup)
+    // lands at step 12, 2 steps later (`amg_refresh_lag`), and the next is asked for after
+    // step 20.
     assert_eq!(rebuilds[0], PrecondRebuild::Setup);
     let refreshed: Vec<usize> = (0..20).filter(|&k| rebuilds[k] == PrecondRebuild::Refreshed).collect();
-    assert!(refreshed.len() == 1 && refreshed[0] >= 10, "{rebuilds:?}");
+    assert_eq!(refreshed, [11], "{rebuilds:?}");
+}
+
+/// DOFs released since the hierarchy was built (it holds them as decoupled identity rows) get
+/// their diagonal's inverse, `z_d = r_d / A_dd` with the step's matrix, and the others the
+/// hierarchy's cycle as before: the top's nodes are let go after three steps and the fourth
+/// step's preconditioner compared with both.
+#[test]
+fn released_dofs_get_their_diagonal_and_the_rest_the_cycle() {
+    let Some(ctx) = context() else { return };
+    let cpu = cube([9, 9, 12], multigrid(1e-6));
+    let mut gpu = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), cpu.settings).expect("gpu scene");
+    for _ in 0..3 {
+        gpu.step().expect("gpu step");
+    }
+    let held = gpu.multigrid().expect("a hierarchy").constrained().to_vec();
+    let top = std::mem::take(&mut gpu.groups[1].nodes);
+    assert!(!top.is_empty());
+    let r4 = gpu.step().expect("the step after the release");
+    assert_eq!(r4.precond_rebuild, PrecondRebuild::Kept);
+    let mut amg = gpu.multigrid().expect("a hierarchy").clone();
+    assert_eq!(amg.constrained(), &held[..], "the hierarchy is the one built before the release");
+    let mask = gpu.constrained_mask();
+    let released: Vec<usize> = (0..mask.len()).filter(|&d| held[d] && !mask[d]).collect();
+    assert_eq!(released.len(), 3 * top.len());
+    let mut rng = SplitMix64(3);
+    let r: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+    let got = gpu.apply_preconditioner(&r).expect("cycle");
+    let values = gpu.matrix_values().expect("matrix");
+    let pattern = &gpu.model.pattern;
+    let (mut worst_diag, mut scale_diag) = (0.0f64, 0.0f64);
+    for &d in &released {
+        let i = d / 3;
+        let k = pattern.find(i, i).expect("a diagonal block");
+        let want = r[d] / f64::from(values[9 * k + 4 * (d % 3)]);
+        worst_diag = worst_diag.max((got[d] - want).abs());
+        scale_diag = scale_diag.max(want.abs());
+    }
+    let mut want = vec![0.0; r.len()];
+    amg.vcycle(&r, &mut want);
+    let (mut worst, mut scale) = (0.0f64, 0.0f64);
+    for d in (0..r.len()).filter(|&d| !held[d]) {
+        worst = worst.max((got[d] - want[d]).abs());
+        scale = scale.max(want[d].abs());
+    }
+    println!(
+        "{} released DOFs: z within {:.2e} of r_d / A_dd; the others within {:.2e} of the cycle",
+        released.len(),
+        worst_diag / scale_diag,
+        worst / scale
+    );
+    assert!(worst_diag <= 1e-6 * scale_diag && worst <= 1e-5 * scale);
 }

@@ -110,6 +110,10 @@ pub struct AmgArgs {
     /// default: the scene's).
     #[arg(long)]
     pub amg_refresh_every: Option<u32>,
+    /// GPU multigrid: a refresh lands this many steps after it was asked for (default: the
+    /// scene's).
+    #[arg(long)]
+    pub amg_refresh_lag: Option<u32>,
 }
 
 impl AmgArgs {
@@ -126,6 +130,9 @@ impl AmgArgs {
         }
         if let Some(k) = self.amg_refresh_every {
             s.amg_refresh_every = k;
+        }
+        if let Some(k) = self.amg_refresh_lag {
+            s.amg_refresh_lag = k;
         }
     }
 }

@@ -43,7 +43,8 @@ struct CgScalars {
     done: u32,
     iterations: u32,
     breakdown: u32,
-    _pad0: u32,
+    // 1 when this solve's warm start was dropped for zero (reduce_start).
+    zero_start: u32,
     _pad1: u32,
 }
 

@@ -20,7 +20,9 @@ pub struct PhaseTimes {
     /// PCG.
     pub solve_ms: f64,
     /// Of `boundary_ms`: the preconditioner's setup or refresh (block inverses; a multigrid
-    /// hierarchy's setup or numeric refresh, 0 in a step that kept it).
+    /// hierarchy's setup or numeric refresh, 0 in a step that kept it). The GPU's multigrid:
+    /// its setup, the upload of a refresh that lands, and the download of the matrix a refresh
+    /// is asked for after the solve (that part is in `rest_ms`, not `boundary_ms`).
     pub precond_setup_ms: f64,
     /// Of `solve_ms`: applying the preconditioner (the V-cycles, or the block products).
     pub precond_apply_ms: f64,
@@ -37,7 +39,8 @@ pub enum PrecondRebuild {
     /// Used as it was (or there is nothing to keep: block inverses are formed every step).
     #[default]
     Kept,
-    /// Numeric refresh from the current matrix (a multigrid hierarchy's aggregates kept).
+    /// Numeric refresh from the current matrix (a multigrid hierarchy's aggregates kept; the
+    /// GPU's from the matrix of the step that asked for it, `amg_refresh_lag` steps earlier).
     Refreshed,
     /// Full setup.
     Setup,

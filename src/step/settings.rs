@@ -61,9 +61,18 @@ pub struct StepSettings {
     /// Multigrid: recompute the hierarchy's operators from the current matrix every this many
     /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
     /// released). Between refreshes the last hierarchy preconditions the rotated matrix. On
-    /// the GPU a refresh (one download of the matrix) comes on this schedule and after a
-    /// stalled solve, not after removals.
+    /// the GPU a refresh (one download of the matrix, then a worker thread) is asked for on
+    /// this schedule and after a stalled solve, not after removals or releases.
     pub amg_refresh_every: u32,
+    /// GPU multigrid: a refresh computed on the worker thread lands this many steps (at least
+    /// one) after it was asked for, the step waiting for the worker if it is not done (a fixed
+    /// lag, so that runs repeat). A longer lag hides a longer refresh behind the steps, for a
+    /// staler hierarchy. The blunt dissection on lavapipe (300 steps, refresh every 10): mean
+    /// CG iterations 8.06 / 8.43 / 9.09 / 11.77 at lags 1 / 2 / 4 / 10, the landing step
+    /// waiting 53 / 2.9 / 0.8 / 2.9 ms (median; the refresh takes about 50 ms there, a step
+    /// about 250 ms). On a fast GPU, where a step takes a few ms, the lag that hides a refresh
+    /// is longer; not measured yet.
+    pub amg_refresh_lag: u32,
     /// GPU backend: check CG convergence at least this many iterations apart (one read-back of
     /// the CG scalars each; more iterations may run past convergence between two checks).
     pub gpu_check_every: u32,
@@ -96,6 +105,7 @@ impl Default for StepSettings {
             amg_aggressive: true,
             amg_single_precision: true,
             amg_refresh_every: 10,
+            amg_refresh_lag: 2,
             gpu_check_every: 8,
             rearrange_every_step: false,
             gpu_legacy_transfers: false,

@@ -57,6 +57,12 @@ pub(crate) enum Kernel {
     SlideForce,
     /// `contact.wgsl` `contact_broad`: the contact update's broad phase and gather.
     ContactBroad,
+    /// `cg.wgsl` `dot_start`: partial `x . (b + r)` of the warm start.
+    DotStart,
+    /// `cg.wgsl` `reduce_start`: whether the warm start is dropped.
+    ReduceStart,
+    /// `cg.wgsl` `drop_start`: `x = 0`, `r = b` for a dropped warm start.
+    DropStart,
     /// `multigrid.wgsl` `mg_product`: a level's products (residual, restriction,
     /// prolongation, `r -= A d`).
     MgProduct,
@@ -68,7 +74,7 @@ pub(crate) enum Kernel {
 
 impl Kernel {
     /// Every kernel, in pipeline order.
-    pub(crate) const ALL: [Kernel; 27] = [
+    pub(crate) const ALL: [Kernel; 30] = [
         Kernel::Element,
         Kernel::Matrix,
         Kernel::Rhs,
@@ -93,6 +99,9 @@ impl Kernel {
         Kernel::SlideAdd,
         Kernel::SlideForce,
         Kernel::ContactBroad,
+        Kernel::DotStart,
+        Kernel::ReduceStart,
+        Kernel::DropStart,
         Kernel::MgProduct,
         Kernel::MgUpdate,
         Kernel::MgCoarse,
@@ -125,6 +134,9 @@ impl Kernel {
             Kernel::SlideAdd => ("slide", "slide_add", 64),
             Kernel::SlideForce => ("slide", "slide_force", 64),
             Kernel::ContactBroad => ("contact", "contact_broad", 64),
+            Kernel::DotStart => ("cg", "dot_start", 256),
+            Kernel::ReduceStart => ("cg", "reduce_start", 256),
+            Kernel::DropStart => ("cg", "drop_start", 64),
             Kernel::MgProduct => ("multigrid", "mg_product", 64),
             Kernel::MgUpdate => ("multigrid", "mg_update", 64),
             Kernel::MgCoarse => ("multigrid", "mg_coarse", 64),

@@ -78,8 +78,11 @@ pub struct GpuCgScalars {
     pub iterations: u32,
     /// 1 after a breakdown.
     pub breakdown: u32,
+    /// 1 when the solve's warm start was dropped for zero (further from the solution than
+    /// zero in the energy norm).
+    pub zero_start: u32,
     /// Padding.
-    pub pad: [u32; 2],
+    pub pad: u32,
 }
 impl GpuParams {
     /// The scene's sizes; the step's fields are set by [`GpuParams::with_step`].
@@ -183,6 +186,7 @@ mod tests {
         assert_eq!(off("done"), Some(std::mem::offset_of!(GpuCgScalars, done)));
         assert_eq!(off("iterations"), Some(std::mem::offset_of!(GpuCgScalars, iterations)));
         assert_eq!(off("breakdown"), Some(std::mem::offset_of!(GpuCgScalars, breakdown)));
+        assert_eq!(off("zero_start"), Some(std::mem::offset_of!(GpuCgScalars, zero_start)));
         assert_eq!(std::mem::size_of::<GpuCgScalars>(), 48);
         assert_eq!(std::mem::offset_of!(GpuCgScalars, done), 28);
         assert_eq!(std::mem::offset_of!(GpuCgScalars, iterations), 32);

@@ -8,11 +8,12 @@
 //! is the matrix of the last refresh): a fixed symmetric positive definite operator whatever the
 //! step's matrix is now, so the CG stays valid; the DOFs constrained now are zeroed after it.
 //! When it is refreshed: see [`GpuMultigrid::due`]. A refresh runs on a worker thread from a
-//! step's matrix (downloaded after that step) while the steps go on with the cycle they have,
-//! and lands, uploaded, at the first step after the worker is done (at the latest
-//! `amg_refresh_every` steps after it was asked for, when the step waits for it): the cycle a
+//! step's matrix (downloaded after that step: one host wait) while the steps go on with the
+//! cycle they have, and lands, uploaded, `amg_refresh_lag` steps after it was asked for
+//! (the step waits for the worker if it is not done; at least one step later): the cycle a
 //! step uses is from an earlier step's matrix, as in Courtecuisse et al.'s asynchronous
-//! preconditioners. Only the setup, from the first step's matrix, is on a step's path.
+//! preconditioners, and a run does not depend on the threads' timing. The setup, from the
+//! first step's matrix, is the only refresh on a step's path.
 
 use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
@@ -20,6 +21,7 @@ use wgpu::util::DeviceExt;
 use super::GpuError;
 use super::buffers::{Buffers, STORAGE, f32s, zeros};
 use super::kernels::{Kernel, Pass, Pipelines, Threads};
+use super::passes::precond_apply_entries;
 use crate::backend::cpu::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
 use crate::solve::amg::{Amg, LevelData, SweepStep};
 use crate::sparse::{Block, BlockCsr};
@@ -144,9 +146,10 @@ fn cycle_ops(amg: &Amg) -> Vec<Op> {
 /// A hierarchy refreshed on the worker thread, ready to upload.
 struct Refreshed {
     amg: Amg,
-    /// Every buffer's content ([`contents`]) and every pass's constants.
+    /// Every buffer's content ([`contents`]), every pass's constants and the finest mask.
     data: Vec<Vec<f32>>,
     params: Vec<MgParams>,
+    held: Vec<u32>,
 }
 
 /// Refreshes `amg` from `a` and `mask` and makes what the device needs of it.
@@ -155,7 +158,7 @@ fn refreshed(mut amg: Amg, a: &BlockCsr, mask: &[bool]) -> Refreshed {
     let levels = amg.level_data().expect("a polynomial smoother (checked at setup)");
     let data = contents(&amg, &levels);
     let params = cycle_ops(&amg).iter().map(|op| op.params).collect();
-    Refreshed { amg, data, params }
+    Refreshed { held: held_mask(&amg), amg, data, params }
 }
 
 /// A refresh running on a worker thread, and the steps since it was asked for.
@@ -187,6 +190,11 @@ fn blocks_f32(v: &[Block]) -> Vec<f32> {
     f32s(v.iter().flatten().copied())
 }
 
+/// The hierarchy's finest mask as `precond_apply`'s `held` (1 where constrained).
+fn held_mask(amg: &Amg) -> Vec<u32> {
+    amg.constrained().iter().map(|&m| u32::from(m)).collect()
+}
+
 /// Every buffer's content of a hierarchy: per level, the operator's, block inverses',
 /// restriction's and prolongation's values, then the coarse inverse.
 fn contents(amg: &Amg, levels: &[LevelData<'_>]) -> Vec<Vec<f32>> {
@@ -209,13 +217,17 @@ pub(crate) struct GpuMultigrid {
     amg: Amg,
     levels: Vec<DeviceLevel>,
     coarse: wgpu::Buffer,
-    /// The cycle's passes with their constants' buffers.
+    /// The hierarchy's finest mask, per DOF (`precond_apply`'s `held`).
+    held: wgpu::Buffer,
+    /// The cycle's passes with their constants' buffers, then `precond_apply` with `held`.
     passes: Vec<Pass>,
     uniforms: Vec<wgpu::Buffer>,
-    /// Steps since the last setup or refresh.
-    pub(crate) age: u32,
+    /// Steps since the last setup or request.
+    age: u32,
     /// Iterations of the first solve after it.
     baseline: Option<usize>,
+    /// Bytes the setup uploaded (the hierarchy's values, constants and mask).
+    pub(crate) setup_bytes: usize,
     /// The refresh on the worker thread, when one was asked for.
     pending: Option<Pending>,
     /// The worker's copy of the hierarchy between refreshes (the last one the device used).
@@ -230,6 +242,7 @@ impl GpuMultigrid {
             "the Gauss-Seidel multigrid smoother (sequential; the GPU cycle has jacobi and chebyshev)",
         ))?;
         let data = contents(&amg, &levels);
+        let setup_bytes = 4 * (data.iter().map(Vec::len).sum::<usize>() + amg.constrained().len());
         let limit = dev.limits().max_storage_buffer_binding_size;
         if let Some(big) = data.iter().map(|v| 4 * v.len() as u64).max().filter(|&s| s > limit) {
             return Err(GpuError::TooLarge {
@@ -275,18 +288,22 @@ impl GpuMultigrid {
             });
         }
         let coarse = values("mg coarse inverse");
+        let held = super::buffers::init(dev, "mg held", bytemuck::cast_slice(&held_mask(&amg)));
         let mut mg = Self {
             amg,
             levels: dev_levels,
             coarse,
+            held,
             passes: Vec::new(),
             uniforms: Vec::new(),
             age: 0,
             baseline: None,
+            setup_bytes,
             pending: None,
             spare: None,
         };
         mg.bind(dev, k, b);
+        mg.setup_bytes += 16 * mg.uniforms.len();
         Ok(mg)
     }
 
@@ -346,11 +363,13 @@ impl GpuMultigrid {
             passes.push(k.pass(dev, op.kernel, Threads::Count(op.params.rows), &entries));
             uniforms.push(u);
         }
+        passes.push(k.pass(dev, Kernel::PrecondApply, Threads::Nodes, &precond_apply_entries(b, &self.held)));
         self.passes = passes;
         self.uniforms = uniforms;
     }
 
-    /// The cycle's passes (`z = V res`; `precond_apply` then masks `z` and forms `r . z`).
+    /// The preconditioner's passes: the cycle (`z = V res`), then `precond_apply`, which masks
+    /// `z`, rescales the DOFs released since the refresh and forms `r . z`.
     pub(crate) fn passes(&self) -> impl Iterator<Item = &Pass> {
         self.passes.iter()
     }
@@ -370,21 +389,23 @@ impl GpuMultigrid {
         let amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
         let worker = std::thread::spawn(move || refreshed(amg, &a, &mask));
         self.pending = Some(Pending { worker, steps: 0 });
+        self.age = 0;
     }
 
-    /// Uploads the refreshed hierarchy through `upload` (its values and the passes' constants;
-    /// the patterns, level count and passes are kept: a numeric refresh keeps the
-    /// aggregates) once the worker has it, or waits for it when it was asked for `max_lag`
-    /// steps ago or more. Whether it landed; an error when the worker panicked (the device
-    /// keeps the cycle it had, and the next refresh starts from a copy of it).
-    pub(crate) fn land(&mut self, max_lag: u32, upload: impl Fn(&wgpu::Buffer, &[u8])) -> Result<bool, GpuError> {
+    /// Uploads the refreshed hierarchy through `upload` (its values, the passes' constants and
+    /// its mask; the patterns, level count and passes are kept: a numeric refresh keeps the
+    /// aggregates) at the `lag`-th step after it was asked for, waiting for the worker if it
+    /// is not done: a fixed lag, so that a run is the same whatever the threads' timing.
+    /// Whether it landed; an error when the worker panicked (the device keeps the cycle it
+    /// had, and the next refresh starts from a copy of it).
+    pub(crate) fn land(&mut self, lag: u32, upload: impl Fn(&wgpu::Buffer, &[u8])) -> Result<bool, GpuError> {
         let Some(p) = self.pending.as_mut() else { return Ok(false) };
         p.steps += 1;
-        if !p.worker.is_finished() && p.steps <= max_lag {
+        if p.steps < lag {
             return Ok(false);
         }
         let p = self.pending.take().expect("checked above");
-        let Ok(Refreshed { amg, data, params }) = p.worker.join() else {
+        let Ok(Refreshed { amg, data, params, held }) = p.worker.join() else {
             return Err(GpuError::Creation("the multigrid refresh on its worker thread panicked".into()));
         };
         let mut data = data.into_iter();
@@ -401,22 +422,25 @@ impl GpuMultigrid {
         for (u, p) in self.uniforms.iter().zip(&params) {
             upload(u, bytemuck::bytes_of(p));
         }
+        upload(&self.held, bytemuck::cast_slice(&held));
         self.spare = Some(std::mem::replace(&mut self.amg, amg));
         self.restart();
         Ok(true)
     }
 
-    /// A setup or refresh happened: the policy's counters start again.
+    /// A refresh landed: the stall rule's baseline starts again.
     fn restart(&mut self) {
-        self.age = 0;
         self.baseline = None;
     }
 
     /// Whether a refresh is asked for after this step (none is running): `refresh_every` steps
-    /// have passed since the last one landed (0: never on a schedule), or the last solve
-    /// stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations after
-    /// the last refresh, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule; the GPU's
-    /// solve is not interrupted for it).
+    /// have passed since the setup or the last request (0: never on a schedule), or the last
+    /// solve stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations
+    /// after the last refresh landed, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule;
+    /// the GPU's solve is not interrupted for it).
+    ///
+    /// Constrained DOFs released since the refresh do not refresh it (the CPU's hierarchy
+    /// needs it): `precond_apply` gives them their diagonal's inverse instead.
     ///
     /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
     /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).

@@ -33,6 +33,10 @@ pub(crate) struct PassSet {
     pub(crate) slide_force: Pass,
     /// `|res|^2` partials (the true residual after the loop).
     pub(crate) true_rr: Pass,
+    /// The warm start's energy test and its drop for zero (after `r0`).
+    pub(crate) dot_start: Pass,
+    pub(crate) reduce_start: Pass,
+    pub(crate) drop_start: Pass,
 }
 
 /// The fracture criterion stage: present only when some region has a fracture threshold.
@@ -116,19 +120,7 @@ impl PassSet {
                 &[(0, &b.params), (3, &b.values), (4, &b.dof_mask), (5, &b.diag_pos), (6, &b.minv)],
             ),
             r0: pass(Kernel::Residual, Threads::Nodes, &with(&mat, &[(9, &b.sol), (10, &b.b_red), (11, &b.res)])),
-            precond_apply: pass(
-                Kernel::PrecondApply,
-                Threads::Nodes,
-                &[
-                    (0, &b.params),
-                    (4, &b.dof_mask),
-                    (6, &b.minv),
-                    (7, &b.scalars),
-                    (8, &b.partials),
-                    (13, &b.res),
-                    (14, &b.z),
-                ],
-            ),
+            precond_apply: pass(Kernel::PrecondApply, Threads::Nodes, &precond_apply_entries(b, &b.dof_mask)),
             reduce_init: pass(Kernel::ReduceInit, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
             update_p: pass(Kernel::UpdateP, Threads::Dofs, &[(0, &b.params), (7, &b.scalars), (14, &b.z), (15, &b.p)]),
             spmv: pass(Kernel::Spmv, Threads::Nodes, &with(&mat, &[(7, &b.scalars), (15, &b.p), (16, &b.q)])),
@@ -175,6 +167,17 @@ impl PassSet {
             ),
             disp_max: pass(Kernel::DispMax, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.disp)]),
             true_rr: pass(Kernel::DotSelf, Threads::Nodes, &[(0, &b.params), (8, &b.partials), (9, &b.res)]),
+            dot_start: pass(
+                Kernel::DotStart,
+                Threads::Nodes,
+                &[(0, &b.params), (8, &b.partials), (9, &b.b_red), (12, &b.sol), (13, &b.res)],
+            ),
+            reduce_start: pass(Kernel::ReduceStart, Threads::One, &[(0, &b.params), (7, &b.scalars), (8, &b.partials)]),
+            drop_start: pass(
+                Kernel::DropStart,
+                Threads::Dofs,
+                &[(0, &b.params), (7, &b.scalars), (9, &b.b_red), (12, &b.sol), (13, &b.res)],
+            ),
             slide_add: slide_add(dev, k, b),
             slide_force: slide_force(dev, k, b),
         }
@@ -185,6 +188,23 @@ impl PassSet {
         self.slide_add = slide_add(dev, k, b);
         self.slide_force = slide_force(dev, k, b);
     }
+}
+
+/// `precond_apply`'s buffers, with `held` the multigrid hierarchy's finest mask (`dof_mask`
+/// without one: then nothing is held that is free now).
+pub(crate) fn precond_apply_entries<'a>(b: &'a Buffers, held: &'a wgpu::Buffer) -> [(u32, &'a wgpu::Buffer); 10] {
+    [
+        (0, &b.params),
+        (3, &b.values),
+        (4, &b.dof_mask),
+        (5, &b.diag_pos),
+        (6, &b.minv),
+        (7, &b.scalars),
+        (8, &b.partials),
+        (13, &b.res),
+        (14, &b.z),
+        (17, held),
+    ]
 }
 
 fn slide_add(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Pass {
@@ -202,16 +222,23 @@ fn slide_force(dev: &wgpu::Device, k: &Pipelines, b: &Buffers) -> Pass {
 
 impl PassSet {
     /// The boundary phase of a step, in order: the warm start, the prescribed velocities, the
-    /// reduced right-hand side and its norm, the block inverses, the first residual, the
+    /// reduced right-hand side and its norm, the block inverses, the first residual (the warm
+    /// start dropped for zero where it is worse than zero: [`Self::start`]), the
     /// preconditioner `precond` (`z = M^-1 r` with the partials of `r . z`: `precond_apply`, or
     /// a multigrid cycle) and the first `r . z`, and the first search direction.
     pub(crate) fn boundary_phase<'a>(&'a self, precond: &[&'a Pass]) -> Vec<&'a Pass> {
         let mut out =
             vec![&self.init_solve, &self.prescribe, &self.b_red, &self.bnorm, &self.reduce_bnorm, &self.precond_setup];
-        out.push(&self.r0);
+        out.extend(self.start());
         out.extend(precond);
         out.extend([&self.reduce_init, &self.update_p]);
         out
+    }
+
+    /// The first residual `res = P (b - A x)` of the warm start `x`, and `x = 0`, `res = b`
+    /// where that start is further from the solution than zero (`reduce_start`).
+    pub(crate) fn start(&self) -> [&Pass; 4] {
+        [&self.r0, &self.dot_start, &self.reduce_start, &self.drop_start]
     }
 
     /// One PCG iteration, in order (see `cg.wgsl`), with the preconditioner `precond`.

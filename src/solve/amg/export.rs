@@ -104,6 +104,12 @@ impl Amg {
             .collect()
     }
 
+    /// Per DOF, whether the hierarchy holds it constrained (the mask of its last setup or
+    /// refresh: identity rows and columns of the finest operator).
+    pub fn constrained(&self) -> &[bool] {
+        &self.levels[0].mask
+    }
+
     /// The coarsest level's inverse (or pseudo-inverse, where its Cholesky factor does not
     /// exist), dense and row-major, with its order (`3 nrows` of that level).
     pub fn coarse_inverse(&self) -> (usize, Vec<f64>) {

@@ -26,7 +26,7 @@
 //! | [`run_dot_pq`] | `dot_pq`, `reduce_alpha` (sums the partials, forms `alpha`) |
 //! | [`run_update_xr`] | `update_xr` |
 //! | [`run_update_p`] | `update_p` |
-//! | [`run_pcg`] | the step's boundary phase and CG loop: `init_solve`, `prescribe`, `residual_masked`, `dot_self`, `reduce_bnorm`, `precond_setup`, `precond_apply`, `reduce_init`, `update_p`, `spmv_p`, `dot_pq`, `reduce_alpha`, `update_xr`, `reduce_beta` |
+//! | [`run_pcg`] | the step's boundary phase and CG loop: `init_solve`, `prescribe`, `residual_masked`, `dot_self`, `reduce_bnorm`, `precond_setup`, `dot_start`, `reduce_start`, `drop_start`, `precond_apply`, `reduce_init`, `update_p`, `spmv_p`, `dot_pq`, `reduce_alpha`, `update_xr`, `reduce_beta` |
 //! | [`run_init_solve`] | `init_solve` |
 //! | [`run_prescribe`] | `prescribe` |
 //! | [`run_finish`] | `finish` |
@@ -104,6 +104,9 @@ pub(crate) const RUNNERS: [(&str, &[Kernel]); 20] = [
             Kernel::DotSelf,
             Kernel::ReduceBnorm,
             Kernel::PrecondSetup,
+            Kernel::DotStart,
+            Kernel::ReduceStart,
+            Kernel::DropStart,
             Kernel::PrecondApply,
             Kernel::ReduceInit,
             Kernel::UpdateP,

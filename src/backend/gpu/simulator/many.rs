@@ -32,7 +32,8 @@ impl GpuSimulator {
         let params = GpuParams { rel_tol: tol as f32, abs_tol: 0.0, ..self.params };
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
         let (p, precond) = (&self.passes, self.precond());
-        let mut start = vec![&p.bnorm, &p.reduce_bnorm, &p.r0];
+        let mut start = vec![&p.bnorm, &p.reduce_bnorm];
+        start.extend(p.start());
         start.extend(&precond);
         start.extend([&p.reduce_init, &p.update_p]);
         let end = [&p.r0, &p.true_rr, &p.reduce_bnorm];

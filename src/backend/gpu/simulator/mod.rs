@@ -167,8 +167,10 @@ impl GpuSimulator {
 
     /// The preconditioner's passes: `z = M^-1 res` with the partials of `r . z` and `r . r`.
     fn precond(&self) -> Vec<&Pass> {
-        let cycle = self.multigrid.iter().flat_map(GpuMultigrid::passes);
-        cycle.chain([&self.passes.precond_apply]).collect()
+        match &self.multigrid {
+            Some(m) => m.passes().collect(),
+            None => vec![&self.passes.precond_apply],
+        }
     }
 
     /// The system matrix of the last step's assembly, in f64 (one download).
@@ -191,7 +193,7 @@ impl GpuSimulator {
         }
         if let Some(m) = &mut self.multigrid {
             let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-            let landed = m.land(s.amg_refresh_every.max(1), |buffer, data| {
+            let landed = m.land(s.amg_refresh_lag.max(1), |buffer, data| {
                 traffic.uploaded(data.len());
                 queue.write_buffer(buffer, 0, data);
             })?;
@@ -210,7 +212,9 @@ impl GpuSimulator {
         if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
             return Err(GpuError::Creation(e.to_string()));
         }
-        self.multigrid = Some(made?);
+        let made = made?;
+        self.traffic.uploaded(made.setup_bytes);
+        self.multigrid = Some(made);
         Ok(PrecondRebuild::Setup)
     }
 
@@ -585,6 +589,9 @@ impl GpuSimulator {
                 report.reactions[o].add_dof_force(k, f64::from(fk), sl.anchor_m, self.groups[o].torque_point_m);
             }
         }
+        if report.non_finite == 0 {
+            report.phases.precond_setup_ms += self.request_multigrid_refresh()?;
+        }
         if self.timer.is_none() {
             report.phases.rest_ms = ms(t);
         }
@@ -592,7 +599,6 @@ impl GpuSimulator {
         if report.non_finite > 0 {
             return Err(GpuError::NonFinite { step: report.step, count: report.non_finite as u32 });
         }
-        report.phases.precond_setup_ms += self.request_multigrid_refresh()?;
         self.clock.tick(dt);
         Ok(report)
     }
