@@ -216,6 +216,28 @@ fn boundary_triangles_are_checked_against_the_elements() {
     refused("schema 3 with boundary arrays", &three, "not an array this package has");
 }
 
+/// Schema 5's solver field `amg_refresh_lag`: written only when it is not the default (so that
+/// the default reads as schema 4 wrote it), read back, and refused in an older schema.
+#[test]
+fn the_refresh_lag_is_written_when_set_and_refused_before_schema_5() {
+    let good = good();
+    let p = Parts::of(&good);
+    assert!(p.manifest["solver"].get("amg_refresh_lag").is_none(), "the default is not written");
+    let lagged = edited(&good, |m| m["solver"]["amg_refresh_lag"] = json!(5));
+    let read = package::from_bytes(&lagged, "lagged.fsp").expect("schema 5 with a lag");
+    assert_eq!(read.settings.amg_refresh_lag, 5);
+    let mut p = Parts::of(&lagged);
+    p.manifest["schema"] = json!(4);
+    let mut four = p.seal(&[]);
+    four[8..12].copy_from_slice(&4u32.to_le_bytes());
+    refused("schema 4 with a refresh lag", &four, "schema 4 does not have");
+    let mut p = Parts::of(&good);
+    p.manifest["schema"] = json!(4);
+    let mut four = p.seal(&[]);
+    four[8..12].copy_from_slice(&4u32.to_le_bytes());
+    package::from_bytes(&four, "four.fsp").expect("schema 4 without it reads");
+}
+
 /// One manifest edit, re-sealed.
 fn edited(good: &[u8], edit: impl FnOnce(&mut Value)) -> Vec<u8> {
     let mut p = Parts::of(good);

@@ -40,8 +40,11 @@ use crate::step::StepSettings;
 pub const MAGIC: &[u8; 8] = b"FISSPKG\0";
 /// The schema version this build writes (it reads every one from [`OLDEST_SCHEMA`]). Schema 2
 /// added the manifest checksum, schema 3 the optional report summary, schema 4 the boundary
-/// triangles (`boundary.triangles`, `boundary.region`).
-pub const SCHEMA_VERSION: u32 = 4;
+/// triangles (`boundary.triangles`, `boundary.region`), schema 5 the optional solver field
+/// `amg_refresh_lag`.
+pub const SCHEMA_VERSION: u32 = 5;
+/// The first schema whose solver records may hold `amg_refresh_lag`.
+pub const REFRESH_LAG_SCHEMA: u32 = 5;
 /// The first schema whose packages hold the boundary triangles.
 pub const BOUNDARY_SCHEMA: u32 = 4;
 /// The oldest schema this build reads: schema 1 has no manifest checksum (its header's bytes
@@ -433,6 +436,15 @@ pub fn manifest(bytes: &[u8], path: &str) -> Result<Manifest, PackageError> {
     let m: Manifest = serde_json::from_slice(json).map_err(|e| fmt(format!("manifest: {e}")))?;
     if m.schema != version {
         return Err(fmt(format!("manifest says schema {} but the header says {version}", m.schema)));
+    }
+    if version < REFRESH_LAG_SCHEMA {
+        let v: serde_json::Value = serde_json::from_slice(json).map_err(|e| fmt(format!("manifest: {e}")))?;
+        let has = |s: &serde_json::Value| s.get("amg_refresh_lag").is_some();
+        if has(&v["solver"]) || has(&v["report"]["settings"]) {
+            return Err(fmt(format!(
+                "solver has `amg_refresh_lag`, which schema {version} does not have (schema {REFRESH_LAG_SCHEMA} does)"
+            )));
+        }
     }
     if let Some(r) = &m.report {
         if version < 3 {

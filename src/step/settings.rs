@@ -71,7 +71,9 @@ pub struct StepSettings {
     /// CG iterations 8.06 / 8.43 / 9.09 / 11.77 at lags 1 / 2 / 4 / 10, the landing step
     /// waiting 53 / 2.9 / 0.8 / 2.9 ms (median; the refresh takes about 50 ms there, a step
     /// about 250 ms). On a fast GPU, where a step takes a few ms, the lag that hides a refresh
-    /// is longer; not measured yet.
+    /// is longer; not measured yet. Written to a package (schema 5) only when it is not the
+    /// default, so that a package with the default lag reads in a schema-4 reader.
+    #[serde(skip_serializing_if = "is_default_lag")]
     pub amg_refresh_lag: u32,
     /// GPU backend: check CG convergence at least this many iterations apart (one read-back of
     /// the CG scalars each; more iterations may run past convergence between two checks).
@@ -86,6 +88,13 @@ pub struct StepSettings {
     /// benchmark knob to measure them against, never stored).
     #[serde(skip)]
     pub gpu_legacy_transfers: bool,
+}
+
+/// The default `amg_refresh_lag`.
+pub const DEFAULT_REFRESH_LAG: u32 = 2;
+
+fn is_default_lag(lag: &u32) -> bool {
+    *lag == DEFAULT_REFRESH_LAG
 }
 
 impl Default for StepSettings {
@@ -105,7 +114,7 @@ impl Default for StepSettings {
             amg_aggressive: true,
             amg_single_precision: true,
             amg_refresh_every: 10,
-            amg_refresh_lag: 2,
+            amg_refresh_lag: DEFAULT_REFRESH_LAG,
             gpu_check_every: 8,
             rearrange_every_step: false,
             gpu_legacy_transfers: false,

@@ -15,7 +15,7 @@ import zlib
 import numpy as np
 
 MAGIC = b"FISSPKG\0"
-NEWEST_SCHEMA = 4
+NEWEST_SCHEMA = 5
 DTYPES = {"f64": "<f8", "u32": "<u4"}
 
 
