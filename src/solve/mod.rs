@@ -114,9 +114,10 @@ impl PreconditionerKind {
     }
 
     /// The preconditioner the GPU backend runs for `auto`: block Jacobi. Its multigrid runs
-    /// when named: it takes a fifth of the iterations on lavapipe (the blunt dissection: 8.1
-    /// against 34.3 mean), but what an iteration of each costs is a real GPU's to say, and no
-    /// such figure has been measured yet.
+    /// when named: it takes a quarter of the iterations on lavapipe (the blunt dissection: 8.4
+    /// against 34.1 mean), but what an iteration of each costs is a real GPU's to say, no such
+    /// figure has been measured yet, and without the CPU's correction for new sliding contact
+    /// nodes it stalls on the hemisphere press (7 of 250 steps at the iteration cap).
     pub fn for_gpu(self) -> PreconditionerKind {
         match self {
             PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,
