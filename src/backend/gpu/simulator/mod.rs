@@ -397,6 +397,9 @@ impl GpuSimulator {
         let extrapolate_from = self.clock.step > 0 && self.last_converged;
         self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
+        if self.multigrid.is_some() {
+            self.params.precond_kind = PRECOND_MULTIGRID;
+        }
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
         self.clear_done();
@@ -430,8 +433,11 @@ impl GpuSimulator {
             self.submit_encoder(enc);
             report.precond_rebuild = self.prepare_multigrid()?;
             report.phases.precond_setup_ms = ms(t);
-            self.params.precond_kind = PRECOND_MULTIGRID;
-            self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+            if self.params.precond_kind != PRECOND_MULTIGRID {
+                // The first step's (later steps upload the kind with the step's constants).
+                self.params.precond_kind = PRECOND_MULTIGRID;
+                self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+            }
             enc = self.ctx.device.create_command_encoder(&Default::default());
         }
         let (dev, p) = (&self.ctx.device, &self.passes);
