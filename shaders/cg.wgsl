@@ -117,11 +117,11 @@ fn spmv_p(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
 
 // Inverse of each node's diagonal block with constrained rows/columns replaced by identity,
 // then zeroed there. params.precond_kind selects the kind: 0 none, 1 Jacobi, 2 block-Jacobi;
-// 3 multigrid, which has its own block inverses (nothing to do here).
+// 3 and 4 multigrid, which has its own block inverses (nothing to do here).
 @compute @workgroup_size(64)
 fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = flat_index(id, nwg, 64u);
-    if (i >= params.n_nodes || params.precond_kind == 3u) {
+    if (i >= params.n_nodes || params.precond_kind >= 3u) {
         return;
     }
     let o = 9u * diag_pos[i];
@@ -166,7 +166,9 @@ fn precond_setup(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
 // multigrid cycle (precond_kind 3, multigrid.wgsl), which wrote z itself: z zeroed on the DOFs
 // constrained now, and z_d = r_d / A_dd on those free now that the hierarchy held constrained
 // (it decoupled them as identity rows: its z there is r_d times the smoother's scale, not the
-// DOF's own; the diagonal keeps M^-1 symmetric positive definite, a block of its own).
+// DOF's own; the diagonal keeps M^-1 symmetric positive definite, a block of its own). After
+// the cycle with the sliding nodes' correction (precond_kind 4, mg_slide.wgsl), which did all
+// that itself: z masked.
 @compute @workgroup_size(256)
 fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>) {
@@ -180,7 +182,11 @@ fn precond_apply(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
         let r = vec3<f32>(res[3u * i], res[3u * i + 1u], res[3u * i + 2u]);
         let o = 9u * i;
         var z: vec3<f32>;
-        if (params.precond_kind == 3u) {
+        if (params.precond_kind == 4u) {
+            for (var c = 0u; c < 3u; c++) {
+                z[c] = select(zvec[3u * i + c], 0.0, dof_mask[3u * i + c] != 0u);
+            }
+        } else if (params.precond_kind == 3u) {
             for (var c = 0u; c < 3u; c++) {
                 let d = 3u * i + c;
                 var v = zvec[d];

@@ -3,8 +3,9 @@
 // hierarchy it built or refreshed (the finest operator is the system matrix of that refresh,
 // the constrained DOFs as identity rows), binds each step to its level's buffers with its own
 // constants, and `precond_apply` (cg.wgsl, precond_kind 3) zeroes the cycle's output on the
-// DOFs constrained now and forms r.z and r.r. Every kernel returns at once when the solve is
-// done.
+// DOFs constrained now and forms r.z and r.r (on a step with sliding nodes the cycle runs inside
+// their correction, mg_slide.wgsl, precond_kind 4). Every kernel returns at once when the solve
+// is done.
 
 struct MgParams {
     // Block rows of the product (or DOFs, for the coarse solve).

@@ -7,9 +7,12 @@ mod common;
 
 use fissure::Simulator;
 use fissure::backend::gpu::{GpuContext, GpuSimulator};
+use fissure::constraints::SlidingNode;
 use fissure::mesh::generate::SplitMix64;
 use fissure::scenes::CubeProblem;
 use fissure::solve::PreconditionerKind;
+use fissure::solve::amg::Amg;
+use fissure::sparse::BlockCsr;
 use fissure::step::{PrecondRebuild, StepSettings};
 
 fn context() -> Option<GpuContext> {
@@ -124,7 +127,8 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
 /// DOFs released since the hierarchy was built (it holds them as decoupled identity rows) get
 /// their diagonal's inverse, `z_d = r_d / A_dd` with the step's matrix, and the others the
 /// hierarchy's cycle as before: the top's nodes are let go after three steps and the fourth
-/// step's preconditioner compared with both.
+/// step's preconditioner compared with both. The release asks for a refresh, which lands as
+/// any other.
 #[test]
 fn released_dofs_get_their_diagonal_and_the_rest_the_cycle() {
     let Some(ctx) = context() else { return };
@@ -170,4 +174,150 @@ fn released_dofs_get_their_diagonal_and_the_rest_the_cycle() {
         worst / scale
     );
     assert!(worst_diag <= 1e-6 * scale_diag && worst <= 1e-5 * scale);
+    // The release asked for a refresh after step 4: it lands `amg_refresh_lag` (2) steps
+    // later, at step 6, and holds the DOFs constrained now.
+    let rebuilds: Vec<PrecondRebuild> = (0..2).map(|_| gpu.step().expect("gpu step").precond_rebuild).collect();
+    assert_eq!(rebuilds, [PrecondRebuild::Kept, PrecondRebuild::Refreshed]);
+    assert_eq!(gpu.multigrid().expect("a hierarchy").constrained(), &gpu.constrained_mask()[..]);
+}
+
+/// Sliding nodes whose springs the hierarchy has not seen: the top's nodes of the cube slide
+/// seven more each step (a growing contact patch, as under a spatula), held against a plane
+/// 0.3 mm below them by springs 1000 times the tissue's stiffness (the contact's
+/// `SLIDE_PENALTY`), while the hierarchy is the setup's until its refresh lands at step 12.
+fn sliding_cube(ctx: GpuContext, settings: StepSettings) -> (Simulator, GpuSimulator, Vec<Vec<SlidingNode>>) {
+    let mut cpu = cube([9, 9, 12], settings);
+    let top = std::mem::take(&mut cpu.groups[1].nodes);
+    let rest = &cpu.model.mesh.rest;
+    // E h for the cube's spacing, 6 mm: the tissue's stiffness at a node, about.
+    let k = 1000.0 * 1000.0 * 0.006;
+    let slide = |&node: &u32| SlidingNode {
+        node,
+        anchor_m: { std::array::from_fn(|c| rest[node as usize][c] - if c == 2 { 3e-4 } else { 0.0 }) },
+        normal: [0.0, 0.0, 1.0],
+        stiffness_n_per_m: k,
+        friction_n: [0.0; 3],
+    };
+    let patches = (1..=12).map(|s| top[..(7 * s).min(top.len())].iter().map(slide).collect()).collect();
+    let gpu = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu scene");
+    (cpu, gpu, patches)
+}
+
+/// The host's f64 form of the device's preconditioner with sliding nodes (the CPU's
+/// `SlidePatch` around the cycle): `z1 = S r`, `r1 = P (r - A z1)`, `z = P V r1 + z1`,
+/// `z_s += S (r - A z)_s`, with `S` the inverse diagonal blocks of `a` on `sliding`.
+fn slide_corrected(amg: &mut Amg, a: &BlockCsr, mask: &[bool], sliding: &[u32], r: &[f64]) -> Vec<f64> {
+    let inv = |i: usize| -> [f64; 9] {
+        let m = &a.values[a.find(i, i).expect("diagonal")];
+        let e = |r: usize, c: usize| m[3 * r + c];
+        // The adjugate's entries (cofactors transposed), over the determinant.
+        let cof = |r: usize, c: usize| {
+            let (r0, r1, c0, c1) = ((r + 1) % 3, (r + 2) % 3, (c + 1) % 3, (c + 2) % 3);
+            e(r0, c0) * e(r1, c1) - e(r0, c1) * e(r1, c0)
+        };
+        let det: f64 = (0..3).map(|c| e(0, c) * cof(0, c)).sum();
+        std::array::from_fn(|k| cof(k % 3, k / 3) / det)
+    };
+    let mul =
+        |b: &[f64; 9], v: &[f64]| -> [f64; 3] { std::array::from_fn(|k| (0..3).map(|c| b[3 * k + c] * v[c]).sum()) };
+    let times = |x: &[f64], i: usize| -> [f64; 3] {
+        let mut acc = [0.0; 3];
+        for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+            let j = a.cols[k] as usize;
+            let v = mul(&a.values[k], &x[3 * j..3 * j + 3]);
+            (0..3).for_each(|c| acc[c] += v[c]);
+        }
+        acc
+    };
+    let mut z1 = vec![0.0; r.len()];
+    for &s in sliding {
+        let i = s as usize;
+        z1[3 * i..3 * i + 3].copy_from_slice(&mul(&inv(i), &r[3 * i..3 * i + 3]));
+    }
+    let mut r1 = vec![0.0; r.len()];
+    for i in 0..a.nrows {
+        let az = times(&z1, i);
+        for c in 0..3 {
+            r1[3 * i + c] = if mask[3 * i + c] { 0.0 } else { r[3 * i + c] - az[c] };
+        }
+    }
+    let mut z = vec![0.0; r.len()];
+    amg.vcycle(&r1, &mut z);
+    for (d, zd) in z.iter_mut().enumerate() {
+        *zd = if mask[d] { 0.0 } else { *zd } + z1[d];
+    }
+    let dz: Vec<(usize, [f64; 3])> = sliding
+        .iter()
+        .map(|&s| {
+            let i = s as usize;
+            let az = times(&z, i);
+            let res: [f64; 3] = std::array::from_fn(|c| r[3 * i + c] - az[c]);
+            (i, mul(&inv(i), &res))
+        })
+        .collect();
+    for (i, d) in dz {
+        (0..3).for_each(|c| z[3 * i + c] += d[c]);
+    }
+    z.iter().zip(mask).map(|(&v, &m)| if m { 0.0 } else { v }).collect()
+}
+
+/// The device's preconditioner on a step with sliding nodes is the cycle inside their
+/// correction ([`slide_corrected`]) in f32: within 1e-5 of its largest entry, where the cycle
+/// alone is far from it; and with it the GPU's multigrid steps through a growing patch in
+/// about the CPU multigrid's iterations (which has the same correction), both converged.
+#[test]
+fn sliding_nodes_are_corrected_around_the_cycle() {
+    let Some(ctx) = context() else { return };
+    let settings = StepSettings { amg_refresh_every: 10, ..multigrid(1e-6) };
+    let (mut cpu, mut gpu, patches) = sliding_cube(ctx, settings);
+    let mut state = cpu.rest_state();
+    let (mut its_cpu, mut its_gpu) = (0, 0);
+    for (step, patch) in patches.iter().enumerate() {
+        cpu.groups[1].sliding.clone_from(patch);
+        gpu.groups[1].sliding.clone_from(patch);
+        let rc = cpu.step(&mut state).expect("cpu step");
+        let rg = gpu.step().expect("gpu step");
+        println!(
+            "step {:>2}: {:>3} sliding nodes; CPU multigrid {:>2} it, GPU multigrid {:>2} it ({:?}), residual {:.2e}",
+            step + 1,
+            patch.len(),
+            rc.cg.iterations,
+            rg.cg.iterations,
+            rg.precond_rebuild,
+            rg.cg.rel_residual
+        );
+        // (The f32 CG's true residual may end a little above the tolerance; a step near rest
+        // converges on the absolute floor and says so.)
+        let reached = rg.cg.floor_limited || rg.cg.rel_residual <= 1.5e-6;
+        assert!(rc.cg.converged && rg.cg.converged && reached, "step {}: {:?}", step + 1, rg.cg);
+        its_cpu += rc.cg.iterations;
+        its_gpu += rg.cg.iterations;
+    }
+    println!("12 steps: CPU multigrid {its_cpu} iterations, GPU multigrid {its_gpu}");
+    assert!(its_gpu <= 2 * its_cpu + 12, "GPU {its_gpu} iterations against the CPU's {its_cpu}");
+
+    let sliding = gpu.sliding_nodes();
+    assert_eq!(sliding.len(), patches.last().expect("a patch").len());
+    let mut amg = gpu.multigrid().expect("a hierarchy").clone();
+    let mask = gpu.constrained_mask();
+    assert_eq!(amg.constrained(), &mask[..], "nothing released: held is the mask");
+    let mut a = gpu.model.pattern.clone();
+    let values = gpu.matrix_values().expect("matrix");
+    for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
+        *v = std::array::from_fn(|k| f64::from(c[k]));
+    }
+    let mut rng = SplitMix64(5);
+    for trial in 0..3 {
+        let r: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+        let want = slide_corrected(&mut amg, &a, &mask, &sliding, &r);
+        let got = gpu.apply_preconditioner(&r).expect("preconditioner");
+        let mut cycle = vec![0.0; r.len()];
+        amg.vcycle(&r, &mut cycle);
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = |x: &[f64]| want.iter().zip(x).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+        let (err, plain) = (diff(&got), diff(&cycle));
+        println!("trial {trial}: device within {err:.2e} of the corrected cycle; the cycle alone {plain:.2e} from it");
+        assert!(err <= 1e-5, "the device's preconditioner differs by {err:e} of max |z|");
+        assert!(plain >= 1e-2, "the correction changes z (by {plain:e} of max |z|)");
+    }
 }

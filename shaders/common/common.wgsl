@@ -20,7 +20,7 @@ struct Params {
     // (rel_tol |b|)^2 is computed on the GPU from this relative tolerance.
     rel_tol: f32,
     n_dofs: u32,
-    // 0 none, 1 Jacobi, 2 block-Jacobi
+    // 0 none, 1 Jacobi, 2 block-Jacobi, 3 multigrid, 4 multigrid with the sliding nodes' correction
     precond_kind: u32,
     // 0: CG from zero, 1: from the last velocity, 2: extrapolated from the last two
     warm_start: u32,

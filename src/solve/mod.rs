@@ -114,10 +114,11 @@ impl PreconditionerKind {
     }
 
     /// The preconditioner the GPU backend runs for `auto`: block Jacobi. Its multigrid runs
-    /// when named: it takes a quarter of the iterations on lavapipe (the blunt dissection: 8.4
-    /// against 34.1 mean), but what an iteration of each costs is a real GPU's to say, no such
-    /// figure has been measured yet, and without the CPU's correction for new sliding contact
-    /// nodes it stalls on the hemisphere press (7 of 250 steps at the iteration cap).
+    /// when named: it takes a fifth to a third of the iterations on lavapipe (mean per step,
+    /// against block Jacobi's: blunt dissection 7.0 and 34.1, hemisphere press 8.2 and 38.2,
+    /// brain retraction 4.4 and 12.6), but an iteration of it runs a few kernels per level
+    /// where block Jacobi's runs one, and what each costs on a real GPU has not been measured
+    /// yet.
     pub fn for_gpu(self) -> PreconditionerKind {
         match self {
             PreconditionerKind::Auto => PreconditionerKind::BlockJacobi,

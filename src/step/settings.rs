@@ -62,7 +62,7 @@ pub struct StepSettings {
     /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
     /// released). Between refreshes the last hierarchy preconditions the rotated matrix. On
     /// the GPU a refresh (one download of the matrix, then a worker thread) is asked for on
-    /// this schedule and after a stalled solve, not after removals or releases.
+    /// this schedule, after a stalled solve and after a release, not after removals.
     pub amg_refresh_every: u32,
     /// GPU multigrid: a refresh computed on the worker thread lands this many steps (at least
     /// one) after it was asked for, the step waiting for the worker if it is not done (a fixed

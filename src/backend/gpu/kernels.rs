@@ -70,11 +70,21 @@ pub(crate) enum Kernel {
     MgUpdate,
     /// `multigrid.wgsl` `mg_coarse`: the coarsest level's dense inverse.
     MgCoarse,
+    /// `mg_slide.wgsl` `mgs_pre`: `zs = S r` on the sliding nodes.
+    MgsPre,
+    /// `mg_slide.wgsl` `mgs_residual`: the cycle's input `P (r - A zs)`.
+    MgsResidual,
+    /// `mg_slide.wgsl` `mgs_mid`: the cycle's output masked, plus `zs`.
+    MgsMid,
+    /// `mg_slide.wgsl` `mgs_post`: `dz = S (r - A z)` on the sliding nodes.
+    MgsPost,
+    /// `mg_slide.wgsl` `mgs_finish`: `z += dz`, `zs = 0` on the sliding nodes.
+    MgsFinish,
 }
 
 impl Kernel {
     /// Every kernel, in pipeline order.
-    pub(crate) const ALL: [Kernel; 30] = [
+    pub(crate) const ALL: [Kernel; 35] = [
         Kernel::Element,
         Kernel::Matrix,
         Kernel::Rhs,
@@ -105,6 +115,11 @@ impl Kernel {
         Kernel::MgProduct,
         Kernel::MgUpdate,
         Kernel::MgCoarse,
+        Kernel::MgsPre,
+        Kernel::MgsResidual,
+        Kernel::MgsMid,
+        Kernel::MgsPost,
+        Kernel::MgsFinish,
     ];
 
     /// The kernel file (in `shaders/`, without `.wgsl`), the entry point and the workgroup size.
@@ -140,6 +155,11 @@ impl Kernel {
             Kernel::MgProduct => ("multigrid", "mg_product", 64),
             Kernel::MgUpdate => ("multigrid", "mg_update", 64),
             Kernel::MgCoarse => ("multigrid", "mg_coarse", 64),
+            Kernel::MgsPre => ("mg_slide", "mgs_pre", 64),
+            Kernel::MgsResidual => ("mg_slide", "mgs_residual", 64),
+            Kernel::MgsMid => ("mg_slide", "mgs_mid", 64),
+            Kernel::MgsPost => ("mg_slide", "mgs_post", 64),
+            Kernel::MgsFinish => ("mg_slide", "mgs_finish", 64),
         }
     }
 }

@@ -42,7 +42,8 @@ pub struct GpuParams {
     pub rel_tol: f32,
     /// DOFs (3 per node).
     pub n_dofs: u32,
-    /// 0 none, 1 Jacobi, 2 block-Jacobi.
+    /// 0 none, 1 Jacobi, 2 block-Jacobi, 3 multigrid, 4 multigrid with the sliding nodes'
+    /// correction.
     pub precond_kind: u32,
     /// 0: CG from zero, 1: from the last velocity, 2: extrapolated from the last two.
     pub warm_start: u32,
@@ -131,6 +132,10 @@ impl GpuParams {
 /// `Params::precond_kind` of a multigrid solve: `precond_setup` does nothing (the hierarchy has
 /// its own block inverses).
 pub(crate) const PRECOND_MULTIGRID: u32 = 3;
+
+/// `Params::precond_kind` of a multigrid solve with sliding nodes: the cycle wrapped in their
+/// correction (`mg_slide.wgsl`), which leaves `precond_apply` only the mask and the dots.
+pub(crate) const PRECOND_MULTIGRID_SLIDING: u32 = 4;
 
 /// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`auto` on the GPU, and
 /// multigrid in the single-kernel rigs of `run`, which have no hierarchy; the simulator sets

@@ -10,7 +10,7 @@ pub const COMMON: &str = include_str!("../../../shaders/common/common.wgsl");
 const EDITOR_VIEW: &str = include_str!("../../../shaders/editor/view.wgsl");
 
 /// Kernel files: (name, source without the common prefix).
-pub const KERNELS: [(&str, &str); 9] = [
+pub const KERNELS: [(&str, &str); 10] = [
     ("element", include_str!("../../../shaders/element.wgsl")),
     ("assemble", include_str!("../../../shaders/assemble.wgsl")),
     ("rhs", include_str!("../../../shaders/rhs.wgsl")),
@@ -20,6 +20,7 @@ pub const KERNELS: [(&str, &str); 9] = [
     ("slide", include_str!("../../../shaders/slide.wgsl")),
     ("contact", include_str!("../../../shaders/contact.wgsl")),
     ("multigrid", include_str!("../../../shaders/multigrid.wgsl")),
+    ("mg_slide", include_str!("../../../shaders/mg_slide.wgsl")),
 ];
 
 /// The full source of kernel file `name` (common prefix included).

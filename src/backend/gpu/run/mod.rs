@@ -35,9 +35,9 @@
 //! | [`run_slides`] | `slide_add`, then `slide_force` |
 //! | [`run_contact_broad`] | `contact_broad` |
 //!
-//! The multigrid cycle's kernels (`in_cycle`) have no runner of their own: a level's
-//! step means nothing without the hierarchy's buffers, so they are checked together, as the
-//! whole cycle against the host hierarchy's ([`GpuSimulator::apply_preconditioner`](super::GpuSimulator::apply_preconditioner) in
+//! The multigrid cycle's kernels and its sliding nodes' correction's (`in_cycle`) have no
+//! runner of their own: a level's step means nothing without the hierarchy's buffers, so they
+//! are checked together, as the whole preconditioner against the host's ([`GpuSimulator::apply_preconditioner`](super::GpuSimulator::apply_preconditioner) in
 //! `tests/gpu_multigrid.rs`).
 //!
 //! Inputs are f32, as on the GPU: 3 per node (or per DOF) for vectors, one per element for
@@ -126,10 +126,13 @@ pub(crate) const RUNNERS: [(&str, &[Kernel]); 20] = [
     ("run_contact_broad", &[Kernel::ContactBroad]),
 ];
 
-/// Whether `k` is a kernel of the multigrid cycle (`multigrid.wgsl`), checked as one cycle instead of by a runner (see the module doc).
+/// Whether `k` is a kernel of the multigrid cycle (`multigrid.wgsl`) or of its sliding nodes'
+/// correction (`mg_slide.wgsl`), checked with the whole preconditioner instead of by a runner
+/// (see the module doc).
 #[cfg(test)]
 fn in_cycle(k: Kernel) -> bool {
-    matches!(k, Kernel::MgProduct | Kernel::MgUpdate | Kernel::MgCoarse)
+    use Kernel::{MgCoarse, MgProduct, MgUpdate, MgsFinish, MgsMid, MgsPost, MgsPre, MgsResidual};
+    matches!(k, MgProduct | MgUpdate | MgCoarse | MgsPre | MgsResidual | MgsMid | MgsPost | MgsFinish)
 }
 
 /// Panics unless `got == want`: an input of the wrong length is the caller's bug.

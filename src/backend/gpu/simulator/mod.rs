@@ -2,6 +2,7 @@
 //! projected PCG with its scalars kept on the GPU and checked every `gpu_check_every` iterations.
 
 mod many;
+mod multigrid;
 
 use std::cell::Cell;
 use std::time::Instant;
@@ -11,17 +12,16 @@ use super::buffers::{Buffers, SLIDE_LEN, check_limits, f32s, slide_record};
 use super::contact::{self, ContactGather, RECORD_WORDS};
 use super::context::GpuContext;
 use super::kernels::{Pass, Pipelines};
-use super::layout::{GpuCgScalars, GpuParams, PRECOND_MULTIGRID};
+use super::layout::{GpuCgScalars, GpuParams};
 use super::multigrid::GpuMultigrid;
 use super::passes::{FractureStage, PassSet};
 use super::readback::{self, TIMESTAMPS, Timer, Traffic};
 use crate::constraints::{ConstraintGroup, DofMarks, check_group_nodes, empty_reactions};
 use crate::contact::{ContactQuery, GatheredPositions};
 use crate::model::Model;
-use crate::solve::amg::{Amg, AmgSettings};
 use crate::solve::{CgStats, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
-use crate::step::{BoundaryPath, Clock, PrecondRebuild, StepReport, StepSettings, Transfers};
+use crate::step::{BoundaryPath, Clock, StepReport, StepSettings, Transfers};
 
 /// The simulation of one scene on the GPU. Positions and velocities live on the GPU; the
 /// host keeps only what it needs to set boundary conditions and to report.
@@ -165,97 +165,6 @@ impl GpuSimulator {
         })
     }
 
-    /// The preconditioner's passes: `z = M^-1 res` with the partials of `r . z` and `r . r`.
-    fn precond(&self) -> Vec<&Pass> {
-        match &self.multigrid {
-            Some(m) => m.passes().collect(),
-            None => vec![&self.passes.precond_apply],
-        }
-    }
-
-    /// The system matrix of the last step's assembly, in f64 (one download).
-    fn system_matrix(&self) -> Result<BlockCsr, GpuError> {
-        let values = self.matrix_values()?;
-        let mut a = self.model.pattern.clone();
-        for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
-            *v = std::array::from_fn(|k| f64::from(c[k]));
-        }
-        Ok(a)
-    }
-
-    /// With multigrid, before a step's solve: sets the hierarchy up from this step's matrix
-    /// (assembled and submitted: one download, the first step only), or uploads a refreshed
-    /// one that the worker has finished ([`GpuMultigrid::land`]).
-    fn prepare_multigrid(&mut self) -> Result<PrecondRebuild, GpuError> {
-        let s = &self.settings;
-        if s.preconditioner != PreconditionerKind::Amg {
-            return Ok(PrecondRebuild::Kept);
-        }
-        if let Some(m) = &mut self.multigrid {
-            let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-            let landed = m.land(s.amg_refresh_lag.max(1), |buffer, data| {
-                traffic.uploaded(data.len());
-                queue.write_buffer(buffer, 0, data);
-            })?;
-            return Ok(if landed { PrecondRebuild::Refreshed } else { PrecondRebuild::Kept });
-        }
-        let a = self.system_matrix()?;
-        let mask: Vec<bool> = self.mask.iter().map(|&m| m != 0).collect();
-        // The host's copy runs no cycle of its own: no f32 copy of it.
-        let settings = AmgSettings { single_precision: false, ..self.settings.amg() };
-        let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
-        let dev = &self.ctx.device;
-        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
-        let made = GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg);
-        let invalid = pollster::block_on(validation.pop());
-        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
-            return Err(GpuError::Creation(e.to_string()));
-        }
-        let made = made?;
-        self.traffic.uploaded(made.setup_bytes);
-        self.multigrid = Some(made);
-        Ok(PrecondRebuild::Setup)
-    }
-
-    /// With multigrid, after a step: asks the worker for a refresh from this step's matrix
-    /// when the policy says so (one download). Returns the time it took, ms.
-    fn request_multigrid_refresh(&mut self) -> Result<f64, GpuError> {
-        let t = Instant::now();
-        let due = self.multigrid.as_ref().is_some_and(|m| m.due(self.settings.amg_refresh_every, self.last_iterations));
-        if due {
-            let a = self.system_matrix()?;
-            let mask = self.mask.iter().map(|&m| m != 0).collect();
-            if let Some(m) = &mut self.multigrid {
-                m.request(a, mask);
-            }
-        }
-        Ok(ms(t))
-    }
-
-    /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid or
-    /// before the first step).
-    pub fn multigrid(&self) -> Option<&Amg> {
-        self.multigrid.as_ref().map(GpuMultigrid::hierarchy)
-    }
-
-    /// `z = M^-1 r` with the preconditioner the last step left on the device (its block
-    /// inverses, or the multigrid cycle), `r` taken as zero on the constrained DOFs; `z` is
-    /// zero there. For tests and diagnostics: one upload, one submission, one download.
-    pub fn apply_preconditioner(&mut self, r: &[f64]) -> Result<Vec<f64>, GpuError> {
-        let n3 = 3 * self.model.num_nodes();
-        if r.len() != n3 {
-            return Err(GpuError::Readback(format!("a residual of {} values for {n3} DOFs", r.len())));
-        }
-        let r: Vec<f32> = r.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { v as f32 }).collect();
-        self.upload(&self.bufs.res, 0, bytemuck::cast_slice(&r));
-        self.clear_done();
-        self.submit(&self.precond());
-        let bytes = self.read(&[(&self.bufs.z, 4 * n3 as u64)])?;
-        let z: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..4 * n3]);
-        Ok(z.into_iter().map(f64::from).collect())
-    }
-
     /// The adapter this runs on.
     pub fn adapter(&self) -> String {
         self.ctx.describe()
@@ -366,7 +275,10 @@ impl GpuSimulator {
         for (_, s) in &c.sliding {
             self.slide_records.extend(slide_record(s, rest[s.node as usize]));
         }
-        up(&self.bufs.slides, bytemuck::cast_slice(&self.slide_records));
+        // Groups set by hand, not by the contact stage (which makes room first), may hold more.
+        self.reserve_slides(self.marks.sliding.len());
+        self.traffic.uploaded(4 * self.slide_records.len());
+        self.ctx.queue.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
     }
 
     /// Makes room for `count` sliding nodes (outside the step: a new buffer, bound again).
@@ -397,8 +309,8 @@ impl GpuSimulator {
         let extrapolate_from = self.clock.step > 0 && self.last_converged;
         self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
-        if self.multigrid.is_some() {
-            self.params.precond_kind = PRECOND_MULTIGRID;
+        if let Some(kind) = self.multigrid_kind() {
+            self.params.precond_kind = kind;
         }
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
@@ -433,9 +345,10 @@ impl GpuSimulator {
             self.submit_encoder(enc);
             report.precond_rebuild = self.prepare_multigrid()?;
             report.phases.precond_setup_ms = ms(t);
-            if self.params.precond_kind != PRECOND_MULTIGRID {
+            let kind = self.set_multigrid_sliding();
+            if self.params.precond_kind != kind {
                 // The first step's (later steps upload the kind with the step's constants).
-                self.params.precond_kind = PRECOND_MULTIGRID;
+                self.params.precond_kind = kind;
                 self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
             }
             enc = self.ctx.device.create_command_encoder(&Default::default());

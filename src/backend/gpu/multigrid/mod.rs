@@ -14,6 +14,10 @@
 //! step uses is from an earlier step's matrix, as in Courtecuisse et al.'s asynchronous
 //! preconditioners, and a run does not depend on the threads' timing. The setup, from the
 //! first step's matrix, is the only refresh on a step's path.
+//!
+//! A step with sliding contact nodes wraps the cycle in their correction ([`slide`]).
+
+mod slide;
 
 use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
@@ -25,6 +29,7 @@ use super::passes::precond_apply_entries;
 use crate::backend::cpu::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
 use crate::solve::amg::{Amg, LevelData, SweepStep};
 use crate::sparse::{Block, BlockCsr};
+use slide::SlideCorrection;
 
 /// The constants of one multigrid pass; mirrors `MgParams` in `shaders/multigrid.wgsl`.
 #[repr(C)]
@@ -222,6 +227,11 @@ pub(crate) struct GpuMultigrid {
     /// The cycle's passes with their constants' buffers, then `precond_apply` with `held`.
     passes: Vec<Pass>,
     uniforms: Vec<wgpu::Buffer>,
+    /// The sliding nodes' correction and the cycle's passes from its `r1` (then
+    /// `precond_apply`), from the first step with sliding nodes on.
+    slide: Option<(SlideCorrection, Vec<Pass>)>,
+    /// Whether this step has sliding nodes (the correction's passes are the preconditioner's).
+    sliding: bool,
     /// Steps since the last setup or request.
     age: u32,
     /// Iterations of the first solve after it.
@@ -296,6 +306,8 @@ impl GpuMultigrid {
             held,
             passes: Vec::new(),
             uniforms: Vec::new(),
+            slide: None,
+            sliding: false,
             age: 0,
             baseline: None,
             setup_bytes,
@@ -319,17 +331,28 @@ impl GpuMultigrid {
 
     /// Makes the passes (and their constants' buffers).
     fn bind(&mut self, dev: &wgpu::Device, k: &Pipelines, b: &Buffers) {
+        self.uniforms = cycle_ops(&self.amg)
+            .iter()
+            .map(|op| {
+                dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("mg params"),
+                    contents: bytemuck::bytes_of(&op.params),
+                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                })
+            })
+            .collect();
+        self.passes = self.cycle_passes(dev, k, b, &b.res);
+    }
+
+    /// The cycle's passes from `input` (the finest right-hand side) into the CG's `z`, then
+    /// `precond_apply` with `held`.
+    fn cycle_passes(&self, dev: &wgpu::Device, k: &Pipelines, b: &Buffers, input: &wgpu::Buffer) -> Vec<Pass> {
         let ops = cycle_ops(&self.amg);
-        let (mut passes, mut uniforms) = (Vec::with_capacity(ops.len()), Vec::with_capacity(ops.len()));
-        for op in &ops {
-            let u = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("mg params"),
-                contents: bytemuck::bytes_of(&op.params),
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            });
+        let mut passes = Vec::with_capacity(ops.len() + 1);
+        for (op, u) in ops.iter().zip(&self.uniforms) {
             let vector = |v: Vector| -> &wgpu::Buffer {
                 match v {
-                    Vector::B(0) => &b.res,
+                    Vector::B(0) => input,
                     Vector::X(0) => &b.z,
                     Vector::B(l) => &self.levels[l].b,
                     Vector::X(l) => &self.levels[l].x,
@@ -337,7 +360,7 @@ impl GpuMultigrid {
                     Vector::D(l) => &self.levels[l].d,
                 }
             };
-            let mut entries: Vec<(u32, &wgpu::Buffer)> = vec![(0, &u), (5, vector(op.src)), (7, vector(op.dst))];
+            let mut entries: Vec<(u32, &wgpu::Buffer)> = vec![(0, u), (5, vector(op.src)), (7, vector(op.dst))];
             entries.push((9, &b.scalars));
             match op.mat.map(|m| (m, self.matrix(m))) {
                 Some((_, Some(mat))) => {
@@ -361,17 +384,49 @@ impl GpuMultigrid {
                 entries.push((8, vector(v)));
             }
             passes.push(k.pass(dev, op.kernel, Threads::Count(op.params.rows), &entries));
-            uniforms.push(u);
         }
         passes.push(k.pass(dev, Kernel::PrecondApply, Threads::Nodes, &precond_apply_entries(b, &self.held)));
-        self.passes = passes;
-        self.uniforms = uniforms;
+        passes
+    }
+
+    /// Sets this step's sliding nodes (`nodes`, empty: none); the first step with some makes
+    /// the correction, and a changed list is uploaded through `upload`. Whether the step has
+    /// any (then `precond_kind` is [`PRECOND_MULTIGRID_SLIDING`](super::layout::PRECOND_MULTIGRID_SLIDING)).
+    pub(crate) fn set_sliding(
+        &mut self,
+        dev: &wgpu::Device,
+        k: &Pipelines,
+        b: &Buffers,
+        nodes: &[u32],
+        upload: impl Fn(&wgpu::Buffer, &[u8]),
+    ) -> bool {
+        self.sliding = !nodes.is_empty();
+        if !self.sliding {
+            return false;
+        }
+        if self.slide.is_none() {
+            let correction = SlideCorrection::new(dev, k, b, &self.held, self.amg.constrained().len() / 3);
+            let cycle = self.cycle_passes(dev, k, b, &correction.r1);
+            self.slide = Some((correction, cycle));
+        }
+        if let Some((c, _)) = &mut self.slide {
+            c.set(nodes, upload);
+        }
+        true
     }
 
     /// The preconditioner's passes: the cycle (`z = V res`), then `precond_apply`, which masks
-    /// `z`, rescales the DOFs released since the refresh and forms `r . z`.
-    pub(crate) fn passes(&self) -> impl Iterator<Item = &Pass> {
-        self.passes.iter()
+    /// `z`, rescales the DOFs released since the refresh and forms `r . z`; on a step with
+    /// sliding nodes, the cycle inside their correction ([`slide`]), which does the masking
+    /// and the rescaling itself.
+    pub(crate) fn passes(&self) -> Vec<&Pass> {
+        match (&self.slide, self.sliding) {
+            (Some((c, passes)), true) => {
+                let (apply, cycle) = passes.split_last().expect("precond_apply comes last");
+                c.before().chain(cycle).chain(c.after()).chain([apply]).collect()
+            }
+            _ => self.passes.iter().collect(),
+        }
     }
 
     /// The host hierarchy (what the device's copy was made from).
@@ -434,13 +489,17 @@ impl GpuMultigrid {
     }
 
     /// Whether a refresh is asked for after this step (none is running): `refresh_every` steps
-    /// have passed since the setup or the last request (0: never on a schedule), or the last
+    /// have passed since the setup or the last request (0: never on a schedule), the last
     /// solve stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations
     /// after the last refresh landed, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule;
-    /// the GPU's solve is not interrupted for it).
+    /// the GPU's solve is not interrupted for it), or some DOF of `mask` (this step's
+    /// constraints, 1 where prescribed) is free that the hierarchy holds constrained.
     ///
-    /// Constrained DOFs released since the refresh do not refresh it (the CPU's hierarchy
-    /// needs it): `precond_apply` gives them their diagonal's inverse instead.
+    /// Until a refresh for a release lands, `precond_apply` gives the released DOFs their
+    /// diagonal's inverse (the CPU refreshes at once). Measured on the hemisphere press (9,263
+    /// nodes, 250 steps, lavapipe, tol 1e-6), the only one of the three contact scenes whose
+    /// contact nodes are released: asking for a refresh then took the mean iterations from
+    /// 9.9 to 8.2 and the worst step from 85 to 65, with 28 refreshes instead of 25.
     ///
     /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
     /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).
@@ -450,9 +509,10 @@ impl GpuMultigrid {
     /// 8.8, 8.8 in steps 1-40, 40-100, 100-200, 200-300). A refresh is a download of the
     /// matrix, the host's refresh and an upload of the hierarchy, about 36 ms here against
     /// one more V-cycle per step.
-    pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize) -> bool {
+    pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize, mask: &[u32]) -> bool {
         let stalled = self.baseline.is_some_and(|b| last_iterations > (STALL_FACTOR * b).max(STALL_MIN_ITERATIONS));
-        self.pending.is_none() && ((refresh_every > 0 && self.age >= refresh_every) || stalled)
+        let released = self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0);
+        self.pending.is_none() && ((refresh_every > 0 && self.age >= refresh_every) || stalled || released)
     }
 
     /// Records a step's solve (the first after a refresh is the baseline).

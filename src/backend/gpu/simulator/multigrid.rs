@@ -1,0 +1,137 @@
+//! The GPU step's multigrid: the hierarchy's setup from the first step's matrix, its refreshes
+//! on the worker ([`GpuMultigrid`]), this step's sliding nodes, and the preconditioner's passes.
+
+use std::time::Instant;
+
+use super::super::GpuError;
+use super::super::kernels::Pass;
+use super::super::layout::{PRECOND_MULTIGRID, PRECOND_MULTIGRID_SLIDING};
+use super::super::multigrid::GpuMultigrid;
+use super::{GpuSimulator, ms};
+use crate::solve::PreconditionerKind;
+use crate::solve::amg::{Amg, AmgSettings};
+use crate::sparse::BlockCsr;
+use crate::step::PrecondRebuild;
+
+impl GpuSimulator {
+    /// The preconditioner's passes: `z = M^-1 res` with the partials of `r . z` and `r . r`.
+    pub(super) fn precond(&self) -> Vec<&Pass> {
+        match &self.multigrid {
+            Some(m) => m.passes(),
+            None => vec![&self.passes.precond_apply],
+        }
+    }
+
+    /// The system matrix of the last step's assembly, in f64 (one download).
+    pub(super) fn system_matrix(&self) -> Result<BlockCsr, GpuError> {
+        let values = self.matrix_values()?;
+        let mut a = self.model.pattern.clone();
+        for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
+            *v = std::array::from_fn(|k| f64::from(c[k]));
+        }
+        Ok(a)
+    }
+
+    /// With multigrid, before a step's solve: sets the hierarchy up from this step's matrix
+    /// (assembled and submitted: one download, the first step only), or uploads a refreshed
+    /// one that the worker has finished ([`GpuMultigrid::land`]).
+    pub(super) fn prepare_multigrid(&mut self) -> Result<PrecondRebuild, GpuError> {
+        let s = &self.settings;
+        if s.preconditioner != PreconditionerKind::Amg {
+            return Ok(PrecondRebuild::Kept);
+        }
+        if let Some(m) = &mut self.multigrid {
+            let (queue, traffic) = (&self.ctx.queue, &self.traffic);
+            let landed = m.land(s.amg_refresh_lag.max(1), |buffer, data| {
+                traffic.uploaded(data.len());
+                queue.write_buffer(buffer, 0, data);
+            })?;
+            return Ok(if landed { PrecondRebuild::Refreshed } else { PrecondRebuild::Kept });
+        }
+        let a = self.system_matrix()?;
+        let mask: Vec<bool> = self.mask.iter().map(|&m| m != 0).collect();
+        // The host's copy runs no cycle of its own: no f32 copy of it.
+        let settings = AmgSettings { single_precision: false, ..self.settings.amg() };
+        let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
+        let dev = &self.ctx.device;
+        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
+        let made = GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg);
+        let invalid = pollster::block_on(validation.pop());
+        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
+            return Err(GpuError::Creation(e.to_string()));
+        }
+        let made = made?;
+        self.traffic.uploaded(made.setup_bytes);
+        self.multigrid = Some(made);
+        Ok(PrecondRebuild::Setup)
+    }
+
+    /// With multigrid, after a step: asks the worker for a refresh from this step's matrix
+    /// when the policy says so (one download). Returns the time it took, ms.
+    pub(super) fn request_multigrid_refresh(&mut self) -> Result<f64, GpuError> {
+        let t = Instant::now();
+        let due = self
+            .multigrid
+            .as_ref()
+            .is_some_and(|m| m.due(self.settings.amg_refresh_every, self.last_iterations, &self.mask));
+        if due {
+            let a = self.system_matrix()?;
+            let mask = self.mask.iter().map(|&m| m != 0).collect();
+            if let Some(m) = &mut self.multigrid {
+                m.request(a, mask);
+            }
+        }
+        Ok(ms(t))
+    }
+
+    /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid or
+    /// before the first step).
+    pub fn multigrid(&self) -> Option<&Amg> {
+        self.multigrid.as_ref().map(GpuMultigrid::hierarchy)
+    }
+
+    /// `z = M^-1 r` with the preconditioner the last step left on the device (its block
+    /// inverses, or the multigrid cycle, inside the sliding nodes' correction where the step
+    /// had some), `r` taken as zero on the constrained DOFs; `z` is
+    /// zero there. For tests and diagnostics: one upload, one submission, one download.
+    pub fn apply_preconditioner(&mut self, r: &[f64]) -> Result<Vec<f64>, GpuError> {
+        let n3 = 3 * self.model.num_nodes();
+        if r.len() != n3 {
+            return Err(GpuError::Readback(format!("a residual of {} values for {n3} DOFs", r.len())));
+        }
+        let r: Vec<f32> = r.iter().zip(&self.mask).map(|(&v, &m)| if m != 0 { 0.0 } else { v as f32 }).collect();
+        self.upload(&self.bufs.res, 0, bytemuck::cast_slice(&r));
+        self.clear_done();
+        self.submit(&self.precond());
+        let bytes = self.read(&[(&self.bufs.z, 4 * n3 as u64)])?;
+        let z: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..4 * n3]);
+        Ok(z.into_iter().map(f64::from).collect())
+    }
+
+    /// The multigrid solve's `precond_kind` for this step (`None` without a hierarchy):
+    /// [`PRECOND_MULTIGRID_SLIDING`] when some node slides.
+    pub(super) fn multigrid_kind(&self) -> Option<u32> {
+        let sliding = !self.marks.sliding.is_empty();
+        self.multigrid.as_ref().map(|_| if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID })
+    }
+
+    /// Gives the hierarchy this step's sliding nodes (the correction around its cycle, made at
+    /// the first step that has some) and returns the step's `precond_kind`.
+    pub(super) fn set_multigrid_sliding(&mut self) -> u32 {
+        let nodes: Vec<u32> = self.marks.sliding.iter().map(|(_, s)| s.node).collect();
+        let (queue, traffic) = (&self.ctx.queue, &self.traffic);
+        let Some(m) = &mut self.multigrid else { return self.params.precond_kind };
+        let sliding = m.set_sliding(&self.ctx.device, &self.pipelines, &self.bufs, &nodes, |buffer, data| {
+            traffic.uploaded(data.len());
+            queue.write_buffer(buffer, 0, data);
+        });
+        if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID }
+    }
+
+    /// The sliding nodes of the last step (the instruments' contact nodes held against their
+    /// planes), in the order the device holds them.
+    pub fn sliding_nodes(&self) -> Vec<u32> {
+        self.marks.sliding.iter().map(|(_, s)| s.node).collect()
+    }
+}
