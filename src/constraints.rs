@@ -201,6 +201,10 @@ pub struct DofMarks {
     pub sliding: Vec<(u32, SlidingNode)>,
     /// Per node: its index in `sliding` (`u32::MAX`: none); empty until a node slides.
     slide_index: Vec<u32>,
+    /// Two entries of `sliding` (their indices) that name the same node, when some do: the
+    /// node is held against two planes (the contact stage gives a node one instrument; groups
+    /// set by hand may not).
+    pub repeated_slide: Option<(usize, usize)>,
 }
 
 impl DofMarks {
@@ -213,6 +217,7 @@ impl DofMarks {
             list: Vec::new(),
             sliding: Vec::new(),
             slide_index: Vec::new(),
+            repeated_slide: None,
         }
     }
 
@@ -256,8 +261,12 @@ impl DofMarks {
         if !self.sliding.is_empty() && self.slide_index.is_empty() {
             self.slide_index = vec![u32::MAX; self.fixed.len() / 3];
         }
+        self.repeated_slide = None;
         for (i, (_, s)) in self.sliding.iter().enumerate() {
-            self.slide_index[s.node as usize] = i as u32;
+            let before = std::mem::replace(&mut self.slide_index[s.node as usize], i as u32);
+            if before != u32::MAX && self.repeated_slide.is_none() {
+                self.repeated_slide = Some((before as usize, i));
+            }
         }
     }
 

@@ -264,7 +264,9 @@ fn slide_corrected(amg: &mut Amg, a: &BlockCsr, mask: &[bool], sliding: &[u32], 
 /// The device's preconditioner on a step with sliding nodes is the cycle inside their
 /// correction ([`slide_corrected`]) in f32: within 1e-5 of its largest entry, where the cycle
 /// alone is far from it; and with it the GPU's multigrid steps through a growing patch in
-/// about the CPU multigrid's iterations (which has the same correction), both converged.
+/// about the CPU multigrid's iterations (which has the same correction), both converged. A
+/// step without sliding nodes goes back to the cycle alone, and a smaller, different patch
+/// after it is corrected again.
 #[test]
 fn sliding_nodes_are_corrected_around_the_cycle() {
     let Some(ctx) = context() else { return };
@@ -320,4 +322,48 @@ fn sliding_nodes_are_corrected_around_the_cycle() {
         assert!(err <= 1e-5, "the device's preconditioner differs by {err:e} of max |z|");
         assert!(plain >= 1e-2, "the correction changes z (by {plain:e} of max |z|)");
     }
+    // The patch let go (the cycle alone again), then a smaller, different one.
+    for patch in [Vec::new(), patches[5][3..].to_vec()] {
+        gpu.groups[1].sliding.clone_from(&patch);
+        gpu.step().expect("gpu step");
+        let sliding = gpu.sliding_nodes();
+        assert_eq!(sliding.len(), patch.len());
+        let mut amg = gpu.multigrid().expect("a hierarchy").clone();
+        let values = gpu.matrix_values().expect("matrix");
+        for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
+            *v = std::array::from_fn(|k| f64::from(c[k]));
+        }
+        let r: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+        let want = slide_corrected(&mut amg, &a, &mask, &sliding, &r);
+        let got = gpu.apply_preconditioner(&r).expect("preconditioner");
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+        println!("{} sliding nodes: device within {err:.2e} of the host's", sliding.len());
+        assert!(err <= 1e-5, "{} sliding nodes: the preconditioners differ by {err:e}", sliding.len());
+    }
+}
+
+/// A node held against two planes in one step (two groups naming it, as groups set by hand
+/// may) is refused by the GPU's step with an error naming the node and both groups, before
+/// anything of the step runs: the GPU's sliding kernels write each node's rows once. (The
+/// contact stage gives a node one instrument.)
+#[test]
+fn a_node_sliding_in_two_groups_is_refused_by_name() {
+    let Some(ctx) = context() else { return };
+    let settings = multigrid(1e-6);
+    let (cpu, mut gpu, patches) = sliding_cube(ctx, settings);
+    drop(cpu);
+    gpu.groups[1].sliding.clone_from(&patches[0]);
+    gpu.step().expect("one group: a step");
+    let x = gpu.positions().expect("positions");
+    let mut twice =
+        fissure::constraints::ConstraintGroup::new("second plane", Vec::new(), fissure::constraints::Motion::Fixed);
+    twice.sliding = vec![patches[0][2]];
+    gpu.groups.push(twice);
+    let err = gpu.step().expect_err("a node in two groups");
+    let msg = err.to_string();
+    println!("{msg}");
+    let node = patches[0][2].node;
+    assert!(msg.contains(&format!("node {node}")) && msg.contains("'top'") && msg.contains("'second plane'"), "{msg}");
+    assert_eq!(gpu.positions().expect("positions"), x, "the state is as before the refused step");
 }

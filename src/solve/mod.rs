@@ -115,7 +115,7 @@ impl PreconditionerKind {
 
     /// The preconditioner the GPU backend runs for `auto`: block Jacobi. Its multigrid runs
     /// when named: it takes a fifth to a third of the iterations on lavapipe (mean per step,
-    /// against block Jacobi's: blunt dissection 7.0 and 34.1, hemisphere press 8.2 and 38.2,
+    /// against block Jacobi's: blunt dissection 7.0 and 34.1, hemisphere press 8.3 and 38.2,
     /// brain retraction 4.4 and 12.6), but an iteration of it runs a few kernels per level
     /// where block Jacobi's runs one, and what each costs on a real GPU has not been measured
     /// yet.

@@ -139,7 +139,7 @@ pub(crate) const PRECOND_MULTIGRID_SLIDING: u32 = 4;
 
 /// `Params::precond_kind` for `kind`: 0 none, 1 Jacobi, 2 block-Jacobi (`auto` on the GPU, and
 /// multigrid in the single-kernel rigs of `run`, which have no hierarchy; the simulator sets
-/// [`PRECOND_MULTIGRID`] itself).
+/// [`PRECOND_MULTIGRID`] or [`PRECOND_MULTIGRID_SLIDING`] itself).
 pub(crate) fn preconditioner_code(kind: PreconditionerKind) -> u32 {
     match kind.for_gpu() {
         PreconditionerKind::None => 0,

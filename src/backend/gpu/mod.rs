@@ -79,6 +79,21 @@ pub enum GpuError {
     /// validation error caught by an error scope).
     #[error("creating the scene on the GPU failed: {0}")]
     Creation(String),
+    /// A node slides against two planes in one step (two groups, or one twice): the GPU's
+    /// sliding kernels write each node's rows once. Nothing of the step ran.
+    #[error(
+        "step {step}: node {node} slides in group '{first}' and again in group '{second}'; the GPU backend holds a sliding node against one plane (give each node one group, or use --backend cpu)"
+    )]
+    RepeatedSlide {
+        /// Step number.
+        step: u64,
+        /// The node.
+        node: u32,
+        /// The groups that name it.
+        first: String,
+        /// See `first`.
+        second: String,
+    },
     /// The step produced non-finite values; the GPU state (positions, velocities, clock) is
     /// left as it was before the step.
     #[error("step {step}: {count} non-finite values on the GPU")]

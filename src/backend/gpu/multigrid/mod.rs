@@ -15,7 +15,11 @@
 //! preconditioners, and a run does not depend on the threads' timing. The setup, from the
 //! first step's matrix, is the only refresh on a step's path.
 //!
-//! A step with sliding contact nodes wraps the cycle in their correction ([`slide`]).
+//! A step with sliding contact nodes wraps the cycle in their correction ([`slide`]): block
+//! Jacobi on their rows with the step's own matrix, symmetric again, and positive definite
+//! where symmetric block Jacobi on those rows converges (`2 D_ss - A_ss` positive definite,
+//! `D_ss` their diagonal blocks), the condition of the CPU's correction too: the springs on
+//! those diagonals, 1000 times the tissue's stiffness, dominate their rows.
 
 mod slide;
 
@@ -76,6 +80,9 @@ struct Op {
     upd: Option<Vector>,
     params: MgParams,
 }
+
+/// Steps after a refresh was asked for before a release asks for another.
+const RELEASE_MIN_STEPS: u32 = 4;
 
 /// `mg_product`'s flags: what the product does to `dst` (`shaders/multigrid.wgsl`).
 const SET: u32 = 0;
@@ -389,6 +396,19 @@ impl GpuMultigrid {
         passes
     }
 
+    /// Whether [`Self::set_sliding`] with `nodes` makes the correction's buffers (the first
+    /// step with sliding nodes).
+    pub(crate) fn needs_correction(&self, nodes: &[u32]) -> bool {
+        !nodes.is_empty() && self.slide.is_none()
+    }
+
+    /// Forgets the correction (its creation failed): the next step with sliding nodes makes
+    /// it again.
+    pub(crate) fn drop_correction(&mut self) {
+        self.slide = None;
+        self.sliding = false;
+    }
+
     /// Sets this step's sliding nodes (`nodes`, empty: none); the first step with some makes
     /// the correction, and a changed list is uploaded through `upload`. Whether the step has
     /// any (then `precond_kind` is [`PRECOND_MULTIGRID_SLIDING`](super::layout::PRECOND_MULTIGRID_SLIDING)).
@@ -493,25 +513,31 @@ impl GpuMultigrid {
     /// solve stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations
     /// after the last refresh landed, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule;
     /// the GPU's solve is not interrupted for it), or some DOF of `mask` (this step's
-    /// constraints, 1 where prescribed) is free that the hierarchy holds constrained.
+    /// constraints, 1 where prescribed) is free that the hierarchy holds constrained, at least
+    /// [`RELEASE_MIN_STEPS`] steps after the last request (a landed hierarchy's mask is that
+    /// of `amg_refresh_lag` steps before, so a scene whose constraints change at every step
+    /// would otherwise refresh at every landing).
     ///
-    /// Until a refresh for a release lands, `precond_apply` gives the released DOFs their
-    /// diagonal's inverse (the CPU refreshes at once). Measured on the hemisphere press (9,263
-    /// nodes, 250 steps, lavapipe, tol 1e-6), the only one of the three contact scenes whose
-    /// contact nodes are released: asking for a refresh then took the mean iterations from
-    /// 9.9 to 8.2 and the worst step from 85 to 65, with 28 refreshes instead of 25.
+    /// Until a refresh for a release lands, the released DOFs get their diagonal's inverse
+    /// (`precond_apply`, or `mgs_mid` on a step with sliding nodes; the CPU refreshes at
+    /// once). Measured on the hemisphere press (9,263 nodes, 250 steps, lavapipe, tol 1e-6),
+    /// the only one of the three contact scenes whose contact nodes are released: asking for
+    /// a refresh then took the mean iterations from 9.9 to 8.3 and the worst step from 85 to
+    /// 65, with 28 refreshes instead of 25 (8.2 without the four-step minimum, also 28).
     ///
     /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
     /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).
     /// Measured on the blunt dissection (4,725 nodes, 300 steps, 1,488 elements removed,
-    /// lavapipe, tol 1e-6): refreshing after every step that removed elements gave 107
-    /// refreshes and 6.9 mean iterations; the schedule alone 31 refreshes and 8.1 (2.8, 9.4,
-    /// 8.8, 8.8 in steps 1-40, 40-100, 100-200, 200-300). A refresh is a download of the
+    /// lavapipe, tol 1e-6, before the sliding nodes' correction): refreshing after every step
+    /// that removed elements gave 107 refreshes and 6.9 mean iterations; the schedule alone
+    /// 31 refreshes and 8.1 (2.8, 9.4, 8.8, 8.8 in steps 1-40, 40-100, 100-200, 200-300). With
+    /// the correction, the schedule alone gives 7.0. A refresh is a download of the
     /// matrix, the host's refresh and an upload of the hierarchy, about 36 ms here against
     /// one more V-cycle per step.
     pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize, mask: &[u32]) -> bool {
         let stalled = self.baseline.is_some_and(|b| last_iterations > (STALL_FACTOR * b).max(STALL_MIN_ITERATIONS));
-        let released = self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0);
+        let released = self.age >= RELEASE_MIN_STEPS
+            && self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0);
         self.pending.is_none() && ((refresh_every > 0 && self.age >= refresh_every) || stalled || released)
     }
 

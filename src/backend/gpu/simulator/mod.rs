@@ -237,11 +237,10 @@ impl GpuSimulator {
         self.traffic.get()
     }
 
-    /// Marks the DOFs prescribed at `t_s` and their target positions; uploads the mask and
-    /// list when the set changed.
-    fn upload_constraints(&mut self, t_s: f64) {
+    /// Uploads the marked DOFs' mask and list when the set changed, their targets and the
+    /// sliding nodes' records.
+    fn upload_constraints(&mut self) {
         let c = &mut self.marks;
-        c.mark(&self.groups, &self.model.mesh.rest, t_s);
         let (queue, traffic) = (&self.ctx.queue, &self.traffic);
         let up = |buffer: &wgpu::Buffer, data: &[u8]| {
             traffic.uploaded(data.len());
@@ -281,7 +280,8 @@ impl GpuSimulator {
         self.ctx.queue.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
     }
 
-    /// Makes room for `count` sliding nodes (outside the step: a new buffer, bound again).
+    /// Makes room for `count` sliding nodes (a new buffer, bound again; by the contact stage
+    /// before a step, or by the step for groups given more by hand).
     pub(crate) fn reserve_slides(&mut self, count: usize) {
         let capacity = self.bufs.slides.size() as usize / (4 * SLIDE_LEN);
         if count <= capacity {
@@ -300,8 +300,15 @@ impl GpuSimulator {
         let s = self.settings;
         let dt = s.dt_s;
         let mut report = StepReport { step: self.clock.step + 1, time_s: self.clock.time_s + dt, ..Default::default() };
+        self.marks.mark(&self.groups, &self.model.mesh.rest, self.clock.time_s + dt);
+        if let Some((a, b)) = self.marks.repeated_slide {
+            let (ga, s) = self.marks.sliding[a];
+            let name = |g: u32| self.groups[g as usize].name.clone();
+            let (first, second) = (name(ga), name(self.marks.sliding[b].0));
+            return Err(GpuError::RepeatedSlide { step: report.step, node: s.node, first, second });
+        }
         self.save_undo();
-        self.upload_constraints(self.clock.time_s + dt);
+        self.upload_constraints();
         let c = s.system_coefficients();
         // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
         // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
@@ -309,8 +316,9 @@ impl GpuSimulator {
         let extrapolate_from = self.clock.step > 0 && self.last_converged;
         self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
-        if let Some(kind) = self.multigrid_kind() {
-            self.params.precond_kind = kind;
+        if self.multigrid.is_some() {
+            // The kind and the preconditioner's passes from one place: this step's sliding nodes.
+            self.params.precond_kind = self.set_multigrid_sliding()?;
         }
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
@@ -345,7 +353,7 @@ impl GpuSimulator {
             self.submit_encoder(enc);
             report.precond_rebuild = self.prepare_multigrid()?;
             report.phases.precond_setup_ms = ms(t);
-            let kind = self.set_multigrid_sliding();
+            let kind = self.set_multigrid_sliding()?;
             if self.params.precond_kind != kind {
                 // The first step's (later steps upload the kind with the step's constants).
                 self.params.precond_kind = kind;

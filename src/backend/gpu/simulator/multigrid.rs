@@ -109,24 +109,31 @@ impl GpuSimulator {
         Ok(z.into_iter().map(f64::from).collect())
     }
 
-    /// The multigrid solve's `precond_kind` for this step (`None` without a hierarchy):
-    /// [`PRECOND_MULTIGRID_SLIDING`] when some node slides.
-    pub(super) fn multigrid_kind(&self) -> Option<u32> {
-        let sliding = !self.marks.sliding.is_empty();
-        self.multigrid.as_ref().map(|_| if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID })
-    }
-
     /// Gives the hierarchy this step's sliding nodes (the correction around its cycle, made at
-    /// the first step that has some) and returns the step's `precond_kind`.
-    pub(super) fn set_multigrid_sliding(&mut self) -> u32 {
+    /// the first step that has some, its buffers' creation checked as the hierarchy's) and
+    /// returns the step's `precond_kind`: [`PRECOND_MULTIGRID_SLIDING`] when some node slides,
+    /// else [`PRECOND_MULTIGRID`]. Without a hierarchy, the kind as it is.
+    pub(super) fn set_multigrid_sliding(&mut self) -> Result<u32, GpuError> {
         let nodes: Vec<u32> = self.marks.sliding.iter().map(|(_, s)| s.node).collect();
-        let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-        let Some(m) = &mut self.multigrid else { return self.params.precond_kind };
-        let sliding = m.set_sliding(&self.ctx.device, &self.pipelines, &self.bufs, &nodes, |buffer, data| {
+        let (dev, queue, traffic) = (&self.ctx.device, &self.ctx.queue, &self.traffic);
+        let Some(m) = &mut self.multigrid else { return Ok(self.params.precond_kind) };
+        let scopes = m.needs_correction(&nodes).then(|| {
+            (dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory), dev.push_error_scope(wgpu::ErrorFilter::Validation))
+        });
+        let sliding = m.set_sliding(dev, &self.pipelines, &self.bufs, &nodes, |buffer, data| {
             traffic.uploaded(data.len());
             queue.write_buffer(buffer, 0, data);
         });
-        if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID }
+        if let Some((oom, validation)) = scopes {
+            let invalid = pollster::block_on(validation.pop());
+            if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
+                if let Some(m) = &mut self.multigrid {
+                    m.drop_correction();
+                }
+                return Err(GpuError::Creation(e.to_string()));
+            }
+        }
+        Ok(if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID })
     }
 
     /// The sliding nodes of the last step (the instruments' contact nodes held against their
