@@ -73,7 +73,8 @@ fn the_device_cycle_is_the_host_hierarchys() {
 /// Steps with the GPU's multigrid follow the CPU's multigrid steps as closely as the
 /// block-Jacobi steps follow theirs (`tests/gpu.rs`: 1e-4 of the displacement scale over 20
 /// steps at 1e-6), take fewer iterations than the GPU's block Jacobi, and set the hierarchy up
-/// at the first step and refresh it on the schedule (every 10 steps by default, on a worker).
+/// at the first step and refresh it on the schedule (every 10 steps by default, on a worker);
+/// with timestamp queries, the preconditioner's apply time is reported as a share of the solve.
 #[test]
 fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
     let Some(ctx) = context() else { return };
@@ -84,7 +85,7 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
     let mut gpu_bj = GpuSimulator::new(ctx, cpu.model.clone(), cpu.groups.clone(), bj).expect("gpu");
     let mut state = cpu.rest_state();
     let (mut worst, mut its_mg, mut its_bj, mut short) = (0.0f64, 0, 0, 0);
-    let mut rebuilds = Vec::new();
+    let (mut rebuilds, mut applies) = (Vec::new(), Vec::new());
     for step in 0..20 {
         let rc = cpu.step(&mut state).expect("cpu step");
         let rg = gpu.step().expect("gpu step");
@@ -99,6 +100,11 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
         its_mg += rg.cg.iterations;
         its_bj += rb.cg.iterations;
         rebuilds.push(rg.precond_rebuild);
+        for r in [&rg, &rb] {
+            if r.gpu_timestamps && r.cg.iterations > 0 {
+                applies.push(r.phases.precond_apply_ms / r.phases.solve_ms);
+            }
+        }
         println!(
             "step {:>2}: CPU multigrid {:>2} it, GPU multigrid {:>2} it ({:?}, {:.2} ms), GPU block Jacobi {:>2} it; positions {:.2e}",
             step + 1,
@@ -114,6 +120,15 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
         "20 steps: GPU multigrid {its_mg} iterations ({short} short of the tolerance), block Jacobi {its_bj}; positions within {worst:.2e}"
     );
     assert!(short <= 2, "{short} steps short of the tolerance");
+    // Where the device times the phases, the preconditioner's applications are a share of the
+    // solve (one application timed, times the iterations): the median share over both
+    // simulators' steps, which a one-off delay in a timed application does not move.
+    if !applies.is_empty() {
+        applies.sort_by(f64::total_cmp);
+        let share = applies[applies.len() / 2];
+        println!("preconditioner apply / solve time, median over {} steps: {share:.2}", applies.len());
+        assert!(share > 0.0 && share <= 1.0, "apply {share} of the solve");
+    }
     assert!(worst <= 1e-4, "positions differ by {worst:e} of the displacement scale");
     assert!(2 * its_mg <= its_bj, "multigrid {its_mg} iterations against block Jacobi's {its_bj}");
     // Set up at the first step; the refresh asked for after step 10 (10 steps after the setup)

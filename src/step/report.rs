@@ -24,7 +24,10 @@ pub struct PhaseTimes {
     /// its setup, the upload of a refresh that lands, and the download of the matrix a refresh
     /// is asked for after the solve (that part is in `rest_ms`, not `boundary_ms`).
     pub precond_setup_ms: f64,
-    /// Of `solve_ms`: applying the preconditioner (the V-cycles, or the block products).
+    /// Of `solve_ms`: applying the preconditioner (the V-cycles, or the block products). On
+    /// the GPU, where it has timestamp queries: the step's first application (in
+    /// `boundary_ms`), timed on the device on its own, times the solve's iterations, whose
+    /// applications are the same passes; 0 without timestamps.
     pub precond_apply_ms: f64,
     /// Update, reactions, checks.
     pub rest_ms: f64,

@@ -227,12 +227,19 @@ impl PassSet {
     /// preconditioner `precond` (`z = M^-1 r` with the partials of `r . z`: `precond_apply`, or
     /// a multigrid cycle) and the first `r . z`, and the first search direction.
     pub(crate) fn boundary_phase<'a>(&'a self, precond: &[&'a Pass]) -> Vec<&'a Pass> {
-        let mut out =
-            vec![&self.init_solve, &self.prescribe, &self.b_red, &self.bnorm, &self.reduce_bnorm, &self.precond_setup];
-        out.extend(self.start());
+        let (mut out, after) = self.boundary_parts();
         out.extend(precond);
-        out.extend([&self.reduce_init, &self.update_p]);
+        out.extend(after);
         out
+    }
+
+    /// The boundary phase without its preconditioner: what comes before it and after it (so
+    /// that the step can time its first application on its own).
+    pub(crate) fn boundary_parts(&self) -> (Vec<&Pass>, [&Pass; 2]) {
+        let mut before =
+            vec![&self.init_solve, &self.prescribe, &self.b_red, &self.bnorm, &self.reduce_bnorm, &self.precond_setup];
+        before.extend(self.start());
+        (before, [&self.reduce_init, &self.update_p])
     }
 
     /// The first residual `res = P (b - A x)` of the warm start `x`, and `x = 0`, `res = b`

@@ -35,15 +35,16 @@ impl Traffic {
 }
 
 /// Timestamp queries: begin and end of the element, assembly, boundary, solve and finish
-/// phases (indices 0..10).
+/// phases (indices 0..10), and of the boundary phase's preconditioner application (10, 11).
 pub(crate) struct Timer {
     pub(crate) set: wgpu::QuerySet,
     pub(crate) resolve: wgpu::Buffer,
     pub(crate) period_ns: f64,
 }
 
-/// Timestamps per step: a begin and an end for each of five phases.
-pub(crate) const TIMESTAMPS: u32 = 10;
+/// Timestamps per step: a begin and an end for each of five phases and for one application of
+/// the preconditioner.
+pub(crate) const TIMESTAMPS: u32 = 12;
 
 impl Timer {
     /// The timer, when the device has timestamp queries.

@@ -363,7 +363,12 @@ impl GpuSimulator {
         }
         let (dev, p) = (&self.ctx.device, &self.passes);
         let precond = self.precond();
-        self.encode(&mut enc, &p.boundary_phase(&precond), Some(4), Some(5));
+        // The preconditioner's first application in a compute pass of its own, timed (the
+        // solve's are as many again as its iterations, the same passes each).
+        let (before, after) = p.boundary_parts();
+        self.encode(&mut enc, &before, Some(4), None);
+        self.encode(&mut enc, &precond, Some(10), Some(11));
+        self.encode(&mut enc, &after, None, Some(5));
         let scalars_len = std::mem::size_of::<GpuCgScalars>() as u64;
         let read_scalars = |sim: &Self| -> Result<GpuCgScalars, GpuError> {
             let bytes = sim.read(&[(&sim.bufs.scalars, scalars_len)])?;
@@ -472,6 +477,7 @@ impl GpuSimulator {
             report.phases.boundary_ms = span(4);
             report.phases.solve_ms = if batches > 0 { span(6) } else { 0.0 };
             report.phases.rest_ms = span(8);
+            report.phases.precond_apply_ms = span(10) * self.last_iterations as f64;
             report.gpu_timestamps = true;
         }
         let after: GpuCgScalars = bytemuck::pod_read_unaligned(&bytes[..scalars_len as usize]);
