@@ -2,8 +2,9 @@
 //! placing a spatula by clicking the surface (of the built-in case and of a generated
 //! ellipsoid, against the analytic normal), moving and turning it with the gizmo, keyframe
 //! depths, the ruler against a known distance, the lasso against a known set, the connected
-//! piece fill, framing, smooth shading against flat, the scan's distance map against the mesh
-//! report, and snapshots of smooth shading and of the scan overlay.
+//! piece fill, the finer ball centred by a click, framing, smooth shading against flat, the
+//! scan's distance map against the mesh report, and snapshots of smooth shading and of the scan
+//! overlay.
 
 mod common;
 
@@ -705,4 +706,48 @@ fn a_scenario_s_box_refinement_is_kept_by_a_re_mesh() {
     h.get_by_label("Re-mesh").click();
     h.run_ok();
     assert!(boxed(&h), "a re-mesh after: {:?}", h.state().doc.source.mesh);
+}
+
+/// The finer-ball tool: the mesh panel's button picks it, a click on the ellipsoid centres the
+/// ball on its surface under the pointer (within the mesh's fidelity of the analytic surface,
+/// and projecting back onto the clicked pixel) and keeps it on, the ball is drawn there, and
+/// the re-mesh grades around that point.
+#[test]
+fn a_click_centres_the_finer_ball_on_the_surface() {
+    if !adapter_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let (mut h, _) = ellipsoid(tmp.path());
+    h.get_by_label("finer region (graded lattice)").click();
+    h.run_ok();
+    h.get_by_label("Place on the surface").click();
+    h.run_ok();
+    assert_eq!(h.state().tools.tool, Tool::BallCentre);
+    let before = h.state().mesh.refine.centre;
+    let r = h.state().viewport_rect().expect("viewport drawn");
+    let at = r.center() + Vec2::new(30.0, -20.0);
+    click(&mut h, at);
+    let d = h.state().mesh.refine.clone();
+    assert!(d.on && d.centre != before, "{d:?}");
+    // The ellipsoid's scenario is in millimetres, like AXES.
+    let level = (0..3).map(|k| (d.centre[k] / AXES[k]).powi(2)).sum::<f64>().sqrt();
+    let back = screen_of(&h, d.centre.map(|c| c * 1e-3));
+    println!("ball centred at {:?} mm (level {level:.4}), {:.3} px from the click", d.centre, (back - at).length());
+    assert!((level - 1.0).abs() < 0.03, "centre {:?} off the surface (level {level})", d.centre);
+    assert!((back - at).length() < 0.5, "the centre projects to {back:?}, the click was at {at:?}");
+    assert!(h.state().dialogs.messages.last().is_some_and(|m| m.starts_with("finer ball at")));
+    h.get_by_label("Re-mesh").click();
+    h.run_ok();
+    h.state_mut().wait_meshing();
+    h.run_ok();
+    match &h.state().doc.source.mesh {
+        fissure::scenario::MeshSource::Surface { refine: Some(r), .. } => assert!(
+            matches!(r.select, fissure::scenario::Selector::Sphere { centre, .. } if centre == d.centre),
+            "{r:?}"
+        ),
+        m => panic!("no refine: {m:?}"),
+    }
+    let report = &h.state().mesh.result.as_ref().expect("a mesh result").report;
+    assert!(report.graded.as_ref().is_some_and(|g| g.region_tets > 0), "{report}");
 }

@@ -407,6 +407,46 @@ impl EditorApp {
         format!("{:?}", self.doc.source.units).to_lowercase()
     }
 
+    /// The finer-ball tool's click on `hit`: the mesh panel's ball is centred there and turned
+    /// on, for the next re-mesh (a surface's or a label volume's; a scenario meshed otherwise
+    /// has no graded lattice, and is told so).
+    pub fn centre_ball_at(&mut self, hit: Hit) {
+        if !matches!(self.doc.source.mesh, scenario::MeshSource::Surface { .. } | scenario::MeshSource::Labels { .. }) {
+            self.message(
+                "the finer ball grades a surface's or a label volume's re-mesh; this scenario's mesh is neither",
+            );
+            return;
+        }
+        let u = self.doc.source.units.scale();
+        let d = &mut self.mesh.refine;
+        d.centre = hit.point.map(|c| c / u);
+        d.on = true;
+        let [x, y, z] = d.centre;
+        let r = d.radius;
+        let unit = self.unit_name();
+        self.message(format!("finer ball at ({x:.1}, {y:.1}, {z:.1}) {unit}, radius {r:.1} {unit}: re-mesh to apply"));
+    }
+
+    /// Draws the mesh panel's finer ball where it is on: its outline as seen (a circle of its
+    /// radius at its centre's depth) and its centre.
+    pub(crate) fn ball_ui(&self, painter: &egui::Painter, rect: Rect) {
+        let d = &self.mesh.refine;
+        let graded =
+            matches!(self.doc.source.mesh, scenario::MeshSource::Surface { .. } | scenario::MeshSource::Labels { .. });
+        if !d.on || !graded {
+            return;
+        }
+        let (cam, u) = (&self.view.camera, self.doc.source.units.scale());
+        let centre = d.centre.map(|c| c * u);
+        let right = cam.basis().0;
+        let edge: [f64; 3] = std::array::from_fn(|k| centre[k] + d.radius * u * right[k]);
+        let at = |p| cam.project(p, rect.width(), rect.height()).map(|[x, y]| rect.min + egui::vec2(x, y));
+        let (Some(c), Some(e)) = (at(centre), at(edge)) else { return };
+        let colour = Color32::from_rgb(120, 220, 255);
+        painter.circle_stroke(c, c.distance(e), Stroke::new(1.5, colour));
+        painter.circle_filled(c, 3.0, colour);
+    }
+
     /// Draws the ruler (points, line, distance).
     pub(crate) fn ruler_ui(&self, painter: &egui::Painter, rect: Rect) {
         let cam = &self.view.camera;
@@ -539,7 +579,7 @@ impl EditorApp {
             return true;
         }
         // A drag with the click tools orbits.
-        if !response.clicked() || !matches!(tool, Tool::Place | Tool::Ruler | Tool::Fill) {
+        if !response.clicked() || !matches!(tool, Tool::Place | Tool::Ruler | Tool::Fill | Tool::BallCentre) {
             return false;
         }
         let Some(p) = pointer else { return true };
@@ -548,6 +588,7 @@ impl EditorApp {
             Tool::Place => self.place_at(hit),
             Tool::Ruler => self.ruler_click(hit),
             Tool::Fill => self.fill_at(hit),
+            Tool::BallCentre => self.centre_ball_at(hit),
             _ => return false,
         }
         true

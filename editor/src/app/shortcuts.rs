@@ -23,6 +23,7 @@ pub const SHORTCUTS: &[(&str, &str)] = &[
     ("C", "clipping plane on / off"),
     ("1 / 2 / 3 / 4", "tool: orbit / paint region / paint fixed / drive"),
     ("5 / 6 / 7 / 8", "tool: place an instrument / ruler / lasso / fill a connected piece"),
+    ("9", "tool: centre the mesh panel's finer ball on the surface"),
     ("Escape", "cancel meshing, leave the tool"),
     ("F1", "this help"),
     ("mouse", "left drag: tool (orbit); right or Shift+left drag: pan; wheel: zoom"),
@@ -93,6 +94,7 @@ impl EditorApp {
             (Key::Num6, Tool::Ruler),
             (Key::Num7, Tool::Lasso),
             (Key::Num8, Tool::Fill),
+            (Key::Num9, Tool::BallCentre),
         ] {
             if plain(k) {
                 self.tools.tool = t;

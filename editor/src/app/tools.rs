@@ -29,6 +29,9 @@ pub enum Tool {
     /// Click the surface: the connected piece of the region under the pointer takes the
     /// selected material.
     Fill,
+    /// Click the surface: the mesh panel's finer ball (the graded lattice's region) is centred
+    /// there, for the next re-mesh.
+    BallCentre,
 }
 
 /// Which direction a placed blade's width follows (projected onto the surface's tangent plane).

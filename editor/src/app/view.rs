@@ -471,6 +471,7 @@ impl EditorApp {
             self.scale_bar_ui(&painter, rect);
         }
         self.ruler_ui(&painter, rect);
+        self.ball_ui(&painter, rect);
         self.lasso_ui(&painter, rect);
         if self.tools.tool == Tool::Place {
             self.gizmo_ui(&painter, rect);
@@ -582,7 +583,7 @@ impl EditorApp {
             return;
         }
         match self.tools.tool {
-            Tool::Orbit | Tool::Place | Tool::Ruler | Tool::Fill => {
+            Tool::Orbit | Tool::Place | Tool::Ruler | Tool::Fill | Tool::BallCentre => {
                 if response.dragged_by(egui::PointerButton::Primary) {
                     self.view.camera.orbit(delta.x, delta.y);
                 }

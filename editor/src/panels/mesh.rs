@@ -71,7 +71,9 @@ impl EditorApp {
                 let (lo, hi) = (lo.map(|x| x / scale), hi.map(|x| x / scale));
                 self.mesh.refine.fill(path, refine.as_ref(), lo, hi);
             }
-            refine_ui(ui, &mut self.mesh.refine, &self.doc.source.units);
+            if refine_ui(ui, &mut self.mesh.refine, &self.doc.source.units) {
+                self.tools.tool = crate::app::Tool::BallCentre;
+            }
             if ui.button("Re-mesh").on_hover_text("mesh the surface again (painted lists are dropped)").clicked() {
                 self.remesh();
             }
@@ -102,8 +104,13 @@ impl EditorApp {
     }
 }
 
-/// The finer region's fields: on or off, the factor, the ball (scenario units).
-fn refine_ui(ui: &mut egui::Ui, d: &mut crate::app::meshing::RefineDraft, units: &fissure::scenario::LengthUnit) {
+/// The finer region's fields: on or off, the factor, the ball (scenario units). Whether the
+/// ball is to be placed by clicking the surface (the finer-ball tool).
+fn refine_ui(
+    ui: &mut egui::Ui,
+    d: &mut crate::app::meshing::RefineDraft,
+    units: &fissure::scenario::LengthUnit,
+) -> bool {
     let unit = match units {
         fissure::scenario::LengthUnit::Mm => "mm",
         fissure::scenario::LengthUnit::M => "m",
@@ -115,7 +122,7 @@ fn refine_ui(ui: &mut egui::Ui, d: &mut crate::app::meshing::RefineDraft, units:
     ui.checkbox(&mut d.on, what)
         .on_hover_text("mesh a ball around the fissure or an instrument's path finer, the rest at the target count");
     if !d.on {
-        return;
+        return false;
     }
     ui.horizontal(|ui| {
         ui.label("factor");
@@ -130,6 +137,9 @@ fn refine_ui(ui: &mut egui::Ui, d: &mut crate::app::meshing::RefineDraft, units:
         }
     });
     ui.add(egui::DragValue::new(&mut d.radius).speed(0.5).range(0.0..=f64::MAX).prefix(format!("radius ({unit}) ")));
+    ui.button("Place on the surface")
+        .on_hover_text("the finer-ball tool (9): click the surface to centre the ball there")
+        .clicked()
 }
 
 /// The dihedral angles, the radius-ratio histogram and the mesher's report.

@@ -22,6 +22,8 @@ impl EditorApp {
             ui.selectable_value(tool, Tool::Fill, "Fill piece (8)").on_hover_text(
                 "click: the connected piece of the region under the pointer takes the selected material",
             );
+            ui.selectable_value(tool, Tool::BallCentre, "Finer ball (9)")
+                .on_hover_text("click the surface: the mesh panel's finer ball is centred there (re-mesh to apply)");
         });
         let u = self.doc.source.units.scale();
         match self.tools.tool {
@@ -66,6 +68,18 @@ impl EditorApp {
                 if self.tools.lasso_target == LassoTarget::FixedNodes {
                     ui.checkbox(&mut self.tools.lasso_through, "through (hidden nodes too)");
                 }
+            }
+            Tool::BallCentre => {
+                let d = &self.mesh.refine;
+                let [x, y, z] = d.centre;
+                ui.label(if d.on {
+                    format!(
+                        "finer ball at ({x:.1}, {y:.1}, {z:.1}), radius {:.1}, {}x finer (mesh panel)",
+                        d.radius, d.factor
+                    )
+                } else {
+                    "click the surface: the finer ball is centred there (mesh panel)".to_string()
+                });
             }
             _ => {}
         }
