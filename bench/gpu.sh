@@ -3,9 +3,10 @@
 # Build first (here, x86-64): cargo build --release; then carry target/release/fissure.
 # Prints `fissure bench --backend gpu --json` for cubes of 10^3 .. 50^3 nodes and a 100k+ node
 # mesh (47^3 = 103,823 nodes), and the 4,725-node dynamic step at tolerance 1e-4, with the CPU
-# baseline of the same machine in the same run; then the blunt dissection (300 steps) on the GPU
-# with block Jacobi and with multigrid, and the CPU at tol 1e-9 as their reference
-# (bench/force_error.py prints ms, iterations and the force error of each).
+# baseline of the same machine in the same run; then the blunt dissection (300 steps), the brain
+# retraction and the hemisphere press (250 each) on the GPU with block Jacobi and with
+# multigrid, and the CPU at tol 1e-9 as their reference (bench/force_error.py prints ms,
+# iterations and the force error of each).
 set -u
 bin=${FISSURE_BIN:-target/release/fissure}
 out=${OUT:-.}
@@ -16,8 +17,15 @@ out=${OUT:-.}
 "$bin" accuracy --steps 20 --paths projected --preconditioners block-jacobi --tols 1e-4,1e-6 --gpu --gpu-tols 1e-4,1e-6,1e-7 >"$out/accuracy.txt" 2>&1
 for f in "$out"/*.json; do echo "== $f"; grep -E '"(num_nodes|total_ms|element_plus_assembly_ms|solve_ms|iterations|backend)"' "$f"; done
 tail -12 "$out/accuracy.txt"
-for pc in block-jacobi amg; do
-  "$bin" run scenarios/blunt-dissection.toml --backend gpu --preconditioner $pc --steps 300 --out "$out/bd_gpu_$pc" --force 2>&1 | grep -E '^(summary|phases|host)'
+# The contact scenes, each on the GPU with block Jacobi and with multigrid, and the CPU at tol
+# 1e-9 as their reference: iterations, ms per step and the force error of each.
+for scene in blunt-dissection:300 brain-retraction:250 hemisphere-press:250; do
+  name=${scene%%:*}
+  steps=${scene##*:}
+  for pc in block-jacobi amg; do
+    echo "== $name, GPU, $pc"
+    "$bin" run "scenarios/$name.toml" --backend gpu --preconditioner $pc --steps "$steps" --out "$out/${name}_gpu_$pc" --force 2>&1 | grep -E '^(summary|phases|host)'
+  done
+  "$bin" run "scenarios/$name.toml" --backend cpu --tol 1e-9 --steps "$steps" --out "$out/${name}_ref" --force >/dev/null 2>&1
+  python3 bench/force_error.py "$out/${name}_ref" "$out/${name}_gpu_block-jacobi" "$out/${name}_gpu_amg"
 done
-"$bin" run scenarios/blunt-dissection.toml --backend cpu --tol 1e-9 --steps 300 --out "$out/bd_ref" --force >/dev/null 2>&1
-python3 bench/force_error.py "$out/bd_ref" "$out/bd_gpu_block-jacobi" "$out/bd_gpu_amg"
