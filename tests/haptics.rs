@@ -358,7 +358,8 @@ fn a_closed_path_over_a_stiff_contact_returns_no_energy() {
 
 /// The condensed stiffness on the GPU (its f32 matrix rows and f32 solves) against the CPU's
 /// f64 one on the same press, held and sliding contact: the local model a training app gets
-/// on either backend.
+/// on either backend. Sliding contact also with the GPU's multigrid, whose solves then run the
+/// cycle inside the sliding nodes' correction.
 #[cfg(feature = "gpu")]
 #[test]
 fn condensed_stiffness_on_the_gpu_matches_the_cpu() {
@@ -366,9 +367,12 @@ fn condensed_stiffness_on_the_gpu_matches_the_cpu() {
         fissure::skip::missing(fissure::skip::Requirement::GpuAdapter, "GPU condensed stiffness", &format!("{e}"));
         return;
     }
-    for friction in [Friction::Sticking, Friction::Frictionless] {
+    use fissure::solve::PreconditionerKind::{Amg, Auto};
+    for (friction, pre) in [(Friction::Sticking, Auto), (Friction::Frictionless, Auto), (Friction::Frictionless, Amg)] {
         let (mut cpu, _) = ScenePipeline::new(press(friction, 1e-12, 3000.0), BackendKind::Cpu).expect("cpu");
-        let (mut gpu, fallback) = ScenePipeline::new(press(friction, 1e-6, 3000.0), BackendKind::Gpu).expect("gpu");
+        let mut spec = press(friction, 1e-6, 3000.0);
+        spec.settings.preconditioner = pre;
+        let (mut gpu, fallback) = ScenePipeline::new(spec, BackendKind::Gpu).expect("gpu");
         assert!(fallback.is_none(), "{fallback:?}");
         step_press(&mut cpu, 8, [0.0; 3]);
         step_press(&mut gpu, 8, [0.0; 3]);
@@ -386,7 +390,7 @@ fn condensed_stiffness_on_the_gpu_matches_the_cpu() {
             .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
         let worst_res = got.solves.iter().map(|c| c.rel_residual).fold(0.0, f64::max);
         println!(
-            "{friction:?}: {} contact nodes, |S| {scale:.4e} N/m, GPU against CPU {:.2e} relative; GPU solves {:?} iterations, worst true residual {worst_res:.1e}",
+            "{friction:?}, GPU {pre:?}: {} contact nodes, |S| {scale:.4e} N/m, GPU against CPU {:.2e} relative; GPU solves {:?} iterations, worst true residual {worst_res:.1e}",
             nodes(&gpu).len(),
             err / scale,
             got.solves.map(|c| c.iterations)
