@@ -396,10 +396,10 @@ impl GpuMultigrid {
         passes
     }
 
-    /// Whether [`Self::set_sliding`] with `nodes` makes the correction's buffers (the first
-    /// step with sliding nodes).
-    pub(crate) fn needs_correction(&self, nodes: &[u32]) -> bool {
-        !nodes.is_empty() && self.slide.is_none()
+    /// Whether [`Self::set_sliding`] makes the correction's buffers (the first step with
+    /// sliding nodes, `sliding`).
+    pub(crate) fn needs_correction(&self, sliding: bool) -> bool {
+        sliding && self.slide.is_none()
     }
 
     /// Forgets the correction (its creation failed): the next step with sliding nodes makes
@@ -417,10 +417,10 @@ impl GpuMultigrid {
         dev: &wgpu::Device,
         k: &Pipelines,
         b: &Buffers,
-        nodes: &[u32],
+        nodes: impl ExactSizeIterator<Item = u32> + Clone,
         upload: impl Fn(&wgpu::Buffer, &[u8]),
     ) -> bool {
-        self.sliding = !nodes.is_empty();
+        self.sliding = nodes.len() > 0;
         if !self.sliding {
             return false;
         }

@@ -69,11 +69,11 @@ impl SlideCorrection {
     }
 
     /// Uploads `nodes` (this step's sliding nodes) through `upload` when they changed.
-    pub(super) fn set(&mut self, nodes: &[u32], upload: impl Fn(&wgpu::Buffer, &[u8])) {
-        if self.nodes != nodes {
-            upload(&self.node_buf, bytemuck::cast_slice(nodes));
+    pub(super) fn set(&mut self, nodes: impl Iterator<Item = u32> + Clone, upload: impl Fn(&wgpu::Buffer, &[u8])) {
+        if !self.nodes.iter().copied().eq(nodes.clone()) {
             self.nodes.clear();
-            self.nodes.extend_from_slice(nodes);
+            self.nodes.extend(nodes);
+            upload(&self.node_buf, bytemuck::cast_slice(&self.nodes));
         }
     }
 

@@ -114,13 +114,13 @@ impl GpuSimulator {
     /// returns the step's `precond_kind`: [`PRECOND_MULTIGRID_SLIDING`] when some node slides,
     /// else [`PRECOND_MULTIGRID`]. Without a hierarchy, the kind as it is.
     pub(super) fn set_multigrid_sliding(&mut self) -> Result<u32, GpuError> {
-        let nodes: Vec<u32> = self.marks.sliding.iter().map(|(_, s)| s.node).collect();
+        let nodes = self.marks.sliding.iter().map(|(_, s)| s.node);
         let (dev, queue, traffic) = (&self.ctx.device, &self.ctx.queue, &self.traffic);
         let Some(m) = &mut self.multigrid else { return Ok(self.params.precond_kind) };
-        let scopes = m.needs_correction(&nodes).then(|| {
+        let scopes = m.needs_correction(nodes.len() > 0).then(|| {
             (dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory), dev.push_error_scope(wgpu::ErrorFilter::Validation))
         });
-        let sliding = m.set_sliding(dev, &self.pipelines, &self.bufs, &nodes, |buffer, data| {
+        let sliding = m.set_sliding(dev, &self.pipelines, &self.bufs, nodes, |buffer, data| {
             traffic.uploaded(data.len());
             queue.write_buffer(buffer, 0, data);
         });
