@@ -6,7 +6,8 @@
 //!
 //! Between refreshes the cycle is the hierarchy's own, the finest level included (its operator
 //! is the matrix of the last refresh): a fixed symmetric positive definite operator whatever the
-//! step's matrix is now, so the CG stays valid; the DOFs constrained now are zeroed after it.
+//! step's matrix is now, so the CG stays valid; the DOFs constrained now are zeroed after it
+//! (on a step with sliding nodes, the correction below adds the step's own blocks).
 //! When it is refreshed: see [`GpuMultigrid::due`]. A refresh runs on a worker thread from a
 //! step's matrix (downloaded after that step: one host wait) while the steps go on with the
 //! cycle they have, and lands, uploaded, `amg_refresh_lag` steps after it was asked for
