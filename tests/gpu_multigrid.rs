@@ -220,7 +220,8 @@ fn sliding_cube(ctx: GpuContext, settings: StepSettings) -> (Simulator, GpuSimul
 
 /// The host's f64 form of the device's preconditioner with sliding nodes (the CPU's
 /// `SlidePatch` around the cycle): `z1 = S r`, `r1 = P (r - A z1)`, `z = P V r1 + z1`,
-/// `z_s += S (r - A z)_s`, with `S` the inverse diagonal blocks of `a` on `sliding`.
+/// `z_s += S (r - A z)_s`, with `S` the inverse diagonal blocks of `a` on `sliding`, and `V`
+/// giving the DOFs it holds constrained that are free now `r1_d / A_dd`.
 fn slide_corrected(amg: &mut Amg, a: &BlockCsr, mask: &[bool], sliding: &[u32], r: &[f64]) -> Vec<f64> {
     let inv = |i: usize| -> [f64; 9] {
         let m = &a.values[a.find(i, i).expect("diagonal")];
@@ -258,7 +259,13 @@ fn slide_corrected(amg: &mut Amg, a: &BlockCsr, mask: &[bool], sliding: &[u32], 
     }
     let mut z = vec![0.0; r.len()];
     amg.vcycle(&r1, &mut z);
+    // DOFs the hierarchy holds constrained and free now: their diagonal, on the cycle's input.
+    let held = amg.constrained().to_vec();
     for (d, zd) in z.iter_mut().enumerate() {
+        if held[d] && !mask[d] {
+            let i = d / 3;
+            *zd = r1[d] / a.values[a.find(i, i).expect("diagonal")][4 * (d % 3)];
+        }
         *zd = if mask[d] { 0.0 } else { *zd } + z1[d];
     }
     let dz: Vec<(usize, [f64; 3])> = sliding
@@ -381,4 +388,55 @@ fn a_node_sliding_in_two_groups_is_refused_by_name() {
     let node = patches[0][2].node;
     assert!(msg.contains(&format!("node {node}")) && msg.contains("'top'") && msg.contains("'second plane'"), "{msg}");
     assert_eq!(gpu.positions().expect("positions"), x, "the state is as before the refused step");
+}
+
+/// The press's case: nodes the hierarchy holds constrained (stuck to a blade) that slide now.
+/// The top's prescribed nodes are let go after three steps and slide from the fourth on, the
+/// hierarchy still the one built with them held: the device's preconditioner is the host's
+/// corrected cycle with those DOFs given their diagonal inside it.
+#[test]
+fn held_nodes_that_slide_now_get_the_correction_and_their_diagonal() {
+    let Some(ctx) = context() else { return };
+    let settings = multigrid(1e-6);
+    let (cpu, mut gpu, patches) = sliding_cube(ctx, settings);
+    drop(cpu);
+    let top: Vec<u32> = patches.last().expect("a patch").iter().map(|s| s.node).collect();
+    gpu.groups[1].nodes.clone_from(&top);
+    for _ in 0..3 {
+        gpu.step().expect("gpu step");
+    }
+    let rest = gpu.model.mesh.rest.clone();
+    gpu.groups[1].nodes.clear();
+    gpu.groups[1].sliding = top
+        .iter()
+        .map(|&node| SlidingNode {
+            node,
+            anchor_m: std::array::from_fn(|c| rest[node as usize][c] - if c == 2 { 3e-4 } else { 0.0 }),
+            normal: [0.0, 0.0, 1.0],
+            stiffness_n_per_m: 6e3,
+            friction_n: [0.0; 3],
+        })
+        .collect();
+    let r4 = gpu.step().expect("the step after the release");
+    assert_eq!(r4.precond_rebuild, PrecondRebuild::Kept);
+    let mut amg = gpu.multigrid().expect("a hierarchy").clone();
+    let mask = gpu.constrained_mask();
+    let held = amg.constrained().to_vec();
+    let released = (0..mask.len()).filter(|&d| held[d] && !mask[d]).count();
+    assert_eq!(released, 3 * top.len(), "the top is held in the hierarchy, free now");
+    let sliding = gpu.sliding_nodes();
+    assert_eq!(sliding.len(), top.len());
+    let mut a = gpu.model.pattern.clone();
+    let values = gpu.matrix_values().expect("matrix");
+    for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
+        *v = std::array::from_fn(|k| f64::from(c[k]));
+    }
+    let mut rng = SplitMix64(17);
+    let r: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+    let want = slide_corrected(&mut amg, &a, &mask, &sliding, &r);
+    let got = gpu.apply_preconditioner(&r).expect("preconditioner");
+    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+    println!("{released} released DOFs on {} sliding nodes: device within {err:.2e} of the host's", sliding.len());
+    assert!(err <= 1e-5, "the preconditioners differ by {err:e} of max |z|");
 }
