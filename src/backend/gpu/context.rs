@@ -46,3 +46,17 @@ impl GpuContext {
         format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
     }
 }
+
+/// Runs `make` (buffers, pipelines, bind groups) with wgpu's out-of-memory and validation
+/// errors caught: such an error comes back as [`GpuError::Creation`]
+/// instead of reaching wgpu's default handler (which panics).
+pub(crate) fn created<T>(dev: &wgpu::Device, make: impl FnOnce() -> T) -> Result<T, GpuError> {
+    let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
+    let made = make();
+    let invalid = pollster::block_on(validation.pop());
+    match invalid.or(pollster::block_on(oom.pop())) {
+        Some(e) => Err(GpuError::Creation(e.to_string())),
+        None => Ok(made),
+    }
+}

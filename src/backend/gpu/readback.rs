@@ -32,6 +32,15 @@ impl Traffic {
     pub(crate) fn uploaded(&self, bytes: usize) {
         self.add(|t| t.bytes_up += bytes as u64);
     }
+
+    /// A whole-buffer write through `queue`, counted here (for code that holds the simulator's
+    /// parts apart and cannot call its `upload`).
+    pub(crate) fn writer<'a>(&'a self, queue: &'a wgpu::Queue) -> impl Fn(&wgpu::Buffer, &[u8]) + 'a {
+        move |buffer, data| {
+            self.uploaded(data.len());
+            queue.write_buffer(buffer, 0, data);
+        }
+    }
 }
 
 /// Timestamp queries: begin and end of the element, assembly, boundary, solve and finish

@@ -537,9 +537,13 @@ impl GpuMultigrid {
     /// one more V-cycle per step.
     pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize, mask: &[u32]) -> bool {
         let stalled = self.baseline.is_some_and(|b| last_iterations > (STALL_FACTOR * b).max(STALL_MIN_ITERATIONS));
-        let released = self.age >= RELEASE_MIN_STEPS
-            && self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0);
-        self.pending.is_none() && ((refresh_every > 0 && self.age >= refresh_every) || stalled || released)
+        let scheduled = refresh_every > 0 && self.age >= refresh_every;
+        // The mask's scan last, only where it decides.
+        let released = || {
+            self.age >= RELEASE_MIN_STEPS
+                && self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0)
+        };
+        self.pending.is_none() && (scheduled || stalled || released())
     }
 
     /// Records a step's solve (the first after a refresh is the baseline).

@@ -10,7 +10,7 @@ use std::time::Instant;
 use super::GpuError;
 use super::buffers::{Buffers, SLIDE_LEN, check_limits, f32s, slide_record};
 use super::contact::{self, ContactGather, RECORD_WORDS};
-use super::context::GpuContext;
+use super::context::{self, GpuContext};
 use super::kernels::{Pass, Pipelines};
 use super::layout::{GpuCgScalars, GpuParams};
 use super::multigrid::GpuMultigrid;
@@ -122,16 +122,13 @@ impl GpuSimulator {
         check_limits(&model, n_partials, &dev.limits())?;
         // Errors of creation come back through the scopes as a value, not through wgpu's
         // default handler (which panics); the caller then falls back to the CPU.
-        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
-        let bufs = Buffers::new(dev, &model, n_partials);
-        let pipelines = Pipelines::new(dev);
-        let passes = PassSet::new(dev, &pipelines, &bufs);
-        let fracture = FractureStage::new(dev, &pipelines, &bufs, &model);
-        let invalid = pollster::block_on(validation.pop());
-        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
-            return Err(GpuError::Creation(e.to_string()));
-        }
+        let (bufs, pipelines, passes, fracture) = context::created(dev, || {
+            let bufs = Buffers::new(dev, &model, n_partials);
+            let pipelines = Pipelines::new(dev);
+            let passes = PassSet::new(dev, &pipelines, &bufs);
+            let fracture = FractureStage::new(dev, &pipelines, &bufs, &model);
+            (bufs, pipelines, passes, fracture)
+        })?;
         let timer = Timer::new(&ctx);
         Ok(Self {
             ctx,
@@ -241,11 +238,7 @@ impl GpuSimulator {
     /// sliding nodes' records.
     fn upload_constraints(&mut self) {
         let c = &mut self.marks;
-        let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-        let up = |buffer: &wgpu::Buffer, data: &[u8]| {
-            traffic.uploaded(data.len());
-            queue.write_buffer(buffer, 0, data);
-        };
+        let up = self.traffic.writer(&self.ctx.queue);
         if c.list != self.fixed {
             for &d in &self.fixed {
                 self.mask[d as usize] = 0;
@@ -274,10 +267,10 @@ impl GpuSimulator {
         for (_, s) in &c.sliding {
             self.slide_records.extend(slide_record(s, rest[s.node as usize]));
         }
+        drop(up);
         // Groups set by hand, not by the contact stage (which makes room first), may hold more.
         self.reserve_slides(self.marks.sliding.len());
-        self.traffic.uploaded(4 * self.slide_records.len());
-        self.ctx.queue.write_buffer(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
+        self.upload(&self.bufs.slides, 0, bytemuck::cast_slice(&self.slide_records));
     }
 
     /// Makes room for `count` sliding nodes (a new buffer, bound again; by the contact stage

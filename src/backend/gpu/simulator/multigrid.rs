@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use super::super::GpuError;
+use super::super::context;
 use super::super::kernels::Pass;
 use super::super::layout::{PRECOND_MULTIGRID, PRECOND_MULTIGRID_SLIDING};
 use super::super::multigrid::GpuMultigrid;
@@ -41,11 +42,7 @@ impl GpuSimulator {
             return Ok(PrecondRebuild::Kept);
         }
         if let Some(m) = &mut self.multigrid {
-            let (queue, traffic) = (&self.ctx.queue, &self.traffic);
-            let landed = m.land(s.amg_refresh_lag.max(1), |buffer, data| {
-                traffic.uploaded(data.len());
-                queue.write_buffer(buffer, 0, data);
-            })?;
+            let landed = m.land(s.amg_refresh_lag.max(1), self.traffic.writer(&self.ctx.queue))?;
             return Ok(if landed { PrecondRebuild::Refreshed } else { PrecondRebuild::Kept });
         }
         let a = self.system_matrix()?;
@@ -54,14 +51,7 @@ impl GpuSimulator {
         let settings = AmgSettings { single_precision: false, ..self.settings.amg() };
         let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
         let dev = &self.ctx.device;
-        let oom = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = dev.push_error_scope(wgpu::ErrorFilter::Validation);
-        let made = GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg);
-        let invalid = pollster::block_on(validation.pop());
-        if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
-            return Err(GpuError::Creation(e.to_string()));
-        }
-        let made = made?;
+        let made = context::created(dev, || GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg))??;
         self.traffic.uploaded(made.setup_bytes);
         self.multigrid = Some(made);
         Ok(PrecondRebuild::Setup)
@@ -115,24 +105,18 @@ impl GpuSimulator {
     /// else [`PRECOND_MULTIGRID`]. Without a hierarchy, the kind as it is.
     pub(super) fn set_multigrid_sliding(&mut self) -> Result<u32, GpuError> {
         let nodes = self.marks.sliding.iter().map(|(_, s)| s.node);
-        let (dev, queue, traffic) = (&self.ctx.device, &self.ctx.queue, &self.traffic);
+        let (dev, k, b) = (&self.ctx.device, &self.pipelines, &self.bufs);
+        let upload = self.traffic.writer(&self.ctx.queue);
         let Some(m) = &mut self.multigrid else { return Ok(self.params.precond_kind) };
-        let scopes = m.needs_correction(nodes.len() > 0).then(|| {
-            (dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory), dev.push_error_scope(wgpu::ErrorFilter::Validation))
-        });
-        let sliding = m.set_sliding(dev, &self.pipelines, &self.bufs, nodes, |buffer, data| {
-            traffic.uploaded(data.len());
-            queue.write_buffer(buffer, 0, data);
-        });
-        if let Some((oom, validation)) = scopes {
-            let invalid = pollster::block_on(validation.pop());
-            if let Some(e) = invalid.or(pollster::block_on(oom.pop())) {
-                if let Some(m) = &mut self.multigrid {
-                    m.drop_correction();
-                }
-                return Err(GpuError::Creation(e.to_string()));
+        let sliding = if m.needs_correction(nodes.len() > 0) {
+            let made = context::created(dev, || m.set_sliding(dev, k, b, nodes, upload));
+            if made.is_err() {
+                m.drop_correction();
             }
-        }
+            made?
+        } else {
+            m.set_sliding(dev, k, b, nodes, upload)
+        };
         Ok(if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID })
     }
 
