@@ -28,7 +28,9 @@
 //! hierarchy has not seen. Their diagonal blocks are inverted every step and wrapped around
 //! the cycle as a symmetric multiplicative correction, `B = S + (I - S A) P V P (I - A S)`
 //! with `S` the inverse diagonal blocks on the sliding nodes (zero elsewhere): still symmetric
-//! positive definite, and exact on the spring's direction.
+//! positive definite, and exact on the spring's direction. The other way round, nodes that slid
+//! when the hierarchy was last refreshed and slide no more still carry their spring in it: they
+//! are in `S` too, with this step's diagonal blocks, until the next refresh.
 
 use std::time::Instant;
 
@@ -195,6 +197,9 @@ struct Kept {
     baseline: Option<usize>,
     /// The elements at the last setup or refresh (`None`: not known, removals refresh).
     snapshot: Option<Snapshot>,
+    /// The nodes whose sliding spring the hierarchy's matrix carried (at its last setup or
+    /// refresh), sorted.
+    springs: Vec<u32>,
 }
 
 /// Block inverses or a multigrid hierarchy, and the mask of this step's solve.
@@ -207,6 +212,8 @@ pub(super) struct StepPreconditioner {
     mask: Vec<bool>,
     /// The sliding nodes' correction around the cycle (empty: none).
     patch: SlidePatch,
+    /// This step's sliding nodes, sorted.
+    stiffened: Vec<u32>,
     /// Time spent in `apply` since the last [`Self::prepare`], ms.
     apply_ms: f64,
     /// What [`Self::prepare`] did for this step (a refresh of a stalled solve makes it
@@ -234,7 +241,9 @@ impl StepPreconditioner {
         }
         self.mask.clear();
         self.mask.extend_from_slice(constrained.unwrap_or(&[]));
-        self.patch.set(a, req.stiffened);
+        self.stiffened.clear();
+        self.stiffened.extend_from_slice(req.stiffened);
+        self.stiffened.sort_unstable();
         let rebuild = match &mut self.multigrid {
             Some(k) if !req.new_pattern && k.settings == req.amg => {
                 // DOFs the hierarchy holds constrained that are free now (released), and free
@@ -281,6 +290,7 @@ impl StepPreconditioner {
                     k.age = 0;
                     k.baseline = None;
                     k.snapshot = req.elements.as_ref().map(Snapshot::of);
+                    k.springs.clone_from(&self.stiffened);
                     PrecondRebuild::Refreshed
                 } else {
                     PrecondRebuild::Kept
@@ -297,10 +307,12 @@ impl StepPreconditioner {
                     age: 0,
                     baseline: None,
                     snapshot: req.elements.as_ref().map(Snapshot::of),
+                    springs: self.stiffened.clone(),
                 });
                 PrecondRebuild::Setup
             }
         };
+        self.set_patch(a);
         if req.advance {
             self.rebuild = rebuild;
         }
@@ -340,9 +352,27 @@ impl StepPreconditioner {
             k.baseline = None;
             // The step's elements are not at hand here: the next removal refreshes.
             k.snapshot = None;
+            k.springs.clone_from(&self.stiffened);
             self.rebuild = PrecondRebuild::Refreshed;
         }
+        self.set_patch(a);
         ms(t0)
+    }
+
+    /// The correction's nodes for this step's matrix `a`: the nodes sliding now, and those
+    /// whose spring the hierarchy's matrix carried but this step's does not (released from
+    /// sliding since: the kept cycle holds them a thousand times too stiff, and left so they
+    /// took 29-35 iterations a step on the blunt dissection until the next scheduled refresh,
+    /// against 10-12 with a fresh hierarchy).
+    fn set_patch(&mut self, a: &BlockCsr) {
+        let held = self.multigrid.as_ref().map_or(&[][..], |k| &k.springs[..]);
+        if held.iter().all(|n| self.stiffened.binary_search(n).is_ok()) {
+            self.patch.set(a, &self.stiffened);
+        } else {
+            let mut nodes = self.stiffened.clone();
+            nodes.extend(held.iter().filter(|n| self.stiffened.binary_search(n).is_err()));
+            self.patch.set(a, &nodes);
+        }
     }
 
     /// What this step did to the preconditioner, a stalled solve's refresh included.

@@ -320,6 +320,8 @@ pub(super) fn ms(t: Instant) -> f64 {
 mod tests {
     use super::super::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
     use super::*;
+    use crate::solve::Preconditioner;
+    use crate::solve::amg::Amg;
 
     /// A Laplacian-like SPD block matrix on a cube mesh's pattern (blocks of nodes with
     /// `x > stiff_from` times `scale`), and the mesh's rest positions.
@@ -342,6 +344,63 @@ mod tests {
             stiffened: &[],
             advance: true,
             elements: None,
+        }
+    }
+
+    /// `a` with a normal spring `k n n^T` (`n` the z axis, `k` a thousand times the largest
+    /// diagonal entry) on the diagonal block of each of `nodes`: a sliding contact's spring.
+    fn with_springs(a: &BlockCsr, nodes: &[u32]) -> BlockCsr {
+        let mut a = a.clone();
+        let k = 1e3 * a.values.iter().map(|b| b[0]).fold(0.0, f64::max);
+        for &n in nodes {
+            let d = a.find(n as usize, n as usize).expect("a diagonal block");
+            a.values[d][8] += k;
+        }
+        a
+    }
+
+    /// Nodes released from sliding since the kept hierarchy's setup: its matrix carried their
+    /// stiff springs, this step's does not. The correction takes them in with the step's own
+    /// diagonal, so the kept hierarchy solves about as fast as a fresh one; the hierarchy
+    /// alone (what the step did before: only the nodes sliding now were corrected) is several
+    /// times slower. Then half of them slide again: the same holds with both kinds of node.
+    #[test]
+    fn nodes_released_from_sliding_are_corrected_around_the_kept_hierarchy() {
+        let (a, rest) = system(1.0, 2.0);
+        let top: Vec<u32> = (0..a.nrows as u32).filter(|&i| rest[i as usize][2] > 0.99).collect();
+        assert!(top.len() >= 40, "{} top nodes", top.len());
+        let b: Vec<f64> = (0..3 * a.nrows).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
+        let cg = CgSettings { rel_tol: 1e-8, max_iter: 500 };
+        fn solve(pre: &mut impl Preconditioner, a: &BlockCsr, b: &[f64], cg: CgSettings) -> usize {
+            let mut x = vec![0.0; b.len()];
+            let st = pcg(a, pre, b, &mut x, cg, 0.0, &mut CgWorkspace::default());
+            assert!(st.converged, "{st:?}");
+            st.iterations
+        }
+        let sprung = with_springs(&a, &top);
+        let mut pre = StepPreconditioner::default();
+        let req = |stiffened| PrecondRequest { stiffened, ..request(&rest) };
+        assert_eq!(pre.prepare(&sprung, None, req(&top)).0, PrecondRebuild::Setup);
+        // The hierarchy alone, as it was set up (the springs in it), on the matrix without them.
+        let mut alone = Amg::new(&sprung, &rest, None, AmgSettings::default());
+
+        let half: Vec<u32> = top.iter().copied().step_by(2).collect();
+        for (now, stiffened) in [(a.clone(), &[][..]), (with_springs(&a, &half), &half[..])] {
+            assert_eq!(pre.prepare(&now, None, req(stiffened)).0, PrecondRebuild::Kept);
+            let kept = solve(&mut pre, &now, &b, cg);
+            let mut fresh = StepPreconditioner::default();
+            fresh.prepare(&now, None, req(stiffened));
+            let fresh = solve(&mut fresh, &now, &b, cg);
+            let uncorrected = if stiffened.is_empty() { Some(solve(&mut alone, &now, &b, cg)) } else { None };
+            println!(
+                "{} of {} nodes sliding: kept {kept}, fresh {fresh}, the hierarchy alone {uncorrected:?} iterations",
+                stiffened.len(),
+                top.len()
+            );
+            assert!(kept <= fresh + fresh / 2 + 2, "kept {kept} against fresh {fresh}");
+            if let Some(u) = uncorrected {
+                assert!(u > 2 * kept, "the case is not hard: the hierarchy alone took {u}, kept {kept}");
+            }
         }
     }
 
