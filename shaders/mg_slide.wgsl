@@ -4,7 +4,9 @@
 // does not know it; block Jacobi with the step's own diagonal blocks S on the sliding rows,
 // before and after the cycle V, makes the preconditioner
 //   z1 = S r;  r1 = P (r - A z1);  z = P V r1 + z1;  z_s += S (r - A z)_s
-// (symmetric: the second correction is the first's transpose), with A the step's matrix.
+// (symmetric: the second correction is the first's transpose), with A the step's matrix. The
+// nodes are those sliding now and those whose spring the hierarchy's matrix carried but this
+// step's does not (released from sliding since the refresh), params.n_corrected in all.
 // `zs` (z1 per DOF) is zero off the sliding nodes between applications: mgs_finish clears
 // what mgs_pre wrote. Every kernel returns at once when the solve is done.
 
@@ -14,7 +16,7 @@
 @group(0) @binding(3) var<storage, read> values: array<f32>;
 @group(0) @binding(4) var<storage, read> dof_mask: array<u32>;
 @group(0) @binding(5) var<storage, read> diag_pos: array<u32>;
-// The sliding nodes, params.n_slides of them (distinct).
+// The corrected nodes, params.n_corrected of them (distinct).
 @group(0) @binding(6) var<storage, read> nodes: array<u32>;
 @group(0) @binding(7) var<storage, read> res: array<f32>;
 // The cycle's input.
@@ -58,7 +60,7 @@ fn diag_inverse(i: u32) -> mat3x3<f32> {
 @compute @workgroup_size(64)
 fn mgs_pre(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let s = flat_index(id, nwg, 64u);
-    if (s >= params.n_slides || sc.done != 0u) {
+    if (s >= params.n_corrected || sc.done != 0u) {
         return;
     }
     let i = nodes[s];
@@ -114,7 +116,7 @@ fn mgs_mid(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups
 @compute @workgroup_size(64)
 fn mgs_post(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let s = flat_index(id, nwg, 64u);
-    if (s >= params.n_slides || sc.done != 0u) {
+    if (s >= params.n_corrected || sc.done != 0u) {
         return;
     }
     let i = nodes[s];
@@ -133,7 +135,7 @@ fn mgs_post(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
 @compute @workgroup_size(64)
 fn mgs_finish(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let s = flat_index(id, nwg, 64u);
-    if (s >= params.n_slides || sc.done != 0u) {
+    if (s >= params.n_corrected || sc.done != 0u) {
         return;
     }
     let i = nodes[s];

@@ -344,12 +344,27 @@ fn sliding_nodes_are_corrected_around_the_cycle() {
         assert!(err <= 1e-5, "the device's preconditioner differs by {err:e} of max |z|");
         assert!(plain >= 1e-2, "the correction changes z (by {plain:e} of max |z|)");
     }
-    // The patch let go (the cycle alone again), then a smaller, different one.
+    // A growing patch: the hierarchy's springs are among the nodes sliding now.
+    assert_eq!(gpu.corrected_nodes(), sliding);
+    // The patch let go, then a smaller, different one. The nodes whose spring the hierarchy's
+    // matrix carried stay corrected (with the step's diagonal) until the next refresh.
+    let mut held: Vec<u32> = Vec::new();
     for patch in [Vec::new(), patches[5][3..].to_vec()] {
         gpu.groups[1].sliding.clone_from(&patch);
         gpu.step().expect("gpu step");
-        let sliding = gpu.sliding_nodes();
-        assert_eq!(sliding.len(), patch.len());
+        let now = gpu.sliding_nodes();
+        assert_eq!(now.len(), patch.len());
+        let sliding = gpu.corrected_nodes();
+        assert_eq!(&sliding[..now.len()], &now[..], "the sliding nodes first");
+        if patch.is_empty() {
+            // Released from sliding: the springs of the hierarchy's step, all of the last patch.
+            held.clone_from(&sliding);
+            let last = patches.last().expect("a patch");
+            assert!(!held.is_empty() && held.iter().all(|&n| last.iter().any(|s| s.node == n)), "{held:?}");
+        } else {
+            let rest = &sliding[now.len()..];
+            assert!(rest.iter().all(|n| held.contains(n) && !now.contains(n)), "{rest:?}");
+        }
         let mut amg = gpu.multigrid().expect("a hierarchy").clone();
         let values = gpu.matrix_values().expect("matrix");
         for (v, c) in a.values.iter_mut().zip(values.chunks_exact(9)) {
@@ -360,7 +375,7 @@ fn sliding_nodes_are_corrected_around_the_cycle() {
         let got = gpu.apply_preconditioner(&r).expect("preconditioner");
         let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
-        println!("{} sliding nodes: device within {err:.2e} of the host's", sliding.len());
+        println!("{} corrected nodes ({} sliding): device within {err:.2e} of the host's", sliding.len(), now.len());
         assert!(err <= 1e-5, "{} sliding nodes: the preconditioners differ by {err:e}", sliding.len());
     }
 }

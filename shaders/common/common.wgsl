@@ -28,7 +28,9 @@ struct Params {
     abs_tol: f32,
     // Sliding contact nodes (slide.wgsl).
     n_slides: u32,
-    _pad2: u32,
+    // Nodes of the multigrid cycle's sliding correction (mg_slide.wgsl): those sliding now and
+    // those whose spring the hierarchy's matrix carried.
+    n_corrected: u32,
 }
 
 // Scalars of the PCG loop, kept on the GPU between iterations.

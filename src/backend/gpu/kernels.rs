@@ -173,6 +173,8 @@ pub(crate) enum Threads {
     Upper,
     Fixed,
     Slides,
+    /// The multigrid cycle's corrected nodes.
+    Corrected,
     One,
     /// A fixed count (a multigrid level's rows).
     Count(u32),
@@ -188,6 +190,7 @@ impl Threads {
             Threads::Upper => p.n_upper,
             Threads::Fixed => p.n_fixed,
             Threads::Slides => p.n_slides,
+            Threads::Corrected => p.n_corrected,
             Threads::One => 1,
             Threads::Count(n) => n,
         }

@@ -51,8 +51,9 @@ pub struct GpuParams {
     pub abs_tol: f32,
     /// Sliding contact nodes (`slide.wgsl`).
     pub n_slides: u32,
-    /// Padding.
-    pub pad: u32,
+    /// Nodes of the multigrid cycle's sliding correction (`mg_slide.wgsl`): those sliding now
+    /// and those whose spring the hierarchy's matrix carried.
+    pub n_corrected: u32,
 }
 
 /// CG scalars kept on the GPU; mirrors `CgScalars` in `shaders/common/common.wgsl`.
@@ -180,6 +181,7 @@ mod tests {
         assert_eq!(off("warm_start"), Some(std::mem::offset_of!(GpuParams, warm_start)));
         assert_eq!(off("abs_tol"), Some(std::mem::offset_of!(GpuParams, abs_tol)));
         assert_eq!(off("n_slides"), Some(std::mem::offset_of!(GpuParams, n_slides)));
+        assert_eq!(off("n_corrected"), Some(std::mem::offset_of!(GpuParams, n_corrected)));
         assert_eq!(std::mem::size_of::<GpuParams>(), 80);
         assert_eq!(std::mem::offset_of!(GpuParams, c_k), 16);
         assert_eq!(std::mem::offset_of!(GpuParams, gravity_x), 32);

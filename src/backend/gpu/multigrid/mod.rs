@@ -178,6 +178,9 @@ fn refreshed(mut amg: Amg, a: &BlockCsr, mask: &[bool]) -> Refreshed {
 struct Pending {
     worker: std::thread::JoinHandle<Refreshed>,
     steps: u32,
+    /// The nodes sliding at the step whose matrix it is refreshed from (their springs are in
+    /// it), sorted.
+    springs: Vec<u32>,
 }
 
 /// A block matrix on the device (the finest operator's pattern is the scene's).
@@ -250,6 +253,10 @@ pub(crate) struct GpuMultigrid {
     pending: Option<Pending>,
     /// The worker's copy of the hierarchy between refreshes (the last one the device used).
     spare: Option<Amg>,
+    /// The nodes whose sliding spring the hierarchy's matrix carried, sorted: those that slide
+    /// no more are corrected around the cycle with the step's own diagonal until the next
+    /// refresh lands (the CPU's rule).
+    springs: Vec<u32>,
 }
 
 impl GpuMultigrid {
@@ -321,6 +328,7 @@ impl GpuMultigrid {
             setup_bytes,
             pending: None,
             spare: None,
+            springs: Vec::new(),
         };
         mg.bind(dev, k, b);
         mg.setup_bytes += 16 * mg.uniforms.len();
@@ -398,9 +406,22 @@ impl GpuMultigrid {
     }
 
     /// Whether [`Self::set_sliding`] makes the correction's buffers (the first step with
-    /// sliding nodes, `sliding`).
+    /// corrected nodes, for `sliding` this step's sliding nodes).
     pub(crate) fn needs_correction(&self, sliding: bool) -> bool {
-        sliding && self.slide.is_none()
+        (sliding || !self.springs.is_empty()) && self.slide.is_none()
+    }
+
+    /// The nodes this step's correction takes (empty: the cycle alone).
+    pub(crate) fn corrected(&self) -> &[u32] {
+        match (&self.slide, self.sliding) {
+            (Some((c, _)), true) => c.nodes(),
+            _ => &[],
+        }
+    }
+
+    /// Records the nodes sliding at the setup's step (their springs are in its matrix).
+    pub(crate) fn set_springs(&mut self, nodes: impl Iterator<Item = u32>) {
+        self.springs = sorted(nodes);
     }
 
     /// Forgets the correction (its creation failed): the next step with sliding nodes makes
@@ -410,20 +431,25 @@ impl GpuMultigrid {
         self.sliding = false;
     }
 
-    /// Sets this step's sliding nodes (`nodes`, empty: none); the first step with some makes
-    /// the correction, and a changed list is uploaded through `upload`. Whether the step has
-    /// any (then `precond_kind` is [`PRECOND_MULTIGRID_SLIDING`](super::layout::PRECOND_MULTIGRID_SLIDING)).
+    /// Sets this step's corrected nodes: its sliding nodes (`sliding`), then those whose
+    /// spring the hierarchy's matrix carried that slide no more. The first step with some
+    /// makes the correction, and a changed list is uploaded through `upload`. Returns how many
+    /// (`n_corrected`; with some, `precond_kind` is
+    /// [`PRECOND_MULTIGRID_SLIDING`](super::layout::PRECOND_MULTIGRID_SLIDING)).
     pub(crate) fn set_sliding(
         &mut self,
         dev: &wgpu::Device,
         k: &Pipelines,
         b: &Buffers,
-        nodes: impl ExactSizeIterator<Item = u32> + Clone,
+        sliding: impl Iterator<Item = u32> + Clone,
         upload: impl Fn(&wgpu::Buffer, &[u8]),
-    ) -> bool {
-        self.sliding = nodes.len() > 0;
+    ) -> u32 {
+        let now = sliding.clone();
+        let nodes = sliding.chain(self.springs.iter().copied().filter(move |&n| !now.clone().any(|s| s == n)));
+        let count = nodes.clone().count() as u32;
+        self.sliding = count > 0;
         if !self.sliding {
-            return false;
+            return 0;
         }
         if self.slide.is_none() {
             let correction = SlideCorrection::new(dev, k, b, &self.held, self.amg.constrained().len() / 3);
@@ -433,7 +459,7 @@ impl GpuMultigrid {
         if let Some((c, _)) = &mut self.slide {
             c.set(nodes, upload);
         }
-        true
+        count
     }
 
     /// The preconditioner's passes: the cycle (`z = V res`), then `precond_apply`, which masks
@@ -458,13 +484,14 @@ impl GpuMultigrid {
     /// Starts refreshing the hierarchy from `a` (a step's matrix) and `mask` (its constrained
     /// DOFs) on a worker thread; the device keeps the cycle it has until [`Self::land`] uploads
     /// the new one. Nothing when a refresh is running already.
-    pub(crate) fn request(&mut self, a: BlockCsr, mask: Vec<bool>) {
+    /// `springs`: the nodes sliding at that step.
+    pub(crate) fn request(&mut self, a: BlockCsr, mask: Vec<bool>, springs: impl Iterator<Item = u32>) {
         if self.pending.is_some() {
             return;
         }
         let amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
         let worker = std::thread::spawn(move || refreshed(amg, &a, &mask));
-        self.pending = Some(Pending { worker, steps: 0 });
+        self.pending = Some(Pending { worker, steps: 0, springs: sorted(springs) });
         self.age = 0;
     }
 
@@ -484,6 +511,7 @@ impl GpuMultigrid {
         let Ok(Refreshed { amg, data, params, held }) = p.worker.join() else {
             return Err(GpuError::Creation("the multigrid refresh on its worker thread panicked".into()));
         };
+        self.springs = p.springs;
         let mut data = data.into_iter();
         let mut put = |buf: &wgpu::Buffer| upload(buf, bytemuck::cast_slice(&data.next().expect("one per buffer")));
         for lev in &self.levels {
@@ -551,4 +579,10 @@ impl GpuMultigrid {
         self.age += 1;
         self.baseline.get_or_insert(iterations);
     }
+}
+
+fn sorted(nodes: impl Iterator<Item = u32>) -> Vec<u32> {
+    let mut v: Vec<u32> = nodes.collect();
+    v.sort_unstable();
+    v
 }

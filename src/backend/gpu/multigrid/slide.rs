@@ -6,6 +6,11 @@
 //! cap without it). Block Jacobi with the step's own diagonal blocks on the sliding rows,
 //! before and after the cycle, gives the cycle a residual with those rows resolved.
 //!
+//! The nodes whose spring the hierarchy's matrix carried (they slid at the step its refresh
+//! was asked from) and that slide no more are corrected too, with the step's diagonal, until
+//! the next refresh lands: the cycle holds them a thousand times too stiff otherwise (the
+//! CPU's rule; there they took 29-52 iterations a step where a fresh hierarchy takes 10-19).
+//!
 //! Made at the first step that has sliding nodes (a scene without them has none of its
 //! buffers); the node list is uploaded when it changes.
 
@@ -43,7 +48,7 @@ impl SlideCorrection {
         let before = [
             pass(
                 Kernel::MgsPre,
-                Threads::Slides,
+                Threads::Corrected,
                 &[(0, p), (3, vals), (5, diag), (6, nodes), (7, res), (10, &zs), (13, sc)],
             ),
             pass(
@@ -60,10 +65,10 @@ impl SlideCorrection {
             ),
             pass(
                 Kernel::MgsPost,
-                Threads::Slides,
+                Threads::Corrected,
                 &[(0, p), (1, ptr), (2, cols), (3, vals), (5, diag), (6, nodes), (7, res), (9, z), (11, &dz), (13, sc)],
             ),
-            pass(Kernel::MgsFinish, Threads::Slides, &[(0, p), (6, nodes), (9, z), (10, &zs), (11, &dz), (13, sc)]),
+            pass(Kernel::MgsFinish, Threads::Corrected, &[(0, p), (6, nodes), (9, z), (10, &zs), (11, &dz), (13, sc)]),
         ];
         Self { nodes: Vec::new(), node_buf, r1, _zs: zs, _dz: dz, before, after }
     }
@@ -75,6 +80,11 @@ impl SlideCorrection {
             self.nodes.extend(nodes);
             upload(&self.node_buf, bytemuck::cast_slice(&self.nodes));
         }
+    }
+
+    /// The nodes as last uploaded.
+    pub(super) fn nodes(&self) -> &[u32] {
+        &self.nodes
     }
 
     /// The passes before the cycle: `zs = S r`, the cycle's input `r1 = P (r - A zs)`.

@@ -311,7 +311,7 @@ impl GpuSimulator {
         self.params.n_slides = self.marks.sliding.len() as u32;
         if self.multigrid.is_some() {
             // The kind and the preconditioner's passes from one place: this step's sliding nodes.
-            self.params.precond_kind = self.set_multigrid_sliding()?;
+            self.set_multigrid_sliding()?;
         }
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
@@ -346,10 +346,9 @@ impl GpuSimulator {
             self.submit_encoder(enc);
             report.precond_rebuild = self.prepare_multigrid()?;
             report.phases.precond_setup_ms = ms(t);
-            let kind = self.set_multigrid_sliding()?;
-            if self.params.precond_kind != kind {
-                // The first step's (later steps upload the kind with the step's constants).
-                self.params.precond_kind = kind;
+            if self.set_multigrid_sliding()? {
+                // The first step's kind, or a landed refresh's corrected nodes (later steps
+                // upload them with the step's constants).
                 self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
             }
             enc = self.ctx.device.create_command_encoder(&Default::default());

@@ -51,7 +51,8 @@ impl GpuSimulator {
         let settings = AmgSettings { single_precision: false, ..self.settings.amg() };
         let amg = Amg::new(&a, &self.model.mesh.rest, Some(&mask), settings);
         let dev = &self.ctx.device;
-        let made = context::created(dev, || GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg))??;
+        let mut made = context::created(dev, || GpuMultigrid::new(dev, &self.pipelines, &self.bufs, amg))??;
+        made.set_springs(self.marks.sliding.iter().map(|(_, s)| s.node));
         self.traffic.uploaded(made.setup_bytes);
         self.multigrid = Some(made);
         Ok(PrecondRebuild::Setup)
@@ -69,7 +70,7 @@ impl GpuSimulator {
             let a = self.system_matrix()?;
             let mask = self.mask.iter().map(|&m| m != 0).collect();
             if let Some(m) = &mut self.multigrid {
-                m.request(a, mask);
+                m.request(a, mask, self.marks.sliding.iter().map(|(_, s)| s.node));
             }
         }
         Ok(ms(t))
@@ -100,15 +101,17 @@ impl GpuSimulator {
     }
 
     /// Gives the hierarchy this step's sliding nodes (the correction around its cycle, made at
-    /// the first step that has some, its buffers' creation checked as the hierarchy's) and
-    /// returns the step's `precond_kind`: [`PRECOND_MULTIGRID_SLIDING`] when some node slides,
-    /// else [`PRECOND_MULTIGRID`]. Without a hierarchy, the kind as it is.
-    pub(super) fn set_multigrid_sliding(&mut self) -> Result<u32, GpuError> {
+    /// the first step that has some, its buffers' creation checked as the hierarchy's; it also
+    /// takes the nodes whose spring the hierarchy's matrix carried that slide no more) and
+    /// sets the step's `precond_kind` and `n_corrected`: [`PRECOND_MULTIGRID_SLIDING`] when
+    /// some node is corrected, else [`PRECOND_MULTIGRID`]. Whether either changed (nothing
+    /// without a hierarchy).
+    pub(super) fn set_multigrid_sliding(&mut self) -> Result<bool, GpuError> {
         let nodes = self.marks.sliding.iter().map(|(_, s)| s.node);
         let (dev, k, b) = (&self.ctx.device, &self.pipelines, &self.bufs);
         let upload = self.traffic.writer(&self.ctx.queue);
-        let Some(m) = &mut self.multigrid else { return Ok(self.params.precond_kind) };
-        let sliding = if m.needs_correction(nodes.len() > 0) {
+        let Some(m) = &mut self.multigrid else { return Ok(false) };
+        let corrected = if m.needs_correction(nodes.len() > 0) {
             let made = context::created(dev, || m.set_sliding(dev, k, b, nodes, upload));
             if made.is_err() {
                 m.drop_correction();
@@ -117,7 +120,17 @@ impl GpuSimulator {
         } else {
             m.set_sliding(dev, k, b, nodes, upload)
         };
-        Ok(if sliding { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID })
+        let kind = if corrected > 0 { PRECOND_MULTIGRID_SLIDING } else { PRECOND_MULTIGRID };
+        let changed = (self.params.precond_kind, self.params.n_corrected) != (kind, corrected);
+        (self.params.precond_kind, self.params.n_corrected) = (kind, corrected);
+        Ok(changed)
+    }
+
+    /// The nodes the last step's multigrid correction took, in the order the device holds
+    /// them: its sliding nodes, then those whose spring the hierarchy's matrix carried that
+    /// slide no more (empty without multigrid or without either).
+    pub fn corrected_nodes(&self) -> Vec<u32> {
+        self.multigrid.as_ref().map_or_else(Vec::new, |m| m.corrected().to_vec())
     }
 
     /// The sliding nodes of the last step (the instruments' contact nodes held against their
