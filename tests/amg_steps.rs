@@ -118,6 +118,8 @@ fn multigrid_on_the_rearranged_path_gives_the_projected_answer() {
             boundary,
             rel_tol: 1e-10,
             amg_refresh_every: 2,
+            // Refreshes at once, so that the schedule shows in the steps they are due.
+            amg_refresh_lag: 0,
             ..Default::default()
         };
         let mut sim = problem.build(settings).expect("cube");

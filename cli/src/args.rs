@@ -110,8 +110,8 @@ pub struct AmgArgs {
     /// default: the scene's).
     #[arg(long)]
     pub amg_refresh_every: Option<u32>,
-    /// GPU multigrid: a refresh lands this many steps after it was asked for (default: the
-    /// scene's).
+    /// Multigrid: a refresh lands this many steps after it was asked for (CPU: 0 refreshes at
+    /// once; default: the scene's).
     #[arg(long)]
     pub amg_refresh_lag: Option<u32>,
 }

@@ -64,9 +64,12 @@ pub struct StepSettings {
     /// the GPU a refresh (one download of the matrix, then a worker thread) is asked for on
     /// this schedule, after a stalled solve and after a release, not after removals.
     pub amg_refresh_every: u32,
-    /// GPU multigrid: a refresh computed on the worker thread lands this many steps (at least
-    /// one) after it was asked for, the step waiting for the worker if it is not done (a fixed
-    /// lag, so that runs repeat). A longer lag hides a longer refresh behind the steps, for a
+    /// Multigrid: a refresh computed on the worker thread lands this many steps after it was
+    /// asked for, the step waiting for the worker if it is not done (a fixed lag, so that runs
+    /// repeat). On the CPU, 0 refreshes at once on the step's thread (the GPU takes 0 as 1), and
+    /// a released DOF or a stalled solve refreshes at once whatever the lag. On the CPU (2 cores,
+    /// blunt dissection at tol 1e-7) lag 2 against 0: the same time in all, the 99th-percentile
+    /// step 28-31 ms against 34-37 ms. A longer lag hides a longer refresh behind the steps, for a
     /// staler hierarchy. The blunt dissection on lavapipe (300 steps, refresh every 10): mean
     /// CG iterations 8.06 / 8.43 / 9.09 / 11.77 at lags 1 / 2 / 4 / 10, the landing step
     /// waiting 53 / 2.9 / 0.8 / 2.9 ms (median; the refresh takes about 50 ms there, a step

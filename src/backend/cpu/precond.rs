@@ -20,6 +20,14 @@
 //!   of the first solve after the last refresh (at least [`STALL_MIN_ITERATIONS`]) it is
 //!   refreshed from the step's matrix and the solve goes on from its iterate.
 //!
+//! The first and the last refresh at once, on the step's thread. The schedule's, the captured
+//! DOFs' and the rearranged path's removals' refreshes run on a worker thread from a copy of
+//! the step's matrix when `amg_refresh_lag` is above zero, as the GPU's do: the step goes on
+//! with the hierarchy it has, and the refreshed one lands at the start of the `lag`-th step
+//! after (the step waits for the worker if it is not done: a fixed lag, so that a run repeats),
+//! with what it was made for (mask, removals, elements, springs); removals since are then taken
+//! out of it as usual.
+//!
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
 //! the DOFs constrained now): `V` is symmetric positive definite on all DOFs, so `P V P` is on
 //! the free ones, whatever the hierarchy's own mask (a subset of this step's).
@@ -62,6 +70,10 @@ pub(super) struct PrecondRequest<'a> {
     pub kind: PreconditionerKind,
     pub amg: AmgSettings,
     pub refresh_every: u32,
+    /// A refresh the schedule, captured DOFs or removals ask for runs on a worker thread and
+    /// lands this many steps later (0: at once, on this thread). A released DOF and a stalled
+    /// solve refresh at once either way.
+    pub refresh_lag: u32,
     /// Elements removed so far (a change triggers a refresh).
     pub removed_elements: usize,
     /// The matrix pattern is new (a rebuilt rearrangement): set up afresh.
@@ -200,6 +212,102 @@ struct Kept {
     /// The nodes whose sliding spring the hierarchy's matrix carried (at its last setup or
     /// refresh), sorted.
     springs: Vec<u32>,
+    /// A refresh on the worker thread, when one was asked for.
+    pending: InFlight,
+    /// The worker's copy of the hierarchy between refreshes (the one in use before the last
+    /// landed).
+    spare: Option<Amg>,
+}
+
+/// The worker's own pool of one thread: a refresh's parallel loops in the step's pool would
+/// queue among the step's own and hold them up.
+fn refresh_pool() -> &'static rayon::ThreadPool {
+    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(|_| "fissure-amg-refresh".into())
+            .build()
+            .expect("a one-thread pool")
+    })
+}
+
+/// A refresh running on a worker thread, the steps since it was asked for, and what the
+/// hierarchy holds once it lands (the mask, removals, elements and springs of the step whose
+/// matrix it is refreshed from).
+#[derive(Debug)]
+struct Pending {
+    worker: std::thread::JoinHandle<Amg>,
+    steps: u32,
+    mask: Vec<bool>,
+    removed: usize,
+    snapshot: Option<Snapshot>,
+    springs: Vec<u32>,
+}
+
+/// A kept hierarchy's refresh in flight. A copy of the preconditioner has none: it goes on
+/// with the hierarchy in use, and its next due refresh starts its own.
+#[derive(Debug, Default)]
+struct InFlight(Option<Pending>);
+
+impl Clone for InFlight {
+    fn clone(&self) -> Self {
+        Self(None)
+    }
+}
+
+impl Kept {
+    /// Installs the refresh in flight at the `lag`-th step after it was asked for (at least
+    /// the first), waiting for the worker if it is not done: a fixed lag, so that a run is the
+    /// same whatever the threads' timing. Whether it landed. A panic on the worker goes on
+    /// here, as it would have in a refresh on this thread.
+    fn land(&mut self, lag: u32) -> bool {
+        let Some(p) = self.pending.0.as_mut() else { return false };
+        p.steps += 1;
+        if p.steps < lag.max(1) {
+            return false;
+        }
+        let p = self.pending.0.take().expect("checked above");
+        let amg = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+        self.spare = Some(std::mem::replace(&mut self.amg, amg));
+        (self.mask, self.removed, self.snapshot, self.springs) = (p.mask, p.removed, p.snapshot, p.springs);
+        self.baseline = None;
+        true
+    }
+
+    /// Waits for a refresh in flight and keeps its hierarchy as the spare (a refresh on this
+    /// thread from a newer matrix supersedes it).
+    fn settle(&mut self) {
+        if let Some(p) = self.pending.0.take() {
+            self.spare = Some(p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        }
+    }
+
+    /// Starts refreshing a copy of the hierarchy from `a` (this step's matrix) and
+    /// `constrained` on a worker thread; the hierarchy in use stays until [`Self::land`].
+    /// Nothing when a refresh is in flight already. The schedule counts from here.
+    fn request(&mut self, a: &BlockCsr, constrained: Option<&[bool]>, req: &PrecondRequest<'_>, springs: &[u32]) {
+        if self.pending.0.is_some() {
+            return;
+        }
+        let mut amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
+        let (a, now) = (a.clone(), constrained.map(<[bool]>::to_vec));
+        let mut mask = now.clone().unwrap_or_default();
+        mask.resize(3 * a.nrows, false);
+        let worker = std::thread::spawn(move || {
+            refresh_pool().install(|| amg.refresh(&a, now.as_deref()));
+            amg
+        });
+        self.pending.0 = Some(Pending {
+            worker,
+            steps: 0,
+            mask,
+            removed: req.removed_elements,
+            snapshot: req.elements.as_ref().map(Snapshot::of),
+            springs: springs.to_vec(),
+        });
+        self.age = 0;
+    }
 }
 
 /// Block inverses or a multigrid hierarchy, and the mask of this step's solve.
@@ -246,6 +354,7 @@ impl StepPreconditioner {
         self.stiffened.sort_unstable();
         let rebuild = match &mut self.multigrid {
             Some(k) if !req.new_pattern && k.settings == req.amg => {
+                let landed = req.advance && k.land(req.refresh_lag);
                 // DOFs the hierarchy holds constrained that are free now (released), and free
                 // in it that are constrained now (captured since).
                 let (mut released, mut captured) = (false, 0usize);
@@ -265,23 +374,30 @@ impl StepPreconditioner {
                 let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
                 let removed = k.removed != req.removed_elements;
                 let due = stale || scheduled || removed;
-                // Only elements removed: their contribution taken out of the kept hierarchy.
+                // A refresh the policy asks for runs on the worker, unless the lag is zero (a
+                // released DOF refreshes at once either way).
+                let on_worker = req.refresh_lag > 0;
+                // Elements removed: their contribution taken out of the kept hierarchy, where
+                // nothing else refreshes it at once.
                 let update = match (&k.snapshot, &req.elements) {
-                    (Some(snap), Some(view)) if req.advance && removed && !stale && !scheduled && !released => {
+                    (Some(snap), Some(view))
+                        if req.advance && removed && !released && (on_worker || (!stale && !scheduled)) =>
+                    {
                         let mut delta = Vec::new();
                         snap.removed(view, &mut delta);
                         Some((delta, view.active))
                     }
                     _ => None,
                 };
-                if let Some((delta, active)) = update {
+                let rebuild = if let Some((delta, active)) = update {
                     k.amg.subtract(&delta);
                     if let Some(snap) = k.snapshot.as_mut() {
                         snap.active.copy_from_slice(active);
                     }
                     k.removed = req.removed_elements;
                     PrecondRebuild::Updated
-                } else if released || (req.advance && due) {
+                } else if released || (req.advance && due && !on_worker) {
+                    k.settle();
                     k.amg.refresh(a, constrained);
                     k.mask.clear();
                     k.mask.extend_from_slice(constrained.unwrap_or(&[]));
@@ -294,7 +410,14 @@ impl StepPreconditioner {
                     PrecondRebuild::Refreshed
                 } else {
                     PrecondRebuild::Kept
+                };
+                let asked = stale || scheduled || (removed && rebuild == PrecondRebuild::Kept);
+                if on_worker && req.advance && rebuild != PrecondRebuild::Refreshed && asked {
+                    k.request(a, constrained, &req, &self.stiffened);
                 }
+                // A step where a refresh landed reports it (removals since it was asked for
+                // may have been taken out of it too).
+                if landed { PrecondRebuild::Refreshed } else { rebuild }
             }
             _ => {
                 let mut mask = constrained.map_or_else(Vec::new, <[bool]>::to_vec);
@@ -308,6 +431,8 @@ impl StepPreconditioner {
                     baseline: None,
                     snapshot: req.elements.as_ref().map(Snapshot::of),
                     springs: self.stiffened.clone(),
+                    pending: InFlight::default(),
+                    spare: None,
                 });
                 PrecondRebuild::Setup
             }
@@ -344,6 +469,7 @@ impl StepPreconditioner {
     pub(super) fn refresh_stalled(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) -> f64 {
         let t0 = Instant::now();
         if let Some(k) = self.multigrid.as_mut() {
+            k.settle();
             k.amg.refresh(a, constrained);
             k.mask.clear();
             k.mask.extend_from_slice(constrained.unwrap_or(&[]));

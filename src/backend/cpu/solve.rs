@@ -52,6 +52,7 @@ pub(super) struct SolveOptions<'a> {
     pub preconditioner: PreconditionerKind,
     pub amg: AmgSettings,
     pub amg_refresh_every: u32,
+    pub amg_refresh_lag: u32,
     /// Elements removed so far.
     pub removed_elements: usize,
     /// Rest positions of the nodes (multigrid's rigid-body modes).
@@ -265,6 +266,7 @@ impl<'a> SolveOptions<'a> {
             kind: self.preconditioner,
             amg: self.amg,
             refresh_every: self.amg_refresh_every,
+            refresh_lag: self.amg_refresh_lag,
             removed_elements: self.removed_elements,
             new_pattern,
             rest,
@@ -338,6 +340,7 @@ mod tests {
             kind: PreconditionerKind::Amg,
             amg: AmgSettings::default(),
             refresh_every: 0,
+            refresh_lag: 0,
             removed_elements: 0,
             new_pattern: false,
             rest,
@@ -402,6 +405,61 @@ mod tests {
                 assert!(u > 2 * kept, "the case is not hard: the hierarchy alone took {u}, kept {kept}");
             }
         }
+    }
+
+    /// A refresh on the worker thread lands at the `lag`-th step after the one that asked for
+    /// it, whatever the thread's timing, as the hierarchy that step's matrix refreshes to on
+    /// this thread; until then the step goes on with the one it had, and a refresh in flight
+    /// is not asked for again.
+    #[test]
+    fn a_refresh_on_the_worker_lands_after_its_lag_as_the_asking_steps_matrix_refreshes() {
+        let rest = system(1.0, 2.0).1;
+        let mats: Vec<BlockCsr> = [1.0, 30.0, 1e3, 3.0, 10.0].iter().map(|&s| system(s, 0.5).0).collect();
+        let r: Vec<f64> = (0..3 * mats[0].nrows).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
+        let apply = |pre: &mut dyn FnMut(&[f64], &mut [f64])| {
+            let mut z = vec![0.0; r.len()];
+            pre(&r, &mut z);
+            z
+        };
+        let settings = AmgSettings::default();
+        let of = |setup: &BlockCsr, refreshed: Option<&BlockCsr>| {
+            let mut amg = Amg::new(setup, &rest, None, settings);
+            if let Some(m) = refreshed {
+                amg.refresh(m, None);
+            }
+            apply(&mut |r, z| {
+                amg.apply(r, z);
+            })
+        };
+        let req = PrecondRequest { refresh_every: 1, refresh_lag: 2, ..request(&rest) };
+        let mut pre = StepPreconditioner::default();
+        let mut rebuilds = Vec::new();
+        let mut z = Vec::new();
+        for a in &mats {
+            rebuilds.push(pre.prepare(a, None, req).0);
+            z.push(apply(&mut |r, z| {
+                pre.apply(r, z);
+            }));
+        }
+        use PrecondRebuild::{Kept, Refreshed, Setup};
+        // Asked for at steps 2 and 4 (from their matrices), landed at steps 4 and 6.
+        assert_eq!(rebuilds, [Setup, Kept, Kept, Refreshed, Kept]);
+        let close = |x: &[f64], y: &[f64]| {
+            let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            x.iter().zip(y).all(|(a, b)| (a - b).abs() <= 1e-12 * scale)
+        };
+        let setup = of(&mats[0], None);
+        for (k, z) in z.iter().enumerate().take(3) {
+            assert!(close(z, &setup), "step {}: the setup's hierarchy", k + 1);
+        }
+        let landed = of(&mats[0], Some(&mats[1]));
+        assert!(close(&z[3], &landed) && close(&z[4], &landed), "steps 4 and 5: step 2's refresh");
+        assert!(!close(&landed, &setup), "the refresh changes the cycle");
+        // The same steps with the lag zero refresh at once.
+        let mut now = StepPreconditioner::default();
+        let at_once: Vec<_> =
+            mats.iter().map(|a| now.prepare(a, None, PrecondRequest { refresh_lag: 0, ..req }).0).collect();
+        assert_eq!(at_once, [Setup, Refreshed, Refreshed, Refreshed, Refreshed]);
     }
 
     /// A kept hierarchy that no longer fits the step's matrix (a region 1e4 times stiffer than
