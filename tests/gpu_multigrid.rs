@@ -357,10 +357,15 @@ fn sliding_nodes_are_corrected_around_the_cycle() {
         let sliding = gpu.corrected_nodes();
         assert_eq!(&sliding[..now.len()], &now[..], "the sliding nodes first");
         if patch.is_empty() {
-            // Released from sliding: the springs of the hierarchy's step, all of the last patch.
+            // Released from sliding: the springs of the step the hierarchy's refresh was asked
+            // from (after step 10, on the schedule of 10; landed at step 12, two steps later),
+            // not those of the step it landed at.
             held.clone_from(&sliding);
-            let last = patches.last().expect("a patch");
-            assert!(!held.is_empty() && held.iter().all(|&n| last.iter().any(|s| s.node == n)), "{held:?}");
+            held.sort_unstable();
+            let mut asked: Vec<u32> = patches[9].iter().map(|s| s.node).collect();
+            asked.sort_unstable();
+            assert_eq!(held, asked, "the springs of step 10's matrix");
+            assert!(patches[11].len() > asked.len(), "the patch grew after the request");
         } else {
             let rest = &sliding[now.len()..];
             assert!(rest.iter().all(|n| held.contains(n) && !now.contains(n)), "{rest:?}");

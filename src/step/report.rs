@@ -42,8 +42,9 @@ pub enum PrecondRebuild {
     /// Used as it was (or there is nothing to keep: block inverses are formed every step).
     #[default]
     Kept,
-    /// Numeric refresh from the current matrix (a multigrid hierarchy's aggregates kept; the
-    /// GPU's from the matrix of the step that asked for it, `amg_refresh_lag` steps earlier).
+    /// Numeric refresh (a multigrid hierarchy's aggregates kept): from this step's matrix, or,
+    /// landed from the worker thread, from the matrix of the step that asked for it,
+    /// `amg_refresh_lag` steps earlier (the GPU's always; the CPU's on its schedule).
     Refreshed,
     /// Full setup.
     Setup,

@@ -9,7 +9,8 @@
 //! step reports [`PrecondRebuild::Updated`]). On the blunt dissection that is 0.3-0.4 ms median
 //! against a 10 ms refresh, at 5.8 against 5.6 mean iterations, the same elements removed and
 //! the same force error (6.0e-4 against 6.2e-4 of the peak, against a tol-1e-9 run). Without the elements at
-//! hand (the rearranged path) removals refresh. It is refreshed numerically from the current
+//! hand (the rearranged path, or after a stalled solve's refresh) removals refresh (on the
+//! worker, below; at once after a stall). It is refreshed numerically from the current
 //! matrix when
 //! - a DOF the hierarchy holds as constrained is free now (a released contact node: the
 //!   hierarchy's identity row there would mis-scale it),
@@ -243,16 +244,33 @@ struct Pending {
     removed: usize,
     snapshot: Option<Snapshot>,
     springs: Vec<u32>,
+    /// Set when this is dropped unlanded.
+    _cancel: Cancel,
 }
 
-/// A kept hierarchy's refresh in flight. A copy of the preconditioner has none: it goes on
-/// with the hierarchy in use, and its next due refresh starts its own.
+/// A kept hierarchy's refresh in flight. A copy of the preconditioner has none (a thread's
+/// result cannot be shared): it asks for its own at its next step.
 #[derive(Debug, Default)]
-struct InFlight(Option<Pending>);
+struct InFlight {
+    pending: Option<Pending>,
+    /// A copy's: the original had a refresh in flight.
+    lost: bool,
+}
 
 impl Clone for InFlight {
     fn clone(&self) -> Self {
-        Self(None)
+        Self { pending: None, lost: self.lost || self.pending.is_some() }
+    }
+}
+
+/// Tells a refresh that nobody waits for it any more (its hierarchy was dropped: a new
+/// pattern, another preconditioner) to skip the work if it has not started.
+#[derive(Debug, Default)]
+struct Cancel(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Drop for Cancel {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 }
 
@@ -262,23 +280,43 @@ impl Kept {
     /// same whatever the threads' timing. Whether it landed. A panic on the worker goes on
     /// here, as it would have in a refresh on this thread.
     fn land(&mut self, lag: u32) -> bool {
-        let Some(p) = self.pending.0.as_mut() else { return false };
+        let Some(p) = self.pending.pending.as_mut() else { return false };
         p.steps += 1;
         if p.steps < lag.max(1) {
             return false;
         }
-        let p = self.pending.0.take().expect("checked above");
+        self.land_now()
+    }
+
+    /// Installs the refresh in flight now, waiting for the worker (see [`Self::land`]). The
+    /// stall rule's baseline is kept: the landed hierarchy is from an earlier step's matrix.
+    fn land_now(&mut self) -> bool {
+        let Some(p) = self.pending.pending.take() else { return false };
         let amg = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
         self.spare = Some(std::mem::replace(&mut self.amg, amg));
         (self.mask, self.removed, self.snapshot, self.springs) = (p.mask, p.removed, p.snapshot, p.springs);
-        self.baseline = None;
         true
+    }
+
+    /// Refreshes the hierarchy on this thread from `a` (this step's matrix), `constrained` and
+    /// `springs` (its sliding nodes), a refresh in flight superseded; the schedule counts from
+    /// here.
+    fn refresh_now(&mut self, a: &BlockCsr, constrained: Option<&[bool]>, springs: &[u32]) {
+        self.settle();
+        self.pending.lost = false;
+        self.amg.refresh(a, constrained);
+        self.mask.clear();
+        self.mask.extend_from_slice(constrained.unwrap_or(&[]));
+        self.mask.resize(3 * a.nrows, false);
+        self.age = 0;
+        self.springs.clear();
+        self.springs.extend_from_slice(springs);
     }
 
     /// Waits for a refresh in flight and keeps its hierarchy as the spare (a refresh on this
     /// thread from a newer matrix supersedes it).
     fn settle(&mut self) {
-        if let Some(p) = self.pending.0.take() {
+        if let Some(p) = self.pending.pending.take() {
             self.spare = Some(p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
         }
     }
@@ -287,24 +325,32 @@ impl Kept {
     /// `constrained` on a worker thread; the hierarchy in use stays until [`Self::land`].
     /// Nothing when a refresh is in flight already. The schedule counts from here.
     fn request(&mut self, a: &BlockCsr, constrained: Option<&[bool]>, req: &PrecondRequest<'_>, springs: &[u32]) {
-        if self.pending.0.is_some() {
+        if self.pending.pending.is_some() {
             return;
         }
         let mut amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
         let (a, now) = (a.clone(), constrained.map(<[bool]>::to_vec));
         let mut mask = now.clone().unwrap_or_default();
         mask.resize(3 * a.nrows, false);
+        let cancel = Cancel::default();
+        let dropped = std::sync::Arc::clone(&cancel.0);
         let worker = std::thread::spawn(move || {
-            refresh_pool().install(|| amg.refresh(&a, now.as_deref()));
+            refresh_pool().install(|| {
+                if !dropped.load(std::sync::atomic::Ordering::Relaxed) {
+                    amg.refresh(&a, now.as_deref());
+                }
+            });
             amg
         });
-        self.pending.0 = Some(Pending {
+        self.pending.lost = false;
+        self.pending.pending = Some(Pending {
             worker,
             steps: 0,
             mask,
             removed: req.removed_elements,
             snapshot: req.elements.as_ref().map(Snapshot::of),
             springs: springs.to_vec(),
+            _cancel: cancel,
         });
         self.age = 0;
     }
@@ -327,6 +373,9 @@ pub(super) struct StepPreconditioner {
     /// What [`Self::prepare`] did for this step (a refresh of a stalled solve makes it
     /// `Refreshed`).
     rebuild: PrecondRebuild,
+    /// Whether the hierarchy was set up or refreshed from this step's matrix (a refresh that
+    /// landed from the worker is from an earlier step's: the stall rule still watches it).
+    fresh: bool,
 }
 
 impl StepPreconditioner {
@@ -352,6 +401,8 @@ impl StepPreconditioner {
         self.stiffened.clear();
         self.stiffened.extend_from_slice(req.stiffened);
         self.stiffened.sort_unstable();
+        self.stiffened.dedup();
+        let mut fresh = false;
         let rebuild = match &mut self.multigrid {
             Some(k) if !req.new_pattern && k.settings == req.amg => {
                 let landed = req.advance && k.land(req.refresh_lag);
@@ -373,10 +424,15 @@ impl StepPreconditioner {
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
                 let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
                 let removed = k.removed != req.removed_elements;
-                let due = stale || scheduled || removed;
+                // A copy of a preconditioner that had a refresh in flight asks for its own.
+                let lost = k.pending.lost;
+                let due = stale || scheduled || removed || lost;
                 // A refresh the policy asks for runs on the worker, unless the lag is zero (a
-                // released DOF refreshes at once either way).
-                let on_worker = req.refresh_lag > 0;
+                // released DOF refreshes at once either way, and so do removals the hierarchy
+                // cannot take out of itself for want of a snapshot: the one a stalled solve's
+                // refresh left without).
+                let untracked = removed && k.snapshot.is_none() && req.elements.is_some();
+                let on_worker = req.refresh_lag > 0 && !untracked;
                 // Elements removed: their contribution taken out of the kept hierarchy, where
                 // nothing else refreshes it at once.
                 let update = match (&k.snapshot, &req.elements) {
@@ -397,21 +453,16 @@ impl StepPreconditioner {
                     k.removed = req.removed_elements;
                     PrecondRebuild::Updated
                 } else if released || (req.advance && due && !on_worker) {
-                    k.settle();
-                    k.amg.refresh(a, constrained);
-                    k.mask.clear();
-                    k.mask.extend_from_slice(constrained.unwrap_or(&[]));
-                    k.mask.resize(3 * a.nrows, false);
+                    fresh = true;
+                    k.refresh_now(a, constrained, &self.stiffened);
                     k.removed = req.removed_elements;
-                    k.age = 0;
                     k.baseline = None;
                     k.snapshot = req.elements.as_ref().map(Snapshot::of);
-                    k.springs.clone_from(&self.stiffened);
                     PrecondRebuild::Refreshed
                 } else {
                     PrecondRebuild::Kept
                 };
-                let asked = stale || scheduled || (removed && rebuild == PrecondRebuild::Kept);
+                let asked = stale || scheduled || lost || (removed && rebuild == PrecondRebuild::Kept);
                 if on_worker && req.advance && rebuild != PrecondRebuild::Refreshed && asked {
                     k.request(a, constrained, &req, &self.stiffened);
                 }
@@ -434,12 +485,14 @@ impl StepPreconditioner {
                     pending: InFlight::default(),
                     spare: None,
                 });
+                fresh = true;
                 PrecondRebuild::Setup
             }
         };
         self.set_patch(a);
         if req.advance {
             self.rebuild = rebuild;
+            self.fresh = fresh;
         }
         (rebuild, ms(t0))
     }
@@ -457,7 +510,7 @@ impl StepPreconditioner {
     /// ([`Self::refresh_stalled`]).
     pub(super) fn stall_budget(&self, cap: usize) -> Option<usize> {
         let k = self.multigrid.as_ref().filter(|_| self.use_multigrid)?;
-        if !matches!(self.rebuild, PrecondRebuild::Kept | PrecondRebuild::Updated) {
+        if self.fresh {
             return None;
         }
         let budget = (STALL_FACTOR * k.baseline?).max(STALL_MIN_ITERATIONS);
@@ -469,17 +522,17 @@ impl StepPreconditioner {
     pub(super) fn refresh_stalled(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) -> f64 {
         let t0 = Instant::now();
         if let Some(k) = self.multigrid.as_mut() {
-            k.settle();
-            k.amg.refresh(a, constrained);
-            k.mask.clear();
-            k.mask.extend_from_slice(constrained.unwrap_or(&[]));
-            k.mask.resize(3 * a.nrows, false);
-            k.age = 0;
+            if k.pending.pending.as_ref().is_some_and(|p| p.steps == 0) {
+                // This step asked the worker for a refresh from this matrix already: that one.
+                k.land_now();
+            } else {
+                k.refresh_now(a, constrained, &self.stiffened);
+                // The step's elements are not at hand here: the next removal refreshes at once.
+                k.snapshot = None;
+            }
             k.baseline = None;
-            // The step's elements are not at hand here: the next removal refreshes.
-            k.snapshot = None;
-            k.springs.clone_from(&self.stiffened);
             self.rebuild = PrecondRebuild::Refreshed;
+            self.fresh = true;
         }
         self.set_patch(a);
         ms(t0)
@@ -492,11 +545,14 @@ impl StepPreconditioner {
     /// against 10-12 with a fresh hierarchy).
     fn set_patch(&mut self, a: &BlockCsr) {
         let held = self.multigrid.as_ref().map_or(&[][..], |k| &k.springs[..]);
-        if held.iter().all(|n| self.stiffened.binary_search(n).is_ok()) {
+        let mask = &self.mask;
+        let fixed = |n: u32| (0..3).all(|c| mask.get(3 * n as usize + c) == Some(&true));
+        let gone = |n: &&u32| self.stiffened.binary_search(n).is_err() && !fixed(**n);
+        if !held.iter().any(|n| gone(&n)) {
             self.patch.set(a, &self.stiffened);
         } else {
             let mut nodes = self.stiffened.clone();
-            nodes.extend(held.iter().filter(|n| self.stiffened.binary_search(n).is_err()));
+            nodes.extend(held.iter().filter(gone));
             self.patch.set(a, &nodes);
         }
     }
@@ -545,8 +601,13 @@ impl Preconditioner for StepPreconditioner {
                     p.r1.clear();
                     p.r1.extend_from_slice(r);
                     let at = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
+                    // S is taken as P S P: a node held in the patch may be constrained now (a
+                    // released sliding node that friction holds), and z must vanish there.
+                    let free = |n: u32, v: [f64; 3]| -> [f64; 3] {
+                        std::array::from_fn(|c| if mask.get(3 * n as usize + c) == Some(&true) { 0.0 } else { v[c] })
+                    };
                     p.z1.clear();
-                    p.z1.extend(p.nodes.iter().zip(&p.inv).map(|(&n, inv)| mul(inv, at(r, n as usize))));
+                    p.z1.extend(p.nodes.iter().zip(&p.inv).map(|(&n, inv)| free(n, mul(inv, at(r, n as usize)))));
                     for (k, zs) in p.z1.iter().enumerate() {
                         for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
                             let d = mul_t(blk, *zs);
@@ -574,7 +635,7 @@ impl Preconditioner for StepPreconditioner {
                                 res[c] -= d[c];
                             }
                         }
-                        mul(&p.inv[k], res)
+                        free(p.nodes[k], mul(&p.inv[k], res))
                     }));
                     for (&n, d) in p.nodes.iter().zip(&p.dz) {
                         for c in 0..3 {

@@ -405,6 +405,40 @@ mod tests {
                 assert!(u > 2 * kept, "the case is not hard: the hierarchy alone took {u}, kept {kept}");
             }
         }
+
+        // Released nodes that are constrained now (friction holds them): on every axis for
+        // some, along z for others. The preconditioner's output vanishes on every constrained
+        // DOF, and projected PCG solves the free DOFs as with a fresh hierarchy.
+        let mut mask = vec![false; 3 * a.nrows];
+        // (Fewer than 1% of the DOFs: more would refresh it as captured.)
+        for (k, &n) in top.iter().enumerate().take(6) {
+            let axes = if k < 4 { 0..3 } else { 2..3 };
+            axes.for_each(|c| mask[3 * n as usize + c] = true);
+        }
+        assert_eq!(pre.prepare(&a, Some(&mask), req(&[])).0, PrecondRebuild::Kept);
+        let r: Vec<f64> = b.iter().zip(&mask).map(|(&v, &m)| if m { 0.0 } else { v }).collect();
+        let mut z = vec![0.0; r.len()];
+        pre.apply(&r, &mut z);
+        let leak = z.iter().zip(&mask).filter(|&(_, &m)| m).fold(0.0f64, |s, (v, _)| s.max(v.abs()));
+        assert_eq!(leak, 0.0, "the preconditioner writes {leak:e} on a constrained DOF");
+        let op = Projected { a: &a, constrained: &mask };
+        let solve_projected = |pre: &mut StepPreconditioner| {
+            let mut x = vec![0.0; r.len()];
+            let st = pcg(&op, pre, &r, &mut x, cg, 0.0, &mut CgWorkspace::default());
+            assert!(st.converged && st.rel_residual <= cg.rel_tol, "{st:?}");
+            (st.iterations, x)
+        };
+        let (kept, x) = solve_projected(&mut pre);
+        let mut fresh = StepPreconditioner::default();
+        fresh.prepare(&a, Some(&mask), req(&[]));
+        let (fresh, y) = solve_projected(&mut fresh);
+        let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+        println!(
+            "6 released nodes constrained: kept {kept}, fresh {fresh} iterations, answers {:.1e} apart",
+            diff / scale
+        );
+        assert!(kept <= fresh + fresh / 2 + 2 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
     }
 
     /// A refresh on the worker thread lands at the `lag`-th step after the one that asked for
@@ -414,7 +448,7 @@ mod tests {
     #[test]
     fn a_refresh_on_the_worker_lands_after_its_lag_as_the_asking_steps_matrix_refreshes() {
         let rest = system(1.0, 2.0).1;
-        let mats: Vec<BlockCsr> = [1.0, 30.0, 1e3, 3.0, 10.0].iter().map(|&s| system(s, 0.5).0).collect();
+        let mats: Vec<BlockCsr> = [1.0, 30.0, 1e3, 3.0, 10.0, 100.0].iter().map(|&s| system(s, 0.5).0).collect();
         let r: Vec<f64> = (0..3 * mats[0].nrows).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
         let apply = |pre: &mut dyn FnMut(&[f64], &mut [f64])| {
             let mut z = vec![0.0; r.len()];
@@ -443,7 +477,7 @@ mod tests {
         }
         use PrecondRebuild::{Kept, Refreshed, Setup};
         // Asked for at steps 2 and 4 (from their matrices), landed at steps 4 and 6.
-        assert_eq!(rebuilds, [Setup, Kept, Kept, Refreshed, Kept]);
+        assert_eq!(rebuilds, [Setup, Kept, Kept, Refreshed, Kept, Refreshed]);
         let close = |x: &[f64], y: &[f64]| {
             let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             x.iter().zip(y).all(|(a, b)| (a - b).abs() <= 1e-12 * scale)
@@ -455,11 +489,13 @@ mod tests {
         let landed = of(&mats[0], Some(&mats[1]));
         assert!(close(&z[3], &landed) && close(&z[4], &landed), "steps 4 and 5: step 2's refresh");
         assert!(!close(&landed, &setup), "the refresh changes the cycle");
+        // The second refresh ran on the hierarchy the first replaced: as a fresh copy's.
+        assert!(close(&z[5], &of(&mats[0], Some(&mats[3]))), "step 6: step 4's refresh");
         // The same steps with the lag zero refresh at once.
         let mut now = StepPreconditioner::default();
         let at_once: Vec<_> =
             mats.iter().map(|a| now.prepare(a, None, PrecondRequest { refresh_lag: 0, ..req }).0).collect();
-        assert_eq!(at_once, [Setup, Refreshed, Refreshed, Refreshed, Refreshed]);
+        assert_eq!(at_once, [Setup, Refreshed, Refreshed, Refreshed, Refreshed, Refreshed]);
     }
 
     /// A kept hierarchy that no longer fits the step's matrix (a region 1e4 times stiffer than

@@ -16,7 +16,8 @@
 //! preconditioners, and a run does not depend on the threads' timing. The setup, from the
 //! first step's matrix, is the only refresh on a step's path.
 //!
-//! A step with sliding contact nodes wraps the cycle in their correction ([`slide`]): block
+//! A step with sliding contact nodes (or with nodes whose spring the hierarchy's matrix
+//! carried and that slide no more) wraps the cycle in their correction ([`slide`]): block
 //! Jacobi on their rows with the step's own matrix, symmetric again, and positive definite
 //! where symmetric block Jacobi on those rows converges (`2 D_ss - A_ss` positive definite,
 //! `D_ss` their diagonal blocks), the condition of the CPU's correction too: the springs on
@@ -424,7 +425,7 @@ impl GpuMultigrid {
         self.springs = sorted(nodes);
     }
 
-    /// Forgets the correction (its creation failed): the next step with sliding nodes makes
+    /// Forgets the correction (its creation failed): the next step with corrected nodes makes
     /// it again.
     pub(crate) fn drop_correction(&mut self) {
         self.slide = None;

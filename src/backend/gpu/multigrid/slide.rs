@@ -11,8 +11,8 @@
 //! the next refresh lands: the cycle holds them a thousand times too stiff otherwise (the
 //! CPU's rule; there they took 29-52 iterations a step where a fresh hierarchy takes 10-19).
 //!
-//! Made at the first step that has sliding nodes (a scene without them has none of its
-//! buffers); the node list is uploaded when it changes.
+//! Made at the first step that has nodes to correct (a scene without sliding nodes has none of
+//! its buffers); the node list is uploaded when it changes.
 
 use super::super::buffers::{Buffers, zeros};
 use super::super::kernels::{Kernel, Pass, Pipelines, Threads};
