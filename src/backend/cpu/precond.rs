@@ -169,14 +169,14 @@ struct SlidePatch {
 }
 
 impl SlidePatch {
-    fn set(&mut self, a: &BlockCsr, nodes: &[u32]) {
+    fn set(&mut self, a: &BlockCsr, nodes: impl Iterator<Item = u32>) {
         self.nodes.clear();
-        self.nodes.extend_from_slice(nodes);
+        self.nodes.extend(nodes);
         self.inv.clear();
         self.ptr.clear();
         self.row.clear();
         self.ptr.push(0);
-        for &n in nodes {
+        for &n in &self.nodes {
             let i = n as usize;
             let d = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
             self.inv.push(crate::sparse::invert_block(&d).unwrap_or([0.0; 9]));
@@ -548,13 +548,7 @@ impl StepPreconditioner {
         let mask = &self.mask;
         let fixed = |n: u32| (0..3).all(|c| mask.get(3 * n as usize + c) == Some(&true));
         let gone = |n: &&u32| self.stiffened.binary_search(n).is_err() && !fixed(**n);
-        if !held.iter().any(|n| gone(&n)) {
-            self.patch.set(a, &self.stiffened);
-        } else {
-            let mut nodes = self.stiffened.clone();
-            nodes.extend(held.iter().filter(gone));
-            self.patch.set(a, &nodes);
-        }
+        self.patch.set(a, self.stiffened.iter().chain(held.iter().filter(gone)).copied());
     }
 
     /// What this step did to the preconditioner, a stalled solve's refresh included.
