@@ -7,7 +7,7 @@
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use rayon::prelude::*;
 
-use super::smoother::Real;
+use super::smoother::Node;
 use crate::sparse::BlockCsr;
 
 /// A factored coarse operator with its solve buffer.
@@ -81,8 +81,12 @@ impl CoarseSolve {
     }
 
     /// `x = A_c^-1 b`, in f64 whatever the cycle's scalar.
-    pub(super) fn solve<T: Real>(&mut self, b: &[T], x: &mut [T]) {
-        let fill = |buf: &mut DVector<f64>| buf.iter_mut().zip(b).for_each(|(d, s)| *d = s.to_f64());
+    pub(super) fn solve<N: Node>(&mut self, b: &[N], x: &mut [N]) {
+        let fill = |buf: &mut DVector<f64>| {
+            for (d, s) in buf.as_mut_slice().chunks_exact_mut(3).zip(b) {
+                d.copy_from_slice(&s.get());
+            }
+        };
         let out = match self {
             CoarseSolve::Cholesky(l, buf) => {
                 fill(buf);
@@ -95,6 +99,8 @@ impl CoarseSolve {
                 y
             }
         };
-        x.iter_mut().zip(out.iter()).for_each(|(d, s)| *d = T::of(*s));
+        for (d, s) in x.iter_mut().zip(out.as_slice().chunks_exact(3)) {
+            *d = N::of([s[0], s[1], s[2]]);
+        }
     }
 }

@@ -122,7 +122,8 @@ mod tests {
     use super::*;
 
     /// The steps are the CPU sweep's: applied in f64 with the level's data, the cycle they
-    /// describe is [`Amg::vcycle`] to rounding, for each polynomial smoother.
+    /// describe is [`Amg::vcycle`] to rounding, for each polynomial smoother, and the f32
+    /// cycle (its blocks stored by padded columns) is it to f32 rounding.
     #[test]
     fn the_steps_replay_the_cpu_cycle() {
         let (a, rest) = crate::sparse::on_cube_pattern(7, |_, i, j, deg| {
@@ -134,21 +135,30 @@ mod tests {
         let sms = [
             Smoother::JACOBI,
             Smoother::Jacobi { omega: 1.0, sweeps: 2 },
+            Smoother::Chebyshev { degree: 1, lower: 0.1, upper: 1.1 },
             Smoother::CHEBYSHEV,
             Smoother::Chebyshev { degree: 3, lower: 0.2, upper: 1.2 },
         ];
         for sm in sms {
-            let settings = super::super::AmgSettings { max_coarse_dofs: 60, smoother: sm, ..Default::default() };
-            let mut amg = Amg::new(&a, &rest, Some(&mask), settings);
-            assert!(amg.levels().len() >= 3);
-            let mut rng = crate::mesh::generate::SplitMix64(7);
-            let r: Vec<f64> = (0..n).map(|d| if mask[d] { 0.0 } else { rng.next_f64() - 0.5 }).collect();
-            let mut want = vec![0.0; n];
-            amg.vcycle(&r, &mut want);
-            let got = replay(&amg, &r);
-            let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-            assert!(err <= 1e-12 * scale, "{sm:?}: {err:e} of {scale:e}");
+            for single in [false, true] {
+                let settings = super::super::AmgSettings {
+                    max_coarse_dofs: 60,
+                    smoother: sm,
+                    single_precision: single,
+                    ..Default::default()
+                };
+                let mut amg = Amg::new(&a, &rest, Some(&mask), settings);
+                assert!(amg.levels().len() >= 3);
+                let mut rng = crate::mesh::generate::SplitMix64(7);
+                let r: Vec<f64> = (0..n).map(|d| if mask[d] { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+                let mut got = vec![0.0; n];
+                amg.vcycle(&r, &mut got);
+                let want = replay(&amg, &r);
+                let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let err = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                let tol = if single { 1e-5 } else { 1e-12 };
+                assert!(err <= tol * scale, "{sm:?}, f32 {single}: {err:e} of {scale:e}");
+            }
         }
         let gs = Amg::new(
             &a,

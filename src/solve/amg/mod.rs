@@ -47,7 +47,7 @@ use rayon::prelude::*;
 pub use self::export::{LevelData, SweepStep, sweep_steps};
 
 use self::coarse::CoarseSolve;
-use self::smoother::{LevelOp, MatRef, Real, Scratch};
+use self::smoother::{BlockOf, LevelOp, MatRef, Node, Scratch};
 use self::tentative::Modes;
 use super::Preconditioner;
 use super::vec::dot_with;
@@ -136,8 +136,9 @@ pub struct AmgSettings {
     /// How many of the finest levels aggregate on the distance-2 strong graph (aggressive
     /// coarsening: larger aggregates, a sparser hierarchy, weaker coarse spaces); 0: none.
     pub aggressive_levels: usize,
-    /// Run the V-cycle in f32 on a rounded copy of the hierarchy (half the memory traffic;
-    /// the hierarchy is computed in f64 and PCG stays in f64).
+    /// Run the V-cycle in f32 on a rounded copy of the hierarchy (blocks of 48 bytes, by
+    /// padded columns, against 72 in f64; the hierarchy is computed in f64 and PCG stays in
+    /// f64).
     pub single_precision: bool,
 }
 
@@ -241,47 +242,54 @@ struct Level {
     dinv: Vec<Block>,
     lambda: f64,
     /// The f64 cycle's vectors (empty with an f32 cycle).
-    bufs: Bufs<f64>,
+    bufs: Bufs<[f64; 3]>,
     /// The f32 cycle's copy of the operators and its vectors (`None` with an f64 cycle).
     single: Option<Single>,
     down: Option<Transfer>,
 }
 
-/// A level's cycle vectors: right-hand side and iterate (empty on the finest level, which uses
-/// the caller's), and the smoother's scratch.
+/// A level's cycle vectors, one node each: right-hand side and iterate (empty on the finest
+/// level, which uses the caller's), and the smoother's scratch.
 #[derive(Clone, Debug, Default)]
-struct Bufs<T> {
-    b: Vec<T>,
-    x: Vec<T>,
-    r: Vec<T>,
-    d: Vec<T>,
+struct Bufs<N> {
+    b: Vec<N>,
+    x: Vec<N>,
+    r: Vec<N>,
+    d: Vec<N>,
+    e: Vec<N>,
 }
 
-impl<T: Real> Bufs<T> {
-    fn new(n: usize, finest: bool) -> Self {
-        let cycle = if finest { 0 } else { n };
+impl<N: Node> Bufs<N> {
+    fn new(nodes: usize, finest: bool) -> Self {
+        let cycle = if finest { 0 } else { nodes };
         Self {
-            b: vec![T::default(); cycle],
-            x: vec![T::default(); cycle],
-            r: vec![T::default(); n],
-            d: vec![T::default(); n],
+            b: vec![N::zero(); cycle],
+            x: vec![N::zero(); cycle],
+            r: vec![N::zero(); nodes],
+            d: vec![N::zero(); nodes],
+            e: vec![N::zero(); nodes],
         }
     }
 }
 
+/// An f32 block of the cycle: by columns, each padded to four lanes (a block product is three
+/// 4-lane multiply-adds; measured on this 2-core machine, 25-30% faster than nine scalar ones
+/// on the contact scenes' finest operators, for a third more bytes).
+type Block32 = [[f32; 4]; 3];
+
 /// A level's operators rounded to f32 (the patterns are the f64 ones'), and its vectors.
 #[derive(Clone, Debug, Default)]
 struct Single {
-    a: Vec<[f32; 9]>,
-    dinv: Vec<[f32; 9]>,
-    p: Vec<[f32; 9]>,
-    r: Vec<[f32; 9]>,
-    bufs: Bufs<f32>,
+    a: Vec<Block32>,
+    dinv: Vec<Block32>,
+    p: Vec<Block32>,
+    r: Vec<Block32>,
+    bufs: Bufs<[f32; 4]>,
 }
 
-fn round_blocks(src: &[Block], dst: &mut Vec<[f32; 9]>) {
+fn round_blocks(src: &[Block], dst: &mut Vec<Block32>) {
     dst.clear();
-    dst.par_extend(src.par_iter().map(|b| b.map(|v| v as f32)));
+    dst.par_extend(src.par_iter().map(smoother::columns));
 }
 
 impl Level {
@@ -292,7 +300,7 @@ impl Level {
 
     /// Makes the cycle's storage for `single` precision (the f32 copy, or the f64 vectors).
     fn set_precision(&mut self, single: bool, finest: bool) {
-        let n = 3 * self.a.nrows;
+        let n = self.a.nrows;
         if single {
             let s = self.single.get_or_insert_with(|| Single { bufs: Bufs::new(n, finest), ..Default::default() });
             round_blocks(&self.a.values, &mut s.a);
@@ -326,8 +334,8 @@ pub struct Amg {
     partials: Vec<f64>,
     times: SetupTimes,
     /// The f32 cycle's input and output on the finest level (empty with an f64 cycle).
-    r32: Vec<f32>,
-    z32: Vec<f32>,
+    r32: Vec<[f32; 4]>,
+    z32: Vec<[f32; 4]>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -613,9 +621,9 @@ impl Amg {
             if let Some(s) = lev.single.as_mut() {
                 for &((i, j), _) in &list {
                     let k = lev.a.find(i as usize, j as usize).expect("found above");
-                    s.a[k] = lev.a.values[k].map(|v| v as f32);
+                    s.a[k] = smoother::columns(&lev.a.values[k]);
                     if i == j {
-                        s.dinv[i as usize] = lev.dinv[i as usize].map(|v| v as f32);
+                        s.dinv[i as usize] = smoother::columns(&lev.dinv[i as usize]);
                     }
                 }
             }
@@ -650,9 +658,9 @@ impl Amg {
         for (l, level) in self.levels.iter_mut().enumerate() {
             level.set_precision(single, l == 0);
         }
-        let n = if single { 3 * self.levels[0].a.nrows } else { 0 };
-        self.r32.resize(n, 0.0);
-        self.z32.resize(n, 0.0);
+        let n = if single { self.levels[0].a.nrows } else { 0 };
+        self.r32.resize(n, [0.0; 4]);
+        self.z32.resize(n, [0.0; 4]);
         self.times.rounding_ms = ms(t0);
     }
 
@@ -707,10 +715,11 @@ impl Amg {
         assert_eq!(r.len(), 3 * self.levels[0].a.nrows);
         assert_eq!(z.len(), r.len());
         let sm = self.settings.smoother;
+        let (r, z) = (r.as_chunks::<3>().0, z.as_chunks_mut::<3>().0);
         if self.settings.single_precision {
-            self.r32.par_iter_mut().zip(r.par_iter()).with_min_len(4096).for_each(|(d, s)| *d = *s as f32);
+            self.r32.par_iter_mut().zip(r.par_iter()).with_min_len(1024).for_each(|(d, s)| *d = Node::of(*s));
             cycle::<SingleCycle>(&mut self.levels, &mut self.coarse, &sm, &self.r32, &mut self.z32);
-            z.par_iter_mut().zip(self.z32.par_iter()).with_min_len(4096).for_each(|(d, s)| *d = f64::from(*s));
+            z.par_iter_mut().zip(self.z32.par_iter()).with_min_len(1024).for_each(|(d, s)| *d = s.get());
         } else {
             cycle::<DoubleCycle>(&mut self.levels, &mut self.coarse, &sm, r, z);
         }
@@ -726,19 +735,20 @@ impl Preconditioner for Amg {
 }
 
 /// A level as the cycle in one precision sees it: operators and vectors.
-struct LevelView<'a, T> {
-    a: MatRef<'a, T>,
-    dinv: &'a [[T; 9]],
+struct LevelView<'a, N, B> {
+    a: MatRef<'a, B>,
+    dinv: &'a [B],
     lambda: f64,
     /// Restriction `R = P^T` and prolongation `P` to the next level.
-    down: Option<(MatRef<'a, T>, MatRef<'a, T>)>,
-    bufs: &'a mut Bufs<T>,
+    down: Option<(MatRef<'a, B>, MatRef<'a, B>)>,
+    bufs: &'a mut Bufs<N>,
 }
 
-/// The scalar of a V-cycle and where a level keeps its operators in it.
+/// The node and block types of a V-cycle and where a level keeps its operators in them.
 trait CyclePrecision {
-    type T: Real;
-    fn view(l: &mut Level) -> LevelView<'_, Self::T>;
+    type N: Node;
+    type B: BlockOf<Self::N>;
+    fn view(l: &mut Level) -> LevelView<'_, Self::N, Self::B>;
 }
 
 /// The V-cycle in f64 on the hierarchy itself.
@@ -747,8 +757,9 @@ struct DoubleCycle;
 struct SingleCycle;
 
 impl CyclePrecision for DoubleCycle {
-    type T = f64;
-    fn view(l: &mut Level) -> LevelView<'_, f64> {
+    type N = [f64; 3];
+    type B = Block;
+    fn view(l: &mut Level) -> LevelView<'_, [f64; 3], Block> {
         let Level { a, dinv, lambda, bufs, down, .. } = l;
         LevelView {
             a: MatRef::from(&*a),
@@ -761,15 +772,16 @@ impl CyclePrecision for DoubleCycle {
 }
 
 impl CyclePrecision for SingleCycle {
-    type T = f32;
-    fn view(l: &mut Level) -> LevelView<'_, f32> {
+    type N = [f32; 4];
+    type B = Block32;
+    fn view(l: &mut Level) -> LevelView<'_, [f32; 4], Block32> {
         let Level { a, lambda, single, down, .. } = l;
         let Single { a: a32, dinv, p, r, bufs } = single.as_mut().expect("the f32 copy exists with an f32 cycle");
-        fn with<'a>(m: &'a BlockCsr, values: &'a [[f32; 9]]) -> MatRef<'a, f32> {
+        fn with<'a>(m: &'a BlockCsr, values: &'a [Block32]) -> MatRef<'a, Block32> {
             MatRef { row_ptr: &m.row_ptr, cols: &m.cols, values }
         }
         LevelView {
-            a: MatRef { row_ptr: &a.row_ptr, cols: &a.cols, values: a32 },
+            a: with(a, a32),
             dinv,
             lambda: *lambda,
             down: down.as_ref().map(|t| (with(&t.r, &r[..]), with(&t.p, &p[..]))),
@@ -780,11 +792,8 @@ impl CyclePrecision for SingleCycle {
 
 /// The smoother on `lev` for `A x = b`: before the coarse correction (from `x = 0`) or after
 /// it (the adjoint).
-fn smooth<T: Real>(lev: &mut LevelView<'_, T>, sm: &Smoother, b: &[T], x: &mut [T], pre: bool) {
-    if pre {
-        x.fill(T::default());
-    }
-    let s = Scratch { r: &mut lev.bufs.r, d: &mut lev.bufs.d };
+fn smooth<N: Node, B: BlockOf<N>>(lev: &mut LevelView<'_, N, B>, sm: &Smoother, b: &[N], x: &mut [N], pre: bool) {
+    let s = Scratch { r: &mut lev.bufs.r, d: &mut lev.bufs.d, e: &mut lev.bufs.e };
     let op = LevelOp { a: lev.a, dinv: lev.dinv };
     match *sm {
         Smoother::Jacobi { omega, sweeps } => smoother::jacobi(op, omega / lev.lambda, sweeps, b, x, pre, s),
@@ -793,6 +802,9 @@ fn smooth<T: Real>(lev: &mut LevelView<'_, T>, sm: &Smoother, b: &[T], x: &mut [
             smoother::chebyshev(op, (lower * hi, hi), degree, b, x, pre, s);
         }
         Smoother::SymmetricGaussSeidel { sweeps } => {
+            if pre {
+                x.fill(N::zero());
+            }
             for _ in 0..sweeps {
                 smoother::gauss_seidel(lev.a, lev.dinv, b, x, pre);
             }
@@ -801,7 +813,7 @@ fn smooth<T: Real>(lev: &mut LevelView<'_, T>, sm: &Smoother, b: &[T], x: &mut [
 }
 
 /// The V-cycle on `levels` (the first is the current one) for `A x = b`.
-fn cycle<P: CyclePrecision>(levels: &mut [Level], coarse: &mut CoarseSolve, sm: &Smoother, b: &[P::T], x: &mut [P::T]) {
+fn cycle<P: CyclePrecision>(levels: &mut [Level], coarse: &mut CoarseSolve, sm: &Smoother, b: &[P::N], x: &mut [P::N]) {
     let (cur, rest) = levels.split_first_mut().expect("a level");
     if cur.down.is_none() {
         coarse.solve(b, x);
