@@ -8,6 +8,7 @@
 //! [`Backend`] and never asks which one it is; the time is the backend's clock.
 
 use std::borrow::Cow;
+use std::time::Instant;
 
 use serde::Serialize;
 
@@ -40,6 +41,32 @@ pub struct SceneReport {
     /// re-solves and fracture read-back included (zero on the CPU, and then not serialised).
     #[serde(skip_serializing_if = "Transfers::is_zero")]
     pub transfers: Transfers,
+    /// Wall-clock times of the scene step around the implicit step (whose own phases are in
+    /// `step.phases`).
+    pub phases: ScenePhases,
+}
+
+/// Where a scene step spends its wall-clock time besides the implicit step that counts, ms.
+/// `total_ms` is what a caller of [`ScenePipeline::step`] waits for: the implicit step's own
+/// `total_ms` plus these parts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ScenePhases {
+    /// The contact update before the step: positions gathered, captures, releases and sweeps,
+    /// the constraint groups set.
+    pub contact_ms: f64,
+    /// After the step, the check for held nodes that pull on their instrument and, when it
+    /// releases some, the steps undone and solved again (all but the last solve, which is the
+    /// implicit step reported).
+    pub resolve_ms: f64,
+    /// The fracture stage: candidates read back, singularity avoidance, the removal applied,
+    /// the surface and orphan nodes updated.
+    pub fracture_ms: f64,
+    /// The whole scene step.
+    pub total_ms: f64,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// The fracture stage's state.
@@ -50,6 +77,9 @@ struct FractureStage {
     active: Vec<f64>,
     removed_total: usize,
     orphans: Vec<u32>,
+    /// The face neighbours, for the contact stage's surface after a removal (only with a
+    /// contact stage).
+    faces: Option<crate::contact::FaceNeighbours>,
 }
 
 /// A scene running on a backend with its stages.
@@ -112,6 +142,7 @@ impl ScenePipeline {
             active: vec![1.0; ne],
             removed_total: 0,
             orphans: Vec::new(),
+            faces: contact.is_some().then(|| crate::contact::FaceNeighbours::new(&spec.model.mesh.tets)),
         });
         let (mut backend, fallback) = backend::open(spec.model, spec.groups.clone(), spec.settings, kind, ctx)?;
         // Contact nodes that would pull an instrument are released in the step itself, which
@@ -185,6 +216,7 @@ impl ScenePipeline {
         let t_start = self.backend.clock().time_s;
         let t_end = t_start + self.backend.settings().dt_s;
         let mut report = SceneReport::default();
+        let t_scene = Instant::now();
         let traffic = self.backend.transfers();
         let orphans = self.fracture.as_ref().map_or(0, |f| f.orphans.len());
         if self.contact.is_some() || orphans > 0 {
@@ -221,7 +253,9 @@ impl ScenePipeline {
             };
             self.backend.set_groups(all)?;
         }
+        report.phases.contact_ms = ms(t_scene);
         report.step = self.backend.step()?;
+        let (t_resolve, first_ms) = (Instant::now(), report.step.phases.total_ms);
         if let Some(contact) = &mut self.contact {
             for _ in 0..MAX_RELEASE_RESOLVES {
                 let backend = self.backend.as_ref();
@@ -250,6 +284,10 @@ impl ScenePipeline {
                 }
             }
         }
+        // Solved again: the first solve is discarded and the last one is the step reported.
+        let redone = if report.contact.resolves > 0 { first_ms - report.step.phases.total_ms } else { 0.0 };
+        report.phases.resolve_ms = ms(t_resolve) + redone;
+        let t_fracture = Instant::now();
         if let Some(f) = &mut self.fracture {
             let candidates = self.backend.fracture_candidates(&f.active)?;
             if !candidates.is_empty() {
@@ -264,16 +302,17 @@ impl ScenePipeline {
                 report.avoidance_protected = removal.protected;
                 f.removed_total += removal.removed.len();
                 f.orphans = fracture::orphan_nodes(model.num_nodes(), &model.mesh.tets, &f.active);
-                if let Some(contact) = &mut self.contact {
-                    contact.surface_nodes =
-                        crate::contact::surface_nodes(model.num_nodes(), &model.mesh.tets, &f.active);
+                if let (Some(contact), Some(faces)) = (&mut self.contact, &f.faces) {
+                    contact.surface_nodes = faces.surface_nodes(model.num_nodes(), &model.mesh.tets, &f.active);
                 }
                 self.backend.set_active(&f.active)?;
             }
             report.removed_total = f.removed_total;
             report.orphan_nodes = f.orphans.len();
         }
+        report.phases.fracture_ms = ms(t_fracture);
         report.transfers = self.backend.transfers().since(traffic);
+        report.phases.total_ms = ms(t_scene);
         Ok(report)
     }
 }

@@ -183,9 +183,22 @@ fn blunt_dissection_breaks_connective_tissue_not_body_for_300_steps() {
     let mut first = None;
     let mut peak = (0, 0);
     let mut ms = Vec::new();
+    let (mut timed_removals, mut resolved, mut unattributed, mut whole) = (0, 0, 0.0, 0.0);
     for _ in 0..300 {
         let r = scene.step().expect("every step finite");
         assert_eq!(r.step.non_finite, 0);
+        // The scene step's time holds the implicit step's and the stages' around it.
+        let p = r.phases;
+        let parts = r.step.phases.total_ms + p.contact_ms + p.resolve_ms + p.fracture_ms;
+        assert!(p.contact_ms > 0.0 && p.fracture_ms > 0.0, "step {}: {p:?}", r.step.step);
+        assert!(parts <= p.total_ms * (1.0 + 1e-9), "step {}: {p:?} around {:?}", r.step.step, r.step.phases);
+        (unattributed, whole) = (unattributed + p.total_ms - parts, whole + p.total_ms);
+        // A step solved again counts the solve it discarded (about half of it).
+        if r.contact.resolves > 0 {
+            resolved += 1;
+            assert!(p.total_ms - parts <= 0.25 * p.total_ms, "step {}: {p:?} around {:?}", r.step.step, r.step.phases);
+        }
+        timed_removals += usize::from(r.removed_elements > 0);
         unconverged += usize::from(!r.step.cg.converged);
         if r.removed_elements > 0 && first.is_none() {
             first = Some(r.step.step);
@@ -193,8 +206,11 @@ fn blunt_dissection_breaks_connective_tissue_not_body_for_300_steps() {
         if r.removed_elements > peak.0 {
             peak = (r.removed_elements, r.step.step);
         }
-        ms.push(r.step.phases.total_ms);
+        ms.push(p.total_ms);
     }
+    assert!(timed_removals > 0 && resolved > 0, "{timed_removals} steps with removals, {resolved} solved again");
+    // Little of the scene step is outside its parts (set-up of the report, transfers).
+    assert!(unattributed <= 0.05 * whole, "{unattributed:.1} ms of {whole:.1} ms in no part");
     let active = scene.active();
     let removed_ct = (0..tets).filter(|&e| active[e] == 0.0 && regions[e] == 1).count();
     let removed_body = (0..tets).filter(|&e| active[e] == 0.0 && regions[e] == 0).count();

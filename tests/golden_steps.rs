@@ -1,7 +1,7 @@
 //! Golden per-step records of the built-in contact scenes on the CPU (the f64 reference).
 //!
 //! Protects the CPU step against any change of its result, to the bit: every field of every
-//! step's report except the wall-clock phase times (CG iterations and residuals, reactions and
+//! step's report except the wall-clock phase times (the scene's and the implicit step's; CG iterations and residuals, reactions and
 //! torques per group, largest displacement, contact captures and releases, removed elements,
 //! orphan nodes), plus the bits of the final positions. A refactor must leave these files
 //! unchanged; a deliberate change of the numerics regenerates them with `UPDATE_GOLDEN=1 cargo
@@ -27,6 +27,7 @@ fn record(scene: &str, steps: usize) -> String {
     for _ in 0..steps {
         let report = pipeline.step().expect("step");
         let mut value = serde_json::to_value(&report).expect("report serialises");
+        value.as_object_mut().expect("scene report").remove("phases");
         let step = value.get_mut("step").and_then(|s| s.as_object_mut()).expect("step report");
         step.remove("phases");
         writeln!(out, "{value}").expect("write to string");

@@ -142,7 +142,7 @@ fn demo(steps: usize, backend: args::Backend) -> Result<()> {
     let mut last = None;
     for _ in 0..steps {
         let r = scene.step().context("demo step")?;
-        times.push(r.step.phases.total_ms);
+        times.push(r.phases.total_ms);
         unconverged += usize::from(!r.step.cg.converged);
         if r.removed_elements > 0 && first_removal.is_none() {
             first_removal = Some(r.step.step);
@@ -152,7 +152,7 @@ fn demo(steps: usize, backend: args::Backend) -> Result<()> {
             "{:>5} {:>7.3} {:>8.2} {:>5} {:>9.2e} {:>5} {:>7} {:>7} {:>12.4e} {:>12.4e} {:>5}",
             r.step.step,
             r.step.time_s,
-            r.step.phases.total_ms,
+            r.phases.total_ms,
             r.step.cg.iterations,
             r.step.cg.rel_residual,
             if r.step.cg.converged { "yes" } else { "NO" },

@@ -271,6 +271,13 @@ pub fn run(args: RunArgs) -> Result<()> {
         named.push((format!("{name}_capture_depth_m"), real(|c| c.capture_depth_m)));
         named.push((format!("{name}_tangential_fraction"), real(|c| c.tangential_fraction)));
     }
+    let scene_ms = |f: fn(&fissure::pipeline::ScenePhases) -> f64| reports.iter().map(|r| f(&r.phases)).collect();
+    named.extend([
+        ("contact_ms".into(), scene_ms(|p| p.contact_ms)),
+        ("resolve_ms".into(), scene_ms(|p| p.resolve_ms)),
+        ("fracture_ms".into(), scene_ms(|p| p.fracture_ms)),
+        ("scene_total_ms".into(), scene_ms(|p| p.total_ms)),
+    ]);
     named.extend([
         ("removed_elements".into(), column(&|r| r.removed_elements)),
         ("avoidance_removed".into(), column(&|r| r.avoidance_removed)),
@@ -307,15 +314,21 @@ pub fn run(args: RunArgs) -> Result<()> {
         let entries: Vec<(f64, &str)> = frames.iter().map(|(t, n)| (*t, n.as_str())).collect();
         output::write_pvd(&args.out.join(format!("{}.pvd", scene.name)), &entries)?;
     }
-    let mut ms: Vec<f64> = steps.iter().map(|s| s.phases.total_ms).collect();
+    // What a caller of the scene step waits for: the implicit step and the contact and
+    // fracture stages around it.
+    let mut ms: Vec<f64> = reports.iter().map(|r| r.phases.total_ms).collect();
     ms.sort_by(f64::total_cmp);
+    let mut implicit: Vec<f64> = steps.iter().map(|s| s.phases.total_ms).collect();
+    implicit.sort_by(f64::total_cmp);
     let unconverged = steps.iter().filter(|s| !s.cg.converged).count();
     let floor_limited = steps.iter().filter(|s| s.cg.floor_limited).count();
     let peak = reports.iter().max_by_key(|r| r.removed_elements);
     println!(
-        "summary: median {:.2} ms/step, max {:.2} ms, {} unconverged, {} stopped by the residual floor above the tolerance, {} removed in all, first removal at step {}, peak {} removed at step {}",
+        "summary: median {:.2} ms/step, max {:.2} ms (the implicit step: median {:.2}, max {:.2}), {} unconverged, {} stopped by the residual floor above the tolerance, {} removed in all, first removal at step {}, peak {} removed at step {}",
         ms[ms.len() / 2],
         ms[ms.len() - 1],
+        implicit[implicit.len() / 2],
+        implicit[implicit.len() - 1],
         unconverged,
         floor_limited,
         reports.last().map_or(0, |r| r.removed_total),
@@ -349,6 +362,17 @@ pub fn run(args: RunArgs) -> Result<()> {
         rebuilds(fissure::step::PrecondRebuild::Setup),
         rebuilds(fissure::step::PrecondRebuild::Refreshed),
         rebuilds(fissure::step::PrecondRebuild::Updated),
+    );
+    let stage = |f: fn(&fissure::pipeline::ScenePhases) -> f64| {
+        let mut v: Vec<f64> = reports.iter().map(|r| f(&r.phases)).collect();
+        v.sort_by(f64::total_cmp);
+        format!("{:.2} / {:.2}", v[v.len() / 2], v[v.len() - 1])
+    };
+    println!(
+        "scene stages around the implicit step (median / max ms): contact {}, release re-solves {}, fracture {}",
+        stage(|p| p.contact_ms),
+        stage(|p| p.resolve_ms),
+        stage(|p| p.fracture_ms)
     );
     if scene.backend().kind() == fissure::backend::BackendKind::Gpu {
         let per_step = |f: fn(&fissure::step::Transfers) -> u64| {

@@ -240,31 +240,114 @@ impl Instrument {
 
 /// Nodes on the boundary of the active tetrahedra (faces used by exactly one active element).
 pub fn surface_nodes(num_nodes: usize, tets: &[[u32; 4]], active: &[f64]) -> Vec<u32> {
-    let mut faces: std::collections::HashMap<[u32; 3], u32> = std::collections::HashMap::new();
-    for (t, nodes) in tets.iter().enumerate() {
-        if active[t] == 0.0 {
-            continue;
+    FaceNeighbours::new(tets).surface_nodes(num_nodes, tets, active)
+}
+
+/// For each tetrahedron and each of its faces (face `k` is opposite node `k`), the tetrahedron
+/// on the other side, if any: built once (a sort of the faces), so that the surface of the
+/// active elements after a removal is one pass over them with no hashing (the blunt
+/// dissection's 19,600 elements: a surface refresh at each removal took 3-8 ms through a hash
+/// map of the faces).
+#[derive(Clone, Debug)]
+pub struct FaceNeighbours {
+    across: Vec<[u32; 4]>,
+}
+
+impl FaceNeighbours {
+    /// No neighbour across a face.
+    const NONE: u32 = u32::MAX;
+
+    /// The face neighbours of `tets` (a face shared by more than two, in a mesh that is not a
+    /// manifold, pairs its first two and leaves the rest on the boundary).
+    pub fn new(tets: &[[u32; 4]]) -> Self {
+        let mut faces: Vec<([u32; 3], u32)> = Vec::with_capacity(4 * tets.len());
+        for (t, nodes) in tets.iter().enumerate() {
+            for k in 0..4 {
+                let mut f = [0u32; 3];
+                for (slot, j) in (0..4).filter(|&j| j != k).enumerate() {
+                    f[slot] = nodes[j];
+                }
+                f.sort_unstable();
+                faces.push((f, (4 * t + k) as u32));
+            }
         }
-        for skip in 0..4 {
-            let mut f = [0u32; 3];
-            let mut k = 0;
-            for (j, &n) in nodes.iter().enumerate() {
-                if j != skip {
-                    f[k] = n;
-                    k += 1;
+        faces.sort_unstable();
+        let mut across = vec![[Self::NONE; 4]; tets.len()];
+        let mut i = 0;
+        while i + 1 < faces.len() {
+            if faces[i].0 == faces[i + 1].0 {
+                let (a, b) = (faces[i].1, faces[i + 1].1);
+                across[a as usize / 4][a as usize % 4] = b / 4;
+                across[b as usize / 4][b as usize % 4] = a / 4;
+                i += 2;
+            } else {
+                i += 1;
+            }
+        }
+        Self { across }
+    }
+
+    /// Nodes on a face of an active tetrahedron whose neighbour across it is missing or
+    /// inactive, ascending.
+    pub fn surface_nodes(&self, num_nodes: usize, tets: &[[u32; 4]], active: &[f64]) -> Vec<u32> {
+        assert_eq!(self.across.len(), tets.len(), "the neighbours of these tetrahedra");
+        let mut on = vec![false; num_nodes];
+        for (t, nodes) in tets.iter().enumerate() {
+            if active[t] == 0.0 {
+                continue;
+            }
+            for k in 0..4 {
+                let n = self.across[t][k];
+                if n == Self::NONE || active[n as usize] == 0.0 {
+                    for j in (0..4).filter(|&j| j != k) {
+                        on[nodes[j] as usize] = true;
+                    }
                 }
             }
-            f.sort_unstable();
-            *faces.entry(f).or_insert(0) += 1;
         }
+        (0..num_nodes as u32).filter(|&n| on[n as usize]).collect()
     }
-    let mut on = vec![false; num_nodes];
-    for (f, c) in faces {
-        if c == 1 {
-            for n in f {
-                on[n as usize] = true;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::{SplitMix64, box_grid};
+
+    /// The faces of the active elements counted in a map: those used once.
+    fn counted(num_nodes: usize, tets: &[[u32; 4]], active: &[f64]) -> Vec<u32> {
+        let mut faces = std::collections::BTreeMap::<[u32; 3], u32>::new();
+        for (_, nodes) in tets.iter().enumerate().filter(|&(t, _)| active[t] != 0.0) {
+            for k in 0..4 {
+                let mut f: Vec<u32> = (0..4).filter(|&j| j != k).map(|j| nodes[j]).collect();
+                f.sort_unstable();
+                *faces.entry([f[0], f[1], f[2]]).or_insert(0) += 1;
             }
         }
+        let mut on = vec![false; num_nodes];
+        for (f, c) in faces {
+            if c == 1 {
+                f.iter().for_each(|&n| on[n as usize] = true);
+            }
+        }
+        (0..num_nodes as u32).filter(|&n| on[n as usize]).collect()
     }
-    (0..num_nodes as u32).filter(|&n| on[n as usize]).collect()
+
+    #[test]
+    fn surface_nodes_are_those_of_faces_used_once() {
+        let mesh = box_grid([4, 3, 5], [1.0; 3]);
+        let n = mesh.num_nodes();
+        let neighbours = FaceNeighbours::new(&mesh.tets);
+        let mut rng = SplitMix64(11);
+        let all = vec![1.0; mesh.num_tets()];
+        let boundary = neighbours.surface_nodes(n, &mesh.tets, &all);
+        // All of the box's nodes but its interior ones (2 x 1 x 3 of them).
+        assert_eq!(boundary.len(), n - 6);
+        assert_eq!(boundary, counted(n, &mesh.tets, &all));
+        for fraction in [0.1, 0.5, 0.9] {
+            let active: Vec<f64> =
+                (0..mesh.num_tets()).map(|_| if rng.next_f64() < fraction { 0.0 } else { 1.0 }).collect();
+            assert_eq!(neighbours.surface_nodes(n, &mesh.tets, &active), counted(n, &mesh.tets, &active));
+        }
+    }
 }

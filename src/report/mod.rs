@@ -176,7 +176,8 @@ pub struct RunResult {
     pub status: RunStatus,
     /// Steps taken.
     pub steps: usize,
-    /// Median wall time per step, ms (with timing rounds: the median of the rounds' medians).
+    /// Median wall time per scene step (contact and fracture stages included), ms (with timing
+    /// rounds: the median of the rounds' medians).
     pub median_step_ms: f64,
     /// Each timing round's median ms per step (the sweep's first; more when the setting was
     /// timed again before the recommendation).
@@ -452,7 +453,7 @@ fn trace(
                 break;
             }
         };
-        t.step_ms.push(r.step.phases.total_ms);
+        t.step_ms.push(r.phases.total_ms);
         t.iterations.push(r.step.cg.iterations);
         t.unconverged += usize::from(!r.step.cg.converged);
         t.removed = r.removed_total;

@@ -417,7 +417,7 @@ impl RunCheck {
         let r = &mut self.result;
         let step = rep.step.step;
         r.steps_run += 1;
-        self.ms.push(rep.step.phases.total_ms);
+        self.ms.push(rep.phases.total_ms);
         r.max_inverted = r.max_inverted.max(rep.step.inverted_elements);
         r.unconverged_steps += usize::from(!rep.step.cg.converged);
         r.max_iterations = r.max_iterations.max(rep.step.cg.iterations);
