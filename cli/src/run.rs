@@ -191,7 +191,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             println!(
                 "step {:>4} {:>7.2} ms {:>4} it res {:.1e}{} contact {:>4} removed {:>3} (total {:>4}) {}",
                 r.step.step,
-                r.step.phases.total_ms,
+                r.phases.total_ms,
                 r.step.cg.iterations,
                 r.step.cg.rel_residual,
                 if r.step.cg.converged { "" } else { " UNCONVERGED" },

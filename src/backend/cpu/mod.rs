@@ -59,7 +59,13 @@ impl Backend for CpuBackend {
             history.clone_from(self.sim.warm_start_history());
             *valid = true;
         }
-        Ok(self.sim.step(&mut self.state)?)
+        // The step runs on a worker of the thread pool, so that its parallel loops (a few
+        // dozen per CG iteration with multigrid) are split among the workers from within
+        // instead of each being handed to the pool from outside and waited for. Blunt
+        // dissection, tol 1e-7, 2 cores: the step's median 0.74-0.98 of the step called from
+        // outside (3 paired runs), whole runs 0.966 (0.92-1.09, 7 pairs); results to the bit.
+        let (sim, state) = (&mut self.sim, &mut self.state);
+        Ok(rayon::scope(|_| sim.step(state))?)
     }
 
     fn keep_undo(&mut self, on: bool) {
@@ -122,7 +128,10 @@ impl Backend for CpuBackend {
                 what: "solve_many on the rearranged boundary path",
             });
         }
-        Ok(self.sim.solve_many(rhs, rel_tol, guess).into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
+        // On a worker of the pool, as the step.
+        let sim = &mut self.sim;
+        let solved = rayon::scope(|_| sim.solve_many(rhs, rel_tol, guess));
+        Ok(solved.into_iter().map(|(x, cg)| SolveResult { x, cg }).collect())
     }
 
     fn system_matrix(&self) -> Option<(&crate::sparse::BlockCsr, &[bool])> {
