@@ -3,7 +3,9 @@
 
     bench/force_error.py REF_DIR RUN_DIR [RUN_DIR ...]
 
-For each run: the median and max ms per step (total_ms), the median and max CG iterations, the
+For each run: the median and max ms per scene step (`scene_total_ms`: the implicit step and the
+contact and fracture stages around it; runs written before that column have only the implicit
+step's `total_ms`, marked with *), the implicit step's median, the median and max CG iterations, the
 largest instrument-force error over the run relative to the reference's peak force (the force
 columns of every group named `spatula*`, as a vector per group and step), and whether the
 elements removed match the reference's at every step (`removed_elements`). Prints one Markdown
@@ -30,8 +32,8 @@ def main():
     groups, fref = forces(ref)
     peak = max(math.sqrt(sum(c * c for c in f)) for step in fref for f in step)
     print(f"reference {sys.argv[1]}: {len(ref)} steps, groups {groups}, peak force {peak:.4e} N")
-    print("| run | median ms | max ms | median its | max its | max force error / peak | removed differ (steps) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| run | median ms | max ms | implicit step median ms | median its | max its | max force error / peak | removed differ (steps) |")
+    print("|---|---|---|---|---|---|---|---|")
     for path in sys.argv[2:]:
         rows = load(path)
         if len(rows) < len(ref):
@@ -44,11 +46,14 @@ def main():
             for fa, fb in zip(sa, sb)
         )
         differ = sum(1 for a, b in zip(rows, ref) if a["removed_elements"] != b["removed_elements"])
-        ms = [float(r["total_ms"]) for r in rows]
+        scene = "scene_total_ms" in rows[0]
+        ms = [float(r["scene_total_ms" if scene else "total_ms"]) for r in rows]
+        implicit = [float(r["total_ms"]) for r in rows]
         its = [int(r["cg_iterations"]) for r in rows]
+        mark = "" if scene else "*"
         print(
-            f"| {path} | {statistics.median(ms):.2f} | {max(ms):.2f} | {statistics.median(its):.0f} | {max(its)} "
-            f"| {err / peak:.1e} | {differ} |"
+            f"| {path} | {statistics.median(ms):.2f}{mark} | {max(ms):.2f}{mark} | {statistics.median(implicit):.2f} "
+            f"| {statistics.median(its):.0f} | {max(its)} | {err / peak:.1e} | {differ} |"
         )
 
 
