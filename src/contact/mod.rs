@@ -27,7 +27,6 @@
 //!   re-anchored on the blade's surface where it is at each update.
 
 use parry3d_f64::math::{Pose, Rot3, Vec3};
-use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::{Cuboid, RoundCuboid, RoundShape};
 use serde::{Deserialize, Serialize};
 
@@ -152,6 +151,7 @@ impl InstrumentMotion {
     }
 }
 
+mod blade;
 mod broad;
 mod stage;
 
@@ -213,7 +213,8 @@ impl Instrument {
     /// Whether the point `p_m` is inside the blade at time `t_s` (the editor warns when an
     /// instrument starts inside the tissue).
     pub fn contains(&self, t_s: f64, p_m: [f64; 3]) -> bool {
-        self.shape().contains_point(&self.motion.pose(t_s).to_parry(), Vec3::from_array(p_m))
+        let local = self.motion.pose(t_s).to_parry().inverse_transform_point(Vec3::from_array(p_m));
+        blade::contains(&self.shape(), local)
     }
 
     /// The blade's 8 box corners at time `t_s` (drawing; the rounding is not drawn).

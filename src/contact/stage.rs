@@ -1,10 +1,11 @@
 //! The contact stage: capture (swept), release (with hysteresis) and slip of contact nodes.
 
 use parry3d_f64::math::{Pose, Vec3};
-use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::RoundCuboid;
 use serde::Serialize;
 
+use super::blade;
 use super::broad::{BroadSphere, ContactQuery, NodePositions};
 use super::{Friction, Instrument, InstrumentMotion, InstrumentPose, Keyframe};
 use crate::constraints::{ConstraintGroup, Motion, SlidingNode};
@@ -220,7 +221,7 @@ impl ContactStage {
             if local.length() > reach {
                 continue;
             }
-            let proj = shape.project_local_point(local, false);
+            let proj = blade::project(&shape, local);
             let d = if proj.is_inside { 0.0 } else { (proj.point - local).length() };
             if d <= range_m && best.is_none_or(|(_, b, _)| d < b) {
                 let dir = if d > 0.0 { (proj.point - local) / d } else { -outward_normal(&shape, proj.point) };
@@ -512,7 +513,7 @@ fn slip(a: &mut Attached, shape: &RoundCuboid, start: &Pose, here: Vec3, f: Vec3
             }
         }
     }
-    let surface = shape.project_local_point(here, false).point;
+    let surface = blade::project(shape, here).point;
     a.local = surface;
     a.normal = outward_normal(shape, surface);
 }
@@ -521,7 +522,7 @@ fn slip(a: &mut Attached, shape: &RoundCuboid, start: &Pose, here: Vec3, f: Vec3
 /// (it advances into where the node is now).
 fn advancing_into(shape: &RoundCuboid, pose: &Pose, p: Vec3) -> bool {
     let local = pose.inverse_transform_point(p);
-    let proj = shape.project_local_point(local, false);
+    let proj = blade::project(shape, local);
     proj.is_inside && (proj.point - local).length() > 1e-9
 }
 
@@ -540,16 +541,16 @@ struct Hit {
 /// path when it started outside, else (a node inside at the start, such as tissue that moved
 /// into a resting blade) the nearest surface point at the end.
 fn reached(shape: &RoundCuboid, l0: Vec3, l1: Vec3) -> Option<Hit> {
-    let end = shape.project_local_point(l1, false);
+    let end = blade::project(shape, l1);
     let depth = if end.is_inside { (end.point - l1).length() } else { 0.0 };
     let on_surface = !end.is_inside && (end.point - l1).length() <= 1e-12;
-    if shape.contains_local_point(l0) {
+    if blade::contains(shape, l0) {
         return (end.is_inside || on_surface).then_some(Hit { surface: end.point, depth, swept: false });
     }
     let d = l1 - l0;
     let len = d.length();
     if len > 0.0
-        && let Some(toi) = shape.cast_local_ray(&Ray::new(l0, d / len), len, true)
+        && let Some(toi) = blade::cast_ray(shape, l0, d / len, len)
     {
         let swept = !end.is_inside && !on_surface;
         return Some(Hit { surface: l0 + d * (toi / len), depth, swept });
@@ -563,7 +564,7 @@ fn reached(shape: &RoundCuboid, l0: Vec3, l1: Vec3) -> Option<Hit> {
 /// is attached where it entered, so it is put back on the side it came from.
 fn crossed(shape: &RoundCuboid, lp: Vec3, l0: Vec3) -> Option<Hit> {
     let outside = |l: Vec3| {
-        let proj = shape.project_local_point(l, false);
+        let proj = blade::project(shape, l);
         !proj.is_inside && (proj.point - l).length() > 1e-9
     };
     let d = l0 - lp;
@@ -571,7 +572,7 @@ fn crossed(shape: &RoundCuboid, lp: Vec3, l0: Vec3) -> Option<Hit> {
     if len == 0.0 || !outside(lp) || !outside(l0) {
         return None;
     }
-    let toi = shape.cast_local_ray(&Ray::new(lp, d / len), len, true)?;
+    let toi = blade::cast_ray(shape, lp, d / len, len)?;
     Some(Hit { surface: lp + d * (toi / len), depth: 0.0, swept: true })
 }
 
