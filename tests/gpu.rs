@@ -409,10 +409,13 @@ fn dissection_matches_cpu(gpu_preconditioner: PreconditionerKind) {
     // forces' error bound below leaves the states about 1e-3 apart, so 1% of the energy.
     let (ce, ge) = (cpu_check.energies().to_vec(), gpu_check.energies().to_vec());
     assert_eq!(ce.len(), 12);
+    // Steps before the blades load the tissue hold rounding (1e-32 J here), which no ratio
+    // rates: the comparison starts where the energy is above 1e-9 of the run's largest.
+    let largest = ce.iter().map(|c| c.1).fold(0.0, f64::max);
     let worst = ce
         .iter()
         .zip(&ge)
-        .filter(|(c, _)| c.1 > 0.0)
+        .filter(|(c, _)| c.1 > 1e-9 * largest)
         .map(|(c, g)| {
             assert_eq!(c.0, g.0);
             f64::max((g.1 - c.1).abs() / c.1, (g.2 - c.2).abs() / c.2.abs().max(c.1))
