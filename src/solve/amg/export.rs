@@ -74,7 +74,7 @@ pub fn sweep_steps(sm: &Smoother, lambda: f64, pre: bool) -> Option<Vec<SweepSte
             } else {
                 out.extend([SweepStep::Residual, SweepStep::Correct { scale: first }]);
             }
-            for (k, &(c1, c2)) in next.iter().enumerate() {
+            for (k, (c1, c2)) in next.enumerate() {
                 // From zero, `r` was never formed: `b - A d` is `b - A x` after the first update.
                 out.push(if k == 0 && pre { SweepStep::Residual } else { SweepStep::SubtractAd });
                 out.push(SweepStep::Next { c1, c2 });

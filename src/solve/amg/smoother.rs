@@ -386,7 +386,7 @@ pub(super) fn chebyshev<N: Node, B: BlockOf<N>>(
     }
     let mut pending = !zero;
     let rows = task_rows(a);
-    for (k, &(c1, c2)) in next.iter().enumerate() {
+    for (k, (c1, c2)) in next.enumerate() {
         let (c1, c2) = (N::T::of(c1), N::T::of(c2));
         // The first pass from x = 0 has r = b: it reads b instead of a copy.
         let from_b = k == 0 && zero;
@@ -415,18 +415,17 @@ pub(super) fn chebyshev<N: Node, B: BlockOf<N>>(
 /// first update's scale `1 / theta` (`d_0 = D^-1 r / theta`) and, for each later update `k`,
 /// `(rho_k rho_(k-1), 2 rho_k / delta)` (`d_k = c1 d_(k-1) + c2 D^-1 r`). The CPU sweep and
 /// the GPU's (`shaders/multigrid.wgsl`) both take them from here.
-pub(super) fn chebyshev_coefficients((lo, hi): (f64, f64), degree: usize) -> (f64, Vec<(f64, f64)>) {
+pub(super) fn chebyshev_coefficients((lo, hi): (f64, f64), degree: usize) -> (f64, impl Iterator<Item = (f64, f64)>) {
     let (theta, delta) = ((hi + lo) / 2.0, (hi - lo) / 2.0);
     let sigma = theta / delta;
     let mut rho = 1.0 / sigma;
-    let next = (1..degree.max(1))
-        .map(|_| {
-            let rho_new = 1.0 / (2.0 * sigma - rho);
-            let c = (rho_new * rho, 2.0 * rho_new / delta);
-            rho = rho_new;
-            c
-        })
-        .collect();
+    // An iterator, not a list: the cycle asks for them at every sweep.
+    let next = (1..degree.max(1)).map(move |_| {
+        let rho_new = 1.0 / (2.0 * sigma - rho);
+        let c = (rho_new * rho, 2.0 * rho_new / delta);
+        rho = rho_new;
+        c
+    });
     (1.0 / theta, next)
 }
 
