@@ -73,12 +73,13 @@ fn the_device_cycle_is_the_host_hierarchys() {
 /// Steps with the GPU's multigrid follow the CPU's multigrid steps as closely as the
 /// block-Jacobi steps follow theirs (`tests/gpu.rs`: 1e-4 of the displacement scale over 20
 /// steps at 1e-6), take fewer iterations than the GPU's block Jacobi, and set the hierarchy up
-/// at the first step and refresh it on the schedule (every 10 steps by default, on a worker);
-/// with timestamp queries, the preconditioner's apply time is reported as a share of the solve.
+/// at the first step and refresh it on the schedule the scene sets (every 10 steps here, on a
+/// worker; a scene that sets none gets the excess rule's refreshes instead); with timestamp
+/// queries, the preconditioner's apply time is reported as a share of the solve.
 #[test]
 fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
     let Some(ctx) = context() else { return };
-    let settings = multigrid(1e-6);
+    let settings = StepSettings { amg_refresh_every: 10, ..multigrid(1e-6) };
     let mut cpu = cube([6, 6, 7], settings);
     let mut gpu = GpuSimulator::new(ctx.clone(), cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu");
     let bj = StepSettings { preconditioner: PreconditionerKind::BlockJacobi, ..settings };

@@ -59,10 +59,15 @@ pub struct StepSettings {
     /// cycle is f32 whatever this says.
     pub amg_single_precision: bool,
     /// Multigrid: recompute the hierarchy's operators from the current matrix every this many
-    /// steps (1: every step; 0: only when elements were removed or a constrained DOF was
-    /// released). Between refreshes the last hierarchy preconditions the rotated matrix. On
-    /// the GPU a refresh (one download of the matrix, then a worker thread) is asked for on
-    /// this schedule, after a stalled solve and after a release, not after removals.
+    /// steps (1: every step). 0, the default, sets no schedule: the hierarchy is refreshed once
+    /// the solves since the last refresh have run 16 iterations more, summed, than the fewest
+    /// of them, at a quiet step (the excess rule; it replaced the default schedule of 10
+    /// steps: on the CPU the brain retraction's median step 0.91 of the schedule's, the blunt
+    /// dissection and the hemisphere press within 1%). Either way it is refreshed when elements
+    /// were removed (CPU), a constrained DOF was released or a solve stalled. Between
+    /// refreshes the last hierarchy preconditions the rotated matrix. On the GPU a refresh (one
+    /// download of the matrix, then a worker thread) is asked for on the schedule or by the
+    /// excess rule, after a stalled solve and after a release, not after removals.
     pub amg_refresh_every: u32,
     /// Multigrid: a refresh computed on the worker thread lands this many steps after it was
     /// asked for, the step waiting for the worker if it is not done (a fixed lag, so that runs
@@ -116,7 +121,7 @@ impl Default for StepSettings {
             amg_smoother: SmootherKind::Chebyshev,
             amg_aggressive: true,
             amg_single_precision: true,
-            amg_refresh_every: 10,
+            amg_refresh_every: 0,
             amg_refresh_lag: DEFAULT_REFRESH_LAG,
             gpu_check_every: 8,
             rearrange_every_step: false,

@@ -65,6 +65,50 @@ pub(crate) const STALL_FACTOR: usize = 4;
 /// The least budget of a solve with a kept hierarchy before it counts as stalled.
 pub(crate) const STALL_MIN_ITERATIONS: usize = 20;
 
+/// A kept hierarchy is refreshed once the solves since it was installed (set up, refreshed or
+/// landed) have run this many iterations more, summed, than the fewest any of them took: about
+/// what a refresh costs in the solve's own currency (a refresh is 12-23 times a PCG
+/// iteration's time, V-cycle and product, on the contact scenes; `examples/amg_levels.rs`).
+/// See [`Excess`].
+pub(crate) const EXCESS_ITERATIONS: usize = 16;
+
+/// The refresh rule of [`EXCESS_ITERATIONS`], on both backends where a scene sets no schedule
+/// (`amg_refresh_every` 0, the default; a schedule is followed as set): the iterations a kept
+/// hierarchy has cost above the fewest it needed, summed over the steps since it was installed.
+/// A refresh is due once they reach a refresh's worth and the last solve was a quiet one (at
+/// most twice the fewest, plus one): a step that needs many iterations is a transient (a blade
+/// that stopped, tissue that broke) more often than a stale hierarchy, and a refresh asked for
+/// then runs beside the transient's next heavy steps (on two cores, at a third of their speed
+/// or worse). In place of the fixed schedule of 10 steps that was the default: measured on the brain retraction (tol 1e-7, 250
+/// steps, 3 paired runs), the scene step's median went from 9.9-11.1 ms with a refresh every
+/// 10 steps to 9.1-9.6 (0.91 of the schedule's), the hemisphere press 0.99 and the blunt
+/// dissection 1.01, whose refreshes fracture asks for; the force errors and removed elements
+/// the same.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Excess {
+    /// The fewest iterations of a solve since the hierarchy was installed.
+    fewest: Option<usize>,
+    /// The iterations above `fewest` summed (against the fewest at each step).
+    sum: usize,
+    /// The last solve's iterations.
+    last: usize,
+}
+
+impl Excess {
+    /// Records a step's solve.
+    pub(crate) fn record(&mut self, iterations: usize) {
+        let fewest = self.fewest.map_or(iterations, |f| f.min(iterations));
+        self.fewest = Some(fewest);
+        self.sum += iterations - fewest;
+        self.last = iterations;
+    }
+
+    /// Whether a refresh is due by this rule.
+    pub(crate) fn due(&self) -> bool {
+        self.sum >= EXCESS_ITERATIONS && self.fewest.is_some_and(|f| self.last <= 2 * f + 1)
+    }
+}
+
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct PrecondRequest<'a> {
@@ -208,6 +252,8 @@ struct Kept {
     /// Iterations of the first step's solve after the last setup or refresh (`None` until one
     /// ran).
     baseline: Option<usize>,
+    /// The solves since the hierarchy was installed (set up, refreshed or landed).
+    excess: Excess,
     /// The elements at the last setup or refresh (`None`: not known, removals refresh).
     snapshot: Option<Snapshot>,
     /// The nodes whose sliding spring the hierarchy's matrix carried (at its last setup or
@@ -295,6 +341,7 @@ impl Kept {
         let amg = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
         self.spare = Some(std::mem::replace(&mut self.amg, amg));
         (self.mask, self.removed, self.snapshot, self.springs) = (p.mask, p.removed, p.snapshot, p.springs);
+        self.excess = Excess::default();
         true
     }
 
@@ -305,6 +352,7 @@ impl Kept {
         self.settle();
         self.pending.lost = false;
         self.amg.refresh(a, constrained);
+        self.excess = Excess::default();
         self.mask.clear();
         self.mask.extend_from_slice(constrained.unwrap_or(&[]));
         self.mask.resize(3 * a.nrows, false);
@@ -426,7 +474,8 @@ impl StepPreconditioner {
                 let removed = k.removed != req.removed_elements;
                 // A copy of a preconditioner that had a refresh in flight asks for its own.
                 let lost = k.pending.lost;
-                let due = stale || scheduled || removed || lost;
+                let wasteful = req.refresh_every == 0 && k.excess.due();
+                let due = stale || scheduled || removed || lost || wasteful;
                 // A refresh the policy asks for runs on the worker, unless the lag is zero (a
                 // released DOF refreshes at once either way, and so do removals the hierarchy
                 // cannot take out of itself for want of a snapshot: the one a stalled solve's
@@ -462,7 +511,7 @@ impl StepPreconditioner {
                 } else {
                     PrecondRebuild::Kept
                 };
-                let asked = stale || scheduled || lost || (removed && rebuild == PrecondRebuild::Kept);
+                let asked = stale || scheduled || lost || wasteful || (removed && rebuild == PrecondRebuild::Kept);
                 if on_worker && req.advance && rebuild != PrecondRebuild::Refreshed && asked {
                     k.request(a, constrained, &req, &self.stiffened);
                 }
@@ -480,6 +529,7 @@ impl StepPreconditioner {
                     removed: req.removed_elements,
                     age: 0,
                     baseline: None,
+                    excess: Excess::default(),
                     snapshot: req.elements.as_ref().map(Snapshot::of),
                     springs: self.stiffened.clone(),
                     pending: InFlight::default(),
@@ -561,6 +611,7 @@ impl StepPreconditioner {
     pub(super) fn record(&mut self, iterations: usize) {
         if let Some(k) = self.multigrid.as_mut() {
             k.baseline.get_or_insert(iterations);
+            k.excess.record(iterations);
         }
     }
 
@@ -652,4 +703,41 @@ fn diagonal_blocks(a: &BlockCsr) -> impl Iterator<Item = Block> + '_ {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn recorded(iterations: &[usize]) -> Excess {
+        let mut e = Excess::default();
+        for &i in iterations {
+            e.record(i);
+        }
+        e
+    }
+
+    #[test]
+    fn the_excess_rule_waits_for_a_refresh_worth_of_iterations_and_a_quiet_step() {
+        // Nothing recorded, or steady solves: never due.
+        assert!(!Excess::default().due());
+        assert!(!recorded(&[2; 500]).due());
+        // 15 above the fewest (2) in all: not yet.
+        assert!(!recorded(&[2, 8, 8, 5]).due());
+        // 16: due, the last solve (3) being quiet (at most 2 * 2 + 1).
+        assert!(recorded(&[2, 8, 8, 5, 3]).due());
+        // A heavy last solve holds it back until a quiet one.
+        let mut e = recorded(&[2, 20]);
+        assert!(!e.due());
+        e.record(6);
+        assert!(!e.due());
+        e.record(5);
+        assert!(e.due());
+        // The excess counts against the fewest so far: a first heavy solve is no waste.
+        assert!(!recorded(&[20, 3, 3, 3]).due());
+        // A one-iteration scene that alternates 1 and 2 asks after 16 of the twos.
+        let alternating: Vec<usize> = (0..40).map(|k| 1 + k % 2).collect();
+        let first_due = (1..=alternating.len()).find(|&n| recorded(&alternating[..n]).due());
+        assert_eq!(first_due, Some(32));
+    }
 }

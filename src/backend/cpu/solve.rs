@@ -300,6 +300,7 @@ fn step_pcg(
     };
     let first = pcg(op, pre, b, x, CgSettings { max_iter: budget, ..cg }, floor, ws);
     if first.converged || first.breakdown || first.iterations < budget {
+        pre.record(first.iterations);
         return (first, 0.0);
     }
     let refresh_ms = pre.refresh_stalled(a, constrained);

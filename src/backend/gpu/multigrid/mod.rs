@@ -32,7 +32,7 @@ use super::GpuError;
 use super::buffers::{Buffers, STORAGE, f32s, zeros};
 use super::kernels::{Kernel, Pass, Pipelines, Threads};
 use super::passes::precond_apply_entries;
-use crate::backend::cpu::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
+use crate::backend::cpu::precond::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
 use crate::solve::amg::{Amg, LevelData, SweepStep};
 use crate::sparse::{Block, BlockCsr};
 use slide::SlideCorrection;
@@ -248,6 +248,8 @@ pub(crate) struct GpuMultigrid {
     age: u32,
     /// Iterations of the first solve after it.
     baseline: Option<usize>,
+    /// The solves since the hierarchy in use was installed (the CPU's rule).
+    excess: Excess,
     /// Bytes the setup uploaded (the hierarchy's values, constants and mask).
     pub(crate) setup_bytes: usize,
     /// The refresh on the worker thread, when one was asked for.
@@ -326,6 +328,7 @@ impl GpuMultigrid {
             sliding: false,
             age: 0,
             baseline: None,
+            excess: Excess::default(),
             setup_bytes,
             pending: None,
             spare: None,
@@ -533,16 +536,19 @@ impl GpuMultigrid {
         Ok(true)
     }
 
-    /// A refresh landed: the stall rule's baseline starts again.
+    /// A refresh landed: the stall rule's baseline and the excess rule ([`Excess`]) start again.
     fn restart(&mut self) {
         self.baseline = None;
+        self.excess = Excess::default();
     }
 
     /// Whether a refresh is asked for after this step (none is running): `refresh_every` steps
     /// have passed since the setup or the last request (0: never on a schedule), the last
     /// solve stalled: it took more than [`STALL_FACTOR`] times the first solve's iterations
     /// after the last refresh landed, and more than [`STALL_MIN_ITERATIONS`] (the CPU's rule;
-    /// the GPU's solve is not interrupted for it), or some DOF of `mask` (this step's
+    /// the GPU's solve is not interrupted for it), without a schedule the solves since it
+    /// landed have run a refresh's worth of iterations above the fewest they needed
+    /// ([`Excess`], the CPU's rule too), or some DOF of `mask` (this step's
     /// constraints, 1 where prescribed) is free that the hierarchy holds constrained, at least
     /// [`RELEASE_MIN_STEPS`] steps after the last request (a landed hierarchy's mask is that
     /// of `amg_refresh_lag` steps before, so a scene whose constraints change at every step
@@ -572,13 +578,15 @@ impl GpuMultigrid {
             self.age >= RELEASE_MIN_STEPS
                 && self.amg.constrained().iter().zip(mask).any(|(&held, &now)| held && now == 0)
         };
-        self.pending.is_none() && (scheduled || stalled || released())
+        let wasteful = refresh_every == 0 && self.excess.due();
+        self.pending.is_none() && (scheduled || stalled || wasteful || released())
     }
 
     /// Records a step's solve (the first after a refresh is the baseline).
     pub(crate) fn record(&mut self, iterations: usize) {
         self.age += 1;
         self.baseline.get_or_insert(iterations);
+        self.excess.record(iterations);
     }
 }
 
