@@ -264,6 +264,11 @@ struct Kept {
     /// The worker's copy of the hierarchy between refreshes (the one in use before the last
     /// landed).
     spare: Option<Amg>,
+    /// The worker's copy of the step's matrix between refreshes (its pattern is the
+    /// hierarchy's): the next request copies the values into it. Cloned afresh, the brain
+    /// retraction's matrix took 1-5 ms of the requesting step on this machine (its pages
+    /// faulted in anew each time), against about 1 ms copied.
+    spare_matrix: Option<BlockCsr>,
 }
 
 /// The worker's own pool of one thread: a refresh's parallel loops in the step's pool would
@@ -284,7 +289,7 @@ fn refresh_pool() -> &'static rayon::ThreadPool {
 /// matrix it is refreshed from).
 #[derive(Debug)]
 struct Pending {
-    worker: std::thread::JoinHandle<Amg>,
+    worker: std::thread::JoinHandle<(Amg, BlockCsr)>,
     steps: u32,
     mask: Vec<bool>,
     removed: usize,
@@ -338,8 +343,9 @@ impl Kept {
     /// stall rule's baseline is kept: the landed hierarchy is from an earlier step's matrix.
     fn land_now(&mut self) -> bool {
         let Some(p) = self.pending.pending.take() else { return false };
-        let amg = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+        let (amg, a) = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
         self.spare = Some(std::mem::replace(&mut self.amg, amg));
+        self.spare_matrix = Some(a);
         (self.mask, self.removed, self.snapshot, self.springs) = (p.mask, p.removed, p.snapshot, p.springs);
         self.excess = Excess::default();
         true
@@ -365,7 +371,8 @@ impl Kept {
     /// thread from a newer matrix supersedes it).
     fn settle(&mut self) {
         if let Some(p) = self.pending.pending.take() {
-            self.spare = Some(p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+            let (amg, a) = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            (self.spare, self.spare_matrix) = (Some(amg), Some(a));
         }
     }
 
@@ -377,7 +384,14 @@ impl Kept {
             return;
         }
         let mut amg = self.spare.take().unwrap_or_else(|| self.amg.clone());
-        let (a, now) = (a.clone(), constrained.map(<[bool]>::to_vec));
+        let a = match self.spare_matrix.take() {
+            Some(mut m) if m.row_ptr == a.row_ptr && m.cols == a.cols => {
+                m.values.copy_from_slice(&a.values);
+                m
+            }
+            _ => a.clone(),
+        };
+        let now = constrained.map(<[bool]>::to_vec);
         let mut mask = now.clone().unwrap_or_default();
         mask.resize(3 * a.nrows, false);
         let cancel = Cancel::default();
@@ -388,7 +402,7 @@ impl Kept {
                     amg.refresh(&a, now.as_deref());
                 }
             });
-            amg
+            (amg, a)
         });
         self.pending.lost = false;
         self.pending.pending = Some(Pending {
@@ -534,6 +548,7 @@ impl StepPreconditioner {
                     springs: self.stiffened.clone(),
                     pending: InFlight::default(),
                     spare: None,
+                    spare_matrix: None,
                 });
                 fresh = true;
                 PrecondRebuild::Setup
