@@ -65,7 +65,7 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_takes_fracture_into_
     );
     assert!(4 * it_amg < it_bj, "median iterations: multigrid {it_amg}, block Jacobi {it_bj}");
     // Set up once, at the first step; after every step that removed elements the hierarchy
-    // takes them out (updated) or is refreshed (on its schedule); updated only then.
+    // takes them out (updated) or is refreshed (by the policy); updated only then.
     let setups: Vec<u64> =
         amg.iter().filter(|r| r.step.precond_rebuild == PrecondRebuild::Setup).map(|r| r.step.step).collect();
     assert_eq!(setups, [1]);
@@ -79,7 +79,7 @@ fn blunt_dissection_with_multigrid_matches_block_jacobi_and_takes_fracture_into_
         }
         updates += usize::from(rebuild == PrecondRebuild::Updated);
     }
-    assert!(updates > 0, "removals between the scheduled refreshes are taken out of the hierarchy");
+    assert!(updates > 0, "removals between refreshes are taken out of the hierarchy");
     // Block Jacobi keeps nothing between steps.
     assert!(bj.iter().all(|r| r.step.precond_rebuild == PrecondRebuild::Kept));
 }

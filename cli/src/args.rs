@@ -106,9 +106,10 @@ pub struct AmgArgs {
     /// Multigrid: the V-cycle in f32 (true/false; default: the scene's).
     #[arg(long)]
     pub amg_single_precision: Option<bool>,
-    /// Multigrid: refresh the hierarchy every this many steps besides the refreshes fracture,
-    /// releases and stalled solves ask for (0: no schedule, refreshed when the solves have run
-    /// 16 iterations above the fewest since the last; default: the scene's, 0 unless it says).
+    /// Multigrid: refresh the hierarchy every this many steps besides the refreshes releases,
+    /// stalled solves and (CPU) fracture ask for (0: no schedule, refreshed at a quiet step once
+    /// the solves have run 16 iterations above the fewest since the last; default: the scene's,
+    /// 0 unless it says).
     #[arg(long)]
     pub amg_refresh_every: Option<u32>,
     /// Multigrid: a refresh lands this many steps after it was asked for (CPU: 0 refreshes at

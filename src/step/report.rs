@@ -44,7 +44,7 @@ pub enum PrecondRebuild {
     Kept,
     /// Numeric refresh (a multigrid hierarchy's aggregates kept): from this step's matrix, or,
     /// landed from the worker thread, from the matrix of the step that asked for it,
-    /// `amg_refresh_lag` steps earlier (the GPU's always; the CPU's on its schedule).
+    /// `amg_refresh_lag` steps earlier (the GPU's always; the CPU's when its worker made it).
     Refreshed,
     /// Full setup.
     Setup,

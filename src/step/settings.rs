@@ -62,9 +62,10 @@ pub struct StepSettings {
     /// steps (1: every step). 0, the default, sets no schedule: the hierarchy is refreshed once
     /// the solves since the last refresh have run 16 iterations more, summed, than the fewest
     /// of them, at a quiet step (the excess rule; it replaced the default schedule of 10
-    /// steps: on the CPU the brain retraction's median step 0.91 of the schedule's, the blunt
-    /// dissection and the hemisphere press within 1%). Either way it is refreshed when elements
-    /// were removed (CPU), a constrained DOF was released or a solve stalled. Between
+    /// steps: on the CPU the brain retraction's median step 0.90 of the schedule's, the blunt
+    /// dissection 0.94 (its worst step worse), the hemisphere press 0.99). Either way a constrained DOF released or
+    /// a stalled solve refreshes it, and so do removed elements on the CPU where the hierarchy
+    /// cannot take them out of itself (it mostly does). Between
     /// refreshes the last hierarchy preconditions the rotated matrix. On the GPU a refresh (one
     /// download of the matrix, then a worker thread) is asked for on the schedule or by the
     /// excess rule, after a stalled solve and after a release, not after removals.

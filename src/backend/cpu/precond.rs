@@ -16,13 +16,16 @@
 //!   hierarchy's identity row there would mis-scale it),
 //! - more than [`CAPTURED_FRACTION`] of the DOFs were captured since (constrained now, free in
 //!   the hierarchy), or
-//! - `amg_refresh_every` steps have passed (0: never on a schedule), or
+//! - `amg_refresh_every` steps have passed, or, where the scene sets no schedule (0, the
+//!   default), the solves since the hierarchy was installed have wasted a refresh's worth of
+//!   iterations ([`Excess`]), or
 //! - a step's solve with the kept hierarchy stalls: past [`STALL_FACTOR`] times the iterations
 //!   of the first solve after the last refresh (at least [`STALL_MIN_ITERATIONS`]) it is
 //!   refreshed from the step's matrix and the solve goes on from its iterate.
 //!
-//! The first and the last refresh at once, on the step's thread. The schedule's, the captured
-//! DOFs' and the rearranged path's removals' refreshes run on a worker thread from a copy of
+//! The first and the last refresh at once, on the step's thread. The schedule's, the excess
+//! rule's, the captured DOFs' and the rearranged path's removals' refreshes run on a worker
+//! thread from a copy of
 //! the step's matrix when `amg_refresh_lag` is above zero, as the GPU's do: the step goes on
 //! with the hierarchy it has, and the refreshed one lands at the start of the `lag`-th step
 //! after (the step waits for the worker if it is not done: a fixed lag, so that a run repeats),
@@ -53,7 +56,8 @@ use crate::step::PrecondRebuild;
 /// A kept hierarchy is refreshed once more than this fraction of the DOFs were captured
 /// (constrained) since it was built: `P V P` stays valid, but its coarse spaces still span
 /// them. A safeguard for a blade that captures a large patch at once: on the measured scenes
-/// (blunt dissection, the hemisphere press) it never triggers; the schedule and fracture do.
+/// (blunt dissection, the hemisphere press) it never triggers; fracture, releases and the
+/// excess rule do.
 const CAPTURED_FRACTION: f64 = 0.01;
 
 /// A step's solve with a kept hierarchy that has run this many times the iterations of the
@@ -79,11 +83,19 @@ pub(crate) const EXCESS_ITERATIONS: usize = 16;
 /// most twice the fewest, plus one): a step that needs many iterations is a transient (a blade
 /// that stopped, tissue that broke) more often than a stale hierarchy, and a refresh asked for
 /// then runs beside the transient's next heavy steps (on two cores, at a third of their speed
-/// or worse). In place of the fixed schedule of 10 steps that was the default: measured on the brain retraction (tol 1e-7, 250
-/// steps, 3 paired runs), the scene step's median went from 9.9-11.1 ms with a refresh every
-/// 10 steps to 9.1-9.6 (0.91 of the schedule's), the hemisphere press 0.99 and the blunt
-/// dissection 1.01, whose refreshes fracture asks for; the force errors and removed elements
-/// the same.
+/// or worse); without that condition the brain retraction's worst step went from 64-79 ms to
+/// 81-107 (the rule fired as the spatulas stopped). After a fracture the quiet step is not
+/// waited for ([`Excess::note_fracture`]). In place of the fixed schedule of 10 steps that was
+/// the default, measured on the CPU (tol 1e-7, paired runs, scene-step medians): the brain
+/// retraction 7.01-7.18 ms against 7.84-7.92 (0.90; 11 refreshes in 250 steps against 26, 666
+/// CG iterations against 671), the hemisphere press 0.99 (13 refreshes against 25), the blunt
+/// dissection 0.94 (0.90-1.06; 16 refreshes against 29, 2611 iterations against 2587, its
+/// worst step worse, 34-35 ms against 25-29); the force errors within 1.2e-4 of the peak
+/// (4.5e-5, 4.3e-5, 6.7e-5 against 4.4e-5, 4.1e-5, 4.9e-5) and the same elements removed.
+///
+/// A solve of no iterations (nothing to solve: a step without load) is not recorded, so that
+/// it does not make every later solve look heavy. A stalled solve's continuation after its
+/// refresh is not recorded either (see `step_pcg`): it starts from a partly converged iterate.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Excess {
     /// The fewest iterations of a solve since the hierarchy was installed.
@@ -92,20 +104,35 @@ pub(crate) struct Excess {
     sum: usize,
     /// The last solve's iterations.
     last: usize,
+    /// Elements were removed since the hierarchy was installed.
+    fractured: bool,
 }
 
 impl Excess {
-    /// Records a step's solve.
+    /// Records a step's solve (one of no iterations is left out).
     pub(crate) fn record(&mut self, iterations: usize) {
+        if iterations == 0 {
+            return;
+        }
         let fewest = self.fewest.map_or(iterations, |f| f.min(iterations));
         self.fewest = Some(fewest);
         self.sum += iterations - fewest;
         self.last = iterations;
     }
 
+    /// Notes that elements were removed since the hierarchy was installed (the CPU's, which
+    /// takes them out of itself but keeps its prolongators): a refresh is then due on the sum
+    /// alone, without waiting for a quiet step. Measured on the blunt dissection (tol 1e-7,
+    /// 300 steps, 3 paired runs), the quiet step alone left its fracture transients with 9
+    /// refreshes in the run: 2807 CG iterations against the schedule of 10 steps' 2587, its
+    /// scene-step median 1.05-1.12 of the schedule's.
+    pub(crate) fn note_fracture(&mut self) {
+        self.fractured = true;
+    }
+
     /// Whether a refresh is due by this rule.
     pub(crate) fn due(&self) -> bool {
-        self.sum >= EXCESS_ITERATIONS && self.fewest.is_some_and(|f| self.last <= 2 * f + 1)
+        self.sum >= EXCESS_ITERATIONS && (self.fractured || self.fewest.is_some_and(|f| self.last <= 2 * f + 1))
     }
 }
 
@@ -241,7 +268,7 @@ fn mul_t(b: &Block, v: [f64; 3]) -> [f64; 3] {
 }
 
 /// A kept hierarchy and what it was built for.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 struct Kept {
     amg: Amg,
     settings: AmgSettings,
@@ -267,8 +294,31 @@ struct Kept {
     /// The worker's copy of the step's matrix between refreshes (its pattern is the
     /// hierarchy's): the next request copies the values into it. Cloned afresh, the brain
     /// retraction's matrix took 1-5 ms of the requesting step on this machine (its pages
-    /// faulted in anew each time), against about 1 ms copied.
+    /// faulted in anew each time), against about 1 ms copied. It is kept for the run, as the
+    /// spare hierarchy is: one more copy of the matrix (about 7 MB on the brain retraction, on
+    /// the order of 100 MB on the 100k-node press).
     spare_matrix: Option<BlockCsr>,
+}
+
+/// A copy of a kept hierarchy leaves out the worker's spares (a copy asks for its own refresh
+/// and makes them again; see [`InFlight`]).
+impl Clone for Kept {
+    fn clone(&self) -> Self {
+        Self {
+            amg: self.amg.clone(),
+            settings: self.settings,
+            mask: self.mask.clone(),
+            removed: self.removed,
+            age: self.age,
+            baseline: self.baseline,
+            excess: self.excess,
+            snapshot: self.snapshot.clone(),
+            springs: self.springs.clone(),
+            pending: self.pending.clone(),
+            spare: None,
+            spare_matrix: None,
+        }
+    }
 }
 
 /// The worker's own pool of one thread: a refresh's parallel loops in the step's pool would
@@ -488,6 +538,9 @@ impl StepPreconditioner {
                 let removed = k.removed != req.removed_elements;
                 // A copy of a preconditioner that had a refresh in flight asks for its own.
                 let lost = k.pending.lost;
+                if removed {
+                    k.excess.note_fracture();
+                }
                 let wasteful = req.refresh_every == 0 && k.excess.due();
                 let due = stale || scheduled || removed || lost || wasteful;
                 // A refresh the policy asks for runs on the worker, unless the lag is zero (a
@@ -500,7 +553,10 @@ impl StepPreconditioner {
                 // nothing else refreshes it at once.
                 let update = match (&k.snapshot, &req.elements) {
                     (Some(snap), Some(view))
-                        if req.advance && removed && !released && (on_worker || (!stale && !scheduled)) =>
+                        if req.advance
+                            && removed
+                            && !released
+                            && (on_worker || (!stale && !scheduled && !wasteful)) =>
                     {
                         let mut delta = Vec::new();
                         snap.removed(view, &mut delta);
@@ -621,12 +677,15 @@ impl StepPreconditioner {
         self.rebuild
     }
 
-    /// Records the iterations of a step's solve (those after the refresh, for a stalled one):
-    /// the first after a setup or refresh is the hierarchy's baseline.
-    pub(super) fn record(&mut self, iterations: usize) {
+    /// Records the iterations of a step's solve (those after the refresh, for a stalled one,
+    /// with `stalled`): the first after a setup or refresh is the hierarchy's baseline, and the
+    /// excess rule counts every solve but a stalled one's continuation ([`Excess`]).
+    pub(super) fn record(&mut self, iterations: usize, stalled: bool) {
         if let Some(k) = self.multigrid.as_mut() {
             k.baseline.get_or_insert(iterations);
-            k.excess.record(iterations);
+            if !stalled {
+                k.excess.record(iterations);
+            }
         }
     }
 
@@ -750,6 +809,15 @@ mod tests {
         assert!(e.due());
         // The excess counts against the fewest so far: a first heavy solve is no waste.
         assert!(!recorded(&[20, 3, 3, 3]).due());
+        // Solves of no iterations (nothing to solve) are left out: they would make every
+        // later solve look heavy, and no later one quiet.
+        assert!(!recorded(&[0, 0, 16, 8, 4, 2]).due());
+        assert!(recorded(&[0, 2, 10, 10, 0, 2]).due());
+        // After a fracture the sum alone decides.
+        let mut e = recorded(&[2, 20]);
+        assert!(!e.due());
+        e.note_fracture();
+        assert!(e.due());
         // A one-iteration scene that alternates 1 and 2 asks after 16 of the twos.
         let alternating: Vec<usize> = (0..40).map(|k| 1 + k % 2).collect();
         let first_due = (1..=alternating.len()).find(|&n| recorded(&alternating[..n]).due());

@@ -295,17 +295,17 @@ fn step_pcg(
 ) -> (CgStats, f64) {
     let Some(budget) = pre.stall_budget(cg.max_iter) else {
         let st = pcg(op, pre, b, x, cg, floor, ws);
-        pre.record(st.iterations);
+        pre.record(st.iterations, false);
         return (st, 0.0);
     };
     let first = pcg(op, pre, b, x, CgSettings { max_iter: budget, ..cg }, floor, ws);
     if first.converged || first.breakdown || first.iterations < budget {
-        pre.record(first.iterations);
+        pre.record(first.iterations, false);
         return (first, 0.0);
     }
     let refresh_ms = pre.refresh_stalled(a, constrained);
     let rest = pcg(op, pre, b, x, CgSettings { max_iter: cg.max_iter - first.iterations, ..cg }, floor, ws);
-    pre.record(rest.iterations);
+    pre.record(rest.iterations, true);
     let st = CgStats {
         iterations: first.iterations + rest.iterations,
         initial_rel_residual: first.initial_rel_residual,

@@ -564,10 +564,13 @@ impl GpuMultigrid {
     /// Removed elements do not refresh it (the CPU takes them out of its hierarchy instead,
     /// [`Amg::subtract`]; the GPU keeps their stiffness in the cycle until the next refresh).
     /// Measured on the blunt dissection (4,725 nodes, 300 steps, 1,488 elements removed,
-    /// lavapipe, tol 1e-6, before the sliding nodes' correction): refreshing after every step
+    /// lavapipe, tol 1e-6, before the sliding nodes' correction, with the schedule of 10 steps
+    /// that was the default then): refreshing after every step
     /// that removed elements gave 107 refreshes and 6.9 mean iterations; the schedule alone
     /// 31 refreshes and 8.1 (2.8, 9.4, 8.8, 8.8 in steps 1-40, 40-100, 100-200, 200-300). With
-    /// the correction, the schedule alone gives 7.0. A refresh is a download of the
+    /// the correction, the schedule alone gives 7.0. The excess rule, the default since
+    /// (150 steps, tol 1e-6): 5.11 mean iterations and 8 refreshes, against 5.25 and 15 with
+    /// the schedule. A refresh is a download of the
     /// matrix, the host's refresh and an upload of the hierarchy, about 36 ms here against
     /// one more V-cycle per step.
     pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize, mask: &[u32]) -> bool {
