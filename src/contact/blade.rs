@@ -9,8 +9,6 @@
 //! - parry's projection was off by up to 0.22 mm in position (its point was 1.709 mm from the
 //!   query point where the closest is 1.668 mm), and took 2.0-2.8 us a point against 0.03-0.04 us;
 //! - its ray casts were off by up to 0.038 mm in the time of impact, at 2.3 us a ray.
-//!
-//! parry stays in use for the inner box's own projection (exact, by clamping).
 
 use parry3d_f64::math::Vec3;
 use parry3d_f64::shape::RoundCuboid;
@@ -57,6 +55,15 @@ pub fn project(shape: &RoundCuboid, p: Vec3) -> Projection {
     let mut out = p;
     out[k] = if p[k] < 0.0 { -(h[k] + r) } else { h[k] + r };
     Projection { is_inside: true, point: out }
+}
+
+/// The blade's outward normal at a surface point `surface`: away from the nearest point of the
+/// inner box (the clamp [`project`] starts from); `+z` where that is not defined (a point of
+/// the inner box itself).
+pub fn outward_normal(shape: &RoundCuboid, surface: Vec3) -> Vec3 {
+    let h = shape.inner_shape.half_extents;
+    let n = surface - surface.clamp(-h, h);
+    if n.length() < 1e-15 { Vec3::Z } else { n.normalize() }
 }
 
 /// Sphere-tracing steps before [`cast_ray`] turns to a search (a ray that grazes the surface
@@ -152,6 +159,11 @@ mod tests {
                 );
                 // The distance to the surface is the signed distance's magnitude.
                 assert!((d_ours - signed_distance(&shape, p).abs()).abs() < 1e-15, "{p:?}");
+                // Outside, the outward normal at the projection points back at the point.
+                if !ours.is_inside && d_ours > 1e-9 {
+                    let n = outward_normal(&shape, ours.point);
+                    assert!((n - (p - ours.point) / d_ours).length() < 1e-9, "{p:?}: normal {n:?}");
+                }
                 nearer += usize::from(d_ours < d_theirs - 1e-9);
             }
             // Parry's GJK answer is measurably off (see the module doc).

@@ -1,7 +1,6 @@
 //! The contact stage: capture (swept), release (with hysteresis) and slip of contact nodes.
 
 use parry3d_f64::math::{Pose, Vec3};
-use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::RoundCuboid;
 use serde::Serialize;
 
@@ -224,7 +223,7 @@ impl ContactStage {
             let proj = blade::project(&shape, local);
             let d = if proj.is_inside { 0.0 } else { (proj.point - local).length() };
             if d <= range_m && best.is_none_or(|(_, b, _)| d < b) {
-                let dir = if d > 0.0 { (proj.point - local) / d } else { -outward_normal(&shape, proj.point) };
+                let dir = if d > 0.0 { (proj.point - local) / d } else { -blade::outward_normal(&shape, proj.point) };
                 best = Some((node, d, pose.rotation * dir));
             }
         }
@@ -341,7 +340,12 @@ impl ContactStage {
                 // surface; a frictionless blade lets it slide from the next update. (Caught
                 // inside the blade by the spring instead, it is thrown out past the surface in
                 // one step, pulls, is released and falls back in: a two-step chatter.)
-                self.attached[i].push(Attached::new(node, hit.surface, outward_normal(&shape, hit.surface), false));
+                self.attached[i].push(Attached::new(
+                    node,
+                    hit.surface,
+                    blade::outward_normal(&shape, hit.surface),
+                    false,
+                ));
                 self.busy[nu] = true;
                 per[i].captured += 1;
             }
@@ -515,7 +519,7 @@ fn slip(a: &mut Attached, shape: &RoundCuboid, start: &Pose, here: Vec3, f: Vec3
     }
     let surface = blade::project(shape, here).point;
     a.local = surface;
-    a.normal = outward_normal(shape, surface);
+    a.normal = blade::outward_normal(shape, surface);
 }
 
 /// Whether the blade at its end pose `pose` holds the point `p` inside it by more than rounding
@@ -574,13 +578,6 @@ fn crossed(shape: &RoundCuboid, lp: Vec3, l0: Vec3) -> Option<Hit> {
     }
     let toi = blade::cast_ray(shape, lp, d / len, len)?;
     Some(Hit { surface: lp + d * (toi / len), depth: 0.0, swept: true })
-}
-
-/// The blade's outward normal at a surface point (instrument frame).
-fn outward_normal(shape: &RoundCuboid, surface: Vec3) -> Vec3 {
-    let inner = shape.inner_shape.project_local_point(surface, true).point;
-    let n = surface - inner;
-    if n.length() < 1e-15 { Vec3::Z } else { n.normalize() }
 }
 
 /// Distance from the origin to the segment `a`-`b`.
