@@ -118,9 +118,15 @@ impl ScenePipeline {
         let known_surface = spec.surface_nodes.take();
         let n = spec.model.num_nodes();
         let ne = spec.model.num_tets();
+        // The face neighbours, built once: for the surface here where none came with the scene,
+        // and for the fracture stage's surface after each removal.
+        let mut faces = (spec.has_contact() && (has_fracture || known_surface.is_none()))
+            .then(|| crate::contact::FaceNeighbours::new(&spec.model.mesh.tets));
         let contact = spec.has_contact().then(|| {
-            let surface = known_surface
-                .unwrap_or_else(|| crate::contact::surface_nodes(n, &spec.model.mesh.tets, &vec![1.0; ne]));
+            let surface = known_surface.unwrap_or_else(|| {
+                let faces = faces.as_ref().expect("built for a contact scene without a surface");
+                faces.surface_nodes(n, &spec.model.mesh.tets, &vec![1.0; ne])
+            });
             let mut c = ContactStage::new(spec.instruments.clone(), surface, n);
             c.set_node_stiffness(&spec.model, &spec.settings);
             for g in &spec.groups {
@@ -142,7 +148,7 @@ impl ScenePipeline {
             active: vec![1.0; ne],
             removed_total: 0,
             orphans: Vec::new(),
-            faces: contact.is_some().then(|| crate::contact::FaceNeighbours::new(&spec.model.mesh.tets)),
+            faces: faces.take(),
         });
         let (mut backend, fallback) = backend::open(spec.model, spec.groups.clone(), spec.settings, kind, ctx)?;
         // Contact nodes that would pull an instrument are released in the step itself, which
