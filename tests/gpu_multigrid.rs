@@ -91,9 +91,10 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
         let rc = cpu.step(&mut state).expect("cpu step");
         let rg = gpu.step().expect("gpu step");
         let rb = gpu_bj.step().expect("gpu block-Jacobi step");
-        // The f32 CG stops on its recursive residual; the true one, recomputed after, may end
-        // a little above the tolerance (f32 drift: 1.02e-6 at one step here).
-        assert!(!rg.cg.breakdown && rg.cg.rel_residual <= 1.5e-6, "step {}: {:?}", step + 1, rg.cg);
+        // The f32 CG's loop stops on its recursive residual at 0.9 of the tolerance; the true
+        // one, recomputed after, decides `converged` (with the loop at the tolerance itself one
+        // step here ended at 1.02e-6).
+        assert!(!rg.cg.breakdown && rg.cg.rel_residual <= 1e-6, "step {}: {:?}", step + 1, rg.cg);
         short += usize::from(!rg.cg.converged);
         let xg = gpu.positions().expect("positions");
         let dx = state.x.iter().zip(&xg).fold(0.0f64, |m, (c, g)| m.max((c - g).abs()));
@@ -120,7 +121,7 @@ fn multigrid_steps_match_the_cpu_and_take_fewer_iterations() {
     println!(
         "20 steps: GPU multigrid {its_mg} iterations ({short} short of the tolerance), block Jacobi {its_bj}; positions within {worst:.2e}"
     );
-    assert!(short <= 2, "{short} steps short of the tolerance");
+    assert_eq!(short, 0, "steps short of the tolerance");
     // Where the device times the phases, the preconditioner's applications are a share of the
     // solve (one application timed, times the iterations): the median share over both
     // simulators' steps, which a one-off delay in a timed application does not move.

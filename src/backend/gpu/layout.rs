@@ -38,7 +38,7 @@ pub struct GpuParams {
     pub n_partials: u32,
     /// CG iteration cap.
     pub max_iter: u32,
-    /// CG relative tolerance.
+    /// CG relative tolerance of the loop: a step's is [`STEP_LOOP_MARGIN`] times the settings'.
     pub rel_tol: f32,
     /// DOFs (3 per node).
     pub n_dofs: u32,
@@ -117,7 +117,7 @@ impl GpuParams {
             gravity_y: g[1] as f32,
             gravity_z: g[2] as f32,
             max_iter: s.max_iter as u32,
-            rel_tol: s.rel_tol as f32,
+            rel_tol: (s.rel_tol * STEP_LOOP_MARGIN) as f32,
             precond_kind: preconditioner_code(s.preconditioner),
             warm_start: match (s.warm_start, s.extrapolate && extrapolate_from) {
                 (false, _) => 0,
@@ -129,6 +129,20 @@ impl GpuParams {
         }
     }
 }
+
+/// A step's CG loop on the device stops when its recursive residual (updated in f32) is below
+/// this times the tolerance; whether the step converged is decided afterwards on the true
+/// residual against the tolerance itself. The step reads its residual back once, at its end,
+/// so it cannot restart from the true residual as the CPU and `solve_many` do; the margin
+/// covers the two residuals' drift instead. Measured on lavapipe, 150 steps of the blunt
+/// dissection at tol 1e-6, with the loop at the tolerance itself / at 0.95 of it / at 0.9:
+/// multigrid 4 steps unconverged (their true residual 1.002-1.021 times the tolerance) / none /
+/// none, 5.14 / 5.19 / 5.37 iterations a step; block Jacobi (the GPU's `auto`) 15 steps
+/// (1.005-1.081 times) / 3 / none, 25.7 / 26.0 / 26.6 iterations; the brain retraction under its
+/// own settings (250 steps) 4 / - / none, 12.2 / - / 12.6. The same elements break. At tol
+/// 1e-7 no margin helps: the true residual stays 1.0-3.4 times the tolerance on most steps of
+/// the blunt dissection, what f32 arithmetic leaves, and those steps are reported unconverged.
+pub(crate) const STEP_LOOP_MARGIN: f64 = 0.9;
 
 /// `Params::precond_kind` of a multigrid solve: `precond_setup` does nothing (the hierarchy has
 /// its own block inverses).
