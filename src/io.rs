@@ -19,6 +19,15 @@ pub enum IoError {
         /// The target.
         path: PathBuf,
     },
+    /// The target exists and is not a regular file (after following links): a directory, a
+    /// device, a named pipe or a socket, which the rename would replace.
+    #[error("{}: exists and is {kind}, not a regular file: expected the path of a file to write (or replace)", .path.display())]
+    NotAFile {
+        /// The target.
+        path: PathBuf,
+        /// What it is ("a directory", "a device", ...).
+        kind: &'static str,
+    },
     /// The temporary file could not be created (for example, the directory does not exist).
     #[error("{}: cannot create temporary file {}: {io}", .path.display(), .tmp.display())]
     CreateTemp {
@@ -67,6 +76,7 @@ impl IoError {
     pub fn path(&self) -> &Path {
         match self {
             Self::NoFileName { path }
+            | Self::NotAFile { path, .. }
             | Self::CreateTemp { path, .. }
             | Self::Write { path, .. }
             | Self::Sync { path, .. }
@@ -77,7 +87,7 @@ impl IoError {
     /// The operating system's error, where there is one.
     pub fn io_error(&self) -> Option<&io::Error> {
         match self {
-            Self::NoFileName { .. } => None,
+            Self::NoFileName { .. } | Self::NotAFile { .. } => None,
             Self::CreateTemp { io, .. } | Self::Write { io, .. } | Self::Sync { io, .. } | Self::Rename { io, .. } => {
                 Some(io)
             }
@@ -114,9 +124,16 @@ pub fn read_regular(path: &Path, max_bytes: Option<u64>) -> io::Result<Vec<u8>> 
 /// Unix), which is flushed and synced to disk and then renamed over the target (a rename within
 /// one file system is atomic). On any error the temporary file is removed and the target is left
 /// untouched. On Unix the directory is synced after the rename as well, so the new name survives
-/// a power cut; a failure of that last sync is ignored (the file is in place).
+/// a power cut; a failure of that last sync is ignored (the file is in place). A target that
+/// exists and is not a regular file (a directory, or `/dev/null` named as an output) is refused
+/// before anything is written: the rename would put a file in its place.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let name = path.file_name().ok_or_else(|| IoError::NoFileName { path: path.to_path_buf() })?;
+    if let Ok(meta) = fs::metadata(path)
+        && !meta.is_file()
+    {
+        return Err(IoError::NotAFile { path: path.to_path_buf(), kind: file_kind(&meta) });
+    }
     let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(name);
@@ -151,6 +168,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
         }
     }
     Ok(())
+}
+
+/// What a file that is not a regular one is, for messages.
+fn file_kind(meta: &fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt as _;
+        let t = meta.file_type();
+        if t.is_block_device() || t.is_char_device() {
+            return "a device";
+        }
+        if t.is_fifo() {
+            return "a named pipe";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if meta.is_dir() { "a directory" } else { "not a regular file" }
 }
 
 #[cfg(test)]
@@ -209,14 +245,29 @@ mod tests {
         assert_eq!(err.io_error().map(io::Error::kind), Some(io::ErrorKind::NotFound));
         assert!(dir.names().is_empty());
 
-        // The target is a directory: the temporary file is written, the rename fails, and the
-        // temporary file is removed.
+        // The target is a directory: refused before a temporary file is written.
         let path = dir.0.join("taken");
         fs::create_dir(&path).expect("create directory");
         let err = write_atomic(&path, b"x").expect_err("target is a directory");
-        assert!(matches!(err, IoError::Rename { .. }), "{err:?}");
+        assert!(matches!(err, IoError::NotAFile { kind: "a directory", .. }), "{err:?}");
         assert!(err.to_string().contains(&path.display().to_string()), "{err}");
         assert_eq!(dir.names(), ["taken"]);
+
+        // A device (here `/dev/null`) and a named pipe stay what they are (the rename would have
+        // replaced them with a regular file).
+        #[cfg(unix)]
+        {
+            let err = write_atomic(Path::new("/dev/null"), b"x").expect_err("a device");
+            assert!(matches!(err, IoError::NotAFile { kind: "a device", .. }), "{err:?}");
+            let fifo = dir.0.join("pipe");
+            let made = std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo runs");
+            assert!(made.success(), "mkfifo: {made}");
+            let err = write_atomic(&fifo, b"x").expect_err("a named pipe");
+            assert!(matches!(err, IoError::NotAFile { kind: "a named pipe", .. }), "{err:?}");
+            use std::os::unix::fs::FileTypeExt as _;
+            assert!(fs::metadata(&fifo).expect("still there").file_type().is_fifo());
+            assert_eq!(dir.names(), ["pipe", "taken"]);
+        }
 
         let err = write_atomic(Path::new("/"), b"x").expect_err("no file name");
         assert!(matches!(err, IoError::NoFileName { .. }), "{err:?}");

@@ -116,9 +116,11 @@ pub struct MeshArgs {
     /// Write the tetrahedra here (.vtu).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// The surface file's length unit (brain surfaces from FreeSurfer and most scanners: mm).
-    #[arg(long, value_enum, default_value_t = crate::args::VtuUnits::Mm)]
-    pub units: crate::args::VtuUnits,
+    /// The input file's length unit (default mm, as brain surfaces from FreeSurfer and most
+    /// scanners; a volume mesh that records its unit, as `fissure`'s VTU files do, is read in
+    /// it; label volumes are in mm by their format).
+    #[arg(long, value_enum)]
+    pub units: Option<crate::args::VtuUnits>,
     /// Length unit of the VTU file (as `fissure run --vtu-units`; the unit is recorded in it).
     #[arg(long, value_enum, default_value_t = crate::args::VtuUnits::M)]
     pub vtu_units: crate::args::VtuUnits,
@@ -160,7 +162,8 @@ pub fn run(args: MeshArgs) -> Result<()> {
     println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
     if let Some(out) = args.out {
         // Metres, as the runtime's positions, then the file's unit.
-        let per_unit = 1.0 / fissure::output::VtuUnit::from(args.units).per_metre();
+        let units = args.units.unwrap_or(crate::args::VtuUnits::Mm);
+        let per_unit = 1.0 / fissure::output::VtuUnit::from(units).per_metre();
         let x: Vec<f64> = m.mesh.nodes.iter().flatten().map(|v| v * per_unit).collect();
         fissure::output::write_vtu(&out, &x, &m.mesh.tets, None, &[], &[], args.vtu_units.into())
             .with_context(|| format!("writing {}", out.display()))?;
@@ -173,10 +176,26 @@ pub fn run(args: MeshArgs) -> Result<()> {
 /// file's region ids as the `region` cell array) to `--out`.
 fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
     let r = fissure_preprocess::scenario::read_volume(&args.surface)?;
+    let given = args.units.map(|u| 1.0 / fissure::output::VtuUnit::from(u).per_metre());
+    // The unit the file records, else `--units`, else mm.
+    let per_unit = match (r.volume.metres_per_unit, given) {
+        (Some(file), Some(given)) if (file / given - 1.0).abs() > 1e-9 => anyhow::bail!(
+            "{}: the file records its length unit as {file} m, but --units says {given} m: leave --units out to read it in the file's unit",
+            args.surface.display()
+        ),
+        (Some(file), _) => file,
+        (None, given) => given.unwrap_or(1e-3),
+    };
     println!("{}", r.text);
+    if r.volume.metres_per_unit.is_none() {
+        let unit = if per_unit == 1.0 { "metres" } else { "millimetres" };
+        println!(
+            "read in {unit} ({})",
+            if given.is_some() { "--units" } else { "the default; --units to say otherwise" }
+        );
+    }
     println!("total {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
     if let Some(out) = args.out {
-        let per_unit = 1.0 / fissure::output::VtuUnit::from(args.units).per_metre();
         let m = &r.volume.mesh;
         let x: Vec<f64> = m.nodes.iter().flatten().map(|v| v * per_unit).collect();
         let ids: Option<Vec<i32>> = r
@@ -198,6 +217,12 @@ fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
 /// `fissure mesh` on a label volume: every label but 0 meshed, each tetrahedron with its label
 /// (the `region` cell array of `--out`).
 fn run_labels(args: MeshArgs, t: std::time::Instant) -> Result<()> {
+    if args.units.is_some_and(|u| u != crate::args::VtuUnits::Mm) {
+        anyhow::bail!(
+            "{}: a label volume's positions are in millimetres by its format (its header's own unit is converted); --units does not apply to it",
+            args.surface.display()
+        );
+    }
     let req = fissure::scenario::LabelRequest {
         path: args.surface.clone(),
         resolution: MeshResolution::TargetNodes(args.nodes),

@@ -198,6 +198,30 @@ fn a_label_volume_meshes_on_the_command_line() {
     assert!(report.contains("label interfaces (the lattice cut by them"), "{report}");
     let back = ok("re-read", &fissure(&["mesh", &d("ball.vtu")]));
     assert!(back.contains("regions (from cell data `region`):\n  5: ") && back.contains("\n  7: "), "{back}");
+    // A VTU read back is read in the unit it records (millimetres here), whatever unit it is
+    // written in: the same positions in metres (the default unit of `--out` was applied to
+    // them once before, so a mesh passed on shrank a thousandfold).
+    ok("mesh the VTU", &fissure(&["mesh", &d("ball.vtu"), "--out", &d("again.vtu")]));
+    let metres = |f: &str| {
+        let v = fissure_preprocess::import::read_volume(std::path::Path::new(&d(f))).expect("reads");
+        let unit = v.metres_per_unit.expect("a recorded unit");
+        (unit, v.nodes.iter().map(|p| p.map(|c| c * unit)).collect::<Vec<_>>())
+    };
+    let ((u0, x0), (u1, x1)) = (metres("ball.vtu"), metres("again.vtu"));
+    assert_eq!((u0, u1), (1e-3, 1.0));
+    assert_eq!(x0.len(), x1.len());
+    let worst = x0.iter().zip(&x1).flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs())).fold(0.0, f64::max);
+    assert!(worst < 1e-12, "{worst:e} m apart");
+    // A unit given against the recorded one, or for a label volume, is refused.
+    for (file, what) in [
+        ("ball.vtu", "records its length unit as 0.001 m, but --units says 1 m"),
+        ("ball.nii", "--units does not apply"),
+    ] {
+        let o = fissure(&["mesh", &d(file), "--units", "m", "--out", &d("refused.vtu")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(file) && err.contains(what), "{file}: {err}");
+        assert!(!dir.path().join("refused.vtu").exists());
+    }
     // The staircase of centroid labels on request.
     let staircase =
         ok("mesh labels, centroid", &fissure(&["mesh", &d("ball.nii"), "--nodes", "800", "--interfaces", "centroid"]));

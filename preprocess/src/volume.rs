@@ -11,14 +11,16 @@
 //!   hole. The error names the first one (file order) and counts them all.
 //! - Reported: dihedral angle range and how many tetrahedra have one under
 //!   [`SLIVER_DIHEDRAL_DEG`], the radius-ratio histogram, volume, connected pieces, boundary
-//!   faces, faces shared by more than two tetrahedra (overlaps), and the regions with their
-//!   tetrahedron counts and volumes.
+//!   faces, faces shared by more than two tetrahedra (overlaps), nodes at another node's
+//!   position (a seam: warned, not merged, since a cut may be meant), and the regions with
+//!   their tetrahedron counts and volumes.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use rayon::prelude::*;
 
+use crate::check::{RELATIVE_TOLERANCE, coincident_points};
 use crate::geometry::{norm, sub, tet_signed_volume};
 use crate::import::{FileRegions, ImportError, VolumeMesh};
 use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
@@ -59,6 +61,9 @@ pub struct VolumeReport {
     pub boundary_faces: usize,
     /// Faces in more than two tetrahedra (overlapping elements).
     pub overlapping_faces: usize,
+    /// Nodes at the position of a lower-numbered node (within [`RELATIVE_TOLERANCE`] of the
+    /// bounding-box diagonal): the tetrahedra around the two are not joined there.
+    pub coincident_nodes: usize,
     /// Where the region ids came from, if the file has them.
     pub region_source: Option<String>,
     /// Region id, tetrahedra, volume.
@@ -84,8 +89,8 @@ impl std::fmt::Display for VolumeReport {
         writeln!(f, "radius ratio histogram (0..1 in tenths): {:?}", self.radius_ratio_histogram)?;
         write!(
             f,
-            "volume {:.6e} in {} connected piece(s); {} boundary faces, {} faces shared by more than two tetrahedra",
-            self.volume, self.pieces, self.boundary_faces, self.overlapping_faces
+            "volume {:.6e} in {} connected piece(s); {} boundary faces, {} faces shared by more than two tetrahedra; {} nodes at another node's position",
+            self.volume, self.pieces, self.boundary_faces, self.overlapping_faces, self.coincident_nodes
         )?;
         match &self.region_source {
             Some(source) => {
@@ -195,6 +200,14 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
             report.pieces
         ));
     }
+    if report.coincident_nodes > 0 {
+        warnings.push(format!(
+            "{}: {} nodes lie at the position of another node (within {RELATIVE_TOLERANCE:e} of the bounding-box diagonal): the tetrahedra around the two are not joined there, so the tissue is cut along those nodes (a seam or a duplicated region the file's tool left; the boundary has {} faces with it); merge the nodes in that tool if the tissue should be whole",
+            path.display(),
+            report.coincident_nodes,
+            report.boundary_faces
+        ));
+    }
     let pinched = crate::stuffing::pinch_removal(&mesh).0.removed.len();
     if pinched > 0 {
         warnings.push(format!(
@@ -244,6 +257,7 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
         }
     }
     r.pieces = pieces(mesh);
+    r.coincident_nodes = coincident_points(&mesh.nodes);
     if let Some(regions) = regions {
         let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
         for (id, t) in regions.ids.iter().zip(&mesh.tets) {

@@ -150,6 +150,16 @@ fn bad_input_gives_errors_not_panics() {
             unsupported,
         ),
         ("rh.pial", b"not a surface at all".to_vec(), any),
+        (
+            "rh.orig",
+            {
+                // No vertices, the faces still announced.
+                let b = freesurfer_surface();
+                let at = b.windows(2).position(|w| w == b"\n\n").expect("comment end") + 2;
+                [&b[..at], &0i32.to_be_bytes(), &b[at + 4..at + 8]].concat()
+            },
+            |e| matches!(e, ImportError::Empty { what: "vertices", .. }),
+        ),
         ("lh.orig", freesurfer_surface()[..60].to_vec(), too_large),
         (
             "lh.smoothwm",
@@ -216,6 +226,13 @@ fn bad_input_gives_errors_not_panics() {
             matches!(e, ImportError::NonFinite { .. })
         }),
         ("binary.msh", gmsh22().replacen("2.2 0 8", "2.2 1 8", 1).into_bytes(), None, unsupported),
+        // As Gmsh writes one: its binary check number (the int 1) before $EndMeshFormat.
+        (
+            "binary41.msh",
+            [&b"$MeshFormat\n4.1 1 8\n"[..], &1i32.to_le_bytes(), b"\n$EndMeshFormat\n$Nodes\n"].concat(),
+            None,
+            unsupported,
+        ),
         ("v40.msh", gmsh41().replacen("4.1 0 8", "4 0 8", 1).into_bytes(), None, unsupported),
         ("cut.msh", gmsh22().as_bytes()[..200].to_vec(), None, any),
     ];
@@ -380,6 +397,19 @@ fn gifti_applies_its_transform_and_says_so() {
             .any(|n| n.contains("(from NIFTI_XFORM_UNKNOWN_SURFACE_RAS to NIFTI_XFORM_SCANNER_ANAT) was applied")),
         "{notes:?}"
     );
+    // The swap of y and z mirrors space: the triangles are wound the other way with it, so the
+    // box still encloses its volume with outward faces (it came out inside out).
+    assert!((s.signed_volume() - BOX_VOLUME).abs() < 1e-9, "{}", s.signed_volume());
+    assert!(notes.iter().any(|n| n.contains("moved.gii: the transform mirrors space")), "{notes:?}");
+    let turned = "<MatrixData>0 -1 0 10 1 0 0 -20 0 0 1 5 0 0 0 1</MatrixData>";
+    let path = write(
+        dir.path(),
+        "turned.gii",
+        gifti(Encoding::Ascii, false, "LittleEndian", None).replace(identity, turned).as_bytes(),
+    );
+    let (s, notes) = fissure_preprocess::import::read_surface_noting(&path).expect("read");
+    assert!((s.signed_volume() - BOX_VOLUME).abs() < 1e-9, "a rotation keeps the winding: {}", s.signed_volume());
+    assert!(!notes.iter().any(|n| n.contains("mirrors")), "{notes:?}");
     // The identity: nothing applied, nothing said.
     let path = write(dir.path(), "plain.gii", gifti(Encoding::Ascii, false, "LittleEndian", None).as_bytes());
     let (s, notes) = fissure_preprocess::import::read_surface_noting(&path).expect("read");
@@ -389,6 +419,8 @@ fn gifti_applies_its_transform_and_says_so() {
     for (name, bad, want) in [
         ("short.gii", "<MatrixData>1 0 0 0 0 1 0 0 0 0 1 0 0 0 0</MatrixData>", "15 values in <MatrixData>"),
         ("projective.gii", "<MatrixData>1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 1</MatrixData>", "expected 0 0 0 1"),
+        ("flat.gii", "<MatrixData>1 0 1 0 0 1 1 0 1 1 2 0 0 0 0 1</MatrixData>", "is singular (determinant 0"),
+        ("zero.gii", "<MatrixData>1 0 0 0 0 0 0 0 0 0 1 0 0 0 0 1</MatrixData>", "maps axis 1 to zero length"),
     ] {
         let path = write(
             dir.path(),

@@ -179,6 +179,43 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
             "version",
         ),
         ("cut.mgz", gzip(&mgh()[..300]), "the voxel data"),
+        ("offset.nii", with(108, &1e7f32.to_le_bytes()), "the voxel data (from vox_offset 10000000)"),
+        // Affines that cannot place a mesh: named as the header's, not found later as a flat
+        // mesh.
+        ("pixdim.nii", with(80, &0f32.to_le_bytes()), "(NIfTI qform (scanner), millimetres)"),
+        ("sform.nii", with(254, &1i16.to_le_bytes()), "maps axis 0 to zero length"),
+        (
+            "nan.nii",
+            {
+                let mut v = with(254, &1i16.to_le_bytes());
+                for (k, x) in [1f32, 0.0, 0.0, f32::NAN, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0].into_iter().enumerate()
+                {
+                    v[280 + 4 * k..284 + 4 * k].copy_from_slice(&x.to_le_bytes());
+                }
+                v
+            },
+            "has an offset that is not a finite number",
+        ),
+        (
+            "flat.nii",
+            {
+                let mut v = with(254, &1i16.to_le_bytes());
+                for (k, x) in [1f32, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 2.0, 0.0].into_iter().enumerate() {
+                    v[280 + 4 * k..284 + 4 * k].copy_from_slice(&x.to_le_bytes());
+                }
+                v
+            },
+            "is singular",
+        ),
+        (
+            "voxel.mgh",
+            {
+                let mut m = mgh();
+                m[30..34].copy_from_slice(&0f32.to_be_bytes());
+                m
+            },
+            "maps axis 0 to zero length",
+        ),
     ];
     for (name, bytes, want) in cases {
         let err = read_labels(&write(dir.path(), name, &bytes)).expect_err(name);

@@ -342,6 +342,24 @@ fn the_check_flips_inverted_drops_unused_and_refuses_flat_elements() {
     .expect("check");
     assert_eq!(c.report.pieces, 2);
     assert!(c.warnings.iter().any(|w| w.contains("2 separate pieces")), "{:?}", c.warnings);
+    assert_eq!(c.report.coincident_nodes, 0);
+    assert!(!c.warnings.iter().any(|w| w.contains("position of another node")), "{:?}", c.warnings);
+    // Node 6 given twice, the second copy used by one tetrahedron: one piece still (the other
+    // corners join it), but the faces at the copy are boundary faces, a cut inside the box.
+    let mut seam = BOX_VERTICES.to_vec();
+    seam.push(BOX_VERTICES[6]);
+    let mut seam_tets = BOX_TETS.to_vec();
+    seam_tets[1] = [1, 2, 3, 8];
+    let c = check_volume(
+        &path,
+        fissure_preprocess::import::VolumeMesh { nodes: seam, tets: seam_tets, ..Default::default() },
+    )
+    .expect("check");
+    assert_eq!(c.report.coincident_nodes, 1);
+    assert!(c.report.boundary_faces > 12, "{}", c.report.boundary_faces);
+    let text = c.warnings.join("\n");
+    assert!(text.contains("mesh.vtu: 1 nodes lie at the position of another node"), "{text}");
+    assert!(c.report.to_string().contains("1 nodes at another node's position"), "{}", c.report);
     // Flat: four coplanar corners; repeated: a corner twice. The first is named.
     let flat = [
         ([0, 1, 2, 3], "tetrahedron 2 (file order): its corners [0, 1, 2, 3] lie in one plane"),

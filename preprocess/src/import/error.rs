@@ -108,10 +108,10 @@ pub enum ImportError {
         /// The file.
         path: PathBuf,
     },
-    /// The file holds no triangles (or no tetrahedra).
+    /// The file holds no triangles (or no tetrahedra, or no vertices).
     #[error("{}: no {what} in the file; expected at least one", path.display())]
     Empty {
-        /// Triangles or tetrahedra.
+        /// Triangles, tetrahedra or vertices.
         what: &'static str,
         /// The file.
         path: PathBuf,

@@ -63,6 +63,9 @@ pub(super) fn read_freesurfer(path: &Path, data: &[u8], notes: &mut Vec<String>)
     };
     let nv = count(at("the vertex count", comment_end, 4)?, "vertex count")?;
     let nf = count(at("the face count", comment_end + 4, 4)?, "face count")?;
+    if nv == 0 {
+        return Err(ImportError::Empty { path: path.to_owned(), what: "vertices" });
+    }
     let body = comment_end + 8;
     let rest = (data.len() - body.min(data.len())) as u64;
     check_count(path, || "the vertex count".into(), nv, 12, rest)?;

@@ -44,6 +44,9 @@ pub(super) fn read_gifti(path: &Path, data: &[u8], notes: &mut Vec<String>) -> R
         return Err(invalid(path, "GIFTI", format!("no DataArray with Intent {INTENT_TRIANGLE}; expected one")));
     };
     let mut vertices: Vec<[f64; 3]> = coords.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let transform_mirrors = transform.as_ref().is_some_and(|t| {
+        super::determinant(std::array::from_fn(|r| [t.matrix[r][0], t.matrix[r][1], t.matrix[r][2]])) < 0.0
+    });
     if let Some(t) = transform {
         for p in &mut vertices {
             let q = *p;
@@ -59,10 +62,16 @@ pub(super) fn read_gifti(path: &Path, data: &[u8], notes: &mut Vec<String>) -> R
             t.to
         ));
     }
+    // A mirroring transform turns the surface inside out: the triangles are wound the other way
+    // with it, so that faces the file wound outward stay outward.
+    let mirrored = transform_mirrors;
     for (k, p) in vertices.iter().enumerate() {
         check_finite(path, *p, || format!("vertex {k} of {coords_at}"))?;
     }
     let n = vertices.len();
+    if n == 0 {
+        return Err(ImportError::Empty { path: path.to_owned(), what: "vertices" });
+    }
     let mut triangles = Vec::with_capacity(tris.len() / 3);
     for (t, c) in tris.chunks_exact(3).enumerate() {
         let mut tri = [0u32; 3];
@@ -77,7 +86,16 @@ pub(super) fn read_gifti(path: &Path, data: &[u8], notes: &mut Vec<String>) -> R
             }
             *slot = v as u32;
         }
+        if mirrored {
+            tri.swap(1, 2);
+        }
         triangles.push(tri);
+    }
+    if mirrored {
+        notes.push(format!(
+            "{}: the transform mirrors space (its determinant is negative): the triangles' winding was reversed with it",
+            path.display()
+        ));
     }
     Ok(Surface { vertices, triangles })
 }
@@ -115,6 +133,9 @@ fn gifti_transform(path: &Path, at: &str, array: roxmltree::Node) -> Result<Opti
     let matrix: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| values[4 * r + c]));
     if matrix[3] != [0.0, 0.0, 0.0, 1.0] {
         return Err(invalid(path, &at, format!("last row {:?}; expected 0 0 0 1 (an affine transform)", matrix[3])));
+    }
+    if let Some(why) = super::unusable_axes(std::array::from_fn(|r| [matrix[r][0], matrix[r][1], matrix[r][2]])) {
+        return Err(invalid(path, &at, format!("{:?} {why}; expected an invertible affine transform", &matrix[..3])));
     }
     let identity = (0..3).all(|r| (0..4).all(|c| matrix[r][c] == if r == c { 1.0 } else { 0.0 }));
     if identity {

@@ -20,10 +20,8 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     let mut r = lines.expect_record(path, None, "version file-type data-size")?;
     let version = r.expect_word("a version number")?;
     let file_type = r.u64("a file type (0 for ASCII)")?;
-    let mut end = lines.expect_record(path, None, "$EndMeshFormat")?;
-    if end.word() != Some("$EndMeshFormat") {
-        return Err(syntax(path, end.line, "$EndMeshFormat", "more data"));
-    }
+    // The version and the file type are checked before the next line: a binary file has its
+    // binary check number there.
     let v4 = match version {
         "2" | "2.0" | "2.1" | "2.2" => false,
         "4.1" => true,
@@ -38,9 +36,13 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     if file_type != 0 {
         return Err(ImportError::Unsupported {
             path: path.to_owned(),
-            what: "binary Gmsh files".into(),
-            instead: "expected ASCII (file-type 0)".into(),
+            what: "a binary Gmsh file".into(),
+            instead: "expected ASCII (file-type 0): save it again from Gmsh as ASCII (its option Mesh.Binary = 0; in the window, File > Export without 'Save all elements in binary format')".into(),
         });
+    }
+    let mut end = lines.expect_record(path, None, "$EndMeshFormat")?;
+    if end.word() != Some("$EndMeshFormat") {
+        return Err(syntax(path, end.line, "$EndMeshFormat", "more data"));
     }
     let mut tag_index: HashMap<u64, u32> = HashMap::new();
     let mut nodes: Vec<[f64; 3]> = Vec::new();

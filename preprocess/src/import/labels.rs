@@ -90,6 +90,20 @@ pub fn read_labels(path: &Path) -> Result<LabelVolume> {
             return Err(ImportError::UnknownFormat { path: path.to_owned(), expected: ".nii, .nii.gz, .mgh or .mgz" });
         }
     };
+    let axes = std::array::from_fn(|r| [v.affine[r][0], v.affine[r][1], v.affine[r][2]]);
+    let offset_finite = v.affine.iter().all(|row| row[3].is_finite());
+    if let Some(why) = super::unusable_axes(axes)
+        .or_else(|| (!offset_finite).then(|| "has an offset that is not a finite number".into()))
+    {
+        return Err(invalid(
+            path,
+            format!("the voxel-to-world affine ({})", v.frame),
+            format!(
+                "{:?} {why}; expected three independent voxel axes of non-zero size (fix the header's pixdim / srow / quatern fields, or the MGH voxel sizes and direction cosines, in the tool that wrote it)",
+                v.affine
+            ),
+        ));
+    }
     if v.labels.iter().all(|&l| l == 0) {
         return Err(invalid(
             path,
@@ -273,7 +287,8 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
         return Err(invalid(path, "vox_offset", format!("{offset}; expected a whole number of bytes >= 348")));
     }
     let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).unwrap_or(usize::MAX);
-    let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), "the voxel data")?;
+    let what = format!("the voxel data (from vox_offset {offset})");
+    let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), &what)?;
     let labels = voxel_labels(path, bytes, ty, big)?;
     Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes: Vec::new() })
 }

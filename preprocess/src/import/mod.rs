@@ -191,6 +191,32 @@ pub fn assumed_frame(path: &Path) -> &'static str {
 }
 
 /// Standard base64 that accepts data with or without its padding (GIfTI and VTU writers differ).
+/// Why the linear part `m` (rows) of a file's coordinate transform cannot place a mesh, if it
+/// cannot: a value that is not finite, an axis of zero length, or axes in one plane (the
+/// determinant at most 1e-9 of the product of the axes' lengths). `None` when it can.
+fn unusable_axes(m: [[f64; 3]; 3]) -> Option<String> {
+    if m.iter().flatten().any(|v| !v.is_finite()) {
+        return Some("holds a value that is not a finite number".into());
+    }
+    let len = |c: usize| (0..3).map(|r| m[r][c] * m[r][c]).sum::<f64>().sqrt();
+    if let Some(c) = (0..3).find(|&c| len(c) == 0.0) {
+        return Some(format!("maps axis {c} to zero length (a voxel or unit size of 0)"));
+    }
+    if determinant(m).abs() <= 1e-9 * len(0) * len(1) * len(2) {
+        return Some(format!(
+            "is singular (determinant {:e}): it flattens space onto a plane or a line",
+            determinant(m)
+        ));
+    }
+    None
+}
+
+/// The determinant of a 3 x 3 matrix given by rows.
+fn determinant(m: [[f64; 3]; 3]) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
 fn base64_engine() -> base64::engine::GeneralPurpose {
     base64::engine::GeneralPurpose::new(
         &base64::alphabet::STANDARD,
@@ -214,6 +240,9 @@ fn extension(path: &Path) -> (String, bool) {
 fn validate_surface(path: &Path, s: &Surface) -> Result<()> {
     if s.triangles.is_empty() {
         return Err(ImportError::Empty { path: path.to_owned(), what: "triangles" });
+    }
+    if s.vertices.is_empty() {
+        return Err(ImportError::Empty { path: path.to_owned(), what: "vertices" });
     }
     if s.vertices.len() > u32::MAX as usize {
         return Err(invalid(path, "vertices", format!("{} vertices; expected at most {}", s.vertices.len(), u32::MAX)));
