@@ -38,7 +38,7 @@ pub struct GpuParams {
     pub n_partials: u32,
     /// CG iteration cap.
     pub max_iter: u32,
-    /// CG relative tolerance of the loop: a step's is [`STEP_LOOP_MARGIN`] times the settings'.
+    /// CG relative tolerance of the loop: a step's is 0.9 times the settings' (`STEP_LOOP_MARGIN`).
     pub rel_tol: f32,
     /// DOFs (3 per node).
     pub n_dofs: u32,
