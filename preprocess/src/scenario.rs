@@ -73,6 +73,17 @@ pub struct MeshedRequest {
     pub surface: crate::Surface,
 }
 
+/// A size outside what a brain or a piece of one is in millimetres, for a format whose unit is
+/// millimetres ([`crate::import::surface_unit_is_mm`]): 0.17 across is a brain in metres, not
+/// in these files.
+pub fn extent_warning_mm(diagonal: f64) -> Option<String> {
+    (!(1.0..=1000.0).contains(&diagonal)).then(|| {
+        format!(
+            "the surface is {diagonal:.3e} mm across, and its format stores millimetres: a brain is about 170 mm (were the coordinates written in another unit, or scaled?)"
+        )
+    })
+}
+
 /// A surface whose bounding-box diagonal (in the file's unit, which the file does not say) is
 /// neither a brain's size in millimetres (1 to 1,000) nor in metres (0.001 to 1): the warning says
 /// what it would be in each.
@@ -218,7 +229,8 @@ pub fn mesh_request(req: &SurfaceRequest, progress: &dyn Progress) -> Result<Mes
     warnings.extend(surface_warnings(&check, &report));
     let (lo, hi) = surface.bounds();
     let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
-    if let Some(w) = extent_warning(diagonal) {
+    let extent = if crate::import::surface_unit_is_mm(path) { extent_warning_mm } else { extent_warning };
+    if let Some(w) = extent(diagonal) {
         warnings.push(w);
     }
     let mut text = format!(

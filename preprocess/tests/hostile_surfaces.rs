@@ -174,6 +174,18 @@ fn a_surface_of_no_plausible_size_gets_a_warning_with_its_extent() {
     }
     let m = meshed(&write(dir.path(), "mm.obj", scaled(10.0).as_bytes()));
     assert!(!m.warnings.iter().any(|w| w.contains("file units across")), "{:?}", m.warnings);
+    // 0.21 across: a brain-sized piece in metres in an OBJ, which records no unit, but not in a
+    // FreeSurfer surface, which stores millimetres.
+    let m = meshed(&write(dir.path(), "m.obj", scaled(0.05).as_bytes()));
+    assert!(!m.warnings.iter().any(|w| w.contains("across")), "{:?}", m.warnings);
+    let mut fs = freesurfer_surface();
+    let at = fs.windows(2).position(|w| w == b"\n\n").expect("comment end") + 2 + 8;
+    for c in fs[at..at + 4 * 3 * BOX_VERTICES.len()].chunks_exact_mut(4) {
+        let v = f32::from_be_bytes(c.try_into().expect("4 bytes")) * 0.05;
+        c.copy_from_slice(&v.to_be_bytes());
+    }
+    let m = meshed(&write(dir.path(), "lh.pial", &fs));
+    assert!(m.warnings.iter().any(|w| w.contains("mm across, and its format stores millimetres")), "{:?}", m.warnings);
 }
 
 /// A UV sphere of radius 10 (32 rings, 64 segments, outward) as OBJ text, without the triangles

@@ -114,12 +114,25 @@ fn nifti_and_mgh_label_maps_read_with_their_affine() {
         assert!(v.frame.contains("qform (scanner)"), "{}", v.frame);
         assert!(v.notes.iter().any(|n| n.contains("anisotropic voxels")), "{:?}", v.notes);
         assert!(!v.notes.iter().any(|n| n.contains("oblique")), "{:?}", v.notes);
+        assert!(!v.notes.iter().any(|n| n.contains("converted to millimetres")), "{:?}", v.notes);
         let r = v.report();
         assert!(
             r.contains("6 x 5 x 4 voxels of 1.0000 x 1.0000 x 2.5000 mm") && r.contains("  41: 1 voxels, 2.5 mm^3"),
             "{r}"
         );
     }
+    // A header in metres: converted, and said.
+    let mut metres = nifti(false, false);
+    metres[123] = 1;
+    let v = read_labels(&write(dir.path(), "metres.nii", &metres)).expect("read");
+    assert_eq!(v.affine, [[1e3, 0.0, 0.0, -1e4], [0.0, 1e3, 0.0, 2e4], [0.0, 0.0, 2.5e3, -3e4]]);
+    assert!(
+        v.notes
+            .iter()
+            .any(|n| n.contains("metres.nii: the header gives its lengths in metres (xyzt_units): converted")),
+        "{:?}",
+        v.notes
+    );
     // The sform wins over the qform; an oblique one is noted.
     let v = read_labels(&write(dir.path(), "oblique.nii", &nifti(false, true))).expect("read");
     assert!(v.frame.contains("sform (MNI 152)"), "{}", v.frame);

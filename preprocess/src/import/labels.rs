@@ -290,7 +290,15 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
     let what = format!("the voxel data (from vox_offset {offset})");
     let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), &what)?;
     let labels = voxel_labels(path, bytes, ty, big)?;
-    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes: Vec::new() })
+    let mut notes = Vec::new();
+    if unit != 1.0 {
+        let given = if unit > 1.0 { "metres" } else { "micrometres" };
+        notes.push(format!(
+            "{}: the header gives its lengths in {given} (xyzt_units): converted to millimetres",
+            path.display()
+        ));
+    }
+    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes })
 }
 
 fn read_mgh(path: &Path, data: &[u8]) -> Result<LabelVolume> {

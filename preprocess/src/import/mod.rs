@@ -168,6 +168,14 @@ pub fn read_volume(path: &Path) -> Result<VolumeMesh> {
     Ok(mesh)
 }
 
+/// Whether the surface format of `path` fixes its unit as millimetres (GIfTI, FreeSurfer, the
+/// formats [`assumed_frame`] gives millimetres for), so that a size which is a brain's in metres
+/// is wrong there.
+pub fn surface_unit_is_mm(path: &Path) -> bool {
+    let e = extension(path).0;
+    !matches!(e.as_str(), "obj" | "stl" | "ply" | "node" | "ele" | "msh" | "vtu")
+}
+
 /// The coordinate frame and unit a file's numbers are taken in, by its format: the sentence the
 /// mesh reports print, so that nobody has to guess what the importer assumed.
 pub fn assumed_frame(path: &Path) -> &'static str {
@@ -190,7 +198,6 @@ pub fn assumed_frame(path: &Path) -> &'static str {
     }
 }
 
-/// Standard base64 that accepts data with or without its padding (GIfTI and VTU writers differ).
 /// Why the linear part `m` (rows) of a file's coordinate transform cannot place a mesh, if it
 /// cannot: a value that is not finite, an axis of zero length, or axes in one plane (the
 /// determinant at most 1e-9 of the product of the axes' lengths). `None` when it can.
@@ -217,6 +224,7 @@ fn determinant(m: [[f64; 3]; 3]) -> f64 {
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
+/// Standard base64 that accepts data with or without its padding (GIfTI and VTU writers differ).
 fn base64_engine() -> base64::engine::GeneralPurpose {
     base64::engine::GeneralPurpose::new(
         &base64::alphabet::STANDARD,
