@@ -106,6 +106,9 @@ fn bad_input_gives_errors_not_panics() {
     let too_large: Check = |e| matches!(e, ImportError::CountTooLarge { .. } | ImportError::Truncated { .. });
     let truncated: Check = |e| matches!(e, ImportError::Truncated { .. });
     let unsupported: Check = |e| matches!(e, ImportError::Unsupported { .. });
+    let leftover: Check = |e| {
+        matches!(e, ImportError::Syntax { .. }) && e.to_string().contains("the 4 node tags of a type-4 tetrahedron")
+    };
     let empty: Check =
         |e| matches!(e, ImportError::Empty { .. } | ImportError::Syntax { .. } | ImportError::Invalid { .. });
 
@@ -220,6 +223,15 @@ fn bad_input_gives_errors_not_panics() {
             None,
             out_of_range,
         ),
+        // A tag count one short: the last node tag is left over (read as it was, every corner
+        // would have shifted by one).
+        (
+            "ntags.msh",
+            gmsh22().replacen("3 4 2 1 1 10 20 40 50", "3 4 1 1 1 10 20 40 50", 1).into_bytes(),
+            None,
+            leftover,
+        ),
+        ("extra41.msh", gmsh41().replacen("\n2 10 20 40 50\n", "\n2 10 20 40 50 60\n", 1).into_bytes(), None, leftover),
         ("huge.msh", gmsh22().replacen("$Nodes\n8\n", "$Nodes\n1000000000\n", 1).into_bytes(), None, too_large),
         ("huge41.msh", gmsh41().replacen("$Nodes\n2 8", "$Nodes\n2 1000000000", 1).into_bytes(), None, too_large),
         ("inf.msh", gmsh41().replacen("\n-1 0 0.25\n", "\n-1 inf 0.25\n", 1).into_bytes(), None, |e| {

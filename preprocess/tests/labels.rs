@@ -101,7 +101,7 @@ fn expected_counts() -> Vec<(i64, usize)> {
 #[test]
 fn nifti_and_mgh_label_maps_read_with_their_affine() {
     let dir = tempfile::tempdir().expect("dir");
-    let want: Vec<i64> = labels().into_iter().map(i64::from).collect();
+    let want: Vec<i32> = labels().into_iter().map(i32::from).collect();
     // The qform: identity rotation, the offset, the voxel sizes.
     for (name, bytes) in
         [("le.nii", nifti(false, false)), ("be.nii", nifti(true, false)), ("z.nii.gz", gzip(&nifti(false, false)))]
@@ -162,6 +162,10 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
     let mut float = with(70, &16i16.to_le_bytes());
     float.truncate(352);
     float.extend(std::iter::repeat_n(0.5f32.to_le_bytes(), 120).flatten());
+    // int64 labels, one of them past the 32 bits a label is stored in.
+    let mut wide = with(70, &1024i16.to_le_bytes());
+    wide.truncate(352);
+    wide.extend((0..120i64).flat_map(|i| if i == 7 { 1i64 << 40 } else { 2 }.to_le_bytes()));
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         ("cut.nii", good[..400].to_vec(), "the file ends early: reading the voxel data"),
         ("short.nii", good[..200].to_vec(), "the NIfTI-1 header"),
@@ -171,6 +175,7 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
         ("size.nii", with(0, &100i32.to_le_bytes()), "sizeof_hdr"),
         ("zeros.nii", zeros, "every voxel is 0"),
         ("float.nii", float, "voxel 0: value 0.5; expected whole-number labels"),
+        ("wide.nii", wide, "voxel 7: label 1099511627776; expected labels from -2147483648 to 2147483647"),
         (
             "series.nii",
             {
@@ -236,6 +241,17 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
         assert!(msg.contains(name) && msg.contains(want), "{name}: {msg}");
         assert!(!matches!(err, ImportError::Io { .. }), "{name}");
     }
+    // A 4-D header with no frames along its fourth axis: read as the one volume its data holds,
+    // and said.
+    let mut empty_axis = with(40, &4i16.to_le_bytes());
+    empty_axis[48..50].copy_from_slice(&0i16.to_le_bytes());
+    let v = read_labels(&write(dir.path(), "no_frames.nii", &empty_axis)).expect("read");
+    assert_eq!(v.dims, [6, 5, 4]);
+    assert!(
+        v.notes.iter().any(|n| n.contains("no_frames.nii: dim [4, 6, 5, 4, 0] gives an axis of no voxels")),
+        "{:?}",
+        v.notes
+    );
 }
 
 /// A little-endian NIfTI-1 of int16 `labels` on a `dims` grid of 1 mm voxels, its sform a shift

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line};
 use super::limits::check_count;
-use super::text::Lines;
+use super::text::{Lines, Record};
 use super::{FileRegions, VolumeMesh};
 
 pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
@@ -271,7 +271,7 @@ fn gmsh2_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<
                 _ => {}
             }
         }
-        let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
+        let corners = tet_corners(&mut r, ty, "its tags (is the number of tags right?)")?;
         elements.push(Element { tag, line: r.line, corners, physical, entity });
     }
     Ok(())
@@ -296,9 +296,23 @@ fn gmsh4_elements<'a>(path: &'a Path, lines: &mut Lines<'a>, elements: &mut Vec<
                 continue;
             }
             let tag = r.u64("an element tag")?;
-            let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
+            let corners = tet_corners(&mut r, ty, "the element tag")?;
             elements.push(Element { tag, line: r.line, corners, physical: 0, entity });
         }
     }
     Ok(())
+}
+
+/// The corner node tags of a tetrahedron of Gmsh type `ty` (4: four nodes; 11: ten, the corners
+/// first), and nothing after them on the line: a word left over, or a node tag missing, is a
+/// count that does not match the line (`before`: what came before the nodes), which would
+/// otherwise shift every corner by a word.
+fn tet_corners(r: &mut Record<'_>, ty: u64, before: &str) -> Result<[u64; 4]> {
+    let corners = [r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?, r.u64("a node tag")?];
+    let n = if ty == 11 { 10 } else { 4 };
+    for _ in 4..n {
+        r.u64("a node tag (a type-11 tetrahedron has 10)")?;
+    }
+    r.expect_end(&format!("{before} and the {n} node tags of a type-{ty} tetrahedron"))?;
+    Ok(corners)
 }

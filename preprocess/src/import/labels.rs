@@ -7,7 +7,9 @@
 //! Refused, naming the file and the field: a truncated file, a wrong magic number or header
 //! size (NIfTI-2 says so), fewer or more than 3 spatial dimensions with data (a 4-D series beyond
 //! its first frame is refused), an unsupported data type, values that are not whole numbers (an
-//! intensity image, not a label map), and a volume whose every voxel is 0. Noted: anisotropic
+//! intensity image, not a label map), labels outside the 32-bit range (a label is stored in 4
+//! bytes, whatever the file's type: a 512^3 map takes 512 MiB, not the 1 GiB of 8-byte labels),
+//! and a volume whose every voxel is 0. Noted: anisotropic
 //! voxels and an oblique affine, which the report shows. A scaling slope other than 1 (or an
 //! intercept other than 0) is refused: labels are stored as they are.
 
@@ -28,8 +30,9 @@ pub struct LabelVolume {
     pub affine: [[f64; 4]; 3],
     /// Which frame the affine is in, as the file says ("NIfTI sform: scanner", "MGH RAS", ...).
     pub frame: String,
-    /// The label of each voxel, i fastest, then j, then k.
-    pub labels: Vec<i64>,
+    /// The label of each voxel, i fastest, then j, then k (32 bits: label maps' types are 8 to 32
+    /// bits, and a wider label is refused).
+    pub labels: Vec<i32>,
     /// What the reader noticed that the user should know: sentences.
     pub notes: Vec<String>,
 }
@@ -37,11 +40,18 @@ pub struct LabelVolume {
 impl LabelVolume {
     /// The labels present other than 0, ascending, with their voxel counts.
     pub fn label_counts(&self) -> Vec<(i64, usize)> {
+        // By runs of one label (long along i in a label map): a map lookup a run, not a voxel.
         let mut m = std::collections::BTreeMap::new();
-        for &l in self.labels.iter().filter(|&&l| l != 0) {
-            *m.entry(l).or_insert(0usize) += 1;
+        for run in self.labels.chunk_by(|a, b| a == b).filter(|r| r[0] != 0) {
+            *m.entry(i64::from(run[0])).or_insert(0usize) += run.len();
         }
         m.into_iter().collect()
+    }
+
+    /// The label of voxel `(i, j, k)`, which must be in the grid.
+    #[inline]
+    pub fn label(&self, i: usize, j: usize, k: usize) -> i64 {
+        i64::from(self.labels[i + self.dims[0] * (j + self.dims[1] * k)])
     }
 
     /// One voxel's volume, cubic millimetres.
@@ -143,8 +153,8 @@ fn take<'a>(path: &Path, data: &'a [u8], at: usize, n: usize, what: &str) -> Res
     })
 }
 
-/// `count` voxel values of type `ty` from `bytes`, each a whole number.
-fn voxel_labels(path: &Path, bytes: &[u8], ty: PlyType, big: bool) -> Result<Vec<i64>> {
+/// `count` voxel values of type `ty` from `bytes`, each a whole number in the 32-bit range.
+fn voxel_labels(path: &Path, bytes: &[u8], ty: PlyType, big: bool) -> Result<Vec<i32>> {
     let mut out = Vec::with_capacity(bytes.len() / ty.size());
     for (i, b) in bytes.chunks_exact(ty.size()).enumerate() {
         let v = ty.decode(b, big);
@@ -157,7 +167,18 @@ fn voxel_labels(path: &Path, bytes: &[u8], ty: PlyType, big: bool) -> Result<Vec
                 ),
             ));
         }
-        out.push(v as i64);
+        if !(f64::from(i32::MIN)..=f64::from(i32::MAX)).contains(&v) {
+            return Err(invalid(
+                path,
+                format!("voxel {i}"),
+                format!(
+                    "label {v}; expected labels from {} to {} (renumber the labels, for example with FreeSurfer's mri_binarize --replace or nibabel)",
+                    i32::MIN,
+                    i32::MAX
+                ),
+            ));
+        }
+        out.push(v as i32);
     }
     Ok(out)
 }
@@ -242,6 +263,7 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
             format!("scaling {slope} x + {inter}; expected labels stored as they are (slope 0 or 1, intercept 0)"),
         ));
     }
+    let empty_axis = dim[4..=ndim as usize].contains(&0);
     let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
     let pix = [f32_at(80).abs(), f32_at(84).abs(), f32_at(88).abs()];
     // Spatial units: mm (2), m (1), um (3); unknown (0) taken as mm.
@@ -291,6 +313,13 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
     let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), &what)?;
     let labels = voxel_labels(path, bytes, ty, big)?;
     let mut notes = Vec::new();
+    if empty_axis {
+        notes.push(format!(
+            "{}: dim {:?} gives an axis of no voxels past the three spatial ones: read as the single volume its data holds",
+            path.display(),
+            &dim[..=ndim as usize]
+        ));
+    }
     if unit != 1.0 {
         let given = if unit > 1.0 { "metres" } else { "micrometres" };
         notes.push(format!(

@@ -120,6 +120,17 @@ impl<'a> Record<'a> {
         Ok([self.f64(expected)?, self.f64(expected)?, self.f64(expected)?])
     }
 
+    /// Nothing more on the line: `after` says what the line held (a word there is a count that
+    /// does not match the words, not something to skip).
+    pub(super) fn expect_end(&mut self, after: &str) -> Result<()> {
+        match self.tokens.next() {
+            None => Ok(()),
+            Some(w) => {
+                Err(syntax(self.path, self.line, format!("the end of the line after {after}"), format!("{w:?}")))
+            }
+        }
+    }
+
     pub(super) fn expect_keyword(&mut self, keyword: &str) -> Result<()> {
         let w = self.expect_word(keyword)?;
         if w.eq_ignore_ascii_case(keyword) {

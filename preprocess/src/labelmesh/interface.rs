@@ -108,7 +108,7 @@ impl InterfaceReport {
 /// volume's world frame (two triangles per face).
 pub(super) fn voxel_interfaces(v: &LabelVolume, included: &dyn Fn(i64) -> bool) -> BTreeMap<(i64, i64), Vec<Tri>> {
     let [nx, ny, nz] = v.dims;
-    let at = |p: [usize; 3]| v.labels[p[0] + nx * (p[1] + ny * p[2])];
+    let at = |p: [usize; 3]| v.label(p[0], p[1], p[2]);
     // Corner c of the voxel grid is at voxel coordinates c - 1/2.
     let world = |c: [usize; 3]| -> [f64; 3] {
         let q = c.map(|x| x as f64 - 0.5);

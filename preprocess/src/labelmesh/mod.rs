@@ -79,7 +79,7 @@ pub fn voxel_surface(v: &LabelVolume, include: &dyn Fn(i64) -> bool) -> Surface 
             && (i as usize) < nx
             && (j as usize) < ny
             && (k as usize) < nz
-            && include(v.labels[i as usize + nx * (j as usize + ny * k as usize)])
+            && include(v.label(i as usize, j as usize, k as usize))
     };
     let flip = det3(&v.affine) < 0.0;
     let mut index: HashMap<[isize; 3], u32> = HashMap::new();
@@ -181,7 +181,7 @@ pub fn mesh_labels(
     let [nx, ny, nz] = v.dims;
     let label_at = |i: isize, j: isize, k: isize| -> Option<i64> {
         (i >= 0 && j >= 0 && k >= 0 && (i as usize) < nx && (j as usize) < ny && (k as usize) < nz)
-            .then(|| v.labels[i as usize + nx * (j as usize + ny * k as usize)])
+            .then(|| v.label(i as usize, j as usize, k as usize))
             .filter(|&l| included(l))
     };
     let first = v.label_counts().into_iter().map(|(l, _)| l).find(|&l| included(l)).unwrap_or(0);
@@ -316,7 +316,7 @@ pub fn mesh_labels(
 /// surface, label; deepest first) whose depth the voxel centre lies deeper than, else `shell`.
 /// Measurements and tests use it for a label map with a real surface's folding (the project
 /// ships no segmentation); a clinician's comes from NIfTI or MGZ ([`crate::import::read_labels`]).
-pub fn layered_labels(surface: &Surface, voxel_mm: f64, layers: &[(f64, i64)], shell: i64) -> LabelVolume {
+pub fn layered_labels(surface: &Surface, voxel_mm: f64, layers: &[(f64, i32)], shell: i32) -> LabelVolume {
     let h = voxel_mm;
     let (lo, hi) = crate::geometry::bounds(&surface.vertices);
     let dims: [usize; 3] = std::array::from_fn(|k| ((hi[k] - lo[k]) / h).ceil() as usize + 3);
