@@ -92,6 +92,8 @@ pub struct ScenePipeline {
     /// Contact stage, when the scene has instruments.
     pub contact: Option<ContactStage>,
     fracture: Option<FractureStage>,
+    /// What setting the first step's preconditioner up at load took, ms (`None`: nothing was).
+    prepared_ms: Option<f64>,
 }
 
 /// How many times a step is solved again at most because contact nodes would pull an
@@ -154,7 +156,21 @@ impl ScenePipeline {
         // Contact nodes that would pull an instrument are released in the step itself, which
         // is then solved again from the state before it.
         backend.keep_undo(contact.is_some());
-        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture }, fallback))
+        // The first step's multigrid hierarchy set up now (the CPU), not in that step; a scene
+        // with contact or fracture will refresh it, and its worker's copy is made now too.
+        let prepared_ms = match backend.prepare_first_step(contact.is_some() || fracture.is_some()) {
+            Ok(t) => t,
+            Err(BackendError::Step(e)) => return Err(e.into()),
+            // Any other failure is the first step's to report.
+            Err(_) => None,
+        };
+        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, prepared_ms }, fallback))
+    }
+
+    /// What setting the first step's preconditioner up at load took, ms: the CPU's multigrid
+    /// hierarchy ([`Backend::prepare_first_step`]); `None` where nothing was set up.
+    pub fn prepared_ms(&self) -> Option<f64> {
+        self.prepared_ms
     }
 
     /// The backend the scene runs on.

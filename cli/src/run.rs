@@ -149,6 +149,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         args.steps,
         scene.backend().describe()
     );
+    if let Some(t) = scene.prepared_ms() {
+        println!("multigrid hierarchy set up at load for the first step: {t:.1} ms");
+    }
     let mut reports: Vec<SceneReport> = Vec::with_capacity(args.steps);
     let mut frames: Vec<(f64, String)> = Vec::new();
     let mut first_removal = None;

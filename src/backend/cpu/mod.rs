@@ -68,6 +68,14 @@ impl Backend for CpuBackend {
         Ok(rayon::scope(|_| sim.step(state))?)
     }
 
+    fn prepare_first_step(&mut self, refreshes: bool) -> Result<Option<f64>, BackendError> {
+        if self.state.clock.step > 0 {
+            return Ok(None);
+        }
+        let (sim, state) = (&mut self.sim, &self.state);
+        Ok(rayon::scope(|_| sim.prepare_first_step(state, refreshes))?)
+    }
+
     fn keep_undo(&mut self, on: bool) {
         self.undo = on.then(|| (self.state.clone(), Vec::new(), false));
     }

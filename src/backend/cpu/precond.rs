@@ -259,6 +259,14 @@ impl SlidePatch {
     }
 }
 
+/// Whether a hierarchy's `mask` (one flag per DOF) is `constrained` (`None`: nothing).
+fn same_mask(mask: &[bool], constrained: Option<&[bool]>) -> bool {
+    match constrained {
+        Some(c) => mask == c,
+        None => !mask.contains(&true),
+    }
+}
+
 fn mul(b: &Block, v: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|r| b[3 * r] * v[0] + b[3 * r + 1] * v[1] + b[3 * r + 2] * v[2])
 }
@@ -488,6 +496,9 @@ pub(super) struct StepPreconditioner {
     /// Whether the hierarchy was set up or refreshed from this step's matrix (a refresh that
     /// landed from the worker is from an earlier step's: the stall rule still watches it).
     fresh: bool,
+    /// The hierarchy was set up ahead of the first step ([`Self::prepare_ahead`]) and no step
+    /// has used it yet.
+    ahead: bool,
 }
 
 impl StepPreconditioner {
@@ -515,7 +526,23 @@ impl StepPreconditioner {
         self.stiffened.sort_unstable();
         self.stiffened.dedup();
         let mut fresh = false;
+        // The first step, where the hierarchy was set up ahead of it for this step's matrix:
+        // that step's own setup, made earlier. Where the step's mask, springs or mask of
+        // elements are not those it was made for (the groups or the elements were changed
+        // before the first step), it is a kept hierarchy as any other.
+        let first = req.advance && std::mem::take(&mut self.ahead);
         let rebuild = match &mut self.multigrid {
+            Some(k)
+                if first
+                    && !req.new_pattern
+                    && k.settings == req.amg
+                    && k.removed == req.removed_elements
+                    && k.springs == self.stiffened
+                    && same_mask(&k.mask, constrained) =>
+            {
+                fresh = true;
+                PrecondRebuild::Setup
+            }
             Some(k) if !req.new_pattern && k.settings == req.amg => {
                 let landed = req.advance && k.land(req.refresh_lag);
                 // DOFs the hierarchy holds constrained that are free now (released), and free
@@ -616,6 +643,35 @@ impl StepPreconditioner {
             self.fresh = fresh;
         }
         (rebuild, ms(t0))
+    }
+
+    /// Sets the multigrid hierarchy up for the first step's matrix `a` and mask, before that
+    /// step (at scene load: [`super::Simulator::prepare_first_step`]). The first step then
+    /// takes it as its own setup, reports it as such and costs no more than the others; the
+    /// results are the same to the bit. With `spare`, the worker's copies of the hierarchy and
+    /// the matrix are made now too (a scene whose hierarchy will be refreshed: contact,
+    /// fracture), so that the first refresh asked for copies nothing on the step's thread: that
+    /// copy's fresh pages took 18-24 ms of the blunt dissection's step 43. Nothing where a
+    /// hierarchy is kept already or the preconditioner is not multigrid. The time, ms.
+    pub(super) fn prepare_ahead(
+        &mut self,
+        a: &BlockCsr,
+        constrained: Option<&[bool]>,
+        req: PrecondRequest<'_>,
+        spare: bool,
+    ) -> Option<f64> {
+        if req.kind != PreconditionerKind::Amg || self.multigrid.is_some() {
+            return None;
+        }
+        let t0 = Instant::now();
+        self.prepare(a, constrained, PrecondRequest { advance: false, ..req });
+        let k = self.multigrid.as_mut()?;
+        if spare {
+            k.spare = Some(k.amg.clone());
+            k.spare_matrix = Some(a.clone());
+        }
+        self.ahead = true;
+        Some(ms(t0))
     }
 
     /// The iterations a step's solve may run with a hierarchy kept from an earlier step before

@@ -288,6 +288,37 @@ impl Simulator {
         &mut self.ws.v_prev
     }
 
+    /// Sets up now what the first step from `state` would set up inside itself: the multigrid
+    /// hierarchy (projected path), from the matrix that step assembles and the constraints it
+    /// marks, so that the first step costs what the others do (its setup took 26-29 ms of the
+    /// blunt dissection's first step, against about 5 ms for a step). That step reports the
+    /// setup (with no time) and gives the same results to the bit, unless the groups or the
+    /// element mask change before it, when it keeps the hierarchy as a later step would. With
+    /// `refreshes` (a scene with contact or fracture, whose hierarchy will be refreshed) the
+    /// worker's copies are made now too. The element phase's warm-start rotations are left as
+    /// they were. The time, ms; `None` where there is nothing to set up (block inverses, the
+    /// rearranged path, a hierarchy kept already).
+    pub fn prepare_first_step(&mut self, state: &State, refreshes: bool) -> Result<Option<f64>, StepError> {
+        let s = self.settings;
+        let kind = s.preconditioner.for_cpu(self.model.num_nodes(), self.model.can_fracture());
+        if kind != crate::solve::PreconditionerKind::Amg || s.boundary != crate::step::BoundaryPath::Projected {
+            return Ok(None);
+        }
+        let t = Instant::now();
+        let (dt, c) = (s.dt_s, s.system_coefficients());
+        let frames = self.ws.frames.clone();
+        self.element_pass(&state.x);
+        self.ws.frames = frames;
+        self.assemble_matrix(c.stiffness, c.mass);
+        self.mark_constraints(&state.x, state.clock.time_s + dt, Some(dt))?;
+        self.add_slides(&state.x, dt * dt, dt);
+        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, floor_relative(s.rel_tol));
+        let ws = &mut self.ws;
+        let elements = (&ws.elems[..], ws.coefficients);
+        let opt = solve_options(&s, &self.model, &self.active, floor, &ws.slide_nodes, elements);
+        Ok(ws.solve.prepare_ahead(&ws.a, &ws.marks, opt, refreshes).map(|_| ms(t)))
+    }
+
     /// Advances `state` by one implicit Euler step.
     pub fn step(&mut self, state: &mut State) -> Result<StepReport, StepError> {
         let t_start = Instant::now();

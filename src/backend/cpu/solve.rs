@@ -197,6 +197,23 @@ impl ConstrainedSolve {
         }
     }
 
+    /// Sets up the first step's preconditioner ahead of it from that step's matrix `a` and
+    /// `marks` ([`StepPreconditioner::prepare_ahead`]); the projected path's multigrid only
+    /// (the rearranged path sets its hierarchy up for the free block it rearranges). The time,
+    /// ms; `None` where nothing was set up.
+    pub(super) fn prepare_ahead(
+        &mut self,
+        a: &BlockCsr,
+        marks: &DofMarks,
+        opt: SolveOptions<'_>,
+        spare: bool,
+    ) -> Option<f64> {
+        if opt.boundary != BoundaryPath::Projected {
+            return None;
+        }
+        self.pre.prepare_ahead(a, Some(&marks.fixed), opt.request(opt.rest, false), spare)
+    }
+
     /// `(A sol)_d` for prescribed DOF `d` after [`Self::solve`]: from the rearranged path's
     /// constraint rows, or a row of `A` on the projected path.
     pub(super) fn constraint_row(&self, a: &BlockCsr, sol: &[f64], boundary: BoundaryPath, d: usize) -> f64 {
