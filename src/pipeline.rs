@@ -156,18 +156,19 @@ impl ScenePipeline {
         // Contact nodes that would pull an instrument are released in the step itself, which
         // is then solved again from the state before it.
         backend.keep_undo(contact.is_some());
-        // The first step's multigrid hierarchy set up now (the CPU), not in that step; a scene
-        // with contact or fracture will refresh it, and its worker's copy is made now too.
+        // The first step's multigrid hierarchy set up now, not in that step; a scene with
+        // contact or fracture will refresh it, and its worker's copy is made now too.
         let prepared_ms = match backend.prepare_first_step(contact.is_some() || fracture.is_some()) {
             Ok(t) => t,
             Err(BackendError::Step(e)) => return Err(e.into()),
-            // Any other failure is the first step's to report.
+            // A device's failure (a read-back, a buffer it could not make) leaves no hierarchy:
+            // the first step sets one up itself and reports the failure if it comes again.
             Err(_) => None,
         };
         Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, prepared_ms }, fallback))
     }
 
-    /// What setting the first step's preconditioner up at load took, ms: the CPU's multigrid
+    /// What setting the first step's preconditioner up at load took, ms: the multigrid
     /// hierarchy ([`Backend::prepare_first_step`]); `None` where nothing was set up.
     pub fn prepared_ms(&self) -> Option<f64> {
         self.prepared_ms

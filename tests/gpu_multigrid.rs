@@ -462,3 +462,34 @@ fn held_nodes_that_slide_now_get_the_correction_and_their_diagonal() {
     println!("{released} released DOFs on {} sliding nodes: device within {err:.2e} of the host's", sliding.len());
     assert!(err <= 1e-5, "the preconditioners differ by {err:e} of max |z|");
 }
+
+/// The hierarchy set up before the first step ([`GpuSimulator::prepare_first_step`], at scene
+/// load) gives the steps of one set up in the first step: the same iterations, rebuilds and
+/// positions to the bit on this adapter, the first step reporting the setup, the worker's
+/// refreshes (their copy made ahead) landing as before.
+#[test]
+fn a_hierarchy_set_up_before_the_first_step_gives_the_same_steps() {
+    let Some(ctx) = context() else { return };
+    let settings = StepSettings { amg_refresh_every: 2, amg_refresh_lag: 1, ..multigrid(1e-6) };
+    let cpu = cube([6, 6, 7], settings);
+    let run = |ahead: bool| {
+        let mut gpu = GpuSimulator::new(ctx.clone(), cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu");
+        if ahead {
+            assert!(gpu.prepare_first_step(true).expect("prepared").is_some());
+            assert!(gpu.multigrid().is_some(), "set up before the first step");
+            assert!(gpu.prepare_first_step(true).expect("once").is_none(), "nothing more to set up");
+        }
+        let reports: Vec<_> = (0..6).map(|_| gpu.step().expect("gpu step")).collect();
+        (gpu.positions().expect("positions"), reports)
+    };
+    let (x_ahead, r_ahead) = run(true);
+    let (x_in, r_in) = run(false);
+    assert_eq!(r_ahead[0].precond_rebuild, PrecondRebuild::Setup);
+    assert!(r_in.iter().any(|r| r.precond_rebuild == PrecondRebuild::Refreshed), "refreshes landed");
+    for (a, b) in r_ahead.iter().zip(&r_in) {
+        assert_eq!(a.precond_rebuild, b.precond_rebuild, "step {}", a.step);
+        assert_eq!(a.cg.iterations, b.cg.iterations, "step {}", a.step);
+    }
+    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&x_ahead), bits(&x_in), "the positions after 6 steps, to the bit");
+}

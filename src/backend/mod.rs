@@ -88,10 +88,10 @@ pub trait Backend: Send {
     /// Advances one implicit Euler step.
     fn step(&mut self) -> Result<StepReport, BackendError>;
     /// Sets up now, before the first step, what that step would set up inside itself (the
-    /// CPU's multigrid hierarchy), so that the first step costs what the others do; with
-    /// `refreshes` (a scene whose hierarchy will be refreshed: contact, fracture) the refresh
-    /// worker's copies are made now too. The time it took, ms; `None` where nothing was set up
-    /// (the default: the GPU sets its hierarchy up in its first step still).
+    /// multigrid hierarchy, on both backends), so that the first step costs what the others
+    /// do; with `refreshes` (a scene whose hierarchy will be refreshed: contact, fracture) the
+    /// refresh worker's copies are made now too. The time it took, ms; `None` where nothing
+    /// was set up (the default).
     fn prepare_first_step(&mut self, refreshes: bool) -> Result<Option<f64>, BackendError> {
         let _ = refreshes;
         Ok(None)

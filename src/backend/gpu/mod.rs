@@ -130,6 +130,10 @@ impl Backend for GpuSimulator {
         Ok(GpuSimulator::step(self)?)
     }
 
+    fn prepare_first_step(&mut self, refreshes: bool) -> Result<Option<f64>, BackendError> {
+        Ok(GpuSimulator::prepare_first_step(self, refreshes)?)
+    }
+
     fn positions(&self) -> Result<Cow<'_, [f64]>, BackendError> {
         Ok(Cow::Owned(GpuSimulator::positions(self)?))
     }

@@ -485,6 +485,15 @@ impl GpuMultigrid {
         &self.amg
     }
 
+    /// Makes the worker's copy of the host's hierarchy now (before the first step, for a scene
+    /// whose hierarchy will be refreshed), so that the first request copies nothing on the
+    /// step's thread.
+    pub(crate) fn make_spare(&mut self) {
+        if self.spare.is_none() {
+            self.spare = Some(self.amg.clone());
+        }
+    }
+
     /// Starts refreshing the hierarchy from `a` (a step's matrix) and `mask` (its constrained
     /// DOFs) on a worker thread; the device keeps the cycle it has until [`Self::land`] uploads
     /// the new one. Nothing when a refresh is running already.

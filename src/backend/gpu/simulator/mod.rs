@@ -73,8 +73,11 @@ pub struct GpuSimulator {
     /// The fracture candidates' count of the last step's stresses, read with the step's end;
     /// taken by [`GpuSimulator::fracture_candidates`], dropped when the state changes.
     fracture_count: Cell<Option<u32>>,
-    /// The multigrid hierarchy (`preconditioner = "amg"`), from the first step on.
+    /// The multigrid hierarchy (`preconditioner = "amg"`), from the first step on (or from
+    /// [`GpuSimulator::prepare_first_step`]).
     multigrid: Option<GpuMultigrid>,
+    /// The hierarchy was set up before the first step for its matrix, and no step used it yet.
+    multigrid_ahead: bool,
 }
 
 /// Copies each `(from, to)` buffer pair whole, in one submission.
@@ -159,6 +162,7 @@ impl GpuSimulator {
             many_iterations: Vec::new(),
             fracture_count: Cell::new(None),
             multigrid: None,
+            multigrid_ahead: false,
         })
     }
 
@@ -173,7 +177,9 @@ impl GpuSimulator {
 
     /// Records `passes` as one compute pass, writing timestamps `begin`/`end` when timed.
     fn encode(&self, enc: &mut wgpu::CommandEncoder, passes: &[&Pass], begin: Option<u32>, end: Option<u32>) {
-        let timestamp_writes = self.timer.as_ref().map(|t| wgpu::ComputePassTimestampWrites {
+        // A pass timed at neither end writes no timestamps (wgpu refuses writes with neither).
+        let timed = begin.is_some() || end.is_some();
+        let timestamp_writes = self.timer.as_ref().filter(|_| timed).map(|t| wgpu::ComputePassTimestampWrites {
             query_set: &t.set,
             beginning_of_pass_write_index: begin,
             end_of_pass_write_index: end,
@@ -663,6 +669,8 @@ impl GpuSimulator {
     /// (removed tissue adds no inertia or weight); only they are uploaded.
     pub fn set_active(&mut self, active: &[f64]) {
         self.fracture_count.set(None);
+        // A hierarchy set up ahead of the first step is not that step's own any more.
+        self.multigrid_ahead = false;
         self.upload(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
         let mass = self.model.active_mass(active);
         self.upload(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));

@@ -42,6 +42,12 @@ impl GpuSimulator {
             return Ok(PrecondRebuild::Kept);
         }
         if let Some(m) = &mut self.multigrid {
+            // Set up before the first step from its matrix and mask: that step's own setup.
+            if std::mem::take(&mut self.multigrid_ahead)
+                && m.hierarchy().constrained().iter().zip(&self.mask).all(|(&held, &now)| held == (now != 0))
+            {
+                return Ok(PrecondRebuild::Setup);
+            }
             let landed = m.land(s.amg_refresh_lag.max(1), self.traffic.writer(&self.ctx.queue))?;
             return Ok(if landed { PrecondRebuild::Refreshed } else { PrecondRebuild::Kept });
         }
@@ -56,6 +62,58 @@ impl GpuSimulator {
         self.traffic.uploaded(made.setup_bytes);
         self.multigrid = Some(made);
         Ok(PrecondRebuild::Setup)
+    }
+
+    /// Sets the multigrid hierarchy up before the first step, as that step would have (at scene
+    /// load): the step's constraints marked and uploaded, its element phase and matrix run on
+    /// the device (the element frames kept as they were), the matrix read back and the
+    /// hierarchy made and uploaded. The first step then takes it as its own setup (reports it,
+    /// with no time), where its mask is the one it was made for and no element mask was set
+    /// since. With `refreshes` (a scene with contact or fracture) the worker's copy of the
+    /// host's hierarchy is made now too. The time, ms; `None` without multigrid, after the
+    /// first step or where a node slides in two groups (the step refuses that, by name).
+    pub fn prepare_first_step(&mut self, refreshes: bool) -> Result<Option<f64>, GpuError> {
+        let s = self.settings;
+        if s.preconditioner != PreconditionerKind::Amg || self.multigrid.is_some() || self.clock.step > 0 {
+            return Ok(None);
+        }
+        let t = Instant::now();
+        let dt = s.dt_s;
+        self.marks.mark(&self.groups, &self.model.mesh.rest, self.clock.time_s + dt);
+        if self.marks.repeated_slide.is_some() {
+            return Ok(None);
+        }
+        self.upload_constraints();
+        let c = s.system_coefficients();
+        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
+        let mut params = self.params.with_step(&s, self.fixed.len() as u32, false, floor);
+        params.n_slides = self.marks.sliding.len() as u32;
+        self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
+        self.upload(&self.bufs.counters, 0, &[0u8; 16]);
+        let dev = &self.ctx.device;
+        let size = self.bufs.frames.size();
+        let saved = context::created(dev, || {
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("element frames before the first step's setup"),
+                size,
+                usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        })?;
+        let mut enc = dev.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&self.bufs.frames, 0, &saved, 0, size);
+        let p = &self.passes;
+        self.encode(&mut enc, &[&p.element, &p.matrix, &p.slide_add], None, None);
+        enc.copy_buffer_to_buffer(&saved, 0, &self.bufs.frames, 0, size);
+        self.submit_encoder(enc);
+        self.prepare_multigrid()?;
+        if let Some(m) = &mut self.multigrid {
+            if refreshes {
+                m.make_spare();
+            }
+            self.multigrid_ahead = true;
+        }
+        Ok(Some(ms(t)))
     }
 
     /// With multigrid, after a step: asks the worker for a refresh from this step's matrix
