@@ -107,8 +107,25 @@ impl ScenePipeline {
         Self::new_on(spec, kind, None)
     }
 
-    /// As [`ScenePipeline::new`], on a GPU context the caller opened.
+    /// As [`ScenePipeline::new`], on a GPU context the caller opened. The first step's
+    /// preconditioner is set up here ([`ScenePipeline::prepare_first_step`]); where the device
+    /// failed at that, the second value says so (the first step sets it up itself).
     pub fn new_on(
+        spec: SceneSpec,
+        kind: BackendKind,
+        ctx: Option<GpuDevice>,
+    ) -> Result<(Self, Option<String>), SceneError> {
+        let (mut scene, mut note) = Self::new_unprepared_on(spec, kind, ctx)?;
+        if let Some(why) = scene.prepare_first_step()? {
+            note = Some(note.map_or_else(|| why.clone(), |n| format!("{n}; {why}")));
+        }
+        Ok((scene, note))
+    }
+
+    /// As [`ScenePipeline::new_on`] without the first step's setup: for a caller that builds
+    /// the scene on one thread (the editor's UI) and steps it on another, where it calls
+    /// [`ScenePipeline::prepare_first_step`] (the setup is 40-80 ms on the blunt dissection).
+    pub fn new_unprepared_on(
         mut spec: SceneSpec,
         kind: BackendKind,
         ctx: Option<GpuDevice>,
@@ -156,20 +173,33 @@ impl ScenePipeline {
         // Contact nodes that would pull an instrument are released in the step itself, which
         // is then solved again from the state before it.
         backend.keep_undo(contact.is_some());
-        // The first step's multigrid hierarchy set up now, not in that step; a scene with
-        // contact or fracture will refresh it, and its worker's copy is made now too.
-        let prepared_ms = match backend.prepare_first_step(contact.is_some() || fracture.is_some()) {
-            Ok(t) => t,
-            Err(BackendError::Step(e)) => return Err(e.into()),
-            // A device's failure (a read-back, a buffer it could not make) leaves no hierarchy:
-            // the first step sets one up itself and reports the failure if it comes again.
-            Err(_) => None,
-        };
-        Ok((Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, prepared_ms }, fallback))
+        let scene = Self { backend, name: spec.name, base_groups: spec.groups, contact, fracture, prepared_ms: None };
+        Ok((scene, fallback))
+    }
+
+    /// Sets the first step's multigrid hierarchy up now, not in that step
+    /// ([`Backend::prepare_first_step`]); a scene with contact or fracture will likely refresh
+    /// it, and its worker's copy is made now too. Before the first step only (nothing after).
+    /// Returns a note where the device failed at it (a read-back, a buffer it could not make):
+    /// that leaves no hierarchy, and the first step sets one up itself, reporting the failure
+    /// if it comes again. An error where the constraints cannot be marked (as the first step's
+    /// would be).
+    pub fn prepare_first_step(&mut self) -> Result<Option<String>, SceneError> {
+        let refreshes = self.contact.is_some() || self.fracture.is_some();
+        match self.backend.prepare_first_step(refreshes) {
+            Ok(t) => {
+                self.prepared_ms = self.prepared_ms.or(t);
+                Ok(None)
+            }
+            Err(BackendError::Step(e)) => Err(e.into()),
+            Err(e) => {
+                Ok(Some(format!("the multigrid setup before the first step failed ({e}): the first step sets it up")))
+            }
+        }
     }
 
     /// What setting the first step's preconditioner up at load took, ms: the multigrid
-    /// hierarchy ([`Backend::prepare_first_step`]); `None` where nothing was set up.
+    /// hierarchy ([`ScenePipeline::prepare_first_step`]); `None` where nothing was set up.
     pub fn prepared_ms(&self) -> Option<f64> {
         self.prepared_ms
     }

@@ -208,65 +208,93 @@ fn solves_between_steps_leave_the_multigrid_steps_as_they_were() {
 
 /// The first step's hierarchy set up ahead of it (at scene load) gives that step and the ones
 /// after it the results of a hierarchy set up in the step, to the bit, refreshes on the worker
-/// included (their copy made ahead too); the first step reports the setup. Where the groups
-/// change between the setup and the first step, that step takes the hierarchy as a kept one
-/// (the captured DOFs projected out) and solves to the same answer.
+/// included (their copy made ahead too); the first step reports the setup. So it does where
+/// the groups, the element mask or the refreshes' lag differ, or a static solve comes first:
+/// the first step then sets a hierarchy up afresh.
 #[test]
 fn a_hierarchy_set_up_at_load_gives_the_steps_of_one_set_up_in_the_first_step() {
     use fissure::constraints::{ConstraintGroup, Motion};
     let problem = CubeProblem { nodes: [7; 3], ..Default::default() };
-    let settings = StepSettings {
+    let base = StepSettings {
         preconditioner: PreconditionerKind::Amg,
         rel_tol: 1e-10,
         amg_refresh_every: 2,
         amg_refresh_lag: 1,
         ..Default::default()
     };
-    let run = |ahead: bool, extra_group: bool| {
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    enum Before {
+        Nothing,
+        Group,
+        Mask,
+        Static,
+    }
+    let run = |ahead: bool, before: Before, settings: StepSettings| {
         let mut sim = problem.build(settings).expect("cube");
         let mut state = sim.rest_state();
-        let prepared = sim.prepare_first_step(&state, true).expect("prepared");
-        assert!(prepared.is_some(), "multigrid on the projected path is set up ahead");
-        if !ahead {
-            // A fresh simulator, stepped without the setup ahead.
-            sim = problem.build(settings).expect("cube");
+        if ahead {
+            let prepared = sim.prepare_first_step(&state, true).expect("prepared");
+            assert!(prepared.is_some(), "multigrid on the projected path is set up ahead");
+            assert!(sim.prepare_first_step(&state, true).expect("again").is_none(), "once");
         }
-        if extra_group {
-            // A side column held after the setup: DOFs the hierarchy holds free.
-            let side: Vec<u32> = (0..sim.model.num_nodes() as u32)
-                .filter(|&n| sim.model.mesh.rest[n as usize][0] == 0.0 && sim.model.mesh.rest[n as usize][1] == 0.0)
-                .collect();
-            assert!(!side.is_empty());
-            sim.groups.push(ConstraintGroup::new("side", side, Motion::Fixed));
+        match before {
+            Before::Nothing => {}
+            Before::Group => {
+                // A side column held after the setup: DOFs the hierarchy holds free.
+                let rest = &sim.model.mesh.rest;
+                let side: Vec<u32> = (0..rest.len() as u32)
+                    .filter(|&n| rest[n as usize][0] == 0.0 && rest[n as usize][1] == 0.0)
+                    .collect();
+                assert!(!side.is_empty());
+                sim.groups.push(ConstraintGroup::new("side", side, Motion::Fixed));
+            }
+            Before::Mask => {
+                let mut active = vec![1.0; sim.model.num_tets()];
+                active[0] = 0.0;
+                sim.set_active(&active);
+            }
+            Before::Static => {
+                let mut at_rest = sim.rest_state();
+                sim.solve_static(&mut at_rest, 1, 1e-8).expect("static");
+            }
         }
         let reports: Vec<_> = (0..8).map(|_| sim.step(&mut state).expect("step")).collect();
         (state.x, reports)
     };
-    let (x_ahead, r_ahead) = run(true, false);
-    let (x_in, r_in) = run(false, false);
-    assert_eq!(r_ahead[0].precond_rebuild, PrecondRebuild::Setup, "the first step reports the setup");
     let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-    assert_eq!(bits(&x_ahead), bits(&x_in), "the final positions, to the bit");
-    for (a, b) in r_ahead.iter().zip(&r_in) {
-        assert_eq!(a.precond_rebuild, b.precond_rebuild, "step {}", a.step);
-        assert_eq!(a.cg.iterations, b.cg.iterations, "step {}", a.step);
-        assert_eq!(a.cg.rel_residual.to_bits(), b.cg.rel_residual.to_bits(), "step {}", a.step);
-        for (ga, gb) in a.reactions.iter().zip(&b.reactions) {
-            assert_eq!(bits(&ga.force_n), bits(&gb.force_n), "step {} {}", a.step, ga.name);
+    // The first entry where two position vectors differ in their bits (`None`: none).
+    let first_difference = |a: &[f64], b: &[f64]| {
+        (a.len() != b.len())
+            .then_some(a.len().min(b.len()))
+            .or_else(|| a.iter().zip(b).position(|(x, y)| x.to_bits() != y.to_bits()))
+    };
+    let lag0 = StepSettings { amg_refresh_lag: 0, ..base };
+    for (before, settings) in [
+        (Before::Nothing, base),
+        (Before::Nothing, lag0),
+        (Before::Group, base),
+        (Before::Mask, base),
+        (Before::Static, base),
+    ] {
+        let (x_ahead, r_ahead) = run(true, before, settings);
+        let (x_in, r_in) = run(false, before, settings);
+        let case = format!("{before:?}, lag {}", settings.amg_refresh_lag);
+        if before != Before::Static {
+            assert_eq!(r_ahead[0].precond_rebuild, PrecondRebuild::Setup, "{case}: the first step reports the setup");
+        }
+        assert!(r_in.iter().any(|r| r.precond_rebuild == PrecondRebuild::Refreshed), "{case}: refreshes ran");
+        assert_eq!(first_difference(&x_ahead, &x_in), None, "{case}: the final positions, to the bit");
+        assert_eq!(r_ahead.len(), r_in.len());
+        for (a, b) in r_ahead.iter().zip(&r_in) {
+            assert_eq!(a.precond_rebuild, b.precond_rebuild, "{case}: step {}", a.step);
+            assert_eq!(a.cg.iterations, b.cg.iterations, "{case}: step {}", a.step);
+            assert_eq!(a.cg.rel_residual.to_bits(), b.cg.rel_residual.to_bits(), "{case}: step {}", a.step);
+            assert_eq!(a.reactions.len(), b.reactions.len());
+            for (ga, gb) in a.reactions.iter().zip(&b.reactions) {
+                assert_eq!(bits(&ga.force_n), bits(&gb.force_n), "{case}: step {} {}", a.step, ga.name);
+            }
         }
     }
-    assert!(r_in.iter().any(|r| r.precond_rebuild == PrecondRebuild::Refreshed), "the worker's refreshes ran");
-    // Groups changed after the setup: a kept hierarchy at the first step, the same answer.
-    let (x_changed, r_changed) = run(true, true);
-    let (x_changed_in, r_changed_in) = run(false, true);
-    assert_ne!(r_changed[0].precond_rebuild, PrecondRebuild::Setup, "the hierarchy is not the first step's own");
-    assert_eq!(r_changed_in[0].precond_rebuild, PrecondRebuild::Setup);
-    for r in &r_changed {
-        assert!(r.cg.converged, "step {}: {:?}", r.step, r.cg);
-    }
-    let scale = x_changed.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let diff = x_changed.iter().zip(&x_changed_in).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-    assert!(diff <= 1e-8 * scale, "positions differ by {diff:e}");
     // A scene's pipeline sets its multigrid up at load; with block inverses there is nothing to.
     for (pre, ahead) in [(PreconditionerKind::Amg, true), (PreconditionerKind::BlockJacobi, false)] {
         let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");

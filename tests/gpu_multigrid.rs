@@ -466,30 +466,44 @@ fn held_nodes_that_slide_now_get_the_correction_and_their_diagonal() {
 /// The hierarchy set up before the first step ([`GpuSimulator::prepare_first_step`], at scene
 /// load) gives the steps of one set up in the first step: the same iterations, rebuilds and
 /// positions to the bit on this adapter, the first step reporting the setup, the worker's
-/// refreshes (their copy made ahead) landing as before.
+/// refreshes (their copy made ahead) landing as before; so it does where the element mask is
+/// set between the setup and the first step (that step then sets one up afresh).
 #[test]
 fn a_hierarchy_set_up_before_the_first_step_gives_the_same_steps() {
     let Some(ctx) = context() else { return };
     let settings = StepSettings { amg_refresh_every: 2, amg_refresh_lag: 1, ..multigrid(1e-6) };
     let cpu = cube([6, 6, 7], settings);
-    let run = |ahead: bool| {
+    let run = |ahead: bool, masked: bool| {
         let mut gpu = GpuSimulator::new(ctx.clone(), cpu.model.clone(), cpu.groups.clone(), settings).expect("gpu");
         if ahead {
             assert!(gpu.prepare_first_step(true).expect("prepared").is_some());
             assert!(gpu.multigrid().is_some(), "set up before the first step");
             assert!(gpu.prepare_first_step(true).expect("once").is_none(), "nothing more to set up");
         }
+        if masked {
+            let mut active = vec![1.0; cpu.model.num_tets()];
+            active[0] = 0.0;
+            gpu.set_active(&active);
+        }
         let reports: Vec<_> = (0..6).map(|_| gpu.step().expect("gpu step")).collect();
         (gpu.positions().expect("positions"), reports)
     };
-    let (x_ahead, r_ahead) = run(true);
-    let (x_in, r_in) = run(false);
-    assert_eq!(r_ahead[0].precond_rebuild, PrecondRebuild::Setup);
-    assert!(r_in.iter().any(|r| r.precond_rebuild == PrecondRebuild::Refreshed), "refreshes landed");
-    for (a, b) in r_ahead.iter().zip(&r_in) {
-        assert_eq!(a.precond_rebuild, b.precond_rebuild, "step {}", a.step);
-        assert_eq!(a.cg.iterations, b.cg.iterations, "step {}", a.step);
+    // The first entry where two position vectors differ in their bits (`None`: none).
+    let first_difference = |a: &[f64], b: &[f64]| {
+        (a.len() != b.len())
+            .then_some(a.len().min(b.len()))
+            .or_else(|| a.iter().zip(b).position(|(x, y)| x.to_bits() != y.to_bits()))
+    };
+    for masked in [false, true] {
+        let (x_ahead, r_ahead) = run(true, masked);
+        let (x_in, r_in) = run(false, masked);
+        assert_eq!(r_ahead[0].precond_rebuild, PrecondRebuild::Setup, "masked {masked}");
+        assert!(r_in.iter().any(|r| r.precond_rebuild == PrecondRebuild::Refreshed), "refreshes landed");
+        assert_eq!(r_ahead.len(), r_in.len());
+        for (a, b) in r_ahead.iter().zip(&r_in) {
+            assert_eq!(a.precond_rebuild, b.precond_rebuild, "masked {masked}: step {}", a.step);
+            assert_eq!(a.cg.iterations, b.cg.iterations, "masked {masked}: step {}", a.step);
+        }
+        assert_eq!(first_difference(&x_ahead, &x_in), None, "masked {masked}: the positions after 6 steps, to the bit");
     }
-    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-    assert_eq!(bits(&x_ahead), bits(&x_in), "the positions after 6 steps, to the bit");
 }

@@ -153,7 +153,9 @@ impl Preview {
             None => (None, None),
         };
         let dt = spec.settings.dt_s;
-        let (pipeline, fallback) = ScenePipeline::new_on(spec, kind, gpu).map_err(|e| e.to_string())?;
+        // The first step's setup is left to the preview thread (40-80 ms on the blunt
+        // dissection), so that starting a preview does not hold the UI up for it.
+        let (pipeline, fallback) = ScenePipeline::new_unprepared_on(spec, kind, gpu).map_err(|e| e.to_string())?;
         let backend = match fallback {
             Some(why) => why,
             None => pipeline.backend().describe(),
@@ -211,6 +213,10 @@ impl Drop for Preview {
 }
 
 fn run(mut p: ScenePipeline, dt: f64, rx: Receiver<Command>, tx: Sender<Frame>, mut feed: Option<HapticFeed>) {
+    // The first step's multigrid set up before it. What fails here (constraints that cannot be
+    // marked, a device's read-back) fails again in the first step, which reports it in its
+    // frame; a hierarchy not set up here is set up by that step.
+    let _ = p.prepare_first_step();
     // Rest positions once, not per step (the CPU frames carry displacements).
     let rest = p.backend().model().rest_flat();
     let mut playing = false;

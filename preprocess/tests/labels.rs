@@ -185,6 +185,15 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
             },
             "time series",
         ),
+        (
+            "negative.nii",
+            {
+                let mut s = with(40, &4i16.to_le_bytes());
+                s[48..50].copy_from_slice(&(-2i16).to_le_bytes());
+                s
+            },
+            "a negative size",
+        ),
         ("type.nii", with(70, &32i16.to_le_bytes()), "NIfTI datatype 32"),
         ("scaled.nii", with(112, &2f32.to_le_bytes()), "scl_slope"),
         (

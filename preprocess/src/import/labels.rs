@@ -226,6 +226,13 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
             format!("{:?}; expected 3 spatial dimensions of at least 1 voxel", &dim[..4]),
         ));
     }
+    if dim[4..=ndim as usize].iter().any(|&d| d < 0) {
+        return Err(invalid(
+            path,
+            "dim",
+            format!("{:?}: a negative size; expected sizes of 0 or more", &dim[..=ndim as usize]),
+        ));
+    }
     if dim[4..=ndim as usize].iter().any(|&d| d > 1) {
         return Err(invalid(
             path,

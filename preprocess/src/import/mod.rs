@@ -205,11 +205,18 @@ fn unusable_axes(m: [[f64; 3]; 3]) -> Option<String> {
     if m.iter().flatten().any(|v| !v.is_finite()) {
         return Some("holds a value that is not a finite number".into());
     }
-    let len = |c: usize| (0..3).map(|r| m[r][c] * m[r][c]).sum::<f64>().sqrt();
+    // Scaled by the largest entry first, so that no square overflows.
+    let len = |c: usize| {
+        let s = (0..3).fold(0.0f64, |a, r| a.max(m[r][c].abs()));
+        if s == 0.0 { 0.0 } else { s * (0..3).map(|r| (m[r][c] / s).powi(2)).sum::<f64>().sqrt() }
+    };
     if let Some(c) = (0..3).find(|&c| len(c) == 0.0) {
         return Some(format!("maps axis {c} to zero length (a voxel or unit size of 0)"));
     }
-    if determinant(m).abs() <= 1e-9 * len(0) * len(1) * len(2) {
+    // On the axes scaled to unit length, so that huge but valid scales do not overflow.
+    let lens = [len(0), len(1), len(2)];
+    let unit: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|c| m[r][c] / lens[c]));
+    if determinant(unit).abs() <= 1e-9 {
         return Some(format!(
             "is singular (determinant {:e}): it flattens space onto a plane or a line",
             determinant(m)
@@ -272,4 +279,25 @@ fn validate_surface(path: &Path, s: &Surface) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::unusable_axes;
+
+    #[test]
+    fn axes_are_judged_on_their_directions_whatever_their_scale() {
+        let diag = |s: f64| [[s, 0.0, 0.0], [0.0, s, 0.0], [0.0, 0.0, s]];
+        // Huge and tiny but independent axes: their lengths' product over- or underflows.
+        for s in [1e-120, 1e-3, 1.0, 1e110, 1e200] {
+            assert_eq!(unusable_axes(diag(s)), None, "scale {s:e}");
+        }
+        // Two axes along one line, at any scale, and an axis of no length.
+        let flat = |s: f64| [[s, s, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, s]];
+        for s in [1e-120, 1.0, 1e200] {
+            assert!(unusable_axes(flat(s)).is_some_and(|w| w.contains("singular")), "scale {s:e}");
+        }
+        assert!(unusable_axes([[0.0; 3], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).is_some_and(|w| w.contains("axis 0")));
+        assert!(unusable_axes([[f64::NAN, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).is_some());
+    }
 }

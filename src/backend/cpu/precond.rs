@@ -259,6 +259,12 @@ impl SlidePatch {
     }
 }
 
+/// The bits of a matrix's values folded together (FNV-1a, a word at a time): whether the first
+/// step's matrix is the one a hierarchy was set up ahead for. One pass over the values, once.
+fn fingerprint(a: &BlockCsr) -> u64 {
+    a.values.iter().flatten().fold(0xcbf2_9ce4_8422_2325, |h, v| (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3))
+}
+
 /// Whether a hierarchy's `mask` (one flag per DOF) is `constrained` (`None`: nothing).
 fn same_mask(mask: &[bool], constrained: Option<&[bool]>) -> bool {
     match constrained {
@@ -497,8 +503,8 @@ pub(super) struct StepPreconditioner {
     /// landed from the worker is from an earlier step's: the stall rule still watches it).
     fresh: bool,
     /// The hierarchy was set up ahead of the first step ([`Self::prepare_ahead`]) and no step
-    /// has used it yet.
-    ahead: bool,
+    /// has used it yet: the [`fingerprint`] of the matrix it was set up from.
+    ahead: Option<u64>,
 }
 
 impl StepPreconditioner {
@@ -526,20 +532,29 @@ impl StepPreconditioner {
         self.stiffened.sort_unstable();
         self.stiffened.dedup();
         let mut fresh = false;
-        // The first step, where the hierarchy was set up ahead of it for this step's matrix:
-        // that step's own setup, made earlier. Where the step's mask, springs or mask of
-        // elements are not those it was made for (the groups or the elements were changed
-        // before the first step), it is a kept hierarchy as any other.
-        let first = req.advance && std::mem::take(&mut self.ahead);
-        let rebuild = match &mut self.multigrid {
-            Some(k)
-                if first
-                    && !req.new_pattern
+        // The first step, where the hierarchy was set up ahead of it: that step's own setup,
+        // made earlier, where its matrix, mask, springs and removed elements are the ones it
+        // was made for. Where not (the groups, the elements, the state or the coefficients
+        // changed before the first step, or a static solve came first), it is dropped and set
+        // up afresh below, as it would have been without the setup ahead.
+        let first = if req.advance { self.ahead.take() } else { None };
+        let own = match (first, &self.multigrid) {
+            (Some(print), Some(k)) => {
+                let own = !req.new_pattern
                     && k.settings == req.amg
                     && k.removed == req.removed_elements
                     && k.springs == self.stiffened
-                    && same_mask(&k.mask, constrained) =>
-            {
+                    && same_mask(&k.mask, constrained)
+                    && fingerprint(a) == print;
+                if !own {
+                    self.multigrid = None;
+                }
+                own
+            }
+            _ => false,
+        };
+        let rebuild = match &mut self.multigrid {
+            Some(_) if own => {
                 fresh = true;
                 PrecondRebuild::Setup
             }
@@ -647,12 +662,14 @@ impl StepPreconditioner {
 
     /// Sets the multigrid hierarchy up for the first step's matrix `a` and mask, before that
     /// step (at scene load: [`super::Simulator::prepare_first_step`]). The first step then
-    /// takes it as its own setup, reports it as such and costs no more than the others; the
-    /// results are the same to the bit. With `spare`, the worker's copies of the hierarchy and
-    /// the matrix are made now too (a scene whose hierarchy will be refreshed: contact,
-    /// fracture), so that the first refresh asked for copies nothing on the step's thread: that
-    /// copy's fresh pages took 18-24 ms of the blunt dissection's step 43. Nothing where a
-    /// hierarchy is kept already or the preconditioner is not multigrid. The time, ms.
+    /// takes it as its own setup, reports it as such and costs no more than the others, where
+    /// its matrix is the same (else it sets one up afresh, see [`Self::prepare`]); the results
+    /// are the same to the bit either way. With `spare` (a scene that will likely refresh its
+    /// hierarchy: contact, fracture) and refreshes on the worker (`amg_refresh_lag` above 0),
+    /// the worker's copies of the hierarchy and the matrix are made now too, so that the first
+    /// refresh asked for copies nothing on the step's thread: that copy's fresh pages took 18-24
+    /// ms of the blunt dissection's step 43. Nothing where a hierarchy is kept already or the
+    /// preconditioner is not multigrid. The time, ms.
     pub(super) fn prepare_ahead(
         &mut self,
         a: &BlockCsr,
@@ -666,12 +683,17 @@ impl StepPreconditioner {
         let t0 = Instant::now();
         self.prepare(a, constrained, PrecondRequest { advance: false, ..req });
         let k = self.multigrid.as_mut()?;
-        if spare {
+        if spare && req.refresh_lag > 0 {
             k.spare = Some(k.amg.clone());
             k.spare_matrix = Some(a.clone());
         }
-        self.ahead = true;
+        self.ahead = Some(fingerprint(a));
         Some(ms(t0))
+    }
+
+    /// Whether a multigrid hierarchy is kept.
+    pub(super) fn has_hierarchy(&self) -> bool {
+        self.multigrid.is_some()
     }
 
     /// The iterations a step's solve may run with a hierarchy kept from an earlier step before

@@ -292,16 +292,23 @@ impl Simulator {
     /// hierarchy (projected path), from the matrix that step assembles and the constraints it
     /// marks, so that the first step costs what the others do (its setup took 26-29 ms of the
     /// blunt dissection's first step, against about 5 ms for a step). That step reports the
-    /// setup (with no time) and gives the same results to the bit, unless the groups or the
-    /// element mask change before it, when it keeps the hierarchy as a later step would. With
-    /// `refreshes` (a scene with contact or fracture, whose hierarchy will be refreshed) the
-    /// worker's copies are made now too. The element phase's warm-start rotations are left as
-    /// they were. The time, ms; `None` where there is nothing to set up (block inverses, the
-    /// rearranged path, a hierarchy kept already).
+    /// setup (a fraction of a millisecond of it) and gives the same results to the bit. Where
+    /// its matrix, mask or sliding nodes are not those of the setup (the groups, the element
+    /// mask, the state or the settings changed before it, or a static solve came first), it
+    /// sets the hierarchy up afresh, as without this. With `refreshes` (a scene that will likely
+    /// refresh its hierarchy: contact, fracture) the worker's copies are made now too. The
+    /// element phase's warm-start rotations are left as they were; the matrix and the marks
+    /// ([`Self::matrix`], [`Self::constrained_dofs`]) are then the coming step's. The time, ms;
+    /// `None` where there is nothing to set up (block inverses, the rearranged path, a state
+    /// past its first step, a hierarchy kept already), and nothing is changed then.
     pub fn prepare_first_step(&mut self, state: &State, refreshes: bool) -> Result<Option<f64>, StepError> {
         let s = self.settings;
         let kind = s.preconditioner.for_cpu(self.model.num_nodes(), self.model.can_fracture());
-        if kind != crate::solve::PreconditionerKind::Amg || s.boundary != crate::step::BoundaryPath::Projected {
+        if kind != crate::solve::PreconditionerKind::Amg
+            || s.boundary != crate::step::BoundaryPath::Projected
+            || state.clock.step > 0
+            || self.ws.solve.has_hierarchy()
+        {
             return Ok(None);
         }
         let t = Instant::now();

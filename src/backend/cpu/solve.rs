@@ -214,6 +214,11 @@ impl ConstrainedSolve {
         self.pre.prepare_ahead(a, Some(&marks.fixed), opt.request(opt.rest, false), spare)
     }
 
+    /// Whether the preconditioner keeps a multigrid hierarchy.
+    pub(super) fn has_hierarchy(&self) -> bool {
+        self.pre.has_hierarchy()
+    }
+
     /// `(A sol)_d` for prescribed DOF `d` after [`Self::solve`]: from the rearranged path's
     /// constraint rows, or a row of `A` on the projected path.
     pub(super) fn constraint_row(&self, a: &BlockCsr, sol: &[f64], boundary: BoundaryPath, d: usize) -> f64 {

@@ -580,7 +580,8 @@ impl GpuMultigrid {
     /// the correction, the schedule alone gives 7.0. The excess rule, the default since
     /// (150 steps, tol 1e-6): 5.14 mean iterations and 7 refreshes, against 5.25 and 15 with
     /// the schedule, and 4 steps reported unconverged against 1 (their true residual 1.002-1.021
-    /// times the tolerance, the device's f32 recursive residual below it). A refresh is a download of the
+    /// times the tolerance, the device's f32 recursive residual below it; measured before the
+    /// CG loop stopped at 0.9 of the tolerance, which leaves none: 5.37 mean iterations). A refresh is a download of the
     /// matrix, the host's refresh and an upload of the hierarchy, about 36 ms here against
     /// one more V-cycle per step.
     pub(crate) fn due(&self, refresh_every: u32, last_iterations: usize, mask: &[u32]) -> bool {

@@ -76,8 +76,21 @@ pub struct GpuSimulator {
     /// The multigrid hierarchy (`preconditioner = "amg"`), from the first step on (or from
     /// [`GpuSimulator::prepare_first_step`]).
     multigrid: Option<GpuMultigrid>,
-    /// The hierarchy was set up before the first step for its matrix, and no step used it yet.
-    multigrid_ahead: bool,
+    /// What the hierarchy set up before the first step was made for, until that step.
+    multigrid_ahead: Option<AheadToken>,
+    /// This step's hierarchy is the one set up ahead for it: its own setup.
+    multigrid_own: bool,
+}
+
+/// What a hierarchy set up before the first step ([`GpuSimulator::prepare_first_step`]) was
+/// made for: the step's constants (coefficients, time step, counts), the DOF mask and the
+/// sliding nodes. The first step takes it as its own where all three are its own and neither
+/// the element mask nor the state was set since; else it is set up afresh in that step.
+#[derive(Debug)]
+pub(super) struct AheadToken {
+    pub(super) params: GpuParams,
+    pub(super) mask: Vec<u32>,
+    pub(super) sliding: Vec<u32>,
 }
 
 /// Copies each `(from, to)` buffer pair whole, in one submission.
@@ -162,7 +175,8 @@ impl GpuSimulator {
             many_iterations: Vec::new(),
             fracture_count: Cell::new(None),
             multigrid: None,
-            multigrid_ahead: false,
+            multigrid_ahead: None,
+            multigrid_own: false,
         })
     }
 
@@ -315,6 +329,15 @@ impl GpuSimulator {
         let extrapolate_from = self.clock.step > 0 && self.last_converged;
         self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
         self.params.n_slides = self.marks.sliding.len() as u32;
+        if let Some(t) = self.multigrid_ahead.take() {
+            let sliding = self.marks.sliding.iter().map(|(_, s)| s.node);
+            self.multigrid_own =
+                t.params == self.params && t.mask == self.mask && t.sliding.iter().copied().eq(sliding);
+            if !self.multigrid_own {
+                // Not this step's matrix: set up afresh, as without the setup ahead.
+                self.multigrid = None;
+            }
+        }
         if self.multigrid.is_some() {
             // The kind and the preconditioner's passes from one place: this step's sliding nodes.
             self.set_multigrid_sliding()?;
@@ -669,8 +692,7 @@ impl GpuSimulator {
     /// (removed tissue adds no inertia or weight); only they are uploaded.
     pub fn set_active(&mut self, active: &[f64]) {
         self.fracture_count.set(None);
-        // A hierarchy set up ahead of the first step is not that step's own any more.
-        self.multigrid_ahead = false;
+        self.drop_ahead();
         self.upload(&self.bufs.mask, 0, bytemuck::cast_slice(&f32s(active.iter().copied())));
         let mass = self.model.active_mass(active);
         self.upload(&self.bufs.mass, 0, bytemuck::cast_slice(&f32s(mass)));
@@ -722,6 +744,7 @@ impl GpuSimulator {
     /// Sets positions and velocities (flat, metres and m/s), e.g. to start from a CPU state.
     pub fn set_state(&mut self, x: &[f64], v: &[f64], time_s: f64) {
         self.fracture_count.set(None);
+        self.drop_ahead();
         let rest = self.model.rest_flat();
         let u: Vec<f32> = x.iter().zip(&rest).map(|(x, r)| (x - r) as f32).collect();
         self.upload(&self.bufs.disp, 0, bytemuck::cast_slice(&u));

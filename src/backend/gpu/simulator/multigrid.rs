@@ -8,7 +8,7 @@ use super::super::context;
 use super::super::kernels::Pass;
 use super::super::layout::{PRECOND_MULTIGRID, PRECOND_MULTIGRID_SLIDING};
 use super::super::multigrid::GpuMultigrid;
-use super::{GpuSimulator, ms};
+use super::{AheadToken, GpuSimulator, ms};
 use crate::solve::PreconditionerKind;
 use crate::solve::amg::{Amg, AmgSettings};
 use crate::sparse::BlockCsr;
@@ -42,10 +42,8 @@ impl GpuSimulator {
             return Ok(PrecondRebuild::Kept);
         }
         if let Some(m) = &mut self.multigrid {
-            // Set up before the first step from its matrix and mask: that step's own setup.
-            if std::mem::take(&mut self.multigrid_ahead)
-                && m.hierarchy().constrained().iter().zip(&self.mask).all(|(&held, &now)| held == (now != 0))
-            {
+            // Set up before the first step for its matrix (the step checked): its own setup.
+            if std::mem::take(&mut self.multigrid_own) {
                 return Ok(PrecondRebuild::Setup);
             }
             let landed = m.land(s.amg_refresh_lag.max(1), self.traffic.writer(&self.ctx.queue))?;
@@ -68,9 +66,11 @@ impl GpuSimulator {
     /// load): the step's constraints marked and uploaded, its element phase and matrix run on
     /// the device (the element frames kept as they were), the matrix read back and the
     /// hierarchy made and uploaded. The first step then takes it as its own setup (reports it,
-    /// with no time), where its mask is the one it was made for and no element mask was set
-    /// since. With `refreshes` (a scene with contact or fracture) the worker's copy of the
-    /// host's hierarchy is made now too. The time, ms; `None` without multigrid, after the
+    /// at a fraction of a millisecond), where its constants, mask and sliding nodes are those it
+    /// was made for and neither the element mask nor the state was set since; else that step
+    /// sets one up afresh, as without this. With `refreshes` (a scene that will likely refresh
+    /// its hierarchy: contact, fracture) the worker's copy of the host's hierarchy is made now
+    /// too. The time, ms; `None` without multigrid, after the
     /// first step or where a node slides in two groups (the step refuses that, by name).
     pub fn prepare_first_step(&mut self, refreshes: bool) -> Result<Option<f64>, GpuError> {
         let s = self.settings;
@@ -86,6 +86,7 @@ impl GpuSimulator {
         self.upload_constraints();
         let c = s.system_coefficients();
         let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
+        // As the first step makes them (it does not extrapolate).
         let mut params = self.params.with_step(&s, self.fixed.len() as u32, false, floor);
         params.n_slides = self.marks.sliding.len() as u32;
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
@@ -111,9 +112,18 @@ impl GpuSimulator {
             if refreshes {
                 m.make_spare();
             }
-            self.multigrid_ahead = true;
+            let sliding = self.marks.sliding.iter().map(|(_, s)| s.node).collect();
+            self.multigrid_ahead = Some(AheadToken { params, mask: self.mask.clone(), sliding });
         }
         Ok(Some(ms(t)))
+    }
+
+    /// Drops a hierarchy set up before the first step (the element mask or the state changed
+    /// since): the first step sets one up afresh.
+    pub(super) fn drop_ahead(&mut self) {
+        if self.multigrid_ahead.take().is_some() {
+            self.multigrid = None;
+        }
     }
 
     /// With multigrid, after a step: asks the worker for a refresh from this step's matrix
@@ -134,8 +144,8 @@ impl GpuSimulator {
         Ok(ms(t))
     }
 
-    /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid or
-    /// before the first step).
+    /// The multigrid hierarchy the device's cycle was made from (`None` without multigrid, or
+    /// before the first step unless [`Self::prepare_first_step`] set it up).
     pub fn multigrid(&self) -> Option<&Amg> {
         self.multigrid.as_ref().map(GpuMultigrid::hierarchy)
     }
