@@ -53,88 +53,14 @@ use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
 use crate::step::PrecondRebuild;
 
+pub(crate) use super::super::refresh::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
+
 /// A kept hierarchy is refreshed once more than this fraction of the DOFs were captured
 /// (constrained) since it was built: `P V P` stays valid, but its coarse spaces still span
 /// them. A safeguard for a blade that captures a large patch at once: on the measured scenes
 /// (blunt dissection, the hemisphere press) it never triggers; fracture, releases and the
 /// excess rule do.
 const CAPTURED_FRACTION: f64 = 0.01;
-
-/// A step's solve with a kept hierarchy that has run this many times the iterations of the
-/// first solve after the hierarchy's last setup or refresh, and at least
-/// [`STALL_MIN_ITERATIONS`], refreshes it from the step's matrix and goes on from where it is
-/// (see [`StepPreconditioner::stall_budget`]).
-pub(crate) const STALL_FACTOR: usize = 4;
-
-/// The least budget of a solve with a kept hierarchy before it counts as stalled.
-pub(crate) const STALL_MIN_ITERATIONS: usize = 20;
-
-/// A kept hierarchy is refreshed once the solves since it was installed (set up, refreshed or
-/// landed) have run this many iterations more, summed, than the fewest any of them took: about
-/// what a refresh costs in the solve's own currency (a refresh is 12-23 times a PCG
-/// iteration's time, V-cycle and product, on the contact scenes; `examples/amg_levels.rs`).
-/// See [`Excess`].
-pub(crate) const EXCESS_ITERATIONS: usize = 16;
-
-/// The refresh rule of [`EXCESS_ITERATIONS`], on both backends where a scene sets no schedule
-/// (`amg_refresh_every` 0, the default; a schedule is followed as set): the iterations a kept
-/// hierarchy has cost above the fewest it needed, summed over the steps since it was installed.
-/// A refresh is due once they reach a refresh's worth and the last solve was a quiet one (at
-/// most twice the fewest, plus one): a step that needs many iterations is a transient (a blade
-/// that stopped, tissue that broke) more often than a stale hierarchy, and a refresh asked for
-/// then runs beside the transient's next heavy steps (on two cores, at a third of their speed
-/// or worse); without that condition the brain retraction's worst step went from 64-79 ms to
-/// 81-107 (the rule fired as the spatulas stopped). After a fracture the quiet step is not
-/// waited for ([`Excess::note_fracture`]). In place of the fixed schedule of 10 steps that was
-/// the default, measured on the CPU (tol 1e-7, paired runs, scene-step medians): the brain
-/// retraction 7.01-7.18 ms against 7.84-7.92 (0.90; 11 refreshes in 250 steps against 26, 666
-/// CG iterations against 671), the hemisphere press 0.99 (13 refreshes against 25), the blunt
-/// dissection 0.94 (0.90-1.06; 16 refreshes against 29, 2611 iterations against 2587, its
-/// worst step worse, 34-35 ms against 25-29); the force errors within 1.2e-4 of the peak
-/// (4.5e-5, 4.3e-5, 6.7e-5 against 4.4e-5, 4.1e-5, 4.9e-5) and the same elements removed.
-///
-/// A solve of no iterations (nothing to solve: a step without load) is not recorded, so that
-/// it does not make every later solve look heavy. A stalled solve's continuation after its
-/// refresh is not recorded either (see `step_pcg`): it starts from a partly converged iterate.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct Excess {
-    /// The fewest iterations of a solve since the hierarchy was installed.
-    fewest: Option<usize>,
-    /// The iterations above `fewest` summed (against the fewest at each step).
-    sum: usize,
-    /// The last solve's iterations.
-    last: usize,
-    /// Elements were removed since the hierarchy was installed.
-    fractured: bool,
-}
-
-impl Excess {
-    /// Records a step's solve (one of no iterations is left out).
-    pub(crate) fn record(&mut self, iterations: usize) {
-        if iterations == 0 {
-            return;
-        }
-        let fewest = self.fewest.map_or(iterations, |f| f.min(iterations));
-        self.fewest = Some(fewest);
-        self.sum += iterations - fewest;
-        self.last = iterations;
-    }
-
-    /// Notes that elements were removed since the hierarchy was installed (the CPU's, which
-    /// takes them out of itself but keeps its prolongators): a refresh is then due on the sum
-    /// alone, without waiting for a quiet step. Measured on the blunt dissection (tol 1e-7,
-    /// 300 steps, 3 paired runs), the quiet step alone left its fracture transients with 9
-    /// refreshes in the run: 2807 CG iterations against the schedule of 10 steps' 2587, its
-    /// scene-step median 1.05-1.12 of the schedule's.
-    pub(crate) fn note_fracture(&mut self) {
-        self.fractured = true;
-    }
-
-    /// Whether a refresh is due by this rule.
-    pub(crate) fn due(&self) -> bool {
-        self.sum >= EXCESS_ITERATIONS && (self.fractured || self.fewest.is_some_and(|f| self.last <= 2 * f + 1))
-    }
-}
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]

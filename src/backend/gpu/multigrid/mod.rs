@@ -32,7 +32,7 @@ use super::GpuError;
 use super::buffers::{Buffers, STORAGE, f32s, zeros};
 use super::kernels::{Kernel, Pass, Pipelines, Threads};
 use super::passes::precond_apply_entries;
-use crate::backend::cpu::precond::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
+use crate::backend::refresh::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
 use crate::solve::amg::{Amg, LevelData, SweepStep};
 use crate::sparse::{Block, BlockCsr};
 use slide::SlideCorrection;
