@@ -254,6 +254,20 @@ impl GpuSimulator {
         self.traffic.get()
     }
 
+    /// A step's constants for the constraints marked (uploaded), and its CG residual floor:
+    /// what the step uploads, and what the setup before the first step runs that step's passes
+    /// with and compares it against.
+    fn step_params(&self, extrapolate_from: bool) -> (GpuParams, f64) {
+        let s = &self.settings;
+        let c = s.system_coefficients();
+        // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
+        // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
+        let floor = self.model.residual_floor(c.stiffness, c.mass, s.dt_s, 1e-10);
+        let mut params = self.params.with_step(s, self.fixed.len() as u32, extrapolate_from, floor);
+        params.n_slides = self.marks.sliding.len() as u32;
+        (params, floor)
+    }
+
     /// Uploads the marked DOFs' mask and list when the set changed, their targets and the
     /// sliding nodes' records.
     fn upload_constraints(&mut self) {
@@ -322,13 +336,8 @@ impl GpuSimulator {
         }
         self.save_undo();
         self.upload_constraints();
-        let c = s.system_coefficients();
-        // The GPU works on displacements, so a scene at rest has b = 0 exactly; the floor only
-        // has to stay far below what f32 CG reaches (about 1e-7 of the motion).
-        self.abs_floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
         let extrapolate_from = self.clock.step > 0 && self.last_converged;
-        self.params = self.params.with_step(&s, self.fixed.len() as u32, extrapolate_from, self.abs_floor);
-        self.params.n_slides = self.marks.sliding.len() as u32;
+        (self.params, self.abs_floor) = self.step_params(extrapolate_from);
         if let Some(t) = self.multigrid_ahead.take() {
             let sliding = self.marks.sliding.iter().map(|(_, s)| s.node);
             self.multigrid_own =

@@ -84,11 +84,8 @@ impl GpuSimulator {
             return Ok(None);
         }
         self.upload_constraints();
-        let c = s.system_coefficients();
-        let floor = self.model.residual_floor(c.stiffness, c.mass, dt, 1e-10);
         // As the first step makes them (it does not extrapolate).
-        let mut params = self.params.with_step(&s, self.fixed.len() as u32, false, floor);
-        params.n_slides = self.marks.sliding.len() as u32;
+        let (params, _) = self.step_params(false);
         self.upload(&self.bufs.params, 0, bytemuck::bytes_of(&params));
         self.upload(&self.bufs.counters, 0, &[0u8; 16]);
         let dev = &self.ctx.device;
