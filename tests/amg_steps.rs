@@ -303,3 +303,33 @@ fn a_hierarchy_set_up_at_load_gives_the_steps_of_one_set_up_in_the_first_step() 
         assert_eq!(pipeline.prepared_ms().is_some(), ahead, "{pre:?}");
     }
 }
+
+/// A refresh with a lag runs on a worker thread or in parts on the step's threads (the default
+/// where the step's pool has every core): the blunt dissection through its first fracture
+/// and the refreshes after it gives the same steps to the bit either way, and refreshes land.
+#[test]
+fn refreshes_in_parts_give_the_steps_of_refreshes_on_the_worker() {
+    use fissure::step::RefreshRunner;
+    let run = |runner| {
+        let mut spec = fissure::scenes::blunt_dissection(1.0).expect("scene builds");
+        spec.settings.preconditioner = PreconditionerKind::Amg;
+        spec.settings.amg_refresh_runner = runner;
+        let (mut pipeline, _) = ScenePipeline::new(spec, BackendKind::Cpu).expect("pipeline");
+        let reports: Vec<SceneReport> = (0..80).map(|_| pipeline.step().expect("step")).collect();
+        (pipeline.positions().expect("positions").into_owned(), reports)
+    };
+    let (x_worker, worker) = run(RefreshRunner::Worker);
+    let (x_parts, parts) = run(RefreshRunner::InParts);
+    let landed = worker.iter().filter(|r| r.step.precond_rebuild == PrecondRebuild::Refreshed).count();
+    assert!(landed >= 2, "refreshes landed: {landed}");
+    assert!(worker.iter().any(|r| r.removed_elements > 0), "elements broke");
+    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert!(bits(&x_worker) == bits(&x_parts), "the final positions, to the bit");
+    for (a, b) in worker.iter().zip(&parts) {
+        let s = a.step.step;
+        assert_eq!(a.step.precond_rebuild, b.step.precond_rebuild, "step {s}");
+        assert_eq!(a.step.cg.iterations, b.step.cg.iterations, "step {s}");
+        assert_eq!(a.step.cg.rel_residual.to_bits(), b.step.cg.rel_residual.to_bits(), "step {s}");
+        assert_eq!(a.removed_elements, b.removed_elements, "step {s}");
+    }
+}

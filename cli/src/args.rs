@@ -6,7 +6,7 @@ use clap::ValueEnum;
 use fissure::backend::BackendKind;
 use fissure::solve::PreconditionerKind;
 use fissure::solve::amg::SmootherKind;
-use fissure::step::{BoundaryPath, StepSettings};
+use fissure::step::{BoundaryPath, RefreshRunner, StepSettings};
 
 /// `--backend`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -94,6 +94,27 @@ impl From<AmgSmoother> for SmootherKind {
     }
 }
 
+/// `--amg-refresh-runner`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum AmgRefreshRunner {
+    /// In parts where the step's threads have every core, else on a worker thread.
+    Auto,
+    /// On a worker thread beside the steps.
+    Worker,
+    /// In parts on the step's threads, a share at each step until it lands.
+    InParts,
+}
+
+impl From<AmgRefreshRunner> for RefreshRunner {
+    fn from(r: AmgRefreshRunner) -> Self {
+        match r {
+            AmgRefreshRunner::Auto => RefreshRunner::Auto,
+            AmgRefreshRunner::Worker => RefreshRunner::Worker,
+            AmgRefreshRunner::InParts => RefreshRunner::InParts,
+        }
+    }
+}
+
 /// The multigrid options `run` and `bench` share, applied over a scene's own `[solver]`.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct AmgArgs {
@@ -116,6 +137,10 @@ pub struct AmgArgs {
     /// once; default: the scene's).
     #[arg(long)]
     pub amg_refresh_lag: Option<u32>,
+    /// CPU multigrid: where a refresh with a lag runs (the same results either way; default
+    /// auto).
+    #[arg(long, value_enum)]
+    pub amg_refresh_runner: Option<AmgRefreshRunner>,
 }
 
 impl AmgArgs {
@@ -135,6 +160,9 @@ impl AmgArgs {
         }
         if let Some(k) = self.amg_refresh_lag {
             s.amg_refresh_lag = k;
+        }
+        if let Some(r) = self.amg_refresh_runner {
+            s.amg_refresh_runner = r.into();
         }
     }
 }

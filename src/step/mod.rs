@@ -17,7 +17,7 @@ mod report;
 mod settings;
 
 pub use report::{Energy, PhaseTimes, PrecondRebuild, StepError, StepReport, Transfers};
-pub use settings::{BoundaryPath, SettingsError, StepSettings, SystemCoefficients};
+pub use settings::{BoundaryPath, RefreshRunner, SettingsError, StepSettings, SystemCoefficients};
 
 /// Simulated time and steps taken: one per running simulation, owned by its backend (in the
 /// CPU's [`State`], beside the GPU's device buffers); the scene pipeline reads it from there.

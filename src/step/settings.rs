@@ -19,6 +19,23 @@ pub enum BoundaryPath {
     Rearranged,
 }
 
+/// Where the CPU runs a multigrid refresh that lands `amg_refresh_lag` steps after it was asked
+/// for. Either way the hierarchy that lands, and so every step's result, is the same to the
+/// bit; only when the work is done differs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum RefreshRunner {
+    /// In parts where the step's thread pool has every core of the machine (a worker would
+    /// compete with the step's threads for them), else on the worker.
+    #[default]
+    Auto,
+    /// On a worker thread of its own, beside the steps.
+    Worker,
+    /// In parts on the step's own threads, a share of its work at each step from the one that
+    /// asks for it to the one it lands in ([`crate::solve::amg::RefreshParts`]).
+    InParts,
+}
+
 /// Solver and integrator settings. Serialised flat with SI names (`dt_s`, `rel_tol`, ...);
 /// missing fields take their defaults, unknown fields are refused.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -70,9 +87,9 @@ pub struct StepSettings {
     /// download of the matrix, then a worker thread) is asked for on the schedule or by the
     /// excess rule, after a stalled solve and after a release, not after removals.
     pub amg_refresh_every: u32,
-    /// Multigrid: a refresh computed on the worker thread lands this many steps after it was
-    /// asked for, the step waiting for the worker if it is not done (a fixed lag, so that runs
-    /// repeat). On the CPU, 0 refreshes at once on the step's thread (the GPU takes 0 as 1), and
+    /// Multigrid: a refresh computed on the worker thread (on the CPU, or in parts on the
+    /// step's own threads) lands this many steps after it was asked for, the step waiting for
+    /// the worker if it is not done (a fixed lag, so that runs repeat). On the CPU, 0 refreshes at once on the step's thread (the GPU takes 0 as 1), and
     /// a released DOF or a stalled solve refreshes at once whatever the lag. On the CPU (2 cores,
     /// blunt dissection at tol 1e-7) lag 2 against 0: the same time in all, the 99th-percentile
     /// step 28-31 ms against 34-37 ms. A longer lag hides a longer refresh behind the steps, for a
@@ -84,6 +101,10 @@ pub struct StepSettings {
     /// default, so that a package with the default lag reads in a schema-4 reader.
     #[serde(skip_serializing_if = "is_default_lag")]
     pub amg_refresh_lag: u32,
+    /// CPU multigrid: where a refresh with a lag runs (a property of the machine, not of the
+    /// scene: never stored).
+    #[serde(skip)]
+    pub amg_refresh_runner: RefreshRunner,
     /// GPU backend: check CG convergence at least this many iterations apart (one read-back of
     /// the CG scalars each; more iterations may run past convergence between two checks).
     pub gpu_check_every: u32,
@@ -124,6 +145,7 @@ impl Default for StepSettings {
             amg_single_precision: true,
             amg_refresh_every: 0,
             amg_refresh_lag: DEFAULT_REFRESH_LAG,
+            amg_refresh_runner: RefreshRunner::Auto,
             gpu_check_every: 8,
             rearrange_every_step: false,
             gpu_legacy_transfers: false,

@@ -24,13 +24,20 @@
 //!   refreshed from the step's matrix and the solve goes on from its iterate.
 //!
 //! The first and the last refresh at once, on the step's thread. The schedule's, the excess
-//! rule's, the captured DOFs' and the rearranged path's removals' refreshes run on a worker
-//! thread from a copy of
-//! the step's matrix when `amg_refresh_lag` is above zero, as the GPU's do: the step goes on
-//! with the hierarchy it has, and the refreshed one lands at the start of the `lag`-th step
-//! after (the step waits for the worker if it is not done: a fixed lag, so that a run repeats),
-//! with what it was made for (mask, removals, elements, springs); removals since are then taken
-//! out of it as usual.
+//! rule's, the captured DOFs' and the rearranged path's removals' refreshes are made from a
+//! copy of the step's matrix when `amg_refresh_lag` is above zero: the step goes on with the
+//! hierarchy it has, and the refreshed one lands at the start of the `lag`-th step after (a
+//! fixed lag, so that a run repeats), with what it was made for (mask, removals, elements,
+//! springs); removals since are then taken out of it as usual. Where the step's thread pool has
+//! a core to spare the refresh runs on a worker thread, as the GPU's do (the landing step waits
+//! for it if it is not done); where the pool has every core (the default) it runs in parts on
+//! the step's own threads, a `1 / (lag + 1)` share of its work in each step from the one that
+//! asks for it to the one it lands in ([`RefreshRunner`], [`crate::solve::amg::RefreshParts`]).
+//! Either way the same hierarchy lands at the same step, so the runs are the same to the bit.
+//! On this 2-core machine a worker competed with the step's threads: blunt dissection (300
+//! steps, 5 runs each, each step's fastest of its runs) worst step 17.0 ms on the worker, 16.7
+//! in parts, the 99th percentile 14.0 against 12.7, the median 6.6 against 6.8; in parts the
+//! worst steps are a release's re-solve and fracture steps, no longer refreshes.
 //!
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
 //! the DOFs constrained now): `V` is symmetric positive definite on all DOFs, so `P V P` is on
@@ -48,10 +55,10 @@ use std::time::Instant;
 
 use crate::element::ElementState;
 use crate::model::Model;
-use crate::solve::amg::{Amg, AmgSettings};
+use crate::solve::amg::{Amg, AmgSettings, RefreshParts};
 use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
-use crate::step::PrecondRebuild;
+use crate::step::{PrecondRebuild, RefreshRunner};
 
 pub(crate) use super::super::refresh::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
 
@@ -72,6 +79,8 @@ pub(super) struct PrecondRequest<'a> {
     /// lands this many steps later (0: at once, on this thread). A released DOF and a stalled
     /// solve refresh at once either way.
     pub refresh_lag: u32,
+    /// Where such a refresh runs.
+    pub refresh_runner: RefreshRunner,
     /// Elements removed so far (a change triggers a refresh).
     pub removed_elements: usize,
     /// The matrix pattern is new (a rebuilt rearrangement): set up afresh.
@@ -226,12 +235,12 @@ struct Kept {
     /// The nodes whose sliding spring the hierarchy's matrix carried (at its last setup or
     /// refresh), sorted.
     springs: Vec<u32>,
-    /// A refresh on the worker thread, when one was asked for.
+    /// A refresh in flight (on the worker thread or in parts), when one was asked for.
     pending: InFlight,
-    /// The worker's copy of the hierarchy between refreshes (the one in use before the last
+    /// The refreshes' copy of the hierarchy between them (the one in use before the last
     /// landed).
     spare: Option<Amg>,
-    /// The worker's copy of the step's matrix between refreshes (its pattern is the
+    /// The refreshes' copy of the step's matrix between them (its pattern is the
     /// hierarchy's): the next request copies the values into it. Cloned afresh, the brain
     /// retraction's matrix took 1-5 ms of the requesting step on this machine (its pages
     /// faulted in anew each time), against about 1 ms copied. It is kept for the run, as the
@@ -274,12 +283,59 @@ fn refresh_pool() -> &'static rayon::ThreadPool {
     })
 }
 
-/// A refresh running on a worker thread, the steps since it was asked for, and what the
+/// Whether a refresh asked for with `runner` runs in parts on the step's threads: where the
+/// step's pool (the one this runs in) has every core, a worker thread would take one from the
+/// step's threads. On this 2-core machine it did, and more: the blunt dissection's steps beside
+/// a refresh on the worker took 22-33 ms against 9-14 for their neighbours, their products
+/// about twice as slow, and still 28-32 ms with the step's pool cut to one thread.
+fn in_parts(runner: RefreshRunner) -> bool {
+    match runner {
+        RefreshRunner::Worker => false,
+        RefreshRunner::InParts => true,
+        RefreshRunner::Auto => {
+            let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+            rayon::current_num_threads() >= cores
+        }
+    }
+}
+
+/// A refresh's work: on the worker thread, or in parts at each step until it lands (the
+/// hierarchy, the matrix copy and mask it is refreshed from, and the parts done).
+#[derive(Debug)]
+enum Job {
+    Worker(std::thread::JoinHandle<(Amg, BlockCsr)>),
+    InParts(Box<(Amg, BlockCsr, Option<Vec<bool>>, RefreshParts)>),
+}
+
+impl Job {
+    /// Runs the parts of an in-parts refresh until `share` of its work is done.
+    fn advance(&mut self, share: f64) {
+        if let Job::InParts(j) = self {
+            let (amg, a, mask, parts) = &mut **j;
+            amg.refresh_some(parts, a, mask.as_deref(), share);
+        }
+    }
+
+    /// The refreshed hierarchy and the matrix copy, once all of the work is done (waiting for
+    /// the worker; a panic there goes on here, as it would have in a refresh on this thread).
+    fn finish(mut self) -> (Amg, BlockCsr) {
+        self.advance(1.0);
+        match self {
+            Job::Worker(w) => w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)),
+            Job::InParts(j) => {
+                let (amg, a, _, _) = *j;
+                (amg, a)
+            }
+        }
+    }
+}
+
+/// A refresh in flight (see [`Job`]), the steps since it was asked for, and what the
 /// hierarchy holds once it lands (the mask, removals, elements and springs of the step whose
 /// matrix it is refreshed from).
 #[derive(Debug)]
 struct Pending {
-    worker: std::thread::JoinHandle<(Amg, BlockCsr)>,
+    job: Job,
     steps: u32,
     mask: Vec<bool>,
     removed: usize,
@@ -290,7 +346,8 @@ struct Pending {
 }
 
 /// A kept hierarchy's refresh in flight. A copy of the preconditioner has none (a thread's
-/// result cannot be shared): it asks for its own at its next step.
+/// result cannot be shared, and a job in parts is not copied with it): it asks for its own at
+/// its next step.
 #[derive(Debug, Default)]
 struct InFlight {
     pending: Option<Pending>,
@@ -318,12 +375,15 @@ impl Drop for Cancel {
 impl Kept {
     /// Installs the refresh in flight at the `lag`-th step after it was asked for (at least
     /// the first), waiting for the worker if it is not done: a fixed lag, so that a run is the
-    /// same whatever the threads' timing. Whether it landed. A panic on the worker goes on
-    /// here, as it would have in a refresh on this thread.
+    /// same whatever the threads' timing. Whether it landed. A refresh in parts does its share
+    /// of the work at each step from the one that asked for it to the one it lands in: `1 /
+    /// (lag + 1)` each, by the parts' weights.
     fn land(&mut self, lag: u32) -> bool {
         let Some(p) = self.pending.pending.as_mut() else { return false };
         p.steps += 1;
-        if p.steps < lag.max(1) {
+        let lag = lag.max(1);
+        if p.steps < lag {
+            p.job.advance(f64::from(p.steps + 1) / f64::from(lag + 1));
             return false;
         }
         self.land_now()
@@ -333,7 +393,7 @@ impl Kept {
     /// stall rule's baseline is kept: the landed hierarchy is from an earlier step's matrix.
     fn land_now(&mut self) -> bool {
         let Some(p) = self.pending.pending.take() else { return false };
-        let (amg, a) = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+        let (amg, a) = p.job.finish();
         self.spare = Some(std::mem::replace(&mut self.amg, amg));
         self.spare_matrix = Some(a);
         (self.mask, self.removed, self.snapshot, self.springs) = (p.mask, p.removed, p.snapshot, p.springs);
@@ -358,17 +418,20 @@ impl Kept {
     }
 
     /// Waits for a refresh in flight and keeps its hierarchy as the spare (a refresh on this
-    /// thread from a newer matrix supersedes it).
+    /// thread from a newer matrix supersedes it). One in parts is finished first: a part done
+    /// alone may leave the hierarchy's mask ahead of its prolongators, which the next refresh
+    /// of that copy would take as fitted already.
     fn settle(&mut self) {
         if let Some(p) = self.pending.pending.take() {
-            let (amg, a) = p.worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            let (amg, a) = p.job.finish();
             (self.spare, self.spare_matrix) = (Some(amg), Some(a));
         }
     }
 
     /// Starts refreshing a copy of the hierarchy from `a` (this step's matrix) and
-    /// `constrained` on a worker thread; the hierarchy in use stays until [`Self::land`].
-    /// Nothing when a refresh is in flight already. The schedule counts from here.
+    /// `constrained`, on a worker thread or in parts, the first share now ([`in_parts`]); the
+    /// hierarchy in use stays until [`Self::land`]. Nothing when a refresh is in flight
+    /// already. The schedule counts from here.
     fn request(&mut self, a: &BlockCsr, constrained: Option<&[bool]>, req: &PrecondRequest<'_>, springs: &[u32]) {
         if self.pending.pending.is_some() {
             return;
@@ -385,18 +448,25 @@ impl Kept {
         let mut mask = now.clone().unwrap_or_default();
         mask.resize(3 * a.nrows, false);
         let cancel = Cancel::default();
-        let dropped = std::sync::Arc::clone(&cancel.0);
-        let worker = std::thread::spawn(move || {
-            refresh_pool().install(|| {
-                if !dropped.load(std::sync::atomic::Ordering::Relaxed) {
-                    amg.refresh(&a, now.as_deref());
-                }
-            });
-            (amg, a)
-        });
+        let job = if in_parts(req.refresh_runner) {
+            let parts = amg.refresh_parts();
+            let mut job = Job::InParts(Box::new((amg, a, now, parts)));
+            job.advance(1.0 / f64::from(req.refresh_lag.max(1) + 1));
+            job
+        } else {
+            let dropped = std::sync::Arc::clone(&cancel.0);
+            Job::Worker(std::thread::spawn(move || {
+                refresh_pool().install(|| {
+                    if !dropped.load(std::sync::atomic::Ordering::Relaxed) {
+                        amg.refresh(&a, now.as_deref());
+                    }
+                });
+                (amg, a)
+            }))
+        };
         self.pending.lost = false;
         self.pending.pending = Some(Pending {
-            worker,
+            job,
             steps: 0,
             mask,
             removed: req.removed_elements,

@@ -592,6 +592,7 @@ fn solve_options<'a>(
         amg: s.amg(),
         amg_refresh_every: s.amg_refresh_every,
         amg_refresh_lag: s.amg_refresh_lag,
+        amg_refresh_runner: s.amg_refresh_runner,
         removed_elements: if multigrid { active.iter().filter(|&&a| a == 0.0).count() } else { 0 },
         rest: &model.mesh.rest,
         cg: s.cg(),

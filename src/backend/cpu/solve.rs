@@ -9,7 +9,7 @@ use crate::constraints::DofMarks;
 use crate::solve::amg::AmgSettings;
 use crate::solve::{CgSettings, CgStats, CgWorkspace, LinearOperator, PreconditionerKind, Projected, pcg};
 use crate::sparse::{BlockCsr, Rearrangement};
-use crate::step::{BoundaryPath, PrecondRebuild};
+use crate::step::{BoundaryPath, PrecondRebuild, RefreshRunner};
 
 /// Buffers of the constrained solve, allocated once (the rearranged path's sizes follow the
 /// constrained set).
@@ -53,6 +53,7 @@ pub(super) struct SolveOptions<'a> {
     pub amg: AmgSettings,
     pub amg_refresh_every: u32,
     pub amg_refresh_lag: u32,
+    pub amg_refresh_runner: RefreshRunner,
     /// Elements removed so far.
     pub removed_elements: usize,
     /// Rest positions of the nodes (multigrid's rigid-body modes).
@@ -289,6 +290,7 @@ impl<'a> SolveOptions<'a> {
             amg: self.amg,
             refresh_every: self.amg_refresh_every,
             refresh_lag: self.amg_refresh_lag,
+            refresh_runner: self.amg_refresh_runner,
             removed_elements: self.removed_elements,
             new_pattern,
             rest,
@@ -364,6 +366,7 @@ mod tests {
             amg: AmgSettings::default(),
             refresh_every: 0,
             refresh_lag: 0,
+            refresh_runner: RefreshRunner::Auto,
             removed_elements: 0,
             new_pattern: false,
             rest,
@@ -464,7 +467,7 @@ mod tests {
         assert!(kept <= fresh + fresh / 2 + 2 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
     }
 
-    /// A refresh on the worker thread lands at the `lag`-th step after the one that asked for
+    /// A refresh on the worker thread (or in parts) lands at the `lag`-th step after the one that asked for
     /// it, whatever the thread's timing, as the hierarchy that step's matrix refreshes to on
     /// this thread; until then the step goes on with the one it had, and a refresh in flight
     /// is not asked for again.
@@ -489,15 +492,21 @@ mod tests {
             })
         };
         let req = PrecondRequest { refresh_every: 1, refresh_lag: 2, ..request(&rest) };
-        let mut pre = StepPreconditioner::default();
-        let mut rebuilds = Vec::new();
-        let mut z = Vec::new();
-        for a in &mats {
-            rebuilds.push(pre.prepare(a, None, req).0);
-            z.push(apply(&mut |r, z| {
-                pre.apply(r, z);
-            }));
-        }
+        // On the worker and in parts at each step: the same hierarchies to the bit.
+        let run = |runner| {
+            let mut pre = StepPreconditioner::default();
+            let mut rebuilds = Vec::new();
+            let mut z = Vec::new();
+            for a in &mats {
+                rebuilds.push(pre.prepare(a, None, PrecondRequest { refresh_runner: runner, ..req }).0);
+                z.push(apply(&mut |r, z| {
+                    pre.apply(r, z);
+                }));
+            }
+            (rebuilds, z)
+        };
+        let (rebuilds, z) = run(RefreshRunner::Worker);
+        assert!(run(RefreshRunner::InParts) == (rebuilds.clone(), z.clone()), "in parts as on the worker");
         use PrecondRebuild::{Kept, Refreshed, Setup};
         // Asked for at steps 2 and 4 (from their matrices), landed at steps 4 and 6.
         assert_eq!(rebuilds, [Setup, Kept, Kept, Refreshed, Kept, Refreshed]);

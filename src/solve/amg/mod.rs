@@ -35,6 +35,7 @@
 mod aggregate;
 mod coarse;
 mod export;
+mod parts;
 mod product;
 mod smoother;
 mod tentative;
@@ -45,6 +46,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 pub use self::export::{LevelData, SweepStep, sweep_steps};
+pub use self::parts::RefreshParts;
 
 use self::coarse::CoarseSolve;
 use self::smoother::{BlockOf, LevelOp, MatRef, Node, Scratch};
@@ -525,53 +527,11 @@ impl Amg {
     /// elements' blocks zero), and the constraint mask now: keeps the aggregates and the
     /// tentative prolongators (refitted, at the cost of a QR per aggregate, only where the mask
     /// changed the near-null space); recomputes the smoother data, smoothed prolongators,
-    /// Galerkin operators and the coarse factor.
+    /// Galerkin operators and the coarse factor. The same as all of [`Self::refresh_parts`]
+    /// run by [`Self::refresh_some`] (which can spread it over several calls).
     pub fn refresh(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) {
-        let fine = &mut self.levels[0];
-        assert!(
-            a.row_ptr == fine.a.row_ptr && a.cols == fine.a.cols,
-            "a numeric refresh needs the matrix pattern of the setup"
-        );
-        let mut times = SetupTimes::default();
-        let t0 = Instant::now();
-        let mut refit = match constrained {
-            Some(c) => c != fine.mask.as_slice(),
-            None => fine.mask.iter().any(|&m| m),
-        };
-        if refit {
-            match constrained {
-                Some(c) => fine.mask.copy_from_slice(c),
-                None => fine.mask.fill(false),
-            }
-        }
-        copy_masked(a, &fine.mask, &mut fine.a);
-        times.copy_ms = ms(t0);
-        for l in 0..self.levels.len() {
-            let (head, tail) = self.levels.split_at_mut(l + 1);
-            let fine = &mut head[l];
-            let t0 = Instant::now();
-            fine.smoother_data(self.settings.lanczos_steps);
-            times.smoother_ms += ms(t0);
-            let Some(mut tr) = fine.down.take() else { break };
-            let next = &mut tail[0];
-            if refit {
-                let t0 = Instant::now();
-                let (modes, dead) = tentative::fit(&tr.agg, tr.b, tr.count, &fine.modes, &fine.mask, &mut tr.t);
-                refit = dead != next.mask || modes != next.modes;
-                next.modes = modes;
-                next.mask = dead;
-                times.tentative_ms += ms(t0);
-            }
-            let t0 = Instant::now();
-            galerkin(fine, &mut tr, next, self.settings.prolongation_omega);
-            times.galerkin_ms += ms(t0);
-            fine.down = Some(tr);
-        }
-        let t0 = Instant::now();
-        self.coarse = CoarseSolve::new(&self.levels.last().expect("a level").a);
-        times.coarse_ms = ms(t0);
-        self.times = times;
-        self.round();
+        let mut job = self.refresh_parts();
+        self.refresh_some(&mut job, a, constrained, 1.0);
     }
 
     /// Takes `delta` out of the hierarchy without a refresh: `delta` holds finest-level blocks

@@ -1,4 +1,5 @@
-//! Unit tests of the hierarchy's update for removed terms ([`Amg::subtract`]).
+//! Unit tests of the hierarchy's update for removed terms ([`Amg::subtract`]) and of a
+//! refresh in parts ([`Amg::refresh_some`]).
 
 use super::*;
 use crate::mesh::generate::SplitMix64;
@@ -122,5 +123,58 @@ fn subtracting_terms_keeps_the_galerkin_chain_and_a_positive_cycle() {
         let cg = CgSettings { rel_tol: 1e-8, max_iter: 200 };
         let st = pcg(&op, &mut amg, &b, &mut x, cg, 0.0, &mut CgWorkspace::default());
         assert!(st.converged && st.iterations < 40, "{st:?}");
+    }
+}
+
+/// A refresh in parts, in any split (a new mask and new values), gives the hierarchy of one
+/// refresh to the bit: every level's operator, block inverses, spectral estimate and
+/// prolongator, and the cycle's output.
+#[test]
+fn a_refresh_in_parts_is_the_refresh_to_the_bit() {
+    let (a, rest) = laplacian();
+    let n = 3 * a.nrows;
+    let mask: Vec<bool> = (0..n).map(|d| rest[d / 3][2] == 0.0).collect();
+    // New values (a stiffer half) and another mask (one more face held).
+    let mut a2 = a.clone();
+    for i in 0..a.nrows / 2 {
+        for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
+            a2.values[k] = a.values[k].map(|v| 3.0 * v);
+        }
+    }
+    let mask2: Vec<bool> = (0..n).map(|d| mask[d] || rest[d / 3][0] == 0.0).collect();
+    for single in [false, true] {
+        let settings = AmgSettings { max_coarse_dofs: 60, single_precision: single, ..Default::default() };
+        let built = Amg::new(&a, &rest, Some(&mask), settings);
+        let mut whole = built.clone();
+        whole.refresh(&a2, Some(&mask2));
+        let parts = built.refresh_parts();
+        assert!(parts.parts.len() >= 9, "{:?}", parts.parts);
+        for shares in [vec![1.0], vec![0.0, 0.3, 0.6, 1.0], vec![0.01, 0.02, 0.5, 0.99, 1.0]] {
+            let mut amg = built.clone();
+            let mut job = amg.refresh_parts();
+            let mut before = 0.0;
+            for &s in &shares {
+                let done = amg.refresh_some(&mut job, &a2, Some(&mask2), s);
+                assert!(job.fraction_done() >= s.min(1.0) && job.fraction_done() >= before, "{shares:?}");
+                assert_eq!(done, job.finished());
+                before = job.fraction_done();
+            }
+            assert!(job.finished());
+            for (l, (p, q)) in amg.levels.iter().zip(&whole.levels).enumerate() {
+                assert_eq!(p.a.values, q.a.values, "level {l}, {shares:?}");
+                assert_eq!(p.mask, q.mask, "level {l}");
+                assert_eq!(p.dinv, q.dinv, "level {l}");
+                assert_eq!(p.lambda.to_bits(), q.lambda.to_bits(), "level {l}");
+                if let (Some(s), Some(t)) = (&p.down, &q.down) {
+                    assert_eq!((&s.t.values, &s.p.values, &s.r.values), (&t.t.values, &t.p.values, &t.r.values));
+                }
+            }
+            let mut rng = SplitMix64(9);
+            let r: Vec<f64> = (0..n).map(|d| if mask2[d] { 0.0 } else { rng.next_f64() - 0.5 }).collect();
+            let (mut z1, mut z2) = (vec![0.0; n], vec![0.0; n]);
+            amg.vcycle(&r, &mut z1);
+            whole.clone().vcycle(&r, &mut z2);
+            assert_eq!(z1, z2, "{shares:?}");
+        }
     }
 }
