@@ -126,6 +126,14 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
             edit(&b, plane, "select = { plane = { axis = 2, value = 5.0 } }"),
             "the nearest are 2.000000e-1 away, at 4.8",
         ),
+        // The scene's name names files in the output folder (`NAME.pvd`): a path, a hidden
+        // file, or control characters for the terminal are refused.
+        ("scene name an absolute path", edit(&b, "name = \"blunt-dissection\"", "name = \"/tmp/x\""), "path separator"),
+        ("scene name climbing out", edit(&b, "name = \"blunt-dissection\"", "name = \"../../x\""), "starts with a dot"),
+        ("scene name a subfolder", edit(&b, "name = \"blunt-dissection\"", "name = \"a/b\""), "path separator"),
+        ("empty scene name", edit(&b, "name = \"blunt-dissection\"", "name = \"\""), "an empty name"),
+        ("scene name with ESC", edit(&b, "name = \"blunt-dissection\"", "name = \"x\\u001b[2J\""), "control"),
+        ("group name with NUL", edit(&b, "name = \"base\"", "name = \"ba\\u0000se\""), "control character"),
         (
             "zero ellipsoid radius",
             edit(&b, plane, "select = { ellipsoid = { centre = [0.0, 0.0, 0.0], radii = [1.0, 0.0, 1.0] } }"),

@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
+use fissure::backend::BackendError;
 use fissure::output;
 use fissure::pipeline::{ScenePipeline, SceneReport};
 use fissure::report::stability::{RunCheck, Verdict};
+use fissure::step::StepError;
 
 /// Which scene and what to write.
 #[derive(Args, Clone, Debug)]
@@ -134,6 +136,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     // The command line's overrides get the check the scene's own values got.
     spec.settings.validate().context("the solver settings after the command line's options")?;
     let dt = spec.settings.dt_s;
+    let extremes = extreme_values(&spec);
     let (nodes, tets) = (spec.model.num_nodes(), spec.model.num_tets());
     let (mut scene, fallback) = ScenePipeline::new(spec, args.backend.into())?;
     if let Some(msg) = fallback {
@@ -145,7 +148,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         scene.name,
         scene.contact.as_ref().map_or(0, |c| c.instruments.len()),
         if scene.has_fracture() { "on" } else { "absent" },
-        dt * 1e3,
+        // Plain for any sensible step, in exponent form past (1e300 s wrote 300 digits).
+        if (1e-3..1e6).contains(&(dt * 1e3)) { format!("{}", dt * 1e3) } else { format!("{:e}", dt * 1e3) },
         args.steps,
         scene.backend().describe()
     );
@@ -165,7 +169,15 @@ pub fn run(args: RunArgs) -> Result<()> {
                 if let Some(c) = check.as_mut() {
                     c.fail_next(e.to_string());
                 }
-                failure = Some(anyhow::Error::new(e).context(format!("{} step {}", scene.name, k + 1)));
+                // A step of non-finite values names the step itself; the scene's source and the
+                // values a step overflows from are what a designer needs besides.
+                let overflow = matches!(e, BackendError::Step(StepError::NonFinite(_)));
+                failure = Some(if overflow {
+                    anyhow::Error::new(e)
+                        .context(format!("{} (scene {}), whose largest values are {extremes}", args.scene, scene.name))
+                } else {
+                    anyhow::Error::new(e).context(format!("{} step {}", scene.name, k + 1))
+                });
                 break;
             }
         };
@@ -443,4 +455,37 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The scene's values a step's overflow comes from, as a phrase: the time step, the largest
+/// Young's modulus and density, the gravity and damping, and the fastest prescribed speed (a
+/// step of non-finite values names none of them; `dt_s = 1e300` passes every check of its own).
+fn extreme_values(spec: &fissure::scene::SceneSpec) -> String {
+    let s = &spec.settings;
+    let most = |v: &mut dyn Iterator<Item = f64>| v.fold(0.0f64, |m, x| m.max(x.abs()));
+    let m = &spec.model.materials;
+    let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let speed = most(
+        &mut spec
+            .groups
+            .iter()
+            .filter_map(|g| match g.motion {
+                fissure::Motion::Translate { velocity_m_per_s } => Some(norm(velocity_m_per_s)),
+                _ => None,
+            })
+            .chain(spec.instruments.iter().filter_map(|i| match &i.motion {
+                fissure::contact::InstrumentMotion::Velocity { velocity_m_per_s, .. } => Some(norm(*velocity_m_per_s)),
+                _ => None,
+            })),
+    );
+    format!(
+        "solver.dt_s {:e} s, young_modulus_pa {:e}, density_kg_per_m3 {:e}, gravity {:e} m/s^2, rayleigh_mass {:e} and rayleigh_stiffness {:e}, prescribed speeds up to {:e} m/s",
+        s.dt_s,
+        most(&mut m.iter().map(|m| m.young_modulus_pa)),
+        most(&mut m.iter().map(|m| m.density_kg_per_m3)),
+        s.gravity_m_per_s2.map_or(0.0, norm),
+        s.rayleigh_mass,
+        s.rayleigh_stiffness,
+        speed
+    )
 }

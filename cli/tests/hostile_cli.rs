@@ -183,6 +183,9 @@ fn a_run_whose_step_fails_writes_what_it_has_and_exits_non_zero() {
     let err = stderr(&o);
     assert!(!o.status.success(), "a failed step exited 0: {err}");
     assert!(err.contains("the run stopped after") && err.contains("(outputs written)"), "{err}");
+    // The error names the source and the values a step overflows from.
+    assert!(err.contains("stiff.toml (scene brain-retraction), whose largest values are"), "{err}");
+    assert!(err.contains("young_modulus_pa 1e165"), "{err}");
     let csv = std::fs::read_to_string(out.join("steps.csv")).expect("the steps before the failure are written");
     let rows = csv.lines().count() - 1;
     assert!((1..60).contains(&rows), "{rows} rows");

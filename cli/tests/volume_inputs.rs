@@ -119,7 +119,8 @@ fn meshio_written_volume_meshes_check_compile_and_run() {
         let f = figures(&report);
         assert!(f.iter().any(|l| l == "volume mesh: 112 nodes, 270 tetrahedra"), "{file}: {report}");
         assert!(
-            f.iter().any(|l| l == "repaired: 1 unused nodes dropped, 1 inverted tetrahedra flipped"),
+            f.iter().any(|l| l
+                == "repaired: 1 unused nodes dropped, 1 inverted tetrahedra flipped, 0 repeated tetrahedra dropped"),
             "{file}: {report}"
         );
         assert!(f.iter().any(|l| l.starts_with("  1: 135 tetrahedra, volume 6.0000")), "{file}: {report}");
@@ -136,7 +137,11 @@ fn meshio_written_volume_meshes_check_compile_and_run() {
     // --out: the checked mesh with its regions, read back as the same figures (no repair left).
     ok("mesh --out", &fissure(&["mesh", &d("grid.vtu"), "--out", &d("checked.vtu"), "--vtu-units", "mm"]));
     let again = ok("re-read", &fissure(&["mesh", &d("checked.vtu")]));
-    assert!(again.contains("repaired: 0 unused nodes dropped, 0 inverted tetrahedra flipped"), "{again}");
+    assert!(
+        again
+            .contains("repaired: 0 unused nodes dropped, 0 inverted tetrahedra flipped, 0 repeated tetrahedra dropped"),
+        "{again}"
+    );
     assert!(again.contains("the file records its unit: 0.001 m"), "{again}");
     assert_eq!(figures(&again)[2..], seen[0][2..], "{again}");
     // The file's recorded unit is checked against the scenario's.

@@ -51,8 +51,14 @@ pub(crate) struct TriangleGrid {
     spheres: Vec<([f64; 3], f64)>,
 }
 
-/// At most this many cells; the cell size grows to fit.
+/// At most this many cells, and at most [`CELLS_PER_TRIANGLE`] per triangle (plus a few); the
+/// cell size grows to fit.
 const MAX_GRID_CELLS: f64 = 16.0e6;
+
+/// A grid's cells per triangle at most: without it a few triangles spread over a large box took
+/// the box's cells at the asked size, and a label volume of random labels (32,000 label pairs,
+/// one grid each, over a 48^3 volume of 110 KB) ran out of memory past 5.8 GB.
+const CELLS_PER_TRIANGLE: f64 = 32.0;
 
 impl TriangleGrid {
     /// Bins `tris` (finite corners) in cells of about `bin`.
@@ -81,7 +87,8 @@ impl TriangleGrid {
             bin = 1.0;
         }
         let cells = |b: f64| size.iter().map(|&s| (s / b).floor() + 1.0).product::<f64>();
-        while cells(bin) > MAX_GRID_CELLS {
+        let max_cells = MAX_GRID_CELLS.min(64.0 + CELLS_PER_TRIANGLE * tris.len() as f64);
+        while cells(bin) > max_cells {
             bin *= 1.25;
         }
         let dims = size.map(|s| (s / bin) as usize + 1);
@@ -251,6 +258,9 @@ mod tests {
         // A far point: the ring search must reach it.
         let far = [[10.0, 10.0, 10.0], [11.0, 10.0, 10.0], [10.0, 11.0, 10.0]];
         let g = TriangleGrid::new(vec![t, far], 0.1);
+        // Two triangles get a few cells, not the box's 1.2 million at the size asked for.
+        let cells = g.dims.iter().product::<usize>() as f64;
+        assert!(cells <= 64.0 + 2.0 * CELLS_PER_TRIANGLE, "{:?}", g.dims);
         assert!((g.distance([0.2, 0.2, 0.5]) - 0.5).abs() < 1e-12);
         assert!((g.distance([10.2, 10.2, 9.0]) - 1.0).abs() < 1e-12);
         assert!((g.distance([5.0, 5.0, -4.0]) - 56.5f64.sqrt()).abs() < 1e-12);

@@ -4,8 +4,12 @@
 //!
 //! - Nodes no tetrahedron uses are dropped (they would have no mass and make the system
 //!   singular), with a warning giving the count.
+//! - A tetrahedron on the same four corners as an earlier one is dropped, with a warning (it
+//!   would double the element's stiffness and mass; Gmsh writes an element once per physical
+//!   group it is in); where the copies' region ids differ, the first's is kept.
 //! - Inverted tetrahedra (negative volume in the file's corner order) are flipped, with a
 //!   warning; a file whose every tetrahedron is inverted uses the other corner convention.
+//! - A mesh whose extent is outside [`MIN_EXTENT`] to [`MAX_EXTENT`] in its unit is refused.
 //! - A tetrahedron with a repeated corner, or flat (volume at most [`FLAT_VOLUME`] times its
 //!   longest edge cubed), is refused: it has no stiffness to give, and dropping it would open a
 //!   hole. The error names the first one (file order) and counts them all.
@@ -29,6 +33,12 @@ use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
 /// tetrahedron's is 0.118; TetGen's worst slivers seen here, 0.8 degrees, about 1e-3).
 pub const FLAT_VOLUME: f64 = 1e-12;
 
+/// A volume mesh's bounding-box diagonal is refused outside `MIN_EXTENT..=MAX_EXTENT` in its
+/// file's unit: no unit makes tissue of it, and its figures overflow or underflow.
+pub const MIN_EXTENT: f64 = 1e-12;
+/// See [`MIN_EXTENT`].
+pub const MAX_EXTENT: f64 = 1e12;
+
 /// Dihedral angles under this are counted as slivers in the report.
 pub const SLIVER_DIHEDRAL_DEG: f64 = 5.0;
 
@@ -43,6 +53,8 @@ pub struct VolumeReport {
     pub unused_nodes: usize,
     /// Tetrahedra that were inverted, flipped.
     pub inverted: usize,
+    /// Tetrahedra on the corners of an earlier one, dropped.
+    pub repeated: usize,
     /// Smallest dihedral angle, degrees.
     pub min_dihedral_deg: f64,
     /// Largest dihedral angle, degrees.
@@ -78,8 +90,8 @@ impl std::fmt::Display for VolumeReport {
         writeln!(f, "bounding box {lo:?} to {hi:?} in the file's unit (diagonal {diagonal:.6e})")?;
         writeln!(
             f,
-            "repaired: {} unused nodes dropped, {} inverted tetrahedra flipped",
-            self.unused_nodes, self.inverted
+            "repaired: {} unused nodes dropped, {} inverted tetrahedra flipped, {} repeated tetrahedra dropped",
+            self.unused_nodes, self.inverted, self.repeated
         )?;
         writeln!(
             f,
@@ -124,7 +136,7 @@ pub struct CheckedVolume {
 /// Checks and repairs `mesh`, read from `path` (named in errors and warnings); see the
 /// [module](self) docs.
 pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, ImportError> {
-    let VolumeMesh { nodes, mut tets, regions, notes, metres_per_unit } = mesh;
+    let VolumeMesh { nodes, mut tets, mut regions, notes, metres_per_unit } = mesh;
     let mut warnings = notes;
     let invalid = |at: String, problem: String| ImportError::Invalid { path: path.to_owned(), at, problem };
     // Flat and repeated-corner tetrahedra: refused, the first named.
@@ -133,12 +145,8 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
         .filter(|&t| {
             let c = tets[t];
             let repeated = (0..4).any(|i| (i + 1..4).any(|j| c[i] == c[j]));
-            let p = c.map(|n| nodes[n as usize]);
-            let longest = (0..4)
-                .flat_map(|i| (i + 1..4).map(move |j| (i, j)))
-                .map(|(i, j)| norm(sub(p[i], p[j])))
-                .fold(0.0, f64::max);
-            repeated || tet_signed_volume(p).abs() <= FLAT_VOLUME * longest.powi(3)
+            // NaN (edges that overflow) counts as flat too.
+            repeated || !(normalised_volume(c.map(|n| nodes[n as usize])).abs() > FLAT_VOLUME)
         })
         .collect();
     if let Some(&first) = flat.first() {
@@ -152,10 +160,50 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
             ),
         ));
     }
+    // A mesh far outside any unit's range of sizes: its volumes and angles would overflow or
+    // underflow in the figures and the simulation (1e120 gave a volume of inf, 1e-120 angles
+    // of 0), and no unit makes it tissue.
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for &n in tets.iter().flatten() {
+        for k in 0..3 {
+            lo[k] = lo[k].min(nodes[n as usize][k]);
+            hi[k] = hi[k].max(nodes[n as usize][k]);
+        }
+    }
+    // (No tetrahedra: the readers refuse that first.)
+    let diagonal = if tets.is_empty() { 1.0 } else { norm(sub(hi, lo)) };
+    if !(MIN_EXTENT..=MAX_EXTENT).contains(&diagonal) {
+        return Err(invalid(
+            "nodes".into(),
+            format!(
+                "the mesh spans {diagonal:e} in the file's unit (bounding box {lo:?} to {hi:?}): expected {MIN_EXTENT:e} to {MAX_EXTENT:e} (wrong units, or corrupt coordinates)"
+            ),
+        ));
+    }
+    // Repeated: a tetrahedron on the corners of an earlier one is dropped, the first kept.
+    let repeated = repeated_tets(&tets);
+    if let Some(&(t, of)) = repeated.first() {
+        let ids = regions.as_ref().map(|r| &r.ids);
+        let differ = ids.map_or(0, |ids| repeated.iter().filter(|&&(t, of)| ids[t] != ids[of]).count());
+        let mut keep = vec![true; tets.len()];
+        repeated.iter().for_each(|&(t, _)| keep[t] = false);
+        let mut k = keep.iter();
+        tets.retain(|_| *k.next().expect("one flag a tetrahedron"));
+        if let Some(r) = regions.as_mut() {
+            let mut k = keep.iter();
+            r.ids.retain(|_| *k.next().expect("one flag a tetrahedron"));
+        }
+        warnings.push(format!(
+            "{}: {} tetrahedra repeat the corners of an earlier one (the first: tetrahedron {t} repeats {of}, file order) and were dropped: a repeat doubles the element's stiffness and mass (Gmsh writes an element once for each physical group it is in); the tetrahedra after the first are renumbered, so lists painted on the file's numbering do not carry over{}",
+            path.display(),
+            repeated.len(),
+            if differ > 0 { format!("; {differ} of the repeats had another region id than their first, whose is kept") } else { String::new() }
+        ));
+    }
     // Inverted: flipped (two corners swapped; the region id is the tetrahedron's, unchanged).
     let mut inverted = 0;
     for c in &mut tets {
-        if tet_signed_volume(c.map(|n| nodes[n as usize])) < 0.0 {
+        if normalised_volume(c.map(|n| nodes[n as usize])) < 0.0 {
             c.swap(2, 3);
             inverted += 1;
         }
@@ -192,7 +240,7 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
         tets.iter_mut().flatten().for_each(|n| *n = new_index[*n as usize]);
     }
     let mesh = TetMeshOut { nodes: kept, tets };
-    let report = VolumeReport { inverted, unused_nodes, ..measure(&mesh, regions.as_ref()) };
+    let report = VolumeReport { inverted, unused_nodes, repeated: repeated.len(), ..measure(&mesh, regions.as_ref()) };
     if report.pieces > 1 {
         warnings.push(format!(
             "{}: the mesh is in {} separate pieces: each piece needs its own fixed nodes, or it floats",
@@ -231,6 +279,38 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
         ));
     }
     Ok(CheckedVolume { mesh, regions: regions.map(|r| r.ids), metres_per_unit, report, warnings })
+}
+
+/// The signed volume of the tetrahedron `p` scaled to a longest edge of 1 (0 for a point): scale
+/// free, so that a mesh in units of 1e120 or 1e-120 is not taken as flat (its volume and its
+/// longest edge cubed overflowed, or underflowed, before they were compared).
+fn normalised_volume(p: [[f64; 3]; 4]) -> f64 {
+    let longest =
+        (0..4).flat_map(|i| (i + 1..4).map(move |j| (i, j))).map(|(i, j)| norm(sub(p[i], p[j]))).fold(0.0, f64::max);
+    if longest == 0.0 {
+        return 0.0;
+    }
+    let q = p.map(|x| sub(x, p[0]).map(|v| v / longest));
+    tet_signed_volume([[0.0; 3], q[1], q[2], q[3]])
+}
+
+/// The tetrahedra whose four corners are those of an earlier one, with that earlier one (the
+/// first in file order), by file order.
+fn repeated_tets(tets: &[[u32; 4]]) -> Vec<(usize, usize)> {
+    let mut keyed: Vec<([u32; 4], usize)> = tets
+        .iter()
+        .enumerate()
+        .map(|(t, c)| {
+            let mut k = *c;
+            k.sort_unstable();
+            (k, t)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    let mut out: Vec<(usize, usize)> =
+        keyed.chunk_by(|a, b| a.0 == b.0).flat_map(|run| run[1..].iter().map(move |r| (r.1, run[0].1))).collect();
+    out.sort_unstable();
+    out
 }
 
 /// The figures of a checked mesh.

@@ -37,6 +37,9 @@ fn every_surface_format_imports_to_the_same_box() {
         write(d, "lh.pial", &freesurfer_surface()),
         write(d, "rh.white.gz", &gzip(&freesurfer_surface())),
         write(d, "box.fs-surface", &freesurfer_surface()),
+        // Old Mac line ends (CR alone): read as line ends, with a note.
+        write(d, "box_cr.obj", obj_text().replace('\n', "\r").as_bytes()),
+        write(d, "box_cr.stl", stl_ascii().replace('\n', "\r").as_bytes()),
     ];
     for path in &files {
         let s = read_surface(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -128,6 +131,17 @@ fn bad_input_gives_errors_not_panics() {
             non_finite,
         ),
         ("index.obj", obj.replacen("f 1 4 3 2", "f 1 4 3 9", 1).into_bytes(), out_of_range),
+        // A face of two corners (tobj dropped it without a word), an index part that is not a
+        // number, a vertex line with a word after its numbers: each named by its line.
+        ("two_corners.obj", obj.replacen("f 1 4 3 2", "f 1 4", 1).into_bytes(), |e| {
+            e.to_string().contains("2 corners; expected at least 3") && e.to_string().contains("(line ")
+        }),
+        ("slash.obj", obj.replacen("f 1 4 3 2", "f 1/a/b 4 3 2", 1).into_bytes(), |e| {
+            matches!(e, ImportError::Syntax { .. }) && e.to_string().contains("\"1/a/b\"")
+        }),
+        ("vertex_word.obj", obj.replacen("v 1.5 2 3", "v 1.5 2 3 abc", 1).into_bytes(), |e| {
+            matches!(e, ImportError::Syntax { .. }) && e.to_string().contains("\"abc\"")
+        }),
         ("index_zero.obj", obj.replacen("f 1 4 3 2", "f 0 4 3 2", 1).into_bytes(), out_of_range),
         ("index.ply", ply_ascii().replacen("4 0 3 2 1", "4 0 3 2 8", 1).into_bytes(), out_of_range),
         (
@@ -217,6 +231,20 @@ fn bad_input_gives_errors_not_panics() {
             too_large,
         ),
         ("lonely.node", node.clone().into_bytes(), None, |e| matches!(e, ImportError::Io { .. })),
+        // Point numbers from i64::MAX: the next one would wrap (a panic in a debug build).
+        (
+            "wrap.node",
+            "2 3 0 0\n9223372036854775807 0 0 0\n-9223372036854775808 1 0 0\n".as_bytes().to_vec(),
+            Some(("wrap.ele", b"1 4 0\n1 1 2 3 4\n".to_vec())),
+            |e| matches!(e, ImportError::Syntax { .. }) && e.to_string().contains("point number 9223372036854775808"),
+        ),
+        // A 10-node tetrahedron's edge nodes are points of the file too.
+        (
+            "edge.node",
+            node.clone().into_bytes(),
+            Some(("edge.ele", b"1 10 0\n1 1 2 4 5 2 3 4 5 6 99\n".to_vec())),
+            out_of_range,
+        ),
         (
             "missing_tag.msh",
             gmsh22().replacen("3 4 2 1 1 10 20 40 50", "3 4 2 1 1 10 20 40 55", 1).into_bytes(),
@@ -481,4 +509,30 @@ fn freesurfer_surfaces_move_to_scanner_ras_by_their_volume_geometry() {
         fissure_preprocess::import::read_surface_noting(&write(dir.path(), "rh.pial", &short)).expect("read");
     assert_eq!(s.vertices, BOX_VERTICES.to_vec());
     assert!(notes.iter().any(|n| n.contains("no volume geometry") && n.contains("surface RAS")), "{notes:?}");
+}
+
+/// Bytes after the triangles a binary STL's header announces are left out and said: a count
+/// written short leaves triangles unread (they were dropped without a word); two triangle
+/// records more are named as such.
+#[test]
+fn a_binary_stl_with_bytes_past_its_count_says_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let stl = stl_binary(&box_triangles(), &BOX_VERTICES);
+    for (extra, want) in [
+        (7usize, "7 bytes after the 12 triangles"),
+        (
+            100,
+            "100 bytes after the 12 triangles the binary STL header announces were left out: 2 more triangle records?",
+        ),
+    ] {
+        let mut bytes = stl.clone();
+        bytes.extend(std::iter::repeat_n(1u8, extra));
+        let path = write(dir.path(), "extra.stl", &bytes);
+        let (s, notes) = fissure_preprocess::import::read_surface_noting(&path).expect("read");
+        assert_eq!(s.triangles.len(), 12);
+        assert!(notes.iter().any(|n| n.contains("extra.stl") && n.contains(want)), "{notes:?}");
+    }
+    let (_, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "exact.stl", &stl)).expect("read");
+    assert!(!notes.iter().any(|n| n.contains("left out")), "{notes:?}");
 }

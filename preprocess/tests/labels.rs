@@ -121,6 +121,31 @@ fn nifti_and_mgh_label_maps_read_with_their_affine() {
             "{r}"
         );
     }
+    // A qform quaternion (b, c, d) of norm above 1, (5, 5, 5): a rotation by 180 degrees about
+    // (1, 1, 1) / sqrt(3) (as nifti1_io reads it), voxel sizes kept, and a note; unit-length
+    // (0, 0, 1) is the same rotation about z, without one.
+    for (q, note) in [([5f32, 5.0, 5.0], true), ([0.0, 0.0, 1.0], false)] {
+        let mut bad = nifti(false, false);
+        for (k, x) in q.iter().enumerate() {
+            bad[256 + 4 * k..260 + 4 * k].copy_from_slice(&x.to_le_bytes());
+        }
+        let v = read_labels(&write(dir.path(), "quaternion.nii", &bad)).expect("read");
+        let n = 1.0 / 3.0;
+        let want_r = if note {
+            [[2.0 * n - 1.0, 2.0 * n, 2.0 * n], [2.0 * n, 2.0 * n - 1.0, 2.0 * n], [2.0 * n, 2.0 * n, 2.0 * n - 1.0]]
+        } else {
+            [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]
+        };
+        let pix = [1.0, 1.0, 2.5];
+        for r in 0..3 {
+            for c in 0..3 {
+                assert!((v.affine[r][c] - want_r[r][c] * pix[c]).abs() < 1e-6, "{q:?}: {:?}", v.affine);
+            }
+        }
+        assert!((v.voxel_mm[2] - 2.5).abs() < 1e-6, "{:?}", v.voxel_mm);
+        let said = v.notes.iter().any(|n| n.contains("quatern_b, c, d (5, 5, 5) have norm 8.660254 > 1"));
+        assert_eq!(said, note, "{:?}", v.notes);
+    }
     // A header in metres: converted, and said.
     let mut metres = nifti(false, false);
     metres[123] = 1;

@@ -244,7 +244,37 @@ fn bad_vtu_files_are_refused_naming_the_file_and_the_place() {
     let good = String::from_utf8(vtu(PLAIN, &BOX_VERTICES, &BOX_TETS, Some(("region", &[1; 5])))).expect("utf8");
     let binary =
         vtu(Enc { format: "binary", zlib: true, ..PLAIN }, &BOX_VERTICES, &BOX_TETS, Some(("region", &[1; 5])));
+    // The Points array's block swapped for one whose header says `claimed` bytes: a zlib block
+    // of 8 MiB of zeros (a small file that inflates far past what its 8 points take), and a raw
+    // one a byte longer than they take. Both are refused on the header, before any inflating.
+    let zlib = Enc { format: "binary", zlib: true, ..PLAIN };
+    let raw = Enc { format: "binary", zlib: false, ..PLAIN };
+    let swap_points = |enc: Enc, data: &[u8]| -> Vec<u8> {
+        let file = String::from_utf8(vtu(enc, &BOX_VERTICES, &BOX_TETS, None)).expect("utf8");
+        let at = file.find("Name=\"Points\"").expect("points");
+        let start = at + file[at..].find(">\n").expect("open") + 2;
+        let end = start + file[start..].find("\n</DataArray>").expect("close");
+        let text = if enc.zlib {
+            let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+            z.write_all(data).expect("compress");
+            let c = z.finish().expect("compress");
+            let mut head = header_int(enc, 1);
+            head.extend(header_int(enc, data.len() as u64));
+            head.extend(header_int(enc, 0));
+            head.extend(header_int(enc, c.len() as u64));
+            b64(&head) + &b64(&c)
+        } else {
+            b64(&[header_int(enc, data.len() as u64), data.to_vec()].concat())
+        };
+        format!("{}{text}{}", &file[..start], &file[end..]).into_bytes()
+    };
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "bomb.vtu",
+            swap_points(zlib, &vec![0u8; 8 << 20]),
+            "its header says 8388608 bytes of data; the array's values take 192",
+        ),
+        ("odd.vtu", swap_points(raw, &[0u8; 193]), "its header says 193 bytes of data; the array's values take 192"),
         ("polydata.vtu", good.replace("type=\"UnstructuredGrid\"", "type=\"PolyData\"").into_bytes(), "PolyData"),
         (
             "lz4.vtu",
@@ -360,6 +390,48 @@ fn the_check_flips_inverted_drops_unused_and_refuses_flat_elements() {
     let text = c.warnings.join("\n");
     assert!(text.contains("mesh.vtu: 1 nodes lie at the position of another node"), "{text}");
     assert!(c.report.to_string().contains("1 nodes at another node's position"), "{}", c.report);
+    // Repeated tetrahedra (as Gmsh writes an element in two physical groups): tetrahedron 1
+    // again at the end in another corner order and another region, tetrahedron 3 twice more.
+    // The repeats are dropped, the first copies and their regions kept, and all of it said.
+    let mut rep_tets = BOX_TETS.to_vec();
+    rep_tets.extend([[BOX_TETS[1][1], BOX_TETS[1][0], BOX_TETS[1][3], BOX_TETS[1][2]], BOX_TETS[3], BOX_TETS[3]]);
+    let ids: Vec<i64> = vec![1, 2, 3, 4, 5, 7, 4, 4];
+    let m = fissure_preprocess::import::VolumeMesh {
+        nodes: BOX_VERTICES.to_vec(),
+        tets: rep_tets,
+        regions: Some(fissure_preprocess::import::FileRegions { ids, source: "test".into() }),
+        ..Default::default()
+    };
+    let c = check_volume(&path, m).expect("check");
+    assert_eq!(c.report.repeated, 3);
+    assert_eq!(c.mesh.tets, BOX_TETS.to_vec());
+    assert_eq!(c.regions.as_deref(), Some(&[1, 2, 3, 4, 5][..]));
+    assert!((c.report.volume - BOX_VOLUME).abs() < 1e-12, "{}", c.report.volume);
+    assert_eq!(c.report.boundary_faces, 12);
+    let text = c.warnings.join("\n");
+    assert!(
+        text.contains("3 tetrahedra repeat the corners of an earlier one (the first: tetrahedron 5 repeats 1")
+            && text.contains("1 of the repeats had another region id"),
+        "{text}"
+    );
+    assert!(c.report.to_string().contains("3 repeated tetrahedra dropped"), "{}", c.report);
+    // The box in units of 1e100 and 1e-100: refused for its extent, not called flat (the
+    // volume and the longest edge cubed overflowed, or underflowed, before they were compared);
+    // at 1e8 and 1e-8, inside the range, read with every tetrahedron kept.
+    for scale in [1e100, 1e-100, 1e8, 1e-8] {
+        let scaled: Vec<[f64; 3]> = BOX_VERTICES.iter().map(|p| p.map(|c| c * scale)).collect();
+        let m = fissure_preprocess::import::VolumeMesh { nodes: scaled, tets: BOX_TETS.to_vec(), ..Default::default() };
+        match check_volume(&path, m) {
+            Ok(c) => {
+                assert!((1e-9..=1e9).contains(&scale), "{scale:e} read");
+                assert_eq!((c.report.tets, c.report.inverted), (BOX_TETS.len(), 0), "{scale:e}");
+            }
+            Err(e) => {
+                assert!(!(1e-9..=1e9).contains(&scale), "{scale:e}: {e}");
+                assert!(e.to_string().contains("the mesh spans") && e.to_string().contains("mesh.vtu"), "{e}");
+            }
+        }
+    }
     // Flat: four coplanar corners; repeated: a corner twice. The first is named.
     let flat = [
         ([0, 1, 2, 3], "tetrahedron 2 (file order): its corners [0, 1, 2, 3] lie in one plane"),

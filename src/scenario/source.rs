@@ -119,8 +119,8 @@ pub enum MeshSource {
         expect_tets: Option<usize>,
     },
     /// A tetrahedral mesh file (TetGen `.node`/`.ele`, Gmsh `.msh`, VTU), read by the preprocess
-    /// reader and checked: unused nodes dropped, inverted tetrahedra flipped (both with a
-    /// warning in the report), degenerate ones refused.
+    /// reader and checked: unused nodes dropped, inverted tetrahedra flipped, repeated ones
+    /// dropped (each with a warning in the report), degenerate ones refused.
     Volume {
         /// The mesh file, relative to the scenario file.
         path: String,

@@ -88,11 +88,37 @@ impl Bounds {
     }
 }
 
+/// The longest scene name, bytes (it names files: `NAME.pvd` beside a run's CSV).
+pub const MAX_SCENE_NAME_BYTES: usize = 200;
+
+/// A scene's name names files in the output folder (`fissure run --vtu` writes `NAME.pvd`), so
+/// it is one plain file name: not empty, no path separator, not `.` or `..` nor starting with
+/// a dot (a hidden file), no control character (one would also reach a terminal raw), and at
+/// most [`MAX_SCENE_NAME_BYTES`]. A name `/tmp/x` or `../../x` wrote the collection outside the
+/// output folder.
+fn scene_name(name: &str) -> Result<(), SpecError> {
+    let refuse = |why: String| Err(err("name", format!("{name:?}: {why}; expected a plain file name")));
+    if name.trim().is_empty() {
+        return refuse("an empty name".into());
+    }
+    if name.len() > MAX_SCENE_NAME_BYTES {
+        return refuse(format!("{} bytes, over {MAX_SCENE_NAME_BYTES}", name.len()));
+    }
+    if name.starts_with('.') {
+        return refuse("starts with a dot (a hidden file, or a path)".into());
+    }
+    if let Some(c) = name.chars().find(|c| c.is_control() || matches!(c, '/' | '\\')) {
+        return refuse(format!("holds {c:?} (a path separator or a control character)"));
+    }
+    Ok(())
+}
+
 impl SceneSpec {
     /// Checks every value the model's own checks do not: the solver settings, the groups, the
     /// instruments and the stored surface nodes. The mesh, materials and precomputed arrays are
     /// [`crate::model::Model`]'s to check (when it is built or read).
     pub fn check(&self) -> Result<(), SpecError> {
+        scene_name(&self.name)?;
         self.settings.validate().map_err(|e| err(format!("solver.{}", e.field), e.to_string()))?;
         let n = self.model.num_nodes();
         let (lo, hi) = self.model.mesh.bounds();
@@ -101,6 +127,9 @@ impl SceneSpec {
         let mut name = |field: String, name: &str| -> Result<(), SpecError> {
             if name.trim().is_empty() {
                 return Err(err(field, "an empty name"));
+            }
+            if let Some(c) = name.chars().find(|c| c.is_control()) {
+                return Err(err(field, format!("{name:?} holds the control character {c:?}")));
             }
             if let Some((_, other)) = names.iter().find(|(n, _)| n == name) {
                 return Err(err(field, format!("'{name}' is also the name of {other}: names must be unique")));

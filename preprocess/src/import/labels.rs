@@ -288,12 +288,30 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
         5 => "template",
         _ => "unknown",
     };
+    let mut quaternion_note = None;
     let (affine, frame) = if sform > 0 {
         let row = |o: usize| [f32_at(o) * unit, f32_at(o + 4) * unit, f32_at(o + 8) * unit, f32_at(o + 12) * unit];
         ([row(280), row(296), row(312)], format!("NIfTI sform ({}), millimetres", code(sform)))
     } else if qform > 0 {
-        let (b, c, d) = (f32_at(256), f32_at(260), f32_at(264));
-        let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
+        let (mut b, mut c, mut d) = (f32_at(256), f32_at(260), f32_at(264));
+        // As nifti1_io's quatern_to_mat44: (b, c, d) of norm 1 or more is a rotation by 180
+        // degrees (a = 0) about (b, c, d) normalised; a norm well above 1 is a corrupt header,
+        // said in a note (it once gave a non-orthogonal frame of 75 mm voxels silently).
+        let n2 = b * b + c * c + d * d;
+        let a = if 1.0 - n2 < 1e-7 {
+            if n2 > 1.0 + 1e-6 {
+                quaternion_note = Some(format!(
+                    "{}: the qform's quatern_b, c, d ({b}, {c}, {d}) have norm {:.6} > 1 (no unit quaternion): read as a rotation by 180 degrees about their direction, as nifti1_io does; check the header",
+                    path.display(),
+                    n2.sqrt()
+                ));
+            }
+            let k = 1.0 / n2.sqrt();
+            (b, c, d) = (b * k, c * k, d * k);
+            0.0
+        } else {
+            (1.0 - n2).sqrt()
+        };
         let qfac = if f32_at(76) < 0.0 { -1.0 } else { 1.0 };
         let r = [
             [a * a + b * b - c * c - d * d, 2.0 * (b * c - a * d), 2.0 * (b * d + a * c)],
@@ -319,7 +337,7 @@ fn read_nifti(path: &Path, data: &[u8]) -> Result<LabelVolume> {
     let what = format!("the voxel data (from vox_offset {offset})");
     let bytes = take(path, data, offset as usize, count.saturating_mul(ty.size()), &what)?;
     let labels = voxel_labels(path, bytes, ty, big)?;
-    let mut notes = Vec::new();
+    let mut notes: Vec<String> = quaternion_note.into_iter().collect();
     if empty_axis {
         notes.push(format!(
             "{}: dim {:?} gives an axis of no voxels past the three spatial ones: read as the single volume its data holds",

@@ -107,7 +107,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let (ext, gz) = extension(path);
     let known: Option<SurfaceReader> = match ext.as_str() {
         "obj" => Some(|p, d, _| obj::read_obj(p, d)),
-        "stl" => Some(|p, d, _| stl::read_stl(p, d)),
+        "stl" => Some(stl::read_stl),
         "ply" => Some(|p, d, _| ply::read_ply(p, d)),
         "gii" => Some(gifti::read_gifti),
         e if FREESURFER_NAMES.contains(&e) => Some(freesurfer::read_freesurfer),
@@ -128,6 +128,17 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
         _ => &data[..],
     };
     let mut notes = Vec::new();
+    // A text file with old Mac line ends (CR alone, no LF): its CRs read as line ends (OBJ and
+    // ASCII STL read it as one line: "color parse error", "no triangles").
+    let lf;
+    let text_lines = ext == "obj" || (ext == "stl" && stl::looks_ascii(data));
+    let data = if text_lines && data.contains(&b'\r') && !data.contains(&b'\n') {
+        lf = data.iter().map(|&b| if b == b'\r' { b'\n' } else { b }).collect::<Vec<u8>>();
+        notes.push(format!("{}: lines end in CR alone (old Mac line ends): read as line ends", path.display()));
+        &lf[..]
+    } else {
+        data
+    };
     let surface = reader(path, data, &mut notes)?;
     validate_surface(path, &surface)?;
     if ext == "obj" {

@@ -69,6 +69,17 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
             }
         }
     }
+    // tobj drops a face of one or two corners without a word: fewer faces than face lines means
+    // one was dropped, and the line pass names it.
+    let faces_read: usize = models
+        .iter()
+        .map(|m| if m.mesh.face_arities.is_empty() { m.mesh.indices.len() / 3 } else { m.mesh.face_arities.len() })
+        .sum();
+    if faces_read != face_lines(data)
+        && let Some(e) = diagnose_obj(path, data)
+    {
+        return Err(e);
+    }
     if surface.vertices.iter().any(|p| p.iter().any(|c| !c.is_finite())) {
         // tobj renumbers vertices: find the offending one in file order for the message.
         if let Some(e) = diagnose_obj(path, data) {
@@ -76,6 +87,16 @@ pub(super) fn read_obj(path: &Path, data: &[u8]) -> Result<Surface> {
         }
     }
     Ok(surface)
+}
+
+/// The records that start with `f` (faces).
+fn face_lines(data: &[u8]) -> usize {
+    data.split(|&b| b == b'\n')
+        .filter(|l| {
+            let start = l.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(l.len());
+            matches!(&l[start..], [b'f', w, ..] if w.is_ascii_whitespace())
+        })
+        .count()
 }
 
 /// Whether a record is a line (`l`) or point (`p`) element.
@@ -138,13 +159,34 @@ fn diagnose_obj(path: &Path, data: &[u8]) -> Option<ImportError> {
                         }
                     }
                 }
+                // After x y z: a weight w, a colour r g b, or both (numbers all).
+                let expected = "x y z, optionally a weight w, a colour r g b, or w r g b (numbers)";
+                let mut extra = 0;
+                while let Some(w) = r.word() {
+                    extra += 1;
+                    if w.parse::<f64>().is_err() || extra > 4 {
+                        return Some(syntax(path, r.line, expected, format!("{w:?}")));
+                    }
+                }
+                if extra == 2 {
+                    return Some(syntax(path, r.line, expected, "5 numbers".to_string()));
+                }
             }
             Some("f") => {
                 let mut corners = 0;
                 while let Some(w) = r.word() {
                     corners += 1;
                     let first = w.split('/').next().unwrap_or_default();
-                    let Ok(i) = first.parse::<i64>() else {
+                    // v, v/vt, v//vn or v/vt/vn: each index given a number.
+                    let parts: Vec<&str> = w.split('/').collect();
+                    let well_formed = parts.len() <= 3
+                        && parts
+                            .iter()
+                            .enumerate()
+                            .all(|(k, p)| p.parse::<i64>().is_ok() || (k == 1 && p.is_empty() && parts.len() == 3));
+                    let Ok(i) =
+                        first.parse::<i64>().map_err(|_| ()).and_then(|i| if well_formed { Ok(i) } else { Err(()) })
+                    else {
                         return Some(syntax(
                             path,
                             r.line,

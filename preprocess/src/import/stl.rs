@@ -7,21 +7,29 @@ use super::error::{ImportError, Result, check_finite, invalid, syntax, with_line
 use super::text::Lines;
 use crate::Surface;
 
-pub(super) fn read_stl(path: &Path, data: &[u8]) -> Result<Surface> {
+pub(super) fn read_stl(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Result<Surface> {
     let binary_size_matches = data.len() >= 84 && {
         let n = u64::from(u32::from_le_bytes([data[80], data[81], data[82], data[83]]));
         84 + 50 * n == data.len() as u64
     };
-    let first_word = data.iter().position(|b| !b.is_ascii_whitespace()).map(|i| &data[i..]).unwrap_or_default();
-    let looks_ascii = first_word.len() >= 5 && first_word[..5].eq_ignore_ascii_case(b"solid") && !data.contains(&0);
-    let soup =
-        if binary_size_matches || !looks_ascii { read_stl_binary(path, data)? } else { read_stl_ascii(path, data)? };
+    let soup = if binary_size_matches || !looks_ascii(data) {
+        read_stl_binary(path, data, notes)?
+    } else {
+        read_stl_ascii(path, data)?
+    };
     Ok(merge_identical(soup))
+}
+
+/// Whether `data` reads as ASCII STL: its first word is `solid` (any case) and it holds no NUL
+/// byte (a binary STL's header may start with `solid` too; its numbers hold zero bytes).
+pub(super) fn looks_ascii(data: &[u8]) -> bool {
+    let first_word = data.iter().position(|b| !b.is_ascii_whitespace()).map(|i| &data[i..]).unwrap_or_default();
+    first_word.len() >= 5 && first_word[..5].eq_ignore_ascii_case(b"solid") && !data.contains(&0)
 }
 
 /// Binary STL: 80-byte header, u32 triangle count, then per triangle a normal, three corners
 /// (f32 little-endian) and a u16 attribute.
-fn read_stl_binary(path: &Path, data: &[u8]) -> Result<Vec<[[f64; 3]; 3]>> {
+fn read_stl_binary(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Result<Vec<[[f64; 3]; 3]>> {
     if data.len() < 84 {
         return Err(ImportError::Truncated {
             path: path.to_owned(),
@@ -39,6 +47,17 @@ fn read_stl_binary(path: &Path, data: &[u8]) -> Result<Vec<[[f64; 3]; 3]>> {
             needed,
             available: data.len() as u64,
         });
+    }
+    // Bytes past the announced triangles are left out, and said (a count written short leaves
+    // triangles unread; they were dropped without a word).
+    let extra = data.len() as u64 - needed;
+    if extra > 0 {
+        let records =
+            if extra.is_multiple_of(50) { format!(": {} more triangle records?", extra / 50) } else { String::new() };
+        notes.push(format!(
+            "{}: {extra} bytes after the {n} triangles the binary STL header announces were left out{records}",
+            path.display()
+        ));
     }
     let f = |b: &[u8], k: usize| f64::from(f32::from_le_bytes([b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]]));
     let mut soup = Vec::with_capacity(n as usize);

@@ -61,10 +61,12 @@ fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[
     for i in 0..n {
         let mut r = lines.expect_record(node_path, Some(b'#'), "a point line")?;
         let id = r.i64("a point number")?;
+        // In i128: a base near i64::MAX must not wrap (or panic in a debug build).
+        let want = i128::from(base) + i128::from(i);
         if i == 0 {
             base = id;
-        } else if id != base + i as i64 {
-            return Err(syntax(node_path, r.line, format!("point number {}", base + i as i64), id.to_string()));
+        } else if i128::from(id) != want {
+            return Err(syntax(node_path, r.line, format!("point number {want}"), id.to_string()));
         }
         let p = r.point("three coordinates x y z")?;
         check_finite(node_path, p, || with_line(format!("point {id}"), Some(r.line)))?;
@@ -96,22 +98,26 @@ fn read_tetgen(node_path: &Path, node_data: &[u8], ele_path: &Path, ele_data: &[
         let mut r = lines.expect_record(ele_path, Some(b'#'), "a tetrahedron line")?;
         let id = r.i64("a tetrahedron number")?;
         let mut tet = [0u32; 4];
-        for slot in &mut tet {
-            let k = r.i64("a point number")?;
-            let i = k - base;
-            if i < 0 || i >= nodes.len() as i64 {
+        let line = r.line;
+        let node = |k: i64| -> Result<u32> {
+            let i = i128::from(k) - i128::from(base);
+            if i < 0 || i >= nodes.len() as i128 {
                 return Err(ImportError::IndexOutOfRange {
                     path: ele_path.to_owned(),
-                    at: with_line(format!("tetrahedron {id}"), Some(r.line)),
+                    at: with_line(format!("tetrahedron {id}"), Some(line)),
                     index: k,
-                    expected: format!("a point number from {base} to {}", base + nodes.len() as i64 - 1),
+                    expected: format!("a point number from {base} to {}", i128::from(base) + nodes.len() as i128 - 1),
                 });
             }
-            *slot = i as u32;
+            Ok(i as u32)
+        };
+        for slot in &mut tet {
+            *slot = node(r.i64("a point number")?)?;
         }
-        // The corners of a 10-node tetrahedron come first; its 6 edge nodes are not used.
+        // The corners of a 10-node tetrahedron come first; its 6 edge nodes are not used, but
+        // must be points of the file too.
         for _ in 4..per {
-            r.i64("a point number")?;
+            node(r.i64("a point number")?)?;
         }
         if ele_attributes > 0 {
             // TetGen's region attribute (`-A`) is a number; regions are whole numbers.

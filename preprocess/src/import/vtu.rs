@@ -328,6 +328,9 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
     let ty = scalar_type(ty_name)
         .ok_or_else(|| bad(format!("type {ty_name:?}; expected Int8 .. UInt64, Float32 or Float64")))?;
     let text = || array.text().unwrap_or("");
+    // The bytes the values take: a binary block's header must say as much before anything is
+    // decoded or decompressed (a 1.4 MB file's zlib block of 1 GiB was inflated first).
+    let need = count.saturating_mul(ty.size() as u64);
     let values = match array.attribute("format").unwrap_or("ascii") {
         "ascii" => {
             let text = text();
@@ -342,7 +345,10 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
         }
         "binary" => {
             let compact: Vec<u8> = text().bytes().filter(|b| !b.is_ascii_whitespace()).collect();
-            decode_base64_block(ctx, &compact, at)?.chunks_exact(ty.size()).map(|b| ty.decode(b, ctx.enc.big)).collect()
+            decode_base64_block(ctx, &compact, at, need)?
+                .chunks_exact(ty.size())
+                .map(|b| ty.decode(b, ctx.enc.big))
+                .collect()
         }
         "appended" => {
             let Some((bytes, base64)) = ctx.appended else {
@@ -356,9 +362,9 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
             let raw = if base64 {
                 let compact: Vec<u8> =
                     rest.iter().copied().take_while(|&b| b != b'<').filter(|b| !b.is_ascii_whitespace()).collect();
-                decode_base64_block(ctx, &compact, at)?
+                decode_base64_block(ctx, &compact, at, need)?
             } else {
-                decode_raw_block(ctx, rest, at)?
+                decode_raw_block(ctx, rest, at, need)?
             };
             raw.chunks_exact(ty.size()).map(|b| ty.decode(b, ctx.enc.big)).collect()
         }
@@ -376,10 +382,23 @@ fn header_values(enc: &Encoding, bytes: &[u8], n: usize) -> Option<Vec<u64>> {
     (bytes.len() >= n * s).then(|| (0..n).map(|i| enc.header.decode(&bytes[i * s..], enc.big) as u64).collect())
 }
 
+/// Refuses a binary block whose header says `bytes` where the array's values take `need`.
+fn expect_bytes(ctx: &Ctx, at: &str, bytes: u64, need: u64) -> Result<()> {
+    if bytes != need {
+        return Err(invalid(
+            ctx.path,
+            at,
+            format!("its header says {bytes} bytes of data; the array's values take {need}"),
+        ));
+    }
+    Ok(())
+}
+
 /// A binary block encoded in base64: the header (its own base64 run, as VTK writes it, or one
 /// run with the data, as meshio writes uncompressed arrays) then the data, decompressed where
-/// the file says so. `text` may run on past the block (appended data): only the block is read.
-fn decode_base64_block(ctx: &Ctx, text: &[u8], at: &str) -> Result<Vec<u8>> {
+/// the file says so; its header must give `need` bytes of data. `text` may run on past the
+/// block (appended data): only the block is read.
+fn decode_base64_block(ctx: &Ctx, text: &[u8], at: &str, need: u64) -> Result<Vec<u8>> {
     let bad = |problem: String| invalid(ctx.path, at, problem);
     let engine = super::base64_engine();
     let decode = |t: &[u8]| base64::Engine::decode(&engine, t).map_err(|e| bad(format!("not base64 ({e})")));
@@ -393,6 +412,7 @@ fn decode_base64_block(ctx: &Ctx, text: &[u8], at: &str) -> Result<Vec<u8>> {
     if !ctx.enc.zlib {
         let head = decode(run(0, s as u64)?)?;
         let n = header_values(&ctx.enc, &head, 1).ok_or_else(short)?[0];
+        expect_bytes(ctx, at, n, need)?;
         // A header of 4 or 8 bytes encoded on its own ends in padding; one run with the data
         // does not.
         let apart = text.get(chars(s as u64) as usize - 1) == Some(&b'=');
@@ -417,15 +437,16 @@ fn decode_base64_block(ctx: &Ctx, text: &[u8], at: &str) -> Result<Vec<u8>> {
     let sizes = header_values(&ctx.enc, &head, 3 + blocks as usize).ok_or_else(short)?;
     let compressed: u64 = sizes[3..].iter().fold(0u64, |a, &b| a.saturating_add(b));
     let data = decode(run(chars(head_bytes), compressed)?)?;
-    inflate_blocks(ctx, &head, &data, at)
+    inflate_blocks(ctx, &head, &data, at, need)
 }
 
-/// A binary block of raw appended data: the header, then the (compressed) data.
-fn decode_raw_block(ctx: &Ctx, bytes: &[u8], at: &str) -> Result<Vec<u8>> {
+/// A binary block of raw appended data: the header, then the (compressed) data, `need` bytes.
+fn decode_raw_block(ctx: &Ctx, bytes: &[u8], at: &str, need: u64) -> Result<Vec<u8>> {
     let bad = |problem: String| invalid(ctx.path, at, problem);
     let s = ctx.enc.header.size();
     if !ctx.enc.zlib {
         let n = header_values(&ctx.enc, bytes, 1).ok_or_else(|| bad("shorter than its header".into()))?[0];
+        expect_bytes(ctx, at, n, need)?;
         return bytes
             .get(s..s.saturating_add(n as usize))
             .map(<[u8]>::to_vec)
@@ -437,12 +458,13 @@ fn decode_raw_block(ctx: &Ctx, bytes: &[u8], at: &str) -> Result<Vec<u8>> {
     }
     let head_len = (3 + blocks as usize) * s;
     let head = bytes.get(..head_len).ok_or_else(|| bad("shorter than its header".into()))?;
-    inflate_blocks(ctx, head, &bytes[head_len..], at)
+    inflate_blocks(ctx, head, &bytes[head_len..], at, need)
 }
 
 /// Decompresses the blocks a compressed header (`[blocks, block size, last block size, sizes...]`)
-/// describes from `data`, capped at [`max_decompressed_bytes`].
-fn inflate_blocks(ctx: &Ctx, head: &[u8], data: &[u8], at: &str) -> Result<Vec<u8>> {
+/// describes from `data`, which must come to `need` bytes (checked before any is inflated),
+/// capped at [`max_decompressed_bytes`].
+fn inflate_blocks(ctx: &Ctx, head: &[u8], data: &[u8], at: &str, need: u64) -> Result<Vec<u8>> {
     let bad = |problem: String| invalid(ctx.path, at, problem);
     let h = header_values(&ctx.enc, head, 3).ok_or_else(|| bad("shorter than its header".into()))?;
     let (blocks, block, last) = (h[0] as usize, h[1], h[2]);
@@ -453,6 +475,9 @@ fn inflate_blocks(ctx: &Ctx, head: &[u8], data: &[u8], at: &str) -> Result<Vec<u
         block.saturating_mul(blocks as u64 - 1).saturating_add(if last == 0 { block } else { last })
     };
     let cap = max_decompressed_bytes();
+    if total <= cap {
+        expect_bytes(ctx, at, total, need)?;
+    }
     if total > cap {
         return Err(ImportError::CountTooLarge {
             path: ctx.path.to_owned(),
