@@ -36,6 +36,13 @@ pub(crate) const EXCESS_ITERATIONS: usize = 16;
 /// worst step worse, 34-35 ms against 25-29); the force errors within 1.2e-4 of the peak
 /// (4.5e-5, 4.3e-5, 6.7e-5 against 4.4e-5, 4.1e-5, 4.9e-5) and the same elements removed.
 ///
+/// A long heavy stretch does not wait for its quiet step: at four refreshes' worth of excess a
+/// refresh is due whatever the last solve (the hemisphere press holds its spatulas for 3 s at
+/// 15-28 iterations a step, against the 3 its hierarchy needed when it was made, and went on
+/// with it for 200 steps: with this, 1760 -> 1543 CG iterations over the run and 9 -> 11
+/// refreshes; the Sylvian retraction 1096 -> 1033; the brain retraction, whose transients are
+/// shorter, and the blunt dissection, which fractures, the same).
+///
 /// A solve of no iterations (nothing to solve: a step without load) is not recorded, so that
 /// it does not make every later solve look heavy. A stalled solve's continuation after its
 /// refresh is not recorded either (see `step_pcg`): it starts from a partly converged iterate.
@@ -73,8 +80,37 @@ impl Excess {
         self.fractured = true;
     }
 
-    /// Whether a refresh is due by this rule.
+    /// Whether a refresh is due by this rule: a refresh's worth of excess and a quiet last
+    /// solve (or a fracture), or four refreshes' worth whatever the last solve.
     pub(crate) fn due(&self) -> bool {
-        self.sum >= EXCESS_ITERATIONS && (self.fractured || self.fewest.is_some_and(|f| self.last <= 2 * f + 1))
+        self.sum >= 4 * EXCESS_ITERATIONS
+            || (self.sum >= EXCESS_ITERATIONS
+                && (self.fractured || self.fewest.is_some_and(|f| self.last <= 2 * f + 1)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_heavy_stretch_refreshes_without_its_quiet_step() {
+        // Fewest 3, then solves of 9: never quiet (at most 7), due once the excess reaches
+        // four refreshes' worth (6 a step: after 11 of them, 66 >= 64), not before.
+        let mut e = Excess::default();
+        e.record(3);
+        let first_due = (1..=20).find(|_| {
+            e.record(9);
+            e.due()
+        });
+        assert_eq!(first_due, Some(11));
+        // A quiet last solve at a refresh's worth is due as before.
+        let mut e = Excess::default();
+        for i in [3, 9, 9, 3] {
+            e.record(i);
+        }
+        assert!(!e.due());
+        e.record(7);
+        assert!(e.due());
     }
 }

@@ -9,7 +9,8 @@
 //!    pass 2: join a neighbour's aggregate; pass 3: the rest), optionally on the distance-2
 //!    graph (aggressive coarsening);
 //! 2. the tentative prolongator `T` from the near-null space (six rigid-body modes on the finest
-//!    level, masked on constrained DOFs) by a QR per aggregate, `B_l = T B_{l+1}`;
+//!    level, masked on constrained DOFs and projected off the direction of a node's stiff
+//!    spring, `tentative::stiff_projected`) by a QR per aggregate, `B_l = T B_{l+1}`;
 //! 3. the smoothed prolongator `P = (I - omega / lambda D^-1 A_l) T` with
 //!    `lambda ~ lambda_max(D^-1 A_l)` (Lanczos) and `omega = 4/3`;
 //! 4. the Galerkin operator `A_{l+1} = P^T A_l P`, dead coarse DOFs (dropped QR columns) set to
@@ -28,7 +29,8 @@
 //! CG) `z` vanishes there too, and `M^-1` is SPD on the free DOFs.
 //!
 //! Two refresh granularities: [`Amg::new`] (everything) and [`Amg::refresh`], which keeps the
-//! aggregates and the tentative prolongators (refitted only if the constraint mask changed) and
+//! aggregates and the tentative prolongators (refitted only if the constraint mask or the
+//! stiff springs changed the near-null space) and
 //! recomputes the smoother data, smoothed prolongators and Galerkin operators from a matrix of
 //! the same pattern (new values, or elements removed: their blocks are zero).
 
@@ -338,6 +340,9 @@ pub struct Amg {
     /// The f32 cycle's input and output on the finest level (empty with an f64 cycle).
     r32: Vec<[f32; 4]>,
     z32: Vec<[f32; 4]>,
+    /// The rigid-body modes of the rest shape, from which each setup and refresh takes the
+    /// finest level's near-null space for its matrix ([`tentative::stiff_projected`]).
+    rigid: Vec<Modes>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -464,7 +469,8 @@ impl Amg {
         let mut a0 = a.clone();
         copy_masked(a, &mask, &mut a0);
         times.copy_ms = ms(t0);
-        let mut levels = vec![Level::new(a0, mask, tentative::rigid_body_modes(rest))];
+        let rigid = tentative::rigid_body_modes(rest);
+        let mut levels = vec![Level::new(a0, mask, tentative::stiff_projected(&rigid, a))];
         loop {
             let fine = levels.last_mut().expect("a level");
             let t0 = Instant::now();
@@ -518,7 +524,8 @@ impl Amg {
         let t0 = Instant::now();
         let coarse = CoarseSolve::new(&levels.last().expect("a level").a);
         times.coarse_ms = ms(t0);
-        let mut amg = Self { settings, levels, coarse, partials: Vec::new(), times, r32: Vec::new(), z32: Vec::new() };
+        let mut amg =
+            Self { settings, levels, coarse, partials: Vec::new(), times, r32: Vec::new(), z32: Vec::new(), rigid };
         amg.round();
         amg
     }
@@ -526,7 +533,7 @@ impl Amg {
     /// Numeric refresh from `a`, a matrix of the pattern of the setup's (new values, removed
     /// elements' blocks zero), and the constraint mask now: keeps the aggregates and the
     /// tentative prolongators (refitted, at the cost of a QR per aggregate, only where the mask
-    /// changed the near-null space); recomputes the smoother data, smoothed prolongators,
+    /// or the matrix's stiff springs changed the near-null space); recomputes the smoother data, smoothed prolongators,
     /// Galerkin operators and the coarse factor. The same as all of [`Self::refresh_parts`]
     /// run by [`Self::refresh_some`] (which can spread it over several calls).
     pub fn refresh(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) {

@@ -2,9 +2,10 @@
 //! one refresh over several steps on its own threads ([`RefreshParts`]): the same operations in
 //! the same order, so the same hierarchy to the bit whether it runs at once or in parts.
 //!
-//! The parts, in order: the finest operator's copy with the mask; then, per level, its smoother
+//! The parts, in order: the finest operator's copy with the mask (and the near-null space for its
+//! stiff springs); then, per level, its smoother
 //! data (block inverses and the Lanczos estimate) and, above the coarsest, its smoothed
-//! prolongator (the tentative refitted where the mask changed, `A T`, the smoothing and `P^T`),
+//! prolongator (the tentative refitted where the mask or the springs changed, `A T`, the smoothing and `P^T`),
 //! `A P`, and the Galerkin product `R (A P)`; last, the coarsest level's factor. Each part's
 //! weight is its count of block products (from the patterns, so a split depends on nothing but
 //! the hierarchy): on the blunt dissection's hierarchy (14,175 and 2,112 DOFs) the finest
@@ -40,8 +41,8 @@ pub struct RefreshParts {
     next: usize,
     done: u64,
     total: u64,
-    /// Whether the level being refreshed must refit its tentative prolongator (the mask
-    /// changed its near-null space).
+    /// Whether the level being refreshed must refit its tentative prolongator (the mask or
+    /// the stiff springs changed its near-null space).
     refit: bool,
     times: SetupTimes,
 }
@@ -122,6 +123,12 @@ impl Amg {
                         Some(c) => fine.mask.copy_from_slice(c),
                         None => fine.mask.fill(false),
                     }
+                }
+                // The near-null space for this matrix's stiff springs (sliding nodes come and go).
+                let modes = tentative::stiff_projected(&self.rigid, a);
+                if modes != fine.modes {
+                    fine.modes = modes;
+                    job.refit = true;
                 }
                 copy_masked(a, &fine.mask, &mut fine.a);
                 job.times.copy_ms += ms(t0);

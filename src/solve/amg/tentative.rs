@@ -4,7 +4,18 @@
 //! On the finest level the near-null space `B` (one row per DOF, 6 columns) holds the rigid-body
 //! modes of the rest shape: the translations `e_x, e_y, e_z` and the rotations
 //! `e_k x (p - c)` about the centroid `c`. Rows of constrained DOFs are zeroed: a prescribed DOF
-//! is held by the boundary condition, so the coarse space must not move it.
+//! is held by the boundary condition, so the coarse space must not move it. For the same reason
+//! a node whose diagonal block carries a stiff spring along one direction (a sliding contact
+//! node: 1000 times its own stiffness on the blade's normal) has its rows projected onto the
+//! plane normal to it ([`stiff_projected`], found from the matrix itself at each setup and
+//! refresh). Measured with the multigrid on the CPU (default refresh policy, CG iterations over
+//! the run): brain retraction at tol 1e-7 666 -> 445, the steps after the spatulas stop 22 ->
+//! 15; blunt dissection at its tol 1e-6 1706 -> 1512; the Sylvian retraction on the real
+//! hemisphere 1150 -> 1096; the hemisphere press 1612 -> 1760, where the better hierarchy's
+//! fewer iterations kept the excess rule's quiet step from coming (9 refreshes against 13;
+//! with a refresh at every step, 1495 -> 1390; with the rule's long-stretch refresh that came
+//! with this, `backend/refresh.rs`, 1543, and the Sylvian retraction 1033). The force errors
+//! against a tol-1e-10 run went down in all four (retraction 4.5e-5 -> 1.3e-5 of the peak).
 //!
 //! For each aggregate `a` with DOF rows `B_a` (its nodes' rows, masked), a QR by modified
 //! Gram-Schmidt (twice, for orthogonality) gives `B_a = Q_a R_a` with orthonormal columns; the
@@ -44,6 +55,55 @@ pub(super) fn rigid_body_modes(rest: &[[f64; 3]]) -> Vec<Modes> {
         b.push([0.0, 0.0, 1.0, y, -x, 0.0]);
     }
     b
+}
+
+/// A node's diagonal block is taken as carrying a stiff spring along one direction when its
+/// largest eigenvalue is over this many times the sum of the other two.
+const STIFF_RATIO: f64 = 50.0;
+
+/// The finest level's near-null space for the matrix `a`: the rigid-body modes `rigid`, with
+/// the rows of each node whose diagonal block carries a stiff spring along one direction `n`
+/// (a sliding contact node's normal spring, [`STIFF_RATIO`]) projected onto the plane normal
+/// to it, `(I - n n^T) B_node`: a rigid motion moves such a node against its spring, which the
+/// coarse spaces would otherwise carry as a near-null mode.
+pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr) -> Vec<Modes> {
+    let mut out = rigid.to_vec();
+    for i in 0..a.nrows {
+        let Some(k) = a.find(i, i) else { continue };
+        let Some(n) = stiff_direction(&a.values[k]) else { continue };
+        let rows = &mut out[3 * i..3 * i + 3];
+        for c in 0..6 {
+            let along = n[0] * rows[0][c] + n[1] * rows[1][c] + n[2] * rows[2][c];
+            for r in 0..3 {
+                rows[r][c] -= along * n[r];
+            }
+        }
+    }
+    out
+}
+
+/// The unit direction of a symmetric block's largest eigenvalue where that eigenvalue is over
+/// [`STIFF_RATIO`] times the sum of the other two (power iteration from its largest column).
+fn stiff_direction(d: &[f64; 9]) -> Option<[f64; 3]> {
+    let tr = d[0] + d[4] + d[8];
+    if !(tr > 0.0 && tr.is_finite()) {
+        return None;
+    }
+    let j = (0..3).max_by(|&x, &y| d[4 * x].total_cmp(&d[4 * y])).unwrap_or(0);
+    let mut v = [d[j], d[3 + j], d[6 + j]];
+    let mut lambda = 0.0;
+    for _ in 0..8 {
+        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if !(len > 0.0) {
+            return None;
+        }
+        v = v.map(|x| x / len);
+        let w = [0, 1, 2].map(|r| d[3 * r] * v[0] + d[3 * r + 1] * v[1] + d[3 * r + 2] * v[2]);
+        lambda = v[0] * w[0] + v[1] * w[1] + v[2] * w[2];
+        v = w;
+    }
+    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    (lambda > STIFF_RATIO * (tr - lambda) && len > 0.0).then(|| v.map(|x| x / len))
 }
 
 /// The pattern of the tentative prolongator of a level with `b` block rows per node: the block
@@ -186,5 +246,70 @@ mod tests {
         }
         // The one-node aggregate keeps 3 columns (its x DOF is constrained: 2).
         assert_eq!(dead[..6].iter().filter(|&&d| !d).count(), 2);
+    }
+
+    #[test]
+    fn modes_at_a_node_with_a_stiff_spring_lose_its_direction_and_no_others_change() {
+        let mesh = box_grid([3, 3, 3], [0.02, 0.02, 0.02]);
+        let n = mesh.rest.len();
+        let rigid = rigid_body_modes(&mesh.rest);
+        // A block-diagonal matrix of isotropic and mildly anisotropic blocks, one node with a
+        // spring 1000 times its stiffness along a unit normal, one with one 20 times (below
+        // the ratio), one with a zero block.
+        let normal = [0.6, 0.0, 0.8];
+        let mut a = BlockCsr {
+            nrows: n,
+            ncols: n,
+            row_ptr: (0..=n as u32).collect(),
+            cols: (0..n as u32).collect(),
+            values: (0..n).map(|i| [2.0, 0.1, 0.0, 0.1, 1.5 + 0.1 * i as f64, 0.0, 0.0, 0.0, 1.0]).collect(),
+        };
+        let spring = |b: &mut [f64; 9], k: f64| {
+            for r in 0..3 {
+                for c in 0..3 {
+                    b[3 * r + c] += k * normal[r] * normal[c];
+                }
+            }
+        };
+        spring(&mut a.values[4], 1000.0 * 4.5);
+        spring(&mut a.values[5], 20.0 * 4.5);
+        a.values[6] = [0.0; 9];
+        let b = stiff_projected(&rigid, &a);
+        for i in 0..n {
+            let (got, want) = (&b[3 * i..3 * i + 3], &rigid[3 * i..3 * i + 3]);
+            if i == 4 {
+                // The direction is the block's top eigenvector: the spring's normal to about
+                // 1/1000 (the rest of the block), exactly to the power iteration's accuracy.
+                let eig = nalgebra::Matrix3::from_row_slice(&a.values[4]).symmetric_eigen();
+                let top = eig.eigenvalues.imax();
+                let v = eig.eigenvectors.column(top);
+                let dir = [v[0], v[1], v[2]];
+                assert!((0..3).map(|r| dir[r] * normal[r]).sum::<f64>().abs() > 0.999);
+                for c in 0..6 {
+                    // No mode moves the node along it; the rest of each mode is the rigid one.
+                    let along: f64 = (0..3).map(|r| dir[r] * got[r][c]).sum();
+                    assert!(along.abs() < 1e-9, "mode {c}: {along}");
+                    let rigid_along: f64 = (0..3).map(|r| dir[r] * want[r][c]).sum();
+                    for r in 0..3 {
+                        assert!((got[r][c] - (want[r][c] - rigid_along * dir[r])).abs() < 1e-9);
+                    }
+                }
+                assert!(got != want, "the stiff node's modes are projected");
+            } else {
+                assert_eq!(got, want, "node {i}: no stiff spring, modes unchanged");
+            }
+        }
+        // The QR reproduces the projected modes on the stiff node.
+        let agg: Vec<u32> = (0..n as u32).map(|i| i / 9).collect();
+        let count = n.div_ceil(9);
+        let mut t = pattern(&agg, 1, count);
+        let (coarse, _) = fit(&agg, 1, count, &b, &vec![false; 3 * n], &mut t);
+        let td = t.to_dense();
+        for d in 12..15 {
+            for c in 0..6 {
+                let tb: f64 = (0..6 * count).map(|k| td[d][k] * coarse[k][c]).sum();
+                assert!((tb - b[d][c]).abs() < 1e-12, "DOF {d}, mode {c}");
+            }
+        }
     }
 }
