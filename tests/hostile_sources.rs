@@ -135,6 +135,11 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
         ("scene name with ESC", edit(&b, "name = \"blunt-dissection\"", "name = \"x\\u001b[2J\""), "control"),
         ("group name with NUL", edit(&b, "name = \"base\"", "name = \"ba\\u0000se\""), "control character"),
         (
+            "two materials of one name",
+            edit(&b, "name = \"connective\"", "name = \"body\""),
+            "materials[1].name: 'body' is also the name of materials[0]",
+        ),
+        (
             "zero ellipsoid radius",
             edit(&b, plane, "select = { ellipsoid = { centre = [0.0, 0.0, 0.0], radii = [1.0, 0.0, 1.0] } }"),
             "ellipsoid radius",

@@ -268,6 +268,15 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
             },
             "maps axis 0 to zero length",
         ),
+        (
+            "negative.mgh",
+            {
+                let mut m = mgh();
+                m[34..38].copy_from_slice(&(-1f32).to_be_bytes());
+                m
+            },
+            "voxel sizes (xsize, ysize, zsize)",
+        ),
     ];
     for (name, bytes, want) in cases {
         let err = read_labels(&write(dir.path(), name, &bytes)).expect_err(name);
@@ -275,6 +284,16 @@ fn bad_label_maps_are_refused_naming_the_file_and_the_field() {
         assert!(msg.contains(name) && msg.contains(want), "{name}: {msg}");
         assert!(!matches!(err, ImportError::Io { .. }), "{name}");
     }
+    // Direction cosines of length 2 on axis 1: made unit, the voxel size kept, and said.
+    let mut long = mgh();
+    long[58..62].copy_from_slice(&2f32.to_be_bytes());
+    let v = read_labels(&write(dir.path(), "long.mgh", &long)).expect("read");
+    assert_eq!(v.affine, read_labels(&write(dir.path(), "unit.mgh", &mgh())).expect("read").affine);
+    assert!(
+        v.notes.iter().any(|n| n.contains("long.mgh: the direction cosines of axis 1 have length 2")),
+        "{:?}",
+        v.notes
+    );
     // A 4-D header with no frames along its fourth axis: read as the one volume its data holds,
     // and said.
     let mut empty_axis = with(40, &4i16.to_le_bytes());

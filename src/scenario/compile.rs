@@ -243,6 +243,16 @@ pub fn tag(
     if src.materials.is_empty() {
         return Err(invalid("materials", "at least one material is needed".into()));
     }
+    // Regions and label maps name materials: a name given twice would silently pick the first.
+    let mut seen = std::collections::HashMap::new();
+    for (i, m) in src.materials.iter().enumerate() {
+        if let Some(first) = seen.insert(m.name.as_str(), i) {
+            return Err(invalid(
+                &format!("materials[{i}].name"),
+                format!("'{}' is also the name of materials[{first}]; give each material a name of its own", m.name),
+            ));
+        }
+    }
     if src.materials.len() > usize::from(u16::MAX) + 1 {
         return Err(invalid(
             "materials",

@@ -53,8 +53,11 @@ pub(crate) fn regions_ui(ui: &mut egui::Ui, src: &mut ScenarioSource, paint_mate
     }
     if ui.button("Add region").clicked() {
         let k = src.materials.len();
+        // A name no material has (materials are named uniquely; after a removal `region-{k}`
+        // may be taken).
+        let name = (k..).map(|j| format!("region-{j}")).find(|n| src.materials.iter().all(|m| &m.name != n));
         src.materials.push(MaterialSource {
-            name: format!("region-{k}"),
+            name: name.expect("an unused name"),
             young_modulus_pa: 1000.0,
             poisson_ratio: 0.4,
             density_kg_per_m3: 1000.0,

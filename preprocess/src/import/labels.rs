@@ -384,10 +384,36 @@ fn read_mgh(path: &Path, data: &[u8]) -> Result<LabelVolume> {
     };
     let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
     let good_ras = i16::from_be_bytes([head[28], head[29]]) != 0;
+    let mut notes = Vec::new();
     let (affine, voxel_mm, frame) = if good_ras {
         let size = [f32_at(30), f32_at(34), f32_at(38)];
+        // A negative size is no mirroring FreeSurfer writes (the cosines carry the axes'
+        // directions), and it would give the mesher a negative voxel.
+        if size.iter().any(|&s| s < 0.0 || !s.is_finite()) {
+            return Err(invalid(
+                path,
+                "voxel sizes (xsize, ysize, zsize)",
+                format!(
+                    "{size:?}; expected positive sizes in millimetres (the direction cosines give the axes' directions)"
+                ),
+            ));
+        }
         // Direction cosines: x_r x_a x_s, y_r ..., z_r ... (columns of the rotation).
-        let mdc: [[f64; 3]; 3] = std::array::from_fn(|c| std::array::from_fn(|r| f32_at(42 + 12 * c + 4 * r)));
+        let mut mdc: [[f64; 3]; 3] = std::array::from_fn(|c| std::array::from_fn(|r| f32_at(42 + 12 * c + 4 * r)));
+        // Cosines of another length than 1 would scale the voxels past their sizes: made unit,
+        // as FreeSurfer takes them, with a note (a zero or non-finite one is left to the affine
+        // check, which names the axis).
+        for (c, col) in mdc.iter_mut().enumerate() {
+            let len = col.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if len.is_finite() && len > 0.0 && (len - 1.0).abs() > 1e-4 {
+                notes.push(format!(
+                    "{}: the direction cosines of axis {c} have length {len:.6}, not 1: made unit (the voxel size {} mm stands)",
+                    path.display(),
+                    size[c]
+                ));
+                col.iter_mut().for_each(|v| *v /= len);
+            }
+        }
         let c_ras = [f32_at(78), f32_at(82), f32_at(86)];
         let m: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|c| mdc[c][r] * size[c]));
         let half = [dims[0] as f64 / 2.0, dims[1] as f64 / 2.0, dims[2] as f64 / 2.0];
@@ -407,5 +433,5 @@ fn read_mgh(path: &Path, data: &[u8]) -> Result<LabelVolume> {
     let count = dims.iter().try_fold(1usize, |a, &x| a.checked_mul(x)).unwrap_or(usize::MAX);
     let bytes = take(path, data, 284, count.saturating_mul(ty.size()), "the voxel data")?;
     let labels = voxel_labels(path, bytes, ty, true)?;
-    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes: Vec::new() })
+    Ok(LabelVolume { dims, voxel_mm, affine, frame, labels, notes })
 }
