@@ -129,8 +129,8 @@ pub struct AmgArgs {
     pub amg_single_precision: Option<bool>,
     /// Multigrid: refresh the hierarchy every this many steps besides the refreshes releases,
     /// stalled solves and (CPU) fracture ask for (0: no schedule, refreshed at a quiet step once
-    /// the solves have run 16 iterations above the fewest since the last; default: the scene's,
-    /// 0 unless it says).
+    /// the solves have run 16 iterations above the fewest since the last, or at any step once
+    /// they have run 64; default: the scene's, 0 unless it says).
     #[arg(long)]
     pub amg_refresh_every: Option<u32>,
     /// Multigrid: a refresh lands this many steps after it was asked for (CPU: 0 refreshes at

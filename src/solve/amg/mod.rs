@@ -533,9 +533,10 @@ impl Amg {
     /// Numeric refresh from `a`, a matrix of the pattern of the setup's (new values, removed
     /// elements' blocks zero), and the constraint mask now: keeps the aggregates and the
     /// tentative prolongators (refitted, at the cost of a QR per aggregate, only where the mask
-    /// or the matrix's stiff springs changed the near-null space); recomputes the smoother data, smoothed prolongators,
-    /// Galerkin operators and the coarse factor. The same as all of [`Self::refresh_parts`]
-    /// run by [`Self::refresh_some`] (which can spread it over several calls).
+    /// or the matrix's stiff springs changed the near-null space); recomputes the smoother
+    /// data, smoothed prolongators, Galerkin operators and the coarse factor. The same as all
+    /// of [`Self::refresh_parts`] run by [`Self::refresh_some`] (which can spread it over
+    /// several calls).
     pub fn refresh(&mut self, a: &BlockCsr, constrained: Option<&[bool]>) {
         let mut job = self.refresh_parts();
         self.refresh_some(&mut job, a, constrained, 1.0);
@@ -553,9 +554,10 @@ impl Amg {
     /// stiffness was all removed (a node whose elements all broke, an aggregate of such nodes)
     /// is not inverted, so the smoother leaves it. (Inverted as it was, such a residue gave
     /// huge indefinite blocks, and PCG broke down on 13 of 100 steps of the blunt dissection
-    /// with its fracture thresholds divided by 10.) The prolongators, spectral estimates and the coarsest level's factor are kept
-    /// (its operator is updated; see the body for why the cycle stays positive definite with
-    /// the old factor). Returns the coarse blocks changed on each level below the finest.
+    /// with its fracture thresholds divided by 10.) The prolongators, spectral estimates and the
+    /// coarsest level's factor are kept (its operator is updated; see the body for why the
+    /// cycle stays positive definite with the old factor). Returns the coarse blocks changed on
+    /// each level below the finest.
     pub fn subtract(&mut self, delta: &[(u32, u32, Block)]) -> Vec<usize> {
         let t0 = Instant::now();
         let mut changed = Vec::new();

@@ -2,14 +2,14 @@
 //! one refresh over several steps on its own threads ([`RefreshParts`]): the same operations in
 //! the same order, so the same hierarchy to the bit whether it runs at once or in parts.
 //!
-//! The parts, in order: the finest operator's copy with the mask (and the near-null space for its
-//! stiff springs); then, per level, its smoother
-//! data (block inverses and the Lanczos estimate) and, above the coarsest, its smoothed
-//! prolongator (the tentative refitted where the mask or the springs changed, `A T`, the smoothing and `P^T`),
-//! `A P`, and the Galerkin product `R (A P)`; last, the coarsest level's factor. Each part's
-//! weight is its count of block products (from the patterns, so a split depends on nothing but
-//! the hierarchy): on the blunt dissection's hierarchy (14,175 and 2,112 DOFs) the finest
-//! level's Galerkin product is about a third of the whole.
+//! The parts, in order: the finest operator's copy with the mask (and the near-null space for
+//! its stiff springs); then, per level, its smoother data (block inverses and the Lanczos
+//! estimate) and, above the coarsest, its smoothed prolongator (the tentative refitted where
+//! the mask or the springs changed, `A T`, the smoothing and `P^T`), `A P`, and the Galerkin
+//! product `R (A P)`; last, the coarsest level's factor. Each part's weight is its count of
+//! block products (from the patterns, so a split depends on nothing but the hierarchy): on
+//! the blunt dissection's hierarchy (14,175 and 2,112 DOFs) the finest level's Galerkin product
+//! is about a third of the whole.
 
 use std::time::Instant;
 
