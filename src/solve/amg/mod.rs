@@ -470,7 +470,8 @@ impl Amg {
         copy_masked(a, &mask, &mut a0);
         times.copy_ms = ms(t0);
         let rigid = tentative::rigid_body_modes(rest);
-        let mut levels = vec![Level::new(a0, mask, tentative::stiff_projected(&rigid, a))];
+        let modes = tentative::stiff_projected(&rigid, a, &mask);
+        let mut levels = vec![Level::new(a0, mask, modes)];
         loop {
             let fine = levels.last_mut().expect("a level");
             let t0 = Instant::now();

@@ -125,7 +125,7 @@ impl Amg {
                     }
                 }
                 // The near-null space for this matrix's stiff springs (sliding nodes come and go).
-                let modes = tentative::stiff_projected(&self.rigid, a);
+                let modes = tentative::stiff_projected(&self.rigid, a, &fine.mask);
                 if modes != fine.modes {
                     fine.modes = modes;
                     job.refit = true;

@@ -58,19 +58,41 @@ pub(super) fn rigid_body_modes(rest: &[[f64; 3]]) -> Vec<Modes> {
 }
 
 /// A node's diagonal block is taken as carrying a stiff spring along one direction when its
-/// largest eigenvalue is over this many times the sum of the other two.
+/// largest eigenvalue is over this many times the sum of the other two, and at least
+/// [`GROUNDED`] of it stays in the block row's sum.
 const STIFF_RATIO: f64 = 50.0;
+
+/// The share of a stiff direction's eigenvalue that the block row's sum must keep along it for
+/// a spring to the ground: elastic coupling cancels in the row's sum (a translation strains
+/// nothing), so a node of a nearly incompressible material (Poisson ratio over 0.495, whose
+/// diagonal block in a single element passes the ratio) is not taken for one.
+const GROUNDED: f64 = 0.5;
 
 /// The finest level's near-null space for the matrix `a`: the rigid-body modes `rigid`, with
 /// the rows of each node whose diagonal block carries a stiff spring along one direction `n`
-/// (a sliding contact node's normal spring, [`STIFF_RATIO`]) projected onto the plane normal
-/// to it, `(I - n n^T) B_node`: a rigid motion moves such a node against its spring, which the
-/// coarse spaces would otherwise carry as a near-null mode.
-pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr) -> Vec<Modes> {
+/// (a sliding contact node's normal spring, [`STIFF_RATIO`], [`GROUNDED`]) projected onto the
+/// plane normal to it, `(I - n n^T) B_node`: a rigid motion moves such a node against its
+/// spring, which the coarse spaces would otherwise carry as a near-null mode. Nodes with a
+/// `mask`ed DOF are left as they are (their masked rows are zeroed by [`fit`], and a direction
+/// taken over all three DOFs would not be the free DOFs' own).
+pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr, mask: &[bool]) -> Vec<Modes> {
     let mut out = rigid.to_vec();
     for i in 0..a.nrows {
+        if mask[3 * i..3 * i + 3].iter().any(|&m| m) {
+            continue;
+        }
         let Some(k) = a.find(i, i) else { continue };
-        let Some(n) = stiff_direction(&a.values[k]) else { continue };
+        let Some((n, lambda)) = stiff_direction(&a.values[k]) else { continue };
+        let mut sum = [0.0; 9];
+        for b in &a.values[a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize] {
+            for (s, v) in sum.iter_mut().zip(b) {
+                *s += v;
+            }
+        }
+        let kept: f64 = (0..3).map(|r| n[r] * (0..3).map(|c| sum[3 * r + c] * n[c]).sum::<f64>()).sum();
+        if !(kept >= GROUNDED * lambda) {
+            continue;
+        }
         let rows = &mut out[3 * i..3 * i + 3];
         for c in 0..6 {
             let along = n[0] * rows[0][c] + n[1] * rows[1][c] + n[2] * rows[2][c];
@@ -82,9 +104,10 @@ pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr) -> Vec<Modes> {
     out
 }
 
-/// The unit direction of a symmetric block's largest eigenvalue where that eigenvalue is over
-/// [`STIFF_RATIO`] times the sum of the other two (power iteration from its largest column).
-fn stiff_direction(d: &[f64; 9]) -> Option<[f64; 3]> {
+/// The unit direction of a symmetric block's largest eigenvalue, and the eigenvalue, where it is
+/// over [`STIFF_RATIO`] times the sum of the other two (power iteration from its largest
+/// column).
+fn stiff_direction(d: &[f64; 9]) -> Option<([f64; 3], f64)> {
     let tr = d[0] + d[4] + d[8];
     if !(tr > 0.0 && tr.is_finite()) {
         return None;
@@ -103,7 +126,7 @@ fn stiff_direction(d: &[f64; 9]) -> Option<[f64; 3]> {
         v = w;
     }
     let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    (lambda > STIFF_RATIO * (tr - lambda) && len > 0.0).then(|| v.map(|x| x / len))
+    (lambda > STIFF_RATIO * (tr - lambda) && len > 0.0 && len.is_finite()).then(|| (v.map(|x| x / len), lambda))
 }
 
 /// The pattern of the tentative prolongator of a level with `b` block rows per node: the block
@@ -253,7 +276,8 @@ mod tests {
         let mesh = box_grid([3, 3, 3], [0.02, 0.02, 0.02]);
         let n = mesh.rest.len();
         let rigid = rigid_body_modes(&mesh.rest);
-        // A block-diagonal matrix of isotropic and mildly anisotropic blocks, one node with a
+        // A block-diagonal matrix (each row's sum its diagonal block, as for springs to the
+        // ground) of isotropic and mildly anisotropic blocks, one node with a
         // spring 1000 times its stiffness along a unit normal, one with one 20 times (below
         // the ratio), one with a zero block.
         let normal = [0.6, 0.0, 0.8];
@@ -274,7 +298,7 @@ mod tests {
         spring(&mut a.values[4], 1000.0 * 4.5);
         spring(&mut a.values[5], 20.0 * 4.5);
         a.values[6] = [0.0; 9];
-        let b = stiff_projected(&rigid, &a);
+        let b = stiff_projected(&rigid, &a, &vec![false; 3 * n]);
         for i in 0..n {
             let (got, want) = (&b[3 * i..3 * i + 3], &rigid[3 * i..3 * i + 3]);
             if i == 4 {
@@ -299,6 +323,10 @@ mod tests {
                 assert_eq!(got, want, "node {i}: no stiff spring, modes unchanged");
             }
         }
+        // Held in one DOF, the stiff node keeps its modes (`fit` zeroes the held rows).
+        let mut held = vec![false; 3 * n];
+        held[13] = true;
+        assert_eq!(stiff_projected(&rigid, &a, &held)[12..15], rigid[12..15]);
         // The QR reproduces the projected modes on the stiff node.
         let agg: Vec<u32> = (0..n as u32).map(|i| i / 9).collect();
         let count = n.div_ceil(9);
@@ -311,5 +339,27 @@ mod tests {
                 assert!((tb - b[d][c]).abs() < 1e-12, "DOF {d}, mode {c}");
             }
         }
+    }
+
+    #[test]
+    fn stiff_coupling_between_nodes_is_not_taken_for_a_spring() {
+        // Two nodes joined along n by a stiff bar (as a nearly incompressible element couples
+        // its nodes), each with a weak spring of its own: the diagonal blocks pass the ratio,
+        // but the bar cancels in the rows' sums, and a rigid motion does not strain it.
+        let rest = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let rigid = rigid_body_modes(&rest);
+        let n = [0.0, 0.6, 0.8];
+        let bar: [f64; 9] = std::array::from_fn(|k| 1e4 * n[k / 3] * n[k % 3]);
+        let soft = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let diag: [f64; 9] = std::array::from_fn(|k| soft[k] + bar[k]);
+        let a = BlockCsr {
+            nrows: 2,
+            ncols: 2,
+            row_ptr: vec![0, 2, 4],
+            cols: vec![0, 1, 0, 1],
+            values: vec![diag, bar.map(|v| -v), bar.map(|v| -v), diag],
+        };
+        assert!(stiff_direction(&diag).is_some(), "the diagonal block alone passes the ratio");
+        assert_eq!(stiff_projected(&rigid, &a, &[false; 6]), rigid);
     }
 }

@@ -126,19 +126,35 @@ fn subtracting_terms_keeps_the_galerkin_chain_and_a_positive_cycle() {
     }
 }
 
-/// A refresh in parts, in any split (a new mask and new values), gives the hierarchy of one
-/// refresh to the bit: every level's operator, block inverses, spectral estimate and
-/// prolongator, and the cycle's output.
+/// `a` with a spring 1000 times the diagonal along a fixed normal on each of `nodes`' diagonal
+/// blocks (as a sliding contact node carries).
+fn with_springs(a: &BlockCsr, nodes: impl Iterator<Item = usize>) -> BlockCsr {
+    let mut out = a.clone();
+    let n = [0.6, 0.8, 0.0];
+    for i in nodes {
+        let k = a.find(i, i).expect("diagonal");
+        let d = a.values[k][0];
+        for (e, v) in out.values[k].iter_mut().enumerate() {
+            *v += 1e3 * d * n[e / 3] * n[e % 3];
+        }
+    }
+    out
+}
+
+/// A refresh in parts, in any split (a new mask, new values and new springs), gives the
+/// hierarchy of one refresh to the bit: every level's operator, block inverses, spectral
+/// estimate and prolongator, and the cycle's output.
 #[test]
 fn a_refresh_in_parts_is_the_refresh_to_the_bit() {
     let (a, rest) = laplacian();
     let n = 3 * a.nrows;
     let mask: Vec<bool> = (0..n).map(|d| rest[d / 3][2] == 0.0).collect();
-    // New values (a stiffer half) and another mask (one more face held).
-    let mut a2 = a.clone();
+    // New values (a stiffer half, springs on some free nodes) and another mask (one more face
+    // held).
+    let mut a2 = with_springs(&a, (100..160).step_by(7));
     for i in 0..a.nrows / 2 {
         for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
-            a2.values[k] = a.values[k].map(|v| 3.0 * v);
+            a2.values[k] = a2.values[k].map(|v| 3.0 * v);
         }
     }
     let mask2: Vec<bool> = (0..n).map(|d| mask[d] || rest[d / 3][0] == 0.0).collect();
@@ -177,4 +193,20 @@ fn a_refresh_in_parts_is_the_refresh_to_the_bit() {
             assert_eq!(z1, z2, "{shares:?}");
         }
     }
+}
+
+/// Springs alone (the same mask) refit the tentative prolongators at a refresh, and their
+/// going refits them back to the setup's, to the bit.
+#[test]
+fn springs_that_come_and_go_refit_the_tentative_prolongators() {
+    let (a, rest) = laplacian();
+    let mask: Vec<bool> = (0..3 * a.nrows).map(|d| rest[d / 3][2] == 0.0).collect();
+    let built = Amg::new(&a, &rest, Some(&mask), AmgSettings { max_coarse_dofs: 60, ..Default::default() });
+    let finest_t = |amg: &Amg| amg.levels[0].down.as_ref().expect("two levels").t.values.clone();
+    let mut amg = built.clone();
+    amg.refresh(&with_springs(&a, (100..160).step_by(7)), Some(&mask));
+    assert_ne!(finest_t(&amg), finest_t(&built), "the springs change the near-null space");
+    amg.refresh(&a, Some(&mask));
+    assert_eq!(finest_t(&amg), finest_t(&built));
+    assert_eq!(amg.levels[1].modes, built.levels[1].modes);
 }
