@@ -132,6 +132,24 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
         ("scene name climbing out", edit(&b, "name = \"blunt-dissection\"", "name = \"../../x\""), "starts with a dot"),
         ("scene name a subfolder", edit(&b, "name = \"blunt-dissection\"", "name = \"a/b\""), "path separator"),
         ("empty scene name", edit(&b, "name = \"blunt-dissection\"", "name = \"\""), "an empty name"),
+        // A package made here is opened on Windows too.
+        (
+            "scene name with a colon",
+            edit(&b, "name = \"blunt-dissection\"", "name = \"case:1\""),
+            "Windows does not allow",
+        ),
+        (
+            "scene name with a star",
+            edit(&b, "name = \"blunt-dissection\"", "name = \"case*\""),
+            "Windows does not allow",
+        ),
+        ("scene name ending in a dot", edit(&b, "name = \"blunt-dissection\"", "name = \"case.\""), "ends in a dot"),
+        ("scene name a device", edit(&b, "name = \"blunt-dissection\"", "name = \"con\""), "device name"),
+        (
+            "scene name a device with a suffix",
+            edit(&b, "name = \"blunt-dissection\"", "name = \"LPT1.case\""),
+            "device name",
+        ),
         ("scene name with ESC", edit(&b, "name = \"blunt-dissection\"", "name = \"x\\u001b[2J\""), "control"),
         ("group name with NUL", edit(&b, "name = \"base\"", "name = \"ba\\u0000se\""), "control character"),
         (

@@ -186,6 +186,25 @@ fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
         (Some(file), _) => file,
         (None, given) => given.unwrap_or(1e-3),
     };
+    // The VTU's region array is Int32: an id outside it is refused before anything is printed
+    // or written, naming the tetrahedron.
+    let ids: Option<Vec<i32>> = match (&args.out, &r.volume.regions) {
+        (Some(out), Some(ids)) => Some(
+            ids.iter()
+                .enumerate()
+                .map(|(t, &i)| {
+                    i32::try_from(i).map_err(|_| {
+                        anyhow::anyhow!(
+                            "{}: tetrahedron {t} (in the checked mesh's order) has region id {i}; --out {} writes region ids as Int32, so expected -2147483648 to 2147483647: renumber the regions, or leave --out out",
+                            args.surface.display(),
+                            out.display()
+                        )
+                    })
+                })
+                .collect::<Result<_>>()?,
+        ),
+        _ => None,
+    };
     println!("{}", r.text);
     if r.volume.metres_per_unit.is_none() {
         let unit = if per_unit == 1.0 { "metres" } else { "millimetres" };
@@ -198,13 +217,6 @@ fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
     if let Some(out) = args.out {
         let m = &r.volume.mesh;
         let x: Vec<f64> = m.nodes.iter().flatten().map(|v| v * per_unit).collect();
-        let ids: Option<Vec<i32>> = r
-            .volume
-            .regions
-            .as_ref()
-            .map(|ids| ids.iter().map(|&i| i32::try_from(i)).collect::<Result<_, _>>())
-            .transpose()
-            .context("a region id does not fit the VTU file's Int32 region array")?;
         let cells: Vec<(&str, fissure::output::CellValues)> =
             ids.iter().map(|ids| ("region", fissure::output::CellValues::I32(ids))).collect();
         fissure::output::write_vtu(&out, &x, &m.tets, None, &cells, &[], args.vtu_units.into())

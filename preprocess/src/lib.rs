@@ -17,6 +17,7 @@ mod geometry;
 pub mod import;
 pub mod inside;
 pub mod labelmesh;
+pub mod listing;
 pub mod progress;
 pub mod scenario;
 mod spatial;

@@ -24,7 +24,7 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use crate::check::{RELATIVE_TOLERANCE, coincident_points};
+use crate::check::{MAX_REPORTED_INTERSECTIONS, RELATIVE_TOLERANCE, coincident_points, self_intersecting_pairs};
 use crate::geometry::{norm, sub, tet_signed_volume};
 use crate::import::{FileRegions, ImportError, VolumeMesh};
 use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
@@ -73,6 +73,13 @@ pub struct VolumeReport {
     pub boundary_faces: usize,
     /// Faces in more than two tetrahedra (overlapping elements).
     pub overlapping_faces: usize,
+    /// Faces in two tetrahedra that lie on the same side of it: the mesh folds over there, and
+    /// the two overlap.
+    pub folded_faces: usize,
+    /// Pairs of boundary faces that cross or touch away from a shared corner: pieces of the
+    /// mesh pass into each other (at most [`MAX_REPORTED_INTERSECTIONS`] counted). `None`
+    /// where not looked for: the mesh has coincident nodes, whose seam faces touch by design.
+    pub boundary_crossings: Option<usize>,
     /// Nodes at the position of a lower-numbered node (within [`RELATIVE_TOLERANCE`] of the
     /// bounding-box diagonal): the tetrahedra around the two are not joined there.
     pub coincident_nodes: usize,
@@ -104,12 +111,22 @@ impl std::fmt::Display for VolumeReport {
             "volume {:.6e} in {} connected piece(s); {} boundary faces, {} faces shared by more than two tetrahedra; {} nodes at another node's position",
             self.volume, self.pieces, self.boundary_faces, self.overlapping_faces, self.coincident_nodes
         )?;
+        let crossings =
+            self.boundary_crossings.map_or("not looked for (coincident nodes)".to_owned(), |n| n.to_string());
+        write!(
+            f,
+            "\ninterpenetration: {} faces with both tetrahedra on one side (folds); boundary faces crossing each other: {crossings}",
+            self.folded_faces
+        )?;
         match &self.region_source {
             Some(source) => {
                 write!(f, "\nregions (from {source}):")?;
-                for (id, n, v) in &self.regions {
-                    write!(f, "\n  {id}: {n} tetrahedra, volume {v:.6e}")?;
-                }
+                let lines: Vec<(f64, String)> = self
+                    .regions
+                    .iter()
+                    .map(|(id, n, v)| (*n as f64, format!("{id}: {n} tetrahedra, volume {v:.6e}")))
+                    .collect();
+                write!(f, "{}", crate::listing::capped_lines(&lines, "tetrahedra"))?;
             }
             None => write!(f, "\nregions: none in the file")?,
         }
@@ -270,6 +287,20 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
             report.overlapping_faces
         ));
     }
+    if report.folded_faces > 0 {
+        warnings.push(format!(
+            "{}: at {} faces both tetrahedra lie on the same side of the face: the mesh folds over itself there and the elements overlap (a tangled mesh: its mass and stiffness count that volume twice); untangle it in the tool that made it",
+            path.display(),
+            report.folded_faces
+        ));
+    }
+    if let Some(n) = report.boundary_crossings.filter(|&n| n > 0) {
+        let capped = if n >= MAX_REPORTED_INTERSECTIONS { " or more" } else { "" };
+        warnings.push(format!(
+            "{}: {n}{capped} pairs of boundary faces cross, or touch away from a shared corner: parts of the mesh pass into each other, or meet without sharing nodes (not joined there, and not pushed apart when simulated); fix it in the tool that made the file",
+            path.display()
+        ));
+    }
     if report.slivers > 0 {
         warnings.push(format!(
             "{}: {} tetrahedra have a dihedral angle under {SLIVER_DIHEDRAL_DEG} degrees (smallest {:.2}): slivers stiffen the system and slow the solver",
@@ -338,6 +369,13 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
     }
     r.pieces = pieces(mesh);
     r.coincident_nodes = coincident_points(&mesh.nodes);
+    let (folded, boundary) = folds_and_boundary(mesh);
+    r.folded_faces = folded;
+    r.boundary_crossings = (r.coincident_nodes == 0).then(|| {
+        let surface = crate::Surface { vertices: mesh.nodes.clone(), triangles: boundary };
+        let found = self_intersecting_pairs(&surface, MAX_REPORTED_INTERSECTIONS);
+        (found.pairs.len() + found.folded.len()).min(MAX_REPORTED_INTERSECTIONS)
+    });
     if let Some(regions) = regions {
         let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
         for (id, t) in regions.ids.iter().zip(&mesh.tets) {
@@ -349,6 +387,37 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
         r.regions = by.into_iter().map(|(id, (n, v))| (id, n, v)).collect();
     }
     r
+}
+
+/// The faces in two tetrahedra that both give it the same orientation (the two on one side of
+/// it, given positive tetrahedra), and the boundary faces (in one tetrahedron), outward.
+fn folds_and_boundary(mesh: &TetMeshOut) -> (usize, Vec<[u32; 3]>) {
+    // Each face outward from its positive tetrahedron, as its sorted corners and whether
+    // sorting them took an odd permutation.
+    let mut faces: Vec<([u32; 3], bool)> = mesh
+        .tets
+        .par_iter()
+        .flat_map_iter(|t| {
+            [[t[1], t[2], t[3]], [t[0], t[3], t[2]], [t[0], t[1], t[3]], [t[0], t[2], t[1]]].map(|f| {
+                let mut k = f;
+                k.sort_unstable();
+                // A rotation of the sorted corners is even; anything else is odd.
+                let even = f == k || f == [k[1], k[2], k[0]] || f == [k[2], k[0], k[1]];
+                (k, !even)
+            })
+        })
+        .collect();
+    faces.par_sort_unstable();
+    let mut folded = 0;
+    let mut boundary = Vec::new();
+    for run in faces.chunk_by(|a, b| a.0 == b.0) {
+        match run {
+            [(k, odd)] => boundary.push(if *odd { [k[0], k[2], k[1]] } else { *k }),
+            [a, b] if a.1 == b.1 => folded += 1,
+            _ => {}
+        }
+    }
+    (folded, boundary)
 }
 
 /// Connected pieces: tetrahedra joined through shared nodes (union-find over nodes).

@@ -536,3 +536,75 @@ fn a_binary_stl_with_bytes_past_its_count_says_so() {
         fissure_preprocess::import::read_surface_noting(&write(dir.path(), "exact.stl", &stl)).expect("read");
     assert!(!notes.iter().any(|n| n.contains("left out")), "{notes:?}");
 }
+
+/// A PLY header that does not describe its body has no one reading: refused, naming the line.
+#[test]
+fn ply_headers_with_two_readings_are_refused_naming_the_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cases: Vec<(&str, String, &str)> = vec![
+        // Two `x` properties: which is the coordinate?
+        (
+            "two_x.ply",
+            ply_ascii().replacen("property float y\n", "property float x\n", 1),
+            "line 6: expected a property name element \"vertex\" does not have yet (\"x\" is on line 5), found \"x\" again",
+        ),
+        // A second vertex element would replace the first's positions.
+        (
+            "two_vertex.ply",
+            ply_ascii().replacen("element face 6\n", "element vertex 0\nelement face 6\n", 1),
+            "expected one \"vertex\" element (the first is on line 4), found a second \"element vertex\"",
+        ),
+        // 300 corners for a uchar count: a binary file could not say it.
+        (
+            "count_range.ply",
+            ply_ascii().replacen("4 0 3 2 1", "300 0 3 2 1", 1),
+            "a whole number from 0 to 255 for property \"vertex_indices\" of face 0 (the header declares it uchar)",
+        ),
+        (
+            "index_fraction.ply",
+            ply_ascii().replacen("4 0 3 2 1", "4 0 3 2 1.5", 1),
+            "a whole number from -2147483648 to 2147483647 for property \"vertex_indices\" of face 0",
+        ),
+    ];
+    for (name, text, want) in cases {
+        let e = read_surface(&write(dir.path(), name, text.as_bytes())).expect_err(name).to_string();
+        assert!(e.contains(name) && e.contains(want), "{name}: {e}\n(wanted {want:?})");
+    }
+    // A value the reader does not use is not held to its type (a colour of 300).
+    let colour = ply_ascii().replacen(" 255\n", " 300\n", 1);
+    read_surface(&write(dir.path(), "colour.ply", colour.as_bytes())).expect("an unused value is not checked");
+}
+
+#[test]
+fn data_after_a_ply_files_last_element_is_noted() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let expected = canonical(&unit_box());
+    let ascii = ply_ascii() + "3 0 1 2\n";
+    let (s, notes) = fissure_preprocess::import::read_surface_noting(&write(dir.path(), "more.ply", ascii.as_bytes()))
+        .expect("reads");
+    assert_eq!(canonical(&s), expected);
+    let line = ascii.lines().count();
+    assert_eq!(
+        notes,
+        vec![format!(
+            "{}: line {line}: values after the last item of the element \"face\" left unread: do the header's element counts cover the file?",
+            dir.path().join("more.ply").display()
+        )]
+    );
+    // Trailing blank lines are not data.
+    let blank = ply_ascii() + "\n\n";
+    let (_, notes) = fissure_preprocess::import::read_surface_noting(&write(dir.path(), "blank.ply", blank.as_bytes()))
+        .expect("reads");
+    assert!(notes.is_empty(), "{notes:?}");
+    let mut binary = ply_binary(None);
+    binary.extend([0u8; 7]);
+    let (s, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "more_binary.ply", &binary)).expect("reads");
+    assert_eq!(canonical(&s), expected);
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(notes[0].contains("7 bytes after the last item of the element \"edge\" left unread"), "{notes:?}");
+    let (_, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "exact.ply", &ply_binary(None)))
+            .expect("reads");
+    assert!(notes.is_empty(), "{notes:?}");
+}

@@ -837,3 +837,40 @@ fn a_label_thinner_than_the_lattice_is_listed_with_both_volumes() {
     assert!(lines.contains("\n  5: 16.0 vs "), "{lines}");
     assert!(lines.contains("2|3: ") && lines.contains("no voxel face between them"), "{lines}");
 }
+
+/// An intensity image read as a label map has a label for each grey level: its report lists
+/// the largest and sums the rest, and asks.
+#[test]
+fn a_volume_of_thousands_of_labels_reports_a_screenful_and_asks_what_it_is() {
+    use fissure_preprocess::import::{LabelVolume, MANY_LABELS};
+    use fissure_preprocess::listing::MAX_LISTED;
+    let n = [100usize, 50, 1];
+    // A label for each voxel (its index + 1), but label 7 on the 100 voxels of the first row,
+    // the largest.
+    let labels: Vec<i32> = (0..n[0] * n[1]).map(|i| if i < 100 { 7 } else { i as i32 + 1 }).collect();
+    let distinct = 1 + (n[0] * n[1] - 100);
+    assert!(distinct > MANY_LABELS);
+    let v = LabelVolume {
+        dims: n,
+        voxel_mm: [1.0; 3],
+        affine: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]],
+        frame: "test".into(),
+        labels,
+        notes: Vec::new(),
+    };
+    let report = v.report();
+    println!("{report}");
+    let listed: Vec<&str> = report.lines().filter(|l| l.starts_with("  ") && !l.contains("...")).collect();
+    assert_eq!(listed.len(), MAX_LISTED, "{report}");
+    assert_eq!(listed[0], "  7: 100 voxels, 100.0 mm^3", "the largest first (label order, and 7 is the lowest)");
+    let rest = distinct - MAX_LISTED;
+    assert!(
+        report.contains(&format!("  ... and {rest} more ({}.0 voxels in all): {distinct} in all", rest)),
+        "{report}"
+    );
+    assert!(
+        report.contains(&format!("{distinct} labels: a label map (segmentation) has tens to hundreds")),
+        "{report}"
+    );
+    assert!(report.lines().count() < MAX_LISTED + 10, "{report}");
+}

@@ -268,6 +268,12 @@ fn bad_vtu_files_are_refused_naming_the_file_and_the_place() {
         };
         format!("{}{text}{}", &file[..start], &file[end..]).into_bytes()
     };
+    // Appended base64 data with the points' offset changed to `offset`.
+    let appended = Enc { format: "appended", appended_base64: true, ..raw };
+    let appended_at = |offset: &str| {
+        let file = String::from_utf8(vtu(appended, &BOX_VERTICES, &BOX_TETS, None)).expect("base64 is text");
+        file.replacen("offset=\"0\"", &format!("offset=\"{offset}\""), 1).into_bytes()
+    };
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         (
             "bomb.vtu",
@@ -289,6 +295,20 @@ fn bad_vtu_files_are_refused_naming_the_file_and_the_place() {
             "24 values; expected 27",
         ),
         ("nan.vtu", good.replacen("-1.0", "nan", 1).into_bytes(), "point 0"),
+        // Offsets are where each cell ends: one below the previous is named as such.
+        (
+            "decreasing.vtu",
+            good.replacen("4 8 12 16", "4 8 6 16", 1).into_bytes(),
+            "cell 2: offset 6; expected a whole number from 8 (the previous cell's offset",
+        ),
+        // The connectivity's length is the last offset's: said where it does not match.
+        (
+            "last_offset.vtu",
+            good.replacen("20 23<", "20 22<", 1).into_bytes(),
+            "23 values; expected 22 (the last of <Cells> offsets)",
+        ),
+        ("past_appended.vtu", appended_at("99999"), "offset 99999 is past the end of the appended data ("),
+        ("wrong_appended.vtu", appended_at("8"), "(appended data from offset 8 of "),
         (
             "noregion.vtu",
             good.replace("Name=\"region\" NumberOfComponents=\"1\"", "Name=\"region\" NumberOfComponents=\"2\"")
@@ -327,6 +347,90 @@ fn gmsh_41_regions_come_from_the_volumes_physical_groups() {
     let r = read_volume(&path).expect("read").regions.expect("regions");
     assert_eq!(r.ids, vec![12; BOX_TETS.len()]);
     assert_eq!(r.source, "Gmsh physical groups");
+}
+
+#[test]
+fn gmsh_41_node_tags_may_share_a_line_but_not_run_past_their_block() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let one = read_volume(&write(dir.path(), "one.msh", gmsh41().as_bytes())).expect("one tag a line");
+    // The first block's three tags on one line, the second's split over two.
+    let text = gmsh41().replacen("10\n20\n30\n", "10 20 30\n", 1).replacen("40\n50\n60\n", "40 50\n60\n", 1);
+    let shared = read_volume(&write(dir.path(), "shared.msh", text.as_bytes())).expect("tags sharing lines");
+    assert_eq!(shared, one);
+    // A fourth tag on the first block's line: the block has three.
+    let text = gmsh41().replacen("10\n20\n30\n", "10 20 30 40\n", 1);
+    let e = read_volume(&write(dir.path(), "long.msh", text.as_bytes())).expect_err("a tag too many").to_string();
+    assert!(e.contains("long.msh") && e.contains("the 3 node tags of the block on line 10 and nothing more"), "{e}");
+    assert!(e.contains("\"40\" after them"), "{e}");
+}
+
+#[test]
+fn gmsh_41_tetrahedra_on_a_volume_entities_does_not_list_are_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = gmsh41().replacen(&format!("3 1 4 {}\n", BOX_TETS.len()), &format!("3 7 4 {}\n", BOX_TETS.len()), 1);
+    let e = read_volume(&write(dir.path(), "entity.msh", text.as_bytes())).expect_err("no volume 7").to_string();
+    assert!(e.contains("entity.msh") && e.contains("element 2 (line"), "{e}");
+    assert!(e.contains("volume entity 7, which $Entities does not list; expected one of its volumes (1)"), "{e}");
+    // Without an $Entities section the entity tags are the regions, as before.
+    let bare = text.replacen("$Entities\n0 0 0 1\n1 -1 0 0.25 1.5 2 3 0 0\n$EndEntities\n", "", 1);
+    let r = read_volume(&write(dir.path(), "bare.msh", bare.as_bytes())).expect("reads").regions.expect("regions");
+    assert_eq!(r.ids, vec![7; BOX_TETS.len()]);
+}
+
+#[test]
+fn tetrahedra_in_no_physical_group_among_grouped_ones_are_noted() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // Format 2.2: the first tetrahedron's physical tag 0 (Mesh.SaveAll), the others 1.
+    let text = common::gmsh22().replacen("3 4 2 1 1 ", "3 4 2 0 1 ", 1);
+    let m = read_volume(&write(dir.path(), "saveall.msh", text.as_bytes())).expect("reads");
+    assert_eq!(m.regions.expect("regions").ids, vec![0, 1, 1, 1, 1]);
+    let notes = m.notes.join("\n");
+    assert!(notes.contains("1 of 5 tetrahedra are in no physical group"), "{notes}");
+}
+
+/// The box's nodes, and a second copy moved by `shift` (its nodes after the first's).
+fn two_boxes(shift: [f64; 3]) -> fissure_preprocess::import::VolumeMesh {
+    let mut nodes = BOX_VERTICES.to_vec();
+    nodes.extend(BOX_VERTICES.iter().map(|p| [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]]));
+    let mut tets = BOX_TETS.to_vec();
+    tets.extend(BOX_TETS.iter().map(|t| t.map(|n| n + 8)));
+    fissure_preprocess::import::VolumeMesh { nodes, tets, ..Default::default() }
+}
+
+#[test]
+fn interpenetrating_and_folded_tetrahedra_are_warned_with_their_counts() {
+    let path = std::path::Path::new("tangle.vtu");
+    let m = fissure_preprocess::import::VolumeMesh {
+        nodes: BOX_VERTICES.to_vec(),
+        tets: BOX_TETS.to_vec(),
+        ..Default::default()
+    };
+    let clean = check_volume(path, m).expect("check");
+    assert_eq!((clean.report.folded_faces, clean.report.boundary_crossings), (0, Some(0)));
+    // Two boxes apart: two pieces, nothing crossing.
+    let apart = check_volume(path, two_boxes([10.0, 0.0, 0.0])).expect("check");
+    assert_eq!((apart.report.pieces, apart.report.boundary_crossings), (2, Some(0)));
+    assert!(!apart.warnings.iter().any(|w| w.contains("cross")), "{:?}", apart.warnings);
+    // The second box pushed half into the first: their boundaries cross.
+    let into = check_volume(path, two_boxes([0.5, 0.4, 0.3])).expect("check");
+    let n = into.report.boundary_crossings.expect("looked for");
+    assert!(n > 0, "{}", into.report);
+    let text = into.warnings.join("\n");
+    assert!(text.contains(&format!("tangle.vtu: {n} pairs of boundary faces cross")), "{text}");
+    assert!(into.report.to_string().contains(&format!("boundary faces crossing each other: {n}")), "{}", into.report);
+    // Two tetrahedra on one face, both on the same side of it: a fold.
+    let nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.2, 0.2, 0.5]];
+    let folded =
+        fissure_preprocess::import::VolumeMesh { nodes, tets: vec![[0, 1, 2, 3], [0, 1, 2, 4]], ..Default::default() };
+    let c = check_volume(path, folded).expect("check");
+    assert_eq!((c.report.inverted, c.report.folded_faces), (0, 1), "{}", c.report);
+    let text = c.warnings.join("\n");
+    assert!(text.contains("at 1 faces both tetrahedra lie on the same side of the face"), "{text}");
+    // The same two with the apexes on either side: no fold.
+    let nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.2, 0.2, -0.5]];
+    let unfolded =
+        fissure_preprocess::import::VolumeMesh { nodes, tets: vec![[0, 1, 2, 3], [0, 2, 1, 4]], ..Default::default() };
+    assert_eq!(check_volume(path, unfolded).expect("check").report.folded_faces, 0);
 }
 
 #[test]

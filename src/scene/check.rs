@@ -95,7 +95,8 @@ pub const MAX_SCENE_NAME_BYTES: usize = 200;
 /// it is one plain file name: not empty, no path separator, not `.` or `..` nor starting with
 /// a dot (a hidden file), no control character (one would also reach a terminal raw), and at
 /// most [`MAX_SCENE_NAME_BYTES`]. A name `/tmp/x` or `../../x` wrote the collection outside the
-/// output folder.
+/// output folder. A package made here is opened on Windows too: none of `<>:"|?*`, no dot or
+/// space at the end, and not a device name (`CON`, `NUL`, `COM1`, `lpt9.case`, ...).
 fn scene_name(name: &str) -> Result<(), SpecError> {
     let refuse = |why: String| Err(err("name", format!("{name:?}: {why}; expected a plain file name")));
     if name.trim().is_empty() {
@@ -109,6 +110,25 @@ fn scene_name(name: &str) -> Result<(), SpecError> {
     }
     if let Some(c) = name.chars().find(|c| c.is_control() || matches!(c, '/' | '\\')) {
         return refuse(format!("holds {c:?} (a path separator or a control character)"));
+    }
+    // A package made here is opened on Windows too, where these do not make a file name.
+    if let Some(c) = name.chars().find(|c| matches!(c, '<' | '>' | ':' | '"' | '|' | '?' | '*')) {
+        return refuse(format!("holds {c:?}, which Windows does not allow in a file name"));
+    }
+    if name.ends_with(['.', ' ']) {
+        return refuse("ends in a dot or a space, which Windows drops from a file name".into());
+    }
+    let stem = name.split('.').next().unwrap_or_default().trim_end();
+    let device = |s: &str| {
+        let upper = s.to_ascii_uppercase();
+        matches!(upper.as_str(), "CON" | "PRN" | "AUX" | "NUL")
+            || (upper.len() == 4
+                && (upper.starts_with("COM") || upper.starts_with("LPT"))
+                && upper.as_bytes()[3].is_ascii_digit()
+                && upper.as_bytes()[3] != b'0')
+    };
+    if device(stem) {
+        return refuse(format!("'{stem}' is a device name on Windows, not a file name there"));
     }
     Ok(())
 }

@@ -50,6 +50,7 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     // Format 4.1: the physical tags of each volume entity.
     let mut volume_physical: HashMap<i64, Vec<i64>> = HashMap::new();
     let mut saw_nodes = false;
+    let mut saw_entities = false;
     while let Some(mut r) = lines.next_record(path, None)? {
         let Some(word) = r.word() else { continue };
         match word {
@@ -77,6 +78,7 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
                 }
             }
             "$Entities" if v4 => {
+                saw_entities = true;
                 gmsh4_entities(path, &mut lines, &mut volume_physical)?;
                 let mut end = lines.expect_record(path, None, "$EndEntities")?;
                 if end.word() != Some("$EndEntities") {
@@ -98,13 +100,39 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     if !saw_nodes {
         return Err(invalid(path, "file", "no $Nodes section; expected one"));
     }
-    // Physical groups where the file has them, else the elementary (entity) tags.
-    for e in &mut elements {
-        if v4 {
-            e.physical = volume_physical.get(&e.entity).and_then(|p| p.first().copied()).unwrap_or(0);
+    // Physical groups where the file has them, else the elementary (entity) tags. A block of
+    // tetrahedra on a volume `$Entities` does not list has no physical group to read: refused,
+    // rather than read as region 0.
+    if v4 && saw_entities {
+        for e in &mut elements {
+            let Some(tags) = volume_physical.get(&e.entity) else {
+                let mut known: Vec<i64> = volume_physical.keys().copied().collect();
+                known.sort_unstable();
+                let shown: Vec<String> = known.iter().take(8).map(i64::to_string).collect();
+                let more = if known.len() > 8 { ", ..." } else { "" };
+                return Err(invalid(
+                    path,
+                    with_line(format!("element {}", e.tag), Some(e.line)),
+                    format!(
+                        "its block is on volume entity {}, which $Entities does not list; expected one of its volumes ({}{more})",
+                        e.entity,
+                        if shown.is_empty() { "none".to_owned() } else { shown.join(", ") }
+                    ),
+                ));
+            };
+            e.physical = tags.first().copied().unwrap_or(0);
         }
     }
     let physical = elements.iter().any(|e| e.physical != 0);
+    let mut notes = Vec::new();
+    let ungrouped = elements.iter().filter(|e| e.physical == 0).count();
+    if physical && ungrouped > 0 {
+        notes.push(format!(
+            "{}: {ungrouped} of {} tetrahedra are in no physical group (saved with Mesh.SaveAll): they are region 0",
+            path.display(),
+            elements.len()
+        ));
+    }
     let regions = if physical {
         Some(FileRegions { ids: elements.iter().map(|e| e.physical).collect(), source: "Gmsh physical groups".into() })
     } else if elements.iter().any(|e| e.entity != 0) {
@@ -131,7 +159,7 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
     if tets.is_empty() {
         return Err(ImportError::Empty { path: path.to_owned(), what: "tetrahedra (element type 4 or 11)" });
     }
-    Ok(VolumeMesh { nodes, tets, regions, notes: Vec::new(), metres_per_unit: None })
+    Ok(VolumeMesh { nodes, tets, regions, notes, metres_per_unit: None })
 }
 
 /// A tetrahedron of the file: its tag, line, corner node tags, physical and elementary tags (0
@@ -233,9 +261,23 @@ fn gmsh4_nodes<'a>(
         let k = b.u64("the number of nodes in the block")?;
         check_count(path, || format!("node block (line {})", b.line), k, 8, lines.remaining())?;
         block_tags.clear();
-        for _ in 0..k {
+        // The format puts each tag on a line of its own; some writers put several on a line.
+        // Either way, exactly `k` tags before the coordinates, and a line of them is whole.
+        while (block_tags.len() as u64) < k {
             let mut r = lines.expect_record(path, None, "a node tag")?;
-            block_tags.push((r.u64("a node tag")?, r.line));
+            let line = r.line;
+            while let Some(w) = r.word() {
+                if block_tags.len() as u64 == k {
+                    return Err(syntax(
+                        path,
+                        line,
+                        format!("the {k} node tags of the block on line {} and nothing more", b.line),
+                        format!("{w:?} after them"),
+                    ));
+                }
+                let tag = w.parse::<u64>().map_err(|_| syntax(path, line, "a node tag", format!("{w:?}")))?;
+                block_tags.push((tag, line));
+            }
         }
         for &(tag, _) in &block_tags {
             let mut r = lines.expect_record(path, None, "node coordinates x y z")?;

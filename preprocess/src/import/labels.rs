@@ -18,6 +18,9 @@ use std::path::Path;
 use super::error::{ImportError, Result, invalid};
 use super::ply::PlyType;
 
+/// More labels than this in a label volume is said in its report: likely not a label map.
+pub const MANY_LABELS: usize = 2000;
+
 /// A label volume: `dims` voxels, x fastest; the affine maps voxel indices `(i, j, k, 1)` to
 /// world millimetres.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -72,8 +75,19 @@ impl LabelVolume {
             self.frame,
             self.affine
         );
-        for (l, n) in self.label_counts() {
-            s += &format!("\n  {l}: {n} voxels, {:.1} mm^3", n as f64 * self.voxel_volume_mm3());
+        let counts = self.label_counts();
+        let lines: Vec<(f64, String)> = counts
+            .iter()
+            .map(|&(l, n)| (n as f64, format!("{l}: {n} voxels, {:.1} mm^3", n as f64 * self.voxel_volume_mm3())))
+            .collect();
+        s += &crate::listing::capped_lines(&lines, "voxels");
+        // A label map has tens to a few hundred labels; an intensity image read as one has a
+        // label for every grey level.
+        if counts.len() > MANY_LABELS {
+            s += &format!(
+                "\n{} labels: a label map (segmentation) has tens to hundreds; is this an intensity image (a T1 or T2 scan)?",
+                counts.len()
+            );
         }
         s
     }

@@ -42,7 +42,7 @@ use std::path::Path;
 use crate::Surface;
 pub use error::ImportError;
 use error::{Result, check_finite, invalid};
-pub use labels::{LabelVolume, is_label_path, read_labels};
+pub use labels::{LabelVolume, MANY_LABELS, is_label_path, read_labels};
 pub use limits::{DECLARED_MULTIPLE, DECLARED_SLACK_BYTES, MAX_DECOMPRESSED_BYTES, max_decompressed_bytes};
 pub use vtu::REGION_ARRAYS;
 
@@ -108,7 +108,7 @@ pub fn read_surface_noting(path: &Path) -> Result<(Surface, Vec<String>)> {
     let known: Option<SurfaceReader> = match ext.as_str() {
         "obj" => Some(|p, d, _| obj::read_obj(p, d)),
         "stl" => Some(stl::read_stl),
-        "ply" => Some(|p, d, _| ply::read_ply(p, d)),
+        "ply" => Some(ply::read_ply),
         "gii" => Some(gifti::read_gifti),
         e if FREESURFER_NAMES.contains(&e) => Some(freesurfer::read_freesurfer),
         _ => None,

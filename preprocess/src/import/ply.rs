@@ -72,6 +72,36 @@ impl PlyType {
             Self::F64 => get!(f64, 8),
         }
     }
+
+    /// The values an integer type holds (`None` for the float types).
+    fn integer_range(self) -> Option<(f64, f64)> {
+        Some(match self {
+            Self::I8 => (f64::from(i8::MIN), f64::from(i8::MAX)),
+            Self::U8 => (0.0, f64::from(u8::MAX)),
+            Self::I16 => (f64::from(i16::MIN), f64::from(i16::MAX)),
+            Self::U16 => (0.0, f64::from(u16::MAX)),
+            Self::I32 => (f64::from(i32::MIN), f64::from(i32::MAX)),
+            Self::U32 => (0.0, f64::from(u32::MAX)),
+            Self::I64 => (i64::MIN as f64, i64::MAX as f64),
+            Self::U64 => (0.0, u64::MAX as f64),
+            Self::F32 | Self::F64 => return None,
+        })
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::I8 => "char",
+            Self::U8 => "uchar",
+            Self::I16 => "short",
+            Self::U16 => "ushort",
+            Self::I32 => "int",
+            Self::U32 => "uint",
+            Self::I64 => "int64",
+            Self::U64 => "uint64",
+            Self::F32 => "float",
+            Self::F64 => "double",
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -84,6 +114,9 @@ struct PlyElement {
     name: String,
     count: u64,
     properties: Vec<(String, PlyProperty)>,
+    /// The header line of the element and of each property.
+    line: usize,
+    property_lines: Vec<usize>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -99,16 +132,35 @@ enum PlyBody<'a> {
 }
 
 impl<'a> PlyBody<'a> {
-    fn value(&mut self, path: &'a Path, ty: PlyType, what: &dyn Fn() -> String) -> Result<f64> {
+    /// The next value, of type `ty`. An ASCII value the reader uses (`used`: a coordinate, an
+    /// index or a list's length) must be one `ty` holds, as a binary file's could only be: `300`
+    /// for a `uchar` is a header that does not describe its body.
+    fn value(&mut self, path: &'a Path, ty: PlyType, used: bool, what: &dyn Fn() -> String) -> Result<f64> {
         match self {
             PlyBody::Ascii { lines, record, line_offset } => loop {
                 if let Some(r) = record
                     && let Some(w) = r.word()
                 {
                     let line = r.line + *line_offset;
-                    return w
+                    let v = w
                         .parse::<f64>()
-                        .map_err(|_| syntax(path, line, format!("a number for {}", what()), format!("{w:?}")));
+                        .map_err(|_| syntax(path, line, format!("a number for {}", what()), format!("{w:?}")))?;
+                    if used
+                        && let Some((lo, hi)) = ty.integer_range()
+                        && !(v.fract() == 0.0 && (lo..=hi).contains(&v))
+                    {
+                        return Err(syntax(
+                            path,
+                            line,
+                            format!(
+                                "a whole number from {lo} to {hi} for {} (the header declares it {})",
+                                what(),
+                                ty.name()
+                            ),
+                            format!("{w:?}"),
+                        ));
+                    }
+                    return Ok(v);
                 }
                 *record = lines.next_record(path, None)?;
                 if record.is_none() {
@@ -162,7 +214,7 @@ impl<'a> PlyBody<'a> {
     }
 }
 
-pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
+pub(super) fn read_ply(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Result<Surface> {
     let mut lines = Lines::new(data);
     let first = lines.expect_record(path, None, "\"ply\"")?;
     let mut first_words = first.tokens;
@@ -194,7 +246,17 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
             "element" => {
                 let name = r.expect_word("an element name")?.to_owned();
                 let count = r.u64("an element count")?;
-                elements.push(PlyElement { name, count, properties: Vec::new() });
+                // A second vertex element would replace the first's positions, a second face
+                // element index into which of them? Neither has one reading.
+                if let Some(first) = elements.iter().find(|e| e.name == name && (name == "vertex" || name == "face")) {
+                    return Err(syntax(
+                        path,
+                        line,
+                        format!("one \"{name}\" element (the first is on line {})", first.line),
+                        format!("a second \"element {name}\""),
+                    ));
+                }
+                elements.push(PlyElement { name, count, properties: Vec::new(), line, property_lines: Vec::new() });
             }
             "property" => {
                 let Some(element) = elements.last_mut() else {
@@ -218,7 +280,21 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                 } else {
                     PlyProperty::Scalar(ty(ty_word)?)
                 };
-                element.properties.push((r.expect_word("a property name")?.to_owned(), property));
+                let name = r.expect_word("a property name")?;
+                // Two `x` properties: which is the coordinate?
+                if let Some(k) = element.properties.iter().position(|(n, _)| n == name) {
+                    return Err(syntax(
+                        path,
+                        line,
+                        format!(
+                            "a property name element \"{}\" does not have yet (\"{name}\" is on line {})",
+                            element.name, element.property_lines[k]
+                        ),
+                        format!("\"{name}\" again"),
+                    ));
+                }
+                element.properties.push((name.to_owned(), property));
+                element.property_lines.push(line);
             }
             "end_header" => break,
             other => {
@@ -295,16 +371,15 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                 let what = || format!("property {name:?} of {} {item}", e.name);
                 match *property {
                     PlyProperty::Scalar(ty) => {
-                        let v = body.value(path, ty, &what)?;
+                        let axis = xyz.and_then(|xyz| xyz.iter().position(|&a| a == k));
+                        let v = body.value(path, ty, axis.is_some(), &what)?;
                         item_line = item_line.or(body.line());
-                        if let Some(xyz) = xyz
-                            && let Some(axis) = xyz.iter().position(|&a| a == k)
-                        {
+                        if let Some(axis) = axis {
                             p[axis] = v;
                         }
                     }
                     PlyProperty::List(count_ty, item_ty) => {
-                        let n = body.value(path, count_ty, &what)?;
+                        let n = body.value(path, count_ty, true, &what)?;
                         item_line = item_line.or(body.line());
                         if !(n >= 0.0 && n.fract() == 0.0) {
                             return Err(invalid(
@@ -318,7 +393,7 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
                         let keep = face_list == Some(k);
                         list.clear();
                         for _ in 0..n {
-                            let v = body.value(path, item_ty, &what)?;
+                            let v = body.value(path, item_ty, keep, &what)?;
                             if keep {
                                 list.push(v);
                             }
@@ -368,6 +443,31 @@ pub(super) fn read_ply(path: &Path, data: &[u8]) -> Result<Surface> {
         if xyz.is_some() {
             vertices = Some(verts);
         }
+    }
+    // Data after the last element: the header's counts may be short of what the file holds
+    // (faces left out), or a writer padded it. Either way, said.
+    let last = elements.last().map_or("header".to_owned(), |e| format!("element {:?}", e.name));
+    match &mut body {
+        PlyBody::Binary { data, pos, .. } if *pos < data.len() => notes.push(format!(
+            "{}: {} bytes after the last item of the {last} left unread: do the header's element counts cover the file?",
+            path.display(),
+            data.len() - *pos
+        )),
+        PlyBody::Ascii { lines, record, line_offset } => {
+            let rest = record.as_mut().and_then(|r| r.word().map(|_| r.line));
+            let next = match rest {
+                Some(line) => Some(line),
+                None => lines.next_record(path, None)?.map(|r| r.line),
+            };
+            if let Some(line) = next {
+                notes.push(format!(
+                    "{}: line {}: values after the last item of the {last} left unread: do the header's element counts cover the file?",
+                    path.display(),
+                    line + *line_offset
+                ));
+            }
+        }
+        _ => {}
     }
     let Some(vertices) = vertices else {
         return Err(invalid(path, "header", "no \"vertex\" element; expected one"));

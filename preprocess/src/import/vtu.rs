@@ -108,7 +108,7 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
             .children()
             .find(|n| n.has_tag_name("DataArray") && n.attribute("Name") == Some("metres_per_length_unit"))
     {
-        let v = read_array(&ctx, a, "<FieldData> metres_per_length_unit", 1)?[0];
+        let v = read_array(&ctx, a, "<FieldData> metres_per_length_unit", 1, "one length")?[0];
         if !(v.is_finite() && v > 0.0) {
             return Err(invalid(path, "<FieldData> metres_per_length_unit", format!("{v}; expected a length > 0")));
         }
@@ -135,7 +135,8 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
             .children()
             .find(|n| n.has_tag_name("DataArray"))
             .ok_or_else(|| invalid(path, at("<Points>"), "no <DataArray>; expected the point coordinates"))?;
-        let coords = read_array(&ctx, point_array, &at("<Points> DataArray"), n_points.saturating_mul(3))?;
+        let coords =
+            read_array(&ctx, point_array, &at("<Points> DataArray"), n_points.saturating_mul(3), "3 x NumberOfPoints")?;
         for (i, c) in coords.chunks_exact(3).enumerate() {
             let q = [c[0], c[1], c[2]];
             check_finite(path, q, || at(&format!("point {i}")))?;
@@ -148,13 +149,19 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
                 .find(|n| n.has_tag_name("DataArray") && n.attribute("Name") == Some(name))
                 .ok_or_else(|| invalid(path, at("<Cells>"), format!("no DataArray named {name:?}; expected one")))
         };
-        let offsets = read_array(&ctx, named("offsets")?, &at("<Cells> offsets"), n_cells)?;
-        let types = read_array(&ctx, named("types")?, &at("<Cells> types"), n_cells)?;
+        let offsets = read_array(&ctx, named("offsets")?, &at("<Cells> offsets"), n_cells, "NumberOfCells")?;
+        let types = read_array(&ctx, named("types")?, &at("<Cells> types"), n_cells, "NumberOfCells")?;
         let total = offsets.last().copied().unwrap_or(0.0);
         if !(total >= 0.0 && total.fract() == 0.0) {
             return Err(invalid(path, at("<Cells> offsets"), format!("last offset {total}; expected a count")));
         }
-        let connectivity = read_array(&ctx, named("connectivity")?, &at("<Cells> connectivity"), total as u64)?;
+        let connectivity = read_array(
+            &ctx,
+            named("connectivity")?,
+            &at("<Cells> connectivity"),
+            total as u64,
+            "the last of <Cells> offsets",
+        )?;
         // The region array of this piece, by the first name on the list it has.
         let cell_data: Vec<roxmltree::Node> = piece
             .children()
@@ -171,7 +178,7 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
         let regions = match region_array {
             Some(a) => {
                 let name = a.attribute("Name").unwrap_or_default().to_owned();
-                Some((read_array(&ctx, *a, &at(&format!("<CellData> {name}")), n_cells)?, name))
+                Some((read_array(&ctx, *a, &at(&format!("<CellData> {name}")), n_cells, "NumberOfCells")?, name))
             }
             None => {
                 region_missing = true;
@@ -182,10 +189,16 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
         for c in 0..n_cells as usize {
             let end = offsets[c];
             if !(end.fract() == 0.0 && end >= start as f64 && end <= connectivity.len() as f64) {
+                let why = if end < start as f64 {
+                    " (the previous cell's offset: offsets are where each cell ends, so they do not decrease)"
+                        .to_owned()
+                } else {
+                    String::new()
+                };
                 return Err(invalid(
                     path,
                     at(&format!("cell {c}")),
-                    format!("offset {end}; expected a whole number from {start} to {}", connectivity.len()),
+                    format!("offset {end}; expected a whole number from {start}{why} to {}", connectivity.len()),
                 ));
             }
             let end = end as usize;
@@ -321,7 +334,9 @@ fn scalar_type(name: &str) -> Option<PlyType> {
 }
 
 /// One DataArray's values (all components, in order), exactly `count` of them.
-fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result<Vec<f64>> {
+/// `count_from` says where `count` comes from, for the message when the array holds another
+/// number of values.
+fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64, count_from: &str) -> Result<Vec<f64>> {
     let path = ctx.path;
     let bad = |problem: String| invalid(path, at, problem);
     let ty_name = array.attribute("type").unwrap_or("");
@@ -358,7 +373,15 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
                 .attribute("offset")
                 .and_then(|o| o.trim().parse().ok())
                 .ok_or_else(|| bad("format appended without an offset; expected offset=\"N\"".into()))?;
-            let rest = bytes.get(offset..).ok_or_else(|| bad(format!("offset {offset} is past the appended data")))?;
+            let rest = bytes.get(offset..).ok_or_else(|| {
+                bad(format!(
+                    "offset {offset} is past the end of the appended data ({} bytes after the '_'); expected an offset below that",
+                    bytes.len()
+                ))
+            })?;
+            // A wrong offset reads another array's header, or the middle of one: every message
+            // says where the block was read.
+            let at = &format!("{at} (appended data from offset {offset} of {})", bytes.len());
             let raw = if base64 {
                 let compact: Vec<u8> =
                     rest.iter().copied().take_while(|&b| b != b'<').filter(|b| !b.is_ascii_whitespace()).collect();
@@ -371,7 +394,7 @@ fn read_array(ctx: &Ctx, array: roxmltree::Node, at: &str, count: u64) -> Result
         other => return Err(bad(format!("format {other:?}; expected ascii, binary or appended"))),
     };
     if values.len() as u64 != count {
-        return Err(bad(format!("{} values; expected {count}", values.len())));
+        return Err(bad(format!("{} values; expected {count} ({count_from})", values.len())));
     }
     Ok(values)
 }

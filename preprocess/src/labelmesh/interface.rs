@@ -56,17 +56,23 @@ impl InterfaceReport {
     /// The report's lines.
     pub fn lines(&self) -> String {
         let Some(c) = &self.counts else {
-            let mut s = "label interfaces not cut (interfaces = \"centroid\": each tetrahedron labelled at its centroid); region boundary to the voxel faces between the two labels:".to_string();
-            for p in self.pairs.iter().filter(|p| p.voxel_faces > 0) {
-                let b = &p.before;
-                s += &format!(
-                    "\n  {}|{}: {} mesh faces ({} voxel faces); vertices max {:.3}, mean {:.3}; face centroids max {:.3}",
-                    p.labels[0], p.labels[1], b.faces, p.voxel_faces, b.vertex_max, b.vertex_mean, b.centroid_max
-                );
-            }
-            return s;
+            let s = "label interfaces not cut (interfaces = \"centroid\": each tetrahedron labelled at its centroid); region boundary to the voxel faces between the two labels:".to_string();
+            let lines: Vec<(f64, String)> = self
+                .pairs
+                .iter()
+                .filter(|p| p.voxel_faces > 0)
+                .map(|p| {
+                    let b = &p.before;
+                    let line = format!(
+                        "{}|{}: {} mesh faces ({} voxel faces); vertices max {:.3}, mean {:.3}; face centroids max {:.3}",
+                        p.labels[0], p.labels[1], b.faces, p.voxel_faces, b.vertex_max, b.vertex_mean, b.centroid_max
+                    );
+                    (p.voxel_faces as f64, line)
+                })
+                .collect();
+            return s + &crate::listing::capped_lines(&lines, "voxel faces");
         };
-        let mut s = format!(
+        let s = format!(
             "label interfaces (the lattice cut by them; region boundary to the voxel faces between the two labels, before -> after): {} nodes warped onto an interface and {} left where they are with the interface through them, {} cut points, {} tetrahedra split between two labels and {} coned from their centroid (three labels meet, or a third label lies between two nodes'), {} tetrahedra after cutting (dihedral angles before cutting {:.1} .. {:.1} degrees)",
             c.warped,
             c.in_place,
@@ -77,17 +83,19 @@ impl InterfaceReport {
             self.uncut_dihedral_deg.0,
             self.uncut_dihedral_deg.1
         );
+        let mut lines: Vec<(f64, String)> = Vec::with_capacity(self.pairs.len());
         for p in &self.pairs {
             let (b, a) = (&p.before, &p.after);
             if p.voxel_faces == 0 {
-                s += &format!(
-                    "\n  {}|{}: {} mesh faces before, {} after; no voxel face between them (a label between the two, or one excluded)",
+                let line = format!(
+                    "{}|{}: {} mesh faces before, {} after; no voxel face between them (a label between the two, or one excluded)",
                     p.labels[0], p.labels[1], b.faces, a.faces
                 );
+                lines.push((0.0, line));
                 continue;
             }
-            s += &format!(
-                "\n  {}|{}: {} mesh faces ({} voxel faces); vertices max {:.3} -> {:.3}, mean {:.3} -> {:.3}; face centroids max {:.3} -> {:.3}",
+            let line = format!(
+                "{}|{}: {} mesh faces ({} voxel faces); vertices max {:.3} -> {:.3}, mean {:.3} -> {:.3}; face centroids max {:.3} -> {:.3}",
                 p.labels[0],
                 p.labels[1],
                 a.faces,
@@ -99,8 +107,9 @@ impl InterfaceReport {
                 b.centroid_max,
                 a.centroid_max
             );
+            lines.push((p.voxel_faces as f64, line));
         }
-        s
+        s + &crate::listing::capped_lines(&lines, "voxel faces")
     }
 }
 

@@ -57,13 +57,20 @@ impl LabelMesh {
         );
         let pct = |meshed: f64, voxels: f64| if voxels > 0.0 { 100.0 * (meshed / voxels - 1.0) } else { f64::NAN };
         let cut = self.interfaces.counts.is_some();
-        for ((l, voxels, meshed), before) in self.volumes.iter().zip(&self.volumes_before) {
-            s += &format!("\n  {l}: {voxels:.1} vs {meshed:.1} ({:+.1}%", pct(*meshed, *voxels));
-            if cut {
-                s += &format!("; {before:.1}, {:+.1}%, labelled at centroids before cutting", pct(*before, *voxels));
-            }
-            s += ")";
-        }
+        let lines: Vec<(f64, String)> = self
+            .volumes
+            .iter()
+            .zip(&self.volumes_before)
+            .map(|((l, voxels, meshed), before)| {
+                let mut line = format!("{l}: {voxels:.1} vs {meshed:.1} ({:+.1}%", pct(*meshed, *voxels));
+                if cut {
+                    line +=
+                        &format!("; {before:.1}, {:+.1}%, labelled at centroids before cutting", pct(*before, *voxels));
+                }
+                (*voxels, line + ")")
+            })
+            .collect();
+        s += &crate::listing::capped_lines(&lines, "mm^3 of voxels");
         s + "\n" + &self.interfaces.lines()
     }
 }
