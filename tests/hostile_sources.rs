@@ -150,6 +150,8 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
             edit(&b, "name = \"blunt-dissection\"", "name = \"LPT1.case\""),
             "device name",
         ),
+        ("scene name port 0", edit(&b, "name = \"blunt-dissection\"", "name = \"com0\""), "device name"),
+        ("scene name a console", edit(&b, "name = \"blunt-dissection\"", "name = \"CONOUT$\""), "device name"),
         ("scene name with ESC", edit(&b, "name = \"blunt-dissection\"", "name = \"x\\u001b[2J\""), "control"),
         ("group name with NUL", edit(&b, "name = \"base\"", "name = \"ba\\u0000se\""), "control character"),
         (
@@ -183,6 +185,11 @@ fn hostile_and_mistaken_sources_are_refused_naming_the_field() {
         }
     }
     assert!(failed.is_empty(), "{} of {} cases not refused:\n{}", failed.len(), cases.len(), failed.join("\n"));
+    // A name that starts like a device name is a name.
+    for name in ["console", "com10", "nul-case", "aux_1"] {
+        let text = edit(&b, "name = \"blunt-dissection\"", &format!("name = \"{name}\""));
+        scenario::compile(&text, "ok.toml").unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
 }
 
 #[test]

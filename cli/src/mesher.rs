@@ -189,20 +189,19 @@ fn run_volume(args: MeshArgs, t: std::time::Instant) -> Result<()> {
     // The VTU's region array is Int32: an id outside it is refused before anything is printed
     // or written, naming the tetrahedron.
     let ids: Option<Vec<i32>> = match (&args.out, &r.volume.regions) {
-        (Some(out), Some(ids)) => Some(
-            ids.iter()
-                .enumerate()
-                .map(|(t, &i)| {
-                    i32::try_from(i).map_err(|_| {
-                        anyhow::anyhow!(
-                            "{}: tetrahedron {t} (in the checked mesh's order) has region id {i}; --out {} writes region ids as Int32, so expected -2147483648 to 2147483647: renumber the regions, or leave --out out",
-                            args.surface.display(),
-                            out.display()
-                        )
-                    })
-                })
-                .collect::<Result<_>>()?,
-        ),
+        (Some(out), Some(ids)) => {
+            let wide: Vec<usize> = (0..ids.len()).filter(|&t| i32::try_from(ids[t]).is_err()).collect();
+            if let Some(&t) = wide.first() {
+                anyhow::bail!(
+                    "{}: tetrahedron {t} (in the checked mesh's order) has region id {}, and {} tetrahedra in all have one outside -2147483648 to 2147483647; --out {} writes region ids as Int32: renumber the regions in the tool that made the file (or check the mesh without --out)",
+                    args.surface.display(),
+                    ids[t],
+                    wide.len(),
+                    out.display()
+                );
+            }
+            Some(ids.iter().map(|&i| i as i32).collect())
+        }
         _ => None,
     };
     println!("{}", r.text);

@@ -24,10 +24,12 @@ pub(crate) fn capped_lines(items: &[(f64, String)], unit: &str) -> String {
     }
     let rest: Vec<f64> = items.iter().zip(&keep).filter(|(_, k)| !**k).map(|(i, _)| i.0).collect();
     if !rest.is_empty() {
+        // Counts (voxels, tetrahedra) as whole numbers, volumes to a tenth.
+        let total: f64 = rest.iter().sum();
+        let total = if rest.iter().all(|w| w.fract() == 0.0) { format!("{total}") } else { format!("{total:.1}") };
         s += &format!(
-            "\n  ... and {} more ({:.1} {unit} in all): {} in all, the {MAX_LISTED} largest listed",
+            "\n  ... and {} more ({total} {unit} in all): {} in all, the {MAX_LISTED} largest listed",
             rest.len(),
-            rest.iter().sum::<f64>(),
             items.len()
         );
     }
@@ -49,10 +51,9 @@ mod tests {
         assert_eq!(lines.len(), MAX_LISTED + 1);
         assert_eq!(lines[0], "  70");
         assert_eq!(lines[MAX_LISTED - 1], "  99");
-        let rest: f64 = (0..70).map(f64::from).sum();
-        assert_eq!(
-            lines[MAX_LISTED],
-            format!("  ... and 70 more ({rest:.1} voxels in all): 100 in all, the 30 largest listed")
-        );
+        assert_eq!(lines[MAX_LISTED], "  ... and 70 more (2415 voxels in all): 100 in all, the 30 largest listed");
+        let volumes: Vec<(f64, String)> = (0..40).map(|i| (f64::from(i) + 0.25, format!("{i}"))).collect();
+        let s = capped_lines(&volumes, "mm^3");
+        assert!(s.ends_with("  ... and 10 more (47.5 mm^3 in all): 40 in all, the 30 largest listed"), "{s}");
     }
 }

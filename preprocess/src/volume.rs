@@ -77,9 +77,12 @@ pub struct VolumeReport {
     /// the two overlap.
     pub folded_faces: usize,
     /// Pairs of boundary faces that cross or touch away from a shared corner: pieces of the
-    /// mesh pass into each other (at most [`MAX_REPORTED_INTERSECTIONS`] counted). `None`
-    /// where not looked for: the mesh has coincident nodes, whose seam faces touch by design.
+    /// mesh pass into each other (the search stops at [`MAX_REPORTED_INTERSECTIONS`] pairs of
+    /// each kind, and then says "or more"). `None` where not looked for: the mesh has
+    /// coincident nodes, whose seam faces touch by design.
     pub boundary_crossings: Option<usize>,
+    /// Whether the boundary search stopped at its cap.
+    pub boundary_crossings_capped: bool,
     /// Nodes at the position of a lower-numbered node (within [`RELATIVE_TOLERANCE`] of the
     /// bounding-box diagonal): the tetrahedra around the two are not joined there.
     pub coincident_nodes: usize,
@@ -111,8 +114,10 @@ impl std::fmt::Display for VolumeReport {
             "volume {:.6e} in {} connected piece(s); {} boundary faces, {} faces shared by more than two tetrahedra; {} nodes at another node's position",
             self.volume, self.pieces, self.boundary_faces, self.overlapping_faces, self.coincident_nodes
         )?;
-        let crossings =
-            self.boundary_crossings.map_or("not looked for (coincident nodes)".to_owned(), |n| n.to_string());
+        let more = if self.boundary_crossings_capped { " or more" } else { "" };
+        let crossings = self
+            .boundary_crossings
+            .map_or("not looked for (coincident nodes)".to_owned(), |n| format!("{n}{more} pairs"));
         write!(
             f,
             "\ninterpenetration: {} faces with both tetrahedra on one side (folds); boundary faces crossing each other: {crossings}",
@@ -295,7 +300,7 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
         ));
     }
     if let Some(n) = report.boundary_crossings.filter(|&n| n > 0) {
-        let capped = if n >= MAX_REPORTED_INTERSECTIONS { " or more" } else { "" };
+        let capped = if report.boundary_crossings_capped { " or more" } else { "" };
         warnings.push(format!(
             "{}: {n}{capped} pairs of boundary faces cross, or touch away from a shared corner: parts of the mesh pass into each other, or meet without sharing nodes (not joined there, and not pushed apart when simulated); fix it in the tool that made the file",
             path.display()
@@ -371,11 +376,12 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
     r.coincident_nodes = coincident_points(&mesh.nodes);
     let (folded, boundary) = folds_and_boundary(mesh);
     r.folded_faces = folded;
-    r.boundary_crossings = (r.coincident_nodes == 0).then(|| {
+    if r.coincident_nodes == 0 {
         let surface = crate::Surface { vertices: mesh.nodes.clone(), triangles: boundary };
         let found = self_intersecting_pairs(&surface, MAX_REPORTED_INTERSECTIONS);
-        (found.pairs.len() + found.folded.len()).min(MAX_REPORTED_INTERSECTIONS)
-    });
+        r.boundary_crossings = Some(found.pairs.len() + found.folded.len());
+        r.boundary_crossings_capped = found.capped;
+    }
     if let Some(regions) = regions {
         let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
         for (id, t) in regions.ids.iter().zip(&mesh.tets) {

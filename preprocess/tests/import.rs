@@ -546,7 +546,13 @@ fn ply_headers_with_two_readings_are_refused_naming_the_line() {
         (
             "two_x.ply",
             ply_ascii().replacen("property float y\n", "property float x\n", 1),
-            "line 6: expected a property name element \"vertex\" does not have yet (\"x\" is on line 5), found \"x\" again",
+            "line 6: expected one \"x\" property of element \"vertex\" (the first is on line 5), found \"x\" as well",
+        ),
+        // Two face lists: which are the faces?
+        (
+            "two_lists.ply",
+            ply_ascii().replacen("end_header", "property list uchar int vertex_index\nend_header", 1),
+            "expected one \"vertex_indices\" property of element \"face\" (the first is on line 10), found \"vertex_index\" as well",
         ),
         // A second vertex element would replace the first's positions.
         (
@@ -570,6 +576,12 @@ fn ply_headers_with_two_readings_are_refused_naming_the_line() {
         let e = read_surface(&write(dir.path(), name, text.as_bytes())).expect_err(name).to_string();
         assert!(e.contains(name) && e.contains(want), "{name}: {e}\n(wanted {want:?})");
     }
+    // A property the reader does not use may repeat (point-cloud tools write several
+    // `scalar_*`).
+    let scalars = ply_ascii()
+        .replacen("property uchar red\n", "property uchar red\nproperty uchar red\n", 1)
+        .replace(" 255\n", " 255 255\n");
+    read_surface(&write(dir.path(), "scalars.ply", scalars.as_bytes())).expect("an unused name may repeat");
     // A value the reader does not use is not held to its type (a colour of 300).
     let colour = ply_ascii().replacen(" 255\n", " 300\n", 1);
     read_surface(&write(dir.path(), "colour.ply", colour.as_bytes())).expect("an unused value is not checked");
@@ -591,13 +603,23 @@ fn data_after_a_ply_files_last_element_is_noted() {
             dir.path().join("more.ply").display()
         )]
     );
-    // Trailing blank lines are not data.
-    let blank = ply_ascii() + "\n\n";
+    // Trailing blank lines, NUL padding and a DOS end-of-file mark are not data.
+    let blank = ply_ascii() + "\n\n\0\0\x1a";
     let (_, notes) = fissure_preprocess::import::read_surface_noting(&write(dir.path(), "blank.ply", blank.as_bytes()))
         .expect("reads");
     assert!(notes.is_empty(), "{notes:?}");
+    // Bytes that are not text after an ASCII body: noted, not refused.
+    let latin1 = [ply_ascii().into_bytes(), b"caf\xe9\n".to_vec()].concat();
+    let (_, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "latin1.ply", &latin1)).expect("reads");
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    let mut padded = ply_binary(None);
+    padded.extend([0u8, 0, b'\n']);
+    let (_, notes) =
+        fissure_preprocess::import::read_surface_noting(&write(dir.path(), "padded.ply", &padded)).expect("reads");
+    assert!(notes.is_empty(), "{notes:?}");
     let mut binary = ply_binary(None);
-    binary.extend([0u8; 7]);
+    binary.extend([7u8; 7]);
     let (s, notes) =
         fissure_preprocess::import::read_surface_noting(&write(dir.path(), "more_binary.ply", &binary)).expect("reads");
     assert_eq!(canonical(&s), expected);

@@ -864,10 +864,7 @@ fn a_volume_of_thousands_of_labels_reports_a_screenful_and_asks_what_it_is() {
     assert_eq!(listed.len(), MAX_LISTED, "{report}");
     assert_eq!(listed[0], "  7: 100 voxels, 100.0 mm^3", "the largest first (label order, and 7 is the lowest)");
     let rest = distinct - MAX_LISTED;
-    assert!(
-        report.contains(&format!("  ... and {rest} more ({}.0 voxels in all): {distinct} in all", rest)),
-        "{report}"
-    );
+    assert!(report.contains(&format!("  ... and {rest} more ({rest} voxels in all): {distinct} in all")), "{report}");
     assert!(
         report.contains(&format!("{distinct} labels: a label map (segmentation) has tens to hundreds")),
         "{report}"

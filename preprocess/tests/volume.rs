@@ -364,17 +364,42 @@ fn gmsh_41_node_tags_may_share_a_line_but_not_run_past_their_block() {
     assert!(e.contains("\"40\" after them"), "{e}");
 }
 
+/// The test box in Gmsh 4.1 with volume 1 in physical group 12, its tetrahedra in two blocks:
+/// the first three on volume 1, the last two on volume `second`.
+fn gmsh41_two_blocks(second: i64) -> String {
+    let text = gmsh41().replacen("1 -1 0 0.25 1.5 2 3 0 0", "1 -1 0 0.25 1.5 2 3 1 12 0", 1);
+    let n = BOX_TETS.len();
+    let text = text.replacen(
+        &format!("$Elements\n2 {} 1 {}\n", n + 1, n + 1),
+        &format!("$Elements\n3 {} 1 {}\n", n + 1, n + 1),
+        1,
+    );
+    let text = text.replacen(&format!("3 1 4 {n}\n"), "3 1 4 3\n", 1);
+    // Before the fourth tetrahedron (element tag 5).
+    let at = text.find("\n5 ").expect("element 5") + 1;
+    format!("{}3 {second} 4 {}\n{}", &text[..at], n - 3, &text[at..])
+}
+
 #[test]
-fn gmsh_41_tetrahedra_on_a_volume_entities_does_not_list_are_refused() {
+fn gmsh_41_tetrahedra_on_a_volume_entities_does_not_list_are_read_with_a_note() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let text = gmsh41().replacen(&format!("3 1 4 {}\n", BOX_TETS.len()), &format!("3 7 4 {}\n", BOX_TETS.len()), 1);
-    let e = read_volume(&write(dir.path(), "entity.msh", text.as_bytes())).expect_err("no volume 7").to_string();
-    assert!(e.contains("entity.msh") && e.contains("element 2 (line"), "{e}");
-    assert!(e.contains("volume entity 7, which $Entities does not list; expected one of its volumes (1)"), "{e}");
-    // Without an $Entities section the entity tags are the regions, as before.
-    let bare = text.replacen("$Entities\n0 0 0 1\n1 -1 0 0.25 1.5 2 3 0 0\n$EndEntities\n", "", 1);
+    // meshio writes $Entities from the nodes' entities: volume 7 holds no node, so it is not
+    // listed. Its tetrahedra are read, in no physical group, and noted.
+    let m = read_volume(&write(dir.path(), "entity.msh", gmsh41_two_blocks(7).as_bytes())).expect("reads");
+    assert_eq!(m.regions.as_ref().expect("regions").ids, vec![12, 12, 12, 0, 0]);
+    let notes = m.notes.join("\n");
+    assert!(
+        notes.contains("entity.msh: 2 tetrahedra are in blocks on volume entities that $Entities does not list (7)"),
+        "{notes}"
+    );
+    assert!(notes.contains("2 of 5 tetrahedra are in no physical group"), "{notes}");
+    // Both blocks on listed volumes: no note.
+    let m = read_volume(&write(dir.path(), "listed.msh", gmsh41_two_blocks(1).as_bytes())).expect("reads");
+    assert_eq!((m.regions.expect("regions").ids, m.notes), (vec![12; 5], Vec::<String>::new()));
+    // Without an $Entities section the entity tags are the regions.
+    let bare = gmsh41_two_blocks(7).replacen("$Entities\n0 0 0 1\n1 -1 0 0.25 1.5 2 3 1 12 0\n$EndEntities\n", "", 1);
     let r = read_volume(&write(dir.path(), "bare.msh", bare.as_bytes())).expect("reads").regions.expect("regions");
-    assert_eq!(r.ids, vec![7; BOX_TETS.len()]);
+    assert_eq!(r.ids, vec![1, 1, 1, 7, 7]);
 }
 
 #[test]
@@ -426,6 +451,12 @@ fn interpenetrating_and_folded_tetrahedra_are_warned_with_their_counts() {
     assert_eq!((c.report.inverted, c.report.folded_faces), (0, 1), "{}", c.report);
     let text = c.warnings.join("\n");
     assert!(text.contains("at 1 faces both tetrahedra lie on the same side of the face"), "{text}");
+    // As a tangle usually comes: the second written inverted (flipped by the check), still a fold.
+    let nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.2, 0.2, 0.5]];
+    let inverted =
+        fissure_preprocess::import::VolumeMesh { nodes, tets: vec![[0, 1, 2, 3], [0, 2, 1, 4]], ..Default::default() };
+    let c = check_volume(path, inverted).expect("check");
+    assert_eq!((c.report.inverted, c.report.folded_faces), (1, 1), "{}", c.report);
     // The same two with the apexes on either side: no fold.
     let nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.2, 0.2, -0.5]];
     let unfolded =

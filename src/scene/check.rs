@@ -96,7 +96,7 @@ pub const MAX_SCENE_NAME_BYTES: usize = 200;
 /// a dot (a hidden file), no control character (one would also reach a terminal raw), and at
 /// most [`MAX_SCENE_NAME_BYTES`]. A name `/tmp/x` or `../../x` wrote the collection outside the
 /// output folder. A package made here is opened on Windows too: none of `<>:"|?*`, no dot or
-/// space at the end, and not a device name (`CON`, `NUL`, `COM1`, `lpt9.case`, ...).
+/// space at the end, and not a device name (`CON`, `NUL`, `COM1`, `lpt9.case`, `CONIN$`, ...).
 fn scene_name(name: &str) -> Result<(), SpecError> {
     let refuse = |why: String| Err(err("name", format!("{name:?}: {why}; expected a plain file name")));
     if name.trim().is_empty() {
@@ -119,13 +119,16 @@ fn scene_name(name: &str) -> Result<(), SpecError> {
         return refuse("ends in a dot or a space, which Windows drops from a file name".into());
     }
     let stem = name.split('.').next().unwrap_or_default().trim_end();
+    // Windows's reserved device names, with or without a suffix (its documentation lists
+    // COM0-9 and LPT0-9 and the superscript digits 1-3 after them).
     let device = |s: &str| {
-        let upper = s.to_ascii_uppercase();
-        matches!(upper.as_str(), "CON" | "PRN" | "AUX" | "NUL")
-            || (upper.len() == 4
-                && (upper.starts_with("COM") || upper.starts_with("LPT"))
-                && upper.as_bytes()[3].is_ascii_digit()
-                && upper.as_bytes()[3] != b'0')
+        let upper = s.to_uppercase();
+        let port = ["COM", "LPT"].iter().find_map(|p| upper.strip_prefix(p));
+        matches!(upper.as_str(), "CON" | "PRN" | "AUX" | "NUL" | "CONIN$" | "CONOUT$")
+            || port.is_some_and(|d| {
+                let mut c = d.chars();
+                matches!((c.next(), c.next()), (Some('0'..='9' | '¹' | '²' | '³'), None))
+            })
     };
     if device(stem) {
         return refuse(format!("'{stem}' is a device name on Windows, not a file name there"));

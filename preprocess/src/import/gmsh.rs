@@ -101,30 +101,30 @@ pub(super) fn read_gmsh(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
         return Err(invalid(path, "file", "no $Nodes section; expected one"));
     }
     // Physical groups where the file has them, else the elementary (entity) tags. A block of
-    // tetrahedra on a volume `$Entities` does not list has no physical group to read: refused,
-    // rather than read as region 0.
+    // tetrahedra on a volume `$Entities` does not list has no physical group to read (meshio
+    // writes `$Entities` from the nodes' entities alone; a partitioned mesh's blocks are on the
+    // partitions' entities, in `$PartitionedEntities`, which is not read): noted, with no group.
+    let mut unlisted: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
     if v4 && saw_entities {
         for e in &mut elements {
-            let Some(tags) = volume_physical.get(&e.entity) else {
-                let mut known: Vec<i64> = volume_physical.keys().copied().collect();
-                known.sort_unstable();
-                let shown: Vec<String> = known.iter().take(8).map(i64::to_string).collect();
-                let more = if known.len() > 8 { ", ..." } else { "" };
-                return Err(invalid(
-                    path,
-                    with_line(format!("element {}", e.tag), Some(e.line)),
-                    format!(
-                        "its block is on volume entity {}, which $Entities does not list; expected one of its volumes ({}{more})",
-                        e.entity,
-                        if shown.is_empty() { "none".to_owned() } else { shown.join(", ") }
-                    ),
-                ));
-            };
-            e.physical = tags.first().copied().unwrap_or(0);
+            match volume_physical.get(&e.entity) {
+                Some(tags) => e.physical = tags.first().copied().unwrap_or(0),
+                None => *unlisted.entry(e.entity).or_default() += 1,
+            }
         }
     }
     let physical = elements.iter().any(|e| e.physical != 0);
     let mut notes = Vec::new();
+    if !unlisted.is_empty() {
+        let shown: Vec<String> = unlisted.keys().take(8).map(i64::to_string).collect();
+        let more = if unlisted.len() > 8 { ", ..." } else { "" };
+        notes.push(format!(
+            "{}: {} tetrahedra are in blocks on volume entities that $Entities does not list ({}{more}): read without a physical group (meshio lists only the entities that hold nodes; a partitioned mesh's blocks are on $PartitionedEntities, which is not read)",
+            path.display(),
+            unlisted.values().sum::<usize>(),
+            shown.join(", ")
+        ));
+    }
     let ungrouped = elements.iter().filter(|e| e.physical == 0).count();
     if physical && ungrouped > 0 {
         notes.push(format!(

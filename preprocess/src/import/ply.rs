@@ -281,16 +281,26 @@ pub(super) fn read_ply(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Res
                     PlyProperty::Scalar(ty(ty_word)?)
                 };
                 let name = r.expect_word("a property name")?;
-                // Two `x` properties: which is the coordinate?
-                if let Some(k) = element.properties.iter().position(|(n, _)| n == name) {
+                // Two `x` properties of a vertex: which is the coordinate? (A name the reader
+                // does not use may repeat: some point-cloud tools write several `scalar_*`.)
+                let used = |n: &str| match element.name.as_str() {
+                    "vertex" => matches!(n, "x" | "y" | "z"),
+                    "face" => matches!(n, "vertex_indices" | "vertex_index"),
+                    _ => false,
+                };
+                let face_list = |n: &str| element.name == "face" && matches!(n, "vertex_indices" | "vertex_index");
+                if used(name)
+                    && let Some(k) =
+                        element.properties.iter().position(|(n, _)| n == name || (face_list(n) && face_list(name)))
+                {
                     return Err(syntax(
                         path,
                         line,
                         format!(
-                            "a property name element \"{}\" does not have yet (\"{name}\" is on line {})",
-                            element.name, element.property_lines[k]
+                            "one \"{}\" property of element \"{}\" (the first is on line {})",
+                            element.properties[k].0, element.name, element.property_lines[k]
                         ),
-                        format!("\"{name}\" again"),
+                        format!("\"{name}\" as well"),
                     ));
                 }
                 element.properties.push((name.to_owned(), property));
@@ -447,18 +457,22 @@ pub(super) fn read_ply(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Res
     // Data after the last element: the header's counts may be short of what the file holds
     // (faces left out), or a writer padded it. Either way, said.
     let last = elements.last().map_or("header".to_owned(), |e| format!("element {:?}", e.name));
+    // NUL padding, a DOS end-of-file mark and white space are not data.
+    let padding = |b: &u8| b.is_ascii_whitespace() || matches!(b, 0 | 0x1A);
     match &mut body {
-        PlyBody::Binary { data, pos, .. } if *pos < data.len() => notes.push(format!(
+        PlyBody::Binary { data, pos, .. } if data[*pos..].iter().any(|b| !padding(b)) => notes.push(format!(
             "{}: {} bytes after the last item of the {last} left unread: do the header's element counts cover the file?",
             path.display(),
             data.len() - *pos
         )),
         PlyBody::Ascii { lines, record, line_offset } => {
-            let rest = record.as_mut().and_then(|r| r.word().map(|_| r.line));
-            let next = match rest {
-                Some(line) => Some(line),
-                None => lines.next_record(path, None)?.map(|r| r.line),
-            };
+            // Read as bytes: what follows need not be text.
+            let mut next = record.as_mut().and_then(|r| r.word().map(|_| r.line));
+            while next.is_none()
+                && let Some((line, raw)) = lines.next_raw()
+            {
+                next = raw.iter().any(|b| !padding(b)).then_some(line);
+            }
             if let Some(line) = next {
                 notes.push(format!(
                     "{}: line {}: values after the last item of the {last} left unread: do the header's element counts cover the file?",
@@ -467,7 +481,7 @@ pub(super) fn read_ply(path: &Path, data: &[u8], notes: &mut Vec<String>) -> Res
                 ));
             }
         }
-        _ => {}
+        PlyBody::Binary { .. } => {}
     }
     let Some(vertices) = vertices else {
         return Err(invalid(path, "header", "no \"vertex\" element; expected one"));

@@ -189,7 +189,7 @@ pub(super) fn read_vtu(path: &Path, data: &[u8]) -> Result<VolumeMesh> {
         for c in 0..n_cells as usize {
             let end = offsets[c];
             if !(end.fract() == 0.0 && end >= start as f64 && end <= connectivity.len() as f64) {
-                let why = if end < start as f64 {
+                let why = if c > 0 && end < start as f64 {
                     " (the previous cell's offset: offsets are where each cell ends, so they do not decrease)"
                         .to_owned()
                 } else {
