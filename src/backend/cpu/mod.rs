@@ -86,6 +86,9 @@ impl Backend for CpuBackend {
                 self.state.clone_from(state);
                 self.sim.warm_start_history().clone_from(history);
                 *valid = false;
+                // The step is solved again from the state it started from: its element phase
+                // and assembly hold (release re-solves, 4 ms of the brain retraction's 30).
+                self.sim.reuse_assembly();
                 Ok(())
             }
             _ => Err(BackendError::Unsupported { backend: "cpu", what: "undo without a kept step" }),

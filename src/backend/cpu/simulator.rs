@@ -44,6 +44,36 @@ struct Workspace {
     slide_nodes: Vec<u32>,
     /// `(c_k, c_m)` of the last assembly of `a`.
     coefficients: (f64, f64),
+    /// What the last [`Simulator::add_slides`] changed, as it was before: diagonal blocks of
+    /// `a` (by position) and entries of `b` (by node), in the order changed.
+    slide_undo: Vec<SlideUndo>,
+    /// The step whose element phase and assembly `a` and `b` (before the slides) hold, where
+    /// nothing has changed them since.
+    assembled: Option<Assembled>,
+    /// Set by [`Simulator::reuse_assembly`]: the next step starts from the state the assembled
+    /// one did and reuses its element phase and assembly.
+    reuse: bool,
+}
+
+/// A sliding node's diagonal block (its position in `a`) and right-hand side entries before its
+/// spring was added.
+#[derive(Clone, Copy, Debug)]
+struct SlideUndo {
+    node: usize,
+    block: Option<(usize, [f64; 9])>,
+    b: [f64; 3],
+}
+
+/// What a step's element phase and assembly depend on besides the state it starts from (whose
+/// clock stands for it) and the element phase's results: compared before they are reused.
+#[derive(Clone, Debug, PartialEq)]
+struct Assembled {
+    clock: crate::step::Clock,
+    settings: StepSettings,
+    mask_generation: u64,
+    external_force_n: Vec<f64>,
+    /// The element phase's (inverted, non-finite) counts.
+    flags: (usize, usize),
 }
 
 /// A scene being simulated on the CPU: the model, its boundary conditions and solver settings,
@@ -63,6 +93,8 @@ pub struct Simulator {
     /// Lumped node masses of the active elements; empty while none was removed (then the
     /// model's masses are used and nothing is stored).
     active_mass: Vec<f64>,
+    /// Counts [`Simulator::set_active`] calls (what a reused assembly checks the mask by).
+    mask_generation: u64,
     ws: Workspace,
 }
 
@@ -88,6 +120,7 @@ impl Simulator {
         Ok(Self {
             active: vec![1.0; ne],
             active_mass: Vec::new(),
+            mask_generation: 0,
             model,
             groups,
             settings,
@@ -100,6 +133,7 @@ impl Simulator {
     /// nor mass (their quarter of `rho V` leaves each of their nodes).
     pub fn set_active(&mut self, active: &[f64]) {
         self.active.copy_from_slice(active);
+        self.mask_generation += 1;
         self.active_mass = if active.iter().all(|&a| a == 1.0) { Vec::new() } else { self.model.active_mass(active) };
     }
 
@@ -126,6 +160,7 @@ impl Simulator {
 
     /// Element phase ([`element::element_record`] per element). Returns (inverted, non-finite).
     fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
+        self.ws.assembled = None;
         let m = &self.model;
         let el = &m.elements;
         let tets = &m.mesh.tets;
@@ -150,6 +185,7 @@ impl Simulator {
 
     /// Assembly of `A = c_k K + diag(c_m m) I` through the matrix reduction lists.
     fn assemble_matrix(&mut self, c_k: f64, c_m: f64) {
+        self.ws.assembled = None;
         let m = &self.model;
         let el = &m.elements;
         let elems = &self.ws.elems;
@@ -192,10 +228,17 @@ impl Simulator {
     /// `c_b = dt` in a step; 1 and 1 in a static iteration).
     fn add_slides(&mut self, x: &[f64], c_a: f64, c_b: f64) {
         let ws = &mut self.ws;
+        ws.slide_undo.clear();
         for (_, s) in &ws.marks.sliding {
             let i = s.node as usize;
             let (n, k) = (s.normal, s.stiffness_n_per_m);
-            if let Some(pos) = ws.a.find(i, i) {
+            let pos = ws.a.find(i, i);
+            ws.slide_undo.push(SlideUndo {
+                node: i,
+                block: pos.map(|p| (p, ws.a.values[p])),
+                b: [ws.b[3 * i], ws.b[3 * i + 1], ws.b[3 * i + 2]],
+            });
+            if let Some(pos) = pos {
                 let block = &mut ws.a.values[pos];
                 for r in 0..3 {
                     for c in 0..3 {
@@ -326,15 +369,20 @@ impl Simulator {
         Ok(ws.solve.prepare_ahead(&ws.a, &ws.marks, opt, refreshes).map(|_| ms(t)))
     }
 
-    /// Advances `state` by one implicit Euler step.
-    pub fn step(&mut self, state: &mut State) -> Result<StepReport, StepError> {
-        let t_start = Instant::now();
-        let s = self.settings;
-        let dt = s.dt_s;
-        let c = s.system_coefficients();
-        let mut report =
-            StepReport { step: state.clock.step + 1, time_s: state.clock.time_s + dt, ..Default::default() };
+    /// Has the next [`Self::step`] reuse this step's element phase and assembly: it must start
+    /// from the state this one started from (an undone step's, solved again with other
+    /// boundary conditions). Checked against the clock, the settings, the element mask and the
+    /// external forces, and taken back by anything that changes the matrix; otherwise the step
+    /// assembles as always. The slides this step added are taken off and the new ones added.
+    pub(crate) fn reuse_assembly(&mut self) {
+        self.ws.reuse = self.ws.assembled.is_some();
+    }
 
+    /// A step's element phase and assembly of `A` and `b` at `state` (the report's element and
+    /// assembly phases, and the counts of inverted and non-finite elements).
+    fn element_phase_and_assembly(&mut self, state: &State, report: &mut StepReport) {
+        let s = self.settings;
+        let (dt, c) = (s.dt_s, s.system_coefficients());
         let t = Instant::now();
         let (inverted, bad) = self.element_pass(&state.x);
         report.inverted_elements = inverted;
@@ -362,6 +410,46 @@ impl Simulator {
         });
         self.ws.b = b;
         report.phases.assembly_ms = ms(t);
+    }
+
+    /// Advances `state` by one implicit Euler step.
+    pub fn step(&mut self, state: &mut State) -> Result<StepReport, StepError> {
+        let t_start = Instant::now();
+        let s = self.settings;
+        let dt = s.dt_s;
+        let c = s.system_coefficients();
+        let mut report =
+            StepReport { step: state.clock.step + 1, time_s: state.clock.time_s + dt, ..Default::default() };
+
+        // Solved again after an undo (a release): the element phase and the assembly are those
+        // of the undone step, which started from this state; only its slides are taken off.
+        let key = Assembled {
+            clock: state.clock,
+            settings: s,
+            mask_generation: self.mask_generation,
+            external_force_n: self.external_force_n.clone(),
+            flags: (0, 0),
+        };
+        let reuse = std::mem::take(&mut self.ws.reuse);
+        match self.ws.assembled.as_ref().filter(|a| reuse && **a == Assembled { flags: a.flags, ..key.clone() }) {
+            Some(a) => {
+                let t = Instant::now();
+                (report.inverted_elements, report.non_finite) = a.flags;
+                let ws = &mut self.ws;
+                for u in ws.slide_undo.drain(..).rev() {
+                    if let Some((pos, block)) = u.block {
+                        ws.a.values[pos] = block;
+                    }
+                    ws.b[3 * u.node..3 * u.node + 3].copy_from_slice(&u.b);
+                }
+                report.phases.assembly_ms = ms(t);
+            }
+            None => {
+                self.element_phase_and_assembly(state, &mut report);
+                let flags = (report.inverted_elements, report.non_finite);
+                self.ws.assembled = Some(Assembled { flags, ..key });
+            }
+        }
 
         let t = Instant::now();
         self.mark_constraints(&state.x, state.clock.time_s + dt, Some(dt))?;
