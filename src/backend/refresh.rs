@@ -1,7 +1,8 @@
 //! When a kept multigrid hierarchy is refreshed: the rules both backends follow (the CPU's
 //! `StepPreconditioner`, the GPU's `GpuMultigrid`), measured on the contact scenes. A stalled
-//! solve's refresh ([`STALL_FACTOR`], [`STALL_MIN_ITERATIONS`]) and the excess rule that
-//! refreshes a hierarchy once it has cost a refresh's worth of iterations ([`Excess`]).
+//! solve's refresh ([`STALL_FACTOR`], [`STALL_MIN_ITERATIONS`]), the excess rule that
+//! refreshes a hierarchy once it has cost a refresh's worth of iterations ([`Excess`]), and the
+//! CPU's capture rules ([`CAPTURED_FRACTION`], [`BURST_FRACTION`]).
 
 /// A step's solve with a kept hierarchy that has run this many times the iterations of the
 /// first solve after the hierarchy's last setup or refresh, and at least
@@ -11,6 +12,23 @@ pub(crate) const STALL_FACTOR: usize = 4;
 
 /// The least budget of a solve with a kept hierarchy before it counts as stalled.
 pub(crate) const STALL_MIN_ITERATIONS: usize = 20;
+
+/// The CPU's rule: a kept hierarchy is refreshed once more than this fraction of the DOFs
+/// were captured (constrained) since it was built: `P V P` stays valid, but its coarse spaces
+/// still span them. A safeguard for a blade that captures a large patch at once: on the
+/// measured scenes (blunt dissection, the hemisphere press) it never triggers; fracture,
+/// releases and the excess rule do.
+pub(crate) const CAPTURED_FRACTION: f64 = 0.01;
+
+/// The CPU's rule: a kept hierarchy is refreshed at once, before the step's solve and whatever
+/// the refresh lag, where more than this fraction of the DOFs were captured in that one step (a
+/// blade that closes on the tissue: the brain retraction's spatulas capture 54 nodes, 0.7% of
+/// the DOFs, at step 16). On the kept hierarchy that solve stalled at its budget of 20
+/// iterations and refreshed then (22 in all); refreshed first, it takes 13 (CG iterations over
+/// the run 444 -> 435, the force error the same). A capture spread over steps (the blunt
+/// dissection, the hemisphere scenes) is [`CAPTURED_FRACTION`]'s, on the worker: their
+/// iterations and refreshes are unchanged by this.
+pub(crate) const BURST_FRACTION: f64 = 0.005;
 
 /// A kept hierarchy is refreshed once the solves since it was installed (set up, refreshed or
 /// landed) have run this many iterations more, summed, than the fewest any of them took: about

@@ -60,14 +60,7 @@ use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
 use crate::step::{PrecondRebuild, RefreshRunner};
 
-pub(crate) use super::super::refresh::{Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
-
-/// A kept hierarchy is refreshed once more than this fraction of the DOFs were captured
-/// (constrained) since it was built: `P V P` stays valid, but its coarse spaces still span
-/// them. A safeguard for a blade that captures a large patch at once: on the measured scenes
-/// (blunt dissection, the hemisphere press) it never triggers; fracture, releases and the
-/// excess rule do.
-const CAPTURED_FRACTION: f64 = 0.01;
+pub(crate) use super::super::refresh::{BURST_FRACTION, CAPTURED_FRACTION, Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]
@@ -521,6 +514,10 @@ impl StepPreconditioner {
             self.block.update(req.kind, diagonal_blocks(a), constrained);
             return (PrecondRebuild::Kept, ms(t0));
         }
+        // DOFs constrained now that the last step's mask left free: a capture's burst.
+        // (An empty mask: the last step constrained nothing.)
+        let was = |d: usize| self.mask.get(d).copied().unwrap_or(false);
+        let burst = constrained.map_or(0, |c| (0..c.len()).filter(|&d| c[d] && !was(d)).count());
         self.mask.clear();
         self.mask.extend_from_slice(constrained.unwrap_or(&[]));
         self.stiffened.clear();
@@ -572,7 +569,9 @@ impl StepPreconditioner {
                     k.age += 1;
                 }
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
-                let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64;
+                // A burst refreshes at once: its solve would stall on the kept hierarchy first.
+                let burst = burst as f64 > BURST_FRACTION * k.mask.len() as f64;
+                let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64 || burst;
                 let removed = k.removed != req.removed_elements;
                 // A copy of a preconditioner that had a refresh in flight asks for its own.
                 let lost = k.pending.lost;
@@ -586,7 +585,7 @@ impl StepPreconditioner {
                 // cannot take out of itself for want of a snapshot: the one a stalled solve's
                 // refresh left without).
                 let untracked = removed && k.snapshot.is_none() && req.elements.is_some();
-                let on_worker = req.refresh_lag > 0 && !untracked;
+                let on_worker = req.refresh_lag > 0 && !untracked && !burst;
                 // Elements removed: their contribution taken out of the kept hierarchy, where
                 // nothing else refreshes it at once.
                 let update = match (&k.snapshot, &req.elements) {

@@ -436,9 +436,9 @@ mod tests {
         // some, along z for others. The preconditioner's output vanishes on every constrained
         // DOF, and projected PCG solves the free DOFs as with a fresh hierarchy.
         let mut mask = vec![false; 3 * a.nrows];
-        // (Fewer than 1% of the DOFs: more would refresh it as captured.)
-        for (k, &n) in top.iter().enumerate().take(6) {
-            let axes = if k < 4 { 0..3 } else { 2..3 };
+        // (Fewer than 0.5% of the DOFs: more in one step would refresh it as a burst.)
+        for (k, &n) in top.iter().enumerate().take(3) {
+            let axes = if k < 2 { 0..3 } else { 2..3 };
             axes.for_each(|c| mask[3 * n as usize + c] = true);
         }
         assert_eq!(pre.prepare(&a, Some(&mask), req(&[])).0, PrecondRebuild::Kept);
@@ -461,10 +461,33 @@ mod tests {
         let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let diff = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
         println!(
-            "6 released nodes constrained: kept {kept}, fresh {fresh} iterations, answers {:.1e} apart",
+            "3 released nodes constrained: kept {kept}, fresh {fresh} iterations, answers {:.1e} apart",
             diff / scale
         );
         assert!(kept <= fresh + fresh / 2 + 2 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
+    }
+
+    /// A burst of captures (more than [`BURST_FRACTION`] of the DOFs constrained in one step)
+    /// refreshes the kept hierarchy at once, though the refresh lag would put it on the
+    /// worker; the same captures over two steps, each under it (and all under
+    /// `CAPTURED_FRACTION`), keep it.
+    #[test]
+    fn a_burst_of_captures_refreshes_at_once_and_the_same_spread_over_steps_does_not() {
+        use super::super::precond::BURST_FRACTION;
+        let (a, rest) = system(1.0, 2.0);
+        let n = 3 * a.nrows;
+        let req = PrecondRequest { refresh_lag: 2, ..request(&rest) };
+        // The first `k` DOFs constrained.
+        let first = |k: usize| (0..n).map(|d| d < k).collect::<Vec<bool>>();
+        let burst = (BURST_FRACTION * n as f64) as usize + 1;
+        assert!((burst as f64) < 0.01 * n as f64, "{burst} of {n}: under the captured fraction");
+        let mut pre = StepPreconditioner::default();
+        assert_eq!(pre.prepare(&a, None, req).0, PrecondRebuild::Setup);
+        assert_eq!(pre.prepare(&a, Some(&first(burst)), req).0, PrecondRebuild::Refreshed);
+        let mut pre = StepPreconditioner::default();
+        assert_eq!(pre.prepare(&a, None, req).0, PrecondRebuild::Setup);
+        assert_eq!(pre.prepare(&a, Some(&first(burst / 2)), req).0, PrecondRebuild::Kept);
+        assert_eq!(pre.prepare(&a, Some(&first(burst)), req).0, PrecondRebuild::Kept);
     }
 
     /// A refresh on the worker thread (or in parts) lands at the `lag`-th step after the one that asked for
