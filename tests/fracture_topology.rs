@@ -393,19 +393,21 @@ fn stretched_box_breaks_where_the_stress_exceeds_the_threshold() {
     let threshold = levels[ne * 9 / 10];
     assert!(threshold > 1.0 && levels[ne - 1] > threshold, "stress levels up to {} Pa", levels[ne - 1]);
     // No threshold: nothing breaks.
-    assert!(fracture::detect(&sim.model, sim.element_states(), &sim.active).is_empty());
+    // The mask the fracture functions are tried on (the simulator keeps its own).
+    let mut active = sim.active().to_vec();
+    assert!(fracture::detect(&sim.model, sim.element_states(), &active).is_empty());
     sim.model.materials[0].fracture_threshold_pa = Some(threshold);
-    sim.active[0] = 0.0;
-    let found = fracture::detect(&sim.model, sim.element_states(), &sim.active);
+    active[0] = 0.0;
+    let found = fracture::detect(&sim.model, sim.element_states(), &active);
     let expected: Vec<u32> = (0..ne).filter(|&e| e != 0 && stress(&sim, e) > threshold).map(|e| e as u32).collect();
     assert_eq!(found, expected);
-    sim.active[0] = 1.0;
-    let found = fracture::detect(&sim.model, sim.element_states(), &sim.active);
+    active[0] = 1.0;
+    let found = fracture::detect(&sim.model, sim.element_states(), &active);
     let inc = Incidence::new(sim.model.num_nodes(), &sim.model.mesh.tets);
-    let r = fracture::close_singularities(&sim.model.mesh.tets, &inc, &sim.active, &found);
-    fracture::apply(&mut sim.active, &r);
-    assert_no_singularity(&sim.model.mesh.tets, &sim.active);
-    let orphans = fracture::orphan_nodes(sim.model.num_nodes(), &sim.model.mesh.tets, &sim.active);
+    let r = fracture::close_singularities(&sim.model.mesh.tets, &inc, &active, &found);
+    fracture::apply(&mut active, &r);
+    assert_no_singularity(&sim.model.mesh.tets, &active);
+    let orphans = fracture::orphan_nodes(sim.model.num_nodes(), &sim.model.mesh.tets, &active);
     println!(
         "stretched box: {ne} tets, threshold {threshold:.3} Pa, {} candidates, {} removed ({} extra, {} passes), {} orphan nodes",
         found.len(),

@@ -89,7 +89,7 @@ pub struct Simulator {
     pub external_force_n: Vec<f64>,
     /// Element mask: 1 for an active element, 0 for a removed one (same cost either way). Set
     /// it with [`Simulator::set_active`], which also takes the removed elements' mass away.
-    pub active: Vec<f64>,
+    active: Vec<f64>,
     /// Lumped node masses of the active elements; empty while none was removed (then the
     /// model's masses are used and nothing is stored).
     active_mass: Vec<f64>,
@@ -135,6 +135,11 @@ impl Simulator {
         self.active.copy_from_slice(active);
         self.mask_generation += 1;
         self.active_mass = if active.iter().all(|&a| a == 1.0) { Vec::new() } else { self.model.active_mass(active) };
+    }
+
+    /// The element mask (1 active, 0 removed), as [`Simulator::set_active`] last set it.
+    pub fn active(&self) -> &[f64] {
+        &self.active
     }
 
     /// Lumped node masses: of the active elements.
@@ -186,6 +191,9 @@ impl Simulator {
     /// Assembly of `A = c_k K + diag(c_m m) I` through the matrix reduction lists.
     fn assemble_matrix(&mut self, c_k: f64, c_m: f64) {
         self.ws.assembled = None;
+        // No slides on the new matrix yet (a step that fails before adding them leaves none
+        // to take off).
+        self.ws.slide_undo.clear();
         let m = &self.model;
         let el = &m.elements;
         let elems = &self.ws.elems;
