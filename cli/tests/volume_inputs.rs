@@ -152,6 +152,41 @@ fn meshio_written_volume_meshes_check_compile_and_run() {
     assert!(!o.status.success() && err.contains("metres.vtu records its lengths in units of 1 m"), "{err}");
 }
 
+/// A Gmsh region id past Int32 (the VTU's region array): `--out` refuses it before anything is
+/// printed or written, naming the tetrahedron; without `--out` the mesh is checked and reported.
+#[test]
+fn a_region_id_past_int32_is_refused_by_out_before_the_report() {
+    let dir = tempfile::tempdir().expect("dir");
+    let d = |n: &str| dir.path().join(n).to_str().expect("utf-8").to_string();
+    // The unit cube in five tetrahedra; the third's physical group 3000000000.
+    let nodes = ["0 0 0", "1 0 0", "1 1 0", "0 1 0", "0 0 1", "1 0 1", "1 1 1", "0 1 1"];
+    let tets = [[1, 2, 4, 5], [2, 3, 4, 7], [2, 5, 6, 7], [4, 5, 7, 8], [2, 4, 5, 7]];
+    let mut msh = format!("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n{}\n", nodes.len());
+    for (i, p) in nodes.iter().enumerate() {
+        msh += &format!("{} {p}\n", i + 1);
+    }
+    msh += &format!("$EndNodes\n$Elements\n{}\n", tets.len());
+    for (k, t) in tets.iter().enumerate() {
+        let id: i64 = if k == 2 { 3_000_000_000 } else { 1 };
+        msh += &format!("{} 4 2 {id} 1 {} {} {} {}\n", k + 1, t[0], t[1], t[2], t[3]);
+    }
+    msh += "$EndElements\n";
+    std::fs::write(d("wide.msh"), msh).expect("write");
+    let o = fissure(&["mesh", &d("wide.msh"), "--out", &d("wide.vtu")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains(
+            "wide.msh: tetrahedron 2 (in the checked mesh's order) has region id 3000000000, and 1 tetrahedra in all"
+        ),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty(), "nothing printed before: {}", String::from_utf8_lossy(&o.stdout));
+    assert!(!dir.path().join("wide.vtu").exists(), "nothing written");
+    let report = ok("mesh without --out", &fissure(&["mesh", &d("wide.msh")]));
+    assert!(report.contains("  3000000000: 1 tetrahedra"), "{report}");
+}
+
 /// `fissure mesh` on a label volume: meshed with a region per label, written with `--out`, and
 /// read back as a volume mesh with those regions.
 #[test]

@@ -18,7 +18,9 @@ use crate::step::{Clock, State, StepReport, StepSettings};
 pub struct CpuBackend {
     /// The simulator.
     pub sim: Simulator,
-    /// Its state (positions, velocities, the clock).
+    /// Its state (positions, velocities, the clock). Left as [`Backend::undo_step`] puts it
+    /// until the next step: that step reuses the undone one's element phase and assembly,
+    /// which are of this state (checked by its clock alone).
     pub state: State,
     /// The state and warm-start history before the last step, when kept.
     undo: Option<(State, Vec<f64>, bool)>,
