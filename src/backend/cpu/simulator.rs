@@ -48,8 +48,8 @@ struct Workspace {
     /// `a` (by position) and entries of `b` (by node), in the order changed.
     slide_undo: Vec<SlideUndo>,
     /// The step whose element phase and assembly `a` and `b` (before the slides) hold, where
-    /// nothing has changed them since.
-    assembled: Option<Assembled>,
+    /// nothing has changed them since (`valid`).
+    assembled: Assembled,
     /// Set by [`Simulator::reuse_assembly`]: the next step starts from the state the assembled
     /// one did and reuses its element phase and assembly.
     reuse: bool,
@@ -66,8 +66,11 @@ struct SlideUndo {
 
 /// What a step's element phase and assembly depend on besides the state it starts from (whose
 /// clock stands for it) and the element phase's results: compared before they are reused.
-#[derive(Clone, Debug, PartialEq)]
+/// Overwritten in place each step (the external forces' copy keeps its allocation).
+#[derive(Clone, Debug, Default)]
 struct Assembled {
+    /// Whether `a` and `b` still hold this step's assembly.
+    valid: bool,
     clock: crate::step::Clock,
     settings: StepSettings,
     mask_generation: u64,
@@ -165,7 +168,7 @@ impl Simulator {
 
     /// Element phase ([`element::element_record`] per element). Returns (inverted, non-finite).
     fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
-        self.ws.assembled = None;
+        self.ws.assembled.valid = false;
         let m = &self.model;
         let el = &m.elements;
         let tets = &m.mesh.tets;
@@ -190,7 +193,7 @@ impl Simulator {
 
     /// Assembly of `A = c_k K + diag(c_m m) I` through the matrix reduction lists.
     fn assemble_matrix(&mut self, c_k: f64, c_m: f64) {
-        self.ws.assembled = None;
+        self.ws.assembled.valid = false;
         // No slides on the new matrix yet (a step that fails before adding them leaves none
         // to take off).
         self.ws.slide_undo.clear();
@@ -383,7 +386,7 @@ impl Simulator {
     /// external forces, and taken back by anything that changes the matrix; otherwise the step
     /// assembles as always. The slides this step added are taken off and the new ones added.
     pub(crate) fn reuse_assembly(&mut self) {
-        self.ws.reuse = self.ws.assembled.is_some();
+        self.ws.reuse = self.ws.assembled.valid;
     }
 
     /// A step's element phase and assembly of `A` and `b` at `state` (the report's element and
@@ -431,32 +434,31 @@ impl Simulator {
 
         // Solved again after an undo (a release): the element phase and the assembly are those
         // of the undone step, which started from this state; only its slides are taken off.
-        let key = Assembled {
-            clock: state.clock,
-            settings: s,
-            mask_generation: self.mask_generation,
-            external_force_n: self.external_force_n.clone(),
-            flags: (0, 0),
-        };
         let reuse = std::mem::take(&mut self.ws.reuse);
-        match self.ws.assembled.as_ref().filter(|a| reuse && **a == Assembled { flags: a.flags, ..key.clone() }) {
-            Some(a) => {
-                let t = Instant::now();
-                (report.inverted_elements, report.non_finite) = a.flags;
-                let ws = &mut self.ws;
-                for u in ws.slide_undo.drain(..).rev() {
-                    if let Some((pos, block)) = u.block {
-                        ws.a.values[pos] = block;
-                    }
-                    ws.b[3 * u.node..3 * u.node + 3].copy_from_slice(&u.b);
+        let a = &self.ws.assembled;
+        let same = reuse
+            && a.valid
+            && a.clock == state.clock
+            && a.settings == s
+            && a.mask_generation == self.mask_generation
+            && a.external_force_n == self.external_force_n;
+        if same {
+            let t = Instant::now();
+            (report.inverted_elements, report.non_finite) = a.flags;
+            let ws = &mut self.ws;
+            for u in ws.slide_undo.drain(..).rev() {
+                if let Some((pos, block)) = u.block {
+                    ws.a.values[pos] = block;
                 }
-                report.phases.assembly_ms = ms(t);
+                ws.b[3 * u.node..3 * u.node + 3].copy_from_slice(&u.b);
             }
-            None => {
-                self.element_phase_and_assembly(state, &mut report);
-                let flags = (report.inverted_elements, report.non_finite);
-                self.ws.assembled = Some(Assembled { flags, ..key });
-            }
+            report.phases.assembly_ms = ms(t);
+        } else {
+            self.element_phase_and_assembly(state, &mut report);
+            let a = &mut self.ws.assembled;
+            (a.valid, a.clock, a.settings, a.mask_generation) = (true, state.clock, s, self.mask_generation);
+            a.external_force_n.clone_from(&self.external_force_n);
+            a.flags = (report.inverted_elements, report.non_finite);
         }
 
         let t = Instant::now();
