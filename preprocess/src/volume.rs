@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use crate::check::{MAX_REPORTED_INTERSECTIONS, RELATIVE_TOLERANCE, coincident_points, self_intersecting_pairs};
 use crate::geometry::{norm, sub, tet_signed_volume};
 use crate::import::{FileRegions, ImportError, VolumeMesh};
-use crate::stuffing::{TetMeshOut, TetQuality, sorted_faces, tet_quality};
+use crate::stuffing::{TetMeshOut, TetQuality, tet_quality};
 
 /// A tetrahedron whose volume is at most this times its longest edge cubed is flat (a regular
 /// tetrahedron's is 0.118; TetGen's worst slivers seen here, 0.8 degrees, about 1e-3).
@@ -363,19 +363,10 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
         ..Default::default()
     };
     r.bounds = crate::geometry::bounds(&mesh.nodes);
-    // Faces: sorted corner triples, counted.
-    let faces = sorted_faces(&mesh.tets);
-    for run in faces.chunk_by(|a, b| a == b) {
-        match run.len() {
-            1 => r.boundary_faces += 1,
-            2 => {}
-            _ => r.overlapping_faces += 1,
-        }
-    }
+    let (boundary, overlapping, folded) = faces(mesh);
+    (r.boundary_faces, r.overlapping_faces, r.folded_faces) = (boundary.len(), overlapping, folded);
     r.pieces = pieces(mesh);
     r.coincident_nodes = coincident_points(&mesh.nodes);
-    let (folded, boundary) = folds_and_boundary(mesh);
-    r.folded_faces = folded;
     if r.coincident_nodes == 0 {
         let surface = crate::Surface { vertices: mesh.nodes.clone(), triangles: boundary };
         let found = self_intersecting_pairs(&surface, MAX_REPORTED_INTERSECTIONS);
@@ -395,9 +386,10 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
     r
 }
 
-/// The faces in two tetrahedra that both give it the same orientation (the two on one side of
-/// it, given positive tetrahedra), and the boundary faces (in one tetrahedron), outward.
-fn folds_and_boundary(mesh: &TetMeshOut) -> (usize, Vec<[u32; 3]>) {
+/// The faces, in one pass: the boundary faces (in one tetrahedron), outward; how many are in
+/// more than two tetrahedra (overlaps); and how many are in two that both give it the same
+/// orientation (folds: the two on one side of it, given positive tetrahedra).
+fn faces(mesh: &TetMeshOut) -> (Vec<[u32; 3]>, usize, usize) {
     // Each face outward from its positive tetrahedron, as its sorted corners and whether
     // sorting them took an odd permutation.
     let mut faces: Vec<([u32; 3], bool)> = mesh
@@ -414,16 +406,15 @@ fn folds_and_boundary(mesh: &TetMeshOut) -> (usize, Vec<[u32; 3]>) {
         })
         .collect();
     faces.par_sort_unstable();
-    let mut folded = 0;
-    let mut boundary = Vec::new();
+    let (mut boundary, mut overlapping, mut folded) = (Vec::new(), 0, 0);
     for run in faces.chunk_by(|a, b| a.0 == b.0) {
         match run {
             [(k, odd)] => boundary.push(if *odd { [k[0], k[2], k[1]] } else { *k }),
-            [a, b] if a.1 == b.1 => folded += 1,
-            _ => {}
+            [a, b] => folded += usize::from(a.1 == b.1),
+            _ => overlapping += 1,
         }
     }
-    (folded, boundary)
+    (boundary, overlapping, folded)
 }
 
 /// Connected pieces: tetrahedra joined through shared nodes (union-find over nodes).

@@ -77,8 +77,10 @@ pub use crate::progress::{NoProgress, Progress};
 use cutting::Stuffer;
 pub use graded::{ALPHA_FACE, Grading, MAX_GRADING_FACTOR, mesh_graded};
 use report::Stuffed;
+#[cfg(test)]
+pub(crate) use report::sorted_faces;
 pub use report::{GradedReport, MeshReport, boundary_faces, dihedral_angles, radius_ratio};
-pub(crate) use report::{TetQuality, sorted_faces, tet_quality};
+pub(crate) use report::{TetQuality, tet_quality};
 
 /// Warping threshold on long (axis-aligned) lattice edges, as a fraction of their length.
 pub const ALPHA_LONG: f64 = 0.24999;
