@@ -24,7 +24,7 @@ use fissure::backend::gpu::run::{self, RECORD_LEN, SystemInput};
 use fissure::element::{ElementState, element_record, node_force, pair_index, rotated_block, stiffness_block};
 use fissure::mesh::generate::{SplitMix64, box_grid};
 use fissure::solve::{BlockDiagonal, CgSettings, CgWorkspace, Preconditioner, PreconditionerKind, Projected, pcg};
-use fissure::sparse::{Block, BlockCsr};
+use fissure::sparse::{Block, BlockCsr, block_rows};
 use fissure::step::StepSettings;
 use fissure::{Material, Model};
 
@@ -155,14 +155,14 @@ fn assemble(model: &Model, states: &[ElementState], c_k: f64, c_m: f64, magnitud
     model.lists.assemble_blocks(&mut a.values, Some(&diag), |slot| {
         let (e, ia, ib) = ((slot >> 4) as usize, ((slot >> 2) & 3) as usize, (slot & 3) as usize);
         let (st, k) = (&states[e], &model.elements.coef[e]);
-        if magnitudes {
+        block_rows(&if magnitudes {
             let s = (c_k * st.w).abs();
             let abs = |h: [f64; 3]| h.map(f64::abs);
             let gab = (s * k.gg[pair_index(ia, ib)]).abs();
             stiffness_block(&abs(st.h[ia]), &abs(st.h[ib]), s * k.vl.abs(), s * k.vm.abs(), gab)
         } else {
             rotated_block(st, k, ia, ib, c_k)
-        }
+        })
     });
     a
 }

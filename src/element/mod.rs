@@ -4,13 +4,16 @@
 //! Notation: rest edge matrix `Dm = [X1-X0, X2-X0, X3-X0]`, shape-function gradients `g_1..g_3`
 //! (the rows of `Dm^-1`) and `g_0 = -(g_1 + g_2 + g_3)`, so that `F = sum_a x_a g_a^T`.
 
+pub mod lanes;
 pub mod record;
 pub mod rotation;
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
+pub use lanes::{ElementInputs, element_records};
 pub use record::{
-    ElementFlags, ElementState, StiffnessCoef, element_record, node_force, rotated_block, rotated_stress,
+    ElementFlags, ElementState, StiffnessCoef, element_record, node_force, rotated_block, rotated_block_rows,
+    rotated_stress,
 };
 pub use rotation::{Quaternion, rotation, rotation_warm};
 
@@ -18,6 +21,17 @@ pub use rotation::{Quaternion, rotation, rotation_warm};
 /// used by [`pair_index`] and by the precomputed `g_a . g_b` table.
 pub const PAIRS: [(usize, usize); 10] =
     [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)];
+
+/// [`pair_index`] of the nodes `(a, b)` at `4 a + b` (a slot's low four bits).
+pub const PAIR_OF_SLOT: [u8; 16] = {
+    let mut t = [0u8; 16];
+    let mut k = 0;
+    while k < 16 {
+        t[k] = pair_index(k / 4, k % 4) as u8;
+        k += 1;
+    }
+    t
+};
 
 /// Index of the pair `(a, b)` (either order) in [`PAIRS`].
 pub const fn pair_index(a: usize, b: usize) -> usize {

@@ -6,6 +6,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::{Quaternion, deformation_gradient, pair_index, rotation_warm, stiffness_block};
+use crate::sparse::BlockRows;
 
 /// The Lame-scaled constants of one element's stiffness blocks besides its rotated gradients
 /// (METHOD 10): `V lambda`, `V mu` and `V mu (g_a . g_b)` for the pairs of [`super::PAIRS`].
@@ -104,6 +105,33 @@ pub fn rotated_block(st: &ElementState, k: &StiffnessCoef, a: usize, b: usize, s
     stiffness_block(&st.h[a], &st.h[b], s * k.vl, s * k.vm, s * k.gg[pair_index(a, b)])
 }
 
+/// [`rotated_block`] as three rows of four (the fourth entry of each row is padding, zero for
+/// finite data), the same bits: what assembly sums. `pair` is [`pair_index`]`(a, b)`.
+#[inline(always)]
+pub fn rotated_block_rows(
+    st: &ElementState,
+    k: &StiffnessCoef,
+    a: usize,
+    b: usize,
+    pair: usize,
+    scale: f64,
+) -> BlockRows {
+    let s = scale * st.w;
+    let (vl, vm, gab) = (s * k.vl, s * k.vm, s * k.gg[pair]);
+    let (ha, hb) = (st.h[a], st.h[b]);
+    let (ha4, hb4) = ([ha[0], ha[1], ha[2], 0.0], [hb[0], hb[1], hb[2], 0.0]);
+    let mut rows = [[0.0; 4]; 3];
+    for i in 0..3 {
+        // As `stiffness_block`: (vl ha_i) hb_j + (vm hb_i) ha_j, then the diagonal.
+        let (p, q) = (vl * ha[i], vm * hb[i]);
+        for j in 0..4 {
+            rows[i][j] = p * hb4[j] + q * ha4[j];
+        }
+        rows[i][i] += gab;
+    }
+    rows
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,6 +200,13 @@ mod tests {
                 for j in 0..3 {
                     assert!((blk[3 * i + j] - want[(i, j)]).abs() <= 1e-9 * (1.0 + want.norm()));
                 }
+            }
+        }
+        // The rows of four assembly sums hold the same bits, and zero padding.
+        for (k, (a, b)) in PAIRS.into_iter().enumerate() {
+            for (x, y) in [(a, b), (b, a)] {
+                let rows = rotated_block_rows(&st, &c, x, y, crate::element::PAIR_OF_SLOT[4 * x + y] as usize, 2.0);
+                assert_eq!(crate::sparse::block_rows(&rotated_block(&st, &c, x, y, 2.0)), rows, "pair {k}");
             }
         }
         let masked = ElementState { w: 0.0, ..st };

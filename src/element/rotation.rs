@@ -20,6 +20,13 @@ const MAX_SWEEPS: usize = 16;
 /// (Jacobi converges quadratically, so the last sweep usually lands far below).
 const OFF_TOL2: f64 = 1e-26;
 
+/// Most Newton iterations of [`rotation_warm`] before it falls back to the SVD.
+pub(crate) const MAX_NEWTON: u32 = 6;
+
+/// [`rotation_warm`] stops once a Newton step's squared length `|w|^2` is at most this: the
+/// error left after that step is of order `|w|^2`.
+pub(crate) const NEWTON_STOP: f64 = 1e-13;
+
 /// Rotation of `f`; `frame` is the warm-start eigenbasis of `F^T F` (any rotation, e.g. the
 /// identity, for a cold start) and is updated in place. Returns the rotation and the sweeps used.
 pub fn rotation(f: &Matrix3<f64>, frame: &mut Matrix3<f64>) -> (Matrix3<f64>, u32) {
@@ -101,7 +108,6 @@ pub type Quaternion = [f64; 4];
 /// has not converged after a few iterations, this falls back to the Jacobi SVD, cold-started.
 /// Returns the rotation and the iterations used (`u32::MAX` marks a fallback).
 pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32) {
-    const MAX_NEWTON: u32 = 6;
     let mut r = quat_to_matrix(q);
     let scale = f.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     for it in 1..=MAX_NEWTON {
@@ -152,15 +158,22 @@ pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32
         }
         *q = n;
         r = quat_to_matrix(q);
-        // The error left after this step is of order |w|^2: stop below 1e-13.
-        if w2 <= 1e-13 {
+        // The error left after this step is of order |w|^2.
+        if w2 <= NEWTON_STOP {
             return (r, it);
         }
     }
+    let (r, cold) = rotation_cold(f);
+    *q = cold;
+    (r, u32::MAX)
+}
+
+/// The fallback of [`rotation_warm`]: the Jacobi SVD's rotation from a cold start, and its
+/// quaternion.
+pub(crate) fn rotation_cold(f: &Matrix3<f64>) -> (Matrix3<f64>, Quaternion) {
     let mut frame = Matrix3::identity();
     let (r, _) = rotation(f, &mut frame);
-    *q = matrix_to_quat(&r);
-    (r, u32::MAX)
+    (r, matrix_to_quat(&r))
 }
 
 /// Rotation matrix of a unit quaternion.

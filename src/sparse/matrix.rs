@@ -7,6 +7,15 @@ use super::PAR_MIN_LEN;
 /// One 3x3 block, row-major.
 pub type Block = [f64; 9];
 
+/// A 3x3 block as three rows of four, the fourth entry of each row padding (a row is one SIMD
+/// register of four `f64`): what assembly sums.
+pub type BlockRows = [[f64; 4]; 3];
+
+/// A row-major block as [`BlockRows`] (padding zero).
+pub fn block_rows(b: &Block) -> BlockRows {
+    [[b[0], b[1], b[2], 0.0], [b[3], b[4], b[5], 0.0], [b[6], b[7], b[8], 0.0]]
+}
+
 /// The inverse of a 3x3 block (row-major), `None` when it is singular or not finite.
 pub(crate) fn invert_block(b: &Block) -> Option<Block> {
     let m = nalgebra::Matrix3::from_row_slice(b).try_inverse()?;

@@ -7,7 +7,7 @@ pub mod rearrange;
 pub mod reduction;
 
 pub(crate) use matrix::invert_block;
-pub use matrix::{Block, BlockCsr};
+pub use matrix::{Block, BlockCsr, BlockRows, block_rows};
 pub use rearrange::Rearrangement;
 pub use reduction::ReductionLists;
 

@@ -13,7 +13,7 @@
 
 use rayon::prelude::*;
 
-use super::matrix::{Block, BlockCsr};
+use super::matrix::{Block, BlockCsr, BlockRows};
 use super::{DisjointWrites, PAR_MIN_LEN};
 
 /// Reduction lists of a tetrahedral mesh (see the module documentation).
@@ -265,39 +265,39 @@ impl ReductionLists {
 
     /// Fills every stored block: `A_ij = sum_s eval(s)` over the list of `(i, j)`, plus
     /// `diag[i] I` on diagonal blocks when `diag` is given (the mass term of the implicit step),
-    /// and the mirror with the transpose. One task per upper block; fixed summation order.
+    /// and the mirror with the transpose. `eval` gives a block as three rows of four, whose
+    /// fourth entries are ignored (rows of four vectorise where rows of three do not). One task
+    /// per upper block; fixed summation order.
     pub fn assemble_blocks<F>(&self, values: &mut [Block], diag: Option<&[f64]>, eval: F)
     where
-        F: Fn(u32) -> Block + Sync,
+        F: Fn(u32) -> BlockRows + Sync,
     {
         assert_eq!(values.len(), self.nnz, "value array does not match the pattern");
         let out = DisjointWrites(values.as_mut_ptr());
         (0..self.num_upper()).into_par_iter().with_min_len(PAR_MIN_LEN).for_each(|u| {
-            let mut sum = [0.0; 9];
+            let mut sum = [[0.0; 4]; 3];
             for &slot in &self.upper_src[self.upper_ptr[u] as usize..self.upper_ptr[u + 1] as usize] {
                 let b = eval(slot);
-                for k in 0..9 {
-                    sum[k] += b[k];
+                for i in 0..3 {
+                    for j in 0..4 {
+                        sum[i][j] += b[i][j];
+                    }
                 }
             }
             let [up, mirror] = self.upper_dst[u];
-            if up == mirror {
-                if let Some(d) = diag {
-                    let m = d[self.upper_row[u] as usize];
-                    sum[0] += m;
-                    sum[4] += m;
-                    sum[8] += m;
-                }
-                // SAFETY: every full position appears once among all upper blocks' destinations
-                // (the upper position of its own block or the mirror of exactly one other).
-                unsafe { out.write(up as usize, sum) };
-            } else {
-                let t = [sum[0], sum[3], sum[6], sum[1], sum[4], sum[7], sum[2], sum[5], sum[8]];
+            if let (true, Some(d)) = (up == mirror, diag) {
+                let m = d[self.upper_row[u] as usize];
+                sum[0][0] += m;
+                sum[1][1] += m;
+                sum[2][2] += m;
+            }
+            let [r0, r1, r2] = sum;
+            // SAFETY: every full position appears once among all upper blocks' destinations
+            // (the upper position of its own block or the mirror of exactly one other).
+            unsafe { out.write(up as usize, [r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2]]) };
+            if up != mirror {
                 // SAFETY: as above.
-                unsafe {
-                    out.write(up as usize, sum);
-                    out.write(mirror as usize, t);
-                }
+                unsafe { out.write(mirror as usize, [r0[0], r1[0], r2[0], r0[1], r1[1], r2[1], r0[2], r1[2], r2[2]]) };
             }
         });
     }

@@ -166,8 +166,11 @@ impl Simulator {
         &self.ws.marks.fixed
     }
 
-    /// Element phase ([`element::element_record`] per element). Returns (inverted, non-finite).
+    /// Element phase ([`element::element_record`] per element, four at a time by
+    /// [`element::element_records`]). Returns (inverted, non-finite).
     fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
+        /// Elements per parallel task (a multiple of the lanes).
+        const CHUNK: usize = 256;
         self.ws.assembled.valid = false;
         let m = &self.model;
         let el = &m.elements;
@@ -175,18 +178,19 @@ impl Simulator {
         let ws = &mut self.ws;
         let active = &self.active;
         ws.frames
-            .par_iter_mut()
-            .zip(ws.elems.par_iter_mut())
+            .par_chunks_mut(CHUNK)
+            .zip(ws.elems.par_chunks_mut(CHUNK))
             .enumerate()
-            .with_min_len(256)
-            .map(|(e, (frame, out))| {
-                let xe = tets[e].map(|n| {
-                    let k = 3 * n as usize;
-                    [x[k], x[k + 1], x[k + 2]]
-                });
-                let (record, flags) = element::element_record(&xe, &el.grads[e], &el.coef[e], active[e], frame);
-                *out = record;
-                (usize::from(flags.inverted), usize::from(flags.non_finite))
+            .map(|(c, (frames, out))| {
+                let s = c * CHUNK..c * CHUNK + frames.len();
+                let inputs = element::ElementInputs {
+                    x,
+                    tets: &tets[s.clone()],
+                    grads: &el.grads[s.clone()],
+                    coef: &el.coef[s.clone()],
+                    active: &active[s],
+                };
+                element::element_records(inputs, frames, out)
             })
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
     }
@@ -209,7 +213,8 @@ impl Simulator {
         m.lists.assemble_blocks(&mut self.ws.a.values, diag, |slot| {
             let e = (slot >> 4) as usize;
             let (a, b) = (((slot >> 2) & 3) as usize, (slot & 3) as usize);
-            element::rotated_block(&elems[e], &el.coef[e], a, b, c_k)
+            let pair = element::PAIR_OF_SLOT[(slot & 15) as usize] as usize;
+            element::rotated_block_rows(&elems[e], &el.coef[e], a, b, pair, c_k)
         });
     }
 
