@@ -23,7 +23,7 @@ use super::rotation::{MAX_NEWTON, NEWTON_STOP, Quaternion, rotation_cold};
 pub const LANES: usize = 4;
 
 /// One value of each of the group's elements.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy)]
 struct V([f64; LANES]);
 
 /// One flag of each of the group's elements.
@@ -139,11 +139,11 @@ fn quat_to_matrix(q: &[V; 4]) -> M3 {
     ]
 }
 
-/// [`super::rotation::rotation_warm`] on lanes: the rotation, with the quaternions updated in
-/// place; lanes that need the cold SVD are flagged in the returned mask (their rotation and
-/// quaternion are the caller's to set).
+/// [`super::rotation::newton`] on lanes, at most `max_newton` iterations: the rotation, with
+/// the quaternions updated in place; lanes that did not converge (they need the cold SVD) are
+/// flagged in the returned mask (their rotation and quaternion are the caller's to set).
 #[inline(always)]
-fn rotation_warm(f: &M3, q: &mut [V; 4]) -> (M3, Mask) {
+fn rotation_warm(f: &M3, q: &mut [V; 4], max_newton: u32) -> (M3, Mask) {
     let mut r = quat_to_matrix(q);
     // nalgebra iterates a matrix column by column.
     let mut scale = V::splat(0.0);
@@ -156,7 +156,7 @@ fn rotation_warm(f: &M3, q: &mut [V; 4]) -> (M3, Mask) {
     let (floor2, floor3) = (floor * floor, floor * floor * floor);
     let mut live: Mask = [true; LANES];
     let mut cold: Mask = [false; LANES];
-    for _ in 1..=MAX_NEWTON {
+    for _ in 1..=max_newton {
         if !live.contains(&true) {
             break;
         }
@@ -257,7 +257,7 @@ fn record_group(
     for c in 0..4 {
         q[c] = V::from_fn(|l| frames[l][c]);
     }
-    let (mut r, cold) = rotation_warm(&f, &mut q);
+    let (mut r, cold) = rotation_warm(&f, &mut q, MAX_NEWTON);
     for l in 0..LANES {
         if cold[l] {
             let fl = nalgebra::Matrix3::from_fn(|i, j| f[i][j].0[l]);
@@ -413,6 +413,7 @@ fn records(inputs: ElementInputs<'_>, frames: &mut [Quaternion], out: &mut [Elem
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::element::rotation::{NewtonEnd, newton};
     use crate::element::{PAIRS, rest_element};
     use crate::mesh::generate::SplitMix64;
 
@@ -486,12 +487,18 @@ mod tests {
         c.tets[e].map(|v| [c.x[3 * v as usize], c.x[3 * v as usize + 1], c.x[3 * v as usize + 2]])
     }
 
+    /// The bits of a value, every NaN as one (Rust does not fix a NaN's sign or payload, and
+    /// the lanes may add a NaN's operands the other way round).
+    fn bit(v: f64) -> u64 {
+        if v.is_nan() { f64::NAN.to_bits() } else { v.to_bits() }
+    }
+
     fn bits(r: &[ElementState]) -> Vec<u64> {
-        r.iter().flat_map(|s| s.h.iter().flatten().chain(&s.s).chain([&s.w]).map(|v| v.to_bits())).collect()
+        r.iter().flat_map(|s| s.h.iter().flatten().chain(&s.s).chain([&s.w]).map(|&v| bit(v))).collect()
     }
 
     fn frame_bits(f: &[Quaternion]) -> Vec<u64> {
-        f.iter().flatten().map(|v| v.to_bits()).collect()
+        f.iter().flatten().map(|&v| bit(v)).collect()
     }
 
     #[test]
@@ -528,18 +535,74 @@ mod tests {
     }
 
     #[test]
-    fn the_cases_reach_every_branch_of_the_rotation() {
-        // Converged at the first Newton iteration, at a later one, and fallen back to the SVD.
+    fn the_cases_reach_every_way_the_newton_iterations_end() {
+        // Converged at the first iteration, at a later one, not positive definite, a step too
+        // long (the last two fall back to the SVD).
         let mut c = cases(103);
-        let (mut first, mut later, mut cold) = (0, 0, 0);
+        let mut ends = std::collections::BTreeMap::new();
         for e in 0..c.tets.len() {
             let f = crate::element::deformation_gradient(&element_x(&c, e), &c.grads[e]);
-            match crate::element::rotation_warm(&f, &mut c.frames[e]).1 {
-                1 => first += 1,
-                u32::MAX => cold += 1,
-                _ => later += 1,
-            }
+            let end = match newton(&f, &mut c.frames[e], MAX_NEWTON).1 {
+                NewtonEnd::Converged(1) => "first",
+                NewtonEnd::Converged(_) => "later",
+                other => {
+                    if other == NewtonEnd::NotDefinite {
+                        "not definite"
+                    } else {
+                        "too long"
+                    }
+                }
+            };
+            *ends.entry(end).or_insert(0) += 1;
         }
-        assert!(first > 0 && later > 0 && cold > 0, "first {first}, later {later}, cold {cold}");
+        assert_eq!(ends.len(), 4, "{ends:?}");
+    }
+
+    #[test]
+    fn newton_on_lanes_stops_as_the_scalar_iterations_at_every_cap() {
+        // With a cap below the iterations some elements need, those run out (the fallback the
+        // natural cap never reaches); at every cap, lanes that converge at different
+        // iterations share groups, and each lane keeps the scalar iterations' rotation and
+        // quaternion to the bit, or falls back exactly where they do.
+        let c = cases(103);
+        for cap in 1..=MAX_NEWTON {
+            let (mut exhausted, mut mixed) = (0, 0);
+            for g in 0..c.tets.len() / LANES {
+                let fs: [nalgebra::Matrix3<f64>; LANES] = std::array::from_fn(|l| {
+                    crate::element::deformation_gradient(&element_x(&c, LANES * g + l), &c.grads[LANES * g + l])
+                });
+                let f: M3 = std::array::from_fn(|i| std::array::from_fn(|j| V::from_fn(|l| fs[l][(i, j)])));
+                let mut q: [V; 4] = std::array::from_fn(|k| V::from_fn(|l| c.frames[LANES * g + l][k]));
+                let (r, cold) = rotation_warm(&f, &mut q, cap);
+                let mut converged_at = std::collections::BTreeSet::new();
+                for l in 0..LANES {
+                    let mut ql = c.frames[LANES * g + l];
+                    let (rl, end) = newton(&fs[l], &mut ql, cap);
+                    assert_eq!(
+                        cold[l],
+                        !matches!(end, NewtonEnd::Converged(_)),
+                        "cap {cap}, group {g}, lane {l}: {end:?}"
+                    );
+                    match end {
+                        NewtonEnd::Converged(it) => {
+                            converged_at.insert(it);
+                            for i in 0..3 {
+                                for j in 0..3 {
+                                    assert_eq!(bit(r[i][j].0[l]), bit(rl[(i, j)]), "cap {cap}, group {g}, lane {l}");
+                                }
+                            }
+                            for k in 0..4 {
+                                assert_eq!(bit(q[k].0[l]), bit(ql[k]), "cap {cap}, group {g}, lane {l}");
+                            }
+                        }
+                        NewtonEnd::Exhausted => exhausted += 1,
+                        _ => {}
+                    }
+                }
+                mixed += usize::from(converged_at.len() > 1);
+            }
+            assert!(mixed > 0 || cap == 1, "cap {cap}: no group converges at two different iterations");
+            assert!(exhausted > 0 || cap >= 4, "cap {cap}: no element ran out of iterations");
+        }
     }
 }

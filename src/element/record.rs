@@ -6,7 +6,6 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::{Quaternion, deformation_gradient, pair_index, rotation_warm, stiffness_block};
-use crate::sparse::BlockRows;
 
 /// The Lame-scaled constants of one element's stiffness blocks besides its rotated gradients
 /// (METHOD 10): `V lambda`, `V mu` and `V mu (g_a . g_b)` for the pairs of [`super::PAIRS`].
@@ -105,8 +104,9 @@ pub fn rotated_block(st: &ElementState, k: &StiffnessCoef, a: usize, b: usize, s
     stiffness_block(&st.h[a], &st.h[b], s * k.vl, s * k.vm, s * k.gg[pair_index(a, b)])
 }
 
-/// [`rotated_block`] as three rows of four (the fourth entry of each row is padding, zero for
-/// finite data), the same bits: what assembly sums. `pair` is [`pair_index`]`(a, b)`.
+/// [`rotated_block`] as three rows of four, the same bits: what assembly sums (the sparse
+/// layer's `BlockRows`). The fourth entry of each row is padding, `p 0 + q 0`: zero, of either
+/// sign, for finite data, and never read. `pair` is [`pair_index`]`(a, b)`.
 #[inline(always)]
 pub fn rotated_block_rows(
     st: &ElementState,
@@ -115,7 +115,7 @@ pub fn rotated_block_rows(
     b: usize,
     pair: usize,
     scale: f64,
-) -> BlockRows {
+) -> [[f64; 4]; 3] {
     let s = scale * st.w;
     let (vl, vm, gab) = (s * k.vl, s * k.vm, s * k.gg[pair]);
     let (ha, hb) = (st.h[a], st.h[b]);
@@ -202,11 +202,16 @@ mod tests {
                 }
             }
         }
-        // The rows of four assembly sums hold the same bits, and zero padding.
+        // The rows of four assembly sums hold the same bits (the padding is not read).
         for (k, (a, b)) in PAIRS.into_iter().enumerate() {
             for (x, y) in [(a, b), (b, a)] {
                 let rows = rotated_block_rows(&st, &c, x, y, crate::element::PAIR_OF_SLOT[4 * x + y] as usize, 2.0);
-                assert_eq!(crate::sparse::block_rows(&rotated_block(&st, &c, x, y, 2.0)), rows, "pair {k}");
+                let blk = rotated_block(&st, &c, x, y, 2.0);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        assert_eq!(rows[i][j].to_bits(), blk[3 * i + j].to_bits(), "pair {k}, ({x}, {y}), {i}{j}");
+                    }
+                }
             }
         }
         let masked = ElementState { w: 0.0, ..st };

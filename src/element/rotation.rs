@@ -108,9 +108,37 @@ pub type Quaternion = [f64; 4];
 /// has not converged after a few iterations, this falls back to the Jacobi SVD, cold-started.
 /// Returns the rotation and the iterations used (`u32::MAX` marks a fallback).
 pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32) {
+    match newton(f, q, MAX_NEWTON) {
+        (r, NewtonEnd::Converged(it)) => (r, it),
+        _ => {
+            let (r, cold) = rotation_cold(f);
+            *q = cold;
+            (r, u32::MAX)
+        }
+    }
+}
+
+/// How the Newton iterations of [`rotation_warm`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum NewtonEnd {
+    /// Converged after this many iterations.
+    Converged(u32),
+    /// The Hessian was not safely positive definite.
+    NotDefinite,
+    /// A step was longer than 1 rad, or not finite.
+    TooLong,
+    /// Not converged after the most iterations allowed ([`MAX_NEWTON`]).
+    Exhausted,
+}
+
+/// The Newton iterations of [`rotation_warm`] from `q` (updated in place, and to be replaced by
+/// the caller unless they converged), at most `max_newton` of them; the rotation of the last
+/// `q`. (Newton from a step of at most 1 rad converges within five iterations on a million
+/// random cases, so only a lower cap, in tests, reaches [`NewtonEnd::Exhausted`].)
+pub(crate) fn newton(f: &Matrix3<f64>, q: &mut Quaternion, max_newton: u32) -> (Matrix3<f64>, NewtonEnd) {
     let mut r = quat_to_matrix(q);
     let scale = f.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    for it in 1..=MAX_NEWTON {
+    for it in 1..=max_newton {
         let m = r.transpose() * f;
         let a = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);
         let tr = m.trace();
@@ -131,7 +159,7 @@ pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32
         let det = h00 * c00 + h01 * c01 + h02 * c02;
         let floor = 1e-6 * scale;
         if !(h00 > floor && c22 > floor * floor && det > floor * floor * floor) {
-            break;
+            return (r, NewtonEnd::NotDefinite);
         }
         let inv = 1.0 / det;
         let w = Vector3::new(
@@ -141,7 +169,7 @@ pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32
         );
         let w2 = w.norm_squared();
         if !w2.is_finite() || w2 > 1.0 {
-            break; // far from the answer: leave it to the SVD
+            return (r, NewtonEnd::TooLong); // far from the answer: leave it to the SVD
         }
         // q <- q (1, w/2), normalised.
         let (hx, hy, hz) = (0.5 * w.x, 0.5 * w.y, 0.5 * w.z);
@@ -160,12 +188,10 @@ pub fn rotation_warm(f: &Matrix3<f64>, q: &mut Quaternion) -> (Matrix3<f64>, u32
         r = quat_to_matrix(q);
         // The error left after this step is of order |w|^2.
         if w2 <= NEWTON_STOP {
-            return (r, it);
+            return (r, NewtonEnd::Converged(it));
         }
     }
-    let (r, cold) = rotation_cold(f);
-    *q = cold;
-    (r, u32::MAX)
+    (r, NewtonEnd::Exhausted)
 }
 
 /// The fallback of [`rotation_warm`]: the Jacobi SVD's rotation from a cold start, and its

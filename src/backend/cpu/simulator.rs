@@ -169,8 +169,10 @@ impl Simulator {
     /// Element phase ([`element::element_record`] per element, four at a time by
     /// [`element::element_records`]). Returns (inverted, non-finite).
     fn element_pass(&mut self, x: &[f64]) -> (usize, usize) {
-        /// Elements per parallel task (a multiple of the lanes).
+        /// Elements per parallel task (a multiple of the lanes, so that only the last task has
+        /// elements left over for the scalar kernel).
         const CHUNK: usize = 256;
+        const _: () = assert!(CHUNK.is_multiple_of(element::lanes::LANES));
         self.ws.assembled.valid = false;
         let m = &self.model;
         let el = &m.elements;

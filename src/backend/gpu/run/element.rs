@@ -99,7 +99,7 @@ pub struct MatrixInput<'a> {
 /// to its position and, transposed, to its mirror's. Returns 9 values per stored block of
 /// `model.pattern` (row-major), the f32 mirror of
 /// [`ReductionLists::assemble_blocks`](crate::sparse::ReductionLists::assemble_blocks) with
-/// [`rotated_block`](crate::element::rotated_block).
+/// [`rotated_block_rows`](crate::element::rotated_block_rows).
 ///
 /// # Panics
 /// When `records` does not have [`RECORD_LEN`] floats per element.
