@@ -7,8 +7,8 @@ use super::PAR_MIN_LEN;
 /// One 3x3 block, row-major.
 pub type Block = [f64; 9];
 
-/// A 3x3 block as three rows of four, the fourth entry of each row padding (a row is one SIMD
-/// register of four `f64`): what assembly sums.
+/// A 3x3 block as three rows of four, the fourth entry of each row padding (a row fills whole
+/// SIMD registers): what assembly sums.
 pub type BlockRows = [[f64; 4]; 3];
 
 /// A row-major block as [`BlockRows`] (padding zero).

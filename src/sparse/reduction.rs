@@ -266,8 +266,9 @@ impl ReductionLists {
     /// Fills every stored block: `A_ij = sum_s eval(s)` over the list of `(i, j)`, plus
     /// `diag[i] I` on diagonal blocks when `diag` is given (the mass term of the implicit step),
     /// and the mirror with the transpose. `eval` gives a block as three rows of four, whose
-    /// fourth entries are ignored (rows of four vectorise where rows of three do not). One task
-    /// per upper block; fixed summation order.
+    /// fourth entries are ignored (the compiler sums a row of four in whole SIMD registers,
+    /// where nine entries leave scalar remainders). One task per upper block; fixed summation
+    /// order.
     pub fn assemble_blocks<F>(&self, values: &mut [Block], diag: Option<&[f64]>, eval: F)
     where
         F: Fn(u32) -> BlockRows + Sync,
