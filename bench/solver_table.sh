@@ -7,7 +7,8 @@
 #   bench/solver_table.sh [FISSURE_BINARY] [OUT_DIR]
 #
 # Default binary: target/release/fissure. Runs the blunt dissection for 300 steps, the brain
-# retraction and the hemisphere press for 250 (the solver issue's definitions), on the CPU.
+# retraction and the hemisphere press for 250 (the solver issue's definitions), the Sylvian
+# retraction on the hemisphere for 300, on the CPU.
 # Times are this machine's, one run each: compare settings within one table, not across
 # machines.
 set -euo pipefail
@@ -21,9 +22,10 @@ configs=(
   "bj-1e-6|--preconditioner block-jacobi --tol 1e-6"
   "bj-1e-8|--preconditioner block-jacobi --tol 1e-8"
   "amg-1e-6|$AMG --tol 1e-6"
+  "amg-2e-7|$AMG --tol 2e-7"
   "amg-1e-7|$AMG --tol 1e-7"
 )
-for scene in blunt-dissection:300 brain-retraction:250 hemisphere-press:250; do
+for scene in blunt-dissection:300 brain-retraction:250 hemisphere-press:250 hemisphere-sylvian:300; do
   name=${scene%%:*}; steps=${scene##*:}
   src="$ROOT/scenarios/$name.toml"
   echo "== $name ($steps steps)"

@@ -80,9 +80,8 @@ impl BlockCsr {
     pub fn row_times(&self, i: usize, x: &[f64]) -> [f64; 3] {
         let (s, e) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
         let mut acc = [0.0; 3];
-        for k in s..e {
-            let j = self.cols[k] as usize;
-            let b = &self.values[k];
+        for (b, &j) in self.values[s..e].iter().zip(&self.cols[s..e]) {
+            let j = j as usize;
             let xj = &x[3 * j..3 * j + 3];
             acc[0] += b[0] * xj[0] + b[1] * xj[1] + b[2] * xj[2];
             acc[1] += b[3] * xj[0] + b[4] * xj[1] + b[5] * xj[2];

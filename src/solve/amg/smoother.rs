@@ -27,7 +27,7 @@ const I3: Block = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
 /// The inverse of each diagonal block of `a` (identity for a zero or singular block).
 pub(super) fn block_inverses(a: &BlockCsr, out: &mut Vec<Block>) {
     out.clear();
-    out.extend((0..a.nrows).map(|i| {
+    out.par_extend((0..a.nrows).into_par_iter().with_min_len(NODE_TASK).map(|i| {
         let b = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
         crate::sparse::invert_block(&b).unwrap_or(I3)
     }));
@@ -172,8 +172,8 @@ impl<B> MatRef<'_, B> {
     {
         let (s, e) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
         let mut acc = N::zero();
-        for k in s..e {
-            acc = acc.zip(self.values[k].mul(&x[self.cols[k] as usize]), |a, b| a + b);
+        for (b, &j) in self.values[s..e].iter().zip(&self.cols[s..e]) {
+            acc = acc.zip(b.mul(&x[j as usize]), |a, b| a + b);
         }
         acc
     }
@@ -191,6 +191,9 @@ fn block_apply(m: &Block, r: &[f64]) -> [f64; 3] {
 
 /// Nodes per parallel task of a pass over the nodes alone.
 const NODE_TASK: usize = 1024;
+
+/// Entries per parallel task of the spectral estimate's vector updates.
+const VECTOR_TASK: usize = 4096;
 
 /// `f(i, y_i)` for each node of `y`, in parallel.
 fn nodes_apply<N: Node>(y: &mut [N], f: impl Fn(usize, &mut N) + Sync) {
@@ -262,9 +265,11 @@ pub(super) fn lambda_max(a: &BlockCsr, dinv: &[Block], mask: &[bool], steps: usi
         }
         let alpha = rz / pq;
         alphas.push(alpha);
-        for (ri, qi) in r.iter_mut().zip(&q) {
-            *ri -= alpha * qi;
-        }
+        r.par_chunks_mut(VECTOR_TASK).zip(q.par_chunks(VECTOR_TASK)).for_each(|(r, q)| {
+            for (ri, qi) in r.iter_mut().zip(q) {
+                *ri -= alpha * qi;
+            }
+        });
         scaled_dinv(dinv, 1.0, r.as_chunks::<3>().0, z.as_chunks_mut::<3>().0);
         let rz_new = dot(&r, &z);
         // Converged (an invariant subspace): the Ritz values are exact.
@@ -273,9 +278,11 @@ pub(super) fn lambda_max(a: &BlockCsr, dinv: &[Block], mask: &[bool], steps: usi
         }
         let beta = rz_new / rz;
         betas.push(beta);
-        for (pi, zi) in p.iter_mut().zip(&z) {
-            *pi = zi + beta * *pi;
-        }
+        p.par_chunks_mut(VECTOR_TASK).zip(z.par_chunks(VECTOR_TASK)).for_each(|(p, z)| {
+            for (pi, zi) in p.iter_mut().zip(z) {
+                *pi = zi + beta * *pi;
+            }
+        });
         rz = rz_new;
     }
     let k = alphas.len();

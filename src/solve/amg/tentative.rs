@@ -27,6 +27,8 @@
 //! `R_a` row `j` zero, and the coarse DOF is *dead* (an identity row and column of the coarse
 //! operator, which no fine vector reaches).
 
+use rayon::prelude::*;
+
 use crate::sparse::BlockCsr;
 
 use super::aggregate::NONE;
@@ -77,12 +79,13 @@ const GROUNDED: f64 = 0.5;
 /// taken over all three DOFs would not be the free DOFs' own).
 pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr, mask: &[bool]) -> Vec<Modes> {
     let mut out = rigid.to_vec();
-    for i in 0..a.nrows {
+    // Each node's rows alone, so the nodes run in parallel (the same values as in turn).
+    out.par_chunks_mut(3).with_min_len(512).enumerate().for_each(|(i, rows)| {
         if mask[3 * i..3 * i + 3].iter().any(|&m| m) {
-            continue;
+            return;
         }
-        let Some(k) = a.find(i, i) else { continue };
-        let Some((n, lambda)) = stiff_direction(&a.values[k]) else { continue };
+        let Some(k) = a.find(i, i) else { return };
+        let Some((n, lambda)) = stiff_direction(&a.values[k]) else { return };
         let mut sum = [0.0; 9];
         for b in &a.values[a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize] {
             for (s, v) in sum.iter_mut().zip(b) {
@@ -91,16 +94,15 @@ pub(super) fn stiff_projected(rigid: &[Modes], a: &BlockCsr, mask: &[bool]) -> V
         }
         let kept: f64 = (0..3).map(|r| n[r] * (0..3).map(|c| sum[3 * r + c] * n[c]).sum::<f64>()).sum();
         if !(kept >= GROUNDED * lambda) {
-            continue;
+            return;
         }
-        let rows = &mut out[3 * i..3 * i + 3];
         for c in 0..6 {
             let along = n[0] * rows[0][c] + n[1] * rows[1][c] + n[2] * rows[2][c];
             for r in 0..3 {
                 rows[r][c] -= along * n[r];
             }
         }
-    }
+    });
     out
 }
 
@@ -180,45 +182,56 @@ pub(super) fn fit(
     }
     let mut coarse = vec![[0.0; 6]; 6 * num_aggregates];
     let mut dead = vec![false; 6 * num_aggregates];
-    let mut q: Vec<Modes> = Vec::new();
+    // Each aggregate's Q in its own part of `q` (its DOFs' rows, in `dofs` order), the
+    // aggregates in parallel: each is orthonormalised alone, so the values are those of a loop.
+    let mut q: Vec<Modes> = dofs.iter().map(|&d| if mask[d] { [0.0; 6] } else { modes[d] }).collect();
+    let mut parts = Vec::with_capacity(num_aggregates);
+    let mut rest = &mut q[..];
     for a in 0..num_aggregates {
-        let rows = &dofs[start[a]..start[a + 1]];
-        q.clear();
-        q.extend(rows.iter().map(|&d| if mask[d] { [0.0; 6] } else { modes[d] }));
-        let mut r = [[0.0; 6]; 6];
-        for j in 0..6 {
-            let norm0 = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
-            for _pass in 0..2 {
-                for k in 0..j {
-                    let c: f64 = q.iter().map(|v| v[k] * v[j]).sum();
-                    r[k][j] += c;
-                    for v in q.iter_mut() {
-                        v[j] -= c * v[k];
+        let (head, tail) = rest.split_at_mut(start[a + 1] - start[a]);
+        parts.push(head);
+        rest = tail;
+    }
+    parts.into_par_iter().zip(coarse.par_chunks_mut(6)).zip(dead.par_chunks_mut(6)).with_min_len(64).for_each(
+        |((q, coarse), dead)| {
+            let mut r = [[0.0; 6]; 6];
+            for j in 0..6 {
+                let norm0 = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
+                for _pass in 0..2 {
+                    for k in 0..j {
+                        let c: f64 = q.iter().map(|v| v[k] * v[j]).sum();
+                        r[k][j] += c;
+                        for v in q.iter_mut() {
+                            v[j] -= c * v[k];
+                        }
                     }
                 }
-            }
-            let norm = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
-            if norm > DROP * norm0 && norm > 0.0 {
-                r[j][j] = norm;
-                for v in q.iter_mut() {
-                    v[j] /= norm;
+                let norm = q.iter().map(|v| v[j] * v[j]).sum::<f64>().sqrt();
+                if norm > DROP * norm0 && norm > 0.0 {
+                    r[j][j] = norm;
+                    for v in q.iter_mut() {
+                        v[j] /= norm;
+                    }
+                } else {
+                    // Dependent column: dropped, and its row of R with it (R_jk = q_j . b_k = 0).
+                    for v in q.iter_mut() {
+                        v[j] = 0.0;
+                    }
+                    dead[j] = true;
                 }
-            } else {
-                // Dependent column: dropped, and its row of R with it (R_jk = q_j . b_k = 0).
-                for v in q.iter_mut() {
-                    v[j] = 0.0;
+            }
+            for j in 0..6 {
+                if dead[j] {
+                    r[j] = [0.0; 6];
                 }
-                dead[6 * a + j] = true;
+                coarse[j] = r[j];
             }
-        }
-        for j in 0..6 {
-            if dead[6 * a + j] {
-                r[j] = [0.0; 6];
-            }
-            coarse[6 * a + j] = r[j];
-        }
-        // Row d of Q goes to block row d / 3, row d % 3 of blocks (2a: columns 0..3, 2a+1: 3..6).
-        for (&d, v) in rows.iter().zip(&q) {
+        },
+    );
+    // Row d of Q goes to block row d / 3, row d % 3 of blocks (2a: columns 0..3, 2a+1: 3..6).
+    for a in 0..num_aggregates {
+        let rows = &dofs[start[a]..start[a + 1]];
+        for (&d, v) in rows.iter().zip(&q[start[a]..start[a + 1]]) {
             let (br, k) = (d / 3, d % 3);
             let s = t.row_ptr[br] as usize;
             debug_assert_eq!(t.cols[s], 2 * a as u32);
