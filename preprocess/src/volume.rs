@@ -24,7 +24,9 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use crate::check::{MAX_REPORTED_INTERSECTIONS, RELATIVE_TOLERANCE, coincident_points, self_intersecting_pairs};
+use crate::check::{
+    MAX_REPORTED_INTERSECTIONS, RELATIVE_TOLERANCE, coincident_representatives, self_intersecting_pairs,
+};
 use crate::geometry::{norm, sub, tet_signed_volume};
 use crate::import::{FileRegions, ImportError, VolumeMesh};
 use crate::stuffing::{TetMeshOut, TetQuality, tet_quality};
@@ -78,9 +80,10 @@ pub struct VolumeReport {
     pub folded_faces: usize,
     /// Pairs of boundary faces that cross or touch away from a shared corner: pieces of the
     /// mesh pass into each other (the search stops at [`MAX_REPORTED_INTERSECTIONS`] pairs of
-    /// each kind, and then says "or more"). `None` where not looked for: the mesh has
-    /// coincident nodes, whose seam faces touch by design.
-    pub boundary_crossings: Option<usize>,
+    /// each kind, and then says "or more"). Coincident nodes count as one corner, so a seam's
+    /// faces, which touch by design, are not counted; a part passing through another across a
+    /// seam is.
+    pub boundary_crossings: usize,
     /// Whether the boundary search stopped at its cap.
     pub boundary_crossings_capped: bool,
     /// Nodes at the position of a lower-numbered node (within [`RELATIVE_TOLERANCE`] of the
@@ -115,9 +118,7 @@ impl std::fmt::Display for VolumeReport {
             self.volume, self.pieces, self.boundary_faces, self.overlapping_faces, self.coincident_nodes
         )?;
         let more = if self.boundary_crossings_capped { " or more" } else { "" };
-        let crossings = self
-            .boundary_crossings
-            .map_or("not looked for (coincident nodes)".to_owned(), |n| format!("{n}{more} pairs"));
+        let crossings = format!("{}{more} pairs", self.boundary_crossings);
         write!(
             f,
             "\ninterpenetration: {} faces with both tetrahedra on one side (folds); boundary faces crossing each other: {crossings}",
@@ -299,7 +300,8 @@ pub fn check_volume(path: &Path, mesh: VolumeMesh) -> Result<CheckedVolume, Impo
             report.folded_faces
         ));
     }
-    if let Some(n) = report.boundary_crossings.filter(|&n| n > 0) {
+    if report.boundary_crossings > 0 {
+        let n = report.boundary_crossings;
         let capped = if report.boundary_crossings_capped { " or more" } else { "" };
         warnings.push(format!(
             "{}: {n}{capped} pairs of boundary faces cross, or touch away from a shared corner: parts of the mesh pass into each other, or meet without sharing nodes (not joined there, and not pushed apart when simulated); fix it in the tool that made the file",
@@ -366,13 +368,12 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
     let (boundary, overlapping, folded) = faces(mesh);
     (r.boundary_faces, r.overlapping_faces, r.folded_faces) = (boundary.len(), overlapping, folded);
     r.pieces = pieces(mesh);
-    r.coincident_nodes = coincident_points(&mesh.nodes);
-    if r.coincident_nodes == 0 {
-        let surface = crate::Surface { vertices: mesh.nodes.clone(), triangles: boundary };
-        let found = self_intersecting_pairs(&surface, MAX_REPORTED_INTERSECTIONS);
-        r.boundary_crossings = Some(found.pairs.len() + found.folded.len());
-        r.boundary_crossings_capped = found.capped;
-    }
+    let same = coincident_representatives(&mesh.nodes);
+    r.coincident_nodes = same.iter().enumerate().filter(|&(i, &s)| s as usize != i).count();
+    let surface = crate::Surface { vertices: mesh.nodes.clone(), triangles: seamless(boundary, &same) };
+    let found = self_intersecting_pairs(&surface, MAX_REPORTED_INTERSECTIONS);
+    r.boundary_crossings = found.pairs.len() + found.folded.len();
+    r.boundary_crossings_capped = found.capped;
     if let Some(regions) = regions {
         let mut by: BTreeMap<i64, (usize, f64)> = BTreeMap::new();
         for (id, t) in regions.ids.iter().zip(&mesh.tets) {
@@ -384,6 +385,39 @@ fn measure(mesh: &TetMeshOut, regions: Option<&FileRegions>) -> VolumeReport {
         r.regions = by.into_iter().map(|(id, (n, v))| (id, n, v)).collect();
     }
     r
+}
+
+/// The boundary faces as the crossing search sees them where nodes are coincident: each corner
+/// taken as the lowest-numbered node at its position (`same`), so that faces meeting at a seam's
+/// copies share their corners; the two sides of a seam (one face's corners, outward both ways)
+/// cancel, and a face that collapses to an edge is left out. Faces a seam only touches are then
+/// neighbours, not a crossing, and a face that passes through a part across a seam is still
+/// found. Without coincident nodes the faces as they are.
+fn seamless(boundary: Vec<[u32; 3]>, same: &[u32]) -> Vec<[u32; 3]> {
+    if same.iter().enumerate().all(|(i, &s)| s as usize == i) {
+        return boundary;
+    }
+    let mut keyed: Vec<([u32; 3], bool, [u32; 3])> = boundary
+        .iter()
+        .map(|f| f.map(|n| same[n as usize]))
+        .filter(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2])
+        .map(|f| {
+            let mut k = f;
+            k.sort_unstable();
+            let even = f == k || f == [k[1], k[2], k[0]] || f == [k[2], k[0], k[1]];
+            (k, even, f)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let mut out = Vec::with_capacity(keyed.len());
+    for run in keyed.chunk_by(|a, b| a.0 == b.0) {
+        // Outward one way and the other pair off; what is left over is kept, once a copy.
+        let even = run.iter().filter(|f| f.1).count();
+        let odd = run.len() - even;
+        let side = even > odd;
+        out.extend(run.iter().filter(|f| f.1 == side).take(even.abs_diff(odd)).map(|f| f.2));
+    }
+    out
 }
 
 /// The faces, in one pass: the boundary faces (in one tetrahedron), outward; how many are in
@@ -438,4 +472,29 @@ fn pieces(mesh: &TetMeshOut) -> usize {
         }
     }
     (0..mesh.nodes.len() as u32).filter(|&i| root(&mut parent, i) == i).count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::seamless;
+
+    #[test]
+    fn a_seams_two_sides_cancel_and_collapsed_faces_go() {
+        // Nodes 4 and 5 are copies of 1 and 2.
+        let same = [0, 1, 2, 3, 1, 2, 6];
+        // [0, 1, 2] outward one way, its copy [0, 5, 4] (= [0, 2, 1]) the other: they cancel.
+        // [1, 4, 3] collapses to an edge. [2, 3, 6] has no copy and stays. [0, 1, 2] given a
+        // second time the same way is an overlap: one copy of it stays.
+        let faces = vec![[0, 1, 2], [0, 5, 4], [1, 4, 3], [2, 3, 6]];
+        assert_eq!(seamless(faces.clone(), &same), vec![[2, 3, 6]]);
+        let mut overlap = faces;
+        overlap.push([1, 2, 0]);
+        let mut kept = seamless(overlap, &same);
+        kept.sort_unstable();
+        assert_eq!(kept.len(), 2, "{kept:?}");
+        assert!(kept.contains(&[2, 3, 6]) && kept.iter().any(|f| [[0, 1, 2], [1, 2, 0]].contains(f)), "{kept:?}");
+        // Without copies the faces are as given.
+        let plain = [0, 1, 2, 3, 4, 5, 6];
+        assert_eq!(seamless(vec![[0, 1, 2], [0, 2, 1]], &plain), vec![[0, 1, 2], [0, 2, 1]]);
+    }
 }

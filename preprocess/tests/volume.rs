@@ -431,14 +431,14 @@ fn interpenetrating_and_folded_tetrahedra_are_warned_with_their_counts() {
         ..Default::default()
     };
     let clean = check_volume(path, m).expect("check");
-    assert_eq!((clean.report.folded_faces, clean.report.boundary_crossings), (0, Some(0)));
+    assert_eq!((clean.report.folded_faces, clean.report.boundary_crossings), (0, 0));
     // Two boxes apart: two pieces, nothing crossing.
     let apart = check_volume(path, two_boxes([10.0, 0.0, 0.0])).expect("check");
-    assert_eq!((apart.report.pieces, apart.report.boundary_crossings), (2, Some(0)));
+    assert_eq!((apart.report.pieces, apart.report.boundary_crossings), (2, 0));
     assert!(!apart.warnings.iter().any(|w| w.contains("cross")), "{:?}", apart.warnings);
     // The second box pushed half into the first: their boundaries cross.
     let into = check_volume(path, two_boxes([0.5, 0.4, 0.3])).expect("check");
-    let n = into.report.boundary_crossings.expect("looked for");
+    let n = into.report.boundary_crossings;
     assert!(n > 0, "{}", into.report);
     let text = into.warnings.join("\n");
     assert!(text.contains(&format!("tangle.vtu: {n} pairs of boundary faces cross")), "{text}");
@@ -462,6 +462,41 @@ fn interpenetrating_and_folded_tetrahedra_are_warned_with_their_counts() {
     let unfolded =
         fissure_preprocess::import::VolumeMesh { nodes, tets: vec![[0, 1, 2, 3], [0, 2, 1, 4]], ..Default::default() };
     assert_eq!(check_volume(path, unfolded).expect("check").report.folded_faces, 0);
+}
+
+/// The box and its mirror image across its face `x = 1.5`, meshed apart: the four nodes of
+/// that face twice (coincident), its triangles the same on both sides.
+fn mirrored_boxes() -> fissure_preprocess::import::VolumeMesh {
+    let mut nodes = BOX_VERTICES.to_vec();
+    nodes.extend(BOX_VERTICES.iter().map(|p| [3.0 - p[0], p[1], p[2]]));
+    let mut tets = BOX_TETS.to_vec();
+    // Mirrored, each tetrahedron's orientation flips: two corners swapped keep it positive.
+    tets.extend(BOX_TETS.iter().map(|t| [t[1] + 8, t[0] + 8, t[2] + 8, t[3] + 8]));
+    fissure_preprocess::import::VolumeMesh { nodes, tets, ..Default::default() }
+}
+
+#[test]
+fn boundary_crossings_are_looked_for_across_coincident_nodes() {
+    let path = std::path::Path::new("seam.vtu");
+    // Two parts meshed apart, meeting on a face whose nodes are given twice: a seam, which
+    // touches by design and is not a crossing.
+    let seam = check_volume(path, mirrored_boxes()).expect("check");
+    assert_eq!(seam.report.coincident_nodes, 4, "{}", seam.report);
+    assert_eq!((seam.report.inverted, seam.report.pieces), (0, 2), "{}", seam.report);
+    assert_eq!(seam.report.boundary_crossings, 0, "{}", seam.report);
+    assert!(!seam.warnings.iter().any(|w| w.contains("cross")), "{:?}", seam.warnings);
+    // A third box pushed into the two across the seam: their boundaries cross, and the search
+    // still runs with the coincident nodes there.
+    let mut m = mirrored_boxes();
+    let base = m.nodes.len() as u32;
+    m.nodes.extend(BOX_VERTICES.iter().map(|p| [p[0] + 1.7, p[1] + 0.6, p[2] + 0.5]));
+    m.tets.extend(BOX_TETS.iter().map(|t| t.map(|n| n + base)));
+    let into = check_volume(path, m).expect("check");
+    assert_eq!(into.report.coincident_nodes, 4, "{}", into.report);
+    let n = into.report.boundary_crossings;
+    assert!(n > 0, "{}", into.report);
+    let text = into.warnings.join("\n");
+    assert!(text.contains(&format!("seam.vtu: {n} pairs of boundary faces cross")), "{text}");
 }
 
 #[test]
@@ -525,6 +560,8 @@ fn the_check_flips_inverted_drops_unused_and_refuses_flat_elements() {
     let text = c.warnings.join("\n");
     assert!(text.contains("mesh.vtu: 1 nodes lie at the position of another node"), "{text}");
     assert!(c.report.to_string().contains("1 nodes at another node's position"), "{}", c.report);
+    // The cut's faces touch by design: its two sides cancel, and nothing crosses.
+    assert_eq!(c.report.boundary_crossings, 0, "{}", c.report);
     // Repeated tetrahedra (as Gmsh writes an element in two physical groups): tetrahedron 1
     // again at the end in another corner order and another region, tetrahedron 3 twice more.
     // The repeats are dropped, the first copies and their regions kept, and all of it said.

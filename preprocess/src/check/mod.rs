@@ -22,4 +22,4 @@ pub use intersection::{SelfIntersections, self_intersecting_pairs};
 pub use repair::{MAX_HOLE_EDGES, RepairLog, RepairOptions, repair, repair_with};
 pub use report::{MAX_REPORTED_INTERSECTIONS, Orientation, SurfaceReport, check};
 pub use tolerance::RELATIVE_TOLERANCE;
-pub(crate) use tolerance::coincident_points;
+pub(crate) use tolerance::coincident_representatives;

@@ -191,12 +191,12 @@ fn join_within(vertices: &[[f64; 3]], distinct: &[u32], tol: f64, uf: &mut Union
     }
 }
 
-/// Points at the position of a lower-numbered point, within [`RELATIVE_TOLERANCE`] of the
-/// bounding-box diagonal (all points finite).
-pub(crate) fn coincident_points(points: &[[f64; 3]]) -> usize {
+/// Each point's lowest-numbered point at its position, within [`RELATIVE_TOLERANCE`] of the
+/// bounding-box diagonal (all points finite): itself where no lower one is there.
+pub(crate) fn coincident_representatives(points: &[[f64; 3]]) -> Vec<u32> {
     let finite = vec![true; points.len()];
     let tol = tolerance(points, &finite, RELATIVE_TOLERANCE);
-    duplicate_representatives(points, &finite, tol).iter().enumerate().filter(|&(i, &r)| r as usize != i).count()
+    duplicate_representatives(points, &finite, tol)
 }
 
 #[cfg(test)]
