@@ -2,7 +2,7 @@
 //! `StepPreconditioner`, the GPU's `GpuMultigrid`), measured on the contact scenes. A stalled
 //! solve's refresh ([`STALL_FACTOR`], [`STALL_MIN_ITERATIONS`]), the excess rule that
 //! refreshes a hierarchy once it has cost a refresh's worth of iterations ([`Excess`]), and the
-//! CPU's capture rules ([`CAPTURED_FRACTION`], [`BURST_FRACTION`]).
+//! CPU's capture and release rules ([`CAPTURED_FRACTION`], [`BURST_FRACTION`], [`RELEASED_FRACTION`]).
 
 /// A step's solve with a kept hierarchy that has run this many times the iterations of the
 /// first solve after the hierarchy's last setup or refresh, and at least
@@ -29,6 +29,14 @@ pub(crate) const CAPTURED_FRACTION: f64 = 0.01;
 /// dissection, the hemisphere scenes) is [`CAPTURED_FRACTION`]'s, on the worker: their
 /// iterations and refreshes are unchanged by this.
 pub(crate) const BURST_FRACTION: f64 = 0.005;
+
+/// The CPU's rule: DOFs a kept hierarchy holds constrained that are free now (a captured node
+/// that slides, a node the blade let go), up to this fraction of the DOFs, are left to the
+/// correction around its cycle (the cycle kept off them, their diagonal blocks inverted; see
+/// `backend/cpu/patch.rs`), and count with the captured ones towards [`CAPTURED_FRACTION`];
+/// more refresh the hierarchy at once, as all of them did before. The brain retraction's
+/// spatulas release 162 DOFs (0.7%) at step 17, as their 54 captured nodes start to slide.
+pub(crate) const RELEASED_FRACTION: f64 = 0.02;
 
 /// A kept hierarchy is refreshed once the solves since it was installed (set up, refreshed or
 /// landed) have run this many iterations more, summed, than the fewest any of them took: about

@@ -1,6 +1,7 @@
 //! The CPU backend: the step in f64 with rayon ([`Simulator`], the reference path), owning its
 //! [`State`] behind the [`Backend`] contract.
 
+mod patch;
 pub(crate) mod precond;
 mod simulator;
 mod solve;

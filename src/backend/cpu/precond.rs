@@ -12,10 +12,12 @@
 //! hand (the rearranged path, or after a stalled solve's refresh) removals refresh (on the
 //! worker, below; at once after a stall). It is refreshed numerically from the current
 //! matrix when
-//! - a DOF the hierarchy holds as constrained is free now (a released contact node: the
-//!   hierarchy's identity row there would mis-scale it),
-//! - more than [`CAPTURED_FRACTION`] of the DOFs were captured since (constrained now, free in
-//!   the hierarchy), or
+//! - more than [`RELEASED_FRACTION`] of the DOFs are free now that the hierarchy holds as
+//!   constrained (released contact nodes: captured nodes that slide, nodes the blade let go;
+//!   the hierarchy's identity rows there would mis-scale them; fewer are left to the
+//!   correction below, with the cycle kept off them),
+//! - more than [`CAPTURED_FRACTION`] of the DOFs were captured or released since (their
+//!   constraint now is not the hierarchy's), or
 //! - `amg_refresh_every` steps have passed, or, where the scene sets no schedule (0, the
 //!   default), the solves since the hierarchy was installed have wasted a refresh's worth of
 //!   iterations ([`Excess`]), or
@@ -23,8 +25,8 @@
 //!   of the first solve after the last refresh (at least [`STALL_MIN_ITERATIONS`]) it is
 //!   refreshed from the step's matrix and the solve goes on from its iterate.
 //!
-//! The first and the last refresh at once, on the step's thread. The schedule's, the excess
-//! rule's, the captured DOFs' and the rearranged path's removals' refreshes are made from a
+//! The first, the last and the released DOFs' past their fraction refresh at once, on the
+//! step's thread. The schedule's, the excess rule's, the captured and released DOFs' and the rearranged path's removals' refreshes are made from a
 //! copy of the step's matrix when `amg_refresh_lag` is above zero: the step goes on with the
 //! hierarchy it has, and the refreshed one lands at the start of the `lag`-th step after (a
 //! fixed lag, so that a run repeats), with what it was made for (mask, removals, elements,
@@ -40,8 +42,8 @@
 //! worst steps are a release's re-solve and fracture steps, no longer refreshes.
 //!
 //! Otherwise the last hierarchy is applied as `P V P` with the mask of this step (`P` zeroes
-//! the DOFs constrained now): `V` is symmetric positive definite on all DOFs, so `P V P` is on
-//! the free ones, whatever the hierarchy's own mask (a subset of this step's).
+//! the DOFs constrained now, and those the hierarchy holds constrained): `V` is symmetric
+//! positive definite on all DOFs, so `P V P` is on the DOFs free in both.
 //!
 //! Sliding contact nodes carry a stiff normal spring in this step's matrix that a kept
 //! hierarchy has not seen. Their diagonal blocks are inverted every step and wrapped around
@@ -49,10 +51,16 @@
 //! with `S` the inverse diagonal blocks on the sliding nodes (zero elsewhere): still symmetric
 //! positive definite, and exact on the spring's direction. The other way round, nodes that slid
 //! when the hierarchy was last refreshed and slide no more still carry their spring in it: they
-//! are in `S` too, with this step's diagonal blocks, until the next refresh.
+//! are in `S` too, with this step's diagonal blocks, until the next refresh. So are nodes with
+//! DOFs the hierarchy holds constrained that are free now (released), on which `P V P` is
+//! zero: `S` alone reaches them (see `patch.rs`). On the brain retraction the 54 nodes the
+//! spatulas capture at step 16 slide at step 17; that step refreshed at once for them (9-10
+//! ms) and takes 7 -> 9 iterations without; on the 100k-node hemisphere press nodes are
+//! captured and slide at every contact step, and each step refreshed at once (230-380 ms).
 
 use std::time::Instant;
 
+use super::patch::SlidePatch;
 use crate::element::ElementState;
 use crate::model::Model;
 use crate::solve::amg::{Amg, AmgSettings, RefreshParts};
@@ -60,7 +68,9 @@ use crate::solve::{BlockDiagonal, Preconditioner, PreconditionerKind};
 use crate::sparse::{Block, BlockCsr};
 use crate::step::{PrecondRebuild, RefreshRunner};
 
-pub(crate) use super::super::refresh::{BURST_FRACTION, CAPTURED_FRACTION, Excess, STALL_FACTOR, STALL_MIN_ITERATIONS};
+pub(crate) use super::super::refresh::{
+    BURST_FRACTION, CAPTURED_FRACTION, Excess, RELEASED_FRACTION, STALL_FACTOR, STALL_MIN_ITERATIONS,
+};
 
 /// What the policy needs to know of this step.
 #[derive(Clone, Copy, Debug)]
@@ -69,8 +79,8 @@ pub(super) struct PrecondRequest<'a> {
     pub amg: AmgSettings,
     pub refresh_every: u32,
     /// A refresh the schedule, captured DOFs or removals ask for runs on a worker thread and
-    /// lands this many steps later (0: at once, on this thread). A released DOF and a stalled
-    /// solve refresh at once either way.
+    /// lands this many steps later (0: at once, on this thread, and so do released DOFs). More
+    /// released DOFs than [`RELEASED_FRACTION`] and a stalled solve refresh at once either way.
     pub refresh_lag: u32,
     /// Where such a refresh runs.
     pub refresh_runner: RefreshRunner,
@@ -85,8 +95,9 @@ pub(super) struct PrecondRequest<'a> {
     /// A step's own solve (`true`) or another with the same step's matrix (`false`: the
     /// haptics' condensed stiffness through `solve_many`): only a step's solve ages a kept
     /// hierarchy and refreshes it on the schedule, after a fracture or for captured DOFs, so
-    /// that extra solves between steps leave the simulation's results as they were. A DOF
-    /// released since the hierarchy was built refreshes it either way (`P V P` needs it).
+    /// that extra solves between steps leave the simulation's results as they were. DOFs
+    /// released since the hierarchy was built past [`RELEASED_FRACTION`] (or with no lag)
+    /// refresh it either way (the patch or a refresh: `P V P` needs one).
     pub advance: bool,
     /// The elements behind the matrix, where a kept hierarchy may take removed elements out
     /// of itself instead of a refresh (`None`: a refresh; the rearranged path numbers its
@@ -152,41 +163,6 @@ impl Snapshot {
     }
 }
 
-/// The rows of the sliding nodes: each node's inverse diagonal block and its row of blocks.
-#[derive(Clone, Debug, Default)]
-struct SlidePatch {
-    nodes: Vec<u32>,
-    inv: Vec<Block>,
-    /// Per node: `row[ptr[k]..ptr[k + 1]]` are its `(column, block)` pairs.
-    ptr: Vec<usize>,
-    row: Vec<(u32, Block)>,
-    /// Scratch of `apply`: `r - A S r`, the two corrections and the dot product's partials.
-    r1: Vec<f64>,
-    z1: Vec<[f64; 3]>,
-    dz: Vec<[f64; 3]>,
-    partials: Vec<f64>,
-}
-
-impl SlidePatch {
-    fn set(&mut self, a: &BlockCsr, nodes: impl Iterator<Item = u32>) {
-        self.nodes.clear();
-        self.nodes.extend(nodes);
-        self.inv.clear();
-        self.ptr.clear();
-        self.row.clear();
-        self.ptr.push(0);
-        for &n in &self.nodes {
-            let i = n as usize;
-            let d = a.find(i, i).map_or([0.0; 9], |k| a.values[k]);
-            self.inv.push(crate::sparse::invert_block(&d).unwrap_or([0.0; 9]));
-            for k in a.row_ptr[i] as usize..a.row_ptr[i + 1] as usize {
-                self.row.push((a.cols[k], a.values[k]));
-            }
-            self.ptr.push(self.row.len());
-        }
-    }
-}
-
 /// The bits of a matrix's values folded together (FNV-1a, a word at a time): whether the first
 /// step's matrix is the one a hierarchy was set up ahead for. One pass over the values, once.
 fn fingerprint(a: &BlockCsr) -> u64 {
@@ -199,14 +175,6 @@ fn same_mask(mask: &[bool], constrained: Option<&[bool]>) -> bool {
         Some(c) => mask == c,
         None => !mask.contains(&true),
     }
-}
-
-fn mul(b: &Block, v: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|r| b[3 * r] * v[0] + b[3 * r + 1] * v[1] + b[3 * r + 2] * v[2])
-}
-
-fn mul_t(b: &Block, v: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|c| b[c] * v[0] + b[3 + c] * v[1] + b[6 + c] * v[2])
 }
 
 /// A kept hierarchy and what it was built for.
@@ -479,8 +447,10 @@ pub(super) struct StepPreconditioner {
     use_multigrid: bool,
     /// This step's constraint mask (empty: none), for `P V P`.
     mask: Vec<bool>,
-    /// The sliding nodes' correction around the cycle (empty: none).
+    /// The sliding and released nodes' correction around the cycle (empty: none).
     patch: SlidePatch,
+    /// The DOFs the hierarchy holds constrained that are free this step.
+    released: Vec<u32>,
     /// This step's sliding nodes, sorted.
     stiffened: Vec<u32>,
     /// Time spent in `apply` since the last [`Self::prepare`], ms.
@@ -555,15 +525,15 @@ impl StepPreconditioner {
                 let landed = req.advance && k.land(req.refresh_lag);
                 // DOFs the hierarchy holds constrained that are free now (released), and free
                 // in it that are constrained now (captured since).
-                let (mut released, mut captured) = (false, 0usize);
+                let (mut released, mut captured) = (0usize, 0usize);
                 match constrained {
                     Some(c) => {
                         for (&held, &now) in k.mask.iter().zip(c) {
-                            released |= held && !now;
+                            released += usize::from(held && !now);
                             captured += usize::from(now && !held);
                         }
                     }
-                    None => released = k.mask.iter().any(|&m| m),
+                    None => released = k.mask.iter().filter(|&&m| m).count(),
                 }
                 if req.advance {
                     k.age += 1;
@@ -571,7 +541,7 @@ impl StepPreconditioner {
                 let scheduled = req.refresh_every > 0 && k.age >= req.refresh_every;
                 // A burst refreshes at once: its solve would stall on the kept hierarchy first.
                 let burst = burst as f64 > BURST_FRACTION * k.mask.len() as f64;
-                let stale = captured as f64 > CAPTURED_FRACTION * k.mask.len() as f64 || burst;
+                let stale = (captured + released) as f64 > CAPTURED_FRACTION * k.mask.len() as f64 || burst;
                 let removed = k.removed != req.removed_elements;
                 // A copy of a preconditioner that had a refresh in flight asks for its own.
                 let lost = k.pending.lost;
@@ -580,12 +550,18 @@ impl StepPreconditioner {
                 }
                 let wasteful = req.refresh_every == 0 && k.excess.due();
                 let due = stale || scheduled || removed || lost || wasteful;
-                // A refresh the policy asks for runs on the worker, unless the lag is zero (a
-                // released DOF refreshes at once either way, and so do removals the hierarchy
-                // cannot take out of itself for want of a snapshot: the one a stalled solve's
-                // refresh left without).
+                // A refresh the policy asks for runs on the worker, unless the lag is zero (more
+                // released DOFs than RELEASED_FRACTION refresh at once either way, and so do
+                // removals the hierarchy cannot take out of itself for want of a snapshot: the
+                // one a stalled solve's refresh left without).
                 let untracked = removed && k.snapshot.is_none() && req.elements.is_some();
                 let on_worker = req.refresh_lag > 0 && !untracked && !burst;
+                // Released DOFs are left to the patch (set_patch) up to RELEASED_FRACTION of the
+                // DOFs, where a refresh could go to the worker; they count towards `stale` as
+                // captured ones do. More refresh at once.
+                let patched =
+                    released > 0 && req.refresh_lag > 0 && released as f64 <= RELEASED_FRACTION * k.mask.len() as f64;
+                let released = released > 0 && !patched;
                 // Elements removed: their contribution taken out of the kept hierarchy, where
                 // nothing else refreshes it at once.
                 let update = match (&k.snapshot, &req.elements) {
@@ -732,17 +708,31 @@ impl StepPreconditioner {
         ms(t0)
     }
 
-    /// The correction's nodes for this step's matrix `a`: the nodes sliding now, and those
-    /// whose spring the hierarchy's matrix carried but this step's does not (released from
-    /// sliding since: the kept cycle holds them a thousand times too stiff, and left so they
-    /// took 29-35 iterations a step on the blunt dissection until the next scheduled refresh,
-    /// against 10-12 with a fresh hierarchy).
+    /// The correction's nodes for this step's matrix `a` ([`SlidePatch`]): the nodes sliding
+    /// now; those whose spring the hierarchy's matrix carried but this step's does not
+    /// (released from sliding since: the kept cycle holds them a thousand times too stiff, and
+    /// left so they took 29-35 iterations a step on the blunt dissection until the next
+    /// scheduled refresh, against 10-12 with a fresh hierarchy); and those with DOFs the
+    /// hierarchy holds constrained that are free now (released since its refresh, where
+    /// [`Self::prepare`] did not refresh for them), which the cycle is kept off.
     fn set_patch(&mut self, a: &BlockCsr) {
-        let held = self.multigrid.as_ref().map_or(&[][..], |k| &k.springs[..]);
+        let (held, hmask) = self.multigrid.as_ref().map_or((&[][..], &[][..]), |k| (&k.springs[..], &k.mask[..]));
         let mask = &self.mask;
-        let fixed = |n: u32| (0..3).all(|c| mask.get(3 * n as usize + c) == Some(&true));
-        let gone = |n: &&u32| self.stiffened.binary_search(n).is_err() && !fixed(**n);
-        self.patch.set(a, self.stiffened.iter().chain(held.iter().filter(gone)).copied());
+        let now = |d: usize| mask.get(d) == Some(&true);
+        let fixed = |n: u32| (0..3).all(|c| now(3 * n as usize + c));
+        let gone = |n: &u32| self.stiffened.binary_search(n).is_err() && !fixed(*n);
+        self.released.clear();
+        self.released.extend((0..hmask.len()).filter(|&d| hmask[d] && !now(d)).map(|d| d as u32));
+        let mut nodes: Vec<u32> = self.stiffened.iter().chain(held.iter().filter(|n| gone(n))).copied().collect();
+        let listed = nodes.len();
+        for &d in &self.released {
+            let n = d / 3;
+            let known = self.stiffened.binary_search(&n).is_ok() || (held.binary_search(&n).is_ok() && gone(&n));
+            if !known && nodes[listed..].last() != Some(&n) {
+                nodes.push(n);
+            }
+        }
+        self.patch.set(a, nodes.into_iter(), &self.released);
     }
 
     /// What this step did to the preconditioner, a stalled solve's refresh included.
@@ -750,9 +740,9 @@ impl StepPreconditioner {
         self.rebuild
     }
 
-    /// Records the iterations of a step's solve (those after the refresh, for a stalled one,
-    /// with `stalled`): the first after a setup or refresh is the hierarchy's baseline, and the
-    /// excess rule counts every solve but a stalled one's continuation ([`Excess`]).
+    /// Records the iterations of a step's solve (a stalled one's in all, with `stalled`): the
+    /// first after a setup or refresh is the hierarchy's baseline, and the excess rule counts
+    /// every solve but a stalled one ([`Excess`]).
     pub(super) fn record(&mut self, iterations: usize, stalled: bool) {
         if let Some(k) = self.multigrid.as_mut() {
             k.baseline.get_or_insert(iterations);
@@ -773,68 +763,19 @@ impl Preconditioner for StepPreconditioner {
         let t0 = Instant::now();
         let rz = match (&mut self.multigrid, self.use_multigrid) {
             (Some(k), true) => {
-                let p = &mut self.patch;
-                let mask = &self.mask;
-                let masked = |v: &mut [f64]| {
-                    for (v, &m) in v.iter_mut().zip(mask) {
-                        if m {
-                            *v = 0.0;
-                        }
-                    }
-                };
-                if p.nodes.is_empty() {
+                if self.patch.nodes().is_empty() {
                     // r vanishes on this step's constrained DOFs, so zeroing z there leaves r . z.
                     let rz = k.amg.apply(r, z);
-                    masked(z);
+                    for (z, &m) in z.iter_mut().zip(&self.mask) {
+                        if m {
+                            *z = 0.0;
+                        }
+                    }
                     rz
                 } else {
-                    // z1 = S r on the sliding nodes; r1 = P (r - A z1), A z1 through the
-                    // sliding rows transposed (A is symmetric).
-                    p.r1.clear();
-                    p.r1.extend_from_slice(r);
-                    let at = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
-                    // S is taken as P S P: a node held in the patch may be constrained now (a
-                    // released sliding node that friction holds), and z must vanish there.
-                    let free = |n: u32, v: [f64; 3]| -> [f64; 3] {
-                        std::array::from_fn(|c| if mask.get(3 * n as usize + c) == Some(&true) { 0.0 } else { v[c] })
-                    };
-                    p.z1.clear();
-                    p.z1.extend(p.nodes.iter().zip(&p.inv).map(|(&n, inv)| free(n, mul(inv, at(r, n as usize)))));
-                    for (k, zs) in p.z1.iter().enumerate() {
-                        for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
-                            let d = mul_t(blk, *zs);
-                            for c in 0..3 {
-                                p.r1[3 * *j as usize + c] -= d[c];
-                            }
-                        }
-                    }
-                    masked(&mut p.r1);
-                    k.amg.apply(&p.r1, z);
-                    masked(z);
-                    for (&n, zs) in p.nodes.iter().zip(&p.z1) {
-                        for c in 0..3 {
-                            z[3 * n as usize + c] += zs[c];
-                        }
-                    }
-                    // z_s += S (r - A z)_s, all sliding nodes from the same z (the transpose
-                    // of the first correction, so that B stays symmetric).
-                    p.dz.clear();
-                    p.dz.extend((0..p.nodes.len()).map(|k| {
-                        let mut res = at(r, p.nodes[k] as usize);
-                        for (j, blk) in &p.row[p.ptr[k]..p.ptr[k + 1]] {
-                            let d = mul(blk, at(z, *j as usize));
-                            for c in 0..3 {
-                                res[c] -= d[c];
-                            }
-                        }
-                        free(p.nodes[k], mul(&p.inv[k], res))
-                    }));
-                    for (&n, d) in p.nodes.iter().zip(&p.dz) {
-                        for c in 0..3 {
-                            z[3 * n as usize + c] += d[c];
-                        }
-                    }
-                    crate::solve::dot_with(r, z, &mut p.partials)
+                    self.patch.apply(&self.mask, r, z, |r1, z| {
+                        k.amg.apply(r1, z);
+                    })
                 }
             }
             _ => self.block.apply(r, z),

@@ -329,7 +329,12 @@ fn step_pcg(
     }
     let refresh_ms = pre.refresh_stalled(a, constrained);
     let rest = pcg(op, pre, b, x, CgSettings { max_iter: cg.max_iter - first.iterations, ..cg }, floor, ws);
-    pre.record(rest.iterations, true);
+    // The refreshed hierarchy's baseline is the whole solve's count: the continuation starts
+    // from a partly converged iterate, and its few iterations made a budget that the next
+    // hard steps stalled on again, each with a refresh that did not help (the hemisphere
+    // press: five refreshes at once in twelve steps of 19-27 iterations, which a fresh
+    // hierarchy takes too).
+    pre.record(first.iterations + rest.iterations, true);
     let st = CgStats {
         iterations: first.iterations + rest.iterations,
         initial_rel_residual: first.initial_rel_residual,
@@ -345,7 +350,7 @@ pub(super) fn ms(t: Instant) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::precond::{STALL_FACTOR, STALL_MIN_ITERATIONS};
+    use super::super::precond::{RELEASED_FRACTION, STALL_FACTOR, STALL_MIN_ITERATIONS};
     use super::*;
     use crate::solve::Preconditioner;
     use crate::solve::amg::Amg;
@@ -465,6 +470,64 @@ mod tests {
             diff / scale
         );
         assert!(kept <= fresh + fresh / 2 + 2 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
+    }
+
+    /// DOFs a kept hierarchy holds constrained that are free now (captured nodes that slide,
+    /// or that the blade let go): up to [`RELEASED_FRACTION`] of the DOFs the hierarchy is kept
+    /// and the nodes are corrected around it, a symmetric preconditioner that solves as a fresh
+    /// hierarchy does; past it, or with no lag for a refresh, the hierarchy is refreshed at
+    /// once.
+    #[test]
+    fn released_dofs_are_corrected_around_the_kept_hierarchy_up_to_their_fraction() {
+        let (a, rest) = system(1.0, 2.0);
+        let n = 3 * a.nrows;
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
+        let cg = CgSettings { rel_tol: 1e-8, max_iter: 500 };
+        let top: Vec<u32> = (0..a.nrows as u32).filter(|&i| rest[i as usize][2] > 0.99).collect();
+        let held = |nodes: &[u32]| {
+            let mut m = vec![false; n];
+            nodes.iter().for_each(|&k| (0..3).for_each(|c| m[3 * k as usize + c] = true));
+            m
+        };
+        let solve = |pre: &mut StepPreconditioner, a: &BlockCsr| {
+            let mut x = vec![0.0; n];
+            let st = pcg(a, pre, &b, &mut x, cg, 0.0, &mut CgWorkspace::default());
+            assert!(st.converged && st.rel_residual <= cg.rel_tol, "{st:?}");
+            (st.iterations, x)
+        };
+        let lagged = PrecondRequest { refresh_lag: 2, ..request(&rest) };
+        let mut fresh = StepPreconditioner::default();
+        fresh.prepare(&a, None, lagged);
+        let (fresh, y) = solve(&mut fresh, &a);
+        let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // Four nodes (12 DOFs, under RELEASED_FRACTION of 1536) held, then all free: kept.
+        let few = &top[..4];
+        assert!(12.0 <= RELEASED_FRACTION * n as f64, "the case is over the fraction");
+        let mut pre = StepPreconditioner::default();
+        assert_eq!(pre.prepare(&a, Some(&held(few)), lagged).0, PrecondRebuild::Setup);
+        assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Kept);
+        // Symmetric: r1 . B r2 = r2 . B r1.
+        let r1: Vec<f64> = (0..n).map(|i| ((i * 104_729) % 997) as f64 / 997.0 - 0.5).collect();
+        let (mut z1, mut z2) = (vec![0.0; n], vec![0.0; n]);
+        pre.apply(&r1, &mut z1);
+        pre.apply(&b, &mut z2);
+        let (p, q) = (crate::solve::dot(&b, &z1), crate::solve::dot(&r1, &z2));
+        assert!((p - q).abs() <= 1e-12 * p.abs().max(q.abs()), "{p} against {q}");
+        // It solves as a fresh hierarchy does (9 iterations against 8; with the cycle's identity
+        // rows left on the released DOFs, 11).
+        let (kept, x) = solve(&mut pre, &a);
+        let diff = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+        println!("4 released nodes: kept {kept}, fresh {fresh} iterations, answers {:.1e} apart", diff / scale);
+        assert!(kept <= fresh + 1 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
+        // Without a lag (no refresh to ask for) they refresh at once, as past the fraction.
+        let mut pre = StepPreconditioner::default();
+        pre.prepare(&a, Some(&held(few)), request(&rest));
+        assert_eq!(pre.prepare(&a, None, request(&rest)).0, PrecondRebuild::Refreshed);
+        let many = &top[..20];
+        assert!(60.0 > RELEASED_FRACTION * n as f64, "the case is under the fraction");
+        let mut pre = StepPreconditioner::default();
+        pre.prepare(&a, Some(&held(many)), lagged);
+        assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Refreshed);
     }
 
     /// A burst of captures (more than [`BURST_FRACTION`] of the DOFs constrained in one step)
