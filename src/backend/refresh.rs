@@ -2,10 +2,12 @@
 //! `StepPreconditioner`, the GPU's `GpuMultigrid`), measured on the contact scenes. A stalled
 //! solve's refresh ([`STALL_FACTOR`], [`STALL_MIN_ITERATIONS`]), the excess rule that
 //! refreshes a hierarchy once it has cost a refresh's worth of iterations ([`Excess`]), and the
-//! CPU's capture and release rules ([`CAPTURED_FRACTION`], [`BURST_FRACTION`], [`RELEASED_FRACTION`]).
+//! CPU's capture and release rules ([`CAPTURED_FRACTION`], [`BURST_FRACTION`],
+//! [`RELEASED_FRACTION`]).
 
-/// A step's solve with a kept hierarchy that has run this many times the iterations of the
-/// first solve after the hierarchy's last setup or refresh, and at least
+/// A step's solve with a kept hierarchy that has run this many times its baseline (the first
+/// solve's iterations after its last setup or refresh; after a stalled solve's refresh, a
+/// quarter of that whole solve's), and at least
 /// [`STALL_MIN_ITERATIONS`], refreshes it from the step's matrix and goes on from where it is
 /// (see the CPU's `StepPreconditioner::stall_budget`; the GPU's `GpuMultigrid::due`).
 pub(crate) const STALL_FACTOR: usize = 4;
@@ -13,11 +15,11 @@ pub(crate) const STALL_FACTOR: usize = 4;
 /// The least budget of a solve with a kept hierarchy before it counts as stalled.
 pub(crate) const STALL_MIN_ITERATIONS: usize = 20;
 
-/// The CPU's rule: a kept hierarchy is refreshed once more than this fraction of the DOFs
-/// were captured (constrained) since it was built: `P V P` stays valid, but its coarse spaces
-/// still span them. A safeguard for a blade that captures a large patch at once: on the
-/// measured scenes (blunt dissection, the hemisphere press) it never triggers; fracture,
-/// releases and the excess rule do.
+/// The CPU's rule: a kept hierarchy is refreshed (on the worker, where there is a lag) once
+/// more than this fraction of the DOFs were captured (constrained) or released (see
+/// [`RELEASED_FRACTION`]) since it was built: `P V P` stays valid, but its coarse spaces still
+/// span the captured DOFs. On the measured scenes fracture and the excess rule refresh more
+/// often than this.
 pub(crate) const CAPTURED_FRACTION: f64 = 0.01;
 
 /// The CPU's rule: a kept hierarchy is refreshed at once, before the step's solve and whatever

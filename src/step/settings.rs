@@ -81,7 +81,8 @@ pub struct StepSettings {
     /// of them, at a quiet step, or four times that at any step (the excess rule; it replaced
     /// the default schedule of 10 steps: on the CPU the brain retraction's median step 0.90 of
     /// the schedule's, the blunt dissection 0.94 (its worst step worse), the hemisphere press
-    /// 0.99). Either way a constrained DOF released or a stalled solve refreshes it, and so do
+    /// 0.99). Either way a constrained DOF released (on the CPU past 2% of the DOFs, or with
+    /// lag 0) or a stalled solve refreshes it, and so do
     /// removed elements on the CPU where the hierarchy cannot take them out of itself (it
     /// mostly does). Between refreshes the last hierarchy preconditions the rotated matrix. On
     /// the GPU a refresh (one download of the matrix, then a worker thread) is asked for on the
@@ -90,9 +91,9 @@ pub struct StepSettings {
     /// Multigrid: a refresh computed on the worker thread (on the CPU, or in parts on the
     /// step's own threads) lands this many steps after it was asked for, the step waiting for
     /// the worker if it is not done (a fixed lag, so that runs repeat). On the CPU, 0 refreshes
-    /// at once on the step's thread (the GPU takes 0 as 1), and a released DOF or a stalled
-    /// solve refreshes at once whatever the lag. On the CPU (2 cores, blunt dissection at tol
-    /// 1e-7) lag 2 against 0: the same time in all, the 99th-percentile step 28-31 ms against
+    /// at once on the step's thread (the GPU takes 0 as 1), and released DOFs past 2% of the
+    /// DOFs or a stalled solve refresh at once whatever the lag. On the CPU (2 cores, blunt
+    /// dissection at tol 1e-7) lag 2 against 0: the same time in all, the 99th-percentile step 28-31 ms against
     /// 34-37 ms. A longer lag hides a longer refresh behind the steps, for a
     /// staler hierarchy. The blunt dissection on lavapipe (300 steps, refresh every 10): mean
     /// CG iterations 8.06 / 8.43 / 9.09 / 11.77 at lags 1 / 2 / 4 / 10, the landing step

@@ -22,17 +22,19 @@
 //!   default), the solves since the hierarchy was installed have wasted a refresh's worth of
 //!   iterations ([`Excess`]), or
 //! - a step's solve with the kept hierarchy stalls: past [`STALL_FACTOR`] times the iterations
-//!   of the first solve after the last refresh (at least [`STALL_MIN_ITERATIONS`]) it is
-//!   refreshed from the step's matrix and the solve goes on from its iterate.
+//!   of the first solve after the last refresh (after a stalled solve's refresh, a quarter of
+//!   that whole solve's; at least [`STALL_MIN_ITERATIONS`]) it is refreshed from the step's
+//!   matrix and the solve goes on from its iterate.
 //!
 //! The first, the last and the released DOFs' past their fraction refresh at once, on the
-//! step's thread. The schedule's, the excess rule's, the captured and released DOFs' and the rearranged path's removals' refreshes are made from a
-//! copy of the step's matrix when `amg_refresh_lag` is above zero: the step goes on with the
-//! hierarchy it has, and the refreshed one lands at the start of the `lag`-th step after (a
-//! fixed lag, so that a run repeats), with what it was made for (mask, removals, elements,
-//! springs); removals since are then taken out of it as usual. Where the step's thread pool has
-//! a core to spare the refresh runs on a worker thread, as the GPU's do (the landing step waits
-//! for it if it is not done); where the pool has every core (the default) it runs in parts on
+//! step's thread. The schedule's, the excess rule's, the captured and released DOFs' and the
+//! rearranged path's removals' refreshes are made from a copy of the step's matrix when
+//! `amg_refresh_lag` is above zero: the step goes on with the hierarchy it has, and the
+//! refreshed one lands at the start of the `lag`-th step after (a fixed lag, so that a run
+//! repeats), with what it was made for (mask, removals, elements, springs); removals since
+//! are then taken out of it as usual. Where the step's thread pool has a core to spare the
+//! refresh runs on a worker thread, as the GPU's do (the landing step waits for it if it is
+//! not done); where the pool has every core (the default) it runs in parts on
 //! the step's own threads, a `1 / (lag + 1)` share of its work in each step from the one that
 //! asks for it to the one it lands in ([`RefreshRunner`], [`crate::solve::amg::RefreshParts`]).
 //! Either way the same hierarchy lands at the same step, so the runs are the same to the bit.
@@ -46,17 +48,17 @@
 //! positive definite on all DOFs, so `P V P` is on the DOFs free in both.
 //!
 //! Sliding contact nodes carry a stiff normal spring in this step's matrix that a kept
-//! hierarchy has not seen. Their diagonal blocks are inverted every step and wrapped around
-//! the cycle as a symmetric multiplicative correction, `B = S + (I - S A) P V P (I - A S)`
-//! with `S` the inverse diagonal blocks on the sliding nodes (zero elsewhere): still symmetric
-//! positive definite, and exact on the spring's direction. The other way round, nodes that slid
-//! when the hierarchy was last refreshed and slide no more still carry their spring in it: they
-//! are in `S` too, with this step's diagonal blocks, until the next refresh. So are nodes with
-//! DOFs the hierarchy holds constrained that are free now (released), on which `P V P` is
-//! zero: `S` alone reaches them (see `patch.rs`). On the brain retraction the 54 nodes the
-//! spatulas capture at step 16 slide at step 17; that step refreshed at once for them (9-10
-//! ms) and takes 7 -> 9 iterations without; on the 100k-node hemisphere press nodes are
-//! captured and slide at every contact step, and each step refreshed at once (230-380 ms).
+//! hierarchy has not seen. Their rows are wrapped around the cycle as a symmetric
+//! multiplicative correction: a forward block Gauss-Seidel sweep over those nodes before the
+//! cycle and a backward one after (each node's diagonal block inverted on its free DOFs), still
+//! symmetric positive definite, and exact on a lone node's spring direction (see `patch.rs`).
+//! The other way round, nodes that slid when the hierarchy was last refreshed and slide no more
+//! still carry their spring in it: they are in the sweeps too, with this step's diagonal
+//! blocks, until the next refresh. So are nodes with DOFs the hierarchy holds constrained that
+//! are free now (released), on which `P V P` is zero: the sweeps alone reach them. On the brain
+//! retraction the 54 nodes the spatulas capture at step 16 slide at step 17; that step
+//! refreshed at once for them (9-10 ms); on the 100k-node hemisphere press nodes are captured
+//! and slide at every contact step, and each step refreshed at once (230-380 ms).
 
 use std::time::Instant;
 
@@ -186,8 +188,8 @@ struct Kept {
     mask: Vec<bool>,
     removed: usize,
     age: u32,
-    /// Iterations of the first step's solve after the last setup or refresh (`None` until one
-    /// ran).
+    /// Iterations of the first step's solve after the last setup or refresh (after a stalled
+    /// solve's refresh, a quarter of that whole solve's; `None` until one ran).
     baseline: Option<usize>,
     /// The solves since the hierarchy was installed (set up, refreshed or landed).
     excess: Excess,
@@ -451,6 +453,8 @@ pub(super) struct StepPreconditioner {
     patch: SlidePatch,
     /// The DOFs the hierarchy holds constrained that are free this step.
     released: Vec<u32>,
+    /// The patch's nodes (scratch of `set_patch`).
+    patch_nodes: Vec<u32>,
     /// This step's sliding nodes, sorted.
     stiffened: Vec<u32>,
     /// Time spent in `apply` since the last [`Self::prepare`], ms.
@@ -668,8 +672,9 @@ impl StepPreconditioner {
     }
 
     /// The iterations a step's solve may run with a hierarchy kept from an earlier step before
-    /// it counts as stalled: [`STALL_FACTOR`] times the first solve's after the hierarchy's
-    /// last setup or refresh, at least [`STALL_MIN_ITERATIONS`]; `None` where nothing is kept
+    /// it counts as stalled: [`STALL_FACTOR`] times its baseline (the first solve's after the
+    /// hierarchy's last setup or refresh, see [`Self::record`]), at least
+    /// [`STALL_MIN_ITERATIONS`]; `None` where nothing is kept
     /// (block inverses, a hierarchy set up or refreshed for this step, no solve since) or the
     /// budget is not below `cap`. A hierarchy updated for removed elements is a kept one.
     ///
@@ -716,23 +721,26 @@ impl StepPreconditioner {
     /// hierarchy holds constrained that are free now (released since its refresh, where
     /// [`Self::prepare`] did not refresh for them), which the cycle is kept off.
     fn set_patch(&mut self, a: &BlockCsr) {
-        let (held, hmask) = self.multigrid.as_ref().map_or((&[][..], &[][..]), |k| (&k.springs[..], &k.mask[..]));
+        let (springs, hmask) = self.multigrid.as_ref().map_or((&[][..], &[][..]), |k| (&k.springs[..], &k.mask[..]));
         let mask = &self.mask;
         let now = |d: usize| mask.get(d) == Some(&true);
         let fixed = |n: u32| (0..3).all(|c| now(3 * n as usize + c));
         let gone = |n: &u32| self.stiffened.binary_search(n).is_err() && !fixed(*n);
         self.released.clear();
         self.released.extend((0..hmask.len()).filter(|&d| hmask[d] && !now(d)).map(|d| d as u32));
-        let mut nodes: Vec<u32> = self.stiffened.iter().chain(held.iter().filter(|n| gone(n))).copied().collect();
+        let nodes = &mut self.patch_nodes;
+        nodes.clear();
+        nodes.extend(self.stiffened.iter().chain(springs.iter().filter(|n| gone(n))).copied());
         let listed = nodes.len();
+        // A released DOF's node, once (the DOFs are in order), unless listed already.
         for &d in &self.released {
             let n = d / 3;
-            let known = self.stiffened.binary_search(&n).is_ok() || (held.binary_search(&n).is_ok() && gone(&n));
+            let known = self.stiffened.binary_search(&n).is_ok() || (springs.binary_search(&n).is_ok() && gone(&n));
             if !known && nodes[listed..].last() != Some(&n) {
                 nodes.push(n);
             }
         }
-        self.patch.set(a, nodes.into_iter(), &self.released);
+        self.patch.set(a, mask, nodes, &self.released);
     }
 
     /// What this step did to the preconditioner, a stalled solve's refresh included.
@@ -740,9 +748,10 @@ impl StepPreconditioner {
         self.rebuild
     }
 
-    /// Records the iterations of a step's solve (a stalled one's in all, with `stalled`): the
-    /// first after a setup or refresh is the hierarchy's baseline, and the excess rule counts
-    /// every solve but a stalled one ([`Excess`]).
+    /// Records the iterations of a step's solve (for a stalled one, with `stalled`, what its
+    /// refresh's baseline is to be: see `step_pcg`): the first after a setup or refresh is the
+    /// hierarchy's baseline, and the excess rule counts every solve but a stalled one
+    /// ([`Excess`]).
     pub(super) fn record(&mut self, iterations: usize, stalled: bool) {
         if let Some(k) = self.multigrid.as_mut() {
             k.baseline.get_or_insert(iterations);

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use super::precond::{ElementView, PrecondRequest, StepPreconditioner};
+use super::precond::{ElementView, PrecondRequest, STALL_FACTOR, StepPreconditioner};
 use crate::constraints::DofMarks;
 use crate::solve::amg::AmgSettings;
 use crate::solve::{CgSettings, CgStats, CgWorkspace, LinearOperator, PreconditionerKind, Projected, pcg};
@@ -329,12 +329,13 @@ fn step_pcg(
     }
     let refresh_ms = pre.refresh_stalled(a, constrained);
     let rest = pcg(op, pre, b, x, CgSettings { max_iter: cg.max_iter - first.iterations, ..cg }, floor, ws);
-    // The refreshed hierarchy's baseline is the whole solve's count: the continuation starts
-    // from a partly converged iterate, and its few iterations made a budget that the next
-    // hard steps stalled on again, each with a refresh that did not help (the hemisphere
-    // press: five refreshes at once in twelve steps of 19-27 iterations, which a fresh
-    // hierarchy takes too).
-    pre.record(first.iterations + rest.iterations, true);
+    // The refreshed hierarchy's baseline makes its next budget about this solve's count: the
+    // continuation alone starts from a partly converged iterate, and its few iterations made
+    // a budget that the next hard steps stalled on again, each with a refresh that did not
+    // help (the hemisphere press: five refreshes at once in twelve steps of 19-27
+    // iterations, which a fresh hierarchy takes too).
+    let total = first.iterations + rest.iterations;
+    pre.record(rest.iterations.max(total.div_ceil(STALL_FACTOR)), true);
     let st = CgStats {
         iterations: first.iterations + rest.iterations,
         initial_rel_residual: first.initial_rel_residual,
@@ -350,7 +351,7 @@ pub(super) fn ms(t: Instant) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::precond::{RELEASED_FRACTION, STALL_FACTOR, STALL_MIN_ITERATIONS};
+    use super::super::precond::{RELEASED_FRACTION, STALL_MIN_ITERATIONS};
     use super::*;
     use crate::solve::Preconditioner;
     use crate::solve::amg::Amg;
@@ -519,6 +520,14 @@ mod tests {
         let diff = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
         println!("4 released nodes: kept {kept}, fresh {fresh} iterations, answers {:.1e} apart", diff / scale);
         assert!(kept <= fresh + 1 && diff <= 1e-6 * scale, "kept {kept}, fresh {fresh}, {diff:e}");
+        // Seven nodes (21 DOFs, over CAPTURED_FRACTION, under RELEASED_FRACTION): kept, a
+        // refresh asked for, and it lands after the lag.
+        let seven = &top[..7];
+        let mut pre = StepPreconditioner::default();
+        pre.prepare(&a, Some(&held(seven)), lagged);
+        assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Kept);
+        assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Kept);
+        assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Refreshed);
         // Without a lag (no refresh to ask for) they refresh at once, as past the fraction.
         let mut pre = StepPreconditioner::default();
         pre.prepare(&a, Some(&held(few)), request(&rest));
@@ -528,6 +537,48 @@ mod tests {
         let mut pre = StepPreconditioner::default();
         pre.prepare(&a, Some(&held(many)), lagged);
         assert_eq!(pre.prepare(&a, None, lagged).0, PrecondRebuild::Refreshed);
+    }
+
+    /// A released node that slides with a spring across an axis a roller holds now: the patch
+    /// inverts its diagonal block on the free DOFs alone. (Inverted whole and masked after, its
+    /// free DOF along the spring's plane got a five-hundredth of its stiffness, and `r . B r`
+    /// went negative there.)
+    #[test]
+    fn a_released_node_partly_constrained_now_keeps_the_preconditioner_definite() {
+        let (a, rest) = system(1.0, 2.0);
+        let n = 3 * a.nrows;
+        let i = (0..a.nrows).find(|&i| rest[i][2] > 0.99).expect("a top node");
+        let mut sprung = a.clone();
+        let k = 1e3 * a.values.iter().map(|b| b[0]).fold(0.0, f64::max);
+        let d = sprung.find(i, i).expect("a diagonal block");
+        // k n n^T with n = (1, 1, 0) / sqrt 2.
+        for (r, c) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            sprung.values[d][3 * r + c] += 0.5 * k;
+        }
+        let mut held = vec![false; n];
+        (0..3).for_each(|c| held[3 * i + c] = true);
+        let mut now = vec![false; n];
+        now[3 * i] = true;
+        let sliding = [i as u32];
+        let lagged = PrecondRequest { refresh_lag: 2, ..request(&rest) };
+        let mut pre = StepPreconditioner::default();
+        assert_eq!(pre.prepare(&a, Some(&held), lagged).0, PrecondRebuild::Setup);
+        let req = PrecondRequest { stiffened: &sliding, ..lagged };
+        assert_eq!(pre.prepare(&sprung, Some(&now), req).0, PrecondRebuild::Kept);
+        let unit = |d: usize| (0..n).map(|e| if e == d { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
+        let noise: Vec<f64> =
+            (0..n).map(|e| if now[e] { 0.0 } else { ((e * 7919) % 1000) as f64 / 1000.0 - 0.5 }).collect();
+        for r in [unit(3 * i + 1), unit(3 * i + 2), noise.clone()] {
+            let mut z = vec![0.0; n];
+            let rz = pre.apply(&r, &mut z);
+            assert!(rz > 0.0, "r . B r = {rz:e}");
+            assert_eq!(z[3 * i], 0.0, "the preconditioner writes on the constrained DOF");
+        }
+        let op = Projected { a: &sprung, constrained: &now };
+        let mut x = vec![0.0; n];
+        let cg = CgSettings { rel_tol: 1e-8, max_iter: 500 };
+        let st = pcg(&op, &mut pre, &noise, &mut x, cg, 0.0, &mut CgWorkspace::default());
+        assert!(st.converged && st.rel_residual <= cg.rel_tol, "{st:?}");
     }
 
     /// A burst of captures (more than [`BURST_FRACTION`] of the DOFs constrained in one step)
