@@ -17,8 +17,9 @@
 //! (`M + M^T - A = D` on the patch): a direction with a component on the patch's free DOFs
 //! has `M^-1 x != 0`, one without has `(I - A M^-1) x = x`, on which `P V P` is definite (every
 //! DOF it zeroes but this step's constrained ones is on a patch node). On a node with no patch
-//! neighbour the sweeps are its inverse diagonal block, to the bit as the block-Jacobi
-//! correction this replaces.
+//! neighbour and no DOF constrained the sweeps are its inverse diagonal block, to the bit as
+//! the block-Jacobi correction this replaces (a partly constrained node's block is now
+//! inverted on its free DOFs, see [`free_inverse`]).
 
 use crate::sparse::{Block, BlockCsr};
 
